@@ -1,0 +1,39 @@
+cmake_minimum_required(VERSION 3.18)
+project(sparsenvs VERSION 0.1.0 LANGUAGES CXX)
+
+set(CMAKE_CXX_STANDARD 17)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
+endif()
+
+option(SPARSENVS_BUILD_TESTS "Build the unit tests" ON)
+option(SPARSENVS_SANITIZE "Build with AddressSanitizer + UndefinedBehaviorSanitizer" OFF)
+
+# Our own code is compiled with warnings on; third-party headers are included as SYSTEM.
+set(SPARSENVS_WARNINGS -Wall -Wextra -Wpedantic -Wshadow=local -Wno-unused-parameter)
+if(SPARSENVS_SANITIZE)
+  add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer)
+  add_link_options(-fsanitize=address,undefined)
+endif()
+
+find_package(Eigen3 3.3 REQUIRED NO_MODULE)
+find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs)
+find_package(nlohmann_json 3 REQUIRED)
+find_package(Boost REQUIRED COMPONENTS program_options)
+find_package(Torch REQUIRED)
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(EXIV2 REQUIRED IMPORTED_TARGET exiv2)
+
+configure_file(${CMAKE_SOURCE_DIR}/io/version.h.in ${CMAKE_BINARY_DIR}/generated/sparsenvs/version.h)
+
+add_subdirectory(io)
+add_subdirectory(model)
+add_subdirectory(pipeline)
+
+if(SPARSENVS_BUILD_TESTS)
+  enable_testing()
+  find_package(GTest REQUIRED)
+  add_subdirectory(tests)
+endif()

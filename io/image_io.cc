@@ -1,0 +1,104 @@
+#include "io/image_io.h"
+
+#include <algorithm>
+#include <cctype>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+#include <vector>
+
+#include "io/atomic_file.h"
+#include "io/check.h"
+
+namespace sparsenvs {
+namespace {
+
+std::string ReadImageBytes(const std::filesystem::path& path) {
+  std::string bytes = ReadFile(path);
+  if (bytes.empty()) throw Error(Msg() << path.string() << ": empty file, not an image");
+  return bytes;
+}
+
+bool IsJpeg(const std::string& bytes) {
+  return bytes.size() > 2 && static_cast<unsigned char>(bytes[0]) == 0xFF && static_cast<unsigned char>(bytes[1]) == 0xD8;
+}
+
+cv::Mat Decode(const std::string& bytes, const std::filesystem::path& path, int flags) {
+  cv::Mat decoded;
+  try {
+    decoded = cv::imdecode(cv::Mat(1, static_cast<int>(bytes.size()), CV_8U, const_cast<char*>(bytes.data())), flags);
+  } catch (const cv::Exception& e) {
+    throw Error(Msg() << path.string() << ": cannot decode image (" << e.err << ")");
+  }
+  if (decoded.empty()) throw Error(Msg() << path.string() << ": cannot decode image (unknown format, truncated or corrupt)");
+  return decoded;
+}
+
+}  // namespace
+
+bool IsImageFileName(const std::filesystem::path& path) {
+  std::string ext = path.extension().string();
+  std::transform(ext.begin(), ext.end(), ext.begin(), [](unsigned char c) { return std::tolower(c); });
+  return ext == ".png" || ext == ".jpg" || ext == ".jpeg" || ext == ".tif" || ext == ".tiff" || ext == ".bmp";
+}
+
+cv::Mat LoadImageRgb(const std::filesystem::path& path, const ImageLoadOptions& options) {
+  // IMREAD_UNCHANGED keeps alpha and 16-bit but ignores EXIF orientation, which only JPEGs carry
+  // here: those are decoded with IMREAD_COLOR, which applies it.
+  const std::string bytes = ReadImageBytes(path);
+  cv::Mat raw = Decode(bytes, path, IsJpeg(bytes) ? cv::IMREAD_COLOR : cv::IMREAD_UNCHANGED);
+  if (static_cast<int64_t>(raw.total()) > options.max_pixels)
+    throw Error(Msg() << path.string() << ": image is " << raw.cols << "x" << raw.rows << ", above the limit of " << options.max_pixels << " pixels");
+  double scale = 0;
+  switch (raw.depth()) {
+    case CV_8U: scale = 1.0 / 255.0; break;
+    case CV_16U: scale = 1.0 / 65535.0; break;
+    default: throw Error(Msg() << path.string() << ": unsupported pixel depth (only 8- and 16-bit images are read)");
+  }
+  cv::Mat values;
+  raw.convertTo(values, CV_32F, scale);
+  cv::Mat rgb;
+  switch (values.channels()) {
+    case 1: cv::cvtColor(values, rgb, cv::COLOR_GRAY2RGB); break;
+    case 3: cv::cvtColor(values, rgb, cv::COLOR_BGR2RGB); break;
+    case 4: {
+      cv::Mat rgba;
+      cv::cvtColor(values, rgba, cv::COLOR_BGRA2RGBA);
+      rgb.create(rgba.size(), CV_32FC3);
+      rgba.forEach<cv::Vec4f>([&](const cv::Vec4f& p, const int* pos) {
+        const float a = p[3];
+        cv::Vec3f& out = rgb.at<cv::Vec3f>(pos[0], pos[1]);
+        for (int c = 0; c < 3; ++c) out[c] = p[c] * a + options.background[c] * (1 - a);
+      });
+      break;
+    }
+    default: throw Error(Msg() << path.string() << ": unsupported channel count " << values.channels());
+  }
+  return rgb;
+}
+
+cv::Size ReadImageSize(const std::filesystem::path& path) {
+  return Decode(ReadImageBytes(path), path, cv::IMREAD_COLOR).size();
+}
+
+cv::Mat ResizeArea(const cv::Mat& image, int width, int height) {
+  if (image.cols == width && image.rows == height) return image.clone();
+  cv::Mat out;
+  cv::resize(image, out, cv::Size(width, height), 0, 0, cv::INTER_AREA);
+  return out;
+}
+
+void SaveImageRgb(const std::filesystem::path& path, const cv::Mat& rgb, int bits) {
+  SNV_CHECK_EQ(rgb.type(), CV_32FC3);
+  SNV_CHECK(bits == 8 || bits == 16) << bits;
+  cv::Mat bgr;
+  cv::cvtColor(rgb, bgr, cv::COLOR_RGB2BGR);
+  cv::Mat quantised;
+  bgr.convertTo(quantised, bits == 8 ? CV_8U : CV_16U, bits == 8 ? 255.0 : 65535.0);  // rounds and saturates
+  std::vector<uchar> buffer;
+  std::string ext = path.extension().string();
+  if (!cv::imencode(ext.empty() ? ".png" : ext, quantised, buffer))
+    throw Error(Msg() << path.string() << ": cannot encode image");
+  WriteFileAtomic(path, std::string(buffer.begin(), buffer.end()));
+}
+
+}  // namespace sparsenvs

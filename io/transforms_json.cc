@@ -1,0 +1,181 @@
+#include "io/transforms_json.h"
+
+#include <algorithm>
+#include <cmath>
+#include <nlohmann/json.hpp>
+
+#include "io/atomic_file.h"
+#include "io/check.h"
+#include "io/image_io.h"
+
+namespace sparsenvs {
+namespace fs = std::filesystem;
+using nlohmann::json;
+namespace {
+
+json ParseJsonFile(const fs::path& path) {
+  try {
+    return json::parse(ReadFile(path));
+  } catch (const json::parse_error& e) {
+    throw Error(Msg() << path.string() << ": malformed JSON (" << e.what() << ")");
+  }
+}
+
+double Number(const json& j, const char* key, const std::string& where) {
+  if (!j.is_object() || !j.contains(key)) throw Error(Msg() << where << ": missing field '" << key << "'");
+  const json& v = j.at(key);
+  if (!v.is_number()) throw Error(Msg() << where << ": field '" << key << "' is not a number");
+  const double x = v.get<double>();
+  if (!std::isfinite(x)) throw Error(Msg() << where << ": field '" << key << "' is not finite");
+  return x;
+}
+
+double NumberOr(const json& j, const char* key, double fallback, const std::string& where) {
+  return j.is_object() && j.contains(key) ? Number(j, key, where) : fallback;
+}
+
+Eigen::Matrix4d Matrix4(const json& frame, const std::string& where) {
+  if (!frame.contains("transform_matrix")) throw Error(Msg() << where << ": missing field 'transform_matrix'");
+  const json& m = frame.at("transform_matrix");
+  if (!m.is_array() || m.size() < 3 || m.size() > 4)
+    throw Error(Msg() << where << ": transform_matrix must be a 4x4 (or 3x4) list of numbers");
+  Eigen::Matrix4d out = Eigen::Matrix4d::Identity();
+  for (size_t r = 0; r < m.size(); ++r) {
+    if (!m[r].is_array() || m[r].size() != 4) throw Error(Msg() << where << ": transform_matrix row " << r << " does not have 4 numbers");
+    for (int c = 0; c < 4; ++c) {
+      if (!m[r][c].is_number()) throw Error(Msg() << where << ": transform_matrix[" << r << "][" << c << "] is not a number");
+      out(r, c) = m[r][c].get<double>();
+    }
+  }
+  if (!out.allFinite()) throw Error(Msg() << where << ": transform_matrix has NaN or Inf");
+  const Eigen::Matrix3d r = out.topLeftCorner<3, 3>();
+  const double error = (r.transpose() * r - Eigen::Matrix3d::Identity()).cwiseAbs().maxCoeff();
+  if (error > 1e-3 || r.determinant() < 0)
+    throw Error(Msg() << where << ": transform_matrix is not a rigid camera-to-world transform (orthonormality error " << error << ")");
+  return out;
+}
+
+const json& Frames(const json& j, const std::string& where) {
+  if (!j.is_object() || !j.contains("frames") || !j.at("frames").is_array() || j.at("frames").empty())
+    throw Error(Msg() << where << ": missing or empty 'frames' list");
+  return j.at("frames");
+}
+
+std::string FilePath(const json& frame, const std::string& where) {
+  if (!frame.contains("file_path") || !frame.at("file_path").is_string())
+    throw Error(Msg() << where << ": missing field 'file_path'");
+  return frame.at("file_path").get<std::string>();
+}
+
+// NeRF-synthetic file paths omit the extension ("./train/r_0").
+fs::path ResolveImage(const fs::path& base, const std::string& file_path, const std::string& where) {
+  const fs::path p = base / file_path;
+  if (fs::is_regular_file(p)) return p.lexically_normal();
+  for (const char* ext : {".png", ".jpg", ".jpeg", ".JPG", ".PNG"}) {
+    fs::path with_ext = p;
+    with_ext += ext;
+    if (fs::is_regular_file(with_ext)) return with_ext.lexically_normal();
+  }
+  throw Error(Msg() << where << ": image '" << file_path << "' not found in " << base.string());
+}
+
+}  // namespace
+
+Scene LoadBlenderScene(const fs::path& dir, int resolution) {
+  if (resolution < 8) throw Error(Msg() << dir.string() << ": resolution must be >= 8, got " << resolution);
+  const fs::path train = dir / "transforms_train.json";
+  if (!fs::exists(train)) throw Error(Msg() << dir.string() << ": not a Blender scene (no transforms_train.json)");
+  Scene scene;
+  scene.kind = SceneKind::kObject;
+  for (const char* split : {"train", "val", "test"}) {
+    const fs::path file = dir / (std::string("transforms_") + split + ".json");
+    if (!fs::exists(file)) continue;
+    const json j = ParseJsonFile(file);
+    const double angle = Number(j, "camera_angle_x", file.string());
+    if (angle <= 0 || angle >= M_PI) throw Error(Msg() << file.string() << ": camera_angle_x " << angle << " is not in (0, pi)");
+    const json& frames = Frames(j, file.string());
+    for (size_t i = 0; i < frames.size(); ++i) {
+      const std::string where = file.string() + ": frames[" + std::to_string(i) + "]";
+      SceneView view;
+      view.source_image = ResolveImage(dir, FilePath(frames[i], where), where);
+      view.name = std::string(split) + "_" + view.source_image.stem().string() + ".png";
+      view.split = split;
+      const cv::Size size = ReadImageSize(view.source_image);
+      view.source_camera = CameraFromFieldOfView(size.width, size.height, angle);
+      const int height = static_cast<int>(std::lround(static_cast<double>(resolution) * size.height / size.width));
+      view.camera = view.source_camera.Scaled(resolution, height);
+      view.cam_from_world = RigidFromOpenGlCamToWorld(Matrix4(frames[i], where));
+      view.near = 2.0;
+      view.far = 6.0;
+      scene.views.push_back(view);
+    }
+  }
+  ValidateScene(scene, dir.string());
+  return scene;
+}
+
+Scene LoadTransformsScene(const fs::path& file) {
+  const json j = ParseJsonFile(file);
+  const std::string origin = file.string();
+  const json& frames = Frames(j, origin);
+  const fs::path base = file.parent_path();
+  Scene scene;
+  for (size_t i = 0; i < frames.size(); ++i) {
+    const json& frame = frames[i];
+    const std::string where = origin + ": frames[" + std::to_string(i) + "]";
+    SceneView view;
+    view.source_image = ResolveImage(base, FilePath(frame, where), where);
+    view.name = view.source_image.filename().string();
+    const cv::Size size = ReadImageSize(view.source_image);
+    // Per-frame values override the top-level ones (instant-ngp allows both).
+    auto get = [&](const char* key, double fallback) { return NumberOr(frame, key, NumberOr(j, key, fallback, origin), where); };
+    Camera& c = view.source_camera;
+    c.width = static_cast<int>(std::lround(get("w", size.width)));
+    c.height = static_cast<int>(std::lround(get("h", size.height)));
+    const double angle_x = get("camera_angle_x", 0);
+    double fx = get("fl_x", angle_x > 0 ? 0.5 * c.width / std::tan(0.5 * angle_x) : 0);
+    if (fx <= 0) throw Error(Msg() << where << ": no focal length (fl_x or camera_angle_x)");
+    const double angle_y = get("camera_angle_y", 0);
+    c.fx = fx;
+    c.fy = get("fl_y", angle_y > 0 ? 0.5 * c.height / std::tan(0.5 * angle_y) : fx);
+    c.cx = get("cx", 0.5 * c.width);
+    c.cy = get("cy", 0.5 * c.height);
+    c.distortion = {get("k1", 0), get("k2", 0), get("p1", 0), get("p2", 0)};
+    if (c.width < 1 || c.height < 1) throw Error(Msg() << where << ": image size w=" << c.width << " h=" << c.height << " is not positive");
+    // A shrunk copy of the images keeps the aspect ratio within a pixel; anything else is a mismatch.
+    if (std::abs(static_cast<double>(size.width) / size.height - static_cast<double>(c.width) / c.height) > 2.0 / size.height)
+      throw Error(Msg() << view.source_image.string() << ": image is " << size.width << "x" << size.height
+                        << " but the transforms file describes " << c.width << "x" << c.height);
+    view.camera = c.Scaled(size.width, size.height);
+    view.cam_from_world = RigidFromOpenGlCamToWorld(Matrix4(frame, where));
+    scene.views.push_back(view);
+  }
+  std::sort(scene.views.begin(), scene.views.end(), [](const SceneView& a, const SceneView& b) { return a.name < b.name; });
+  for (size_t i = 0; i < scene.views.size(); ++i) scene.views[i].split = i % 8 == 0 ? "test" : "train";
+  SetBoundsFromCameraGeometry(&scene.views);
+  scene.kind = ClassifySceneKind(scene.views);
+  ValidateScene(scene, origin);
+  return scene;
+}
+
+json TransformsJsonFromScene(const Scene& scene, const std::string& image_prefix) {
+  json frames = json::array();
+  for (const SceneView& v : scene.views) {
+    const Camera& c = v.camera;
+    const Eigen::Matrix4d m = OpenGlCamToWorld(v.cam_from_world);
+    json matrix = json::array();
+    for (int r = 0; r < 4; ++r) matrix.push_back({m(r, 0), m(r, 1), m(r, 2), m(r, 3)});
+    frames.push_back({{"file_path", image_prefix + v.name}, {"transform_matrix", matrix},
+                      {"fl_x", c.fx}, {"fl_y", c.fy}, {"cx", c.cx}, {"cy", c.cy}, {"w", c.width}, {"h", c.height},
+                      {"k1", c.distortion[0]}, {"k2", c.distortion[1]}, {"p1", c.distortion[2]}, {"p2", c.distortion[3]},
+                      {"near", v.near}, {"far", v.far}, {"split", v.split}});
+  }
+  const Camera& first = scene.views.front().camera;
+  return {{"camera_model", first.has_distortion() ? "OPENCV" : "PINHOLE"},
+          {"fl_x", first.fx}, {"fl_y", first.fy}, {"cx", first.cx}, {"cy", first.cy},
+          {"w", first.width}, {"h", first.height},
+          {"k1", first.distortion[0]}, {"k2", first.distortion[1]}, {"p1", first.distortion[2]}, {"p2", first.distortion[3]},
+          {"frames", frames}};
+}
+
+}  // namespace sparsenvs

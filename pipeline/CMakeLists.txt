@@ -1,0 +1,10 @@
+# sparsenvs_pipeline: the stages. Depends on io and model; the io<->tensor bridge lives here.
+add_library(sparsenvs_pipeline
+  export.cc
+  import.cc
+  stage.cc
+)
+target_compile_options(sparsenvs_pipeline PRIVATE ${SPARSENVS_WARNINGS})
+target_link_libraries(sparsenvs_pipeline PUBLIC sparsenvs_io sparsenvs_model)
+
+add_subdirectory(cli)

@@ -1,0 +1,37 @@
+// sparsenvs: novel views from 2-3 photos. Dispatches to the subcommand table.
+#include <malloc.h>
+#include <torch/torch.h>
+
+#include <cstring>
+#include <iostream>
+#include <thread>
+
+#include "pipeline/cli/commands.h"
+
+namespace {
+
+// Large temporaries are slow here: the kernel spends up to ~45 % of a render handing out fresh
+// pages when glibc returns freed memory (DESIGN §6). Keep freed memory in the process instead.
+void KeepFreedMemory() {
+  mallopt(M_MMAP_MAX, 0);
+  mallopt(M_TRIM_THRESHOLD, 1 << 30);
+  mallopt(M_TOP_PAD, 256 << 20);
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  KeepFreedMemory();
+  // LibTorch defaults to one thread here; use every core unless the user set OMP_NUM_THREADS.
+  if (std::getenv("OMP_NUM_THREADS") == nullptr)
+    at::set_num_threads(static_cast<int>(std::max(1u, std::thread::hardware_concurrency())));
+
+  const auto& commands = sparsenvs::Commands();
+  if (argc < 2 || !std::strcmp(argv[1], "--help") || !std::strcmp(argv[1], "-h")) return commands.front().run({});
+  if (!std::strcmp(argv[1], "--version")) argv[1] = const_cast<char*>("version");
+  const std::vector<std::string> args(argv + 2, argv + argc);
+  for (const auto& command : commands)
+    if (command.name == std::string(argv[1])) return command.run(args);
+  std::cerr << "sparsenvs: unknown command '" << argv[1] << "' (run `sparsenvs help` for the list)\n";
+  return 2;
+}

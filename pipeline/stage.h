@@ -1,0 +1,29 @@
+#pragma once
+// What every stage shares: timing, the manifest record, and the rule that a workspace folder
+// belongs to sparsenvs before anything is written into it.
+#include <chrono>
+#include <string>
+
+#include "io/workspace.h"
+
+namespace sparsenvs {
+
+// Refuses a folder that is a file, or a non-empty folder without a sparsenvs manifest (it is the
+// user's data or another tool's), before a stage writes anything.
+void CheckWorkspaceUsable(const Workspace& workspace);
+
+class StageTimer {
+ public:
+  StageTimer() : start_(std::chrono::steady_clock::now()) {}
+  double Seconds() const { return std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count(); }
+
+ private:
+  std::chrono::steady_clock::time_point start_;
+};
+
+// A "done" record with the outputs' digests (workspace-relative), seconds and tool versions.
+StageRecord DoneRecord(const Workspace& workspace, const nlohmann::json& params,
+                       const std::map<std::string, std::string>& inputs, const std::vector<std::filesystem::path>& outputs,
+                       const StageTimer& timer);
+
+}  // namespace sparsenvs

@@ -1,0 +1,52 @@
+#pragma once
+// Helpers shared by the tests: the data folder, temporary folders, running the CLI, and
+// snapshots of a folder's contents (to prove that a failed command changed nothing).
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <map>
+#include <string>
+
+namespace sparsenvs::testing {
+
+// SPARSENVS_DATA (environment) or the configured default ../shared/data.
+std::filesystem::path DataDir();
+// True when the data exists. When it does not, the test is skipped with a message, or failed when
+// SPARSENVS_REQUIRE_DATA=1 (CI sets it, so data tests cannot silently skip there).
+bool HaveData(const std::string& relative, std::string* why);
+#define SPARSENVS_REQUIRE_DATA(relative)                                             \
+  do {                                                                               \
+    std::string why_;                                                                \
+    if (!::sparsenvs::testing::HaveData(relative, &why_)) {                          \
+      if (std::getenv("SPARSENVS_REQUIRE_DATA")) FAIL() << why_;                     \
+      GTEST_SKIP() << why_;                                                          \
+    }                                                                                \
+  } while (0)
+
+// A fresh folder, removed when the object goes away.
+class TempDir {
+ public:
+  TempDir();
+  ~TempDir();
+  TempDir(const TempDir&) = delete;
+  TempDir& operator=(const TempDir&) = delete;
+  const std::filesystem::path& path() const { return path_; }
+  std::filesystem::path operator/(const std::string& name) const { return path_ / name; }
+
+ private:
+  std::filesystem::path path_;
+};
+
+struct CliResult {
+  int status = -1;
+  std::string out, err;
+};
+// Runs the built sparsenvs binary with `args` (each shell-quoted).
+CliResult RunCli(const std::vector<std::string>& args);
+bool HaveProgram(const std::string& name);
+
+// relative path -> digest of every file below `dir` (empty for a missing folder).
+std::map<std::string, std::string> Snapshot(const std::filesystem::path& dir);
+void WriteBytes(const std::filesystem::path& path, const std::string& bytes);
+
+}  // namespace sparsenvs::testing
