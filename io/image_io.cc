@@ -1,6 +1,9 @@
 #include "io/image_io.h"
 
+#include <unistd.h>
+
 #include <algorithm>
+#include <cstdio>
 #include <cctype>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
@@ -22,14 +25,68 @@ bool IsJpeg(const std::string& bytes) {
   return bytes.size() > 2 && static_cast<unsigned char>(bytes[0]) == 0xFF && static_cast<unsigned char>(bytes[1]) == 0xD8;
 }
 
+// libjpeg decodes a truncated JPEG with a warning and grey filler; refuse it instead. In the
+// entropy-coded data 0xFF is always followed by 0x00 or a restart marker, so the last start-of-scan
+// marker (FF DA) belongs to the last image in the file and must be followed by an end-of-image (FF D9).
+bool JpegIsComplete(const std::string& bytes) {
+  const size_t scan = bytes.rfind("\xFF\xDA");
+  return scan != std::string::npos && bytes.find("\xFF\xD9", scan) != std::string::npos;
+}
+
+// libpng and libjpeg print their complaints to stderr. Capture them while decoding so that the
+// user sees one error line from us (quoting the library) instead of stray library output.
+class CaptureStderr {
+ public:
+  CaptureStderr() {
+    std::fflush(stderr);
+    file_ = std::tmpfile();
+    saved_ = file_ ? ::dup(STDERR_FILENO) : -1;
+    if (saved_ >= 0) ::dup2(::fileno(file_), STDERR_FILENO);
+  }
+  ~CaptureStderr() { Restore(); }
+  CaptureStderr(const CaptureStderr&) = delete;
+  CaptureStderr& operator=(const CaptureStderr&) = delete;
+  // Restores stderr and returns the first line written to it meanwhile.
+  std::string Restore() {
+    std::string first_line;
+    if (saved_ >= 0) {
+      std::fflush(stderr);
+      ::dup2(saved_, STDERR_FILENO);
+      ::close(saved_);
+      saved_ = -1;
+      std::rewind(file_);
+      char buffer[256];
+      if (std::fgets(buffer, sizeof(buffer), file_)) first_line = buffer;
+      while (!first_line.empty() && (first_line.back() == '\n' || first_line.back() == '\r')) first_line.pop_back();
+    }
+    if (file_) std::fclose(file_);
+    file_ = nullptr;
+    return first_line;
+  }
+
+ private:
+  std::FILE* file_ = nullptr;
+  int saved_ = -1;
+};
+
 cv::Mat Decode(const std::string& bytes, const std::filesystem::path& path, int flags) {
+  if (IsJpeg(bytes) && !JpegIsComplete(bytes))
+    throw Error(Msg() << path.string() << ": truncated JPEG (no end-of-image marker after the image data)");
   cv::Mat decoded;
+  CaptureStderr capture;
   try {
     decoded = cv::imdecode(cv::Mat(1, static_cast<int>(bytes.size()), CV_8U, const_cast<char*>(bytes.data())), flags);
   } catch (const cv::Exception& e) {
+    capture.Restore();
     throw Error(Msg() << path.string() << ": cannot decode image (" << e.err << ")");
   }
-  if (decoded.empty()) throw Error(Msg() << path.string() << ": cannot decode image (unknown format, truncated or corrupt)");
+  const std::string complaint = capture.Restore();
+  if (decoded.empty())
+    throw Error(Msg() << path.string() << ": cannot decode image ("
+                      << (complaint.empty() ? "unknown format, truncated or corrupt" : complaint) << ")");
+  // libjpeg decodes corrupt data with a warning and filler pixels: treat that as corrupt too.
+  if (IsJpeg(bytes) && complaint.find("Corrupt JPEG") != std::string::npos)
+    throw Error(Msg() << path.string() << ": corrupt JPEG (" << complaint << ")");
   return decoded;
 }
 

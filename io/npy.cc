@@ -49,7 +49,8 @@ NpyArray ParseNpy(const std::string& bytes, const std::string& name) {
     throw Error(Msg() << name << ": unsupported .npy version " << major << " (only 1.0 and 2.0 are read)");
   }
   if (bytes.size() < header_start + header_len) throw Error(Msg() << name << ": truncated .npy header");
-  const std::string header = bytes.substr(header_start, header_len);
+  std::string header = bytes.substr(header_start, header_len);
+  while (!header.empty() && (header.back() == '\n' || header.back() == ' ')) header.pop_back();
   if (header.find('{') == std::string::npos || header.find('}') == std::string::npos)
     throw Error(Msg() << name << ": malformed .npy header: " << header);
 

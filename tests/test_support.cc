@@ -76,3 +76,50 @@ void WriteBytes(const fs::path& path, const std::string& bytes) {
 }
 
 }  // namespace sparsenvs::testing
+
+#include <Eigen/Geometry>
+#include <opencv2/imgcodecs.hpp>
+#include <random>
+
+#include "io/llff.h"
+
+namespace sparsenvs::testing {
+
+std::vector<std::vector<double>> WriteSyntheticLlffScene(const fs::path& dir, int n, int width, int height, int factor,
+                                                         unsigned seed) {
+  std::mt19937 rng(seed);
+  std::uniform_real_distribution<double> jitter(-0.05, 0.05);
+  std::vector<LlffRow> rows;
+  const fs::path images = dir / (factor == 1 ? "images" : "images_" + std::to_string(factor));
+  fs::create_directories(images);
+  for (int i = 0; i < n; ++i) {
+    // OpenCV axes of a camera looking down -z with y up: right +x, down -y, forward -z; then jitter.
+    Eigen::Matrix3d cam_to_world;
+    cam_to_world.col(0) = Eigen::Vector3d(1, 0, 0);
+    cam_to_world.col(1) = Eigen::Vector3d(0, -1, 0);
+    cam_to_world.col(2) = Eigen::Vector3d(0, 0, -1);
+    cam_to_world = Eigen::AngleAxisd(jitter(rng), Eigen::Vector3d::UnitY()).toRotationMatrix() *
+                   Eigen::AngleAxisd(jitter(rng), Eigen::Vector3d::UnitX()).toRotationMatrix() * cam_to_world;
+    LlffRow row;
+    row.block.col(0) = cam_to_world.col(1);   // down
+    row.block.col(1) = cam_to_world.col(0);   // right
+    row.block.col(2) = -cam_to_world.col(2);  // backwards
+    row.block.col(3) = Eigen::Vector3d(0.1 * i + jitter(rng), jitter(rng), jitter(rng));
+    row.block.col(4) = Eigen::Vector3d(height, width, 0.9 * width);
+    row.near = 1.5 + jitter(rng);
+    row.far = 20 + jitter(rng);
+    rows.push_back(row);
+    cv::Mat image(height / factor, width / factor, CV_8UC3);
+    cv::randu(image, 0, 255);
+    char name[32];
+    std::snprintf(name, sizeof(name), "img_%03d.png", i);
+    cv::imwrite((images / name).string(), image);
+  }
+  WritePosesBounds(rows, dir / "poses_bounds.npy");
+  const NpyArray array = NpyFromPosesBounds(rows);
+  std::vector<std::vector<double>> out;
+  for (int i = 0; i < n; ++i) out.emplace_back(array.data.begin() + 17 * i, array.data.begin() + 17 * (i + 1));
+  return out;
+}
+
+}  // namespace sparsenvs::testing

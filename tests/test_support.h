@@ -50,3 +50,11 @@ std::map<std::string, std::string> Snapshot(const std::filesystem::path& dir);
 void WriteBytes(const std::filesystem::path& path, const std::string& bytes);
 
 }  // namespace sparsenvs::testing
+
+namespace sparsenvs::testing {
+// A small forward-facing LLFF scene: n views on a jittered line looking down world -z, images of
+// width/factor x height/factor in images_<factor>/ (or images/ for factor 1), hwf of width x height.
+// Returns the poses_bounds rows it wrote, as doubles N x 17.
+std::vector<std::vector<double>> WriteSyntheticLlffScene(const std::filesystem::path& dir, int n, int width, int height, int factor,
+                                                         unsigned seed = 1);
+}  // namespace sparsenvs::testing

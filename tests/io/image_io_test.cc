@@ -1,0 +1,136 @@
+#include "io/image_io.h"
+
+#include <gtest/gtest.h>
+
+#include <exiv2/exiv2.hpp>
+#include <opencv2/imgcodecs.hpp>
+
+#include "io/atomic_file.h"
+#include "io/check.h"
+#include "io/exif.h"
+#include "tests/test_support.h"
+
+namespace sparsenvs {
+namespace {
+
+// Files are written with OpenCV directly (BGR order), not with our own writer.
+TEST(ImageIoTest, EightBitBgrBecomesRgbInUnitRange) {
+  testing::TempDir dir;
+  cv::Mat bgr(2, 3, CV_8UC3, cv::Scalar(0, 0, 255));  // pure red
+  bgr.at<cv::Vec3b>(1, 2) = {255, 128, 0};            // B=255, G=128
+  cv::imwrite((dir / "a.png").string(), bgr);
+  const cv::Mat rgb = LoadImageRgb(dir / "a.png");
+  ASSERT_EQ(rgb.type(), CV_32FC3);
+  EXPECT_EQ(rgb.at<cv::Vec3f>(0, 0), cv::Vec3f(1, 0, 0));
+  EXPECT_FLOAT_EQ(rgb.at<cv::Vec3f>(1, 2)[1], 128.f / 255.f);
+  EXPECT_FLOAT_EQ(rgb.at<cv::Vec3f>(1, 2)[2], 1.f);
+}
+
+TEST(ImageIoTest, SixteenBitGreyAndAlphaAreHandledAsDocumented) {
+  testing::TempDir dir;
+  cv::Mat grey16(1, 2, CV_16UC1);
+  grey16.at<uint16_t>(0, 0) = 65535;
+  grey16.at<uint16_t>(0, 1) = 13107;  // 0.2
+  cv::imwrite((dir / "g16.png").string(), grey16);
+  const cv::Mat g = LoadImageRgb(dir / "g16.png");
+  EXPECT_EQ(g.at<cv::Vec3f>(0, 0), cv::Vec3f(1, 1, 1));
+  EXPECT_NEAR(g.at<cv::Vec3f>(0, 1)[2], 0.2f, 1e-6);
+
+  cv::Mat bgra(1, 3, CV_8UC4);
+  bgra.at<cv::Vec4b>(0, 0) = {0, 0, 0, 0};      // transparent black -> background
+  bgra.at<cv::Vec4b>(0, 1) = {0, 0, 255, 255};  // opaque red
+  bgra.at<cv::Vec4b>(0, 2) = {0, 0, 0, 51};     // 20 % black over white -> 0.8
+  cv::imwrite((dir / "rgba.png").string(), bgra);
+  const cv::Mat white = LoadImageRgb(dir / "rgba.png");
+  EXPECT_EQ(white.at<cv::Vec3f>(0, 0), cv::Vec3f(1, 1, 1));
+  EXPECT_EQ(white.at<cv::Vec3f>(0, 1), cv::Vec3f(1, 0, 0));
+  EXPECT_NEAR(white.at<cv::Vec3f>(0, 2)[0], 0.8f, 1e-6);
+  ImageLoadOptions black;
+  black.background = {0, 0, 0};
+  EXPECT_EQ(LoadImageRgb(dir / "rgba.png", black).at<cv::Vec3f>(0, 0), cv::Vec3f(0, 0, 0));
+}
+
+TEST(ImageIoTest, SaveThenLoadQuantisesToEightBits) {
+  testing::TempDir dir;
+  cv::Mat rgb(4, 4, CV_32FC3, cv::Scalar(0.25f, 0.5f, 1.5f));  // 1.5 saturates
+  SaveImageRgb(dir / "s.png", rgb);
+  const cv::Mat back = LoadImageRgb(dir / "s.png");
+  EXPECT_NEAR(back.at<cv::Vec3f>(2, 2)[0], 64.f / 255.f, 1e-6);  // round(0.25 * 255) = 64
+  EXPECT_EQ(back.at<cv::Vec3f>(2, 2)[2], 1.f);
+  SaveImageRgb(dir / "s16.png", rgb, 16);
+  EXPECT_NEAR(LoadImageRgb(dir / "s16.png").at<cv::Vec3f>(0, 0)[0], 0.25f, 1e-5);
+}
+
+TEST(ImageIoTest, ExifOrientationIsApplied) {
+  testing::TempDir dir;
+  cv::Mat bgr(20, 40, CV_8UC3, cv::Scalar(10, 20, 30));
+  const auto path = dir / "rotated.jpg";
+  cv::imwrite(path.string(), bgr);
+  {
+    auto image = Exiv2::ImageFactory::open(path.string());
+    image->readMetadata();
+    Exiv2::ExifData& exif = image->exifData();
+    exif["Exif.Image.Orientation"] = uint16_t(6);  // rotate 90 degrees clockwise to display
+    exif["Exif.Photo.FocalLengthIn35mmFilm"] = uint16_t(28);
+    exif["Exif.Image.Make"] = "TestMake";
+    image->writeMetadata();
+  }
+  const cv::Mat upright = LoadImageRgb(path);
+  EXPECT_EQ(upright.cols, 20);
+  EXPECT_EQ(upright.rows, 40);
+  const ExifInfo info = ReadExif(path);
+  EXPECT_EQ(info.orientation, 6);
+  EXPECT_EQ(info.make, "TestMake");
+  ASSERT_TRUE(info.focal_length_35mm);
+  EXPECT_EQ(*info.focal_length_35mm, 28);
+}
+
+TEST(ImageIoTest, FocalFromExifFollowsBothDefinitions) {
+  ExifInfo exif;
+  exif.focal_length_35mm = 28;
+  // 35 mm equivalent over the diagonal: 28 / 43.2666 * hypot(4032, 3024) = 28 / 43.2666 * 5040.
+  FocalEstimate e = FocalFromExif(exif, 4032, 3024);
+  EXPECT_EQ(e.source, FocalSource::kEquivalent35mm);
+  EXPECT_NEAR(e.focal_px, 28 / 43.2666 * 5040, 1e-9);
+  // Focal-plane resolution wins when present: 4.25 mm x 1000 px/mm at 4032 px, image 1008 wide.
+  exif.focal_length_mm = 4.25;
+  exif.focal_plane_px_per_mm_x = 1000;
+  exif.pixel_width = 4032;
+  e = FocalFromExif(exif, 1008, 756);
+  EXPECT_EQ(e.source, FocalSource::kFocalPlane);
+  EXPECT_NEAR(e.focal_px, 4.25 * 1000 * 1008 / 4032, 1e-9);
+  EXPECT_EQ(FocalFromExif(ExifInfo{}, 100, 100).source, FocalSource::kNone);
+}
+
+TEST(ImageIoTest, CorruptFilesAreRejectedWithTheirName) {
+  testing::TempDir dir;
+  cv::Mat bgr(64, 64, CV_8UC3, cv::Scalar(1, 2, 3));
+  cv::randu(bgr, 0, 255);
+  std::vector<uchar> png, jpg;
+  cv::imencode(".png", bgr, png);
+  cv::imencode(".jpg", bgr, jpg);
+  const std::vector<std::pair<std::string, std::string>> cases = {
+      {"empty.png", ""},
+      {"text.jpg", "this is not an image\n"},
+      {"truncated.png", std::string(png.begin(), png.begin() + png.size() / 3)},
+      {"header only.jpg", std::string(jpg.begin(), jpg.begin() + 20)},
+      {"truncated.jpg", std::string(jpg.begin(), jpg.begin() + jpg.size() * 2 / 3)},
+  };
+  for (const auto& [name, bytes] : cases) {
+    testing::WriteBytes(dir / name, bytes);
+    try {
+      LoadImageRgb(dir / name);
+      ADD_FAILURE() << "accepted " << name;
+    } catch (const Error& e) {
+      EXPECT_NE(std::string(e.what()).find(name), std::string::npos) << e.what();
+    }
+  }
+  EXPECT_THROW(LoadImageRgb(dir / "missing.png"), Error);
+  ImageLoadOptions small;
+  small.max_pixels = 100;
+  testing::WriteBytes(dir / "big.png", std::string(png.begin(), png.end()));
+  EXPECT_THROW(LoadImageRgb(dir / "big.png", small), Error);
+}
+
+}  // namespace
+}  // namespace sparsenvs

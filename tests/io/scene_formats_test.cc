@@ -1,0 +1,220 @@
+// LLFF, Blender and instant-ngp scene files: conventions, round trips and the rejection of bad input.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <functional>
+
+#include <nlohmann/json.hpp>
+#include <opencv2/imgcodecs.hpp>
+
+#include "io/atomic_file.h"
+#include "io/check.h"
+#include "io/llff.h"
+#include "io/transforms_json.h"
+#include "tests/test_support.h"
+
+namespace sparsenvs {
+namespace {
+namespace fs = std::filesystem;
+using nlohmann::json;
+
+void ExpectError(const std::function<void()>& f, const std::string& must_mention) {
+  try {
+    f();
+    ADD_FAILURE() << "no error; expected one mentioning " << must_mention;
+  } catch (const Error& e) {
+    const std::string message = e.what();
+    EXPECT_NE(message.find(must_mention), std::string::npos) << message;
+    EXPECT_EQ(message.find('\n'), std::string::npos) << message;
+  }
+}
+
+TEST(LlffTest, SceneToInternalAndBackIsBitExact) {
+  testing::TempDir dir;
+  testing::WriteSyntheticLlffScene(dir.path(), 9, 400, 300, 4);
+  const Scene scene = LoadLlffScene(dir.path(), 4);
+  ASSERT_EQ(scene.views.size(), 9u);
+  EXPECT_EQ(scene.kind, SceneKind::kForwardFacing);
+  EXPECT_EQ(scene.views[0].split, "test");  // every 8th: 0 and 8
+  EXPECT_EQ(scene.views[8].split, "test");
+  EXPECT_EQ(scene.views[1].split, "train");
+  // Working camera: hwf 400 x 300, focal 360, images 100 x 75 -> focal 90, centred.
+  EXPECT_EQ(scene.views[3].camera.width, 100);
+  EXPECT_DOUBLE_EQ(scene.views[3].camera.fx, 90);
+  EXPECT_DOUBLE_EQ(scene.views[3].camera.cy, 37.5);
+  EXPECT_EQ(SerializeNpy(NpyFromPosesBounds(PosesBoundsFromScene(scene))), ReadFile(dir / "poses_bounds.npy"));
+}
+
+TEST(LlffTest, SceneJsonRoundTripIsExact) {
+  testing::TempDir dir;
+  testing::WriteSyntheticLlffScene(dir.path(), 3, 64, 48, 1);
+  const Scene scene = LoadLlffScene(dir.path(), 1);
+  WriteSceneJson(scene, dir / "cameras.json");
+  const Scene back = ReadSceneJson(dir / "cameras.json");
+  EXPECT_EQ(SerializeNpy(NpyFromPosesBounds(PosesBoundsFromScene(back))), ReadFile(dir / "poses_bounds.npy"));
+  EXPECT_EQ(back.views[1].camera.fx, scene.views[1].camera.fx);
+}
+
+TEST(LlffTest, RejectsBadPosesBounds) {
+  testing::TempDir dir;
+  const auto rows = testing::WriteSyntheticLlffScene(dir.path(), 2, 64, 48, 1);
+  auto write = [&](std::vector<std::vector<double>> r, int cols = 17) {
+    NpyArray a;
+    a.shape = {static_cast<int64_t>(r.size()), cols};
+    for (auto& row : r) a.data.insert(a.data.end(), row.begin(), row.begin() + cols);
+    WriteNpy(dir / "poses_bounds.npy", a);
+  };
+  const fs::path file = dir / "poses_bounds.npy";
+  write(rows, 15);
+  ExpectError([&] { ReadPosesBounds(file); }, "(2, 15)");
+  auto bad = rows;
+  bad[1][3] = std::nan("");
+  write(bad);
+  ExpectError([&] { ReadPosesBounds(file); }, "row 1 has NaN");
+  bad = rows;
+  bad[0][9] = 63.5;  // W
+  write(bad);
+  ExpectError([&] { ReadPosesBounds(file); }, "not a positive integer");
+  bad = rows;
+  std::swap(bad[0][15], bad[0][16]);  // near > far
+  write(bad);
+  ExpectError([&] { ReadPosesBounds(file); }, "near");
+  bad = rows;
+  bad[0][0] *= 2;  // not orthonormal
+  write(bad);
+  ExpectError([&] { ReadPosesBounds(file); }, "orthonormal");
+  bad = rows;
+  for (int k : {0, 5, 10}) bad[0][k] = -bad[0][k];  // reflection: flip the "down" column
+  write(bad);
+  ExpectError([&] { ReadPosesBounds(file); }, "reflection");
+  write(rows);
+  fs::remove(dir / "images" / "img_001.png");
+  ExpectError([&] { LoadLlffScene(dir.path(), 1); }, "holds 1 images but poses_bounds.npy has 2 rows");
+  ExpectError([&] { LoadLlffScene(dir.path(), 8); }, "images_8");
+}
+
+// A Blender scene: two square RGBA images and transforms_{train,test}.json.
+fs::path WriteBlenderScene(const testing::TempDir& dir) {
+  const double angle = 2 * std::atan(0.5);  // focal = width
+  fs::create_directories(dir / "train");
+  fs::create_directories(dir / "test");
+  cv::Mat bgra(80, 80, CV_8UC4, cv::Scalar(0, 0, 255, 255));
+  cv::imwrite((dir / "train" / "r_0.png").string(), bgra);
+  cv::imwrite((dir / "test" / "r_0.png").string(), bgra);
+  // A camera 4 units along +z looking at the origin (OpenGL: looks down its -z).
+  json identity_at_4 = {{1, 0, 0, 0}, {0, 1, 0, 0}, {0, 0, 1, 4}, {0, 0, 0, 1}};
+  testing::WriteBytes(dir / "transforms_train.json",
+                      json{{"camera_angle_x", angle}, {"frames", {{{"file_path", "./train/r_0"}, {"transform_matrix", identity_at_4}}}}}.dump());
+  testing::WriteBytes(dir / "transforms_test.json",
+                      json{{"camera_angle_x", angle}, {"frames", {{{"file_path", "./test/r_0"}, {"transform_matrix", identity_at_4}}}}}.dump());
+  return dir.path();
+}
+
+TEST(BlenderTest, LoadsCamerasThatSeeTheOrigin) {
+  testing::TempDir dir;
+  const Scene scene = LoadBlenderScene(WriteBlenderScene(dir), 40);
+  ASSERT_EQ(scene.views.size(), 2u);
+  EXPECT_EQ(scene.kind, SceneKind::kObject);
+  const SceneView& v = scene.views[0];
+  EXPECT_EQ(v.name, "train_r_0.png");
+  EXPECT_EQ(scene.views[1].split, "test");
+  EXPECT_EQ(v.camera.width, 40);
+  EXPECT_NEAR(v.camera.fx, 40, 1e-9);
+  EXPECT_NEAR(v.source_camera.fx, 80, 1e-9);
+  EXPECT_EQ(v.near, 2);
+  EXPECT_EQ(v.far, 6);
+  const Eigen::Vector3d origin_in_cam = v.cam_from_world * Eigen::Vector3d::Zero();
+  EXPECT_NEAR(origin_in_cam.z(), 4, 1e-12);
+  EXPECT_TRUE(v.camera.Project(origin_in_cam).isApprox(Eigen::Vector2d(20, 20)));
+}
+
+TEST(BlenderTest, RejectsMalformedFiles) {
+  testing::TempDir dir;
+  WriteBlenderScene(dir);
+  const fs::path file = dir / "transforms_train.json";
+  const std::string good = ReadFile(file);
+  json j = json::parse(good);
+  auto with = [&](const std::string& text, const std::string& mention) {
+    testing::WriteBytes(file, text);
+    ExpectError([&] { LoadBlenderScene(dir.path(), 40); }, mention);
+  };
+  with(good.substr(0, good.size() / 2), "malformed JSON");
+  with("{\"camera_angle_x\": NaN, \"frames\": []}", "malformed JSON");
+  json k = j;
+  k.erase("camera_angle_x");
+  with(k.dump(), "camera_angle_x");
+  k = j;
+  k["frames"] = json::array();
+  with(k.dump(), "frames");
+  k = j;
+  k["frames"][0].erase("transform_matrix");
+  with(k.dump(), "transform_matrix");
+  k = j;
+  k["frames"][0]["transform_matrix"][0][0] = 3.0;
+  with(k.dump(), "not a rigid");
+  k = j;
+  k["frames"][0]["transform_matrix"][1] = {0, 1, 0};
+  with(k.dump(), "row 1");
+  k = j;
+  k["frames"][0]["file_path"] = "./train/missing";
+  with(k.dump(), "missing");
+  k = j;
+  k["camera_angle_x"] = "wide";
+  with(k.dump(), "not a number");
+  testing::WriteBytes(file, good);  // restored: loads again
+  EXPECT_EQ(LoadBlenderScene(dir.path(), 40).views.size(), 2u);
+}
+
+TEST(TransformsTest, ReadsInstantNgpIntrinsicsAndScalesShrunkImages) {
+  testing::TempDir dir;
+  fs::create_directories(dir / "images");
+  std::vector<json> frames;
+  for (int i = 0; i < 10; ++i) {
+    const std::string name = "images/" + std::to_string(1000 + i) + ".jpg";
+    cv::imwrite((dir / name).string(), cv::Mat(48, 64, CV_8UC3, cv::Scalar(i, i, i)));
+    // Cameras on a circle of radius 3 around the origin, looking at it (OpenGL axes).
+    const double a = i * 2 * M_PI / 10;
+    const Eigen::Vector3d c(3 * std::cos(a), 3 * std::sin(a), 0.5);
+    const Eigen::Vector3d back = c.normalized();
+    const Eigen::Vector3d right = Eigen::Vector3d::UnitZ().cross(back).normalized();
+    const Eigen::Vector3d up = back.cross(right);
+    json m = {{right.x(), up.x(), back.x(), c.x()}, {right.y(), up.y(), back.y(), c.y()}, {right.z(), up.z(), back.z(), c.z()}, {0, 0, 0, 1}};
+    frames.push_back({{"file_path", name}, {"transform_matrix", m}});
+  }
+  frames[2]["fl_x"] = 130.0;  // a per-frame override
+  json j = {{"fl_x", 120.0}, {"fl_y", 121.0}, {"cx", 63.0}, {"cy", 49.0}, {"w", 128}, {"h", 96}, {"k1", 0.01}, {"frames", frames}};
+  testing::WriteBytes(dir / "transforms.json", j.dump());
+  const Scene scene = LoadTransformsScene(dir / "transforms.json");
+  ASSERT_EQ(scene.views.size(), 10u);
+  EXPECT_EQ(scene.kind, SceneKind::kObject);
+  const SceneView& v = scene.views[0];
+  EXPECT_EQ(v.camera.width, 64);           // images are half of w x h
+  EXPECT_DOUBLE_EQ(v.camera.fx, 60);
+  EXPECT_DOUBLE_EQ(v.camera.fy, 60.5);
+  EXPECT_DOUBLE_EQ(v.camera.cx, 31.5);
+  EXPECT_EQ(v.camera.distortion[0], 0.01);
+  EXPECT_DOUBLE_EQ(scene.views[2].camera.fx, 65);
+  // Bounds from the geometry: the axes meet at the origin, 3.04 away.
+  EXPECT_NEAR(v.near, 0.1 * std::hypot(3.0, 0.5), 1e-6);
+  EXPECT_NEAR(v.far, 2.5 * std::hypot(3.0, 0.5), 1e-6);
+  // Round trip through the writer keeps the cameras.
+  testing::WriteBytes(dir / "out.json", TransformsJsonFromScene(scene, "images/").dump());
+  const Scene again = LoadTransformsScene(dir / "out.json");
+  EXPECT_TRUE(again.views[4].cam_from_world.rotation.isApprox(scene.views[4].cam_from_world.rotation, 1e-12));
+  EXPECT_DOUBLE_EQ(again.views[2].camera.fx, 65);
+
+  j["frames"][3]["file_path"] = "images/nope.jpg";
+  testing::WriteBytes(dir / "transforms.json", j.dump());
+  ExpectError([&] { LoadTransformsScene(dir / "transforms.json"); }, "frames[3]");
+  j["frames"][3]["file_path"] = "images/1003.jpg";
+  j["w"] = 100;  // aspect no longer matches the images
+  testing::WriteBytes(dir / "transforms.json", j.dump());
+  ExpectError([&] { LoadTransformsScene(dir / "transforms.json"); }, "describes 100x96");
+  j["w"] = 128;
+  j.erase("fl_x");
+  testing::WriteBytes(dir / "transforms.json", j.dump());
+  ExpectError([&] { LoadTransformsScene(dir / "transforms.json"); }, "no focal length");
+}
+
+}  // namespace
+}  // namespace sparsenvs

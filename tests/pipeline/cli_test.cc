@@ -1,0 +1,122 @@
+// The CLI end to end on generated scenes: help, usage errors, import/export round trips, and bad
+// input that must leave a workspace exactly as it was.
+#include <gtest/gtest.h>
+
+#include <cmath>
+
+#include "io/atomic_file.h"
+#include "io/npy.h"
+#include "tests/test_support.h"
+
+namespace sparsenvs {
+namespace {
+namespace fs = std::filesystem;
+using testing::RunCli;
+
+int Lines(const std::string& s) { return static_cast<int>(std::count(s.begin(), s.end(), '\n')); }
+
+TEST(CliTest, HelpListsEveryCommandAndEachHasItsOwnHelp) {
+  const auto help = RunCli({"help"});
+  EXPECT_EQ(help.status, 0);
+  for (const char* command : {"import-llff", "import-blender", "import-transforms", "export"}) {
+    EXPECT_NE(help.out.find(command), std::string::npos) << command;
+    const auto own = RunCli({command, "--help"});
+    EXPECT_EQ(own.status, 0) << command;
+    EXPECT_NE(own.out.find("--workspace"), std::string::npos) << command;
+  }
+  EXPECT_EQ(RunCli({}).status, 0);
+  EXPECT_NE(RunCli({"--version"}).out.find("sparsenvs "), std::string::npos);
+}
+
+TEST(CliTest, UsageErrorsExitWithTwoAndOneLine) {
+  for (const std::vector<std::string>& args : std::vector<std::vector<std::string>>{
+           {"no-such-command"}, {"import-llff", "--scene", "x"}, {"import-llff", "--bogus", "1"},
+           {"import-llff", "--scene", "x", "--workspace", "w", "--factor", "0"},
+           {"export", "--workspace", "w", "--format", "ply"}}) {
+    const auto r = RunCli(args);
+    EXPECT_EQ(r.status, 2) << args[0] << " " << r.err;
+    EXPECT_EQ(Lines(r.err), 1) << r.err;
+  }
+}
+
+TEST(CliTest, ImportLlffThenExportReproducesPosesBoundsByteForByte) {
+  testing::TempDir dir;
+  testing::WriteSyntheticLlffScene(dir / "scene", 10, 320, 240, 4);
+  const auto ws = dir / "ws";
+  auto r = RunCli({"import-llff", "--scene", (dir / "scene").string(), "--workspace", ws.string(), "--factor", "4"});
+  ASSERT_EQ(r.status, 0) << r.err;
+  r = RunCli({"export", "--workspace", ws.string(), "--format", "llff"});
+  ASSERT_EQ(r.status, 0) << r.err;
+  EXPECT_EQ(ReadFile(ws / "export/llff/poses_bounds.npy"), ReadFile(dir / "scene/poses_bounds.npy"));
+  EXPECT_EQ(ReadFile(ws / "export/llff/images_4/img_003.png"), ReadFile(dir / "scene/images_4/img_003.png"));
+  EXPECT_EQ(ReadFile(ws / "scene/poses_bounds.npy"), ReadFile(dir / "scene/poses_bounds.npy"));
+  for (const char* format : {"colmap-txt", "colmap-bin", "transforms"}) {
+    r = RunCli({"export", "--workspace", ws.string(), "--format", format});
+    EXPECT_EQ(r.status, 0) << format << ": " << r.err;
+  }
+  EXPECT_TRUE(fs::exists(ws / "export/colmap-bin/images.bin"));
+  const std::string manifest = ReadFile(ws / "manifest.json");
+  for (const char* stage : {"\"import\"", "\"export-llff\"", "\"export-transforms\""})
+    EXPECT_NE(manifest.find(stage), std::string::npos) << stage;
+}
+
+// Runs a command that must fail: exit 1, one line naming `culprit`, and the workspace untouched.
+void ExpectCleanFailure(const std::vector<std::string>& args, const fs::path& ws, const std::string& culprit) {
+  const auto before = testing::Snapshot(ws);
+  const auto r = RunCli(args);
+  EXPECT_EQ(r.status, 1) << r.err;
+  EXPECT_EQ(Lines(r.err), 1) << r.err;
+  EXPECT_NE(r.err.find(culprit), std::string::npos) << r.err;
+  EXPECT_EQ(testing::Snapshot(ws), before) << "the workspace changed after: " << r.err;
+}
+
+TEST(CliTest, BadInputLeavesTheWorkspaceAsItWas) {
+  testing::TempDir dir;
+  testing::WriteSyntheticLlffScene(dir / "good", 4, 64, 48, 1);
+  const auto ws = dir / "ws";
+  ASSERT_EQ(RunCli({"import-llff", "--scene", (dir / "good").string(), "--workspace", ws.string(), "--factor", "1"}).status, 0);
+  const std::string ws_arg = ws.string();
+
+  // A scene with a truncated image (the last one, so that earlier ones would already be copied).
+  testing::WriteSyntheticLlffScene(dir / "bad image", 4, 64, 48, 1, 7);
+  const std::string png = ReadFile(dir / "bad image/images/img_003.png");
+  testing::WriteBytes(dir / "bad image/images/img_003.png", png.substr(0, png.size() / 2));
+  ExpectCleanFailure({"import-llff", "--scene", (dir / "bad image").string(), "--workspace", ws_arg, "--factor", "1"}, ws, "img_003.png");
+
+  // A poses_bounds.npy with a NaN and one with a wrong shape.
+  testing::WriteSyntheticLlffScene(dir / "nan", 4, 64, 48, 1, 8);
+  NpyArray a = ReadNpy(dir / "nan/poses_bounds.npy");
+  a.data[17 * 2 + 7] = std::nan("");
+  WriteNpy(dir / "nan/poses_bounds.npy", a);
+  ExpectCleanFailure({"import-llff", "--scene", (dir / "nan").string(), "--workspace", ws_arg, "--factor", "1"}, ws, "poses_bounds.npy");
+  a.data[17 * 2 + 7] = 0;
+  a.shape = {68};
+  WriteNpy(dir / "nan/poses_bounds.npy", a);
+  ExpectCleanFailure({"import-llff", "--scene", (dir / "nan").string(), "--workspace", ws_arg, "--factor", "1"}, ws, "(N, 17)");
+
+  // Truncated and malformed transforms files; a Blender folder without transforms.
+  testing::WriteBytes(dir / "t.json", "{\"frames\": [");
+  ExpectCleanFailure({"import-transforms", "--file", (dir / "t.json").string(), "--workspace", ws_arg}, ws, "t.json");
+  testing::WriteBytes(dir / "t.json", "{\"fl_x\": 10}");
+  ExpectCleanFailure({"import-transforms", "--file", (dir / "t.json").string(), "--workspace", ws_arg}, ws, "frames");
+  ExpectCleanFailure({"import-blender", "--scene", (dir / "good").string(), "--workspace", ws_arg}, ws, "transforms_train.json");
+  ExpectCleanFailure({"import-llff", "--scene", (dir / "missing").string(), "--workspace", ws_arg}, ws, "missing");
+
+  // A corrupt manifest is reported, not overwritten.
+  const std::string manifest = ReadFile(ws / "manifest.json");
+  testing::WriteBytes(ws / "manifest.json", manifest.substr(0, 40));
+  ExpectCleanFailure({"import-llff", "--scene", (dir / "good").string(), "--workspace", ws_arg, "--factor", "1"}, ws, "manifest.json");
+  testing::WriteBytes(ws / "manifest.json", manifest);
+}
+
+TEST(CliTest, RefusesFoldersThatAreNotWorkspaces) {
+  testing::TempDir dir;
+  testing::WriteSyntheticLlffScene(dir / "scene", 3, 64, 48, 1);
+  testing::WriteBytes(dir / "photos/holiday.jpg", "precious");
+  ExpectCleanFailure({"import-llff", "--scene", (dir / "scene").string(), "--workspace", (dir / "photos").string(), "--factor", "1"},
+                     dir / "photos", "not a sparsenvs workspace");
+  ExpectCleanFailure({"export", "--workspace", (dir / "photos").string(), "--format", "llff"}, dir / "photos", "no scene");
+}
+
+}  // namespace
+}  // namespace sparsenvs
