@@ -36,7 +36,7 @@ ExifInfo ReadExif(const std::filesystem::path& path) {
     if (image.get() == nullptr) throw Error(Msg() << path.string() << ": cannot open image to read EXIF");
     image->readMetadata();
     data = image->exifData();
-  } catch (const Exiv2::Error& e) {
+  } catch (const Exiv2::AnyError& e) {
     throw Error(Msg() << path.string() << ": cannot read image metadata (" << e.what() << ")");
   }
   if (data.empty()) return info;
@@ -55,6 +55,45 @@ ExifInfo ReadExif(const std::filesystem::path& path) {
   info.make = Text(data, "Exif.Image.Make");
   info.model = Text(data, "Exif.Image.Model");
   return info;
+}
+
+void CopyExifForResizedImage(const std::filesystem::path& from, const std::filesystem::path& to, int new_width, int new_height) {
+  try {
+    auto source = Exiv2::ImageFactory::open(from.string());
+    source->readMetadata();
+    Exiv2::ExifData exif = source->exifData();
+    if (exif.empty()) return;
+    const auto old_width = PositiveNumber(exif, "Exif.Photo.PixelXDimension");
+    const auto old_height = PositiveNumber(exif, "Exif.Photo.PixelYDimension");
+    const auto old_x_res = PositiveNumber(exif, "Exif.Photo.FocalPlaneXResolution");
+    const auto old_y_res = PositiveNumber(exif, "Exif.Photo.FocalPlaneYResolution");
+    // The output is upright: for orientations 5-8 its x axis is the stored frame's y axis.
+    const bool swapped = PositiveNumber(exif, "Exif.Image.Orientation").value_or(1) >= 5;
+    const auto new_x_res = swapped ? old_y_res : old_x_res;
+    const auto new_y_res = swapped ? old_x_res : old_y_res;
+    const auto along_x = swapped ? old_height : old_width;
+    const auto along_y = swapped ? old_width : old_height;
+    for (const char* key : {"Exif.Photo.FocalPlaneXResolution", "Exif.Photo.FocalPlaneYResolution"}) {
+      const auto it = exif.findKey(Exiv2::ExifKey(key));
+      if (it != exif.end()) exif.erase(it);
+    }
+    // Without the size the resolution referred to, it cannot be rescaled: it is dropped instead.
+    if (new_x_res && along_x)
+      exif["Exif.Photo.FocalPlaneXResolution"] = Exiv2::floatToRationalCast(static_cast<float>(*new_x_res * new_width / *along_x));
+    if (new_y_res && along_y)
+      exif["Exif.Photo.FocalPlaneYResolution"] = Exiv2::floatToRationalCast(static_cast<float>(*new_y_res * new_height / *along_y));
+    exif["Exif.Image.Orientation"] = uint16_t(1);
+    exif["Exif.Photo.PixelXDimension"] = uint32_t(new_width);
+    exif["Exif.Photo.PixelYDimension"] = uint32_t(new_height);
+    // Thumbnails would still show the old size; drop them.
+    Exiv2::ExifThumb(exif).erase();
+    auto target = Exiv2::ImageFactory::open(to.string());
+    target->readMetadata();
+    target->setExifData(exif);
+    target->writeMetadata();
+  } catch (const Exiv2::AnyError& e) {
+    throw Error(Msg() << to.string() << ": cannot copy EXIF from " << from.string() << " (" << e.what() << ")");
+  }
 }
 
 FocalEstimate FocalFromExif(const ExifInfo& exif, int image_width, int image_height) {

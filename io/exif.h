@@ -22,6 +22,11 @@ struct ExifInfo {
 // the file when it cannot be opened or parsed as an image.
 ExifInfo ReadExif(const std::filesystem::path& path);
 
+// Copies the EXIF block of `from` into the image file `to` (already written, upright, new size):
+// Orientation becomes 1, PixelX/YDimension the new size, and the focal-plane resolutions are
+// scaled with the image so that every focal derivation above still holds. No-op without EXIF.
+void CopyExifForResizedImage(const std::filesystem::path& from, const std::filesystem::path& to, int new_width, int new_height);
+
 // How the focal length in pixels was derived, for logs and the manifest.
 enum class FocalSource { kFocalPlane, kEquivalent35mm, kNone };
 struct FocalEstimate {

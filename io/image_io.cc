@@ -144,7 +144,7 @@ cv::Mat ResizeArea(const cv::Mat& image, int width, int height) {
   return out;
 }
 
-void SaveImageRgb(const std::filesystem::path& path, const cv::Mat& rgb, int bits) {
+std::string EncodeImageRgb(const cv::Mat& rgb, const std::string& extension, int bits, int jpeg_quality) {
   SNV_CHECK_EQ(rgb.type(), CV_32FC3);
   SNV_CHECK(bits == 8 || bits == 16) << bits;
   cv::Mat bgr;
@@ -152,10 +152,14 @@ void SaveImageRgb(const std::filesystem::path& path, const cv::Mat& rgb, int bit
   cv::Mat quantised;
   bgr.convertTo(quantised, bits == 8 ? CV_8U : CV_16U, bits == 8 ? 255.0 : 65535.0);  // rounds and saturates
   std::vector<uchar> buffer;
-  std::string ext = path.extension().string();
-  if (!cv::imencode(ext.empty() ? ".png" : ext, quantised, buffer))
-    throw Error(Msg() << path.string() << ": cannot encode image");
-  WriteFileAtomic(path, std::string(buffer.begin(), buffer.end()));
+  if (!cv::imencode(extension, quantised, buffer, {cv::IMWRITE_JPEG_QUALITY, jpeg_quality}))
+    throw Error(Msg() << "cannot encode a " << rgb.cols << "x" << rgb.rows << " image as " << extension);
+  return std::string(buffer.begin(), buffer.end());
+}
+
+void SaveImageRgb(const std::filesystem::path& path, const cv::Mat& rgb, int bits) {
+  const std::string ext = path.extension().string();
+  WriteFileAtomic(path, EncodeImageRgb(rgb, ext.empty() ? ".png" : ext, bits));
 }
 
 }  // namespace sparsenvs

@@ -8,6 +8,7 @@
 //  - JPEG EXIF orientation is applied, so images are upright, as cameras in other tools see them.
 #include <array>
 #include <filesystem>
+#include <string>
 #include <opencv2/core.hpp>
 
 namespace sparsenvs {
@@ -23,6 +24,8 @@ cv::Mat LoadImageRgb(const std::filesystem::path& path, const ImageLoadOptions& 
 cv::Size ReadImageSize(const std::filesystem::path& path);
 // Area-averaged resize (the downsampling LLFF and NeRF use for their smaller image folders).
 cv::Mat ResizeArea(const cv::Mat& image, int width, int height);
+// Encodes CV_32FC3 RGB in [0,1] as `extension` (".png", ".jpg", ...), 8 or 16 bits per channel.
+std::string EncodeImageRgb(const cv::Mat& rgb, const std::string& extension, int bits = 8, int jpeg_quality = 95);
 // Writes 8-bit (or 16-bit when `bits` is 16) PNG/JPEG from CV_32FC3 RGB in [0,1], atomically.
 void SaveImageRgb(const std::filesystem::path& path, const cv::Mat& rgb, int bits = 8);
 bool IsImageFileName(const std::filesystem::path& path);

@@ -2,6 +2,7 @@
 add_library(sparsenvs_pipeline
   export.cc
   import.cc
+  photos.cc
   stage.cc
 )
 target_compile_options(sparsenvs_pipeline PRIVATE ${SPARSENVS_WARNINGS})

@@ -6,6 +6,7 @@
 #include "io/check.h"
 #include "pipeline/export.h"
 #include "pipeline/import.h"
+#include "pipeline/photos.h"
 #include "sparsenvs/version.h"
 
 namespace sparsenvs {
@@ -120,6 +121,21 @@ int ExportCommand(const std::vector<std::string>& args) {
       [](const ExportOptions& o) { std::cout << "wrote " << Export(o) << "\n"; });
 }
 
+constexpr char kDownscaleSummary[] =
+    "Downscale a folder of photos so that the longest side is at most --max-size, upright, EXIF kept and "
+    "adjusted to the new size (so the EXIF focal prior still holds).";
+int DownscaleCommand(const std::vector<std::string>& args) {
+  return RunCommand<DownscaleOptions>(
+      "downscale", kDownscaleSummary, args,
+      [](po::options_description& d, DownscaleOptions* o) {
+        d.add_options()("images", po::value(&o->images)->required(), "folder of photos")(
+            "out", po::value(&o->out)->required(), "output folder")(
+            "max-size", po::value(&o->max_size)->default_value(o->max_size), "longest side in pixels")(
+            "jpeg-quality", po::value(&o->jpeg_quality)->default_value(o->jpeg_quality), "JPEG quality 1..100");
+      },
+      [](const DownscaleOptions& o) { std::cout << "wrote " << DownscalePhotos(o).size() << " photos to " << o.out << "\n"; });
+}
+
 int VersionCommand(const std::vector<std::string>&) {
   std::cout << "sparsenvs " << kVersion << "\n";
   return 0;
@@ -134,6 +150,7 @@ const std::vector<Command> kCommands = {
     {"import-blender", kImportBlenderSummary, ImportBlenderCommand},
     {"import-transforms", kImportTransformsSummary, ImportTransformsCommand},
     {"export", kExportSummary, ExportCommand},
+    {"downscale", kDownscaleSummary, DownscaleCommand},
 };
 
 int HelpCommand(const std::vector<std::string>& args) {

@@ -1,0 +1,27 @@
+#pragma once
+// Photo folders as users have them: list the images, and downscale them with EXIF kept (so the
+// EXIF focal prior still holds at the new size).
+#include <filesystem>
+#include <string>
+#include <vector>
+
+namespace sparsenvs {
+
+// Image files directly in `dir`, sorted by name. Throws sparsenvs::Error naming the folder when it
+// is missing, unreadable or holds no images.
+std::vector<std::filesystem::path> ListImages(const std::filesystem::path& dir);
+
+struct DownscaleOptions {
+  std::string images;   // input folder
+  std::string out;      // output folder (created)
+  int max_size = 1008;  // longest side in pixels; smaller photos are copied unchanged in size
+  int jpeg_quality = 95;
+  void Check() const;   // throws sparsenvs::Error
+};
+
+// Writes every photo upright, area-downsampled so that its longest side is at most max_size, in
+// its own format, with its EXIF adjusted by CopyExifForResizedImage. Every photo is decoded before
+// the first is written. Returns the files written.
+std::vector<std::filesystem::path> DownscalePhotos(const DownscaleOptions& options);
+
+}  // namespace sparsenvs
