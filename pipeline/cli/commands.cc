@@ -146,11 +146,11 @@ int HelpCommand(const std::vector<std::string>& args);
 const std::vector<Command> kCommands = {
     {"help", "list the commands, or `help COMMAND` for one command's options", HelpCommand},
     {"version", "print the version", VersionCommand},
-    {"import-llff", kImportLlffSummary, ImportLlffCommand},
-    {"import-blender", kImportBlenderSummary, ImportBlenderCommand},
-    {"import-transforms", kImportTransformsSummary, ImportTransformsCommand},
-    {"export", kExportSummary, ExportCommand},
-    {"downscale", kDownscaleSummary, DownscaleCommand},
+    {"import-llff", "import an LLFF scene (poses_bounds.npy + images)", ImportLlffCommand},
+    {"import-blender", "import a Blender NeRF-synthetic scene (transforms_*.json)", ImportBlenderCommand},
+    {"import-transforms", "import an instant-ngp / nerfstudio transforms.json", ImportTransformsCommand},
+    {"export", "export cameras as COLMAP (txt/bin), LLFF or transforms.json", ExportCommand},
+    {"downscale", "downscale photos, EXIF kept and adjusted", DownscaleCommand},
 };
 
 int HelpCommand(const std::vector<std::string>& args) {
@@ -161,12 +161,7 @@ int HelpCommand(const std::vector<std::string>& args) {
     return kUsageError;
   }
   std::cout << "sparsenvs " << kVersion << ": novel views from 2-3 photos.\n\nUsage: sparsenvs <command> [options]\n\nCommands:\n";
-  for (const Command& c : kCommands) {
-    std::string summary = c.summary;
-    const size_t end = summary.find(". ");  // first sentence only
-    if (end != std::string::npos) summary = summary.substr(0, end + 1);
-    std::printf("  %-18s %s\n", c.name, summary.c_str());
-  }
+  for (const Command& c : kCommands) std::printf("  %-18s %s\n", c.name, c.brief);
   std::cout << "\nRun `sparsenvs <command> --help` for a command's options.\n";
   return 0;
 }

@@ -7,7 +7,7 @@ namespace sparsenvs {
 
 struct Command {
   const char* name;
-  const char* summary;
+  const char* brief;  // one line for `sparsenvs help`
   // Runs with the arguments after the command name; returns the process exit status.
   int (*run)(const std::vector<std::string>& args);
 };

@@ -55,6 +55,37 @@ TEST(LlffTest, SceneJsonRoundTripIsExact) {
   EXPECT_EQ(back.views[1].camera.fx, scene.views[1].camera.fx);
 }
 
+TEST(SceneJsonTest, RejectsMalformedAndIncompleteFiles) {
+  testing::TempDir dir;
+  testing::WriteSyntheticLlffScene(dir.path(), 2, 64, 48, 1);
+  WriteSceneJson(LoadLlffScene(dir.path(), 1), dir / "cameras.json");
+  const json good = json::parse(ReadFile(dir / "cameras.json"));
+  auto with = [&](const json& j, const std::string& mention) {
+    testing::WriteBytes(dir / "cameras.json", j.dump());
+    ExpectError([&] { ReadSceneJson(dir / "cameras.json"); }, mention);
+  };
+  testing::WriteBytes(dir / "cameras.json", good.dump().substr(0, 100));
+  ExpectError([&] { ReadSceneJson(dir / "cameras.json"); }, "malformed JSON");
+  json j = good;
+  j["version"] = 2;
+  with(j, "version 2");
+  j = good;
+  j["views"][1].erase("near");
+  with(j, "views[1]: missing field 'near'");
+  j = good;
+  j["views"][0]["camera"]["fx"] = "big";
+  with(j, "wrong type");
+  j = good;
+  j["views"][0]["cam_from_world"]["rotation"][0][0] = 5.0;
+  with(j, "not a rotation");
+  j = good;
+  j["views"][1]["name"] = j["views"][0]["name"];
+  with(j, "appears twice");
+  j = good;
+  j["views"][0]["far"] = 0.5;
+  with(j, "not 0 < near < far");
+}
+
 TEST(LlffTest, RejectsBadPosesBounds) {
   testing::TempDir dir;
   const auto rows = testing::WriteSyntheticLlffScene(dir.path(), 2, 64, 48, 1);
