@@ -1,5 +1,10 @@
 # sparsenvs_model: the network and the volume renderer. LibTorch only; no files, no io.
 add_library(sparsenvs_model
+  attention.cc
+  feature_net.cc
+  network.cc
+  renderer.cc
+  sampling.cc
   volume_rendering.cc
 )
 target_include_directories(sparsenvs_model PUBLIC ${CMAKE_SOURCE_DIR})

@@ -1,0 +1,173 @@
+#include "model/network.h"
+
+#include <limits>
+#include <stdexcept>
+
+namespace sparsenvs {
+namespace F = torch::nn::functional;
+namespace {
+
+// Bilinear lookup of per-view maps at pixel positions; zero outside. maps: [V,C,h,w] covering the
+// same extent as the W x H image (align_corners = false keeps pixel centres at +0.5 at any
+// resolution), pixels: [V,M,2] -> [M,V,C]
+torch::Tensor Lookup(const torch::Tensor& maps, const torch::Tensor& pixels, const torch::Tensor& valid, double width,
+                     double height) {
+  torch::Tensor grid = torch::stack({pixels.select(2, 0) * (2.0 / width) - 1, pixels.select(2, 1) * (2.0 / height) - 1}, -1);
+  grid = torch::where(valid.unsqueeze(-1), grid, torch::full_like(grid, -2.0));  // invalid: off the map
+  const torch::Tensor sampled = F::grid_sample(maps, grid.unsqueeze(1),
+                                               F::GridSampleFuncOptions().mode(torch::kBilinear).padding_mode(torch::kZeros).align_corners(false));
+  return sampled.squeeze(2).permute({2, 0, 1});  // [V,C,1,M] -> [M,V,C]
+}
+
+torch::Tensor NegativeInfinity(const torch::Tensor& like) {
+  return torch::full({}, -std::numeric_limits<double>::infinity(), like.options());
+}
+
+}  // namespace
+
+void NetworkConfig::Check() const {
+  auto positive = [](int v, const char* name) {
+    if (v <= 0) throw std::invalid_argument(std::string("network config: ") + name + " must be positive");
+  };
+  for (auto [v, name] : {std::pair{enc_channels_1, "enc_channels_1"}, {enc_channels_2, "enc_channels_2"}, {enc_channels_3, "enc_channels_3"},
+                         {enc_channels_4, "enc_channels_4"}, {feature_dim, "feature_dim"}, {fusion_dim, "fusion_dim"},
+                         {fusion_heads, "fusion_heads"}, {ray_heads, "ray_heads"}, {density_hidden, "density_hidden"},
+                         {color_hidden, "color_hidden"}, {coarse_samples, "coarse_samples"}, {feature_transformer_heads, "feature_transformer_heads"}})
+    positive(v, name);
+  if (fine_samples < 0 || fusion_layers < 0 || feature_transformer_layers < 0)
+    throw std::invalid_argument("network config: fine_samples and layer counts must be >= 0");
+  if (enc_channels_4 % 4 || enc_channels_4 % feature_transformer_heads)
+    throw std::invalid_argument("network config: enc_channels_4 must be divisible by 4 and by feature_transformer_heads");
+  if (fusion_dim % fusion_heads || fusion_dim % ray_heads)
+    throw std::invalid_argument("network config: fusion_dim must be divisible by fusion_heads and ray_heads");
+  if (fusion != "vit" && fusion != "mha") throw std::invalid_argument("network config: fusion must be \"vit\" or \"mha\"");
+}
+
+Projection ProjectToViews(const SourceViews& s, const torch::Tensor& points) {
+  // x_cam = R x + t for every view: [V,M,3]
+  const torch::Tensor cam = torch::matmul(points.unsqueeze(0), s.rotation.transpose(1, 2)) + s.translation.unsqueeze(1);
+  const torch::Tensor z = cam.select(2, 2);
+  // In front of the camera by a scale-free margin (the ray is at most ~89.9999 deg off the axis),
+  // so that the test means the same for a scene scaled by 1e-3 or 1e3.
+  const torch::Tensor in_front = z > 1e-6 * cam.norm(2, -1);
+  const torch::Tensor safe_z = torch::where(in_front, z, torch::ones_like(z));
+  const torch::Tensor homogeneous = torch::matmul(cam, s.intrinsics.transpose(1, 2));  // [V,M,3]
+  Projection p;
+  p.pixels = homogeneous.narrow(2, 0, 2) / safe_z.unsqueeze(-1);
+  const double width = static_cast<double>(s.images.size(3)), height = static_cast<double>(s.images.size(2));
+  const torch::Tensor u = p.pixels.select(2, 0), v = p.pixels.select(2, 1);
+  p.valid = in_front & (u >= 0) & (u < width) & (v >= 0) & (v < height);
+  return p;
+}
+
+NetworkImpl::NetworkImpl(const NetworkConfig& c) : config(c) {
+  config.Check();
+  const int d = c.feature_dim, D = c.fusion_dim;
+  feature_net = register_module("feature_net", FeatureNet(c));
+  fusion_in = register_module("fusion_in", torch::nn::Linear(3 * d, D));
+  class_token = register_parameter("class_token", torch::randn({1, 1, D}) * 0.02);
+  fusion_layers = register_module("fusion_layers", torch::nn::ModuleList());
+  if (c.fusion == "vit") {
+    for (int i = 0; i < c.fusion_layers; ++i) fusion_layers->push_back(TransformerLayer(D, c.fusion_heads, 2 * D));
+  } else {
+    fusion_layers->push_back(SelfAttention(D, c.fusion_heads));
+  }
+  ray_attention = register_module("ray_attention", SelfAttention(D, c.ray_heads));
+  ray_norm = register_module("ray_norm", torch::nn::LayerNorm(torch::nn::LayerNormOptions({D})));
+  const int h = c.density_hidden;
+  density_mlp = register_module("density_mlp", torch::nn::Sequential(torch::nn::Linear(D, h), torch::nn::ReLU(), torch::nn::Linear(h, h),
+                                                                     torch::nn::ReLU(), torch::nn::Linear(h, h), torch::nn::ReLU(),
+                                                                     torch::nn::Linear(h, 1)));
+  color_in = register_module("color_in", torch::nn::Linear(3 * d + 4, c.color_hidden));
+  color_mlp = register_module("color_mlp", torch::nn::Sequential(torch::nn::ReLU(), torch::nn::Linear(c.color_hidden, c.color_hidden),
+                                                                 torch::nn::ReLU(), torch::nn::Linear(c.color_hidden, 1)));
+}
+
+SourceViews NetworkImpl::Encode(const torch::Tensor& images, const torch::Tensor& intrinsics, const torch::Tensor& rotation,
+                                const torch::Tensor& translation) {
+  SourceViews s;
+  s.images = images;
+  s.features = feature_net(images);
+  s.intrinsics = intrinsics;
+  s.rotation = rotation;
+  s.translation = translation;
+  s.centres = -torch::matmul(rotation.transpose(1, 2), translation.unsqueeze(-1)).squeeze(-1);
+  return s;
+}
+
+SampleOutput NetworkImpl::forward(const SourceViews& s, const torch::Tensor& points, const torch::Tensor& directions) {
+  const int64_t r = points.size(0), n = points.size(1), m = r * n, d = config.feature_dim;
+  const torch::Tensor flat = points.reshape({m, 3});
+  const Projection projection = ProjectToViews(s, flat);
+  const double width = static_cast<double>(s.images.size(3)), height = static_cast<double>(s.images.size(2));
+  const torch::Tensor f = Lookup(s.features, projection.pixels, projection.valid, width, height);     // [M,V,d]
+  const torch::Tensor colours = Lookup(s.images, projection.pixels, projection.valid, width, height);  // [M,V,3]
+  const torch::Tensor valid = projection.valid.transpose(0, 1);                                        // [M,V]
+  const torch::Tensor mask = valid.unsqueeze(-1).to(f.dtype());
+  const torch::Tensor count = mask.sum(1);                                                              // [M,1]
+  const torch::Tensor seen = count.squeeze(-1) > 0;                                                     // [M]
+
+  // eq. (2): mean and variance over the valid views only.
+  const torch::Tensor denominator = count.clamp_min(1);
+  const torch::Tensor mean = (f * mask).sum(1) / denominator;                                           // [M,d]
+  const torch::Tensor var = ((f - mean.unsqueeze(1)).pow(2) * mask).sum(1) / denominator;
+  const torch::Tensor mean_var = torch::cat({mean, var}, -1);                                           // [M,2d]
+
+  // eq. (3): Linear([f || mean || var]) = W_f f + (W_mv [mean || var] + b); the second term is
+  // computed once per sample instead of once per view (DESIGN §6).
+  const torch::Tensor w_in = fusion_in->weight;
+  torch::Tensor tokens = torch::matmul(f, w_in.narrow(1, 0, d).t()) +
+                         F::linear(mean_var, w_in.narrow(1, d, 2 * d), fusion_in->bias).unsqueeze(1);  // [M,V,D]
+  const torch::Tensor ignore_views = ~valid;
+  torch::Tensor fused;
+  if (config.use_class_token) {
+    tokens = torch::cat({class_token.expand({m, 1, config.fusion_dim}), tokens}, 1);                 // [M,1+V,D]
+    const torch::Tensor ignore = torch::cat({torch::zeros({m, 1}, valid.options()), ignore_views}, 1);
+    for (const auto& layer : *fusion_layers) {
+      if (auto t = layer->as<TransformerLayer>()) tokens = t->forward(tokens, ignore);
+      else tokens = tokens + layer->as<SelfAttention>()->forward(tokens, ignore);
+    }
+    fused = tokens.select(1, 0);
+  } else {
+    // Ablation: no class token; the token of the valid view whose direction to the sample is closest
+    // to the target ray's is the fused one. A sample no view sees keeps ignore rows all-true, which
+    // softmax cannot take: let those attend to everything (their density is zeroed below).
+    const torch::Tensor ignore = ignore_views & seen.unsqueeze(-1);
+    for (const auto& layer : *fusion_layers) {
+      if (auto t = layer->as<TransformerLayer>()) tokens = t->forward(tokens, ignore);
+      else tokens = tokens + layer->as<SelfAttention>()->forward(tokens, ignore);
+    }
+    const torch::Tensor to_sample = F::normalize(flat.unsqueeze(0) - s.centres.unsqueeze(1), F::NormalizeFuncOptions().dim(-1));  // [V,M,3]
+    const torch::Tensor ray = F::normalize(directions, F::NormalizeFuncOptions().dim(-1)).repeat_interleave(n, 0);               // [M,3]
+    torch::Tensor cosine = (to_sample.transpose(0, 1) * ray.unsqueeze(1)).sum(-1);                                               // [M,V]
+    cosine = cosine.masked_fill(ignore_views, -2);
+    const torch::Tensor nearest = cosine.argmax(1);
+    fused = tokens.gather(1, nearest.view({m, 1, 1}).expand({m, 1, config.fusion_dim})).squeeze(1);
+  }
+
+  // eq. (4): attention along each ray over the samples some view sees.
+  torch::Tensor ray_ignore = (~seen).view({r, n});
+  ray_ignore = ray_ignore & ~ray_ignore.all(1, true);  // a ray no view sees: attend to all (zeroed anyway)
+  const torch::Tensor x = fused.view({r, n, config.fusion_dim});
+  const torch::Tensor along_ray = ray_norm(x + ray_attention(x, ray_ignore));
+
+  // eq. (5): density; a sample no source view sees has none.
+  SampleOutput out;
+  out.view_count = count.view({r, n});
+  out.sigma = F::softplus(density_mlp->forward(along_ray)).squeeze(-1) * seen.view({r, n}).to(f.dtype());
+
+  // eqs. (6-7): blend weights from [fea || delta_d], softmax over the valid views.
+  const torch::Tensor target = F::normalize(directions, F::NormalizeFuncOptions().dim(-1)).repeat_interleave(n, 0).unsqueeze(1);  // [M,1,3]
+  const torch::Tensor source = F::normalize(flat.unsqueeze(1) - s.centres.unsqueeze(0), F::NormalizeFuncOptions().dim(-1));        // [M,V,3]
+  const torch::Tensor delta = torch::cat({target - source, (target * source).sum(-1, true)}, -1);                                  // [M,V,4]
+  const torch::Tensor w_c = color_in->weight;
+  const torch::Tensor hidden = torch::matmul(f, w_c.narrow(1, 0, d).t()) + torch::matmul(delta, w_c.narrow(1, 3 * d, 4).t()) +
+                               F::linear(mean_var, w_c.narrow(1, d, 2 * d), color_in->bias).unsqueeze(1);  // [M,V,hidden]
+  torch::Tensor logits = color_mlp->forward(hidden).squeeze(-1);                                                      // [M,V]
+  logits = torch::where(ignore_views & seen.unsqueeze(-1), NegativeInfinity(logits), logits);
+  const torch::Tensor blend = torch::softmax(logits, 1) * seen.unsqueeze(-1).to(f.dtype());
+  out.rgb = (blend.unsqueeze(-1) * colours).sum(1).view({r, n, 3});
+  return out;
+}
+
+}  // namespace sparsenvs

@@ -1,0 +1,59 @@
+#pragma once
+// The generalizable renderer of DESIGN §4: per-sample features from every source view, a ViT over
+// views, attention along the ray, a density MLP and colour as a softmax blend of source colours.
+#include <torch/torch.h>
+
+#include "model/attention.h"
+#include "model/feature_net.h"
+#include "model/network_config.h"
+
+namespace sparsenvs {
+
+// Undistorted pinhole source views, as tensors. All share one image size.
+struct SourceViews {
+  torch::Tensor images;       // [V,3,H,W] in [0,1]
+  torch::Tensor features;     // [V,d,h,w] from the feature net (computed once per scene)
+  torch::Tensor intrinsics;   // [V,3,3] K at the images' resolution, pixel centres at +0.5
+  torch::Tensor rotation;     // [V,3,3] cam_from_world
+  torch::Tensor translation;  // [V,3]   cam_from_world
+  torch::Tensor centres;      // [V,3]   camera centres in world coordinates
+  int64_t num_views() const { return images.size(0); }
+};
+
+// Where M samples land in V views. valid: in front of the camera (beyond a scale-free angle from
+// the image plane) and inside the image.
+struct Projection {
+  torch::Tensor pixels;  // [V,M,2] (u, v) in pixels
+  torch::Tensor valid;   // [V,M] bool
+};
+Projection ProjectToViews(const SourceViews& sources, const torch::Tensor& points);  // points: [M,3]
+
+struct SampleOutput {
+  torch::Tensor sigma;        // [R,N] >= 0; exactly 0 where no source view sees the sample
+  torch::Tensor rgb;          // [R,N,3]
+  torch::Tensor view_count;   // [R,N] number of source views that see each sample
+};
+
+struct NetworkImpl : torch::nn::Module {
+  explicit NetworkImpl(const NetworkConfig& config);
+
+  // Runs the feature net on the source images and packs the cameras.
+  SourceViews Encode(const torch::Tensor& images, const torch::Tensor& intrinsics, const torch::Tensor& rotation,
+                     const torch::Tensor& translation);
+  // points: [R,N,3] world samples of R rays, directions: [R,3] the rays' directions -> SampleOutput
+  SampleOutput forward(const SourceViews& sources, const torch::Tensor& points, const torch::Tensor& directions);
+
+  NetworkConfig config;
+  FeatureNet feature_net{nullptr};
+  torch::nn::Linear fusion_in{nullptr};  // eq. (3) input: [f || mean || var] -> D
+  torch::Tensor class_token;             // [1,1,D]
+  torch::nn::ModuleList fusion_layers{nullptr};
+  SelfAttention ray_attention{nullptr};  // eq. (4)
+  torch::nn::LayerNorm ray_norm{nullptr};
+  torch::nn::Sequential density_mlp{nullptr};  // eq. (5)
+  torch::nn::Linear color_in{nullptr};         // eq. (6) input: [f || mean || var || delta_d] -> hidden
+  torch::nn::Sequential color_mlp{nullptr};
+};
+TORCH_MODULE(Network);
+
+}  // namespace sparsenvs

@@ -1,0 +1,19 @@
+#pragma once
+// Sample placement along rays: stratified coarse samples and importance-sampled fine ones.
+#include <torch/torch.h>
+
+namespace sparsenvs {
+
+// N depths per ray in [near, far]: linear in inverse depth (forward-facing scenes) or in depth
+// (360 degree scenes). With `generator` each sample is jittered uniformly inside its bin;
+// without, bin midpoints. near, far: [R] -> [R,N], increasing along each ray.
+torch::Tensor StratifiedDepths(const torch::Tensor& near, const torch::Tensor& far, int64_t n, bool inverse_depth,
+                               c10::optional<at::Generator> generator = c10::nullopt);
+
+// n samples from the piecewise-constant pdf over `bins` ([R,K+1], increasing) with `weights`
+// ([R,K] >= 0; each row normalised after adding 1e-5, so empty rays sample uniformly). Inverse
+// transform of uniform u: stratified midpoints without a generator, random with one. -> [R,n]
+torch::Tensor SamplePdf(const torch::Tensor& bins, const torch::Tensor& weights, int64_t n,
+                        c10::optional<at::Generator> generator = c10::nullopt);
+
+}  // namespace sparsenvs

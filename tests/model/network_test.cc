@@ -1,0 +1,357 @@
+// The network of DESIGN §4 against properties that a wrong implementation breaks: shapes,
+// invariance to the order of source views, masking, finite differences, hard geometric cases,
+// precision, and the ability to fit a small scene.
+#include "model/network.h"
+
+#include <gtest/gtest.h>
+
+#include <malloc.h>
+
+#include <cmath>
+
+#include "model/renderer.h"
+#include "model/sampling.h"
+
+namespace sparsenvs {
+namespace {
+
+// As the binary does (pipeline/cli/main.cc): keep freed memory instead of returning it to the
+// kernel, which otherwise dominates the run time of many small training steps.
+const bool kAllocatorTuned = [] {
+  mallopt(M_MMAP_MAX, 0);
+  mallopt(M_TRIM_THRESHOLD, 1 << 30);
+  mallopt(M_TOP_PAD, 256 << 20);
+  return true;
+}();
+
+NetworkConfig TinyConfig() {
+  NetworkConfig c;
+  c.enc_channels_1 = 8, c.enc_channels_2 = 8, c.enc_channels_3 = 12, c.enc_channels_4 = 16;
+  c.feature_transformer_layers = 1, c.feature_transformer_heads = 2;
+  c.feature_dim = 8, c.fusion_dim = 16, c.fusion_layers = 1, c.fusion_heads = 2, c.ray_heads = 2;
+  c.density_hidden = 16, c.color_hidden = 16, c.coarse_samples = 16, c.fine_samples = 16;
+  return c;
+}
+
+// A camera at `centre` looking at `target`, OpenCV axes, world "up" +y.
+void LookAt(const torch::Tensor& centre, const torch::Tensor& target, torch::Tensor* rotation, torch::Tensor* translation) {
+  const auto options = centre.options();
+  const torch::Tensor forward = torch::nn::functional::normalize(target - centre, torch::nn::functional::NormalizeFuncOptions().dim(0));
+  torch::Tensor right = torch::cross(forward, torch::tensor({0.0, -1.0, 0.0}, options), 0);
+  right = right / right.norm();
+  const torch::Tensor down = torch::cross(forward, right, 0);
+  *rotation = torch::stack({right, down, forward});
+  *translation = -torch::matmul(*rotation, centre);
+}
+
+struct TestCameras {
+  torch::Tensor intrinsics, rotation, translation;
+};
+
+// V cameras on an arc at distance 4 around the origin, all looking at it, W x H images.
+TestCameras ArcCameras(int v, int width, int height, double scale, torch::Dtype dtype, double spread_deg = 40) {
+  const auto options = torch::TensorOptions().dtype(dtype);
+  std::vector<torch::Tensor> ks, rs, ts;
+  for (int i = 0; i < v; ++i) {
+    const double a = (v == 1 ? 0.0 : (i / (v - 1.0) - 0.5)) * spread_deg * M_PI / 180;
+    torch::Tensor r, t;
+    LookAt(torch::tensor({4 * std::sin(a), 0.3 * i, -4 * std::cos(a)}, options) * scale, torch::zeros({3}, options), &r, &t);
+    ks.push_back(torch::tensor({{1.2 * width, 0.0, width / 2.0}, {0.0, 1.2 * width, height / 2.0}, {0.0, 0.0, 1.0}}, options));
+    rs.push_back(r);
+    ts.push_back(t);
+  }
+  return {torch::stack(ks), torch::stack(rs), torch::stack(ts)};
+}
+
+// Rays from a camera between the sources towards the origin region.
+RayBatch TargetRays(int r, double scale, torch::Dtype dtype) {
+  const auto options = torch::TensorOptions().dtype(dtype);
+  torch::manual_seed(11);
+  RayBatch rays;
+  rays.origins = (torch::tensor({0.3, 0.2, -4.0}, options) * scale).expand({r, 3}).contiguous();
+  rays.directions = torch::cat({(torch::rand({r, 2}).to(dtype) - 0.5) * 0.5, torch::ones({r, 1}, options)}, 1);
+  rays.near = torch::full({r}, 2.5 * scale, options);
+  rays.far = torch::full({r}, 6.0 * scale, options);
+  return rays;
+}
+
+struct Fixture {
+  Network network;
+  SourceViews sources;
+};
+
+Fixture Build(int v, torch::Dtype dtype = torch::kFloat32, double scale = 1.0, NetworkConfig config = TinyConfig()) {
+  torch::manual_seed(5);
+  Fixture f{Network(config), {}};
+  f.network->to(dtype);
+  const TestCameras cams = ArcCameras(v, 40, 32, scale, dtype);
+  torch::manual_seed(6);
+  const torch::Tensor images = torch::rand({v, 3, 32, 40}).to(dtype);  // same values in every precision
+  f.sources = f.network->Encode(images, cams.intrinsics, cams.rotation, cams.translation);
+  return f;
+}
+
+SourceViews Subset(const SourceViews& s, const torch::Tensor& index) {
+  SourceViews out;
+  out.images = s.images.index_select(0, index);
+  out.features = s.features.index_select(0, index);
+  out.intrinsics = s.intrinsics.index_select(0, index);
+  out.rotation = s.rotation.index_select(0, index);
+  out.translation = s.translation.index_select(0, index);
+  out.centres = s.centres.index_select(0, index);
+  return out;
+}
+
+torch::Tensor SamplePoints(const RayBatch& rays, int n) {
+  const torch::Tensor z = StratifiedDepths(rays.near, rays.far, n, true);
+  return rays.origins.unsqueeze(1) + z.unsqueeze(-1) * rays.directions.unsqueeze(1);
+}
+
+bool AllFinite(const torch::Tensor& t) { return torch::isfinite(t).all().item<bool>(); }
+
+TEST(NetworkTest, ShapesForAnyViewAndRayCount) {
+  for (int v : {2, 3, 5}) {
+    Fixture f = Build(v);
+    EXPECT_EQ(f.sources.features.sizes(), (std::vector<int64_t>{v, 8, 8, 10}));  // H/4 x W/4
+    for (int r : {1, 7, 64}) {
+      const RayBatch rays = TargetRays(r, 1, torch::kFloat32);
+      RenderOptions options;
+      options.coarse_samples = 12;
+      options.fine_samples = 5;
+      const RenderOutput out = RenderRays(f.network, f.sources, rays, options);
+      EXPECT_EQ(out.coarse.rgb.sizes(), (std::vector<int64_t>{r, 3}));
+      EXPECT_EQ(out.coarse.weights.sizes(), (std::vector<int64_t>{r, 12}));
+      EXPECT_EQ(out.fine.weights.sizes(), (std::vector<int64_t>{r, 17}));
+      EXPECT_EQ(out.fine.depth.sizes(), (std::vector<int64_t>{r}));
+      EXPECT_TRUE(AllFinite(out.fine.rgb));
+    }
+  }
+}
+
+TEST(NetworkTest, PermutingSourceViewsChangesNothing) {
+  for (bool class_token : {true, false}) {
+    NetworkConfig config = TinyConfig();
+    config.use_class_token = class_token;
+    Fixture f = Build(4, torch::kFloat32, 1.0, config);
+    const RayBatch rays = TargetRays(32, 1, torch::kFloat32);
+    const torch::Tensor points = SamplePoints(rays, 10);
+    const SampleOutput a = f.network->forward(f.sources, points, rays.directions);
+    const SampleOutput b = f.network->forward(Subset(f.sources, torch::tensor({2, 0, 3, 1})), points, rays.directions);
+    EXPECT_LT((a.sigma - b.sigma).abs().max().item<float>(), 1e-5) << "class token " << class_token;
+    EXPECT_LT((a.rgb - b.rgb).abs().max().item<float>(), 1e-5) << "class token " << class_token;
+    EXPECT_GT(a.view_count.min().item<float>(), 0) << "the test should see samples from several views";
+  }
+}
+
+TEST(NetworkTest, AViewThatSeesNothingEqualsNoView) {
+  Fixture f = Build(3);
+  // A fourth camera behind the others, looking away from the scene: it sees none of the samples.
+  torch::Tensor r, t;
+  LookAt(torch::tensor({0.0, 0.0, -8.0}), torch::tensor({0.0, 0.0, -20.0}), &r, &t);
+  const torch::Tensor extra = torch::rand({1, 3, 32, 40});
+  const SourceViews four = f.network->Encode(torch::cat({f.sources.images, extra}), torch::cat({f.sources.intrinsics, f.sources.intrinsics.narrow(0, 0, 1)}),
+                                             torch::cat({f.sources.rotation, r.unsqueeze(0)}), torch::cat({f.sources.translation, t.unsqueeze(0)}));
+  const RayBatch rays = TargetRays(16, 1, torch::kFloat32);
+  const torch::Tensor points = SamplePoints(rays, 10);
+  const SampleOutput with = f.network->forward(four, points, rays.directions);
+  const SampleOutput without = f.network->forward(f.sources, points, rays.directions);
+  EXPECT_TRUE(torch::equal(with.view_count, without.view_count));
+  EXPECT_LT((with.sigma - without.sigma).abs().max().item<float>(), 1e-5);
+  EXPECT_LT((with.rgb - without.rgb).abs().max().item<float>(), 1e-5);
+}
+
+TEST(NetworkTest, AutogradMatchesFiniteDifferencesInDoublePrecision) {
+  Fixture f = Build(3, torch::kFloat64);
+  const RayBatch rays = TargetRays(6, 1, torch::kFloat64);
+  const torch::Tensor points = SamplePoints(rays, 8);
+  const torch::Tensor z = StratifiedDepths(rays.near, rays.far, 8, true);
+  torch::manual_seed(9);
+  const torch::Tensor colour_weights = torch::rand({6, 3}, torch::kFloat64);
+  auto loss = [&] {
+    // Recompute the features too, so that the feature net's parameters are checked.
+    const SourceViews s = f.network->Encode(f.sources.images, f.sources.intrinsics, f.sources.rotation, f.sources.translation);
+    const SampleOutput out = f.network->forward(s, points, rays.directions);
+    const CompositeOutput c = Composite(out.sigma, out.rgb, z);
+    return (c.rgb * colour_weights).sum() + 0.1 * c.depth.sum();
+  };
+  f.network->zero_grad();
+  loss().backward();
+  int checked = 0;
+  for (const auto& item : f.network->named_parameters()) {
+    torch::Tensor p = item.value();
+    torch::NoGradGuard no_grad;
+    const torch::Tensor flat = p.view(-1), grad = p.grad().view(-1);
+    for (int64_t k : {int64_t{0}, flat.numel() / 2, flat.numel() - 1}) {
+      const double saved = flat[k].item<double>(), h = 1e-6;
+      flat[k] = saved + h;
+      const double up = loss().item<double>();
+      flat[k] = saved - h;
+      const double down = loss().item<double>();
+      flat[k] = saved;
+      const double numeric = (up - down) / (2 * h);
+      EXPECT_NEAR(grad[k].item<double>(), numeric, 1e-6 + 1e-4 * std::abs(numeric)) << item.key() << "[" << k << "]";
+      ++checked;
+    }
+  }
+  EXPECT_GT(checked, 60);
+}
+
+TEST(NetworkTest, HardCasesGiveFiniteOutputsAndGradients) {
+  struct Case {
+    const char* name;
+    int views;
+    double scale;
+    bool identical;
+  };
+  for (const Case& c : {Case{"2 views", 2, 1, false}, Case{"scale 1e-3", 3, 1e-3, false}, Case{"scale 1e3", 3, 1e3, false},
+                        Case{"identical views", 3, 1, true}}) {
+    Fixture f = Build(c.views, torch::kFloat32, c.scale);
+    if (c.identical) f.sources = Subset(f.sources, torch::tensor({0, 0, 0}));
+    RayBatch rays = TargetRays(24, c.scale, torch::kFloat32);
+    // Some rays point away from every frustum, some samples lie behind the source cameras.
+    rays.directions[0] = torch::tensor({0.0f, 0.0f, -1.0f});
+    rays.directions[1] = torch::tensor({5.0f, 0.0f, 0.1f});
+    rays.far[2] = 30 * c.scale;
+    f.network->zero_grad();
+    RenderOptions options;
+    options.coarse_samples = 12;
+    options.fine_samples = 6;
+    const RenderOutput out = RenderRays(f.network, f.sources, rays, options);
+    EXPECT_TRUE(AllFinite(out.fine.rgb) && AllFinite(out.fine.depth) && AllFinite(out.fine.weights)) << c.name;
+    EXPECT_EQ(out.coarse.opacity[0].item<float>(), 0) << c.name << ": a ray no view sees has no density";
+    RenderLoss(out, torch::rand({24, 3})).backward();
+    for (const auto& p : f.network->parameters())
+      if (p.grad().defined()) EXPECT_TRUE(AllFinite(p.grad())) << c.name;
+  }
+}
+
+TEST(NetworkTest, TheNetworkIsScaleInvariant) {
+  // Only directions and projections enter the network, so scaling the whole scene changes nothing.
+  Fixture unit = Build(3, torch::kFloat64, 1.0);
+  for (double scale : {1e-3, 1e3}) {
+    Fixture scaled = Build(3, torch::kFloat64, scale);
+    const RayBatch a = TargetRays(16, 1.0, torch::kFloat64), b = TargetRays(16, scale, torch::kFloat64);
+    const SampleOutput x = unit.network->forward(unit.sources, SamplePoints(a, 10), a.directions);
+    const SampleOutput y = scaled.network->forward(scaled.sources, SamplePoints(b, 10), b.directions);
+    EXPECT_LT((x.sigma - y.sigma).abs().max().item<double>(), 1e-9) << scale;
+    EXPECT_LT((x.rgb - y.rgb).abs().max().item<double>(), 1e-9) << scale;
+  }
+}
+
+TEST(NetworkTest, SinglePrecisionAgreesWithDoublePrecision) {
+  Fixture f32 = Build(3, torch::kFloat32);
+  Fixture f64 = Build(3, torch::kFloat64);
+  const RayBatch a = TargetRays(32, 1, torch::kFloat32), b = TargetRays(32, 1, torch::kFloat64);
+  RenderOptions options;
+  options.coarse_samples = 16;
+  options.fine_samples = 0;
+  const RenderOutput x = RenderRays(f32.network, f32.sources, a, options);
+  const RenderOutput y = RenderRays(f64.network, f64.sources, b, options);
+  EXPECT_LT((x.coarse.rgb.to(torch::kFloat64) - y.coarse.rgb).abs().max().item<double>(), 1e-4);
+  EXPECT_LT((x.coarse.opacity.to(torch::kFloat64) - y.coarse.opacity).abs().max().item<double>(), 1e-4);
+}
+
+// Rays through every pixel centre of a camera; direction z = 1 in camera axes, so z is depth.
+RayBatch CameraRays(const torch::Tensor& k, const torch::Tensor& rotation, const torch::Tensor& translation, int width, int height,
+                    double near, double far) {
+  const auto options = k.options();
+  const torch::Tensor v = torch::arange(height, options).view({height, 1}).expand({height, width}) + 0.5;
+  const torch::Tensor u = torch::arange(width, options).view({1, width}).expand({height, width}) + 0.5;
+  const torch::Tensor pixels = torch::stack({u, v, torch::ones_like(u)}, -1).view({-1, 3});  // [HW,3]
+  const torch::Tensor in_cam = torch::matmul(pixels, torch::inverse(k).t());
+  RayBatch rays;
+  rays.directions = torch::matmul(in_cam, rotation);  // R^T applied to row vectors
+  rays.origins = (-torch::matmul(rotation.t(), translation)).expand({width * height, 3}).contiguous();
+  rays.near = torch::full({width * height}, near, options);
+  rays.far = torch::full({width * height}, far, options);
+  return rays;
+}
+
+// A smooth colour texture on the plane z = 0.
+torch::Tensor PlaneColour(const RayBatch& rays) {
+  const torch::Tensor s = -rays.origins.select(1, 2) / rays.directions.select(1, 2);
+  const torch::Tensor p = rays.origins + s.unsqueeze(1) * rays.directions;
+  const torch::Tensor x = p.select(1, 0), y = p.select(1, 1);
+  return torch::stack({0.5 + 0.35 * torch::sin(2.5 * x + 1) * torch::cos(2 * y), 0.5 + 0.35 * torch::cos(3 * x - 2 * y),
+                       0.5 + 0.3 * torch::sin(1.5 * x + 3 * y + 0.5)}, 1);
+}
+
+TEST(NetworkTest, OverfitsASmallSceneBeyondThirtyDecibels) {
+  const int width = 40, height = 32;
+  const TestCameras cams = ArcCameras(4, width, height, 1.0, torch::kFloat32, 30);
+  // Views 0, 2, 3 are the sources; view 1 (inside the arc) is the target.
+  std::vector<torch::Tensor> images;
+  for (int i : {0, 2, 3}) {
+    const RayBatch r = CameraRays(cams.intrinsics[i], cams.rotation[i], cams.translation[i], width, height, 2, 6);
+    images.push_back(PlaneColour(r).view({height, width, 3}).permute({2, 0, 1}));
+  }
+  const torch::Tensor source_index = torch::tensor({0, 2, 3});
+  const RayBatch target_rays = CameraRays(cams.intrinsics[1], cams.rotation[1], cams.translation[1], width, height, 2.5, 6);
+  const torch::Tensor target = PlaneColour(target_rays);
+  torch::manual_seed(1);
+  Network network(TinyConfig());
+  torch::optim::Adam adam(network->parameters(), torch::optim::AdamOptions(3e-3));
+  RenderOptions options;
+  options.coarse_samples = 16;
+  options.fine_samples = 16;
+  at::Generator generator = at::detail::createCPUGenerator(3);
+  double psnr = 0;
+  for (int step = 0; step < 600; ++step) {
+    const SourceViews sources = network->Encode(torch::stack(images), cams.intrinsics.index_select(0, source_index),
+                                                cams.rotation.index_select(0, source_index), cams.translation.index_select(0, source_index));
+    options.generator = generator;
+    // A random quarter of the target's rays per step.
+    const torch::Tensor pick = torch::randperm(width * height, generator, torch::kLong).narrow(0, 0, width * height / 4);
+    const RayBatch batch{target_rays.origins.index_select(0, pick), target_rays.directions.index_select(0, pick),
+                         target_rays.near.index_select(0, pick), target_rays.far.index_select(0, pick)};
+    const RenderOutput out = RenderRays(network, sources, batch, options);
+    const torch::Tensor loss = RenderLoss(out, target.index_select(0, pick));
+    adam.zero_grad();
+    loss.backward();
+    adam.step();
+    if (step % 50 == 49) {
+      torch::NoGradGuard no_grad;
+      options.generator = c10::nullopt;
+      const RenderOutput eval = RenderRays(network, sources, target_rays, options);
+      psnr = -10 * std::log10(torch::mse_loss(eval.fine.rgb, target).item<double>());
+      std::printf("step %d: %.2f dB\n", step + 1, psnr);
+      if (psnr > 31) break;
+    }
+  }
+  EXPECT_GT(psnr, 30);
+}
+
+TEST(SamplingTest, ImportanceSamplesFollowAPiecewiseConstantPdf) {
+  const torch::Tensor bins = torch::tensor({{0.0, 1.0, 2.0, 3.0, 5.0}}, torch::kFloat64);
+  const torch::Tensor weights = torch::tensor({{0.1, 0.4, 0.0, 0.5}}, torch::kFloat64);
+  at::Generator generator = at::detail::createCPUGenerator(42);
+  const torch::Tensor samples = SamplePdf(bins, weights, 200000, generator);
+  const double expected[4] = {0.1, 0.4, 0.0, 0.5};
+  for (int k = 0; k < 4; ++k) {
+    const double fraction = ((samples >= bins[0][k]) & (samples < bins[0][k + 1])).to(torch::kFloat64).mean().item<double>();
+    EXPECT_NEAR(fraction, expected[k], 0.005) << "bin " << k;
+  }
+  // Uniform within a bin: the last bin [3, 5) has its mean at 4.
+  const torch::Tensor last = samples.masked_select(samples >= 3);
+  EXPECT_NEAR(last.mean().item<double>(), 4.0, 0.01);
+  // Deterministic quantiles: 10 samples, the first in bin 0 and five in the last bin.
+  const torch::Tensor q = SamplePdf(bins, weights, 10);
+  EXPECT_LT(q[0][0].item<double>(), 1.0);
+  EXPECT_EQ((q >= 3).sum().item<int64_t>(), 5);
+  EXPECT_TRUE((q.narrow(1, 1, 9) >= q.narrow(1, 0, 9)).all().item<bool>());
+}
+
+TEST(SamplingTest, StratifiedDepthsAreLinearInDepthOrDisparity) {
+  const torch::Tensor near = torch::tensor({1.0}, torch::kFloat64), far = torch::tensor({4.0}, torch::kFloat64);
+  const torch::Tensor linear = StratifiedDepths(near, far, 3, false);
+  EXPECT_NEAR(linear[0][0].item<double>(), 1.5, 1e-12);  // bin midpoints of [1,4] in thirds
+  EXPECT_NEAR(linear[0][2].item<double>(), 3.5, 1e-12);
+  const torch::Tensor inverse = StratifiedDepths(near, far, 3, true);
+  EXPECT_NEAR(1 / inverse[0][1].item<double>(), 0.5 * (1.0 + 0.25), 1e-12);  // disparity midpoint
+  at::Generator generator = at::detail::createCPUGenerator(1);
+  const torch::Tensor jittered = StratifiedDepths(near.expand({1000}), far.expand({1000}), 3, false, generator);
+  EXPECT_TRUE(((jittered.select(1, 0) >= 1) & (jittered.select(1, 0) < 2)).all().item<bool>());
+}
+
+}  // namespace
+}  // namespace sparsenvs
