@@ -61,6 +61,20 @@ NpyArray NpyFromPosesBounds(const std::vector<LlffRow>& rows) {
 
 void WritePosesBounds(const std::vector<LlffRow>& rows, const fs::path& path) { WriteNpy(path, NpyFromPosesBounds(rows)); }
 
+int DetectLlffFactor(const fs::path& dir) {
+  int best = 0;
+  std::error_code ec;
+  for (const auto& entry : fs::directory_iterator(dir, ec)) {
+    if (!entry.is_directory()) continue;
+    const std::string name = entry.path().filename().string();
+    if (name == "images") best = std::max(best, 1);
+    if (name.rfind("images_", 0) == 0 && name.size() > 7 && name.find_first_not_of("0123456789", 7) == std::string::npos)
+      best = std::max(best, std::stoi(name.substr(7)));
+  }
+  if (best == 0) throw Error(Msg() << dir.string() << ": LLFF scene has no images/ or images_<N>/ folder");
+  return best;
+}
+
 Scene LoadLlffScene(const fs::path& dir, int factor) {
   if (factor < 1) throw Error(Msg() << dir.string() << ": factor must be >= 1, got " << factor);
   const fs::path poses_path = dir / "poses_bounds.npy";

@@ -27,6 +27,9 @@ void WritePosesBounds(const std::vector<LlffRow>& rows, const std::filesystem::p
 // scaled to the actual image size; source_camera keeps the row's H, W, focal. Test views are every
 // 8th image (index % 8 == 0), LLFF's usual hold-out.
 Scene LoadLlffScene(const std::filesystem::path& dir, int factor);
+// The factor of the images folder an LLFF scene has: 1 for images/, N for images_N/; the largest N
+// when there are several (the smallest images). Throws when there is none.
+int DetectLlffFactor(const std::filesystem::path& dir);
 // Rows from a scene, hwf from each view's source camera. Throws if a camera cannot be written in
 // LLFF's model (fx != fy, off-centre principal point, distortion).
 std::vector<LlffRow> PosesBoundsFromScene(const Scene& scene);

@@ -5,6 +5,7 @@ add_library(sparsenvs_model
   network.cc
   renderer.cc
   sampling.cc
+  small_attention.cc
   volume_rendering.cc
 )
 target_include_directories(sparsenvs_model PUBLIC ${CMAKE_SOURCE_DIR})

@@ -1,5 +1,7 @@
 #include "model/attention.h"
 
+#include "model/small_attention.h"
+
 #include <cmath>
 #include <limits>
 
@@ -13,13 +15,23 @@ SelfAttentionImpl::SelfAttentionImpl(int dim, int heads_) : heads(heads_) {
 
 torch::Tensor SelfAttentionImpl::forward(const torch::Tensor& x, const torch::Tensor& ignore) {
   const int64_t b = x.size(0), t = x.size(1), d = x.size(2), dh = d / heads;
-  // [B,T,3,H,dh] -> three [B,H,T,dh]
-  const torch::Tensor qkv_all = qkv(x).view({b, t, 3, heads, dh}).permute({2, 0, 3, 1, 4});
-  const torch::Tensor q = qkv_all[0], k = qkv_all[1], v = qkv_all[2];
-  torch::Tensor scores = torch::matmul(q, k.transpose(-2, -1)) / std::sqrt(static_cast<double>(dh));  // [B,H,T,T]
-  if (ignore.defined()) scores = scores.masked_fill(ignore.view({b, 1, 1, t}), -std::numeric_limits<double>::infinity());
-  const torch::Tensor attended = torch::matmul(torch::softmax(scores, -1), v);                         // [B,H,T,dh]
-  return out(attended.transpose(1, 2).reshape({b, t, d}));
+  // [B,T,3D] -> three [B,T,H,dh]. chunk (not select) so that the backward pass concatenates the
+  // three gradients instead of scattering each into a zero tensor of the full size.
+  const std::vector<torch::Tensor> parts = qkv(x).chunk(3, -1);
+  const torch::Tensor q = parts[0].reshape({b, t, heads, dh}), k = parts[1].reshape({b, t, heads, dh}),
+                      v = parts[2].reshape({b, t, heads, dh});
+  const double scale = 1.0 / std::sqrt(static_cast<double>(dh));
+  const torch::Tensor minus_infinity = torch::full({}, -std::numeric_limits<double>::infinity(), x.options());
+  torch::Tensor attended;
+  if (t <= kFusedTokens) {
+    attended = SmallAttention(q, k, v, ignore);
+  } else {
+    const torch::Tensor qh = q.transpose(1, 2), kh = k.transpose(1, 2), vh = v.transpose(1, 2);  // [B,H,T,dh]
+    torch::Tensor scores = torch::matmul(qh, kh.transpose(-2, -1)) * scale;                       // [B,H,T,T]
+    if (ignore.defined()) scores = torch::where(ignore.view({b, 1, 1, t}), minus_infinity, scores);
+    attended = torch::matmul(torch::softmax(scores, -1), vh).transpose(1, 2);                    // [B,T,H,dh]
+  }
+  return out(attended.reshape({b, t, d}));
 }
 
 TransformerLayerImpl::TransformerLayerImpl(int dim, int heads, int ffn_dim) {

@@ -7,6 +7,9 @@
 namespace sparsenvs {
 
 struct SelfAttentionImpl : torch::nn::Module {
+  // Up to this many tokens per item, attention runs in SmallAttention's fused kernel rather than
+  // as batched matmuls.
+  static constexpr int64_t kFusedTokens = 128;
   SelfAttentionImpl(int dim, int heads);
   // x: [B,T,D], ignore: [B,T] bool (true: this key is not attended to) or undefined -> [B,T,D].
   // Every row must keep at least one key.

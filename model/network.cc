@@ -1,5 +1,7 @@
 #include "model/network.h"
 
+#include <ATen/record_function.h>
+
 #include <limits>
 #include <stdexcept>
 
@@ -115,8 +117,12 @@ SampleOutput NetworkImpl::forward(const SourceViews& s, const torch::Tensor& poi
 
   // eq. (3): Linear([f || mean || var]) = W_f f + (W_mv [mean || var] + b); the second term is
   // computed once per sample instead of once per view (DESIGN §6).
+  // Per-view products are formed on [M*V, .] matrices: at::matmul would run a 3-D non-contiguous
+  // operand as M tiny batched products.
+  const int64_t v = f.size(1);
+  const torch::Tensor f_rows = f.reshape({m * v, d});
   const torch::Tensor w_in = fusion_in->weight;
-  torch::Tensor tokens = torch::matmul(f, w_in.narrow(1, 0, d).t()) +
+  torch::Tensor tokens = F::linear(f_rows, w_in.narrow(1, 0, d)).view({m, v, config.fusion_dim}) +
                          F::linear(mean_var, w_in.narrow(1, d, 2 * d), fusion_in->bias).unsqueeze(1);  // [M,V,D]
   const torch::Tensor ignore_views = ~valid;
   torch::Tensor fused;
@@ -161,7 +167,8 @@ SampleOutput NetworkImpl::forward(const SourceViews& s, const torch::Tensor& poi
   const torch::Tensor source = F::normalize(flat.unsqueeze(1) - s.centres.unsqueeze(0), F::NormalizeFuncOptions().dim(-1));        // [M,V,3]
   const torch::Tensor delta = torch::cat({target - source, (target * source).sum(-1, true)}, -1);                                  // [M,V,4]
   const torch::Tensor w_c = color_in->weight;
-  const torch::Tensor hidden = torch::matmul(f, w_c.narrow(1, 0, d).t()) + torch::matmul(delta, w_c.narrow(1, 3 * d, 4).t()) +
+  const torch::Tensor per_view = F::linear(f_rows, w_c.narrow(1, 0, d)) + F::linear(delta.reshape({m * v, 4}), w_c.narrow(1, 3 * d, 4));
+  const torch::Tensor hidden = per_view.view({m, v, config.color_hidden}) +
                                F::linear(mean_var, w_c.narrow(1, d, 2 * d), color_in->bias).unsqueeze(1);  // [M,V,hidden]
   torch::Tensor logits = color_mlp->forward(hidden).squeeze(-1);                                                      // [M,V]
   logits = torch::where(ignore_views & seen.unsqueeze(-1), NegativeInfinity(logits), logits);

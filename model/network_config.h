@@ -29,4 +29,16 @@ struct NetworkConfig {
   void Check() const;
 };
 
+// Calls f(name, field) for every field, so that JSON, command-line flags and printing share one list.
+template <typename Config, typename F>
+void ForEachConfigField(Config& c, F&& f) {
+  f("enc_channels_1", c.enc_channels_1), f("enc_channels_2", c.enc_channels_2), f("enc_channels_3", c.enc_channels_3),
+      f("enc_channels_4", c.enc_channels_4), f("feature_transformer_layers", c.feature_transformer_layers),
+      f("feature_transformer_heads", c.feature_transformer_heads), f("feature_dim", c.feature_dim), f("fusion_dim", c.fusion_dim),
+      f("fusion_layers", c.fusion_layers), f("fusion_heads", c.fusion_heads), f("ray_heads", c.ray_heads),
+      f("density_hidden", c.density_hidden), f("color_hidden", c.color_hidden), f("coarse_samples", c.coarse_samples),
+      f("fine_samples", c.fine_samples), f("use_feature_transformer", c.use_feature_transformer),
+      f("use_class_token", c.use_class_token), f("fusion", c.fusion);
+}
+
 }  // namespace sparsenvs

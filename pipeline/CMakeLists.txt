@@ -1,11 +1,16 @@
 # sparsenvs_pipeline: the stages. Depends on io and model; the io<->tensor bridge lives here.
 add_library(sparsenvs_pipeline
+  checkpoint.cc
   export.cc
   import.cc
   photos.cc
   stage.cc
+  plot.cc
+  tensor_bridge.cc
+  train.cc
+  training_data.cc
 )
 target_compile_options(sparsenvs_pipeline PRIVATE ${SPARSENVS_WARNINGS})
-target_link_libraries(sparsenvs_pipeline PUBLIC sparsenvs_io sparsenvs_model)
+target_link_libraries(sparsenvs_pipeline PUBLIC sparsenvs_io sparsenvs_model PRIVATE opencv_calib3d)
 
 add_subdirectory(cli)

@@ -7,6 +7,7 @@
 #include "pipeline/export.h"
 #include "pipeline/import.h"
 #include "pipeline/photos.h"
+#include "pipeline/train.h"
 #include "sparsenvs/version.h"
 
 namespace sparsenvs {
@@ -136,6 +137,46 @@ int DownscaleCommand(const std::vector<std::string>& args) {
       [](const DownscaleOptions& o) { std::cout << "wrote " << DownscalePhotos(o).size() << " photos to " << o.out << "\n"; });
 }
 
+// --net.<field> for every NetworkConfig field.
+void BindNetworkConfig(po::options_description& d, NetworkConfig* config) {
+  ForEachConfigField(*config, [&](const char* name, auto& value) {
+    d.add_options()((std::string("net.") + name).c_str(), po::value(&value)->default_value(value), "network config (fresh runs only)");
+  });
+}
+
+constexpr char kTrainSummary[] =
+    "Train the generalizable model: per step a scene, a target view, 2-4 sources among its nearest views and a batch of "
+    "rays. Checkpoints every N steps and on Ctrl-C; --resume continues bit for bit. fern and lego are refused.";
+int TrainCommand(const std::vector<std::string>& args) {
+  return RunCommand<TrainOptions>(
+      "train", kTrainSummary, args,
+      [](po::options_description& d, TrainOptions* o) {
+        d.add_options()("data", po::value(&o->data)->default_value(o->data), "folder of training scenes ('' for none)")(
+            "scene", po::value(&o->extra_scenes)->multitoken(), "extra scene folders (repeatable)")(
+            "validation-scene", po::value(&o->validation_scene)->default_value(o->validation_scene), "scene held back for validation")(
+            "out", po::value(&o->out)->default_value(o->out), "run folder: latest.ckpt, train_log.csv, training_curve.png")(
+            "steps", po::value(&o->steps)->default_value(o->steps), "train until this step")(
+            "resume", po::bool_switch(&o->resume), "continue the run in --out")(
+            "batch-rays", po::value(&o->batch_rays)->default_value(o->batch_rays), "rays per step")(
+            "lr", po::value(&o->lr)->default_value(o->lr), "initial learning rate")(
+            "lr-end", po::value(&o->lr_end)->default_value(o->lr_end), "learning rate at --lr-decay-steps")(
+            "lr-decay-steps", po::value(&o->lr_decay_steps)->default_value(o->lr_decay_steps), "steps of exponential decay")(
+            "min-views", po::value(&o->min_views)->default_value(o->min_views), "fewest source views per step")(
+            "max-views", po::value(&o->max_views)->default_value(o->max_views), "most source views per step")(
+            "max-image-size", po::value(&o->max_image_size)->default_value(o->max_image_size), "longest image side while training")(
+            "log-every", po::value(&o->log_every)->default_value(o->log_every), "steps per log row")(
+            "checkpoint-every", po::value(&o->checkpoint_every)->default_value(o->checkpoint_every), "steps per checkpoint")(
+            "validate-every", po::value(&o->validate_every)->default_value(o->validate_every), "steps per validation")(
+            "seed", po::value(&o->seed)->default_value(o->seed), "random seed");
+        BindNetworkConfig(d, &o->network);
+      },
+      [](const TrainOptions& o) {
+        const TrainSummary s = Train(o);
+        std::cout << "train: steps " << s.first_step << " -> " << s.last_step << ", " << s.seconds << " s in total, last PSNR "
+                  << s.last_psnr << " dB\n";
+      });
+}
+
 int VersionCommand(const std::vector<std::string>&) {
   std::cout << "sparsenvs " << kVersion << "\n";
   return 0;
@@ -151,6 +192,7 @@ const std::vector<Command> kCommands = {
     {"import-transforms", "import an instant-ngp / nerfstudio transforms.json", ImportTransformsCommand},
     {"export", "export cameras as COLMAP (txt/bin), LLFF or transforms.json", ExportCommand},
     {"downscale", "downscale photos, EXIF kept and adjusted", DownscaleCommand},
+    {"train", "train the generalizable model (resumable)", TrainCommand},
 };
 
 int HelpCommand(const std::vector<std::string>& args) {

@@ -1,0 +1,269 @@
+#include "pipeline/train.h"
+
+#include <atomic>
+#include <cmath>
+#include <csignal>
+#include <fstream>
+#include <iostream>
+#include <optional>
+#include <sstream>
+
+#include "io/atomic_file.h"
+#include "io/check.h"
+#include "model/renderer.h"
+#include "pipeline/checkpoint.h"
+#include "pipeline/plot.h"
+#include "pipeline/training_data.h"
+
+namespace sparsenvs {
+namespace fs = std::filesystem;
+using nlohmann::json;
+namespace {
+
+std::atomic<bool> g_stop_requested{false};
+extern "C" void RequestStop(int) { g_stop_requested = true; }
+
+int64_t RandomInt(at::Generator& generator, int64_t n) { return torch::randint(n, {1}, generator, torch::kLong).item<int64_t>(); }
+
+json OptionsToJson(const TrainOptions& o) {
+  return {{"data", o.data}, {"extra_scenes", o.extra_scenes}, {"validation_scene", o.validation_scene}, {"batch_rays", o.batch_rays},
+          {"lr", o.lr}, {"lr_end", o.lr_end}, {"lr_decay_steps", o.lr_decay_steps}, {"min_views", o.min_views},
+          {"max_views", o.max_views}, {"max_image_size", o.max_image_size}, {"seed", o.seed}};
+}
+
+double LearningRate(const TrainOptions& o, int step) {
+  const double t = std::min(1.0, static_cast<double>(step) / o.lr_decay_steps);
+  return o.lr * std::pow(o.lr_end / o.lr, t);
+}
+
+struct LogRow {
+  int step;
+  double loss, psnr, lr, seconds;
+};
+
+std::vector<LogRow> ReadLog(const fs::path& path) {
+  std::vector<LogRow> rows;
+  if (!fs::exists(path)) return rows;
+  std::istringstream in(ReadFile(path));
+  std::string line;
+  std::getline(in, line);  // header
+  while (std::getline(in, line)) {
+    LogRow r{};
+    if (std::sscanf(line.c_str(), "%d,%lf,%lf,%lf,%lf", &r.step, &r.loss, &r.psnr, &r.lr, &r.seconds) == 5) rows.push_back(r);
+  }
+  return rows;
+}
+
+void WriteLog(const fs::path& path, const std::vector<LogRow>& rows) {
+  std::ostringstream out;
+  out << "step,loss,psnr,lr,seconds\n";
+  for (const LogRow& r : rows) {
+    char line[160];
+    std::snprintf(line, sizeof(line), "%d,%.6f,%.4f,%.6g,%.1f\n", r.step, r.loss, r.psnr, r.lr, r.seconds);
+    out << line;
+  }
+  WriteFileAtomic(path, out.str());
+}
+
+void PlotLog(const fs::path& path, const std::vector<LogRow>& rows, const std::vector<std::pair<int, double>>& validation) {
+  PlotSeries train{"train PSNR (batch)", {}, {}}, smooth{"train PSNR (avg of 20 logs)", {}, {}}, val{"validation PSNR", {}, {}, true};
+  double window = 0;
+  for (size_t i = 0; i < rows.size(); ++i) {
+    train.x.push_back(rows[i].step);
+    train.y.push_back(rows[i].psnr);
+    window += rows[i].psnr - (i >= 20 ? rows[i - 20].psnr : 0);
+    smooth.x.push_back(rows[i].step);
+    smooth.y.push_back(window / std::min<size_t>(i + 1, 20));
+  }
+  for (const auto& [step, psnr] : validation) val.x.push_back(step), val.y.push_back(psnr);
+  PlotToPng(path, "sparsenvs training", "step", "PSNR (dB)", {train, smooth, val});
+}
+
+// Renders fixed pixels of the validation views from their nearest sources: PSNR in dB.
+double Validate(Network& network, const TrainingScene& scene, const NetworkConfig& config) {
+  torch::NoGradGuard no_grad;
+  at::Generator generator = at::detail::createCPUGenerator(1234);
+  std::vector<int> all(scene.views.size());
+  for (size_t i = 0; i < all.size(); ++i) all[i] = static_cast<int>(i);
+  double mse_sum = 0;
+  int count = 0;
+  for (int target : {0, static_cast<int>(scene.views.size()) / 2}) {
+    const std::vector<int> sources = NearestViews(scene, target, all, 3);
+    const SourceViews s = EncodeSources(network, scene, sources);
+    const TrainingView& view = scene.views[target];
+    const torch::Tensor pick = torch::randint(scene.width() * scene.height(), {1024}, generator, torch::kLong);
+    const torch::Tensor pixels = AllPixels(scene.width(), scene.height()).index_select(0, pick);
+    const auto [near, far] = RayRange(view);
+    const RayBatch rays = PixelRays(view.tensors, pixels, near, far);
+    RenderOptions options;
+    options.coarse_samples = config.coarse_samples;
+    options.fine_samples = config.fine_samples;
+    options.inverse_depth = scene.kind == SceneKind::kForwardFacing;
+    const RenderOutput out = RenderRays(network, s, rays, options);
+    const torch::Tensor target_rgb = ToFloatImage(view.image).permute({1, 2, 0}).reshape({-1, 3}).index_select(0, pick);
+    mse_sum += torch::mse_loss(out.best().rgb, target_rgb).item<double>();
+    ++count;
+  }
+  return -10 * std::log10(mse_sum / count);
+}
+
+}  // namespace
+
+bool IsEvaluationScene(const std::string& folder_name) { return folder_name == "fern" || folder_name == "lego"; }
+
+void TrainOptions::Check() const {
+  if (data.empty() && extra_scenes.empty()) throw Error("no training data: give --data and/or --scene");
+  if (out.empty()) throw Error("missing --out");
+  if (steps < 1) throw Error("--steps must be at least 1");
+  if (batch_rays < 1) throw Error("--batch-rays must be at least 1");
+  if (!(lr > 0 && lr_end > 0)) throw Error("--lr and --lr-end must be positive");
+  if (lr_decay_steps < 1) throw Error("--lr-decay-steps must be at least 1");
+  if (min_views < 1 || max_views < min_views) throw Error("need 1 <= --min-views <= --max-views");
+  if (max_image_size < 32) throw Error("--max-image-size must be at least 32");
+  if (log_every < 1 || checkpoint_every < 1 || validate_every < 1) throw Error("--log-every, --checkpoint-every and --validate-every must be >= 1");
+  if (checkpoint_every % log_every != 0) throw Error("--checkpoint-every must be a multiple of --log-every (so a resumed log lines up)");
+  try {
+    network.Check();
+  } catch (const std::invalid_argument& e) {
+    throw Error(e.what());
+  }
+}
+
+TrainSummary Train(const TrainOptions& options) {
+  const fs::path out = options.out;
+  const fs::path checkpoint_path = out / "latest.ckpt", log_path = out / "train_log.csv", validation_path = out / "validation.csv";
+  if (fs::exists(checkpoint_path) && !options.resume)
+    throw Error(Msg() << checkpoint_path.string() << ": a run already exists here; pass --resume to continue it or choose another --out");
+
+  // Scenes: every folder under --data plus --scene folders; the validation scene is held back.
+  std::vector<fs::path> folders;
+  if (!options.data.empty()) {
+    if (!fs::is_directory(options.data)) throw Error(Msg() << options.data << ": training data folder not found");
+    for (const auto& entry : fs::directory_iterator(options.data))
+      if (entry.is_directory()) folders.push_back(entry.path());
+  }
+  for (const std::string& s : options.extra_scenes) folders.emplace_back(s);
+  std::sort(folders.begin(), folders.end());
+  std::vector<TrainingScene> scenes;
+  std::optional<TrainingScene> validation;
+  for (const fs::path& folder : folders) {
+    const std::string name = folder.filename().string();
+    if (IsEvaluationScene(name)) throw Error(Msg() << folder.string() << ": fern and lego are evaluation scenes and are never trained on");
+    TrainingScene scene = LoadTrainingScene(folder, options.max_image_size);
+    std::cout << "train: scene " << name << ": " << scene.views.size() << " views " << scene.width() << "x" << scene.height() << " ("
+              << ToString(scene.kind) << ")" << (name == options.validation_scene ? ", held back for validation" : "") << "\n";
+    if (name == options.validation_scene) validation = std::move(scene);
+    else if (scene.views.size() >= 3) scenes.push_back(std::move(scene));
+  }
+  if (scenes.empty()) throw Error("no training scenes with at least 3 views");
+
+  NetworkConfig config = options.network;
+  int step = 0;
+  std::optional<Checkpoint> resumed;
+  if (options.resume && fs::exists(checkpoint_path)) {
+    resumed = LoadCheckpoint(checkpoint_path);
+    config = resumed->config;
+    step = resumed->meta.value("step", 0);
+  }
+  torch::manual_seed(options.seed);
+  Network network(config);
+  torch::optim::Adam adam(network->parameters(), torch::optim::AdamOptions(options.lr));
+  at::Generator generator = at::detail::createCPUGenerator(static_cast<uint64_t>(options.seed));
+  std::vector<LogRow> log;
+  std::vector<std::pair<int, double>> validation_log;
+  double seconds_before = 0;
+  if (resumed) {
+    GetWeights(*resumed, network, checkpoint_path.string());
+    GetAdamState(*resumed, network, adam);
+    generator.set_state(resumed->tensors.at("rng/generator"));
+    seconds_before = resumed->meta.value("seconds", 0.0);
+    for (const LogRow& r : ReadLog(log_path))
+      if (r.step <= step) log.push_back(r);
+    for (const auto& v : resumed->meta.value("validation", json::array())) validation_log.emplace_back(v[0], v[1]);
+    std::cout << "train: resumed " << checkpoint_path.string() << " at step " << step << "\n";
+  }
+  fs::create_directories(out);
+
+  auto save = [&](double seconds) {
+    Checkpoint c;
+    PutWeights(network, &c);
+    PutAdamState(network, adam, &c);
+    c.tensors["rng/generator"] = generator.get_state();
+    json validation_json = json::array();
+    for (const auto& [s, p] : validation_log) validation_json.push_back({s, p});
+    c.meta = {{"step", step}, {"seconds", seconds}, {"options", OptionsToJson(options)}, {"validation", validation_json}};
+    SaveCheckpoint(c, checkpoint_path);
+    WriteLog(log_path, log);
+    PlotLog(out / "training_curve.png", log, validation_log);
+  };
+
+  g_stop_requested = false;
+  auto previous_int = std::signal(SIGINT, RequestStop);
+  auto previous_term = std::signal(SIGTERM, RequestStop);
+  const auto start = std::chrono::steady_clock::now();
+  auto elapsed = [&] { return seconds_before + std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count(); };
+  TrainSummary summary;
+  summary.first_step = step;
+  double loss_sum = 0, mse_sum = 0;
+  int in_window = 0;
+  while (step < options.steps && !g_stop_requested) {
+    const double lr = LearningRate(options, step);
+    for (auto& group : adam.param_groups()) static_cast<torch::optim::AdamOptions&>(group.options()).lr(lr);
+    // The draw: scene, target view, number of sources, sources among the nearest, pixels.
+    const TrainingScene& scene = scenes[RandomInt(generator, scenes.size())];
+    const int n = static_cast<int>(scene.views.size());
+    const int target = static_cast<int>(RandomInt(generator, n));
+    const int v = std::min(n - 1, options.min_views + static_cast<int>(RandomInt(generator, options.max_views - options.min_views + 1)));
+    std::vector<int> all(n);
+    for (int i = 0; i < n; ++i) all[i] = i;
+    const std::vector<int> nearest = NearestViews(scene, target, all, std::min(n - 1, 2 * v));
+    const torch::Tensor order = torch::randperm(static_cast<int64_t>(nearest.size()), generator, torch::kLong);
+    std::vector<int> sources;
+    for (int i = 0; i < v; ++i) sources.push_back(nearest[order[i].item<int64_t>()]);
+    const TrainingView& view = scene.views[target];
+    const torch::Tensor pick = torch::randint(scene.width() * scene.height(), {options.batch_rays}, generator, torch::kLong);
+    const torch::Tensor pixels = AllPixels(scene.width(), scene.height()).index_select(0, pick);
+    const torch::Tensor target_rgb = ToFloatImage(view.image).permute({1, 2, 0}).reshape({-1, 3}).index_select(0, pick);
+    const auto [near, far] = RayRange(view);
+
+    const SourceViews s = EncodeSources(network, scene, sources);
+    RenderOptions render;
+    render.coarse_samples = config.coarse_samples;
+    render.fine_samples = config.fine_samples;
+    render.inverse_depth = scene.kind == SceneKind::kForwardFacing;
+    render.generator = generator;
+    const RenderOutput result = RenderRays(network, s, PixelRays(view.tensors, pixels, near, far), render);
+    const torch::Tensor loss = RenderLoss(result, target_rgb);
+    adam.zero_grad();
+    loss.backward();
+    adam.step();
+    ++step;
+
+    loss_sum += loss.item<double>();
+    mse_sum += torch::mse_loss(result.best().rgb, target_rgb).item<double>();
+    ++in_window;
+    if (step % options.log_every == 0) {
+      const double psnr = -10 * std::log10(mse_sum / in_window);
+      log.push_back({step, loss_sum / in_window, psnr, lr, elapsed()});
+      std::printf("train: step %d loss %.5f psnr %.2f lr %.2e %.1f s\n", step, loss_sum / in_window, psnr, lr, elapsed());
+      std::fflush(stdout);
+      summary.last_psnr = psnr;
+      loss_sum = mse_sum = 0;
+      in_window = 0;
+    }
+    if (validation && step % options.validate_every == 0) {
+      validation_log.emplace_back(step, Validate(network, *validation, config));
+      std::printf("train: step %d validation (%s) psnr %.2f\n", step, validation->name.c_str(), validation_log.back().second);
+    }
+    if (step % options.checkpoint_every == 0) save(elapsed());
+  }
+  save(elapsed());
+  std::signal(SIGINT, previous_int);
+  std::signal(SIGTERM, previous_term);
+  summary.last_step = step;
+  summary.seconds = elapsed();
+  if (g_stop_requested) std::cout << "train: stopped by signal at step " << step << "; checkpoint saved, rerun with --resume\n";
+  return summary;
+}
+
+}  // namespace sparsenvs

@@ -1,0 +1,42 @@
+#pragma once
+// `sparsenvs train` (DESIGN §5): per step a scene, a target view, V sources among its nearest views
+// and a batch of target rays; Adam with an exponential learning-rate decay; seeded; checkpoints
+// every N steps and on SIGINT/SIGTERM; --resume continues bit for bit.
+#include <string>
+#include <vector>
+
+#include "model/network_config.h"
+
+namespace sparsenvs {
+
+struct TrainOptions {
+  std::string data = "../shared/data/train";   // every scene folder below is used ...
+  std::vector<std::string> extra_scenes;       // ... plus these scene folders (generated ones)
+  std::string validation_scene = "beer";       // held back from the batches, rendered for validation
+  std::string out = "runs/default";            // checkpoint latest.ckpt, train_log.csv, curve png
+  int steps = 1000;                            // train until this step count
+  bool resume = false;
+  int batch_rays = 512;
+  double lr = 5e-4, lr_end = 5e-5;
+  int lr_decay_steps = 100000;                 // lr reaches lr_end here (independent of --steps)
+  int min_views = 2, max_views = 4;            // sources per step, drawn uniformly
+  int max_image_size = 400;                    // longest image side while training
+  int log_every = 10, checkpoint_every = 100, validate_every = 500;
+  int seed = 0;
+  NetworkConfig network;                       // used when starting fresh; a resumed run keeps its own
+  void Check() const;                          // throws sparsenvs::Error
+};
+
+struct TrainSummary {
+  int first_step = 0, last_step = 0;
+  double seconds = 0;
+  double last_psnr = 0;
+};
+
+TrainSummary Train(const TrainOptions& options);
+
+// Names of evaluation scenes that must never be trained on; a scene folder with one of these
+// names is refused.
+bool IsEvaluationScene(const std::string& folder_name);
+
+}  // namespace sparsenvs

@@ -1,0 +1,53 @@
+#pragma once
+// Scenes held in memory for training and evaluation: undistorted pinhole views at a working
+// resolution, as uint8 tensors, from any format the io layer reads.
+#include <torch/torch.h>
+
+#include <filesystem>
+#include <string>
+#include <vector>
+
+#include "io/scene.h"
+#include "pipeline/tensor_bridge.h"
+
+namespace sparsenvs {
+
+struct TrainingView {
+  std::string name;
+  std::string split;
+  torch::Tensor image;  // uint8 [3,H,W]
+  Camera camera;        // undistorted pinhole at the image's size
+  Rigid3 cam_from_world;
+  CameraTensors tensors;
+  double near = 0, far = 0;
+};
+
+struct TrainingScene {
+  std::string name;
+  SceneKind kind = SceneKind::kForwardFacing;
+  std::vector<TrainingView> views;
+  int width() const { return static_cast<int>(views.front().image.size(2)); }
+  int height() const { return static_cast<int>(views.front().image.size(1)); }
+};
+
+// Which reader a folder needs: LLFF (poses_bounds.npy, images folder detected), Blender
+// (transforms_train.json) or instant-ngp (transforms.json).
+Scene ReadAnyScene(const std::filesystem::path& dir);
+// Reads the scene and its images; distorted cameras are undistorted (OpenCV, same K); images are
+// area-downsampled so the longest side is at most max_size. Images must share one size.
+TrainingScene LoadTrainingScene(const std::filesystem::path& dir, int max_size);
+TrainingScene MakeTrainingScene(const Scene& scene, const std::string& name, int max_size);
+
+// Sampling range for rays of a view: its LLFF-style bounds widened by 10 % each way, as NeRF-style
+// loaders do for forward-facing scenes.
+std::pair<double, double> RayRange(const TrainingView& view);
+
+// The `count` views nearest to `target` among `candidates` (indices into scene.views, target
+// excluded): by camera-centre distance for forward-facing scenes, by viewing-direction angle for
+// object scenes (DESIGN §5).
+std::vector<int> NearestViews(const TrainingScene& scene, int target, const std::vector<int>& candidates, int count);
+
+// The network's source tensors for views `indices` of a scene (feature net run on them).
+SourceViews EncodeSources(Network& network, const TrainingScene& scene, const std::vector<int>& indices);
+
+}  // namespace sparsenvs
