@@ -8,6 +8,8 @@
 #include "pipeline/import.h"
 #include "pipeline/photos.h"
 #include "pipeline/train.h"
+#include "model/cost.h"
+#include "pipeline/checkpoint.h"
 #include "sparsenvs/version.h"
 
 namespace sparsenvs {
@@ -177,6 +179,55 @@ int TrainCommand(const std::vector<std::string>& args) {
       });
 }
 
+struct ModelInfoOptions {
+  std::string checkpoint;  // empty: the default configuration, random weights
+  int views = 3, width = 504, height = 378;
+  void Check() const {
+    if (views < 1 || width < 16 || height < 16) throw Error("--views must be >= 1 and --width/--height >= 16");
+  }
+};
+
+constexpr char kModelInfoSummary[] =
+    "Print the network configuration, parameters per module and forward FLOPs per ray per component (feature net "
+    "per source image), for --views sources of --width x --height.";
+int ModelInfoCommand(const std::vector<std::string>& args) {
+  return RunCommand<ModelInfoOptions>(
+      "model-info", kModelInfoSummary, args,
+      [](po::options_description& d, ModelInfoOptions* o) {
+        d.add_options()("checkpoint", po::value(&o->checkpoint), "checkpoint file (default: the built-in configuration)")(
+            "views", po::value(&o->views)->default_value(o->views), "source views")(
+            "width", po::value(&o->width)->default_value(o->width), "source image width")(
+            "height", po::value(&o->height)->default_value(o->height), "source image height");
+      },
+      [](const ModelInfoOptions& o) {
+        Network network(NetworkConfig{});
+        if (!o.checkpoint.empty()) {
+          const Checkpoint checkpoint = LoadCheckpoint(o.checkpoint);
+          network = NetworkFromCheckpoint(checkpoint, o.checkpoint);
+          std::cout << "checkpoint " << o.checkpoint << " (step " << checkpoint.meta.value("step", 0) << ")\n";
+        }
+        std::cout << "config " << ConfigToJson(network->config).dump() << "\n\nparameters per module:\n";
+        int64_t total = 0;
+        for (const auto& child : network->named_children()) {
+          int64_t n = 0;
+          for (const auto& p : child.value()->parameters()) n += p.numel();
+          total += n;
+          std::printf("  %-16s %10lld\n", child.key().c_str(), static_cast<long long>(n));
+        }
+        std::printf("  %-16s %10lld\n", "class_token", static_cast<long long>(network->class_token.numel()));
+        total += network->class_token.numel();
+        std::printf("  %-16s %10lld (%.2f MB as float32)\n\n", "total", static_cast<long long>(total), total * 4 / 1e6);
+        std::printf("forward FLOPs (%d views, %dx%d sources, %d coarse + %d fine samples):\n", o.views, o.width, o.height,
+                    network->config.coarse_samples, network->config.fine_samples);
+        double per_ray = 0;
+        for (const ComponentCost& c : CostPerRay(network->config, o.views, o.width, o.height)) {
+          std::printf("  %-18s %12.4g per %s\n", c.name.c_str(), c.flops, c.per.c_str());
+          if (c.per == "ray") per_ray += c.flops;
+        }
+        std::printf("  %-18s %12.4g per ray\n", "total per ray", per_ray);
+      });
+}
+
 int VersionCommand(const std::vector<std::string>&) {
   std::cout << "sparsenvs " << kVersion << "\n";
   return 0;
@@ -193,6 +244,7 @@ const std::vector<Command> kCommands = {
     {"export", "export cameras as COLMAP (txt/bin), LLFF or transforms.json", ExportCommand},
     {"downscale", "downscale photos, EXIF kept and adjusted", DownscaleCommand},
     {"train", "train the generalizable model (resumable)", TrainCommand},
+    {"model-info", "parameters per module and FLOPs per ray of a checkpoint", ModelInfoCommand},
 };
 
 int HelpCommand(const std::vector<std::string>& args) {

@@ -18,12 +18,19 @@ int Lines(const std::string& s) { return static_cast<int>(std::count(s.begin(), 
 TEST(CliTest, HelpListsEveryCommandAndEachHasItsOwnHelp) {
   const auto help = RunCli({"help"});
   EXPECT_EQ(help.status, 0);
-  for (const char* command : {"import-llff", "import-blender", "import-transforms", "export"}) {
+  for (const char* command : {"import-llff", "import-blender", "import-transforms", "export", "downscale", "train", "model-info"}) {
     EXPECT_NE(help.out.find(command), std::string::npos) << command;
     const auto own = RunCli({command, "--help"});
     EXPECT_EQ(own.status, 0) << command;
-    EXPECT_NE(own.out.find("--workspace"), std::string::npos) << command;
+    EXPECT_NE(own.out.find("Usage: sparsenvs " + std::string(command)), std::string::npos) << command;
+    EXPECT_NE(own.out.find("--"), std::string::npos) << command << " lists its options";
   }
+  const auto info = RunCli({"model-info"});
+  EXPECT_EQ(info.status, 0) << info.err;
+  EXPECT_NE(info.out.find("total per ray"), std::string::npos);
+  const auto bad_checkpoint = RunCli({"model-info", "--checkpoint", "/nonexistent.ckpt"});
+  EXPECT_EQ(bad_checkpoint.status, 1);
+  EXPECT_NE(bad_checkpoint.err.find("/nonexistent.ckpt"), std::string::npos);
   EXPECT_EQ(RunCli({}).status, 0);
   EXPECT_NE(RunCli({"--version"}).out.find("sparsenvs "), std::string::npos);
 }

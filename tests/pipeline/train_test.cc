@@ -1,0 +1,129 @@
+// The trainer and its checkpoints: a resumed run is the same run, checkpoints round-trip, and
+// bad checkpoints or evaluation scenes are refused.
+#include "pipeline/train.h"
+
+#include <gtest/gtest.h>
+
+#include "io/atomic_file.h"
+#include "io/check.h"
+#include "pipeline/checkpoint.h"
+#include "tests/test_support.h"
+
+namespace sparsenvs {
+namespace {
+namespace fs = std::filesystem;
+
+TrainOptions TinyRun(const fs::path& data, const fs::path& out, int steps) {
+  TrainOptions o;
+  o.data = data.string();
+  o.validation_scene = "";
+  o.out = out.string();
+  o.steps = steps;
+  o.batch_rays = 32;
+  o.log_every = 5;
+  o.checkpoint_every = 5;
+  o.max_image_size = 64;
+  NetworkConfig& c = o.network;
+  c.enc_channels_1 = 8, c.enc_channels_2 = 8, c.enc_channels_3 = 8, c.enc_channels_4 = 16;
+  c.feature_transformer_layers = 1, c.feature_transformer_heads = 2, c.feature_dim = 8;
+  c.fusion_dim = 8, c.fusion_layers = 1, c.fusion_heads = 2, c.ray_heads = 2;
+  c.density_hidden = 8, c.color_hidden = 8, c.coarse_samples = 6, c.fine_samples = 4;
+  return o;
+}
+
+TEST(TrainTest, TenStepsThenTenResumedEqualTwentyStraight) {
+  testing::TempDir dir;
+  testing::WriteSyntheticLlffScene(dir / "data/scene_a", 6, 64, 48, 1, 1);
+  testing::WriteSyntheticLlffScene(dir / "data/scene_b", 5, 64, 48, 1, 2);
+  Train(TinyRun(dir / "data", dir / "straight", 20));
+  Train(TinyRun(dir / "data", dir / "resumed", 10));
+  TrainOptions more = TinyRun(dir / "data", dir / "resumed", 20);
+  more.resume = true;
+  const TrainSummary summary = Train(more);
+  EXPECT_EQ(summary.first_step, 10);
+  EXPECT_EQ(summary.last_step, 20);
+
+  const Checkpoint a = LoadCheckpoint(dir / "straight/latest.ckpt");
+  const Checkpoint b = LoadCheckpoint(dir / "resumed/latest.ckpt");
+  EXPECT_EQ(a.meta["step"], 20);
+  ASSERT_EQ(a.tensors.size(), b.tensors.size());
+  int adam_tensors = 0;
+  for (const auto& [name, tensor] : a.tensors) {
+    ASSERT_TRUE(b.tensors.count(name)) << name;
+    EXPECT_TRUE(torch::equal(tensor, b.tensors.at(name))) << name << " differs after resuming";
+    adam_tensors += name.rfind("adam/", 0) == 0;
+  }
+  EXPECT_GT(adam_tensors, 0);
+  // The weights moved: the run trained.
+  torch::manual_seed(0);
+  Network fresh(TinyRun(dir / "data", dir / "x", 1).network);
+  EXPECT_FALSE(torch::equal(fresh->named_parameters()["density_mlp.6.weight"], a.tensors.at("model/density_mlp.6.weight")));
+  // The log has one row per 5 steps, with no duplicates from the resumed part.
+  const std::string log = ReadFile(dir / "resumed/train_log.csv");
+  EXPECT_EQ(std::count(log.begin(), log.end(), '\n'), 5) << log;
+  EXPECT_TRUE(fs::exists(dir / "resumed/training_curve.png"));
+}
+
+TEST(TrainTest, RefusesToOverwriteARunAndToTrainOnEvaluationScenes) {
+  testing::TempDir dir;
+  testing::WriteSyntheticLlffScene(dir / "data/scene_a", 4, 64, 48, 1);
+  Train(TinyRun(dir / "data", dir / "run", 2));
+  EXPECT_THROW(Train(TinyRun(dir / "data", dir / "run", 4)), Error);
+  testing::WriteSyntheticLlffScene(dir / "eval/fern", 4, 64, 48, 1);
+  TrainOptions o = TinyRun(dir / "eval", dir / "run2", 2);
+  try {
+    Train(o);
+    FAIL() << "trained on a scene named fern";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("evaluation scenes"), std::string::npos) << e.what();
+  }
+}
+
+TEST(CheckpointTest, RoundTripsAndRejectsDamage) {
+  testing::TempDir dir;
+  NetworkConfig config = TinyRun(dir.path(), dir.path(), 1).network;
+  config.fusion = "mha";
+  config.use_class_token = false;
+  Network network(config);
+  Checkpoint c;
+  PutWeights(network, &c);
+  c.meta = {{"step", 7}};
+  c.tensors["extra/int"] = torch::arange(5, torch::kInt64);
+  SaveCheckpoint(c, dir / "a.ckpt");
+  const Checkpoint back = LoadCheckpoint(dir / "a.ckpt");
+  EXPECT_EQ(back.config.fusion, "mha");
+  EXPECT_FALSE(back.config.use_class_token);
+  EXPECT_EQ(back.meta["step"], 7);
+  EXPECT_TRUE(torch::equal(back.tensors.at("extra/int"), c.tensors.at("extra/int")));
+  Network loaded = NetworkFromCheckpoint(back, "a.ckpt");
+  for (const auto& p : network->named_parameters()) EXPECT_TRUE(torch::equal(p.value(), loaded->named_parameters()[p.key()]));
+
+  const std::string bytes = ReadFile(dir / "a.ckpt");
+  auto expect_rejected = [&](const std::string& damaged, const std::string& mention) {
+    testing::WriteBytes(dir / "bad.ckpt", damaged);
+    try {
+      LoadCheckpoint(dir / "bad.ckpt");
+      ADD_FAILURE() << "accepted: " << mention;
+    } catch (const Error& e) {
+      EXPECT_NE(std::string(e.what()).find(mention), std::string::npos) << e.what();
+      EXPECT_NE(std::string(e.what()).find("bad.ckpt"), std::string::npos) << e.what();
+    }
+  };
+  expect_rejected("", "bad magic");
+  expect_rejected("PK\x03\x04 zip archive from torch::save", "bad magic");
+  expect_rejected(bytes.substr(0, bytes.size() - 10), "truncated");
+  expect_rejected(bytes.substr(0, 40), "truncated");
+  std::string version = bytes;
+  const size_t at = version.find("\"version\":1");
+  ASSERT_NE(at, std::string::npos);
+  version.replace(at, 11, "\"version\":9");
+  expect_rejected(version, "version 9");
+  // Weights for a different architecture are refused with the parameter's name.
+  NetworkConfig other = config;
+  other.density_hidden = 12;
+  Network wrong(other);
+  EXPECT_THROW(GetWeights(back, wrong, "a.ckpt"), Error);
+}
+
+}  // namespace
+}  // namespace sparsenvs
