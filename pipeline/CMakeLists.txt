@@ -5,12 +5,13 @@ add_library(sparsenvs_pipeline
   import.cc
   photos.cc
   stage.cc
+  synth.cc
   plot.cc
   tensor_bridge.cc
   train.cc
   training_data.cc
 )
 target_compile_options(sparsenvs_pipeline PRIVATE ${SPARSENVS_WARNINGS})
-target_link_libraries(sparsenvs_pipeline PUBLIC sparsenvs_io sparsenvs_model PRIVATE opencv_calib3d)
+target_link_libraries(sparsenvs_pipeline PUBLIC sparsenvs_io sparsenvs_model PRIVATE opencv_calib3d opencv_imgcodecs)
 
 add_subdirectory(cli)

@@ -26,7 +26,7 @@ extern "C" void RequestStop(int) { g_stop_requested = true; }
 int64_t RandomInt(at::Generator& generator, int64_t n) { return torch::randint(n, {1}, generator, torch::kLong).item<int64_t>(); }
 
 json OptionsToJson(const TrainOptions& o) {
-  return {{"data", o.data}, {"extra_scenes", o.extra_scenes}, {"validation_scene", o.validation_scene}, {"batch_rays", o.batch_rays},
+  return {{"data", o.data}, {"extra_scenes", o.extra_scenes}, {"validation_scenes", o.validation_scenes}, {"batch_rays", o.batch_rays},
           {"lr", o.lr}, {"lr_end", o.lr_end}, {"lr_decay_steps", o.lr_decay_steps}, {"min_views", o.min_views},
           {"max_views", o.max_views}, {"max_image_size", o.max_image_size}, {"seed", o.seed}};
 }
@@ -65,8 +65,14 @@ void WriteLog(const fs::path& path, const std::vector<LogRow>& rows) {
   WriteFileAtomic(path, out.str());
 }
 
-void PlotLog(const fs::path& path, const std::vector<LogRow>& rows, const std::vector<std::pair<int, double>>& validation) {
-  PlotSeries train{"train PSNR (batch)", {}, {}}, smooth{"train PSNR (avg of 20 logs)", {}, {}}, val{"validation PSNR", {}, {}, true};
+struct ValidationRow {
+  int step;
+  std::string scene;
+  double psnr;
+};
+
+void PlotLog(const fs::path& path, const std::vector<LogRow>& rows, const std::vector<ValidationRow>& validation) {
+  PlotSeries train{"train PSNR (batch)", {}, {}}, smooth{"train PSNR (avg of 20 logs)", {}, {}};
   double window = 0;
   for (size_t i = 0; i < rows.size(); ++i) {
     train.x.push_back(rows[i].step);
@@ -75,8 +81,14 @@ void PlotLog(const fs::path& path, const std::vector<LogRow>& rows, const std::v
     smooth.x.push_back(rows[i].step);
     smooth.y.push_back(window / std::min<size_t>(i + 1, 20));
   }
-  for (const auto& [step, psnr] : validation) val.x.push_back(step), val.y.push_back(psnr);
-  PlotToPng(path, "sparsenvs training", "step", "PSNR (dB)", {train, smooth, val});
+  std::vector<PlotSeries> series = {train, smooth};
+  for (const ValidationRow& r : validation) {
+    auto it = std::find_if(series.begin(), series.end(), [&](const PlotSeries& s) { return s.label == "validation " + r.scene; });
+    if (it == series.end()) it = series.insert(series.end(), PlotSeries{"validation " + r.scene, {}, {}, true});
+    it->x.push_back(r.step);
+    it->y.push_back(r.psnr);
+  }
+  PlotToPng(path, "sparsenvs training", "step", "PSNR (dB)", series);
 }
 
 // Renders fixed pixels of the validation views from their nearest sources: PSNR in dB.
@@ -145,14 +157,16 @@ TrainSummary Train(const TrainOptions& options) {
   for (const std::string& s : options.extra_scenes) folders.emplace_back(s);
   std::sort(folders.begin(), folders.end());
   std::vector<TrainingScene> scenes;
-  std::optional<TrainingScene> validation;
+  std::vector<TrainingScene> validation;
   for (const fs::path& folder : folders) {
     const std::string name = folder.filename().string();
     if (IsEvaluationScene(name)) throw Error(Msg() << folder.string() << ": fern and lego are evaluation scenes and are never trained on");
     TrainingScene scene = LoadTrainingScene(folder, options.max_image_size);
+    const bool held_back =
+        std::find(options.validation_scenes.begin(), options.validation_scenes.end(), name) != options.validation_scenes.end();
     std::cout << "train: scene " << name << ": " << scene.views.size() << " views " << scene.width() << "x" << scene.height() << " ("
-              << ToString(scene.kind) << ")" << (name == options.validation_scene ? ", held back for validation" : "") << "\n";
-    if (name == options.validation_scene) validation = std::move(scene);
+              << ToString(scene.kind) << ")" << (held_back ? ", held back for validation" : "") << "\n";
+    if (held_back) validation.push_back(std::move(scene));
     else if (scene.views.size() >= 3) scenes.push_back(std::move(scene));
   }
   if (scenes.empty()) throw Error("no training scenes with at least 3 views");
@@ -170,7 +184,7 @@ TrainSummary Train(const TrainOptions& options) {
   torch::optim::Adam adam(network->parameters(), torch::optim::AdamOptions(options.lr));
   at::Generator generator = at::detail::createCPUGenerator(static_cast<uint64_t>(options.seed));
   std::vector<LogRow> log;
-  std::vector<std::pair<int, double>> validation_log;
+  std::vector<ValidationRow> validation_log;
   double seconds_before = 0;
   if (resumed) {
     GetWeights(*resumed, network, checkpoint_path.string());
@@ -179,7 +193,8 @@ TrainSummary Train(const TrainOptions& options) {
     seconds_before = resumed->meta.value("seconds", 0.0);
     for (const LogRow& r : ReadLog(log_path))
       if (r.step <= step) log.push_back(r);
-    for (const auto& v : resumed->meta.value("validation", json::array())) validation_log.emplace_back(v[0], v[1]);
+    for (const auto& v : resumed->meta.value("validation", json::array()))  // [step, psnr] rows before scene names were kept
+      validation_log.push_back(v.size() == 3 ? ValidationRow{v[0], v[1], v[2]} : ValidationRow{v[0], "beer", v[1]});
     std::cout << "train: resumed " << checkpoint_path.string() << " at step " << step << "\n";
   }
   fs::create_directories(out);
@@ -190,7 +205,7 @@ TrainSummary Train(const TrainOptions& options) {
     PutAdamState(network, adam, &c);
     c.tensors["rng/generator"] = generator.get_state();
     json validation_json = json::array();
-    for (const auto& [s, p] : validation_log) validation_json.push_back({s, p});
+    for (const auto& r : validation_log) validation_json.push_back({r.step, r.scene, r.psnr});
     c.meta = {{"step", step}, {"seconds", seconds}, {"options", OptionsToJson(options)}, {"validation", validation_json}};
     SaveCheckpoint(c, checkpoint_path);
     WriteLog(log_path, log);
@@ -251,10 +266,11 @@ TrainSummary Train(const TrainOptions& options) {
       loss_sum = mse_sum = 0;
       in_window = 0;
     }
-    if (validation && step % options.validate_every == 0) {
-      validation_log.emplace_back(step, Validate(network, *validation, config));
-      std::printf("train: step %d validation (%s) psnr %.2f\n", step, validation->name.c_str(), validation_log.back().second);
-    }
+    if (step % options.validate_every == 0)
+      for (const TrainingScene& v : validation) {
+        validation_log.push_back({step, v.name, Validate(network, v, config)});
+        std::printf("train: step %d validation (%s) psnr %.2f\n", step, v.name.c_str(), validation_log.back().psnr);
+      }
     if (step % options.checkpoint_every == 0) save(elapsed());
   }
   save(elapsed());

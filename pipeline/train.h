@@ -12,7 +12,7 @@ namespace sparsenvs {
 struct TrainOptions {
   std::string data = "../shared/data/train";   // every scene folder below is used ...
   std::vector<std::string> extra_scenes;       // ... plus these scene folders (generated ones)
-  std::string validation_scene = "beer";       // held back from the batches, rendered for validation
+  std::vector<std::string> validation_scenes = {"beer"};  // held back from the batches, rendered for validation
   std::string out = "runs/default";            // checkpoint latest.ckpt, train_log.csv, curve png
   int steps = 1000;                            // train until this step count
   bool resume = false;

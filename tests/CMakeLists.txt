@@ -30,6 +30,7 @@ sparsenvs_test(volume_rendering_test model/volume_rendering_test.cc "unit" spars
 sparsenvs_test(photos_test pipeline/photos_test.cc "unit" sparsenvs_pipeline)
 sparsenvs_test(network_test model/network_test.cc "unit" sparsenvs_model)
 sparsenvs_test(train_test pipeline/train_test.cc "unit" sparsenvs_pipeline)
+sparsenvs_test(synth_test pipeline/synth_test.cc "unit" sparsenvs_pipeline)
 sparsenvs_test(cli_test pipeline/cli_test.cc "unit" sparsenvs_pipeline)
 sparsenvs_test(import_export_data_test pipeline/import_export_data_test.cc "data" sparsenvs_pipeline)
 sparsenvs_test(colmap_crosscheck_test pipeline/colmap_crosscheck_test.cc "colmap;data" sparsenvs_pipeline)

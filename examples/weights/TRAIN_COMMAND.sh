@@ -1,13 +1,18 @@
 #!/usr/bin/env bash
 # The exact command that trains the shipped default weights (examples/weights/default/latest.ckpt).
-# Run from the repository root; rerunning it resumes the run where its checkpoint stopped.
+# Run from anywhere; rerunning it resumes the run where its checkpoint stopped.
+#   steps 0-452:  the 12 real training scenes only (beer held back for validation)
+#   steps 452-:   plus 40 procedural scenes from scripts/make_synth_data.sh (synth_forward_000 and
+#                 synth_object_000 held back for validation)
 set -euo pipefail
 cd "$(dirname "$0")/../.."
+bash scripts/make_synth_data.sh 20 runs/synth
 resume=()
 [[ -f examples/weights/default/latest.ckpt ]] && resume=(--resume)
 exec build/pipeline/cli/sparsenvs train \
   --data ../shared/data/train \
-  --validation-scene beer \
+  --scene runs/synth/synth_* \
+  --validation-scene beer synth_forward_000 synth_object_000 \
   --out examples/weights/default \
   --steps 200000 \
   --batch-rays 512 \

@@ -8,6 +8,7 @@
 #include "pipeline/import.h"
 #include "pipeline/photos.h"
 #include "pipeline/train.h"
+#include "pipeline/synth.h"
 #include "model/cost.h"
 #include "pipeline/checkpoint.h"
 #include "sparsenvs/version.h"
@@ -155,7 +156,8 @@ int TrainCommand(const std::vector<std::string>& args) {
       [](po::options_description& d, TrainOptions* o) {
         d.add_options()("data", po::value(&o->data)->default_value(o->data), "folder of training scenes ('' for none)")(
             "scene", po::value(&o->extra_scenes)->multitoken(), "extra scene folders (repeatable)")(
-            "validation-scene", po::value(&o->validation_scene)->default_value(o->validation_scene), "scene held back for validation")(
+            "validation-scene", po::value(&o->validation_scenes)->multitoken()->default_value(o->validation_scenes, "beer"),
+            "scene folder names held back for validation (repeatable)")(
             "out", po::value(&o->out)->default_value(o->out), "run folder: latest.ckpt, train_log.csv, training_curve.png")(
             "steps", po::value(&o->steps)->default_value(o->steps), "train until this step")(
             "resume", po::bool_switch(&o->resume), "continue the run in --out")(
@@ -177,6 +179,23 @@ int TrainCommand(const std::vector<std::string>& args) {
         std::cout << "train: steps " << s.first_step << " -> " << s.last_step << ", " << s.seconds << " s in total, last PSNR "
                   << s.last_psnr << " dB\n";
       });
+}
+
+constexpr char kSynthSummary[] =
+    "Generate a procedural scene with exact cameras: textured spheres, boxes and planes under Lambert + ambient "
+    "light; forward-facing as LLFF, object-centric as Blender. Deterministic given --seed.";
+int SynthCommand(const std::vector<std::string>& args) {
+  return RunCommand<SynthOptions>(
+      "synth", kSynthSummary, args,
+      [](po::options_description& d, SynthOptions* o) {
+        d.add_options()("seed", po::value(&o->seed)->default_value(o->seed), "random seed")(
+            "kind", po::value(&o->kind)->default_value(o->kind), "forward | object")(
+            "out", po::value(&o->out)->required(), "scene folder to write")(
+            "views", po::value(&o->views)->default_value(o->views), "views (0: 20 forward, 40 object)")(
+            "width", po::value(&o->width)->default_value(o->width), "image width (0: 252 forward, 200 object)")(
+            "height", po::value(&o->height)->default_value(o->height), "image height (0: 189 forward, 200 object)");
+      },
+      [](const SynthOptions& o) { std::cout << "wrote " << Synthesize(o) << " views to " << o.out << "\n"; });
 }
 
 struct ModelInfoOptions {
@@ -243,6 +262,7 @@ const std::vector<Command> kCommands = {
     {"import-transforms", "import an instant-ngp / nerfstudio transforms.json", ImportTransformsCommand},
     {"export", "export cameras as COLMAP (txt/bin), LLFF or transforms.json", ExportCommand},
     {"downscale", "downscale photos, EXIF kept and adjusted", DownscaleCommand},
+    {"synth", "generate a procedural scene with exact cameras", SynthCommand},
     {"train", "train the generalizable model (resumable)", TrainCommand},
     {"model-info", "parameters per module and FLOPs per ray of a checkpoint", ModelInfoCommand},
 };

@@ -226,6 +226,25 @@ TEST(NetworkTest, HardCasesGiveFiniteOutputsAndGradients) {
   }
 }
 
+TEST(NetworkTest, SamplesSeenByExactlyOneViewAreFinite) {
+  Fixture f = Build(2);
+  // Turn the second camera around (x and z axes flipped keeps a proper rotation): it sees nothing,
+  // so every sample is seen by the first view alone and its variance over views is 0.
+  torch::Tensor flip = torch::diag(torch::tensor({-1.0f, 1.0f, -1.0f}));
+  f.sources.rotation[1] = torch::matmul(flip, f.sources.rotation[1]);
+  f.sources.translation[1] = torch::matmul(flip, f.sources.translation[1]);
+  f.sources.centres = -torch::matmul(f.sources.rotation.transpose(1, 2), f.sources.translation.unsqueeze(-1)).squeeze(-1);
+  const RayBatch rays = TargetRays(16, 1, torch::kFloat32);
+  f.network->zero_grad();
+  const SampleOutput out = f.network->forward(f.sources, SamplePoints(rays, 10), rays.directions);
+  EXPECT_EQ(out.view_count.max().item<float>(), 1);
+  EXPECT_GT(out.view_count.sum().item<float>(), 0);
+  EXPECT_TRUE(AllFinite(out.sigma) && AllFinite(out.rgb));
+  (out.sigma.sum() + out.rgb.sum()).backward();
+  for (const auto& p : f.network->parameters())
+    if (p.grad().defined()) EXPECT_TRUE(AllFinite(p.grad()));
+}
+
 TEST(NetworkTest, TheNetworkIsScaleInvariant) {
   // Only directions and projections enter the network, so scaling the whole scene changes nothing.
   Fixture unit = Build(3, torch::kFloat64, 1.0);

@@ -16,12 +16,13 @@ namespace fs = std::filesystem;
 TrainOptions TinyRun(const fs::path& data, const fs::path& out, int steps) {
   TrainOptions o;
   o.data = data.string();
-  o.validation_scene = "";
+  o.validation_scenes = {"scene_v"};
   o.out = out.string();
   o.steps = steps;
   o.batch_rays = 32;
   o.log_every = 5;
   o.checkpoint_every = 5;
+  o.validate_every = 10;
   o.max_image_size = 64;
   NetworkConfig& c = o.network;
   c.enc_channels_1 = 8, c.enc_channels_2 = 8, c.enc_channels_3 = 8, c.enc_channels_4 = 16;
@@ -35,6 +36,7 @@ TEST(TrainTest, TenStepsThenTenResumedEqualTwentyStraight) {
   testing::TempDir dir;
   testing::WriteSyntheticLlffScene(dir / "data/scene_a", 6, 64, 48, 1, 1);
   testing::WriteSyntheticLlffScene(dir / "data/scene_b", 5, 64, 48, 1, 2);
+  testing::WriteSyntheticLlffScene(dir / "data/scene_v", 4, 64, 48, 1, 3);  // validation only
   Train(TinyRun(dir / "data", dir / "straight", 20));
   Train(TinyRun(dir / "data", dir / "resumed", 10));
   TrainOptions more = TinyRun(dir / "data", dir / "resumed", 20);
@@ -46,6 +48,10 @@ TEST(TrainTest, TenStepsThenTenResumedEqualTwentyStraight) {
   const Checkpoint a = LoadCheckpoint(dir / "straight/latest.ckpt");
   const Checkpoint b = LoadCheckpoint(dir / "resumed/latest.ckpt");
   EXPECT_EQ(a.meta["step"], 20);
+  // Validation ran on the held-back scene at steps 10 and 20, identically in both runs.
+  ASSERT_EQ(a.meta["validation"].size(), 2u);
+  EXPECT_EQ(a.meta["validation"][1][1], "scene_v");
+  EXPECT_EQ(a.meta["validation"], b.meta["validation"]);
   ASSERT_EQ(a.tensors.size(), b.tensors.size());
   int adam_tensors = 0;
   for (const auto& [name, tensor] : a.tensors) {

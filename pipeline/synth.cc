@@ -1,0 +1,302 @@
+#include "pipeline/synth.h"
+
+#include <Eigen/Geometry>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+#include <algorithm>
+#include <cmath>
+#include <nlohmann/json.hpp>
+#include <random>
+
+#include "io/atomic_file.h"
+#include "io/check.h"
+#include "io/image_io.h"
+#include "io/llff.h"
+
+namespace sparsenvs {
+namespace fs = std::filesystem;
+using Eigen::Vector3d;
+namespace {
+
+// A procedural albedo: a sum of a few random sinusoids (smooth) or a checker, in two colours.
+struct Texture {
+  Vector3d a, b;
+  Eigen::Matrix<double, 3, 3> frequencies;  // rows: wave vectors
+  Vector3d phases;
+  bool checker = false;
+  double checker_scale = 4;
+
+  Vector3d At(const Vector3d& p) const {
+    double t;
+    if (checker) {
+      const int s = static_cast<int>(std::floor(p.x() * checker_scale)) + static_cast<int>(std::floor(p.y() * checker_scale)) +
+                    static_cast<int>(std::floor(p.z() * checker_scale));
+      t = (s & 1) ? 0.85 : 0.15;
+    } else {
+      t = 0.5;
+      for (int k = 0; k < 3; ++k) t += 0.5 / 3 * std::sin(frequencies.row(k).dot(p) + phases(k));
+    }
+    return a * t + b * (1 - t);
+  }
+};
+
+enum class Shape { kSphere, kBox, kPlane };
+
+struct Primitive {
+  Shape shape;
+  Vector3d centre;               // sphere/box centre; a point on a plane
+  Vector3d size;                 // sphere: radius in x; box: half extents; plane: unused
+  Eigen::Matrix3d world_from_local = Eigen::Matrix3d::Identity();  // box orientation; plane: z axis is the normal
+  Texture texture;
+};
+
+struct Hit {
+  double t = INFINITY;
+  Vector3d normal, point;
+  const Primitive* primitive = nullptr;
+};
+
+void Intersect(const Primitive& p, const Vector3d& o, const Vector3d& d, Hit* hit) {
+  if (p.shape == Shape::kSphere) {
+    const Vector3d oc = o - p.centre;
+    const double b = oc.dot(d), c = oc.squaredNorm() - p.size.x() * p.size.x(), disc = b * b - c;
+    if (disc < 0) return;
+    const double t = -b - std::sqrt(disc);
+    if (t > 1e-6 && t < hit->t) *hit = {t, (o + t * d - p.centre).normalized(), o + t * d, &p};
+  } else if (p.shape == Shape::kPlane) {
+    const Vector3d n = p.world_from_local.col(2);
+    const double denom = n.dot(d);
+    if (std::abs(denom) < 1e-12) return;
+    const double t = n.dot(p.centre - o) / denom;
+    if (t > 1e-6 && t < hit->t) *hit = {t, denom < 0 ? n : -n, o + t * d, &p};
+  } else {
+    // Slab test in the box's frame.
+    const Vector3d lo = p.world_from_local.transpose() * (o - p.centre), ld = p.world_from_local.transpose() * d;
+    double t0 = -INFINITY, t1 = INFINITY;
+    int axis = 0;
+    for (int k = 0; k < 3; ++k) {
+      if (std::abs(ld(k)) < 1e-12) {
+        if (std::abs(lo(k)) > p.size(k)) return;
+        continue;
+      }
+      double a = (-p.size(k) - lo(k)) / ld(k), b = (p.size(k) - lo(k)) / ld(k);
+      if (a > b) std::swap(a, b);
+      if (a > t0) t0 = a, axis = k;
+      t1 = std::min(t1, b);
+    }
+    if (t0 > t1 || t0 < 1e-6 || t0 >= hit->t) return;
+    Vector3d n_local = Vector3d::Zero();
+    n_local(axis) = ld(axis) > 0 ? -1 : 1;
+    *hit = {t0, p.world_from_local * n_local, o + t0 * d, &p};
+  }
+}
+
+class SceneBuilder {
+ public:
+  explicit SceneBuilder(int seed) : rng_(static_cast<unsigned>(seed)) {}
+  double Uniform(double a, double b) { return std::uniform_real_distribution<double>(a, b)(rng_); }
+  int Int(int a, int b) { return std::uniform_int_distribution<int>(a, b)(rng_); }
+
+  Texture RandomTexture() {
+    Texture t;
+    t.a = Vector3d(Uniform(0.05, 0.95), Uniform(0.05, 0.95), Uniform(0.05, 0.95));
+    t.b = Vector3d(Uniform(0.05, 0.95), Uniform(0.05, 0.95), Uniform(0.05, 0.95));
+    t.checker = Uniform(0, 1) < 0.3;
+    t.checker_scale = Uniform(1.5, 4);
+    for (int k = 0; k < 3; ++k) {
+      t.frequencies.row(k) = Vector3d(Uniform(-6, 6), Uniform(-6, 6), Uniform(-6, 6)).transpose();
+      t.phases(k) = Uniform(0, 2 * M_PI);
+    }
+    return t;
+  }
+
+  Eigen::Matrix3d RandomRotation() {
+    return (Eigen::AngleAxisd(Uniform(0, 2 * M_PI), Vector3d::UnitZ()) * Eigen::AngleAxisd(Uniform(-0.6, 0.6), Vector3d::UnitX()))
+        .toRotationMatrix();
+  }
+
+  // Objects inside a ball of `radius` around `centre`.
+  void AddObjects(std::vector<Primitive>* prims, const Vector3d& centre, double radius, int count) {
+    for (int i = 0; i < count; ++i) {
+      Primitive p;
+      p.shape = Uniform(0, 1) < 0.5 ? Shape::kSphere : Shape::kBox;
+      const double s = radius * Uniform(0.15, 0.4);
+      p.centre = centre + Vector3d(Uniform(-1, 1), Uniform(-1, 1), Uniform(-1, 1)) * (radius - s);
+      p.size = p.shape == Shape::kSphere ? Vector3d(s, s, s) : Vector3d(s * Uniform(0.5, 1), s * Uniform(0.5, 1), s * Uniform(0.5, 1));
+      p.world_from_local = RandomRotation();
+      p.texture = RandomTexture();
+      prims->push_back(p);
+    }
+  }
+
+ private:
+  std::mt19937 rng_;
+};
+
+struct Light {
+  Vector3d direction;  // towards the light
+  double ambient;
+};
+
+// Renders RGB and alpha (2 x 2 supersampled) and depth along the optical axis (at the pixel
+// centre; 0 where the ray hits nothing) for one camera.
+void Render(const std::vector<Primitive>& prims, const Light& light, const Camera& camera, const Rigid3& pose, cv::Mat* rgba, cv::Mat* depth) {
+  *rgba = cv::Mat(camera.height, camera.width, CV_32FC4);
+  *depth = cv::Mat(camera.height, camera.width, CV_64F);
+  const Eigen::Matrix3d world_from_cam = pose.rotation.transpose();
+  auto trace = [&](double u, double v, Hit* hit) {
+    const Vector3d d = (world_from_cam * camera.Unproject({u, v})).normalized();
+    for (const Primitive& p : prims) Intersect(p, pose.centre, d, hit);
+  };
+  for (int y = 0; y < camera.height; ++y)
+    for (int x = 0; x < camera.width; ++x) {
+      Eigen::Vector4d sum = Eigen::Vector4d::Zero();
+      for (double du : {0.25, 0.75})
+        for (double dv : {0.25, 0.75}) {
+          Hit hit;
+          trace(x + du, y + dv, &hit);
+          if (!hit.primitive) {
+            sum += Eigen::Vector4d(1, 1, 1, 0);
+            continue;
+          }
+          const Vector3d albedo = hit.primitive->texture.At(hit.point);
+          const double shade = light.ambient + (1 - light.ambient) * std::max(0.0, hit.normal.dot(light.direction));
+          const Vector3d c = (albedo * shade).cwiseMin(1.0);
+          sum += Eigen::Vector4d(c.x(), c.y(), c.z(), 1);
+        }
+      sum /= 4;
+      rgba->at<cv::Vec4f>(y, x) = {static_cast<float>(sum(0)), static_cast<float>(sum(1)), static_cast<float>(sum(2)), static_cast<float>(sum(3))};
+      Hit centre;
+      trace(x + 0.5, y + 0.5, &centre);
+      depth->at<double>(y, x) = centre.primitive ? (pose * centre.point).z() : 0;
+    }
+}
+
+Rigid3 LookAt(const Vector3d& centre, const Vector3d& target, const Vector3d& up) {
+  const Vector3d forward = (target - centre).normalized();
+  const Vector3d right = forward.cross(up).normalized();  // OpenCV: x right, y down = forward x right
+  const Vector3d down = forward.cross(right);
+  Rigid3 pose;
+  pose.rotation.row(0) = right.transpose();
+  pose.rotation.row(1) = down.transpose();
+  pose.rotation.row(2) = forward.transpose();
+  pose.centre = centre;
+  return pose;
+}
+
+cv::Mat Rgb(const cv::Mat& rgba) {
+  cv::Mat rgb(rgba.size(), CV_32FC3);
+  rgba.forEach<cv::Vec4f>([&](const cv::Vec4f& p, const int* pos) { rgb.at<cv::Vec3f>(pos[0], pos[1]) = {p[0], p[1], p[2]}; });
+  return rgb;
+}
+
+}  // namespace
+
+void SynthOptions::Check() const {
+  if (kind != "forward" && kind != "object") throw Error(Msg() << "--kind must be forward or object, got '" << kind << "'");
+  if (out.empty()) throw Error("missing --out");
+  if (views < 0 || (views > 0 && views < 3)) throw Error("--views must be at least 3 (or 0 for the default)");
+  if (width < 0 || height < 0 || (width > 0 && width < 16) || (height > 0 && height < 16)) throw Error("--width/--height must be >= 16");
+}
+
+int Synthesize(const SynthOptions& o) {
+  const fs::path out = o.out;
+  if (fs::exists(out / "poses_bounds.npy") || fs::exists(out / "transforms_train.json"))
+    throw Error(Msg() << out.string() << ": already holds a scene; choose another --out");
+  SceneBuilder rng(o.seed * 2 + (o.kind == "object" ? 1 : 0));
+  const bool forward = o.kind == "forward";
+  const int n = o.views > 0 ? o.views : forward ? 20 : 40;
+  Camera camera;
+  camera.width = o.width > 0 ? o.width : forward ? 252 : 200;
+  camera.height = o.height > 0 ? o.height : forward ? 189 : 200;
+  const double fov_x = rng.Uniform(0.6, 0.9);  // radians, around NeRF-synthetic's 0.69
+  camera.fx = camera.fy = 0.5 * camera.width / std::tan(0.5 * fov_x);
+  camera.cx = 0.5 * camera.width;
+  camera.cy = 0.5 * camera.height;
+  Light light{Vector3d(rng.Uniform(-1, 1), rng.Uniform(-1, -0.3), rng.Uniform(-1, 0.2)).normalized(), rng.Uniform(0.3, 0.6)};
+
+  std::vector<Primitive> prims;
+  std::vector<Rigid3> poses;
+  if (forward) {
+    // World: cameras near the origin looking along +z (y down), objects 3-6 ahead, a wall behind
+    // them and a floor below, so that every ray hits something.
+    const double depth = rng.Uniform(4, 6);
+    // Light from the cameras' side (-z) and from above (-y), so that the faces seen are lit.
+    light.direction = Vector3d(rng.Uniform(-1, 1), rng.Uniform(-1, -0.3), rng.Uniform(-1.5, -0.5)).normalized();
+    rng.AddObjects(&prims, Vector3d(0, 0, depth), rng.Uniform(1.2, 1.8), rng.Int(4, 8));
+    Primitive wall;
+    wall.shape = Shape::kPlane;
+    wall.centre = Vector3d(0, 0, depth + rng.Uniform(2, 4));
+    wall.texture = rng.RandomTexture();
+    Primitive floor = wall;
+    floor.centre = Vector3d(0, rng.Uniform(1.5, 2.5), 0);
+    floor.world_from_local = Eigen::AngleAxisd(M_PI / 2, Vector3d::UnitX()).toRotationMatrix();
+    floor.texture = rng.RandomTexture();
+    prims.push_back(wall);
+    prims.push_back(floor);
+    const int columns = static_cast<int>(std::ceil(std::sqrt(n * 4.0 / 3)));
+    const double spacing = rng.Uniform(0.08, 0.15) * depth / 4;
+    for (int i = 0; i < n; ++i) {
+      const Vector3d c((i % columns - 0.5 * (columns - 1)) * spacing + rng.Uniform(-0.2, 0.2) * spacing,
+                       (i / columns - 0.5 * (n / columns)) * spacing + rng.Uniform(-0.2, 0.2) * spacing, rng.Uniform(-0.1, 0.1) * spacing);
+      poses.push_back(LookAt(c, Vector3d(rng.Uniform(-0.05, 0.05), rng.Uniform(-0.05, 0.05), 1) * depth, Vector3d(0, -1, 0)));
+    }
+  } else {
+    // Objects inside the unit ball at the origin (z up, as in the Blender scenes); views on the upper hemisphere.
+    rng.AddObjects(&prims, Vector3d::Zero(), 1.0, rng.Int(3, 6));
+    for (int i = 0; i < n; ++i) {
+      const double azimuth = rng.Uniform(0, 2 * M_PI), elevation = std::asin(rng.Uniform(0.05, 0.95)), radius = rng.Uniform(3.5, 4.5);
+      const Vector3d c = radius * Vector3d(std::cos(elevation) * std::cos(azimuth), std::cos(elevation) * std::sin(azimuth), std::sin(elevation));
+      poses.push_back(LookAt(c, Vector3d::Zero(), Vector3d(0, 0, 1)));
+    }
+  }
+
+  fs::create_directories(out);
+  const fs::path staged = MakeStagingDirectory(out / "scene");
+  std::vector<LlffRow> rows;
+  nlohmann::json frames_train = nlohmann::json::array(), frames_test = nlohmann::json::array();
+  for (int i = 0; i < n; ++i) {
+    cv::Mat rgba, depth;
+    Render(prims, light, camera, poses[i], &rgba, &depth);
+    char name[32];
+    if (forward) {
+      std::snprintf(name, sizeof(name), "view_%03d.png", i);
+      fs::create_directories(staged / "images");
+      SaveImageRgb(staged / "images" / name, Rgb(rgba));
+      std::vector<double> depths;
+      for (int y = 0; y < depth.rows; ++y)
+        for (int x = 0; x < depth.cols; ++x)
+          if (depth.at<double>(y, x) > 0) depths.push_back(depth.at<double>(y, x));
+      std::sort(depths.begin(), depths.end());
+      // LLFF's bounds: the 0.1 and 99.9 percentiles of the depths this view sees.
+      rows.push_back({LlffFromCamera(camera, poses[i]), depths[depths.size() / 1000], depths[depths.size() * 999 / 1000]});
+    } else {
+      const bool test = i % 8 == 0;
+      std::snprintf(name, sizeof(name), "r_%d", i);
+      const fs::path dir = staged / (test ? "test" : "train");
+      fs::create_directories(dir);
+      cv::Mat bgra;
+      cv::cvtColor(rgba, bgra, cv::COLOR_RGBA2BGRA);
+      bgra.convertTo(bgra, CV_8UC4, 255.0);
+      std::vector<uchar> png;
+      cv::imencode(".png", bgra, png);
+      WriteFileAtomic(dir / (std::string(name) + ".png"), std::string(png.begin(), png.end()));
+      const Eigen::Matrix4d m = OpenGlCamToWorld(poses[i]);
+      nlohmann::json matrix = nlohmann::json::array();
+      for (int r = 0; r < 4; ++r) matrix.push_back({m(r, 0), m(r, 1), m(r, 2), m(r, 3)});
+      (test ? frames_test : frames_train).push_back({{"file_path", std::string("./") + (test ? "test/" : "train/") + name}, {"transform_matrix", matrix}});
+    }
+  }
+  if (forward) {
+    WritePosesBounds(rows, staged / "poses_bounds.npy");
+  } else {
+    WriteFileAtomic(staged / "transforms_train.json", nlohmann::json{{"camera_angle_x", fov_x}, {"frames", frames_train}}.dump(2));
+    WriteFileAtomic(staged / "transforms_test.json", nlohmann::json{{"camera_angle_x", fov_x}, {"frames", frames_test}}.dump(2));
+  }
+  // Move the finished scene's entries into `out`.
+  for (const auto& entry : fs::directory_iterator(staged)) fs::rename(entry.path(), out / entry.path().filename());
+  fs::remove_all(staged);
+  return n;
+}
+
+}  // namespace sparsenvs
