@@ -1,12 +1,15 @@
 # sparsenvs_pipeline: the stages. Depends on io and model; the io<->tensor bridge lives here.
 add_library(sparsenvs_pipeline
   checkpoint.cc
+  evaluate.cc
   export.cc
   import.cc
   photos.cc
   stage.cc
   synth.cc
+  metrics.cc
   plot.cc
+  render_image.cc
   tensor_bridge.cc
   train.cc
   training_data.cc

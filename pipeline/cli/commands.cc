@@ -9,6 +9,7 @@
 #include "pipeline/photos.h"
 #include "pipeline/train.h"
 #include "pipeline/synth.h"
+#include "pipeline/evaluate.h"
 #include "model/cost.h"
 #include "pipeline/checkpoint.h"
 #include "sparsenvs/version.h"
@@ -198,6 +199,39 @@ int SynthCommand(const std::vector<std::string>& args) {
       [](const SynthOptions& o) { std::cout << "wrote " << Synthesize(o) << " views to " << o.out << "\n"; });
 }
 
+void BindEval(po::options_description& d, EvalOptions* o) {
+  d.add_options()("scene", po::value(&o->scene)->required(), "scene folder")(
+      "checkpoint", po::value(&o->checkpoint)->default_value(o->checkpoint), "weights")(
+      "out", po::value(&o->out), "output folder (default eval/<protocol>_<scene>)")(
+      "max-views", po::value(&o->max_views)->default_value(o->max_views), "render only the first N test views (0: all, the protocol)")(
+      "coarse-samples", po::value(&o->coarse_samples)->default_value(o->coarse_samples), "0: the checkpoint's")(
+      "fine-samples", po::value(&o->fine_samples)->default_value(o->fine_samples), "-1: the checkpoint's")(
+      "chunk-rays", po::value(&o->chunk_rays)->default_value(o->chunk_rays), "rays rendered at once");
+}
+
+void PrintEval(const EvalSummary& s) {
+  std::printf("eval: %d views, PSNR %.2f dB, SSIM %.3f, %.1f s per view (%.0f rays/s); wrote %s/metrics.json\n", s.views, s.psnr,
+              s.ssim, s.seconds_per_view, s.rays_per_second, s.out.c_str());
+}
+
+constexpr char kEvalLlffSummary[] =
+    "Evaluate on an LLFF scene per DESIGN §5: images_8, test views index % 8 == 0, sources the 3 nearest remaining "
+    "views by camera-centre distance. Writes per-view PNGs, metrics.json and per_view.csv.";
+int EvalLlffCommand(const std::vector<std::string>& args) {
+  return RunCommand<EvalOptions>(
+      "eval-llff", kEvalLlffSummary, args, [](po::options_description& d, EvalOptions* o) { o->protocol = "llff", BindEval(d, o); },
+      [](const EvalOptions& o) { PrintEval(Evaluate(o)); });
+}
+
+constexpr char kEvalBlenderSummary[] =
+    "Evaluate on a Blender scene per DESIGN §5: 400 x 400 on white, the test views of transforms_test.json, sources "
+    "the 3 train views nearest in viewing direction. Writes per-view PNGs, metrics.json and per_view.csv.";
+int EvalBlenderCommand(const std::vector<std::string>& args) {
+  return RunCommand<EvalOptions>(
+      "eval-blender", kEvalBlenderSummary, args, [](po::options_description& d, EvalOptions* o) { o->protocol = "blender", BindEval(d, o); },
+      [](const EvalOptions& o) { PrintEval(Evaluate(o)); });
+}
+
 struct ModelInfoOptions {
   std::string checkpoint;  // empty: the default configuration, random weights
   int views = 3, width = 504, height = 378;
@@ -264,6 +298,8 @@ const std::vector<Command> kCommands = {
     {"downscale", "downscale photos, EXIF kept and adjusted", DownscaleCommand},
     {"synth", "generate a procedural scene with exact cameras", SynthCommand},
     {"train", "train the generalizable model (resumable)", TrainCommand},
+    {"eval-llff", "evaluate on an LLFF scene (DESIGN §5 protocol)", EvalLlffCommand},
+    {"eval-blender", "evaluate on a Blender scene (DESIGN §5 protocol)", EvalBlenderCommand},
     {"model-info", "parameters per module and FLOPs per ray of a checkpoint", ModelInfoCommand},
 };
 

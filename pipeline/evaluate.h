@@ -1,0 +1,31 @@
+#pragma once
+// The evaluation protocol of DESIGN §5 on LLFF and Blender scenes: which views are rendered, at
+// which resolution, from which sources; per-view PNGs, metrics.json and per_view.csv.
+#include <string>
+
+namespace sparsenvs {
+
+struct EvalOptions {
+  std::string scene;       // LLFF folder (poses_bounds.npy + images_8/) or Blender folder
+  std::string protocol;    // "llff" or "blender"
+  std::string checkpoint = "examples/weights/default/latest.ckpt";
+  std::string out;         // default: eval/<protocol>_<scene folder name>
+  int max_views = 0;       // 0: every test view of the protocol; N: the first N (a quick look, not the protocol)
+  int coarse_samples = 0;  // 0: the checkpoint's
+  int fine_samples = -1;   // -1: the checkpoint's
+  int chunk_rays = 2048;
+  void Check() const;      // throws sparsenvs::Error
+};
+
+struct EvalSummary {
+  int views = 0;
+  double psnr = 0, ssim = 0, seconds_per_view = 0, rays_per_second = 0;
+  std::string out;
+};
+
+// LLFF: images_8 (504 x 378), test views index % 8 == 0, sources the 3 nearest remaining views by
+// camera-centre distance. Blender: 400 x 400 (area-downsampled, on white), test views from
+// transforms_test.json, sources the 3 train views nearest in viewing direction.
+EvalSummary Evaluate(const EvalOptions& options);
+
+}  // namespace sparsenvs

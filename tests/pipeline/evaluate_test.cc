@@ -1,0 +1,59 @@
+// The evaluation protocol on a generated LLFF scene: which views, which sources, what is written.
+#include "pipeline/evaluate.h"
+
+#include <gtest/gtest.h>
+
+#include <Eigen/Core>
+#include <algorithm>
+#include <nlohmann/json.hpp>
+
+#include "io/atomic_file.h"
+#include "pipeline/checkpoint.h"
+#include "tests/test_support.h"
+
+namespace sparsenvs {
+namespace {
+
+TEST(EvaluateTest, LlffProtocolRendersEveryEighthViewFromItsThreeNearest) {
+  testing::TempDir dir;
+  const auto rows = testing::WriteSyntheticLlffScene(dir / "scene", 10, 256, 192, 8);  // images_8: 32 x 24
+  NetworkConfig c;
+  c.enc_channels_1 = 8, c.enc_channels_2 = 8, c.enc_channels_3 = 8, c.enc_channels_4 = 16;
+  c.feature_transformer_layers = 1, c.feature_transformer_heads = 2, c.feature_dim = 8;
+  c.fusion_dim = 8, c.fusion_layers = 1, c.fusion_heads = 2, c.ray_heads = 2;
+  c.density_hidden = 8, c.color_hidden = 8, c.coarse_samples = 6, c.fine_samples = 4;
+  Network network(c);
+  Checkpoint checkpoint;
+  PutWeights(network, &checkpoint);
+  SaveCheckpoint(checkpoint, dir / "tiny.ckpt");
+
+  EvalOptions o;
+  o.scene = (dir / "scene").string();
+  o.protocol = "llff";
+  o.checkpoint = (dir / "tiny.ckpt").string();
+  o.out = (dir / "eval").string();
+  const EvalSummary s = Evaluate(o);
+  EXPECT_EQ(s.views, 2);  // img_000 and img_008
+  EXPECT_TRUE(std::isfinite(s.psnr));
+  const auto metrics = nlohmann::json::parse(ReadFile(dir / "eval/metrics.json"));
+  EXPECT_EQ(metrics["per_view"][0]["view"], "img_000.png");
+  EXPECT_EQ(metrics["per_view"][1]["view"], "img_008.png");
+  // Sources: the three non-test views (not 0, not 8) whose centres (row entries 3, 8, 13) are
+  // nearest to img_008's, nearest first.
+  auto centre = [&](int i) { return Eigen::Vector3d(rows[i][3], rows[i][8], rows[i][13]); };
+  std::vector<std::pair<double, int>> by_distance;
+  for (int i = 1; i < 10; ++i)
+    if (i != 8) by_distance.emplace_back((centre(i) - centre(8)).norm(), i);
+  std::sort(by_distance.begin(), by_distance.end());
+  char expected[64];
+  std::snprintf(expected, sizeof(expected), "img_%03d.png img_%03d.png img_%03d.png", by_distance[0].second, by_distance[1].second,
+                by_distance[2].second);
+  EXPECT_EQ(metrics["per_view"][1]["sources"], expected);
+  EXPECT_EQ(metrics["resolution"][0], 32);
+  EXPECT_TRUE(metrics["complete_protocol"].get<bool>());
+  for (const char* f : {"views/img_000_render.png", "views/img_000_truth.png", "views/img_008_depth.png", "per_view.csv"})
+    EXPECT_TRUE(std::filesystem::exists(dir / "eval" / f)) << f;
+}
+
+}  // namespace
+}  // namespace sparsenvs
