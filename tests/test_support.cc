@@ -8,6 +8,7 @@
 #include <fstream>
 
 #include "io/atomic_file.h"
+#include "io/check.h"
 #include "io/digest.h"
 
 namespace sparsenvs::testing {
@@ -60,6 +61,17 @@ CliResult RunCli(const std::vector<std::string>& args) {
 
 bool HaveProgram(const std::string& name) {
   return std::system(("command -v " + Quote(name) + " >/dev/null 2>&1").c_str()) == 0;
+}
+
+void ExpectError(const std::function<void()>& f, const std::string& must_mention) {
+  try {
+    f();
+    ADD_FAILURE() << "no error; expected one mentioning " << must_mention;
+  } catch (const Error& e) {
+    const std::string message = e.what();
+    EXPECT_NE(message.find(must_mention), std::string::npos) << message;
+    EXPECT_EQ(message.find('\n'), std::string::npos) << "one line: " << message;
+  }
 }
 
 std::map<std::string, std::string> Snapshot(const fs::path& dir) {

@@ -4,6 +4,7 @@
 #include <gtest/gtest.h>
 
 #include <filesystem>
+#include <functional>
 #include <map>
 #include <string>
 
@@ -44,6 +45,9 @@ struct CliResult {
 // Runs the built sparsenvs binary with `args` (each shell-quoted).
 CliResult RunCli(const std::vector<std::string>& args);
 bool HaveProgram(const std::string& name);
+
+// Runs f, which must throw sparsenvs::Error with a one-line message containing `must_mention`.
+void ExpectError(const std::function<void()>& f, const std::string& must_mention);
 
 // relative path -> digest of every file below `dir` (empty for a missing folder).
 std::map<std::string, std::string> Snapshot(const std::filesystem::path& dir);

@@ -116,14 +116,7 @@ TEST(ColmapModelTest, ReadsBytesLaidOutPerTheColmapSpec) {
 }
 
 void ExpectReadFails(const fs::path& dir, const std::string& file_in_message) {
-  try {
-    ReadColmapModel(dir);
-    ADD_FAILURE() << "accepted a corrupt model (" << file_in_message << ")";
-  } catch (const Error& e) {
-    const std::string message = e.what();
-    EXPECT_NE(message.find(file_in_message), std::string::npos) << message;
-    EXPECT_EQ(message.find('\n'), std::string::npos) << message;
-  }
+  testing::ExpectError([&] { ReadColmapModel(dir); }, file_in_message);
 }
 
 TEST(ColmapModelTest, EveryTruncationOfEveryBinaryFileIsRejected) {

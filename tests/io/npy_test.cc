@@ -72,18 +72,13 @@ TEST(NpyTest, WritesNumpysHeaderLayout) {
   EXPECT_EQ(bytes.size(), 10 + header_len + 340 * 8);
 }
 
+// `what` says which defect the bytes have; the error must name the file.
 void ExpectRejected(const std::string& bytes, const std::string& what) {
   testing::TempDir dir;
   const auto path = dir / "bad file.npy";
   testing::WriteBytes(path, bytes);
-  try {
-    ReadNpy(path);
-    ADD_FAILURE() << "accepted: " << what;
-  } catch (const Error& e) {
-    const std::string message = e.what();
-    EXPECT_NE(message.find("bad file.npy"), std::string::npos) << message;
-    EXPECT_EQ(message.find('\n'), std::string::npos) << "one line: " << message;
-  }
+  SCOPED_TRACE(what);
+  testing::ExpectError([&] { ReadNpy(path); }, "bad file.npy");
 }
 
 TEST(NpyTest, RejectsBadFilesWithTheirName) {

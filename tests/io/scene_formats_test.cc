@@ -18,16 +18,7 @@ namespace {
 namespace fs = std::filesystem;
 using nlohmann::json;
 
-void ExpectError(const std::function<void()>& f, const std::string& must_mention) {
-  try {
-    f();
-    ADD_FAILURE() << "no error; expected one mentioning " << must_mention;
-  } catch (const Error& e) {
-    const std::string message = e.what();
-    EXPECT_NE(message.find(must_mention), std::string::npos) << message;
-    EXPECT_EQ(message.find('\n'), std::string::npos) << message;
-  }
-}
+using testing::ExpectError;
 
 TEST(LlffTest, SceneToInternalAndBackIsBitExact) {
   testing::TempDir dir;
