@@ -277,14 +277,10 @@ ColmapModel ReadColmapModelText(const fs::path& dir) {
     CheckCameraParams(c, Where(cameras_path, number));
     if (!model.cameras.emplace(c.camera_id, c).second) throw Error(Msg() << Where(cameras_path, number) << ": duplicate camera id");
   }
-  // images.txt: two lines per image; the second (keypoints) may be empty.
-  const auto lines = DataLines(images_path, true);
-  std::vector<std::pair<int, std::string>> image_lines;
-  for (const auto& l : lines) image_lines.push_back(l);
-  // Drop trailing blank lines that are not a keypoint line of an image.
-  while (!image_lines.empty() && image_lines.back().second.find_first_not_of(" \t") == std::string::npos &&
-         image_lines.size() % 2 == 1)
-    image_lines.pop_back();
+  // images.txt: two lines per image; the second (keypoints) may be empty, so blank lines are kept,
+  // except trailing ones after the last complete pair.
+  std::vector<std::pair<int, std::string>> image_lines = DataLines(images_path, true);
+  while (image_lines.size() % 2 == 1 && image_lines.back().second.find_first_not_of(" \t") == std::string::npos) image_lines.pop_back();
   if (image_lines.size() % 2 != 0)
     throw Error(Msg() << images_path.string() << ": expected two lines per image, the file ends after an image line");
   for (size_t i = 0; i < image_lines.size(); i += 2) {
