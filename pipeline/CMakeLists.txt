@@ -1,10 +1,12 @@
 # sparsenvs_pipeline: the stages. Depends on io and model; the io<->tensor bridge lives here.
 add_library(sparsenvs_pipeline
   checkpoint.cc
+  colmap_runner.cc
   evaluate.cc
   export.cc
   import.cc
   photos.cc
+  sfm.cc
   stage.cc
   synth.cc
   metrics.cc

@@ -7,7 +7,8 @@ target_link_libraries(sparsenvs_test_support PUBLIC sparsenvs_io GTest::gtest)
 target_include_directories(sparsenvs_test_support PUBLIC ${CMAKE_SOURCE_DIR})
 target_compile_definitions(sparsenvs_test_support PUBLIC
   SPARSENVS_DATA_DIR="${SPARSENVS_DATA_DIR}"
-  SPARSENVS_BINARY="$<TARGET_FILE:sparsenvs>")
+  SPARSENVS_BINARY="$<TARGET_FILE:sparsenvs>"
+  SPARSENVS_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
 
 function(sparsenvs_test name source labels)
   add_executable(${name} ${source})
@@ -35,6 +36,8 @@ sparsenvs_test(metrics_test pipeline/metrics_test.cc "unit" sparsenvs_pipeline)
 sparsenvs_test(evaluate_test pipeline/evaluate_test.cc "unit" sparsenvs_pipeline)
 sparsenvs_test(cli_test pipeline/cli_test.cc "unit" sparsenvs_pipeline)
 sparsenvs_test(import_export_data_test pipeline/import_export_data_test.cc "data" sparsenvs_pipeline)
+sparsenvs_test(sfm_test pipeline/sfm_test.cc "colmap" sparsenvs_pipeline)
+add_dependencies(sfm_test sparsenvs)
 sparsenvs_test(colmap_crosscheck_test pipeline/colmap_crosscheck_test.cc "colmap;data" sparsenvs_pipeline)
 add_dependencies(cli_test sparsenvs)
 add_dependencies(import_export_data_test sparsenvs)

@@ -9,6 +9,7 @@
 #include "pipeline/photos.h"
 #include "pipeline/train.h"
 #include "pipeline/synth.h"
+#include "pipeline/sfm.h"
 #include "pipeline/evaluate.h"
 #include "model/cost.h"
 #include "pipeline/checkpoint.h"
@@ -182,6 +183,41 @@ int TrainCommand(const std::vector<std::string>& args) {
       });
 }
 
+constexpr char kSfmSummary[] =
+    "Estimate poses and intrinsics of 2-3 photos with COLMAP (few-view settings, one shared camera, EXIF focal as "
+    "the prior). Logs in <workspace>/colmap/logs/<step>.log.";
+int SfmCommand(const std::vector<std::string>& args) {
+  return RunCommand<SfmOptions>(
+      "sfm", kSfmSummary, args,
+      [](po::options_description& d, SfmOptions* o) {
+        d.add_options()("images", po::value(&o->images)->required(), "folder of photos")(
+            "workspace", po::value(&o->workspace)->required(), "workspace folder (created if missing)")(
+            "camera-model", po::value(&o->camera_model)->default_value(o->camera_model), "COLMAP camera model")(
+            "focal-px", po::value(&o->focal_px)->default_value(o->focal_px), "focal prior in pixels (0: EXIF)")(
+            "max-image-size", po::value(&o->max_image_size)->default_value(o->max_image_size), "longest side of the photos as used")(
+            "refine-focal", po::bool_switch(&o->refine_focal), "let bundle adjustment refine focal and distortion")(
+            "init-min-tri-angle", po::value(&o->init_min_tri_angle_deg)->default_value(o->init_min_tri_angle_deg), "degrees")(
+            "init-min-num-inliers", po::value(&o->init_min_num_inliers)->default_value(o->init_min_num_inliers), "initial pair inliers")(
+            "force", po::bool_switch(&o->force), "replace a workspace that holds another run");
+      },
+      [](const SfmOptions& o) {
+        const SfmSummary s = RunSfm(o);
+        std::printf("sfm: registered %d/%d photos, %d points, reprojection error %.3f px, mean track %.2f, focal %.1f px (%s), %.1f s\n",
+                    s.registered, s.images, s.points, s.mean_reprojection_error_px, s.mean_track_length, s.focal_px, s.focal_source.c_str(),
+                    s.seconds);
+      });
+}
+
+int NormalizeCommand(const std::vector<std::string>& args) {
+  return RunCommand<NormalizeOptions>(
+      "normalize", "COLMAP model -> LLFF poses_bounds.npy and cameras.json, recentred and rescaled (normalization.json).", args,
+      [](po::options_description& d, NormalizeOptions* o) { d.add_options()("workspace", po::value(&o->workspace)->required(), "workspace"); },
+      [](const NormalizeOptions& o) {
+        const Scene scene = Normalize(o);
+        std::cout << "normalize: " << scene.views.size() << " views (" << ToString(scene.kind) << ") in " << o.workspace << "/scene\n";
+      });
+}
+
 constexpr char kSynthSummary[] =
     "Generate a procedural scene with exact cameras: textured spheres, boxes and planes under Lambert + ambient "
     "light; forward-facing as LLFF, object-centric as Blender. Deterministic given --seed.";
@@ -291,6 +327,8 @@ int HelpCommand(const std::vector<std::string>& args);
 const std::vector<Command> kCommands = {
     {"help", "list the commands, or `help COMMAND` for one command's options", HelpCommand},
     {"version", "print the version", VersionCommand},
+    {"sfm", "poses and intrinsics of 2-3 photos with COLMAP", SfmCommand},
+    {"normalize", "COLMAP model to LLFF conventions, recentred and rescaled", NormalizeCommand},
     {"import-llff", "import an LLFF scene (poses_bounds.npy + images)", ImportLlffCommand},
     {"import-blender", "import a Blender NeRF-synthetic scene (transforms_*.json)", ImportBlenderCommand},
     {"import-transforms", "import an instant-ngp / nerfstudio transforms.json", ImportTransformsCommand},

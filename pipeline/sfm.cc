@@ -1,0 +1,234 @@
+#include "pipeline/sfm.h"
+
+#include <Eigen/Geometry>
+#include <algorithm>
+#include <cmath>
+#include <nlohmann/json.hpp>
+#include <set>
+#include <thread>
+
+#include "io/atomic_file.h"
+#include "io/check.h"
+#include "io/colmap_model.h"
+#include "io/digest.h"
+#include "io/exif.h"
+#include "io/image_io.h"
+#include "io/llff.h"
+#include "pipeline/colmap_runner.h"
+#include "pipeline/photos.h"
+#include "pipeline/stage.h"
+
+namespace sparsenvs {
+namespace fs = std::filesystem;
+using nlohmann::json;
+namespace {
+
+std::string Number(double v) {
+  char buffer[32];
+  std::snprintf(buffer, sizeof(buffer), "%.10g", v);
+  return buffer;
+}
+
+// numpy.percentile's default: linear interpolation between the two nearest ranks.
+double Percentile(std::vector<double> values, double percent) {
+  std::sort(values.begin(), values.end());
+  const double rank = percent / 100.0 * (values.size() - 1);
+  const size_t lo = static_cast<size_t>(std::floor(rank)), hi = std::min(lo + 1, values.size() - 1);
+  return values[lo] + (rank - lo) * (values[hi] - values[lo]);
+}
+
+}  // namespace
+
+void SfmOptions::Check() const {
+  if (images.empty()) throw Error("missing --images");
+  if (workspace.empty()) throw Error("missing --workspace");
+  if (ColmapModelId(camera_model) < 0) throw Error(Msg() << "unknown --camera-model '" << camera_model << "'");
+  if (focal_px < 0) throw Error("--focal-px must be positive (or 0 for the EXIF focal)");
+  if (max_image_size < 64) throw Error("--max-image-size must be at least 64");
+  if (init_min_tri_angle_deg <= 0 || init_min_num_inliers < 8) throw Error("need --init-min-tri-angle > 0 and --init-min-num-inliers >= 8");
+}
+
+SfmSummary RunSfm(const SfmOptions& o) {
+  const StageTimer timer;
+  const Workspace ws(o.workspace);
+  CheckWorkspaceUsable(ws);
+  const std::vector<fs::path> photos = ListImages(o.images);
+  if (photos.size() < 2) throw Error(Msg() << o.images << ": holds " << photos.size() << " photo; sfm needs at least 2");
+  // Refuse duplicates and mixed sizes before anything is written.
+  std::map<std::string, fs::path> by_digest;
+  std::optional<cv::Size> size;
+  std::map<std::string, std::string> inputs;
+  for (const fs::path& p : photos) {
+    const std::string digest = DigestFile(p);
+    inputs[p.string()] = digest;
+    if (by_digest.count(digest)) throw Error(Msg() << p.string() << ": is identical to " << by_digest[digest].string() << "; remove one of them");
+    by_digest[digest] = p;
+    const cv::Size s = ReadImageSize(p);
+    if (size && s != *size)
+      throw Error(Msg() << p.string() << ": is " << s.width << "x" << s.height << " but " << photos.front().string() << " is "
+                        << size->width << "x" << size->height << "; sfm shares one camera between photos of one size");
+    size = s;
+  }
+  if (const auto previous = ws.ReadStage("sfm"); previous && previous->inputs != inputs && !o.force)
+    throw Error(Msg() << o.workspace << ": holds an sfm run of other photos; use a new workspace or pass --force to replace it");
+
+  // The photos as used, downscaled with EXIF kept; staged, then swapped in.
+  fs::create_directories(ws.root());
+  const fs::path staged_images = MakeStagingDirectory(ws.ImagesDir());
+  DownscaleOptions downscale;
+  downscale.images = o.images;
+  downscale.out = staged_images.string();
+  downscale.max_size = o.max_image_size;
+  const std::vector<fs::path> used = DownscalePhotos(downscale);
+  const cv::Size used_size = ReadImageSize(used.front());
+
+  SfmSummary summary;
+  summary.images = static_cast<int>(photos.size());
+  if (o.focal_px > 0) {
+    summary.focal_px = o.focal_px;
+    summary.focal_source = "user (--focal-px)";
+  } else {
+    const FocalEstimate exif = FocalFromExif(ReadExif(used.front()), used_size.width, used_size.height);
+    if (exif.source != FocalSource::kNone) {
+      summary.focal_px = exif.focal_px;
+      summary.focal_source = std::string(ToString(exif.source)) + ": " + exif.explanation;
+    } else {
+      summary.focal_px = 1.2 * std::max(used_size.width, used_size.height);
+      summary.focal_source = "guess 1.2 x longer side (" + exif.explanation + ")";
+      std::fprintf(stderr, "sfm: notice: %s has no usable EXIF focal; guessing %.1f px (1.2 x the longer side)\n", used.front().c_str(),
+                   summary.focal_px);
+    }
+  }
+  ReplaceDirectory(staged_images, ws.ImagesDir());
+
+  // COLMAP, from a clean colmap/ folder.
+  std::error_code ec;
+  fs::remove_all(ws.ColmapDir(), ec);
+  fs::create_directories(ws.SparseDir().parent_path());
+  const std::string db = ws.ColmapDatabasePath().string(), images = ws.ImagesDir().string();
+  const double cx = 0.5 * used_size.width, cy = 0.5 * used_size.height;
+  const int model_id = ColmapModelId(o.camera_model);
+  std::vector<double> params = {summary.focal_px};
+  if (model_id == 1 || model_id == 4) params.push_back(summary.focal_px);  // fx, fy
+  params.push_back(cx);
+  params.push_back(cy);
+  params.resize(ColmapModelNumParams(model_id), 0.0);  // distortion starts at zero
+  std::string param_text;
+  for (double p : params) param_text += (param_text.empty() ? "" : ",") + Number(p);
+  const std::string threads = std::to_string(std::max(1u, std::thread::hardware_concurrency()));
+  json steps = json::object();
+  auto run = [&](const std::string& step, const std::vector<std::string>& flags) {
+    const ProcessResult r = RunColmap(step, flags, ws.ColmapLogPath(step));
+    steps[step] = {{"exit_status", r.exit_status}, {"seconds", r.seconds}};
+  };
+  run("feature_extractor", {"--database_path", db, "--image_path", images, "--ImageReader.single_camera", "1", "--ImageReader.camera_model",
+                            o.camera_model, "--ImageReader.camera_params", param_text, "--SiftExtraction.use_gpu", "0",
+                            "--SiftExtraction.num_threads", threads, "--SiftExtraction.max_image_size", std::to_string(o.max_image_size)});
+  run("exhaustive_matcher", {"--database_path", db, "--SiftMatching.use_gpu", "0", "--SiftMatching.num_threads", threads,
+                             "--SiftMatching.guided_matching", "1"});
+  const std::string refine = o.refine_focal ? "1" : "0";
+  run("mapper", {"--database_path", db, "--image_path", images, "--output_path", ws.SparseDir().parent_path().string(),
+                 "--Mapper.init_min_num_inliers", std::to_string(o.init_min_num_inliers), "--Mapper.init_min_tri_angle",
+                 Number(o.init_min_tri_angle_deg), "--Mapper.abs_pose_min_num_inliers", "15", "--Mapper.min_num_matches", "15",
+                 "--Mapper.ba_refine_focal_length", refine, "--Mapper.ba_refine_extra_params", refine, "--Mapper.ba_refine_principal_point",
+                 "0", "--Mapper.multiple_models", "0", "--Mapper.num_threads", threads});
+  if (!fs::exists(ws.SparseDir() / "cameras.bin"))
+    throw Error(Msg() << "colmap mapper reconstructed nothing from " << o.images << " (too few matches?); see " << ws.ColmapLogPath("mapper").string());
+  const ColmapModel model = ReadColmapModel(ws.SparseDir());
+  summary.registered = static_cast<int>(model.images.size());
+  summary.points = static_cast<int>(model.points3d.size());
+  for (const auto& [id, p] : model.points3d) {
+    summary.mean_reprojection_error_px += p.error / model.points3d.size();
+    summary.mean_track_length += static_cast<double>(p.track.size()) / model.points3d.size();
+  }
+  summary.seconds = timer.Seconds();
+  StageRecord record = DoneRecord(ws, {{"camera_model", o.camera_model}, {"focal_px", o.focal_px}, {"max_image_size", o.max_image_size},
+                                       {"refine_focal", o.refine_focal}, {"init_min_tri_angle_deg", o.init_min_tri_angle_deg},
+                                       {"init_min_num_inliers", o.init_min_num_inliers}},
+                                  inputs, {ws.ImagesDir(), ws.SparseDir()}, timer);
+  record.versions["colmap"] = ColmapVersion();
+  record.message = "focal prior " + Number(summary.focal_px) + " px from " + summary.focal_source + "; registered " +
+                   std::to_string(summary.registered) + "/" + std::to_string(summary.images) + "; steps " + steps.dump();
+  if (summary.registered < summary.images) {
+    record.status = "failed";
+    ws.WriteStage("sfm", record);
+    throw Error(Msg() << "colmap mapper registered " << summary.registered << " of " << summary.images << " photos; see "
+                      << ws.ColmapLogPath("mapper").string());
+  }
+  ws.WriteStage("sfm", record);
+  return summary;
+}
+
+void NormalizeOptions::Check() const {
+  if (workspace.empty()) throw Error("missing --workspace");
+}
+
+Scene Normalize(const NormalizeOptions& o) {
+  const StageTimer timer;
+  const Workspace ws(o.workspace);
+  if (!fs::exists(ws.SparseDir() / "cameras.bin"))
+    throw Error(Msg() << o.workspace << ": no COLMAP model (colmap/sparse/0); run `sparsenvs sfm` first");
+  const ColmapModel model = ReadColmapModel(ws.SparseDir());
+  Scene scene;
+  for (const auto& [id, image] : model.images) {
+    SceneView view;
+    view.name = image.name;
+    view.camera = view.source_camera = CameraFromColmap(model.cameras.at(image.camera_id));
+    view.cam_from_world = RigidFromColmap(image.qvec, image.tvec);
+    std::vector<double> depths;
+    for (uint64_t pid : image.point3d_ids)
+      if (pid != kInvalidPoint3DId) depths.push_back((view.cam_from_world * model.points3d.at(pid).xyz).z());
+    if (depths.size() < 2) throw Error(Msg() << ws.SparseDir().string() << ": image " << image.name << " sees fewer than 2 points");
+    view.near = Percentile(depths, 0.1);
+    view.far = Percentile(depths, 99.9);
+    if (!(view.near > 0)) view.near = 0.01 * view.far;  // points behind the camera: keep a positive bound
+    scene.views.push_back(view);
+  }
+  std::sort(scene.views.begin(), scene.views.end(), [](const SceneView& a, const SceneView& b) { return a.name < b.name; });
+
+  // Recentre on the average camera and rescale, as LLFF's loader does (bd_factor 0.75).
+  Eigen::Vector3d centre = Eigen::Vector3d::Zero(), forward = Eigen::Vector3d::Zero(), down = Eigen::Vector3d::Zero();
+  double min_near = INFINITY;
+  for (const SceneView& v : scene.views) {
+    centre += v.cam_from_world.centre / scene.views.size();
+    forward += v.cam_from_world.rotation.row(2).transpose();
+    down += v.cam_from_world.rotation.row(1).transpose();
+    min_near = std::min(min_near, v.near);
+  }
+  const Eigen::Vector3d z = forward.normalized(), x = down.cross(z).normalized(), y = z.cross(x);
+  Eigen::Matrix3d average_from_world;  // rows: the average camera's right, down, forward
+  average_from_world.row(0) = x.transpose();
+  average_from_world.row(1) = y.transpose();
+  average_from_world.row(2) = z.transpose();
+  const double scale = 1.0 / (0.75 * min_near);
+  for (SceneView& v : scene.views) {
+    v.cam_from_world.rotation = v.cam_from_world.rotation * average_from_world.transpose();
+    v.cam_from_world.centre = scale * (average_from_world * (v.cam_from_world.centre - centre));
+    v.near *= scale;
+    v.far *= scale;
+  }
+  scene.kind = ClassifySceneKind(scene.views);
+  ValidateScene(scene, ws.SparseDir().string());
+
+  Eigen::Matrix4d scene_from_colmap = Eigen::Matrix4d::Identity();
+  scene_from_colmap.topLeftCorner<3, 3>() = scale * average_from_world;
+  scene_from_colmap.topRightCorner<3, 1>() = -scale * (average_from_world * centre);
+  json matrix = json::array();
+  for (int r = 0; r < 4; ++r) matrix.push_back({scene_from_colmap(r, 0), scene_from_colmap(r, 1), scene_from_colmap(r, 2), scene_from_colmap(r, 3)});
+  json views = {{"train", json::array()}, {"val", json::array()}, {"test", json::array()}};
+  for (const SceneView& v : scene.views) views["train"].push_back(v.name);
+
+  const fs::path staged = MakeStagingDirectory(ws.SceneDir());
+  WriteSceneJson(scene, staged / ws.CamerasPath().filename());
+  WritePosesBounds(PosesBoundsFromScene(scene), staged / ws.PosesBoundsPath().filename());
+  WriteFileAtomic(staged / ws.ViewsPath().filename(), views.dump(1) + "\n");
+  WriteFileAtomic(staged / ws.NormalizationPath().filename(),
+                  json{{"format", "sparsenvs-normalization"}, {"version", 1}, {"scene_from_colmap", matrix}, {"scale", scale},
+                       {"note", "x_scene = scale * R_avg * (x_colmap - c_avg): recentred on the average camera, min near = 1/0.75"}}
+                          .dump(1) + "\n");
+  ReplaceDirectory(staged, ws.SceneDir());
+  ws.WriteStage("normalize", DoneRecord(ws, json::object(), {{ws.Relative(ws.SparseDir()), DigestDirectory(ws.SparseDir())}}, {ws.SceneDir()}, timer));
+  return scene;
+}
+
+}  // namespace sparsenvs
