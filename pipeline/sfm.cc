@@ -218,16 +218,25 @@ Scene Normalize(const NormalizeOptions& o) {
   json views = {{"train", json::array()}, {"val", json::array()}, {"test", json::array()}};
   for (const SceneView& v : scene.views) views["train"].push_back(v.name);
 
+  // imgs2poses writes COLMAP's focal and drops radial distortion; so do we (cameras.json keeps it).
+  Scene pinhole = scene;
+  bool dropped_distortion = false;
+  for (SceneView& v : pinhole.views) {
+    dropped_distortion = dropped_distortion || v.source_camera.has_distortion();
+    v.source_camera.distortion = {0, 0, 0, 0};
+  }
   const fs::path staged = MakeStagingDirectory(ws.SceneDir());
   WriteSceneJson(scene, staged / ws.CamerasPath().filename());
-  WritePosesBounds(PosesBoundsFromScene(scene), staged / ws.PosesBoundsPath().filename());
+  WritePosesBounds(PosesBoundsFromScene(pinhole), staged / ws.PosesBoundsPath().filename());
   WriteFileAtomic(staged / ws.ViewsPath().filename(), views.dump(1) + "\n");
   WriteFileAtomic(staged / ws.NormalizationPath().filename(),
                   json{{"format", "sparsenvs-normalization"}, {"version", 1}, {"scene_from_colmap", matrix}, {"scale", scale},
                        {"note", "x_scene = scale * R_avg * (x_colmap - c_avg): recentred on the average camera, min near = 1/0.75"}}
                           .dump(1) + "\n");
   ReplaceDirectory(staged, ws.SceneDir());
-  ws.WriteStage("normalize", DoneRecord(ws, json::object(), {{ws.Relative(ws.SparseDir()), DigestDirectory(ws.SparseDir())}}, {ws.SceneDir()}, timer));
+  StageRecord record = DoneRecord(ws, json::object(), {{ws.Relative(ws.SparseDir()), DigestDirectory(ws.SparseDir())}}, {ws.SceneDir()}, timer);
+  if (dropped_distortion) record.message = "poses_bounds.npy leaves out the lens distortion (as imgs2poses does); cameras.json keeps it";
+  ws.WriteStage("normalize", record);
   return scene;
 }
 
