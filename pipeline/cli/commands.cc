@@ -61,6 +61,10 @@ int RunCommand(const char* name, const char* summary, const std::vector<std::str
 
 // ---- one entry per command: its flags (bound to the options struct) and what it does.
 
+void PrintImported(const Scene& scene, const std::string& workspace) {
+  std::cout << "imported " << scene.views.size() << " views (" << ToString(scene.kind) << ") into " << workspace << "\n";
+}
+
 constexpr char kImportLlffSummary[] =
     "Import an LLFF scene (poses_bounds.npy + images_<factor>/) into a workspace: its images, cameras.json, "
     "poses_bounds.npy, views.json (test = every 8th view).";
@@ -72,10 +76,7 @@ int ImportLlffCommand(const std::vector<std::string>& args) {
             "workspace", po::value(&o->workspace)->required(), "workspace folder (created if missing)")(
             "factor", po::value(&o->factor)->default_value(o->factor), "read images_<factor>/ (1: images/)");
       },
-      [](const ImportLlffOptions& o) {
-        const Scene scene = ImportLlff(o);
-        std::cout << "imported " << scene.views.size() << " views (" << ToString(scene.kind) << ") into " << o.workspace << "\n";
-      });
+      [](const ImportLlffOptions& o) { PrintImported(ImportLlff(o), o.workspace); });
 }
 
 constexpr char kImportBlenderSummary[] =
@@ -89,10 +90,7 @@ int ImportBlenderCommand(const std::vector<std::string>& args) {
             "workspace", po::value(&o->workspace)->required(), "workspace folder (created if missing)")(
             "resolution", po::value(&o->resolution)->default_value(o->resolution), "output image width in pixels");
       },
-      [](const ImportBlenderOptions& o) {
-        const Scene scene = ImportBlender(o);
-        std::cout << "imported " << scene.views.size() << " views (" << ToString(scene.kind) << ") into " << o.workspace << "\n";
-      });
+      [](const ImportBlenderOptions& o) { PrintImported(ImportBlender(o), o.workspace); });
 }
 
 constexpr char kImportTransformsSummary[] =
@@ -107,10 +105,7 @@ int ImportTransformsCommand(const std::vector<std::string>& args) {
             "near", po::value(&o->near)->default_value(o->near), "near bound (0: derived)")(
             "far", po::value(&o->far)->default_value(o->far), "far bound (0: derived)");
       },
-      [](const ImportTransformsOptions& o) {
-        const Scene scene = ImportTransforms(o);
-        std::cout << "imported " << scene.views.size() << " views (" << ToString(scene.kind) << ") into " << o.workspace << "\n";
-      });
+      [](const ImportTransformsOptions& o) { PrintImported(ImportTransforms(o), o.workspace); });
 }
 
 constexpr char kExportSummary[] =
