@@ -11,6 +11,7 @@ add_library(sparsenvs_pipeline
   synth.cc
   metrics.cc
   plot.cc
+  pose_error.cc
   render_image.cc
   tensor_bridge.cc
   train.cc

@@ -10,6 +10,9 @@
 #include "pipeline/train.h"
 #include "pipeline/synth.h"
 #include "pipeline/sfm.h"
+#include "pipeline/pose_error.h"
+#include "io/atomic_file.h"
+#include <sstream>
 #include "pipeline/evaluate.h"
 #include "model/cost.h"
 #include "pipeline/checkpoint.h"
@@ -213,6 +216,44 @@ int NormalizeCommand(const std::vector<std::string>& args) {
       });
 }
 
+struct PoseErrorOptions {
+  std::string workspace;
+  std::string reference;  // poses_bounds.npy
+  std::string names;      // file with one name per row; default: the sorted images next to the reference
+  void Check() const {
+    if (workspace.empty() || reference.empty()) throw Error("need --workspace and --reference");
+  }
+};
+
+int PoseErrorCommand(const std::vector<std::string>& args) {
+  return RunCommand<PoseErrorOptions>(
+      "pose-error",
+      "Compare a workspace's cameras with reference poses (poses_bounds.npy): Umeyama similarity on the centres, then per "
+      "view rotation error (deg), centre error (% of the reference extent) and focal error (%), as CSV on stdout.",
+      args,
+      [](po::options_description& d, PoseErrorOptions* o) {
+        d.add_options()("workspace", po::value(&o->workspace)->required(), "workspace with scene/cameras.json")(
+            "reference", po::value(&o->reference)->required(), "reference poses_bounds.npy")(
+            "names", po::value(&o->names), "file naming the reference rows, one per line (default: the images in "
+                                             "images/ beside the reference, sorted)");
+      },
+      [](const PoseErrorOptions& o) {
+        const Workspace ws(o.workspace);
+        ws.RequireScene();
+        std::vector<std::string> names;
+        if (!o.names.empty()) {
+          std::istringstream in(ReadFile(o.names));
+          for (std::string line; std::getline(in, line);)
+            if (!line.empty()) names.push_back(line);
+        } else {
+          for (const auto& p : ListImages(std::filesystem::path(o.reference).parent_path() / "images")) names.push_back(p.filename().string());
+        }
+        std::printf("view,rotation_deg,centre_percent,focal_percent\n");
+        for (const PoseError& e : ComparePoses(ReadSceneJson(ws.CamerasPath()), ReferenceFromPosesBounds(o.reference, names)))
+          std::printf("%s,%.4f,%.4f,%.4f\n", e.name.c_str(), e.rotation_deg, e.centre_percent, e.focal_percent);
+      });
+}
+
 constexpr char kSynthSummary[] =
     "Generate a procedural scene with exact cameras: textured spheres, boxes and planes under Lambert + ambient "
     "light; forward-facing as LLFF, object-centric as Blender. Deterministic given --seed.";
@@ -324,6 +365,7 @@ const std::vector<Command> kCommands = {
     {"version", "print the version", VersionCommand},
     {"sfm", "poses and intrinsics of 2-3 photos with COLMAP", SfmCommand},
     {"normalize", "COLMAP model to LLFF conventions, recentred and rescaled", NormalizeCommand},
+    {"pose-error", "pose accuracy against reference poses (Umeyama-aligned)", PoseErrorCommand},
     {"import-llff", "import an LLFF scene (poses_bounds.npy + images)", ImportLlffCommand},
     {"import-blender", "import a Blender NeRF-synthetic scene (transforms_*.json)", ImportBlenderCommand},
     {"import-transforms", "import an instant-ngp / nerfstudio transforms.json", ImportTransformsCommand},

@@ -8,6 +8,7 @@
 #include "io/atomic_file.h"
 #include "io/llff.h"
 #include "io/scene.h"
+#include "pipeline/pose_error.h"
 #include "tests/test_support.h"
 
 namespace sparsenvs {
@@ -15,7 +16,28 @@ namespace {
 namespace fs = std::filesystem;
 using testing::RunCli;
 
-double AngleDeg(const Eigen::Matrix3d& r) { return std::acos(std::clamp((r.trace() - 1) / 2, -1.0, 1.0)) * 180 / M_PI; }
+// Reference cameras moved by a known similarity: ComparePoses must see through it, and see a
+// rotation error of exactly the amount added to one camera.
+TEST(PoseErrorTest, UndoesASimilarityAndMeasuresWhatIsLeft) {
+  testing::TempDir dir;
+  testing::WriteSyntheticLlffScene(dir / "scene", 5, 64, 48, 1);
+  const Scene reference = LoadLlffScene(dir / "scene", 1);
+  Scene moved = reference;
+  const Eigen::Matrix3d a = Eigen::AngleAxisd(0.7, Eigen::Vector3d(1, 2, 3).normalized()).toRotationMatrix();
+  const double s = 3.5;
+  const Eigen::Vector3d t(4, -2, 9);
+  for (SceneView& v : moved.views) {
+    v.cam_from_world.centre = s * a * v.cam_from_world.centre + t;
+    v.cam_from_world.rotation = v.cam_from_world.rotation * a.transpose();
+  }
+  moved.views[2].cam_from_world.rotation = Eigen::AngleAxisd(M_PI / 180, Eigen::Vector3d::UnitY()).toRotationMatrix() * moved.views[2].cam_from_world.rotation;
+  moved.views[3].camera.fx *= 1.01;
+  for (const PoseError& e : ComparePoses(moved, reference)) {
+    EXPECT_NEAR(e.rotation_deg, e.name == "img_002.png" ? 1.0 : 0.0, 1e-6) << e.name;
+    EXPECT_NEAR(e.centre_percent, 0, 1e-6) << e.name;
+    EXPECT_NEAR(e.focal_percent, e.name == "img_003.png" ? 1.0 : 0.0, 1e-9) << e.name;
+  }
+}
 
 TEST(SfmTest, ThreeExamplePhotosGiveTheReferencePoses) {
   if (!testing::HaveProgram("colmap")) {
@@ -35,31 +57,13 @@ TEST(SfmTest, ThreeExamplePhotosGiveTheReferencePoses) {
   const Scene estimated = ReadSceneJson(dir / "ws/scene/cameras.json");
   const Scene reference = LoadLlffScene(example, 1);
   ASSERT_EQ(estimated.views.size(), 3u);
-  // Umeyama similarity from the estimated camera centres onto the reference ones.
-  Eigen::Matrix3d src, dst;
-  for (int i = 0; i < 3; ++i) {
-    ASSERT_EQ(estimated.views[i].name, reference.views[i].name);
-    src.col(i) = estimated.views[i].cam_from_world.centre;
-    dst.col(i) = reference.views[i].cam_from_world.centre;
-  }
-  const Eigen::Matrix4d sim = Eigen::umeyama(src, dst, true);
-  const Eigen::Matrix3d a = sim.topLeftCorner<3, 3>() / std::cbrt(sim.topLeftCorner<3, 3>().determinant());
-  double extent = 0;
-  for (int i = 0; i < 3; ++i)
-    for (int j = 0; j < 3; ++j) extent = std::max(extent, (dst.col(i) - dst.col(j)).norm());
-  for (int i = 0; i < 3; ++i) {
-    const SceneView& e = estimated.views[i];
-    const SceneView& ref = reference.views[i];
-    // Aligned rotation: cam_from_world_ref ~ R_est * A^T.
-    const double rotation_error = AngleDeg(ref.cam_from_world.rotation * (e.cam_from_world.rotation * a.transpose()).transpose());
-    const Eigen::Vector3d aligned = (sim * e.cam_from_world.centre.homogeneous()).head<3>();
-    const double centre_error = (aligned - ref.cam_from_world.centre).norm() / extent;
-    const double focal_error = std::abs(e.camera.fx / ref.camera.fx - 1);
-    std::printf("%s: rotation error %.3f deg, centre error %.2f %% of extent, focal error %.3f %%\n", e.name.c_str(), rotation_error,
-                100 * centre_error, 100 * focal_error);
-    EXPECT_LT(rotation_error, 2.0) << e.name;
-    EXPECT_LT(centre_error, 0.05) << e.name;
-    EXPECT_LT(focal_error, 0.02) << e.name;
+  ASSERT_EQ(estimated.views[0].name, reference.views[0].name);
+  for (const PoseError& e : ComparePoses(estimated, reference)) {
+    std::printf("%s: rotation error %.3f deg, centre error %.2f %% of extent, focal error %.3f %%\n", e.name.c_str(), e.rotation_deg,
+                e.centre_percent, e.focal_percent);
+    EXPECT_LT(e.rotation_deg, 2.0) << e.name;
+    EXPECT_LT(e.centre_percent, 5.0) << e.name;
+    EXPECT_LT(e.focal_percent, 2.0) << e.name;
   }
   // LLFF bounds in the normalized frame: the smallest near is 1 / 0.75.
   double min_near = INFINITY;

@@ -1,0 +1,25 @@
+#pragma once
+// Pose accuracy against reference cameras (DESIGN §5): Umeyama similarity on the camera centres,
+// then per view the rotation error (deg), the centre error (% of the reference extent) and the focal
+// error (%).
+#include <string>
+#include <vector>
+
+#include "io/scene.h"
+
+namespace sparsenvs {
+
+struct PoseError {
+  std::string name;
+  double rotation_deg = 0, centre_percent = 0, focal_percent = 0;
+};
+
+// Views are matched by name; at least 3 must match (2 for a pair, aligned by centres and the mean
+// rotation). Focal is compared at the same image width. Throws sparsenvs::Error when too few match.
+std::vector<PoseError> ComparePoses(const Scene& estimated, const Scene& reference);
+
+// A reference scene from an LLFF poses_bounds.npy whose rows belong to `names` (in order); the
+// cameras are at the rows' hwf.
+Scene ReferenceFromPosesBounds(const std::string& poses_bounds, const std::vector<std::string>& names);
+
+}  // namespace sparsenvs
