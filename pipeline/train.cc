@@ -147,7 +147,7 @@ TrainSummary Train(const TrainOptions& options) {
   if (fs::exists(checkpoint_path) && !options.resume)
     throw Error(Msg() << checkpoint_path.string() << ": a run already exists here; pass --resume to continue it or choose another --out");
 
-  // Scenes: every folder under --data plus --scene folders; the validation scene is held back.
+  // Scenes: every folder under --data plus --scene folders; the validation scenes are held back.
   std::vector<fs::path> folders;
   if (!options.data.empty()) {
     if (!fs::is_directory(options.data)) throw Error(Msg() << options.data << ": training data folder not found");
@@ -193,8 +193,7 @@ TrainSummary Train(const TrainOptions& options) {
     seconds_before = resumed->meta.value("seconds", 0.0);
     for (const LogRow& r : ReadLog(log_path))
       if (r.step <= step) log.push_back(r);
-    for (const auto& v : resumed->meta.value("validation", json::array()))  // [step, psnr] rows before scene names were kept
-      validation_log.push_back(v.size() == 3 ? ValidationRow{v[0], v[1], v[2]} : ValidationRow{v[0], "beer", v[1]});
+    for (const auto& v : resumed->meta.value("validation", json::array())) validation_log.push_back({v[0], v[1], v[2]});
     std::cout << "train: resumed " << checkpoint_path.string() << " at step " << step << "\n";
   }
   fs::create_directories(out);
