@@ -2,6 +2,7 @@
 // The sfm and normalize stages (DESIGN §3): COLMAP with few-view settings on 2-3 photos, then the
 // COLMAP model in LLFF's conventions, recentred and rescaled.
 #include <string>
+#include <vector>
 
 #include "io/scene.h"
 
@@ -30,6 +31,17 @@ struct SfmSummary {
 // fails or registers fewer than all photos, naming the log to read.
 SfmSummary RunSfm(const SfmOptions& options);
 
+struct RegisterOptions {
+  std::string workspace;
+  std::string images;   // further photos (e.g. held-out evaluation targets)
+  void Check() const;
+};
+
+// Registers further photos into the fixed sfm model (COLMAP feature_extractor on the new photos with
+// the model's camera, exhaustive_matcher, image_registrator: no bundle adjustment, so the original
+// cameras do not move). The new photos become test views at normalize. Returns their names.
+std::vector<std::string> RegisterPhotos(const RegisterOptions& options);
+
 struct NormalizeOptions {
   std::string workspace;
   void Check() const;
@@ -39,6 +51,7 @@ struct NormalizeOptions {
 // normalization.json}: per-image near/far from the 0.1 / 99.9 percentile depths of the points it
 // sees (as LLFF's imgs2poses), then the poses recentred on their average camera and scaled so that
 // the smallest near bound is 1 / 0.75 (as LLFF's loader); the similarity is kept in normalization.json.
+// Photos added by `register` are test views and take no part in the recentring and rescaling.
 Scene Normalize(const NormalizeOptions& options);
 
 }  // namespace sparsenvs

@@ -206,6 +206,22 @@ int SfmCommand(const std::vector<std::string>& args) {
       });
 }
 
+int RegisterCommand(const std::vector<std::string>& args) {
+  return RunCommand<RegisterOptions>(
+      "register",
+      "Register further photos (e.g. held-out targets) into the fixed sfm model with COLMAP's image_registrator; the "
+      "original cameras do not move. Run normalize afterwards.",
+      args,
+      [](po::options_description& d, RegisterOptions* o) {
+        d.add_options()("workspace", po::value(&o->workspace)->required(), "workspace with an sfm model")(
+            "images", po::value(&o->images)->required(), "folder of further photos");
+      },
+      [](const RegisterOptions& o) {
+        const std::vector<std::string> names = RegisterPhotos(o);
+        std::cout << "register: " << names.size() << " photos registered as test views\n";
+      });
+}
+
 int NormalizeCommand(const std::vector<std::string>& args) {
   return RunCommand<NormalizeOptions>(
       "normalize", "COLMAP model -> LLFF poses_bounds.npy and cameras.json, recentred and rescaled (normalization.json).", args,
@@ -364,6 +380,7 @@ const std::vector<Command> kCommands = {
     {"help", "list the commands, or `help COMMAND` for one command's options", HelpCommand},
     {"version", "print the version", VersionCommand},
     {"sfm", "poses and intrinsics of 2-3 photos with COLMAP", SfmCommand},
+    {"register", "register further photos into the fixed sfm model", RegisterCommand},
     {"normalize", "COLMAP model to LLFF conventions, recentred and rescaled", NormalizeCommand},
     {"pose-error", "pose accuracy against reference poses (Umeyama-aligned)", PoseErrorCommand},
     {"import-llff", "import an LLFF scene (poses_bounds.npy + images)", ImportLlffCommand},

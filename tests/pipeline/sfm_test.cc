@@ -6,6 +6,7 @@
 #include <opencv2/imgcodecs.hpp>
 
 #include "io/atomic_file.h"
+#include "io/colmap_model.h"
 #include "io/llff.h"
 #include "io/scene.h"
 #include "pipeline/pose_error.h"
@@ -70,6 +71,29 @@ TEST(SfmTest, ThreeExamplePhotosGiveTheReferencePoses) {
   for (const SceneView& v : estimated.views) min_near = std::min(min_near, v.near);
   EXPECT_NEAR(min_near, 1 / 0.75, 1e-9);
   EXPECT_EQ(ReadFile(dir / "ws/scene/poses_bounds.npy").size(), 80u + 3 * 17 * 8);
+
+  // The held-out photo registers into the fixed model: the sources do not move, and its pose
+  // matches the reference as well as theirs do.
+  const ColmapModel before = ReadColmapModel(dir / "ws/colmap/sparse/0");
+  r = RunCli({"register", "--workspace", (dir / "ws").string(), "--images", (example / "holdout/images").string()});
+  ASSERT_EQ(r.status, 0) << r.err;
+  const ColmapModel after = ReadColmapModel(dir / "ws/colmap/sparse/0");
+  ASSERT_EQ(after.images.size(), 4u);
+  for (const auto& [id, image] : before.images) {
+    EXPECT_EQ(after.images.at(id).qvec, image.qvec) << image.name;
+    EXPECT_EQ(after.images.at(id).tvec, image.tvec) << image.name;
+  }
+  ASSERT_EQ(RunCli({"normalize", "--workspace", (dir / "ws").string()}).status, 0);
+  const Scene with_holdout = ReadSceneJson(dir / "ws/scene/cameras.json");
+  ASSERT_EQ(with_holdout.Split("test").size(), 1u);
+  EXPECT_EQ(with_holdout.Split("test")[0]->name, "IMG_4032.JPG");
+  Scene all_reference = reference;
+  all_reference.views.push_back(LoadLlffScene(example / "holdout", 1).views[0]);
+  for (const PoseError& e : ComparePoses(with_holdout, all_reference)) {
+    std::printf("with holdout %s: rotation error %.3f deg, centre error %.2f %%\n", e.name.c_str(), e.rotation_deg, e.centre_percent);
+    EXPECT_LT(e.rotation_deg, 2.0) << e.name;
+    EXPECT_LT(e.centre_percent, 5.0) << e.name;
+  }
 }
 
 TEST(SfmTest, RefusesBadPhotoFoldersBeforeWritingAnything) {
