@@ -60,13 +60,13 @@ ProcessResult RunColmap(const std::string& step, const std::vector<std::string>&
 }
 
 std::string ColmapVersion() {
-  char path[] = "/tmp/sparsenvs-colmap-version-XXXXXX";
-  const int fd = ::mkstemp(path);
+  std::string path = (fs::temp_directory_path() / "sparsenvs-colmap-version-XXXXXX").string();
+  const int fd = ::mkstemp(path.data());
   if (fd < 0) throw Error("cannot create a temporary file");
   ::close(fd);
   RunProcess({"colmap", "help"}, path);
   const std::string text = ReadFile(path);
-  ::unlink(path);
+  ::unlink(path.c_str());
   std::smatch match;
   if (!std::regex_search(text, match, std::regex("COLMAP ([0-9][0-9.]*)"))) throw Error("cannot tell the COLMAP version from `colmap help`");
   return match[1];
