@@ -71,6 +71,8 @@ SfmSummary RunSfm(const SfmOptions& o) {
   }
   if (const auto previous = ws.ReadStage("sfm"); previous && previous->inputs != inputs && !o.force)
     throw Error(Msg() << o.workspace << ": holds an sfm run of other photos; use a new workspace or pass --force to replace it");
+  if (ws.ReadStage("import") && !o.force)
+    throw Error(Msg() << o.workspace << ": holds an imported scene; use a new workspace or pass --force to replace it");
 
   // The photos as used, downscaled with EXIF kept; staged, then swapped in.
   fs::create_directories(ws.root());

@@ -127,6 +127,15 @@ TEST(SfmTest, RefusesBadPhotoFoldersBeforeWritingAnything) {
   cv::imwrite((dir / "broken/a.png").string(), image);
   testing::WriteBytes(dir / "broken/b.jpg", "not a photo");
   expect_refused(dir / "broken", "b.jpg");
+
+  // A workspace holding an imported scene is not overwritten by sfm.
+  testing::WriteSyntheticLlffScene(dir / "llff", 3, 64, 48, 1);
+  ASSERT_EQ(RunCli({"import-llff", "--scene", (dir / "llff").string(), "--workspace", ws.string(), "--factor", "1"}).status, 0);
+  const auto before = testing::Snapshot(ws);
+  const auto r = RunCli({"sfm", "--images", (dir / "llff/images").string(), "--workspace", ws.string()});
+  EXPECT_EQ(r.status, 1);
+  EXPECT_NE(r.err.find("holds an imported scene"), std::string::npos) << r.err;
+  EXPECT_EQ(testing::Snapshot(ws), before);
 }
 
 }  // namespace
