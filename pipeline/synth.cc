@@ -43,9 +43,9 @@ struct Texture {
 enum class Shape { kSphere, kBox, kPlane };
 
 struct Primitive {
-  Shape shape;
-  Vector3d centre;               // sphere/box centre; a point on a plane
-  Vector3d size;                 // sphere: radius in x; box: half extents; plane: unused
+  Shape shape = Shape::kSphere;
+  Vector3d centre = Vector3d::Zero();  // sphere/box centre; a point on a plane
+  Vector3d size = Vector3d::Zero();  // sphere: radius in x; box: half extents; plane: unused
   Eigen::Matrix3d world_from_local = Eigen::Matrix3d::Identity();  // box orientation; plane: z axis is the normal
   Texture texture;
 };

@@ -266,9 +266,9 @@ TrainSummary Train(const TrainOptions& options) {
       in_window = 0;
     }
     if (step % options.validate_every == 0)
-      for (const TrainingScene& v : validation) {
-        validation_log.push_back({step, v.name, Validate(network, v, config)});
-        std::printf("train: step %d validation (%s) psnr %.2f\n", step, v.name.c_str(), validation_log.back().psnr);
+      for (const TrainingScene& held_back : validation) {
+        validation_log.push_back({step, held_back.name, Validate(network, held_back, config)});
+        std::printf("train: step %d validation (%s) psnr %.2f\n", step, held_back.name.c_str(), validation_log.back().psnr);
       }
     if (step % options.checkpoint_every == 0) save(elapsed());
   }

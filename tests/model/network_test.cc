@@ -221,8 +221,11 @@ TEST(NetworkTest, HardCasesGiveFiniteOutputsAndGradients) {
     EXPECT_TRUE(AllFinite(out.fine.rgb) && AllFinite(out.fine.depth) && AllFinite(out.fine.weights)) << c.name;
     EXPECT_EQ(out.coarse.opacity[0].item<float>(), 0) << c.name << ": a ray no view sees has no density";
     RenderLoss(out, torch::rand({24, 3})).backward();
-    for (const auto& p : f.network->parameters())
-      if (p.grad().defined()) EXPECT_TRUE(AllFinite(p.grad())) << c.name;
+    for (const auto& p : f.network->parameters()) {
+      if (p.grad().defined()) {
+        EXPECT_TRUE(AllFinite(p.grad())) << c.name;
+      }
+    }
   }
 }
 
@@ -241,8 +244,11 @@ TEST(NetworkTest, SamplesSeenByExactlyOneViewAreFinite) {
   EXPECT_GT(out.view_count.sum().item<float>(), 0);
   EXPECT_TRUE(AllFinite(out.sigma) && AllFinite(out.rgb));
   (out.sigma.sum() + out.rgb.sum()).backward();
-  for (const auto& p : f.network->parameters())
-    if (p.grad().defined()) EXPECT_TRUE(AllFinite(p.grad()));
+  for (const auto& p : f.network->parameters()) {
+    if (p.grad().defined()) {
+      EXPECT_TRUE(AllFinite(p.grad()));
+    }
+  }
 }
 
 TEST(NetworkTest, TheNetworkIsScaleInvariant) {
