@@ -104,16 +104,15 @@ double Validate(Network& network, const TrainingScene& scene, const NetworkConfi
     const SourceViews s = EncodeSources(network, scene, sources);
     const TrainingView& view = scene.views[target];
     const torch::Tensor pick = torch::randint(scene.width() * scene.height(), {1024}, generator, torch::kLong);
-    const torch::Tensor pixels = AllPixels(scene.width(), scene.height()).index_select(0, pick);
+    const PixelSample sample = SamplePixels(view, pick);
     const auto [near, far] = RayRange(view);
-    const RayBatch rays = PixelRays(view.tensors, pixels, near, far);
+    const RayBatch rays = PixelRays(view.tensors, sample.pixels, near, far);
     RenderOptions options;
     options.coarse_samples = config.coarse_samples;
     options.fine_samples = config.fine_samples;
     options.inverse_depth = scene.kind == SceneKind::kForwardFacing;
     const RenderOutput out = RenderRays(network, s, rays, options);
-    const torch::Tensor target_rgb = ToFloatImage(view.image).permute({1, 2, 0}).reshape({-1, 3}).index_select(0, pick);
-    mse_sum += torch::mse_loss(out.best().rgb, target_rgb).item<double>();
+    mse_sum += torch::mse_loss(out.best().rgb, sample.colours).item<double>();
     ++count;
   }
   return -10 * std::log10(mse_sum / count);
@@ -236,8 +235,7 @@ TrainSummary Train(const TrainOptions& options) {
     for (int i = 0; i < v; ++i) sources.push_back(nearest[order[i].item<int64_t>()]);
     const TrainingView& view = scene.views[target];
     const torch::Tensor pick = torch::randint(scene.width() * scene.height(), {options.batch_rays}, generator, torch::kLong);
-    const torch::Tensor pixels = AllPixels(scene.width(), scene.height()).index_select(0, pick);
-    const torch::Tensor target_rgb = ToFloatImage(view.image).permute({1, 2, 0}).reshape({-1, 3}).index_select(0, pick);
+    const PixelSample sample = SamplePixels(view, pick);
     const auto [near, far] = RayRange(view);
 
     const SourceViews s = EncodeSources(network, scene, sources);
@@ -246,15 +244,15 @@ TrainSummary Train(const TrainOptions& options) {
     render.fine_samples = config.fine_samples;
     render.inverse_depth = scene.kind == SceneKind::kForwardFacing;
     render.generator = generator;
-    const RenderOutput result = RenderRays(network, s, PixelRays(view.tensors, pixels, near, far), render);
-    const torch::Tensor loss = RenderLoss(result, target_rgb);
+    const RenderOutput result = RenderRays(network, s, PixelRays(view.tensors, sample.pixels, near, far), render);
+    const torch::Tensor loss = RenderLoss(result, sample.colours);
     adam.zero_grad();
     loss.backward();
     adam.step();
     ++step;
 
     loss_sum += loss.item<double>();
-    mse_sum += torch::mse_loss(result.best().rgb, target_rgb).item<double>();
+    mse_sum += torch::mse_loss(result.best().rgb, sample.colours).item<double>();
     ++in_window;
     if (step % options.log_every == 0) {
       const double psnr = -10 * std::log10(mse_sum / in_window);

@@ -78,6 +78,15 @@ std::vector<int> NearestViews(const TrainingScene& scene, int target, const std:
   return out;
 }
 
+PixelSample SamplePixels(const TrainingView& view, const torch::Tensor& pick) {
+  const int64_t width = view.image.size(2);
+  const torch::Tensor rows = torch::div(pick, width, "floor"), columns = pick - rows * width;
+  PixelSample s;
+  s.pixels = torch::stack({columns, rows}, 1).to(torch::kFloat32) + 0.5;
+  s.colours = ToFloatImage(view.image.flatten(1).index_select(1, pick).t());
+  return s;
+}
+
 SourceViews EncodeSources(Network& network, const TrainingScene& scene, const std::vector<int>& indices) {
   std::vector<torch::Tensor> images, ks, rs, ts;
   for (int i : indices) {

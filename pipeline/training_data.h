@@ -47,6 +47,13 @@ std::pair<double, double> RayRange(const TrainingView& view);
 // object scenes (DESIGN §5).
 std::vector<int> NearestViews(const TrainingScene& scene, int target, const std::vector<int>& candidates, int count);
 
+// Pixel centres and colours of a view at flat indices `pick` (row * width + column), without
+// building the whole pixel grid or a float copy of the image. -> pixels [R,2], colours [R,3]
+struct PixelSample {
+  torch::Tensor pixels, colours;
+};
+PixelSample SamplePixels(const TrainingView& view, const torch::Tensor& pick);
+
 // The network's source tensors for views `indices` of a scene (feature net run on them).
 SourceViews EncodeSources(Network& network, const TrainingScene& scene, const std::vector<int>& indices);
 

@@ -7,6 +7,7 @@
 #include "io/atomic_file.h"
 #include "io/check.h"
 #include "pipeline/checkpoint.h"
+#include "pipeline/training_data.h"
 #include "tests/test_support.h"
 
 namespace sparsenvs {
@@ -83,6 +84,17 @@ TEST(TrainTest, RefusesToOverwriteARunAndToTrainOnEvaluationScenes) {
   } catch (const Error& e) {
     EXPECT_NE(std::string(e.what()).find("evaluation scenes"), std::string::npos) << e.what();
   }
+}
+
+TEST(TrainTest, SamplePixelsPicksThePixelCentresAndColoursOfTheFlatIndices) {
+  TrainingView view;
+  view.image = torch::randint(256, {3, 5, 7}, torch::kUInt8);
+  const torch::Tensor pick = torch::tensor({0, 6, 7, 34, 20}, torch::kLong);
+  const PixelSample s = SamplePixels(view, pick);
+  EXPECT_TRUE(torch::equal(s.pixels, AllPixels(7, 5).index_select(0, pick)));
+  EXPECT_TRUE(torch::equal(s.colours, ToFloatImage(view.image).permute({1, 2, 0}).reshape({-1, 3}).index_select(0, pick)));
+  EXPECT_EQ(s.pixels[3][0].item<float>(), 6.5f);  // index 34 = row 4, column 6
+  EXPECT_EQ(s.pixels[3][1].item<float>(), 4.5f);
 }
 
 TEST(CheckpointTest, RoundTripsAndRejectsDamage) {
