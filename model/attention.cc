@@ -34,6 +34,21 @@ torch::Tensor SelfAttentionImpl::forward(const torch::Tensor& x, const torch::Te
   return out(attended.reshape({b, t, d}));
 }
 
+torch::Tensor SelfAttentionImpl::forward_first(const torch::Tensor& x, const torch::Tensor& ignore) {
+  const int64_t b = x.size(0), t = x.size(1), d = x.size(2), dh = d / heads;
+  const torch::Tensor w = qkv->weight, bias = qkv->bias;
+  const torch::Tensor q = torch::nn::functional::linear(x.select(1, 0), w.narrow(0, 0, d), bias.narrow(0, 0, d)).view({b, 1, heads, dh});
+  const std::vector<torch::Tensor> kv = torch::nn::functional::linear(x, w.narrow(0, d, 2 * d), bias.narrow(0, d, 2 * d)).chunk(2, -1);
+  const torch::Tensor k = kv[0].reshape({b, t, heads, dh}), v = kv[1].reshape({b, t, heads, dh});
+  // One query per item: the scores are an elementwise product summed over dh, [B,T,H].
+  torch::Tensor scores = (q * k).sum(-1) * (1.0 / std::sqrt(static_cast<double>(dh)));
+  if (ignore.defined()) {
+    scores = torch::where(ignore.unsqueeze(-1), torch::full({}, -std::numeric_limits<double>::infinity(), x.options()), scores);
+  }
+  const torch::Tensor attended = (torch::softmax(scores, 1).unsqueeze(-1) * v).sum(1);  // [B,H,dh]
+  return out(attended.reshape({b, d}));
+}
+
 TransformerLayerImpl::TransformerLayerImpl(int dim, int heads, int ffn_dim) {
   norm1 = register_module("norm1", torch::nn::LayerNorm(torch::nn::LayerNormOptions({dim})));
   norm2 = register_module("norm2", torch::nn::LayerNorm(torch::nn::LayerNormOptions({dim})));
@@ -44,6 +59,11 @@ TransformerLayerImpl::TransformerLayerImpl(int dim, int heads, int ffn_dim) {
 
 torch::Tensor TransformerLayerImpl::forward(const torch::Tensor& x, const torch::Tensor& ignore) {
   const torch::Tensor y = x + attention(norm1(x), ignore);
+  return y + ffn2(torch::gelu(ffn1(norm2(y))));
+}
+
+torch::Tensor TransformerLayerImpl::forward_first(const torch::Tensor& x, const torch::Tensor& ignore) {
+  const torch::Tensor y = x.select(1, 0) + attention->forward_first(norm1(x), ignore);
   return y + ffn2(torch::gelu(ffn1(norm2(y))));
 }
 

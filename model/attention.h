@@ -14,6 +14,8 @@ struct SelfAttentionImpl : torch::nn::Module {
   // x: [B,T,D], ignore: [B,T] bool (true: this key is not attended to) or undefined -> [B,T,D].
   // Every row must keep at least one key.
   torch::Tensor forward(const torch::Tensor& x, const torch::Tensor& ignore = {});
+  // forward(x, ignore).select(1, 0) without computing the other rows: x [B,T,D] -> [B,D].
+  torch::Tensor forward_first(const torch::Tensor& x, const torch::Tensor& ignore = {});
   int heads;
   torch::nn::Linear qkv{nullptr}, out{nullptr};
 };
@@ -23,6 +25,8 @@ struct TransformerLayerImpl : torch::nn::Module {
   TransformerLayerImpl(int dim, int heads, int ffn_dim);
   // Pre-norm: x + Attn(LN(x)), then + FFN(LN(x)). x: [B,T,D] -> [B,T,D].
   torch::Tensor forward(const torch::Tensor& x, const torch::Tensor& ignore = {});
+  // forward(x, ignore).select(1, 0) without computing the other rows: x [B,T,D] -> [B,D].
+  torch::Tensor forward_first(const torch::Tensor& x, const torch::Tensor& ignore = {});
   torch::nn::LayerNorm norm1{nullptr}, norm2{nullptr};
   SelfAttention attention{nullptr};
   torch::nn::Linear ffn1{nullptr}, ffn2{nullptr};

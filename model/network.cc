@@ -1,7 +1,6 @@
 #include "model/network.h"
 
-#include <ATen/record_function.h>
-
+#include <chrono>
 #include <limits>
 #include <stdexcept>
 
@@ -97,23 +96,77 @@ SourceViews NetworkImpl::Encode(const torch::Tensor& images, const torch::Tensor
   return s;
 }
 
-SampleOutput NetworkImpl::forward(const SourceViews& s, const torch::Tensor& points, const torch::Tensor& directions) {
-  const int64_t r = points.size(0), n = points.size(1), m = r * n, d = config.feature_dim;
-  const torch::Tensor flat = points.reshape({m, 3});
-  const Projection projection = ProjectToViews(s, flat);
+namespace {
+
+// Adds the seconds from construction to destruction to (*profile)[name] when profile is set.
+class ProfileScope {
+ public:
+  ProfileScope(Profile* profile, const char* name) : profile_(profile), name_(name), start_(std::chrono::steady_clock::now()) {}
+  ~ProfileScope() {
+    if (profile_) (*profile_)[name_] += std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count();
+  }
+  ProfileScope(const ProfileScope&) = delete;
+  ProfileScope& operator=(const ProfileScope&) = delete;
+
+ private:
+  Profile* profile_;
+  const char* name_;
+  std::chrono::steady_clock::time_point start_;
+};
+
+torch::Tensor UnitRows(const torch::Tensor& x) { return F::normalize(x, F::NormalizeFuncOptions().dim(-1)); }
+
+}  // namespace
+
+SampleFeatures NetworkImpl::FuseSamples(const SourceViews& s, const torch::Tensor& points, const torch::Tensor& directions, bool skip_unseen,
+                                        const torch::Tensor& active) {
+  Projection projection;
+  {
+    ProfileScope scope(profile, "project");
+    projection = ProjectToViews(s, points);
+    if (active.defined()) projection.valid = projection.valid & active.unsqueeze(0);
+  }
+  const int64_t m = points.size(0);
+  const torch::Tensor count = projection.valid.sum(0).to(points.dtype());  // [M]
+  if (skip_unseen) {
+    const torch::Tensor seen = count > 0;
+    if (seen.sum().item<int64_t>() < m) {
+      const torch::Tensor index = seen.nonzero().squeeze(1);
+      Projection kept{projection.pixels.index_select(1, index), projection.valid.index_select(1, index)};
+      SampleFeatures inner = FuseProjected(s, points.index_select(0, index), directions.index_select(0, index), kept);
+      SampleFeatures out;
+      out.fused = torch::zeros({m, inner.fused.size(1)}, inner.fused.options()).index_copy(0, index, inner.fused);
+      out.rgb = torch::zeros({m, 3}, inner.rgb.options()).index_copy(0, index, inner.rgb);
+      out.count = count;
+      return out;
+    }
+  }
+  return FuseProjected(s, points, directions, projection);
+}
+
+SampleFeatures NetworkImpl::FuseProjected(const SourceViews& s, const torch::Tensor& points, const torch::Tensor& directions,
+                                          const Projection& projection) {
+  const int64_t m = points.size(0), d = config.feature_dim, dd = config.fusion_dim;
   const double width = static_cast<double>(s.images.size(3)), height = static_cast<double>(s.images.size(2));
-  const torch::Tensor f = Lookup(s.features, projection.pixels, projection.valid, width, height);     // [M,V,d]
-  const torch::Tensor colours = Lookup(s.images, projection.pixels, projection.valid, width, height);  // [M,V,3]
-  const torch::Tensor valid = projection.valid.transpose(0, 1);                                        // [M,V]
+  torch::Tensor f, colours;
+  {
+    ProfileScope scope(profile, "lookup");
+    f = Lookup(s.features, projection.pixels, projection.valid, width, height);       // [M,V,d]
+    colours = Lookup(s.images, projection.pixels, projection.valid, width, height);  // [M,V,3]
+  }
+  const torch::Tensor valid = projection.valid.transpose(0, 1);  // [M,V]
   const torch::Tensor mask = valid.unsqueeze(-1).to(f.dtype());
-  const torch::Tensor count = mask.sum(1);                                                              // [M,1]
-  const torch::Tensor seen = count.squeeze(-1) > 0;                                                     // [M]
+  const torch::Tensor count = mask.sum(1);  // [M,1]
+  const torch::Tensor seen = count > 0;     // [M,1]
+  const torch::Tensor seen_scale = seen.to(f.dtype());
+  SampleFeatures out;
+  out.count = count.squeeze(-1);
 
   // eq. (2): mean and variance over the valid views only.
   const torch::Tensor denominator = count.clamp_min(1);
-  const torch::Tensor mean = (f * mask).sum(1) / denominator;                                           // [M,d]
+  const torch::Tensor mean = (f * mask).sum(1) / denominator;  // [M,d]
   const torch::Tensor var = ((f - mean.unsqueeze(1)).pow(2) * mask).sum(1) / denominator;
-  const torch::Tensor mean_var = torch::cat({mean, var}, -1);                                           // [M,2d]
+  const torch::Tensor mean_var = torch::cat({mean, var}, -1);  // [M,2d]
 
   // eq. (3): Linear([f || mean || var]) = W_f f + (W_mv [mean || var] + b); the second term is
   // computed once per sample instead of once per view (DESIGN §6).
@@ -121,59 +174,79 @@ SampleOutput NetworkImpl::forward(const SourceViews& s, const torch::Tensor& poi
   // operand as M tiny batched products.
   const int64_t v = f.size(1);
   const torch::Tensor f_rows = f.reshape({m * v, d});
-  const torch::Tensor w_in = fusion_in->weight;
-  torch::Tensor tokens = F::linear(f_rows, w_in.narrow(1, 0, d)).view({m, v, config.fusion_dim}) +
-                         F::linear(mean_var, w_in.narrow(1, d, 2 * d), fusion_in->bias).unsqueeze(1);  // [M,V,D]
   const torch::Tensor ignore_views = ~valid;
-  torch::Tensor fused;
-  if (config.use_class_token) {
-    tokens = torch::cat({class_token.expand({m, 1, config.fusion_dim}), tokens}, 1);                 // [M,1+V,D]
-    const torch::Tensor ignore = torch::cat({torch::zeros({m, 1}, valid.options()), ignore_views}, 1);
-    for (const auto& layer : *fusion_layers) {
-      if (auto t = layer->as<TransformerLayer>()) tokens = t->forward(tokens, ignore);
-      else tokens = tokens + layer->as<SelfAttention>()->forward(tokens, ignore);
+  {
+    ProfileScope scope(profile, "view_fusion");
+    const torch::Tensor w_in = fusion_in->weight;
+    torch::Tensor tokens = F::linear(f_rows, w_in.narrow(1, 0, d)).view({m, v, dd}) +
+                           F::linear(mean_var, w_in.narrow(1, d, 2 * d), fusion_in->bias).unsqueeze(1);  // [M,V,D]
+    const int64_t layers = static_cast<int64_t>(fusion_layers->size());
+    auto run_layer = [&](int64_t i, const torch::Tensor& x, const torch::Tensor& ignore) {
+      const auto& layer = (*fusion_layers)[i];
+      if (auto t = layer->as<TransformerLayer>()) return t->forward(x, ignore);
+      return x + layer->as<SelfAttention>()->forward(x, ignore);
+    };
+    if (config.use_class_token) {
+      tokens = torch::cat({class_token.expand({m, 1, dd}), tokens}, 1);  // [M,1+V,D]
+      const torch::Tensor ignore = torch::cat({torch::zeros({m, 1}, valid.options()), ignore_views}, 1);
+      if (layers == 0) {
+        out.fused = tokens.select(1, 0);
+      } else {
+        for (int64_t i = 0; i + 1 < layers; ++i) tokens = run_layer(i, tokens, ignore);
+        // Only the class token's row of the last layer is used: compute that row alone.
+        const auto& last = (*fusion_layers)[layers - 1];
+        if (auto t = last->as<TransformerLayer>()) out.fused = t->forward_first(tokens, ignore);
+        else out.fused = tokens.select(1, 0) + last->as<SelfAttention>()->forward_first(tokens, ignore);
+      }
+    } else {
+      // Ablation: no class token; the token of the valid view whose direction to the sample is
+      // closest to the target ray's is the fused one. A sample no view sees keeps ignore rows
+      // all-true, which softmax cannot take: let those attend to everything (zeroed below).
+      const torch::Tensor ignore = ignore_views & seen;
+      for (int64_t i = 0; i < layers; ++i) tokens = run_layer(i, tokens, ignore);
+      const torch::Tensor to_sample = UnitRows(points.unsqueeze(0) - s.centres.unsqueeze(1));  // [V,M,3]
+      torch::Tensor cosine = (to_sample.transpose(0, 1) * UnitRows(directions).unsqueeze(1)).sum(-1);  // [M,V]
+      cosine = cosine.masked_fill(ignore_views, -2);
+      const torch::Tensor nearest = cosine.argmax(1);
+      out.fused = tokens.gather(1, nearest.view({m, 1, 1}).expand({m, 1, dd})).squeeze(1);
     }
-    fused = tokens.select(1, 0);
-  } else {
-    // Ablation: no class token; the token of the valid view whose direction to the sample is closest
-    // to the target ray's is the fused one. A sample no view sees keeps ignore rows all-true, which
-    // softmax cannot take: let those attend to everything (their density is zeroed below).
-    const torch::Tensor ignore = ignore_views & seen.unsqueeze(-1);
-    for (const auto& layer : *fusion_layers) {
-      if (auto t = layer->as<TransformerLayer>()) tokens = t->forward(tokens, ignore);
-      else tokens = tokens + layer->as<SelfAttention>()->forward(tokens, ignore);
-    }
-    const torch::Tensor to_sample = F::normalize(flat.unsqueeze(0) - s.centres.unsqueeze(1), F::NormalizeFuncOptions().dim(-1));  // [V,M,3]
-    const torch::Tensor ray = F::normalize(directions, F::NormalizeFuncOptions().dim(-1)).repeat_interleave(n, 0);               // [M,3]
-    torch::Tensor cosine = (to_sample.transpose(0, 1) * ray.unsqueeze(1)).sum(-1);                                               // [M,V]
-    cosine = cosine.masked_fill(ignore_views, -2);
-    const torch::Tensor nearest = cosine.argmax(1);
-    fused = tokens.gather(1, nearest.view({m, 1, 1}).expand({m, 1, config.fusion_dim})).squeeze(1);
+    out.fused = out.fused * seen_scale;
   }
 
-  // eq. (4): attention along each ray over the samples some view sees.
-  torch::Tensor ray_ignore = (~seen).view({r, n});
-  ray_ignore = ray_ignore & ~ray_ignore.all(1, true);  // a ray no view sees: attend to all (zeroed anyway)
-  const torch::Tensor x = fused.view({r, n, config.fusion_dim});
-  const torch::Tensor along_ray = ray_norm(x + ray_attention(x, ray_ignore));
-
-  // eq. (5): density; a sample no source view sees has none.
-  SampleOutput out;
-  out.view_count = count.view({r, n});
-  out.sigma = F::softplus(density_mlp->forward(along_ray)).squeeze(-1) * seen.view({r, n}).to(f.dtype());
-
   // eqs. (6-7): blend weights from [fea || delta_d], softmax over the valid views.
-  const torch::Tensor target = F::normalize(directions, F::NormalizeFuncOptions().dim(-1)).repeat_interleave(n, 0).unsqueeze(1);  // [M,1,3]
-  const torch::Tensor source = F::normalize(flat.unsqueeze(1) - s.centres.unsqueeze(0), F::NormalizeFuncOptions().dim(-1));        // [M,V,3]
-  const torch::Tensor delta = torch::cat({target - source, (target * source).sum(-1, true)}, -1);                                  // [M,V,4]
+  ProfileScope scope(profile, "colour_head");
+  const torch::Tensor target = UnitRows(directions).unsqueeze(1);         // [M,1,3]
+  const torch::Tensor source = UnitRows(points.unsqueeze(1) - s.centres.unsqueeze(0));  // [M,V,3]
+  const torch::Tensor delta = torch::cat({target - source, (target * source).sum(-1, true)}, -1);  // [M,V,4]
   const torch::Tensor w_c = color_in->weight;
   const torch::Tensor per_view = F::linear(f_rows, w_c.narrow(1, 0, d)) + F::linear(delta.reshape({m * v, 4}), w_c.narrow(1, 3 * d, 4));
   const torch::Tensor hidden = per_view.view({m, v, config.color_hidden}) +
                                F::linear(mean_var, w_c.narrow(1, d, 2 * d), color_in->bias).unsqueeze(1);  // [M,V,hidden]
-  torch::Tensor logits = color_mlp->forward(hidden).squeeze(-1);                                                      // [M,V]
-  logits = torch::where(ignore_views & seen.unsqueeze(-1), NegativeInfinity(logits), logits);
-  const torch::Tensor blend = torch::softmax(logits, 1) * seen.unsqueeze(-1).to(f.dtype());
-  out.rgb = (blend.unsqueeze(-1) * colours).sum(1).view({r, n, 3});
+  torch::Tensor logits = color_mlp->forward(hidden).squeeze(-1);                                        // [M,V]
+  logits = torch::where(ignore_views & seen, NegativeInfinity(logits), logits);
+  const torch::Tensor blend = torch::softmax(logits, 1) * seen_scale;
+  out.rgb = (blend.unsqueeze(-1) * colours).sum(1);
+  return out;
+}
+
+torch::Tensor NetworkImpl::Density(const torch::Tensor& fused, const torch::Tensor& count) {
+  ProfileScope scope(profile, "ray_attention_density");
+  // eq. (4): attention along each ray over the samples some view sees.
+  const torch::Tensor seen = count > 0;
+  torch::Tensor ray_ignore = ~seen;
+  ray_ignore = ray_ignore & ~ray_ignore.all(1, true);  // a ray no view sees: attend to all (zeroed anyway)
+  const torch::Tensor along_ray = ray_norm(fused + ray_attention(fused, ray_ignore));
+  // eq. (5): density; a sample no source view sees has none.
+  return F::softplus(density_mlp->forward(along_ray)).squeeze(-1) * seen.to(fused.dtype());
+}
+
+SampleOutput NetworkImpl::forward(const SourceViews& s, const torch::Tensor& points, const torch::Tensor& directions) {
+  const int64_t r = points.size(0), n = points.size(1);
+  const SampleFeatures features = FuseSamples(s, points.reshape({r * n, 3}), directions.repeat_interleave(n, 0));
+  SampleOutput out;
+  out.view_count = features.count.view({r, n});
+  out.sigma = Density(features.fused.view({r, n, config.fusion_dim}), out.view_count);
+  out.rgb = features.rgb.view({r, n, 3});
   return out;
 }
 

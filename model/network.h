@@ -3,6 +3,9 @@
 // views, attention along the ray, a density MLP and colour as a softmax blend of source colours.
 #include <torch/torch.h>
 
+#include <map>
+#include <string>
+
 #include "model/attention.h"
 #include "model/feature_net.h"
 #include "model/network_config.h"
@@ -34,6 +37,18 @@ struct SampleOutput {
   torch::Tensor view_count;   // [R,N] number of source views that see each sample
 };
 
+// What the view fusion (eqs. 2-3) and the colour head (eqs. 6-7) give for each sample. Neither looks at
+// the other samples of its ray, so a sample's record can be computed once and reused by every pass
+// that contains it.
+struct SampleFeatures {
+  torch::Tensor fused;  // [M,D] fused token; 0 where no view sees the sample
+  torch::Tensor rgb;    // [M,3] blended source colour; 0 where no view sees the sample
+  torch::Tensor count;  // [M]   number of source views that see the sample (float)
+};
+
+// Seconds spent per part of the forward pass, accumulated while NetworkImpl::profile points here.
+using Profile = std::map<std::string, double>;
+
 struct NetworkImpl : torch::nn::Module {
   explicit NetworkImpl(const NetworkConfig& config);
 
@@ -42,6 +57,22 @@ struct NetworkImpl : torch::nn::Module {
                      const torch::Tensor& translation);
   // points: [R,N,3] world samples of R rays, directions: [R,3] the rays' directions -> SampleOutput
   SampleOutput forward(const SourceViews& sources, const torch::Tensor& points, const torch::Tensor& directions);
+  // eqs. (2-3, 6-7) for M samples: points [M,3], directions [M,3] of their rays. skip_unseen: run the
+  // fusion and colour head only on samples some view sees (the result is the same). active [M] bool,
+  // if defined: samples where it is false are treated as seen by no view.
+  SampleFeatures FuseSamples(const SourceViews& sources, const torch::Tensor& points, const torch::Tensor& directions,
+                             bool skip_unseen = true, const torch::Tensor& active = {});
+  // eqs. (4-5): density of each sample from the fused tokens of its ray. fused: [R,N,D], count: [R,N]
+  // -> sigma [R,N], exactly 0 where count == 0.
+  torch::Tensor Density(const torch::Tensor& fused, const torch::Tensor& count);
+
+  Profile* profile = nullptr;
+
+ private:
+  SampleFeatures FuseProjected(const SourceViews& sources, const torch::Tensor& points, const torch::Tensor& directions,
+                               const Projection& projection);
+
+ public:
 
   NetworkConfig config;
   FeatureNet feature_net{nullptr};

@@ -2,30 +2,107 @@
 
 #include "model/sampling.h"
 
+#include <limits>
+
 namespace sparsenvs {
 namespace {
 
-CompositeOutput RenderAt(Network& network, const SourceViews& sources, const RayBatch& rays, const torch::Tensor& z) {
+// Per-sample records of R rays with N samples each.
+struct RaySamples {
+  torch::Tensor fused;  // [R,N,D]
+  torch::Tensor rgb;    // [R,N,3]
+  torch::Tensor count;  // [R,N]
+};
+
+// Fuses the samples at depths z [R,N]; active [R,N] bool or undefined (all). Adds the number of
+// samples the network evaluates to *evaluated.
+RaySamples Fuse(Network& network, const SourceViews& sources, const RayBatch& rays, const torch::Tensor& z, bool skip_unseen,
+                const torch::Tensor& active, double* evaluated) {
+  const int64_t r = z.size(0), n = z.size(1);
   const torch::Tensor points = rays.origins.unsqueeze(1) + z.unsqueeze(-1) * rays.directions.unsqueeze(1);  // [R,N,3]
-  const SampleOutput samples = network->forward(sources, points, rays.directions);
-  return Composite(samples.sigma, samples.rgb, z);
+  const SampleFeatures f = network->FuseSamples(sources, points.reshape({r * n, 3}), rays.directions.repeat_interleave(n, 0), skip_unseen,
+                                                active.defined() ? active.reshape({r * n}) : active);
+  *evaluated += skip_unseen ? static_cast<double>((f.count > 0).sum().item<int64_t>()) : static_cast<double>(r * n);
+  return {f.fused.view({r, n, -1}), f.rgb.view({r, n, 3}), f.count.view({r, n})};
+}
+
+RayBatch SelectRays(const RayBatch& rays, const torch::Tensor& index) {
+  return {rays.origins.index_select(0, index), rays.directions.index_select(0, index), rays.near.index_select(0, index),
+          rays.far.index_select(0, index)};
+}
+
+// Gathers along dim 1 of x [R,N,...] by index [R,N].
+torch::Tensor GatherSamples(const torch::Tensor& x, const torch::Tensor& index) {
+  if (x.dim() == 2) return x.gather(1, index);
+  return x.gather(1, index.unsqueeze(-1).expand({index.size(0), index.size(1), x.size(2)}));
+}
+
+// The fine pass for rays with coarse depths z_coarse, coarse samples `coarse` and coarse weights.
+CompositeOutput FinePass(Network& network, const SourceViews& sources, const RayBatch& rays, const torch::Tensor& z_coarse,
+                         const RaySamples& coarse, const torch::Tensor& coarse_weights, const torch::Tensor& coarse_sigma,
+                         const RenderOptions& options, double* samples) {
+  const int64_t n = z_coarse.size(1);
+  // Each coarse sample owns the interval between the midpoints to its neighbours.
+  const torch::Tensor mids = 0.5 * (z_coarse.narrow(1, 1, n - 1) + z_coarse.narrow(1, 0, n - 1));
+  const torch::Tensor bins = torch::cat({z_coarse.narrow(1, 0, 1), mids, z_coarse.narrow(1, n - 1, 1)}, 1);
+  const torch::Tensor z_fine = SamplePdf(bins, coarse_weights.detach(), options.fine_samples, options.generator).detach();
+  const auto [z_all, order] = torch::sort(torch::cat({z_coarse, z_fine}, 1), 1);
+
+  // Early termination: the first coarse sample after which the coarse transmittance is below the
+  // threshold ends the ray; samples beyond its bin are left out (as if no view saw them).
+  torch::Tensor active_fine, active_all;
+  if (options.termination > 0) {
+    const torch::Tensor below = torch::exp(-torch::cumsum(coarse_sigma.detach(), 1)) < options.termination;  // [R,N]
+    const torch::Tensor first = std::get<1>(below.to(torch::kInt).max(1));
+    const torch::Tensor stop = torch::where(below.any(1), bins.gather(1, (first + 1).unsqueeze(1)).squeeze(1),
+                                            torch::full_like(rays.far, std::numeric_limits<double>::infinity()));
+    active_fine = z_fine <= stop.unsqueeze(1);
+    active_all = z_all <= stop.unsqueeze(1);
+  }
+  RaySamples all;
+  if (options.reuse_coarse) {
+    const RaySamples fine = Fuse(network, sources, rays, z_fine, options.skip_unseen, active_fine, samples);
+    all.fused = GatherSamples(torch::cat({coarse.fused, fine.fused}, 1), order);
+    all.rgb = GatherSamples(torch::cat({coarse.rgb, fine.rgb}, 1), order);
+    all.count = GatherSamples(torch::cat({coarse.count, fine.count}, 1), order);
+    if (active_all.defined()) all.count = all.count * active_all.to(all.count.dtype());
+  } else {
+    all = Fuse(network, sources, rays, z_all, options.skip_unseen, active_all, samples);
+  }
+  const torch::Tensor sigma = network->Density(all.fused, all.count);
+  return Composite(sigma, all.rgb, z_all);
 }
 
 }  // namespace
 
 RenderOutput RenderRays(Network& network, const SourceViews& sources, const RayBatch& rays, const RenderOptions& options) {
   RenderOutput out;
+  const int64_t r = rays.origins.size(0);
   const torch::Tensor z_coarse = StratifiedDepths(rays.near, rays.far, options.coarse_samples, options.inverse_depth, options.generator);
-  out.coarse = RenderAt(network, sources, rays, z_coarse);
+  double samples = 0;
+  const RaySamples coarse = Fuse(network, sources, rays, z_coarse, options.skip_unseen, {}, &samples);
+  const torch::Tensor coarse_sigma = network->Density(coarse.fused, coarse.count);
+  out.coarse = Composite(coarse_sigma, coarse.rgb, z_coarse);
   if (options.fine_samples > 0) {
-    const int64_t n = z_coarse.size(1);
-    // Each coarse sample owns the interval between the midpoints to its neighbours.
-    const torch::Tensor mids = 0.5 * (z_coarse.narrow(1, 1, n - 1) + z_coarse.narrow(1, 0, n - 1));
-    const torch::Tensor bins = torch::cat({z_coarse.narrow(1, 0, 1), mids, z_coarse.narrow(1, n - 1, 1)}, 1);
-    const torch::Tensor z_fine = SamplePdf(bins, out.coarse.weights.detach(), options.fine_samples, options.generator);
-    const torch::Tensor z_all = std::get<0>(torch::sort(torch::cat({z_coarse, z_fine.detach()}, 1), 1));
-    out.fine = RenderAt(network, sources, rays, z_all);
+    torch::Tensor index;  // the rays that get a fine pass; undefined: all
+    if (options.empty_ray_opacity > 0) {
+      const torch::Tensor needed = out.coarse.opacity.detach() >= options.empty_ray_opacity;
+      if (needed.sum().item<int64_t>() < r) index = needed.nonzero().squeeze(1);
+    }
+    if (!index.defined()) {
+      out.fine = FinePass(network, sources, rays, z_coarse, coarse, out.coarse.weights, coarse_sigma, options, &samples);
+    } else {
+      auto pick = [&](const torch::Tensor& x) { return x.index_select(0, index); };
+      const RaySamples picked{pick(coarse.fused), pick(coarse.rgb), pick(coarse.count)};
+      const CompositeOutput part = FinePass(network, sources, SelectRays(rays, index), pick(z_coarse), picked, pick(out.coarse.weights),
+                                            pick(coarse_sigma), options, &samples);
+      out.fine.rgb = out.coarse.rgb.index_copy(0, index, part.rgb);
+      out.fine.depth = out.coarse.depth.index_copy(0, index, part.depth);
+      out.fine.opacity = out.coarse.opacity.index_copy(0, index, part.opacity);
+      out.fine.weights = torch::zeros({r, part.weights.size(1)}, part.weights.options()).index_copy(0, index, part.weights);
+    }
   }
+  out.samples_per_ray = r > 0 ? samples / static_cast<double>(r) : 0;
   return out;
 }
 

@@ -18,16 +18,27 @@ struct RenderOptions {
   int fine_samples = 48;
   bool inverse_depth = true;                  // forward-facing scenes; false for 360 degree scenes
   c10::optional<at::Generator> generator;     // jittered samples (training); none: deterministic
+  // Exact savings (the same result up to float rounding):
+  bool skip_unseen = true;   // fuse only samples some source view sees (the others have no density)
+  bool reuse_coarse = true;  // the fine pass reuses the coarse samples' fused tokens and colours
+  // Approximations, off at 0:
+  double empty_ray_opacity = 0;  // a ray whose coarse opacity is below this keeps its coarse result (no fine pass)
+  double termination = 0;        // the fine pass leaves out samples past the point where the coarse
+                                 // transmittance falls below this (early ray termination)
 };
 
 struct RenderOutput {
   CompositeOutput coarse;
+  // Samples the network fused per ray (coarse + fine, after the savings above), averaged.
+  double samples_per_ray = 0;
   CompositeOutput fine;  // undefined tensors when fine_samples == 0
   // The result to show: fine when there is a fine pass, else coarse.
   const CompositeOutput& best() const { return fine.rgb.defined() ? fine : coarse; }
 };
 
-// The fine pass evaluates the coarse and the importance samples together, sorted by depth.
+// The fine pass evaluates the coarse and the importance samples together, sorted by depth. For a ray
+// left out of the fine pass (empty_ray_opacity) `fine` holds its coarse colour, depth and opacity and
+// zero weights.
 RenderOutput RenderRays(Network& network, const SourceViews& sources, const RayBatch& rays, const RenderOptions& options);
 // eq. (10): MSE of the coarse plus MSE of the fine colours against target [R,3].
 torch::Tensor RenderLoss(const RenderOutput& output, const torch::Tensor& target);

@@ -129,6 +129,106 @@ TEST(NetworkTest, ShapesForAnyViewAndRayCount) {
   }
 }
 
+TEST(NetworkTest, FirstRowOfAttentionAndTransformerLayerEqualsTheFullComputation) {
+  torch::manual_seed(3);
+  SelfAttention attention(16, 4);
+  TransformerLayer layer(16, 4, 32);
+  attention->to(torch::kFloat64);
+  layer->to(torch::kFloat64);
+  const torch::Tensor x = torch::randn({50, 5, 16}, torch::kFloat64).requires_grad_();
+  torch::Tensor ignore = torch::rand({50, 5}) < 0.4;
+  ignore.select(1, 0).fill_(false);  // every row keeps a key
+  for (bool masked : {false, true}) {
+    const torch::Tensor mask = masked ? ignore : torch::Tensor();
+    const torch::Tensor full_a = attention(x, mask).select(1, 0), first_a = attention->forward_first(x, mask);
+    const torch::Tensor full_t = layer(x, mask).select(1, 0), first_t = layer->forward_first(x, mask);
+    EXPECT_LT((full_a - first_a).abs().max().item<double>(), 1e-12);
+    EXPECT_LT((full_t - first_t).abs().max().item<double>(), 1e-12);
+    const torch::Tensor w = torch::randn({50, 16}, torch::kFloat64);
+    const torch::Tensor g_full = torch::autograd::grad({(full_t * w).sum()}, {x})[0];
+    const torch::Tensor g_first = torch::autograd::grad({(first_t * w).sum()}, {x})[0];
+    EXPECT_LT((g_full - g_first).abs().max().item<double>(), 1e-12);
+  }
+}
+
+// The exact savings (skipping unseen samples, reusing the coarse samples in the fine pass) against
+// the plain computation, on rays of which some leave every frustum.
+TEST(NetworkTest, ExactSavingsGiveTheSameRenderAndGradients) {
+  Fixture f = Build(3, torch::kFloat64);
+  RayBatch rays = TargetRays(24, 1, torch::kFloat64);
+  rays.directions[0] = torch::tensor({0.0, 0.0, -1.0}, torch::kFloat64);
+  rays.far.narrow(0, 1, 5).fill_(40);  // far samples fall outside the images
+  RenderOptions plain;
+  plain.coarse_samples = 12;
+  plain.fine_samples = 8;
+  plain.skip_unseen = false;
+  plain.reuse_coarse = false;
+  RenderOptions fast = plain;
+  fast.skip_unseen = true;
+  fast.reuse_coarse = true;
+  auto run = [&](const RenderOptions& options, RenderOutput* out) {
+    f.network->zero_grad();
+    const SourceViews s = f.network->Encode(f.sources.images, f.sources.intrinsics, f.sources.rotation, f.sources.translation);
+    *out = RenderRays(f.network, s, rays, options);
+    (out->fine.rgb.sum() + out->coarse.rgb.sum() + 0.1 * out->fine.depth.sum()).backward();
+    std::vector<torch::Tensor> grads;
+    for (const auto& p : f.network->parameters()) grads.push_back(p.grad().defined() ? p.grad().clone() : torch::zeros_like(p));
+    return grads;
+  };
+  RenderOutput a, b;
+  const std::vector<torch::Tensor> ga = run(plain, &a), gb = run(fast, &b);
+  EXPECT_LT((a.fine.rgb - b.fine.rgb).abs().max().item<double>(), 1e-12);
+  EXPECT_LT((a.fine.weights - b.fine.weights).abs().max().item<double>(), 1e-12);
+  EXPECT_LT((a.coarse.depth - b.coarse.depth).abs().max().item<double>(), 1e-10);
+  for (size_t i = 0; i < ga.size(); ++i) EXPECT_LT((ga[i] - gb[i]).abs().max().item<double>(), 1e-10) << "parameter " << i;
+  EXPECT_DOUBLE_EQ(a.samples_per_ray, 12 + 20);
+  EXPECT_LT(b.samples_per_ray, 12 + 8 - 0.5) << "the fast path should evaluate fewer samples than coarse + fine";
+}
+
+TEST(NetworkTest, RaysLeftOutOfTheFinePassKeepTheirCoarseResult) {
+  Fixture f = Build(3);
+  RayBatch rays = TargetRays(32, 1, torch::kFloat32);
+  rays.directions.narrow(0, 0, 8).copy_(torch::tensor({0.0f, 0.0f, -1.0f}).expand({8, 3}));  // no view sees these: opacity 0
+  torch::NoGradGuard no_grad;
+  RenderOptions full;
+  full.coarse_samples = 12;
+  full.fine_samples = 8;
+  full.skip_unseen = false;  // count every sample of the rays that get a fine pass
+  RenderOptions skip = full;
+  skip.empty_ray_opacity = 1e-3;
+  const RenderOutput a = RenderRays(f.network, f.sources, rays, full), b = RenderRays(f.network, f.sources, rays, skip);
+  const torch::Tensor empty = a.coarse.opacity < 1e-3;
+  ASSERT_GE(empty.sum().item<int64_t>(), 8);
+  ASSERT_LT(empty.sum().item<int64_t>(), 32);
+  EXPECT_TRUE(torch::equal(b.fine.rgb.index({empty}), b.coarse.rgb.index({empty})));
+  EXPECT_LT((a.fine.rgb.index({~empty}) - b.fine.rgb.index({~empty})).abs().max().item<float>(), 1e-6);
+  EXPECT_LT(b.samples_per_ray, a.samples_per_ray);
+}
+
+TEST(NetworkTest, EarlyTerminationLeavesOutOnlySamplesPastTheCoarseSurface) {
+  Fixture f = Build(3, torch::kFloat64);
+  const RayBatch rays = TargetRays(32, 1, torch::kFloat64);
+  torch::NoGradGuard no_grad;
+  // A network whose density is large everywhere it is seen: the coarse transmittance drops below
+  // the threshold within the first samples.
+  f.network->density_mlp[6]->as<torch::nn::Linear>()->bias.fill_(8);
+  RenderOptions options;
+  options.coarse_samples = 16;
+  options.fine_samples = 8;
+  const RenderOutput full = RenderRays(f.network, f.sources, rays, options);
+  options.termination = 1e-4;
+  const RenderOutput cut = RenderRays(f.network, f.sources, rays, options);
+  EXPECT_LE(cut.samples_per_ray, full.samples_per_ray);
+  // What is left out had transmittance below 1e-4 in the coarse pass: the colours move, but little.
+  const double moved = (full.fine.rgb - cut.fine.rgb).abs().max().item<double>();
+  EXPECT_GT(moved, 0) << "no sample was left out";
+  EXPECT_LT(moved, 0.05);
+  EXPECT_TRUE(AllFinite(cut.fine.rgb) && AllFinite(cut.fine.depth));
+  options.termination = 1e-300;  // never reached: identical to no termination
+  const RenderOutput never = RenderRays(f.network, f.sources, rays, options);
+  EXPECT_LT((full.fine.rgb - never.fine.rgb).abs().max().item<double>(), 1e-12);
+}
+
 TEST(NetworkTest, PermutingSourceViewsChangesNothing) {
   for (bool class_token : {true, false}) {
     NetworkConfig config = TinyConfig();
