@@ -1,10 +1,12 @@
 # sparsenvs_pipeline: the stages. Depends on io and model; the io<->tensor bridge lives here.
 add_library(sparsenvs_pipeline
+  bench.cc
   checkpoint.cc
   colmap_runner.cc
   evaluate.cc
   export.cc
   import.cc
+  novel_views.cc
   photos.cc
   sfm.cc
   stage.cc
@@ -12,6 +14,7 @@ add_library(sparsenvs_pipeline
   metrics.cc
   plot.cc
   pose_error.cc
+  protocol.cc
   render_image.cc
   tensor_bridge.cc
   train.cc

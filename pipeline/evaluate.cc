@@ -11,6 +11,7 @@
 #include "io/transforms_json.h"
 #include "pipeline/checkpoint.h"
 #include "pipeline/metrics.h"
+#include "pipeline/protocol.h"
 #include "pipeline/render_image.h"
 #include "pipeline/training_data.h"
 
@@ -29,51 +30,44 @@ EvalSummary Evaluate(const EvalOptions& o) {
   const Checkpoint checkpoint = LoadCheckpoint(o.checkpoint);
   Network network = NetworkFromCheckpoint(checkpoint, o.checkpoint);
   network->eval();
-  const bool llff = o.protocol == "llff";
-  const Scene scene = llff ? LoadLlffScene(o.scene, 8) : LoadBlenderScene(o.scene, 400);
-  const TrainingScene data = MakeTrainingScene(scene, fs::path(o.scene).filename().string(), llff ? 100000 : 400);
-  std::vector<int> test, train;
-  for (size_t i = 0; i < data.views.size(); ++i) (data.views[i].split == "test" ? test : train).push_back(static_cast<int>(i));
+  ProtocolScene protocol = LoadProtocolScene(o.scene, o.protocol);
+  const bool llff = protocol.llff;
+  const TrainingScene& data = protocol.data;
+  std::vector<int>& test = protocol.test;
   if (o.max_views > 0 && static_cast<int>(test.size()) > o.max_views) test.resize(o.max_views);
   const fs::path out = o.out.empty() ? fs::path("eval") / (o.protocol + "_" + data.name) : fs::path(o.out);
   fs::create_directories(out / "views");
 
-  RenderOptions render;
-  render.coarse_samples = o.coarse_samples > 0 ? o.coarse_samples : checkpoint.config.coarse_samples;
-  render.fine_samples = o.fine_samples >= 0 ? o.fine_samples : checkpoint.config.fine_samples;
-  render.inverse_depth = llff;
+  ProtocolConfig config;
+  config.render.coarse_samples = o.coarse_samples > 0 ? o.coarse_samples : checkpoint.config.coarse_samples;
+  config.render.fine_samples = o.fine_samples >= 0 ? o.fine_samples : checkpoint.config.fine_samples;
+  config.render.inverse_depth = llff;
+  config.chunk_rays = o.chunk_rays;
+  const RenderOptions& render = config.render;
   std::ostringstream csv;
-  csv << "view,sources,psnr,ssim,seconds,rays_per_second\n";
+  csv << "view,sources,psnr,ssim,seconds,rays_per_second,samples_per_ray\n";
   EvalSummary summary;
   json per_view = json::array();
   double seconds_total = 0;
+  FeatureCache cache;
   for (int t : test) {
-    const auto start = std::chrono::steady_clock::now();
-    const std::vector<int> sources = NearestViews(data, t, train, 3);
-    const TrainingView& view = data.views[t];
-    const SourceViews s = [&] {
-      torch::NoGradGuard no_grad;
-      return EncodeSources(network, data, sources);
-    }();
-    const auto [near, far] = llff ? RayRange(view) : std::pair<double, double>{view.near, view.far};
-    const RenderedImage image = RenderImage(network, s, view.tensors, data.width(), data.height(), near, far, render, o.chunk_rays);
-    const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
-    const cv::Mat truth = TensorToImage(ToFloatImage(view.image));
-    const double psnr = Psnr(image.rgb, truth), ssim = Ssim(image.rgb, truth);
-    const std::string stem = fs::path(view.name).stem().string();
-    SaveImageRgb(out / "views" / (stem + "_render.png"), image.rgb);
-    SaveImageRgb(out / "views" / (stem + "_truth.png"), truth);
-    SaveImageRgb(out / "views" / (stem + "_depth.png"), ColouriseDepth(image.depth, near, far));
+    const ViewResult r = RenderTarget(network, data, t, protocol.SourcesFor(t), config, &cache);
+    const std::string stem = fs::path(r.name).stem().string();
+    SaveImageRgb(out / "views" / (stem + "_render.png"), r.rgb);
+    SaveImageRgb(out / "views" / (stem + "_truth.png"), r.truth);
+    SaveImageRgb(out / "views" / (stem + "_depth.png"), ColouriseDepth(r.depth, r.near, r.far));
     std::string names;
-    for (int i : sources) names += (names.empty() ? "" : " ") + data.views[i].name;
-    const double rays_per_second = data.width() * data.height() / seconds;
-    csv << view.name << "," << names << "," << psnr << "," << ssim << "," << seconds << "," << rays_per_second << "\n";
-    per_view.push_back({{"view", view.name}, {"sources", names}, {"psnr", psnr}, {"ssim", ssim}, {"seconds", seconds}});
-    std::printf("eval: %s psnr %.2f ssim %.3f (%.1f s)\n", view.name.c_str(), psnr, ssim, seconds);
+    for (int i : r.sources) names += (names.empty() ? "" : " ") + data.views[i].name;
+    const double rays_per_second = data.width() * data.height() / r.seconds;
+    csv << r.name << "," << names << "," << r.psnr << "," << r.ssim << "," << r.seconds << "," << rays_per_second << ","
+        << r.samples_per_ray << "\n";
+    per_view.push_back({{"view", r.name}, {"sources", names}, {"psnr", r.psnr}, {"ssim", r.ssim}, {"seconds", r.seconds},
+                        {"samples_per_ray", r.samples_per_ray}});
+    std::printf("eval: %s psnr %.2f ssim %.3f (%.1f s)\n", r.name.c_str(), r.psnr, r.ssim, r.seconds);
     std::fflush(stdout);
-    summary.psnr += psnr;
-    summary.ssim += ssim;
-    seconds_total += seconds;
+    summary.psnr += r.psnr;
+    summary.ssim += r.ssim;
+    seconds_total += r.seconds;
     ++summary.views;
   }
   SNV_CHECK_GT(summary.views, 0);

@@ -1,25 +1,30 @@
 #include "pipeline/render_image.h"
 
 #include <algorithm>
+#include <cstring>
 #include <opencv2/imgproc.hpp>
 
 namespace sparsenvs {
 
 RenderedImage RenderImage(Network& network, const SourceViews& sources, const CameraTensors& camera, int width, int height, double near,
-                          double far, const RenderOptions& options, int chunk_rays) {
+                          double far, const RenderOptions& options, int chunk_rays, const std::function<void(double)>& progress) {
   torch::NoGradGuard no_grad;
   const torch::Tensor pixels = AllPixels(width, height);
   const int64_t total = pixels.size(0);
   torch::Tensor rgb = torch::empty({total, 3}), depth = torch::empty({total}), opacity = torch::empty({total});
+  double samples = 0;
   for (int64_t start = 0; start < total; start += chunk_rays) {
     const int64_t n = std::min<int64_t>(chunk_rays, total - start);
     const RenderOutput out = RenderRays(network, sources, PixelRays(camera, pixels.narrow(0, start, n), near, far), options);
     const CompositeOutput& best = out.best();
+    samples += out.samples_per_ray * static_cast<double>(n);
     rgb.narrow(0, start, n).copy_(best.rgb.clamp(0, 1));
     depth.narrow(0, start, n).copy_(best.depth);
     opacity.narrow(0, start, n).copy_(best.opacity);
+    if (progress) progress(static_cast<double>(start + n) / static_cast<double>(total));
   }
   RenderedImage image;
+  image.samples_per_ray = samples / static_cast<double>(total);
   image.rgb = TensorToImage(rgb.view({height, width, 3}));
   image.depth = cv::Mat(height, width, CV_32F);
   image.opacity = cv::Mat(height, width, CV_32F);

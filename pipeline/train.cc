@@ -142,7 +142,7 @@ void TrainOptions::Check() const {
 
 TrainSummary Train(const TrainOptions& options) {
   const fs::path out = options.out;
-  const fs::path checkpoint_path = out / "latest.ckpt", log_path = out / "train_log.csv", validation_path = out / "validation.csv";
+  const fs::path checkpoint_path = out / "latest.ckpt";
   if (fs::exists(checkpoint_path) && !options.resume)
     throw Error(Msg() << checkpoint_path.string() << ": a run already exists here; pass --resume to continue it or choose another --out");
 
@@ -169,7 +169,13 @@ TrainSummary Train(const TrainOptions& options) {
     else if (scene.views.size() >= 3) scenes.push_back(std::move(scene));
   }
   if (scenes.empty()) throw Error("no training scenes with at least 3 views");
+  return TrainOnScenes(options, scenes, validation);
+}
 
+TrainSummary TrainOnScenes(const TrainOptions& options, const std::vector<TrainingScene>& scenes, const std::vector<TrainingScene>& validation) {
+  const fs::path out = options.out;
+  const fs::path checkpoint_path = out / "latest.ckpt", log_path = out / "train_log.csv";
+  if (scenes.empty()) throw Error("no training scenes");
   NetworkConfig config = options.network;
   int step = 0;
   std::optional<Checkpoint> resumed;
@@ -178,8 +184,14 @@ TrainSummary Train(const TrainOptions& options) {
     config = resumed->config;
     step = resumed->meta.value("step", 0);
   }
+  std::optional<Checkpoint> initial;
+  if (!resumed && !options.init_checkpoint.empty()) {
+    initial = LoadCheckpoint(options.init_checkpoint);
+    config = initial->config;
+  }
   torch::manual_seed(options.seed);
   Network network(config);
+  if (initial) GetWeights(*initial, network, options.init_checkpoint);
   torch::optim::Adam adam(network->parameters(), torch::optim::AdamOptions(options.lr));
   at::Generator generator = at::detail::createCPUGenerator(static_cast<uint64_t>(options.seed));
   std::vector<LogRow> log;

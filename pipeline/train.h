@@ -6,6 +6,7 @@
 #include <vector>
 
 #include "model/network_config.h"
+#include "pipeline/training_data.h"
 
 namespace sparsenvs {
 
@@ -24,6 +25,7 @@ struct TrainOptions {
   int log_every = 10, checkpoint_every = 100, validate_every = 500;
   int seed = 0;
   NetworkConfig network;                       // used when starting fresh; a resumed run keeps its own
+  std::string init_checkpoint;                 // start from these weights (and their config) instead of random ones
   void Check() const;                          // throws sparsenvs::Error
 };
 
@@ -34,6 +36,8 @@ struct TrainSummary {
 };
 
 TrainSummary Train(const TrainOptions& options);
+// The loop itself on scenes already in memory (Train reads them from options.data / extra_scenes).
+TrainSummary TrainOnScenes(const TrainOptions& options, const std::vector<TrainingScene>& scenes, const std::vector<TrainingScene>& validation);
 
 // Names of evaluation scenes that must never be trained on; a scene folder with one of these
 // names is refused.

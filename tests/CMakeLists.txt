@@ -42,3 +42,4 @@ sparsenvs_test(colmap_crosscheck_test pipeline/colmap_crosscheck_test.cc "colmap
 add_dependencies(cli_test sparsenvs)
 add_dependencies(import_export_data_test sparsenvs)
 add_dependencies(colmap_crosscheck_test sparsenvs)
+sparsenvs_test(novel_views_test pipeline/novel_views_test.cc "unit" sparsenvs_pipeline)

@@ -13,6 +13,8 @@
 #include "pipeline/pose_error.h"
 #include "io/atomic_file.h"
 #include <sstream>
+#include "pipeline/bench.h"
+#include "pipeline/novel_views.h"
 #include "pipeline/evaluate.h"
 #include "model/cost.h"
 #include "pipeline/checkpoint.h"
@@ -320,6 +322,110 @@ int EvalBlenderCommand(const std::vector<std::string>& args) {
       [](const EvalOptions& o) { PrintEval(Evaluate(o)); });
 }
 
+int InferCommand(const std::vector<std::string>& args) {
+  return RunCommand<InferOptions>(
+      "infer",
+      "Choose the weights for a workspace and compute each source view's feature map once (ws/model/features.ckpt) at the "
+      "working resolution.",
+      args,
+      [](po::options_description& d, InferOptions* o) {
+        d.add_options()("workspace", po::value(&o->workspace)->required(), "workspace with a scene (after normalize or import)")(
+            "checkpoint", po::value(&o->checkpoint)->default_value(o->checkpoint), "weights")(
+            "resolution", po::value(&o->resolution)->default_value(o->resolution), "longest image side the network works at");
+      },
+      [](const InferOptions& o) { Infer(o); });
+}
+
+int FinetuneCommand(const std::vector<std::string>& args) {
+  return RunCommand<FinetuneOptions>(
+      "finetune",
+      "Fine-tune the infer stage's weights on the workspace's source views (each in turn the target of the others) into "
+      "ws/model/finetune/; killed and rerun, it continues from its last checkpoint; rerun with more --steps to go on.",
+      args,
+      [](po::options_description& d, FinetuneOptions* o) {
+        d.add_options()("workspace", po::value(&o->workspace)->required(), "workspace after infer")(
+            "steps", po::value(&o->steps)->default_value(o->steps), "total steps (e.g. 1000, 10000, 30000)")(
+            "batch-rays", po::value(&o->batch_rays)->default_value(o->batch_rays), "rays per step")(
+            "lr", po::value(&o->lr)->default_value(o->lr), "learning rate (decays to a tenth at the last step)")(
+            "checkpoint-every", po::value(&o->checkpoint_every)->default_value(o->checkpoint_every), "steps between checkpoints")(
+            "seed", po::value(&o->seed)->default_value(o->seed), "random seed");
+      },
+      [](const FinetuneOptions& o) { Finetune(o); });
+}
+
+int RenderStageCommand(const std::vector<std::string>& args) {
+  return RunCommand<RenderStageOptions>(
+      "render",
+      "Render the target views (held-out photos, or each source view from the others) as PNG stills with colour-mapped "
+      "depth, and a camera path (spiral or orbit) as MP4 through ffmpeg, into ws/renders/.",
+      args,
+      [](po::options_description& d, RenderStageOptions* o) {
+        d.add_options()("workspace", po::value(&o->workspace)->required(), "workspace after infer")(
+            "render-scale", po::value(&o->render_scale)->default_value(o->render_scale), "rays at this fraction of the resolution, upsampled")(
+            "termination", po::value(&o->termination)->default_value(o->termination), "early ray termination threshold (0: off)")(
+            "coarse-samples", po::value(&o->coarse_samples)->default_value(o->coarse_samples), "0: the weights'")(
+            "fine-samples", po::value(&o->fine_samples)->default_value(o->fine_samples), "-1: the weights'")(
+            "path-frames", po::value(&o->path_frames)->default_value(o->path_frames), "camera-path frames (0: no video)")(
+            "path-size", po::value(&o->path_size)->default_value(o->path_size), "longest side of the video frames")(
+            "chunk-rays", po::value(&o->chunk_rays)->default_value(o->chunk_rays), "rays rendered at once");
+      },
+      [](const RenderStageOptions& o) { RenderStage(o); });
+}
+
+int EvalStageCommand(const std::vector<std::string>& args) {
+  return RunCommand<EvalStageOptions>(
+      "eval",
+      "PSNR and SSIM (LPIPS with --lpips) of the rendered target views against their photos; writes ws/metrics/metrics.json, "
+      "per_view.csv and report.html.",
+      args,
+      [](po::options_description& d, EvalStageOptions* o) {
+        d.add_options()("workspace", po::value(&o->workspace)->required(), "workspace after render")(
+            "lpips", po::value(&o->lpips), "TorchScript LPIPS module: forward(a, b) on [1,3,H,W] in [-1,1]");
+      },
+      [](const EvalStageOptions& o) { EvalStage(o); });
+}
+
+int RunPipelineCommand(const std::vector<std::string>& args) {
+  return RunCommand<RunOptions>(
+      "run",
+      "Photos to novel views: sfm -> register (--holdout) -> normalize -> infer -> finetune (--finetune N) -> render -> "
+      "eval. Stages whose inputs and options are unchanged are skipped; --from STAGE reruns from a stage, --only STAGE runs one.",
+      args,
+      [](po::options_description& d, RunOptions* o) {
+        d.add_options()("images", po::value(&o->images), "folder of 2-3 photos")(
+            "workspace", po::value(&o->workspace)->required(), "workspace folder (created if missing)")(
+            "holdout", po::value(&o->holdout), "folder of further photos to register and evaluate against")(
+            "checkpoint", po::value(&o->checkpoint)->default_value(o->checkpoint), "weights")(
+            "finetune", po::value(&o->finetune)->default_value(o->finetune), "fine-tuning steps (0: none)")(
+            "from", po::value(&o->from), "rerun from this stage on")("only", po::value(&o->only), "run only this stage")(
+            "force", po::bool_switch(&o->force), "rerun every stage (and replace another run's photos)")(
+            "resolution", po::value(&o->resolution)->default_value(o->resolution), "longest image side the network works at")(
+            "render-scale", po::value(&o->render_scale)->default_value(o->render_scale), "rays at this fraction of the resolution")(
+            "path-frames", po::value(&o->path_frames)->default_value(o->path_frames), "camera-path frames (0: no video)");
+      },
+      [](const RunOptions& o) { RunPipeline(o); });
+}
+
+constexpr char kBenchSummary[] =
+    "Speed against error: the evaluation protocol's first --views test views under the baseline (the checkpoint's "
+    "samples, exact savings on, approximations off) and under each --sweep / --config, in one process. Keys: coarse, "
+    "fine, views, feature_scale, render_scale, skip_unseen, reuse_coarse, empty_ray, termination, threads, chunk. Writes "
+    "bench.csv (with speed-up and PSNR change against the baseline), bench.png and profile.csv.";
+int BenchCommand(const std::vector<std::string>& args) {
+  return RunCommand<BenchOptions>(
+      "bench", kBenchSummary, args,
+      [](po::options_description& d, BenchOptions* o) {
+        d.add_options()("scene", po::value(&o->scene)->required(), "LLFF or Blender evaluation scene folder")(
+            "protocol", po::value(&o->protocol), "llff | blender (default: llff when the folder has poses_bounds.npy)")(
+            "checkpoint", po::value(&o->checkpoint)->default_value(o->checkpoint), "weights")(
+            "out", po::value(&o->out), "output folder (default bench/<scene>)")(
+            "views", po::value(&o->views)->default_value(o->views), "test views per configuration")(
+            "sweep", po::value(&o->sweeps)->composing(), "key=v1,v2,...: one configuration per value (repeatable)")(
+            "config", po::value(&o->configs)->composing(), "\"key=v;key=v\": one configuration (repeatable)");
+      },
+      [](const BenchOptions& o) { std::cout << "bench: wrote " << Bench(o) << "/bench.csv\n"; });
+}
+
 struct ModelInfoOptions {
   std::string checkpoint;  // empty: the default configuration, random weights
   int views = 3, width = 504, height = 378;
@@ -382,6 +488,11 @@ const std::vector<Command> kCommands = {
     {"sfm", "poses and intrinsics of 2-3 photos with COLMAP", SfmCommand},
     {"register", "register further photos into the fixed sfm model", RegisterCommand},
     {"normalize", "COLMAP model to LLFF conventions, recentred and rescaled", NormalizeCommand},
+    {"infer", "choose the weights and compute the source feature maps", InferCommand},
+    {"finetune", "fine-tune the weights on the scene's own views (resumable)", FinetuneCommand},
+    {"render", "render target views and a camera-path video", RenderStageCommand},
+    {"eval", "PSNR/SSIM of the renders, metrics.json and report.html", EvalStageCommand},
+    {"run", "photos to novel views and metrics: every stage in order", RunPipelineCommand},
     {"pose-error", "pose accuracy against reference poses (Umeyama-aligned)", PoseErrorCommand},
     {"import-llff", "import an LLFF scene (poses_bounds.npy + images)", ImportLlffCommand},
     {"import-blender", "import a Blender NeRF-synthetic scene (transforms_*.json)", ImportBlenderCommand},
@@ -392,6 +503,7 @@ const std::vector<Command> kCommands = {
     {"train", "train the generalizable model (resumable)", TrainCommand},
     {"eval-llff", "evaluate on an LLFF scene (DESIGN §5 protocol)", EvalLlffCommand},
     {"eval-blender", "evaluate on a Blender scene (DESIGN §5 protocol)", EvalBlenderCommand},
+    {"bench", "speed against error: sweep render settings on an evaluation scene", BenchCommand},
     {"model-info", "parameters per module and FLOPs per ray of a checkpoint", ModelInfoCommand},
 };
 

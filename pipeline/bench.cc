@@ -1,0 +1,179 @@
+#include "pipeline/bench.h"
+
+#include <ATen/Parallel.h>
+
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+
+#include "io/atomic_file.h"
+#include "io/check.h"
+#include "pipeline/checkpoint.h"
+#include "pipeline/plot.h"
+#include "pipeline/protocol.h"
+
+namespace sparsenvs {
+namespace fs = std::filesystem;
+namespace {
+
+const char* const kKeys[] = {"coarse", "fine", "views", "feature_scale", "render_scale", "skip_unseen",
+                             "reuse_coarse", "empty_ray", "termination", "threads", "chunk"};
+
+std::vector<std::string> SplitOn(const std::string& text, char separator) {
+  std::vector<std::string> parts;
+  std::stringstream in(text);
+  for (std::string part; std::getline(in, part, separator);)
+    if (!part.empty()) parts.push_back(part);
+  return parts;
+}
+
+double ParseNumber(const std::string& key, const std::string& value) {
+  try {
+    size_t used = 0;
+    const double v = std::stod(value, &used);
+    if (used == value.size()) return v;
+  } catch (const std::exception&) {
+  }
+  throw Error(Msg() << "bench: '" << value << "' is not a number (key " << key << ")");
+}
+
+void Apply(const std::string& key, const std::string& value, ProtocolConfig* c) {
+  const double v = ParseNumber(key, value);
+  if (key == "coarse" && v >= 2) c->render.coarse_samples = static_cast<int>(v);
+  else if (key == "fine" && v >= 0) c->render.fine_samples = static_cast<int>(v);
+  else if (key == "views" && v >= 1) c->source_views = static_cast<int>(v);
+  else if (key == "feature_scale" && v > 0 && v <= 1) c->feature_scale = v;
+  else if (key == "render_scale" && v > 0 && v <= 1) c->render_scale = v;
+  else if (key == "skip_unseen" && (v == 0 || v == 1)) c->render.skip_unseen = v == 1;
+  else if (key == "reuse_coarse" && (v == 0 || v == 1)) c->render.reuse_coarse = v == 1;
+  else if (key == "empty_ray" && v >= 0 && v < 1) c->render.empty_ray_opacity = v;
+  else if (key == "termination" && v >= 0 && v < 1) c->render.termination = v;
+  else if (key == "threads" && v >= 1) c->threads = static_cast<int>(v);
+  else if (key == "chunk" && v >= 1) c->chunk_rays = static_cast<int>(v);
+  else throw Error(Msg() << "bench: " << key << "=" << value << " is not a valid setting");
+}
+
+struct Point {
+  Point(std::string label_, const ProtocolConfig& config_) : label(std::move(label_)), config(config_) {}
+  std::string label;
+  ProtocolConfig config;
+  double psnr = 0, ssim = 0, seconds = 0, samples = 0, peak_mb = 0;
+  Profile profile;
+};
+
+// Resets the kernel's peak-RSS counter so that VmHWM measures one configuration (Linux >= 4.0).
+void ResetPeakMemory() { std::ofstream("/proc/self/clear_refs") << "5"; }
+
+double PeakMemoryMb() {
+  std::ifstream in("/proc/self/status");
+  for (std::string line; std::getline(in, line);)
+    if (line.rfind("VmHWM:", 0) == 0) return std::stod(line.substr(6)) / 1024.0;
+  return 0;
+}
+
+}  // namespace
+
+void BenchOptions::Check() const {
+  if (scene.empty()) throw Error("missing --scene");
+  if (!protocol.empty() && protocol != "llff" && protocol != "blender") throw Error(Msg() << "unknown protocol '" << protocol << "'");
+  if (views < 1) throw Error("--views must be >= 1");
+  for (const std::string& sweep : sweeps) {
+    const size_t eq = sweep.find('=');
+    if (eq == std::string::npos) throw Error(Msg() << "--sweep '" << sweep << "' is not key=v1,v2,...");
+  }
+}
+
+std::string Bench(const BenchOptions& o) {
+  const std::string protocol = !o.protocol.empty() ? o.protocol : fs::exists(fs::path(o.scene) / "poses_bounds.npy") ? "llff" : "blender";
+  const Checkpoint checkpoint = LoadCheckpoint(o.checkpoint);
+  Network network = NetworkFromCheckpoint(checkpoint, o.checkpoint);
+  network->eval();
+  ProtocolScene scene = LoadProtocolScene(o.scene, protocol);
+  if (static_cast<int>(scene.test.size()) > o.views) scene.test.resize(o.views);
+
+  ProtocolConfig baseline;
+  baseline.render.coarse_samples = checkpoint.config.coarse_samples;
+  baseline.render.fine_samples = checkpoint.config.fine_samples;
+  baseline.render.inverse_depth = scene.llff;
+  baseline.threads = at::get_num_threads();
+  std::vector<Point> points{Point("baseline", baseline)};
+  auto valid_key = [](const std::string& key) {
+    for (const char* k : kKeys)
+      if (key == k) return true;
+    throw Error(Msg() << "bench: unknown key '" << key << "'");
+  };
+  for (const std::string& sweep : o.sweeps) {
+    const size_t eq = sweep.find('=');
+    const std::string key = sweep.substr(0, eq);
+    valid_key(key);
+    for (const std::string& value : SplitOn(sweep.substr(eq + 1), ',')) {
+      Point p(key + "=" + value, baseline);
+      Apply(key, value, &p.config);
+      points.push_back(p);
+    }
+  }
+  for (const std::string& config : o.configs) {
+    Point p(config, baseline);
+    for (const std::string& setting : SplitOn(config, ';')) {
+      const size_t eq = setting.find('=');
+      if (eq == std::string::npos) throw Error(Msg() << "--config '" << config << "': '" << setting << "' is not key=value");
+      valid_key(setting.substr(0, eq));
+      Apply(setting.substr(0, eq), setting.substr(eq + 1), &p.config);
+    }
+    points.push_back(p);
+  }
+
+  {
+    // Warm-up: the first render of a process pays for page faults and allocator growth.
+    FeatureCache cache;
+    ProtocolConfig warm = baseline;
+    warm.render_scale = 0.25;
+    RenderTarget(network, scene.data, scene.test.front(), scene.SourcesFor(scene.test.front()), warm, &cache);
+  }
+  for (Point& p : points) {
+    // Encoding is part of each point's time; the cache only shares it between the views of one point.
+    FeatureCache cache;
+    ResetPeakMemory();
+    for (int t : scene.test) {
+      const ViewResult r = RenderTarget(network, scene.data, t, scene.SourcesFor(t, p.config.source_views), p.config, &cache, &p.profile);
+      p.psnr += r.psnr / scene.test.size();
+      p.ssim += r.ssim / scene.test.size();
+      p.seconds += r.seconds / scene.test.size();
+      p.samples += r.samples_per_ray / scene.test.size();
+    }
+    p.peak_mb = PeakMemoryMb();
+    at::set_num_threads(baseline.threads);
+    std::printf("bench: %-28s psnr %6.2f ssim %.3f %7.1f s/view %5.1f samples/ray\n", p.label.c_str(), p.psnr, p.ssim, p.seconds, p.samples);
+    std::fflush(stdout);
+  }
+
+  const Point& base = points.front();
+  const double rays = static_cast<double>(scene.data.width()) * scene.data.height();
+  std::ostringstream csv, profile;
+  csv << "config,psnr,ssim,seconds_per_view,rays_per_second,samples_per_ray,peak_memory_mb,speedup,psnr_change,pareto\n";
+  profile << "config,part,seconds_per_view\n";
+  PlotSeries all{"configurations", {}, {}, true}, front{"Pareto front", {}, {}, false};
+  std::vector<std::pair<double, double>> front_points;
+  for (const Point& p : points) {
+    bool dominated = false;
+    for (const Point& q : points)
+      if (&q != &p && q.seconds <= p.seconds && q.psnr >= p.psnr && (q.seconds < p.seconds || q.psnr > p.psnr)) dominated = true;
+    csv << '"' << p.label << "\"," << p.psnr << "," << p.ssim << "," << p.seconds << "," << rays / p.seconds << "," << p.samples << ","
+        << p.peak_mb << "," << base.seconds / p.seconds << "," << p.psnr - base.psnr << "," << (dominated ? 0 : 1) << "\n";
+    for (const auto& [part, seconds] : p.profile) profile << '"' << p.label << "\"," << part << "," << seconds / scene.test.size() << "\n";
+    all.x.push_back(p.seconds);
+    all.y.push_back(p.psnr);
+    if (!dominated) front_points.emplace_back(p.seconds, p.psnr);
+  }
+  std::sort(front_points.begin(), front_points.end());
+  for (const auto& [x, y] : front_points) front.x.push_back(x), front.y.push_back(y);
+  const fs::path out = o.out.empty() ? fs::path("bench") / scene.data.name : fs::path(o.out);
+  fs::create_directories(out);
+  WriteFileAtomic(out / "bench.csv", csv.str());
+  WriteFileAtomic(out / "profile.csv", profile.str());
+  PlotToPng(out / "bench.png", "speed against error: " + scene.data.name, "seconds per view", "PSNR (dB)", {all, front});
+  return out.string();
+}
+
+}  // namespace sparsenvs

@@ -1,0 +1,27 @@
+#pragma once
+// `sparsenvs bench`: speed against error. Every configuration runs the evaluation protocol's first
+// N test views in one process, timed side by side with the baseline, and the table reports ratios.
+#include <string>
+#include <vector>
+
+namespace sparsenvs {
+
+struct BenchOptions {
+  std::string scene;
+  std::string protocol;  // "llff" or "blender"; empty: llff when the folder has poses_bounds.npy
+  std::string checkpoint = "examples/weights/default/latest.ckpt";
+  std::string out;       // default: bench/<scene folder name>
+  int views = 1;         // test views per configuration
+  // "key=v1,v2,...": each value is one configuration, the baseline with only that key changed.
+  std::vector<std::string> sweeps;
+  // "key=v;key=v": one configuration with several keys changed.
+  std::vector<std::string> configs;
+  void Check() const;    // throws sparsenvs::Error
+};
+
+// Keys: coarse, fine, views, feature_scale, render_scale, skip_unseen, reuse_coarse, empty_ray,
+// termination, threads, chunk. Writes bench.csv, bench.png (PSNR against seconds per view, Pareto front)
+// and profile.csv (seconds per network part for each configuration). Returns the output folder.
+std::string Bench(const BenchOptions& options);
+
+}  // namespace sparsenvs

@@ -1,0 +1,655 @@
+#include "pipeline/novel_views.h"
+
+#include <torch/script.h>
+#include <unistd.h>
+
+#include <Eigen/Geometry>
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <opencv2/imgproc.hpp>
+#include <set>
+#include <sstream>
+
+#include "io/atomic_file.h"
+#include "io/check.h"
+#include "io/digest.h"
+#include "io/image_io.h"
+#include "io/scene.h"
+#include "io/workspace.h"
+#include "pipeline/checkpoint.h"
+#include "pipeline/colmap_runner.h"
+#include "pipeline/metrics.h"
+#include "pipeline/photos.h"
+#include "pipeline/plot.h"
+#include "pipeline/protocol.h"
+#include "pipeline/render_image.h"
+#include "pipeline/sfm.h"
+#include "pipeline/stage.h"
+#include "pipeline/train.h"
+
+namespace sparsenvs {
+namespace fs = std::filesystem;
+using nlohmann::json;
+namespace {
+
+fs::path FeaturesPath(const Workspace& ws) { return ws.ModelDir() / "features.ckpt"; }
+fs::path FinetuneDir(const Workspace& ws) { return ws.ModelDir() / "finetune"; }
+fs::path StillsPath(const Workspace& ws) { return ws.RendersDir() / "stills.json"; }
+
+// The stage's record when it is done; otherwise an error naming the command that produces it.
+StageRecord RequireStage(const Workspace& ws, const std::string& stage, const std::string& needed_by) {
+  const std::optional<StageRecord> record = ws.ReadStage(stage);
+  if (!record || record->status != "done")
+    throw Error(Msg() << ws.root().string() << ": " << needed_by << " needs the " << stage << " stage; run `sparsenvs " << stage
+                      << " --workspace " << ws.root().string() << "` first");
+  return *record;
+}
+
+// The workspace's scene at the network's working resolution (undistorted, longest side `resolution`).
+TrainingScene WorkspaceScene(const Workspace& ws, int resolution) {
+  ws.RequireScene();
+  Scene scene = ReadSceneJson(ws.CamerasPath());
+  for (SceneView& v : scene.views) v.source_image = ws.ImagePath(v.name);
+  return MakeTrainingScene(scene, ws.root().filename().string(), resolution);
+}
+
+std::vector<int> ViewsOfSplit(const TrainingScene& scene, const std::string& split) {
+  std::vector<int> out;
+  for (size_t i = 0; i < scene.views.size(); ++i)
+    if (scene.views[i].split == split) out.push_back(static_cast<int>(i));
+  return out;
+}
+
+struct Weights {
+  std::string path, digest;
+  bool finetuned = false;
+  int finetune_steps = 0;
+};
+
+// The weights later stages use: the fine-tuned ones once finetune is done, else infer's.
+Weights ActiveWeights(const Workspace& ws, const std::string& needed_by) {
+  const StageRecord infer = RequireStage(ws, "infer", needed_by);
+  Weights w;
+  const std::optional<StageRecord> finetune = ws.ReadStage("finetune");
+  const fs::path tuned = FinetuneDir(ws) / "latest.ckpt";
+  if (finetune && finetune->status == "done" && fs::exists(tuned)) {
+    w.path = tuned.string();
+    w.finetuned = true;
+    w.finetune_steps = finetune->params.value("steps", 0);
+  } else {
+    w.path = infer.params.at("checkpoint").get<std::string>();
+  }
+  if (!fs::exists(w.path)) throw Error(Msg() << w.path << ": weights not found (recorded by the infer stage); rerun `sparsenvs infer`");
+  w.digest = DigestFile(w.path);
+  return w;
+}
+
+bool Interactive() { return isatty(fileno(stdout)); }
+
+// A progress display: a rewritten line on a terminal, a line per quarter in a log.
+std::function<void(double)> Progress(const std::string& label) {
+  auto last = std::make_shared<int>(-1);
+  return [label, last](double fraction) {
+    if (Interactive()) {
+      const int width = 30, filled = static_cast<int>(fraction * width);
+      std::printf("\r%s [%s%s] %3.0f%%", label.c_str(), std::string(filled, '#').c_str(), std::string(width - filled, ' ').c_str(),
+                  100 * fraction);
+      if (fraction >= 1) std::printf("\r%s\r", std::string(label.size() + width + 8, ' ').c_str());
+    } else if (static_cast<int>(fraction * 4) > *last) {
+      *last = static_cast<int>(fraction * 4);
+      std::printf("%s %3.0f%%\n", label.c_str(), 100 * fraction);
+    }
+    std::fflush(stdout);
+  };
+}
+
+// A camera at `centre` looking at `target`, image "up" along `up`.
+Rigid3 LookAt(const Eigen::Vector3d& centre, const Eigen::Vector3d& target, const Eigen::Vector3d& up) {
+  const Eigen::Vector3d forward = (target - centre).normalized();
+  const Eigen::Vector3d right = forward.cross(-up).normalized();  // OpenCV: y points down
+  const Eigen::Vector3d down = forward.cross(right);
+  Rigid3 r;
+  r.rotation.row(0) = right.transpose();
+  r.rotation.row(1) = down.transpose();
+  r.rotation.row(2) = forward.transpose();
+  r.centre = centre;
+  return r;
+}
+
+// The path a viewer expects: LLFF's spiral for forward-facing scenes (around the average camera,
+// radii from the 90th percentile of the camera offsets, focused at LLFF's "focus depth"), an orbit
+// at the cameras' mean distance and height for object scenes.
+std::vector<Rigid3> CameraPath(const TrainingScene& scene, const std::vector<int>& views, int frames) {
+  Eigen::Vector3d mean = Eigen::Vector3d::Zero(), forward = Eigen::Vector3d::Zero(), up = Eigen::Vector3d::Zero();
+  double near = 1e300, far = 0;
+  for (int i : views) {
+    const TrainingView& v = scene.views[i];
+    mean += v.cam_from_world.centre / views.size();
+    forward += v.cam_from_world.ViewDirection();
+    up -= v.cam_from_world.rotation.row(1).transpose();
+    near = std::min(near, v.near);
+    far = std::max(far, v.far);
+  }
+  forward.normalize();
+  up = (up - up.dot(forward) * forward).normalized();
+  const Rigid3 average = LookAt(mean, mean + forward, up);
+  std::vector<Rigid3> path;
+  if (scene.kind == SceneKind::kForwardFacing) {
+    Eigen::Vector3d radii;
+    for (int axis = 0; axis < 3; ++axis) {
+      std::vector<double> offsets;
+      for (int i : views) offsets.push_back(std::abs((average * scene.views[i].cam_from_world.centre)[axis]));
+      std::sort(offsets.begin(), offsets.end());
+      radii[axis] = std::max(offsets[std::min<size_t>(offsets.size() - 1, static_cast<size_t>(0.9 * offsets.size()))], 1e-3 * near);
+    }
+    const double close = 0.9 * near, infinity = 5 * far, dt = 0.75;
+    const double focus = 1 / ((1 - dt) / close + dt / infinity);
+    const Eigen::Vector3d target = mean + focus * forward;
+    for (int f = 0; f < frames; ++f) {
+      const double t = 2 * M_PI * 2 * f / frames;  // two turns, as LLFF's render_path_spiral
+      const Eigen::Vector3d offset(std::cos(t) * radii[0], std::sin(t) * radii[1], std::sin(0.5 * t) * radii[2]);
+      path.push_back(LookAt(mean + average.rotation.transpose() * offset, target, up));
+    }
+  } else {
+    // Centre: the point closest to every optical axis (least squares).
+    Eigen::Matrix3d a = Eigen::Matrix3d::Zero();
+    Eigen::Vector3d b = Eigen::Vector3d::Zero();
+    for (int i : views) {
+      const Eigen::Vector3d d = scene.views[i].cam_from_world.ViewDirection(), c = scene.views[i].cam_from_world.centre;
+      const Eigen::Matrix3d p = Eigen::Matrix3d::Identity() - d * d.transpose();
+      a += p;
+      b += p * c;
+    }
+    const Eigen::Vector3d centre = a.fullPivLu().isInvertible() ? Eigen::Vector3d(a.fullPivLu().solve(b)) : Eigen::Vector3d(mean + forward);
+    double radius = 0, height = 0;
+    for (int i : views) {
+      const Eigen::Vector3d offset = scene.views[i].cam_from_world.centre - centre;
+      height += offset.dot(up) / views.size();
+      radius += (offset - offset.dot(up) * up).norm() / views.size();
+    }
+    const Eigen::Vector3d start = ((mean - centre) - (mean - centre).dot(up) * up).normalized();
+    const Eigen::Vector3d side = up.cross(start);
+    for (int f = 0; f < frames; ++f) {
+      const double t = 2 * M_PI * f / frames;
+      const Eigen::Vector3d c = centre + height * up + radius * (std::cos(t) * start + std::sin(t) * side);
+      path.push_back(LookAt(c, centre, up));
+    }
+  }
+  return path;
+}
+
+std::string Stem(const std::string& name) { return fs::path(name).stem().string(); }
+
+cv::Mat ErrorMap(const cv::Mat& render, const cv::Mat& truth) {
+  cv::Mat diff, grey(render.size(), CV_8U);
+  cv::absdiff(render, truth, diff);
+  diff.forEach<cv::Vec3f>([&](const cv::Vec3f& d, const int* pos) {
+    grey.at<uint8_t>(pos[0], pos[1]) = static_cast<uint8_t>(std::clamp((d[0] + d[1] + d[2]) / 3 * 4 * 255, 0.0f, 255.0f));
+  });
+  cv::Mat bgr, rgb;
+  cv::applyColorMap(grey, bgr, cv::COLORMAP_INFERNO);
+  cv::cvtColor(bgr, rgb, cv::COLOR_BGR2RGB);
+  rgb.convertTo(rgb, CV_32FC3, 1.0 / 255);
+  return rgb;
+}
+
+std::string HtmlEscape(const std::string& text) {
+  std::string out;
+  for (char c : text) {
+    if (c == '<') out += "&lt;";
+    else if (c == '>') out += "&gt;";
+    else if (c == '&') out += "&amp;";
+    else if (c == '"') out += "&quot;";
+    else out += c;
+  }
+  return out;
+}
+
+}  // namespace
+
+// ---- infer
+
+void InferOptions::Check() const {
+  if (workspace.empty()) throw Error("missing --workspace");
+  if (checkpoint.empty()) throw Error("missing --checkpoint");
+  if (resolution < 32) throw Error("--resolution must be at least 32");
+}
+
+void Infer(const InferOptions& o) {
+  const StageTimer timer;
+  const Workspace ws(o.workspace);
+  CheckWorkspaceUsable(ws);
+  if (!fs::exists(o.checkpoint)) throw Error(Msg() << o.checkpoint << ": weights not found");
+  const Checkpoint checkpoint = LoadCheckpoint(o.checkpoint);
+  Network network = NetworkFromCheckpoint(checkpoint, o.checkpoint);
+  network->eval();
+  const TrainingScene scene = WorkspaceScene(ws, o.resolution);
+  const std::vector<int> sources = ViewsOfSplit(scene, "train");
+  if (sources.size() < 2)
+    throw Error(Msg() << ws.CamerasPath().string() << ": has " << sources.size() << " source view; infer needs at least 2");
+  const std::string digest = DigestFile(o.checkpoint);
+  Checkpoint features;
+  features.config = checkpoint.config;
+  {
+    torch::NoGradGuard no_grad;
+    for (int i : sources)
+      features.tensors["features/" + scene.views[i].name] = network->feature_net(ToFloatImage(scene.views[i].image).unsqueeze(0)).squeeze(0);
+  }
+  features.meta = {{"weights", o.checkpoint}, {"weights_digest", digest}, {"resolution", o.resolution},
+                   {"size", {scene.width(), scene.height()}}};
+  fs::create_directories(ws.ModelDir());
+  SaveCheckpoint(features, FeaturesPath(ws));
+  ws.WriteStage("infer", DoneRecord(ws, {{"checkpoint", o.checkpoint}, {"resolution", o.resolution}}, {{o.checkpoint, digest}},
+                                    {FeaturesPath(ws)}, timer));
+  std::printf("infer: %zu source feature maps at %dx%d from %s (step %d) -> %s\n", sources.size(), scene.width(), scene.height(),
+              o.checkpoint.c_str(), checkpoint.meta.value("step", 0), ws.Relative(FeaturesPath(ws)).c_str());
+}
+
+// ---- finetune
+
+void FinetuneOptions::Check() const {
+  if (workspace.empty()) throw Error("missing --workspace");
+  if (steps < 1) throw Error("--steps must be at least 1");
+  if (batch_rays < 1 || !(lr > 0)) throw Error("--batch-rays and --lr must be positive");
+  if (checkpoint_every < 10 || checkpoint_every % 10) throw Error("--checkpoint-every must be a positive multiple of 10");
+}
+
+void Finetune(const FinetuneOptions& o) {
+  const StageTimer timer;
+  const Workspace ws(o.workspace);
+  CheckWorkspaceUsable(ws);
+  const StageRecord infer = RequireStage(ws, "infer", "finetune");
+  const std::string base = infer.params.at("checkpoint").get<std::string>();
+  TrainingScene all = WorkspaceScene(ws, infer.params.value("resolution", 504));
+  TrainingScene scene;
+  scene.name = all.name;
+  scene.kind = all.kind;
+  for (TrainingView& v : all.views)
+    if (v.split == "train") scene.views.push_back(std::move(v));  // held-out photos are never trained on
+  if (scene.views.size() < 2)
+    throw Error(Msg() << ws.CamerasPath().string() << ": has " << scene.views.size()
+                      << " usable source view; finetune needs at least 2 (each view is the target of the others)");
+  // A run with other settings or other base weights is not continued but replaced.
+  const fs::path dir = FinetuneDir(ws);
+  const json settings = {{"base_digest", DigestFile(base)}, {"lr", o.lr}, {"batch_rays", o.batch_rays}, {"seed", o.seed},
+                         {"views", scene.views.size()}};
+  const fs::path settings_path = dir / "settings.json";
+  if (fs::exists(settings_path) && json::parse(ReadFile(settings_path), nullptr, false) != settings) {
+    std::printf("finetune: settings or base weights changed; starting over\n");
+    fs::remove_all(dir);
+  }
+  fs::create_directories(dir);
+  WriteFileAtomic(settings_path, settings.dump(2) + "\n");
+
+  TrainOptions t;
+  t.out = dir.string();
+  t.steps = o.steps;
+  t.resume = fs::exists(dir / "latest.ckpt");
+  t.batch_rays = o.batch_rays;
+  t.lr = o.lr;
+  t.lr_end = o.lr / 10;
+  t.lr_decay_steps = o.steps;
+  t.min_views = t.max_views = std::min<int>(4, static_cast<int>(scene.views.size()) - 1);
+  t.max_image_size = infer.params.value("resolution", 504);
+  t.log_every = 10;
+  t.checkpoint_every = o.checkpoint_every;
+  t.validate_every = 1 << 30;
+  t.seed = o.seed;
+  t.init_checkpoint = base;
+  const TrainSummary summary = TrainOnScenes(t, {scene}, {});
+  if (summary.last_step < o.steps)
+    throw Error(Msg() << "finetune stopped at step " << summary.last_step << " of " << o.steps << "; rerun it to continue");
+  ws.WriteStage("finetune", DoneRecord(ws, {{"steps", o.steps}, {"lr", o.lr}, {"batch_rays", o.batch_rays}, {"seed", o.seed}, {"base", base}},
+                                       {{base, settings["base_digest"]}}, {dir / "latest.ckpt"}, timer));
+  std::printf("finetune: %d steps on %zu views (last logged PSNR %.2f dB) -> %s\n", summary.last_step, scene.views.size(), summary.last_psnr,
+              ws.Relative(dir / "latest.ckpt").c_str());
+}
+
+// ---- render
+
+void RenderStageOptions::Check() const {
+  if (workspace.empty()) throw Error("missing --workspace");
+  if (!(render_scale > 0 && render_scale <= 1)) throw Error("--render-scale must be in (0, 1]");
+  if (termination < 0 || termination >= 1) throw Error("--termination must be in [0, 1)");
+  if (path_frames < 0 || path_size < 16 || chunk_rays < 1) throw Error("--path-frames >= 0, --path-size >= 16 and --chunk-rays >= 1");
+}
+
+void RenderStage(const RenderStageOptions& o) {
+  const StageTimer timer;
+  const Workspace ws(o.workspace);
+  CheckWorkspaceUsable(ws);
+  const Weights weights = ActiveWeights(ws, "render");
+  const StageRecord infer = *ws.ReadStage("infer");
+  const Checkpoint checkpoint = LoadCheckpoint(weights.path);
+  Network network = NetworkFromCheckpoint(checkpoint, weights.path);
+  network->eval();
+  const TrainingScene scene = WorkspaceScene(ws, infer.params.value("resolution", 504));
+  const std::vector<int> train = ViewsOfSplit(scene, "train"), test = ViewsOfSplit(scene, "test");
+  if (train.size() < 2) throw Error(Msg() << ws.CamerasPath().string() << ": render needs at least 2 source views");
+
+  FeatureCache cache;
+  if (fs::exists(FeaturesPath(ws))) {
+    const Checkpoint features = LoadCheckpoint(FeaturesPath(ws));
+    if (features.meta.value("weights_digest", "") == weights.digest)
+      for (int i : train)
+        if (auto it = features.tensors.find("features/" + scene.views[i].name); it != features.tensors.end()) cache.Put(i, 1.0, it->second);
+  }
+  ProtocolConfig config;
+  config.render.coarse_samples = o.coarse_samples > 0 ? o.coarse_samples : checkpoint.config.coarse_samples;
+  config.render.fine_samples = o.fine_samples >= 0 ? o.fine_samples : checkpoint.config.fine_samples;
+  config.render.inverse_depth = scene.kind == SceneKind::kForwardFacing;
+  config.render.termination = o.termination;
+  config.render_scale = o.render_scale;
+  config.chunk_rays = o.chunk_rays;
+
+  const fs::path staged = MakeStagingDirectory(ws.RendersDir());
+  try {
+    fs::create_directories(staged / "views");
+    // Targets: held-out photos from the 3 nearest sources, or each source from the others.
+    const bool holdout = !test.empty();
+    json stills = json::array();
+    for (int t : holdout ? test : train) {
+      std::vector<int> candidates;
+      for (int i : train)
+        if (i != t) candidates.push_back(i);
+      const std::vector<int> sources = NearestViews(scene, t, candidates, 3);
+      config.progress = Progress("render: " + scene.views[t].name);
+      const ViewResult r = RenderTarget(network, scene, t, sources, config, &cache);
+      SaveImageRgb(staged / "views" / (Stem(r.name) + ".png"), r.rgb);
+      SaveImageRgb(staged / "views" / (Stem(r.name) + "_depth.png"), ColouriseDepth(r.depth, r.near, r.far));
+      json names = json::array();
+      for (int i : sources) names.push_back(scene.views[i].name);
+      const double rays = std::round(scene.width() * o.render_scale) * std::round(scene.height() * o.render_scale);
+      stills.push_back({{"view", r.name}, {"target", holdout ? "holdout" : "leave-one-out"}, {"sources", names}, {"seconds", r.seconds},
+                        {"rays_per_second", rays / r.seconds}, {"samples_per_ray", r.samples_per_ray}});
+      std::printf("render: %s from %zu sources, %.1f s (%.0f rays/s, %.1f samples/ray)\n", r.name.c_str(), sources.size(), r.seconds,
+                  rays / r.seconds, r.samples_per_ray);
+      std::fflush(stdout);
+    }
+    std::string video;
+    if (o.path_frames > 0) {
+      fs::create_directories(staged / "path");
+      const std::vector<Rigid3> path = CameraPath(scene, train, o.path_frames);
+      const TrainingView& first = scene.views[train.front()];
+      const double scale = static_cast<double>(o.path_size) / std::max(scene.width(), scene.height());
+      const int width = std::max(2, 2 * static_cast<int>(std::lround(scene.width() * scale / 2)));  // even sizes for H.264
+      const int height = std::max(2, 2 * static_cast<int>(std::lround(scene.height() * scale / 2)));
+      // Rays at render_scale of the frame size, upsampled, as for the stills.
+      const int rw = std::max(2, static_cast<int>(std::lround(width * o.render_scale)));
+      const int rh = std::max(2, static_cast<int>(std::lround(height * o.render_scale)));
+      const Camera camera = first.camera.Scaled(rw, rh);
+      const SourceViews sources = cache.Sources(network, scene, train, 1.0);
+      double near = 1e300, far = 0;
+      for (int i : train) near = std::min(near, RayRange(scene.views[i]).first), far = std::max(far, RayRange(scene.views[i]).second);
+      const auto progress = Progress("render: camera path");
+      for (size_t f = 0; f < path.size(); ++f) {
+        const RenderedImage image = RenderImage(network, sources, ToTensors(camera, path[f]), rw, rh, near, far, config.render, o.chunk_rays);
+        cv::Mat frame = image.rgb;
+        if (rw != width || rh != height) cv::resize(image.rgb, frame, cv::Size(width, height), 0, 0, cv::INTER_LINEAR);
+        char name[32];
+        std::snprintf(name, sizeof(name), "%03zu.png", f);
+        SaveImageRgb(staged / "path" / name, frame);
+        progress(static_cast<double>(f + 1) / path.size());
+      }
+      // MP4 through ffmpeg; without it the frames stay as PNGs (and the report says so).
+      const fs::path log = staged / "ffmpeg.log";
+      try {
+        const ProcessResult result = RunProcess({"ffmpeg", "-y", "-loglevel", "error", "-framerate", "15", "-i", (staged / "path" / "%03d.png").string(),
+                                                 "-c:v", "libx264", "-pix_fmt", "yuv420p", (staged / "path.mp4").string()},
+                                                log);
+        if (result.exit_status == 0) video = "path.mp4";
+        else std::printf("render: ffmpeg failed (see renders/ffmpeg.log); the frames are in renders/path/\n");
+      } catch (const Error& e) {
+        std::printf("render: no video (%s); the frames are in renders/path/\n", e.what());
+      }
+    }
+    WriteFileAtomic(staged / "stills.json", json{{"views", stills},
+                                                 {"weights", weights.path},
+                                                 {"finetuned", weights.finetuned},
+                                                 {"finetune_steps", weights.finetune_steps},
+                                                 {"resolution", {scene.width(), scene.height()}},
+                                                 {"render_scale", o.render_scale},
+                                                 {"coarse_samples", config.render.coarse_samples},
+                                                 {"fine_samples", config.render.fine_samples},
+                                                 {"termination", o.termination},
+                                                 {"video", video},
+                                                 {"path_frames", o.path_frames}}
+                                                    .dump(2) +
+                                                "\n");
+  } catch (...) {
+    std::error_code ec;
+    fs::remove_all(staged, ec);
+    throw;
+  }
+  ReplaceDirectory(staged, ws.RendersDir());
+  ws.WriteStage("render", DoneRecord(ws,
+                                     {{"weights_digest", weights.digest}, {"render_scale", o.render_scale}, {"termination", o.termination},
+                                      {"coarse_samples", o.coarse_samples}, {"fine_samples", o.fine_samples}, {"path_frames", o.path_frames},
+                                      {"path_size", o.path_size}},
+                                     {{weights.path, weights.digest}}, {ws.RendersDir()}, timer));
+  std::printf("render: wrote %s\n", ws.RendersDir().string().c_str());
+}
+
+// ---- eval
+
+void EvalStageOptions::Check() const {
+  if (workspace.empty()) throw Error("missing --workspace");
+  if (!lpips.empty() && !fs::exists(lpips)) throw Error(Msg() << lpips << ": LPIPS weights not found");
+}
+
+void EvalStage(const EvalStageOptions& o) {
+  const StageTimer timer;
+  const Workspace ws(o.workspace);
+  CheckWorkspaceUsable(ws);
+  RequireStage(ws, "render", "eval");
+  const StageRecord infer = RequireStage(ws, "infer", "eval");
+  const json stills = json::parse(ReadFile(StillsPath(ws)), nullptr, false);
+  if (stills.is_discarded() || !stills.contains("views")) throw Error(Msg() << StillsPath(ws).string() << ": malformed; rerun `sparsenvs render`");
+  const TrainingScene scene = WorkspaceScene(ws, infer.params.value("resolution", 504));
+  std::optional<torch::jit::script::Module> lpips;
+  if (!o.lpips.empty()) {
+    try {
+      lpips = torch::jit::load(o.lpips);
+    } catch (const c10::Error& e) {
+      throw Error(Msg() << o.lpips << ": not a TorchScript module (" << std::string(e.what()).substr(0, 80) << ")");
+    }
+    lpips->eval();
+  }
+  auto lpips_distance = [&](const cv::Mat& a, const cv::Mat& b) {
+    torch::NoGradGuard no_grad;
+    auto to_input = [](const cv::Mat& image) { return (ToFloatImage(ImageToUint8(image)) * 2 - 1).unsqueeze(0); };
+    return lpips->forward({to_input(a), to_input(b)}).toTensor().mean().item<double>();
+  };
+
+  const fs::path staged = MakeStagingDirectory(ws.MetricsDir());
+  json per_view = json::array();
+  std::ostringstream csv, rows;
+  csv << "view,target,sources,psnr,ssim" << (lpips ? ",lpips" : "") << ",seconds,rays_per_second,samples_per_ray\n";
+  double psnr = 0, ssim = 0, lpips_sum = 0, seconds = 0, rays_per_second = 0;
+  int count = 0;
+  try {
+    fs::create_directories(staged / "views");
+    for (const json& v : stills["views"]) {
+      const std::string name = v.at("view");
+      const auto it = std::find_if(scene.views.begin(), scene.views.end(), [&](const TrainingView& t) { return t.name == name; });
+      if (it == scene.views.end()) throw Error(Msg() << StillsPath(ws).string() << ": view " << name << " is not in the scene; rerun `sparsenvs render`");
+      const fs::path render_path = ws.RendersDir() / "views" / (Stem(name) + ".png");
+      const cv::Mat render = LoadImageRgb(render_path);
+      const cv::Mat truth = TensorToImage(ToFloatImage(it->image));
+      if (render.size() != truth.size())
+        throw Error(Msg() << render_path.string() << ": is " << render.cols << "x" << render.rows << ", the scene's views " << truth.cols << "x"
+                          << truth.rows << "; rerun `sparsenvs render`");
+      const double p = Psnr(render, truth), s = Ssim(render, truth);
+      SaveImageRgb(staged / "views" / (Stem(name) + "_truth.png"), truth);
+      SaveImageRgb(staged / "views" / (Stem(name) + "_error.png"), ErrorMap(render, truth));
+      std::string sources;
+      for (const auto& n : v.at("sources")) sources += (sources.empty() ? "" : " ") + n.get<std::string>();
+      json row = {{"view", name}, {"target", v.at("target")}, {"sources", sources}, {"psnr", p}, {"ssim", s},
+                  {"seconds", v.at("seconds")}, {"rays_per_second", v.at("rays_per_second")}, {"samples_per_ray", v.at("samples_per_ray")}};
+      csv << name << "," << v.at("target").get<std::string>() << "," << sources << "," << p << "," << s;
+      if (lpips) {
+        const double l = lpips_distance(render, truth);
+        row["lpips"] = l;
+        lpips_sum += l;
+        csv << "," << l;
+      }
+      csv << "," << v.at("seconds").get<double>() << "," << v.at("rays_per_second").get<double>() << ","
+          << v.at("samples_per_ray").get<double>() << "\n";
+      per_view.push_back(row);
+      char cells[512];
+      std::snprintf(cells, sizeof(cells), "<td>%.2f</td><td>%.3f</td><td>%.1f s</td>", p, s, v.at("seconds").get<double>());
+      const std::string stem = HtmlEscape(Stem(name));
+      rows << "<tr><th colspan=4>" << HtmlEscape(name) << " (" << HtmlEscape(v.at("target").get<std::string>()) << ", sources "
+           << HtmlEscape(sources) << ")</th></tr>\n<tr><td><img src=\"views/" << stem << "_truth.png\"><br>ground truth</td>"
+           << "<td><img src=\"../renders/views/" << stem << ".png\"><br>render</td><td><img src=\"views/" << stem
+           << "_error.png\"><br>|error| &times; 4</td><td><img src=\"../renders/views/" << stem << "_depth.png\"><br>depth</td></tr>\n<tr>"
+           << cells << "<td></td></tr>\n";
+      psnr += p, ssim += s, seconds += v.at("seconds").get<double>(), rays_per_second += v.at("rays_per_second").get<double>();
+      ++count;
+    }
+    if (count == 0) throw Error(Msg() << StillsPath(ws).string() << ": no rendered views to evaluate");
+    psnr /= count, ssim /= count, seconds /= count, rays_per_second /= count;
+    const std::string target = stills["views"][0].at("target");
+    json metrics = {{"targets", target}, {"views", count}, {"psnr", psnr}, {"ssim", ssim}, {"seconds_per_view", seconds},
+                    {"rays_per_second", rays_per_second}, {"weights", stills.value("weights", "")}, {"finetuned", stills.value("finetuned", false)},
+                    {"finetune_steps", stills.value("finetune_steps", 0)}, {"resolution", stills.value("resolution", json::array())},
+                    {"render_scale", stills.value("render_scale", 1.0)}, {"per_view", per_view}};
+    if (lpips) metrics["lpips"] = lpips_sum / count;
+    WriteFileAtomic(staged / "metrics.json", metrics.dump(2) + "\n");
+    WriteFileAtomic(staged / "per_view.csv", csv.str());
+
+    std::string curve;
+    if (fs::exists(FinetuneDir(ws) / "training_curve.png")) {
+      fs::copy_file(FinetuneDir(ws) / "training_curve.png", staged / "finetune_curve.png");
+      curve = "<h2>Fine-tuning</h2><img src=\"finetune_curve.png\">";
+    }
+    std::string speed;
+    if (fs::exists(ws.root() / "bench" / "bench.png")) speed = "<h2>Speed against error</h2><img src=\"../bench/bench.png\">";
+    const std::string video = stills.value("video", "");
+    const std::string path = video.empty() ? (stills.value("path_frames", 0) > 0 ? "<p>Camera path: frames in renders/path/ (no ffmpeg video).</p>" : "")
+                                           : "<h2>Camera path</h2><video src=\"../renders/" + video + "\" controls loop autoplay muted></video>";
+    char summary[512];
+    std::snprintf(summary, sizeof(summary),
+                  "<table class=summary><tr><th>targets</th><th>views</th><th>PSNR (dB)</th><th>SSIM</th>%s<th>s / view</th><th>rays/s</th></tr>"
+                  "<tr><td>%s</td><td>%d</td><td>%.2f</td><td>%.3f</td>%s<td>%.1f</td><td>%.0f</td></tr></table>",
+                  lpips ? "<th>LPIPS</th>" : "", HtmlEscape(target).c_str(), count, psnr, ssim,
+                  lpips ? ("<td>" + std::to_string(lpips_sum / count) + "</td>").c_str() : "", seconds, rays_per_second);
+    std::ostringstream html;
+    html << "<!doctype html>\n<html><head><meta charset=utf-8><title>sparsenvs report: " << HtmlEscape(scene.name) << "</title>\n<style>"
+         << "body{font-family:sans-serif;margin:2em;color:#222}table{border-collapse:collapse}td,th{padding:4px 8px;text-align:center}"
+         << "table.summary td,table.summary th{border:1px solid #ccc}img{max-width:320px}</style></head><body>\n"
+         << "<h1>sparsenvs report: " << HtmlEscape(scene.name) << "</h1>\n<p>Weights " << HtmlEscape(stills.value("weights", ""))
+         << (stills.value("finetuned", false) ? " (fine-tuned " + std::to_string(stills.value("finetune_steps", 0)) + " steps)" : " (no fine-tuning)")
+         << ", " << scene.width() << "&times;" << scene.height() << ", rays at scale " << stills.value("render_scale", 1.0) << ", generated "
+         << UtcNow() << ".</p>\n"
+         << summary << "\n<h2>Views</h2>\n<table>\n" << rows.str() << "</table>\n" << path << curve << speed << "\n</body></html>\n";
+    WriteFileAtomic(staged / "report.html", html.str());
+  } catch (...) {
+    std::error_code ec;
+    fs::remove_all(staged, ec);
+    throw;
+  }
+  ReplaceDirectory(staged, ws.MetricsDir());
+  ws.WriteStage("eval", DoneRecord(ws, {{"lpips", o.lpips}}, {{ws.Relative(StillsPath(ws)), DigestFile(StillsPath(ws))}},
+                                   {ws.MetricsDir()}, timer));
+  std::printf("eval: %d %s views, PSNR %.2f dB, SSIM %.3f, %.1f s per view; report %s\n", count,
+              stills["views"][0].at("target").get<std::string>().c_str(), psnr, ssim, seconds,
+              (ws.MetricsDir() / "report.html").string().c_str());
+}
+
+// ---- run
+
+void RunOptions::Check() const {
+  if (workspace.empty()) throw Error("missing --workspace");
+  if (finetune < 0) throw Error("--finetune must be >= 0");
+  static const std::set<std::string> stages = {"sfm", "register", "normalize", "infer", "finetune", "render", "eval"};
+  for (const std::string* s : {&from, &only})
+    if (!s->empty() && !stages.count(*s)) throw Error(Msg() << "unknown stage '" << *s << "' (sfm, register, normalize, infer, finetune, render, eval)");
+  if (!from.empty() && !only.empty()) throw Error("give --from or --only, not both");
+}
+
+void RunPipeline(const RunOptions& o) {
+  const Workspace ws(o.workspace);
+  CheckWorkspaceUsable(ws);
+  auto digests = [](const std::string& dir) {
+    std::map<std::string, std::string> out;
+    for (const fs::path& p : ListImages(dir)) out[p.string()] = DigestFile(p);
+    return out;
+  };
+  // A stage is up to date when its record is done with the same parameters (and inputs, where
+  // given) and its outputs still have the recorded digests.
+  auto up_to_date = [&](const std::string& stage, const json& params, const std::map<std::string, std::string>* inputs) {
+    const std::optional<StageRecord> r = ws.ReadStage(stage);
+    if (!r || r->status != "done") return false;
+    for (const auto& [key, value] : params.items())
+      if (!r->params.contains(key) || r->params[key] != value) return false;
+    if (inputs && r->inputs != *inputs) return false;
+    for (const auto& [path, digest] : r->outputs) {
+      const fs::path p = ws.root() / path;
+      if (!fs::exists(p) || (fs::is_directory(p) ? DigestDirectory(p) : DigestFile(p)) != digest) return false;
+    }
+    return true;
+  };
+  bool rerun = o.force;  // once a stage runs, every later one runs too
+  bool started = o.from.empty();
+  int ran = 0;
+  auto stage = [&](const std::string& name, const json& params, const std::map<std::string, std::string>* inputs, const std::function<void()>& body) {
+    if (!o.only.empty() && name != o.only) return;
+    if (name == o.from) started = true, rerun = true;
+    if (!started) return;
+    if (!rerun && o.only.empty() && up_to_date(name, params, inputs)) {
+      std::printf("run: %s is up to date\n", name.c_str());
+      return;
+    }
+    std::printf("run: %s\n", name.c_str());
+    std::fflush(stdout);
+    body();
+    rerun = true;
+    ++ran;
+  };
+
+  if (o.images.empty() && !ws.ReadStage("sfm") && !ws.HasScene()) throw Error("missing --images (the workspace has no sfm run or scene yet)");
+  if (!o.images.empty()) {
+    const auto photos = digests(o.images);
+    SfmOptions sfm;
+    sfm.images = o.images;
+    sfm.workspace = o.workspace;
+    sfm.force = o.force;
+    stage("sfm", {{"camera_model", sfm.camera_model}, {"focal_px", sfm.focal_px}, {"max_image_size", sfm.max_image_size}}, &photos,
+          [&] { RunSfm(sfm); });
+    if (!o.holdout.empty()) {
+      const auto held = digests(o.holdout);
+      stage("register", json::object(), &held, [&] { RegisterPhotos({o.workspace, o.holdout}); });
+    }
+    stage("normalize", json::object(), nullptr, [&] { Normalize({o.workspace}); });
+  }
+  if (!fs::exists(o.checkpoint)) throw Error(Msg() << o.checkpoint << ": weights not found (give --checkpoint)");
+  const std::map<std::string, std::string> weights = {{o.checkpoint, DigestFile(o.checkpoint)}};
+  stage("infer", {{"checkpoint", o.checkpoint}, {"resolution", o.resolution}}, &weights,
+        [&] { Infer({o.workspace, o.checkpoint, o.resolution}); });
+  if (o.finetune > 0) {
+    FinetuneOptions f;
+    f.workspace = o.workspace;
+    f.steps = o.finetune;
+    stage("finetune", {{"steps", f.steps}, {"lr", f.lr}, {"batch_rays", f.batch_rays}, {"seed", f.seed}}, nullptr, [&] { Finetune(f); });
+  } else if (const auto f = ws.ReadStage("finetune"); f && f->status == "done") {
+    std::printf("run: the workspace holds weights fine-tuned for %d steps; render and eval use them\n", f->params.value("steps", 0));
+  }
+  RenderStageOptions r;
+  r.workspace = o.workspace;
+  r.render_scale = o.render_scale;
+  r.path_frames = o.path_frames;
+  const std::string active = ws.ReadStage("infer") ? ActiveWeights(ws, "render").digest : "";
+  stage("render", {{"weights_digest", active}, {"render_scale", r.render_scale}, {"termination", r.termination}, {"path_frames", r.path_frames}},
+        nullptr, [&] { RenderStage(r); });
+  stage("eval", {{"lpips", ""}}, nullptr, [&] { EvalStage({o.workspace, ""}); });
+  if (ran == 0) std::printf("run: nothing to do; every stage of %s is up to date\n", o.workspace.c_str());
+  else if (fs::exists(ws.MetricsDir() / "report.html"))
+    std::printf("run: renders in %s, metrics in %s, report %s\n", ws.RendersDir().string().c_str(), (ws.MetricsDir() / "metrics.json").string().c_str(),
+                (ws.MetricsDir() / "report.html").string().c_str());
+}
+
+}  // namespace sparsenvs

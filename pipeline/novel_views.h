@@ -1,0 +1,70 @@
+#pragma once
+// The stages after normalize (DESIGN §3): infer (weights chosen, source feature maps computed
+// once), finetune (optional, resumable), render (stills of the target views and a camera-path
+// video), eval (metrics, per-view CSV, report.html), and `run`, which chains every stage from photos.
+#include <string>
+#include <vector>
+
+namespace sparsenvs {
+
+constexpr char kDefaultCheckpoint[] = "examples/weights/default/latest.ckpt";
+
+struct InferOptions {
+  std::string workspace;
+  std::string checkpoint = kDefaultCheckpoint;
+  int resolution = 504;  // longest image side the network works at
+  void Check() const;
+};
+// Writes ws/model/features.ckpt (each source view's feature map, tied to the weights' digest).
+void Infer(const InferOptions& options);
+
+struct FinetuneOptions {
+  std::string workspace;
+  int steps = 1000;  // total steps; rerun with more to continue
+  int batch_rays = 512;
+  double lr = 1e-4;
+  int checkpoint_every = 50;
+  int seed = 0;
+  void Check() const;
+};
+// Fine-tunes the infer stage's weights on the workspace's source views (each in turn the target,
+// the others its sources) into ws/model/finetune/latest.ckpt; a killed run continues on rerun.
+void Finetune(const FinetuneOptions& options);
+
+struct RenderStageOptions {
+  std::string workspace;
+  int coarse_samples = 0;    // 0: the weights'
+  int fine_samples = -1;     // -1: the weights'
+  double render_scale = 0.5; // rays cast at this fraction of the working resolution, upsampled (see bench)
+  double termination = 1e-4; // early ray termination threshold in the fine pass (0: off)
+  int path_frames = 30;      // camera-path video frames (0: no video)
+  int path_size = 256;       // longest side of the video frames
+  int chunk_rays = 2048;
+  void Check() const;
+};
+// Target views: the registered held-out photos, or, when there are none, each source view rendered
+// from the others (leave-one-out). Writes ws/renders/{views/*.png, stills.json, path/*.png, path.mp4}.
+void RenderStage(const RenderStageOptions& options);
+
+struct EvalStageOptions {
+  std::string workspace;
+  std::string lpips;  // TorchScript LPIPS module (optional): forward(a, b) on [1,3,H,W] in [-1,1] -> distance
+  void Check() const;
+};
+// Writes ws/metrics/{metrics.json, per_view.csv, report.html, views/*_error.png}.
+void EvalStage(const EvalStageOptions& options);
+
+struct RunOptions {
+  std::string images, workspace, holdout;  // holdout: folder of photos registered as evaluation targets
+  std::string checkpoint = kDefaultCheckpoint;
+  int finetune = 0;                        // fine-tuning steps (0: none)
+  std::string from, only;                  // rerun from this stage on / only this stage
+  bool force = false;                      // rerun every stage
+  int resolution = 504;
+  double render_scale = 0.5;
+  int path_frames = 30;
+  void Check() const;
+};
+void RunPipeline(const RunOptions& options);
+
+}  // namespace sparsenvs

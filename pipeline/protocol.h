@@ -1,0 +1,65 @@
+#pragma once
+// Rendering one evaluation target from its sources under a configuration, and scoring it: the core
+// shared by eval-llff/eval-blender, `eval` on a workspace and `bench`.
+#include <functional>
+#include <map>
+#include <string>
+#include <vector>
+
+#include <opencv2/core.hpp>
+
+#include "model/renderer.h"
+#include "pipeline/training_data.h"
+
+namespace sparsenvs {
+
+// What a configuration may change besides the weights.
+struct ProtocolConfig {
+  RenderOptions render;
+  int source_views = 3;
+  double feature_scale = 1;  // sources are encoded at this fraction of their size (coarser feature maps)
+  double render_scale = 1;   // rays are cast at this fraction of the resolution; the image is upsampled to score it
+  int threads = 0;           // LibTorch intra-op threads; 0 leaves the setting alone
+  int chunk_rays = 4096;
+  // Called after each chunk of rays with the fraction of the image done (progress display).
+  std::function<void(double)> progress;
+};
+
+struct ViewResult {
+  std::string name;
+  std::vector<int> sources;
+  cv::Mat rgb, depth, truth;  // CV_32FC3 / CV_32F / CV_32FC3 at the scene's resolution
+  double near = 0, far = 0;
+  double psnr = 0, ssim = 0;
+  double seconds = 0;          // encoding the sources + rendering
+  double samples_per_ray = 0;  // samples the network fused per ray
+};
+
+// An evaluation scene of DESIGN §5 in memory: LLFF at images_8 (test views index % 8 == 0) or
+// Blender at 400 x 400 on white (transforms_test.json), with its test and candidate source views.
+struct ProtocolScene {
+  TrainingScene data;
+  bool llff = true;
+  std::vector<int> test, train;
+  // The protocol's sources for a test view: the `count` nearest train views.
+  std::vector<int> SourcesFor(int target, int count = 3) const { return NearestViews(data, target, train, count); }
+};
+ProtocolScene LoadProtocolScene(const std::string& dir, const std::string& protocol);  // protocol: "llff" or "blender"
+
+// Encoded source feature maps per (view, feature scale): each source is encoded once per scene.
+class FeatureCache {
+ public:
+  SourceViews Sources(Network& network, const TrainingScene& scene, const std::vector<int>& views, double feature_scale);
+  void Put(int view, double feature_scale, const torch::Tensor& features) { cache_[{view, feature_scale}] = features; }
+  void Clear() { cache_.clear(); }
+
+ private:
+  std::map<std::pair<int, double>, torch::Tensor> cache_;
+};
+
+// Renders scene.views[target] from `sources` and scores it against the view's image. profile, if
+// set, accumulates the seconds of each part of the network (see NetworkImpl::profile).
+ViewResult RenderTarget(Network& network, const TrainingScene& scene, int target, const std::vector<int>& sources,
+                        const ProtocolConfig& config, FeatureCache* cache, Profile* profile = nullptr);
+
+}  // namespace sparsenvs

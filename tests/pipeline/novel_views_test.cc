@@ -1,0 +1,190 @@
+// The stages after normalize on a generated LLFF scene imported into a workspace: infer, render,
+// eval, finetune and run, with what each writes, what a rerun skips, and refusals of bad input.
+#include "pipeline/novel_views.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <nlohmann/json.hpp>
+#include <opencv2/imgcodecs.hpp>
+
+#include "io/atomic_file.h"
+#include "io/check.h"
+#include "io/workspace.h"
+#include "pipeline/checkpoint.h"
+#include "pipeline/import.h"
+#include "tests/test_support.h"
+
+namespace sparsenvs {
+namespace {
+namespace fs = std::filesystem;
+using nlohmann::json;
+
+NetworkConfig Tiny() {
+  NetworkConfig c;
+  c.enc_channels_1 = 8, c.enc_channels_2 = 8, c.enc_channels_3 = 8, c.enc_channels_4 = 16;
+  c.feature_transformer_layers = 1, c.feature_transformer_heads = 2, c.feature_dim = 8;
+  c.fusion_dim = 8, c.fusion_layers = 1, c.fusion_heads = 2, c.ray_heads = 2;
+  c.density_hidden = 8, c.color_hidden = 8, c.coarse_samples = 6, c.fine_samples = 4;
+  return c;
+}
+
+// A workspace holding an imported 10-view LLFF scene (views 0 and 8 are test views) and tiny weights.
+struct Fixture {
+  testing::TempDir dir;
+  std::string ws, ckpt;
+  Fixture() {
+    testing::WriteSyntheticLlffScene(dir / "scene", 10, 256, 192, 8);  // 32 x 24
+    ImportLlffOptions import;
+    import.scene = (dir / "scene").string();
+    import.workspace = ws = (dir / "ws").string();
+    import.factor = 8;
+    ImportLlff(import);
+    torch::manual_seed(0);
+    Network network(Tiny());
+    Checkpoint c;
+    c.config = Tiny();
+    PutWeights(network, &c);
+    ckpt = (dir / "tiny.ckpt").string();
+    SaveCheckpoint(c, ckpt);
+  }
+};
+
+// PSNR written out from its definition, independent of pipeline/metrics.
+double ReferencePsnr(const fs::path& a, const fs::path& b) {
+  const cv::Mat x = cv::imread(a.string()), y = cv::imread(b.string());
+  double se = 0;
+  for (int r = 0; r < x.rows; ++r)
+    for (int c = 0; c < x.cols * 3; ++c) {
+      const double d = (x.ptr<uint8_t>(r)[c] - y.ptr<uint8_t>(r)[c]) / 255.0;
+      se += d * d;
+    }
+  return -10 * std::log10(se / (x.rows * x.cols * 3));
+}
+
+TEST(NovelViewsTest, InferRenderEvalWriteEveryArtifact) {
+  Fixture f;
+  Infer({f.ws, f.ckpt, 32});
+  RenderStageOptions r;
+  r.workspace = f.ws;
+  r.render_scale = 1;
+  r.path_frames = 3;
+  r.path_size = 32;
+  RenderStage(r);
+  EvalStage({f.ws, ""});
+  const Workspace ws(f.ws);
+  for (const char* p : {"model/features.ckpt", "renders/views/img_000.png", "renders/views/img_008_depth.png", "renders/path/002.png",
+                        "renders/stills.json", "metrics/metrics.json", "metrics/per_view.csv", "metrics/report.html",
+                        "metrics/views/img_008_error.png"})
+    EXPECT_TRUE(fs::exists(ws.root() / p)) << p;
+  if (testing::HaveProgram("ffmpeg")) {
+    EXPECT_TRUE(fs::exists(ws.root() / "renders/path.mp4"));
+  }
+  const json metrics = json::parse(ReadFile(ws.MetricsDir() / "metrics.json"));
+  EXPECT_EQ(metrics["targets"], "holdout");
+  EXPECT_EQ(metrics["views"], 2);
+  const cv::Mat render = cv::imread((ws.RendersDir() / "views/img_008.png").string());
+  EXPECT_EQ(render.cols, 32);
+  EXPECT_EQ(render.rows, 24);
+  // The metric agrees with PSNR computed here from the written PNGs (8-bit quantisation aside).
+  const double reference = ReferencePsnr(ws.RendersDir() / "views/img_008.png", ws.MetricsDir() / "views/img_008_truth.png");
+  EXPECT_NEAR(metrics["per_view"][1]["psnr"].get<double>(), reference, 0.05);
+  const std::string html = ReadFile(ws.MetricsDir() / "report.html");
+  EXPECT_NE(html.find("../renders/views/img_008.png"), std::string::npos);
+  EXPECT_NE(html.find("views/img_008_error.png"), std::string::npos);
+}
+
+TEST(NovelViewsTest, WithoutHeldOutViewsEachSourceIsRenderedFromTheOthers) {
+  Fixture f;
+  // Mark every view a source: the views.json split is what import wrote; rewrite it in the scene.
+  const Workspace ws(f.ws);
+  json scene = json::parse(ReadFile(ws.CamerasPath()));
+  for (auto& v : scene["views"]) v["split"] = "train";
+  json trimmed = scene;
+  trimmed["views"] = json::array({scene["views"][1], scene["views"][2], scene["views"][3]});
+  WriteFileAtomic(ws.CamerasPath(), trimmed.dump());
+  Infer({f.ws, f.ckpt, 32});
+  RenderStageOptions r;
+  r.workspace = f.ws;
+  r.path_frames = 0;
+  RenderStage(r);
+  const json stills = json::parse(ReadFile(ws.RendersDir() / "stills.json"));
+  ASSERT_EQ(stills["views"].size(), 3u);
+  EXPECT_EQ(stills["views"][0]["target"], "leave-one-out");
+  EXPECT_EQ(stills["views"][0]["sources"].size(), 2u);
+  for (const auto& s : stills["views"][0]["sources"]) EXPECT_NE(s, stills["views"][0]["view"]);
+}
+
+TEST(NovelViewsTest, StagesAskedForBeforeTheirInputsSayWhatToRunFirst) {
+  Fixture f;
+  const auto before = testing::Snapshot(f.ws);
+  testing::ExpectError([&] { RenderStage({f.ws}); }, "sparsenvs infer");
+  testing::ExpectError([&] { EvalStage({f.ws, ""}); }, "sparsenvs render");
+  testing::ExpectError([&] { Finetune({f.ws}); }, "sparsenvs infer");
+  EXPECT_EQ(testing::Snapshot(f.ws), before);
+  // Weights of another format version.
+  std::string bytes = ReadFile(f.ckpt);
+  const size_t at = bytes.find("\"version\":1");
+  ASSERT_NE(at, std::string::npos);
+  bytes[at + 10] = '7';
+  testing::WriteBytes(f.dir / "future.ckpt", bytes);
+  testing::ExpectError([&] { Infer({f.ws, (f.dir / "future.ckpt").string(), 32}); }, "future.ckpt");
+  EXPECT_EQ(testing::Snapshot(f.ws), before);
+  testing::ExpectError([&] { Infer({(f.dir / "nowhere").string(), f.ckpt, 32}); }, "scene");
+}
+
+TEST(NovelViewsTest, FinetuneNeedsTwoViewsAndContinuesWhereItStopped) {
+  Fixture f;
+  Infer({f.ws, f.ckpt, 32});
+  FinetuneOptions o;
+  o.workspace = f.ws;
+  o.steps = 20;
+  o.batch_rays = 32;
+  o.checkpoint_every = 10;
+  Finetune(o);
+  const fs::path tuned = fs::path(f.ws) / "model/finetune/latest.ckpt";
+  EXPECT_EQ(LoadCheckpoint(tuned).meta["step"], 20);
+  o.steps = 30;  // more steps continue the same run
+  Finetune(o);
+  EXPECT_EQ(LoadCheckpoint(tuned).meta["step"], 30);
+  const std::string log = ReadFile(fs::path(f.ws) / "model/finetune/train_log.csv");
+  EXPECT_NE(log.find("\n30,"), std::string::npos);
+  EXPECT_NE(log.find("\n10,"), std::string::npos);
+
+  // One source view only.
+  const Workspace ws(f.ws);
+  json scene = json::parse(ReadFile(ws.CamerasPath()));
+  json one = scene;
+  one["views"] = json::array({scene["views"][1], scene["views"][0]});  // a source and a test view
+  WriteFileAtomic(ws.CamerasPath(), one.dump());
+  testing::ExpectError([&] { Finetune(o); }, "at least 2");
+}
+
+TEST(NovelViewsTest, RunSkipsWhatIsUpToDateAndRerunsWhatAnOptionChanged) {
+  Fixture f;
+  RunOptions o;
+  o.workspace = f.ws;
+  o.checkpoint = f.ckpt;
+  o.resolution = 32;
+  o.path_frames = 0;
+  RunPipeline(o);
+  const Workspace ws(f.ws);
+  const std::string infer_done = ws.ReadStage("infer")->finished_at, render_done = ws.ReadStage("render")->finished_at;
+  const auto after_first = testing::Snapshot(f.ws);
+  ::testing::internal::CaptureStdout();
+  RunPipeline(o);
+  EXPECT_NE(::testing::internal::GetCapturedStdout().find("nothing to do"), std::string::npos);
+  EXPECT_EQ(testing::Snapshot(f.ws), after_first);
+  o.render_scale = 1;  // a render option: render and eval run again, infer does not
+  RunPipeline(o);
+  EXPECT_EQ(ws.ReadStage("infer")->finished_at, infer_done);
+  EXPECT_NE(ws.ReadStage("render")->params["render_scale"], 0.5);
+  // A removed output is noticed.
+  fs::remove(ws.MetricsDir() / "metrics.json");
+  RunPipeline(o);
+  EXPECT_TRUE(fs::exists(ws.MetricsDir() / "metrics.json"));
+  (void)render_done;
+}
+
+}  // namespace
+}  // namespace sparsenvs
