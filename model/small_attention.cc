@@ -17,7 +17,7 @@ void Forward(const T* q, const T* k, const T* v, const bool* ignore, T* out, T* 
   const T scale = static_cast<T>(1.0 / std::sqrt(static_cast<double>(dh)));
   const int64_t item = t * h * dh;
   at::parallel_for(0, b_count, std::max<int64_t>(1, 4096 / (t * t)), [&](int64_t begin, int64_t end) {
-    std::vector<T> scores(t);
+    std::vector<T> scores(t), local_probs(probs ? 0 : t * t);
     T* s = scores.data();
     for (int64_t b = begin; b < end; ++b) {
       const T* qb = q + b * item;
@@ -26,7 +26,8 @@ void Forward(const T* q, const T* k, const T* v, const bool* ignore, T* out, T* 
       T* ob = out + b * item;
       const bool* ib = ignore ? ignore + b * t : nullptr;
       for (int64_t head = 0; head < h; ++head) {
-        T* p = probs + ((b * h + head) * t) * t;  // [T(query),T(key)]
+        // [T(query),T(key)]; without autograd a per-thread scratch row block instead of a saved tensor
+        T* p = probs ? probs + ((b * h + head) * t) * t : local_probs.data();
         for (int64_t i = 0; i < t; ++i) {
           T max_score = -std::numeric_limits<T>::infinity();
           for (int64_t j = 0; j < t; ++j) {
@@ -108,17 +109,19 @@ void Backward(const T* q, const T* k, const T* v, const T* probs, const T* grad_
 
 struct SmallAttentionFunction : torch::autograd::Function<SmallAttentionFunction> {
   static torch::Tensor forward(AutogradContext* ctx, const torch::Tensor& q_in, const torch::Tensor& k_in, const torch::Tensor& v_in,
-                               const torch::Tensor& ignore_in) {
+                               const torch::Tensor& ignore_in, bool keep) {
     const torch::Tensor q = q_in.contiguous(), k = k_in.contiguous(), v = v_in.contiguous();
     const int64_t b = q.size(0), t = q.size(1), h = q.size(2), dh = q.size(3);
     const torch::Tensor ignore = ignore_in.to(torch::kBool).contiguous();
     torch::Tensor out = torch::empty_like(q);
-    torch::Tensor probs = torch::empty({b, h, t, t}, q.options());
+    // The probabilities are kept only for a backward pass: at inference they would be the largest
+    // temporary of the whole render ([B,H,T,T]).
+    torch::Tensor probs = keep ? torch::empty({b, h, t, t}, q.options()) : torch::Tensor();
     AT_DISPATCH_FLOATING_TYPES(q.scalar_type(), "SmallAttention", [&] {
-      Forward<scalar_t>(q.data_ptr<scalar_t>(), k.data_ptr<scalar_t>(), v.data_ptr<scalar_t>(),
-                        ignore.data_ptr<bool>(), out.data_ptr<scalar_t>(), probs.data_ptr<scalar_t>(), b, t, h, dh);
+      Forward<scalar_t>(q.data_ptr<scalar_t>(), k.data_ptr<scalar_t>(), v.data_ptr<scalar_t>(), ignore.data_ptr<bool>(),
+                        out.data_ptr<scalar_t>(), keep ? probs.data_ptr<scalar_t>() : nullptr, b, t, h, dh);
     });
-    ctx->save_for_backward({q, k, v, probs});
+    if (keep) ctx->save_for_backward({q, k, v, probs});
     return out;
   }
 
@@ -132,7 +135,7 @@ struct SmallAttentionFunction : torch::autograd::Function<SmallAttentionFunction
                          grad_out.data_ptr<scalar_t>(), dq.data_ptr<scalar_t>(), dk.data_ptr<scalar_t>(), dv.data_ptr<scalar_t>(), q.size(0),
                          q.size(1), q.size(2), q.size(3));
     });
-    return {dq, dk, dv, torch::Tensor()};
+    return {dq, dk, dv, torch::Tensor(), torch::Tensor()};
   }
 };
 
@@ -141,7 +144,10 @@ struct SmallAttentionFunction : torch::autograd::Function<SmallAttentionFunction
 torch::Tensor SmallAttention(const torch::Tensor& q, const torch::Tensor& k, const torch::Tensor& v, const torch::Tensor& ignore) {
   // Autograd inputs must be defined tensors: "no mask" is an all-false mask.
   const torch::Tensor mask = ignore.defined() ? ignore : torch::zeros({q.size(0), q.size(1)}, torch::TensorOptions().dtype(torch::kBool));
-  return SmallAttentionFunction::apply(q, k, v, mask);
+  // autograd::Function runs forward in no-grad mode, so whether a backward pass can follow is
+  // decided here.
+  const bool keep = torch::GradMode::is_enabled() && (q.requires_grad() || k.requires_grad() || v.requires_grad());
+  return SmallAttentionFunction::apply(q, k, v, mask, keep);
 }
 
 }  // namespace sparsenvs
