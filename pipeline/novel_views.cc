@@ -109,7 +109,7 @@ std::function<void(double)> Progress(const std::string& label) {
 // A camera at `centre` looking at `target`, image "up" along `up`.
 Rigid3 LookAt(const Eigen::Vector3d& centre, const Eigen::Vector3d& target, const Eigen::Vector3d& up) {
   const Eigen::Vector3d forward = (target - centre).normalized();
-  const Eigen::Vector3d right = forward.cross(-up).normalized();  // OpenCV: y points down
+  const Eigen::Vector3d right = forward.cross(up).normalized();  // OpenCV axes: right = down x forward, down = -up
   const Eigen::Vector3d down = forward.cross(right);
   Rigid3 r;
   r.rotation.row(0) = right.transpose();
@@ -119,9 +119,8 @@ Rigid3 LookAt(const Eigen::Vector3d& centre, const Eigen::Vector3d& target, cons
   return r;
 }
 
-// The path a viewer expects: LLFF's spiral for forward-facing scenes (around the average camera,
-// radii from the 90th percentile of the camera offsets, focused at LLFF's "focus depth"), an orbit
-// at the cameras' mean distance and height for object scenes.
+}  // namespace
+
 std::vector<Rigid3> CameraPath(const TrainingScene& scene, const std::vector<int>& views, int frames) {
   Eigen::Vector3d mean = Eigen::Vector3d::Zero(), forward = Eigen::Vector3d::Zero(), up = Eigen::Vector3d::Zero();
   double near = 1e300, far = 0;
@@ -133,11 +132,11 @@ std::vector<Rigid3> CameraPath(const TrainingScene& scene, const std::vector<int
     near = std::min(near, v.near);
     far = std::max(far, v.far);
   }
-  forward.normalize();
-  up = (up - up.dot(forward) * forward).normalized();
-  const Rigid3 average = LookAt(mean, mean + forward, up);
   std::vector<Rigid3> path;
   if (scene.kind == SceneKind::kForwardFacing) {
+    forward.normalize();
+    up = (up - up.dot(forward) * forward).normalized();
+    const Rigid3 average = LookAt(mean, mean + forward, up);
     Eigen::Vector3d radii;
     for (int axis = 0; axis < 3; ++axis) {
       std::vector<double> offsets;
@@ -154,6 +153,7 @@ std::vector<Rigid3> CameraPath(const TrainingScene& scene, const std::vector<int
       path.push_back(LookAt(mean + average.rotation.transpose() * offset, target, up));
     }
   } else {
+    up.normalize();  // around an object the viewing directions cancel out: only "up" is averaged
     // Centre: the point closest to every optical axis (least squares).
     Eigen::Matrix3d a = Eigen::Matrix3d::Zero();
     Eigen::Vector3d b = Eigen::Vector3d::Zero();
@@ -163,7 +163,7 @@ std::vector<Rigid3> CameraPath(const TrainingScene& scene, const std::vector<int
       a += p;
       b += p * c;
     }
-    const Eigen::Vector3d centre = a.fullPivLu().isInvertible() ? Eigen::Vector3d(a.fullPivLu().solve(b)) : Eigen::Vector3d(mean + forward);
+    const Eigen::Vector3d centre = a.fullPivLu().isInvertible() ? Eigen::Vector3d(a.fullPivLu().solve(b)) : Eigen::Vector3d(mean + forward.normalized());
     double radius = 0, height = 0;
     for (int i : views) {
       const Eigen::Vector3d offset = scene.views[i].cam_from_world.centre - centre;
@@ -180,6 +180,8 @@ std::vector<Rigid3> CameraPath(const TrainingScene& scene, const std::vector<int
   }
   return path;
 }
+
+namespace {
 
 std::string Stem(const std::string& name) { return fs::path(name).stem().string(); }
 
@@ -500,13 +502,13 @@ void EvalStage(const EvalStageOptions& o) {
           << v.at("samples_per_ray").get<double>() << "\n";
       per_view.push_back(row);
       char cells[512];
-      std::snprintf(cells, sizeof(cells), "<td>%.2f</td><td>%.3f</td><td>%.1f s</td>", p, s, v.at("seconds").get<double>());
+      std::snprintf(cells, sizeof(cells), "<td colspan=4>PSNR %.2f dB &middot; SSIM %.3f &middot; %.1f s</td>", p, s, v.at("seconds").get<double>());
       const std::string stem = HtmlEscape(Stem(name));
       rows << "<tr><th colspan=4>" << HtmlEscape(name) << " (" << HtmlEscape(v.at("target").get<std::string>()) << ", sources "
            << HtmlEscape(sources) << ")</th></tr>\n<tr><td><img src=\"views/" << stem << "_truth.png\"><br>ground truth</td>"
            << "<td><img src=\"../renders/views/" << stem << ".png\"><br>render</td><td><img src=\"views/" << stem
            << "_error.png\"><br>|error| &times; 4</td><td><img src=\"../renders/views/" << stem << "_depth.png\"><br>depth</td></tr>\n<tr>"
-           << cells << "<td></td></tr>\n";
+           << cells << "</tr>\n";
       psnr += p, ssim += s, seconds += v.at("seconds").get<double>(), rays_per_second += v.at("rays_per_second").get<double>();
       ++count;
     }
@@ -619,10 +621,16 @@ void RunPipeline(const RunOptions& o) {
     sfm.workspace = o.workspace;
     sfm.force = o.force;
     stage("sfm", {{"camera_model", sfm.camera_model}, {"focal_px", sfm.focal_px}, {"max_image_size", sfm.max_image_size}}, &photos,
-          [&] { RunSfm(sfm); });
+          [&] {
+            const SfmSummary s = RunSfm(sfm);
+            std::printf("sfm: registered %d/%d photos, %d points, focal %.1f px (%s), %.1f s\n", s.registered, s.images, s.points, s.focal_px,
+                        s.focal_source.c_str(), s.seconds);
+          });
     if (!o.holdout.empty()) {
       const auto held = digests(o.holdout);
-      stage("register", json::object(), &held, [&] { RegisterPhotos({o.workspace, o.holdout}); });
+      stage("register", json::object(), &held, [&] {
+        for (const std::string& name : RegisterPhotos({o.workspace, o.holdout})) std::printf("register: %s is a test view\n", name.c_str());
+      });
     }
     stage("normalize", json::object(), nullptr, [&] { Normalize({o.workspace}); });
   }
@@ -642,8 +650,10 @@ void RunPipeline(const RunOptions& o) {
   r.workspace = o.workspace;
   r.render_scale = o.render_scale;
   r.path_frames = o.path_frames;
+  r.path_size = o.path_size;
   const std::string active = ws.ReadStage("infer") ? ActiveWeights(ws, "render").digest : "";
-  stage("render", {{"weights_digest", active}, {"render_scale", r.render_scale}, {"termination", r.termination}, {"path_frames", r.path_frames}},
+  stage("render", {{"weights_digest", active}, {"render_scale", r.render_scale}, {"termination", r.termination}, {"path_frames", r.path_frames},
+                   {"path_size", r.path_size}},
         nullptr, [&] { RenderStage(r); });
   stage("eval", {{"lpips", ""}}, nullptr, [&] { EvalStage({o.workspace, ""}); });
   if (ran == 0) std::printf("run: nothing to do; every stage of %s is up to date\n", o.workspace.c_str());

@@ -5,7 +5,15 @@
 #include <string>
 #include <vector>
 
+#include "pipeline/training_data.h"
+
 namespace sparsenvs {
+
+// The camera path a viewer expects through `views` of the scene: LLFF's spiral (two turns around the
+// average camera, radii from the 90th percentile of the camera offsets, looking at LLFF's focus
+// depth) for forward-facing scenes; an orbit at the cameras' mean distance and height around the
+// point nearest every optical axis for object scenes.
+std::vector<Rigid3> CameraPath(const TrainingScene& scene, const std::vector<int>& views, int frames);
 
 constexpr char kDefaultCheckpoint[] = "examples/weights/default/latest.ckpt";
 
@@ -63,6 +71,7 @@ struct RunOptions {
   int resolution = 504;
   double render_scale = 0.5;
   int path_frames = 30;
+  int path_size = 256;
   void Check() const;
 };
 void RunPipeline(const RunOptions& options);

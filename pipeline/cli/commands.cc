@@ -401,7 +401,8 @@ int RunPipelineCommand(const std::vector<std::string>& args) {
             "force", po::bool_switch(&o->force), "rerun every stage (and replace another run's photos)")(
             "resolution", po::value(&o->resolution)->default_value(o->resolution), "longest image side the network works at")(
             "render-scale", po::value(&o->render_scale)->default_value(o->render_scale), "rays at this fraction of the resolution")(
-            "path-frames", po::value(&o->path_frames)->default_value(o->path_frames), "camera-path frames (0: no video)");
+            "path-frames", po::value(&o->path_frames)->default_value(o->path_frames), "camera-path frames (0: no video)")(
+            "path-size", po::value(&o->path_size)->default_value(o->path_size), "longest side of the video frames");
       },
       [](const RunOptions& o) { RunPipeline(o); });
 }
