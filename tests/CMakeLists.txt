@@ -1,5 +1,5 @@
 # One test binary per unit, mirroring the source tree. Labels: unit (no data), data (needs
-# ../shared/data), colmap (needs the colmap binary).
+# ../shared/data), colmap (needs the colmap binary), stability (hard numerical cases, fp32 against fp64).
 set(SPARSENVS_DATA_DIR "${CMAKE_SOURCE_DIR}/../shared/data" CACHE PATH "Root of the shared evaluation/training data")
 
 add_library(sparsenvs_test_support STATIC test_support.cc)
@@ -30,6 +30,7 @@ sparsenvs_test(exif_data_test io/exif_data_test.cc "data")
 sparsenvs_test(volume_rendering_test model/volume_rendering_test.cc "unit" sparsenvs_model)
 sparsenvs_test(photos_test pipeline/photos_test.cc "unit" sparsenvs_pipeline)
 sparsenvs_test(network_test model/network_test.cc "unit" sparsenvs_model)
+sparsenvs_test(stability_test model/stability_test.cc "stability" sparsenvs_model)
 sparsenvs_test(train_test pipeline/train_test.cc "unit" sparsenvs_pipeline)
 sparsenvs_test(synth_test pipeline/synth_test.cc "unit" sparsenvs_pipeline)
 sparsenvs_test(metrics_test pipeline/metrics_test.cc "unit" sparsenvs_pipeline)
