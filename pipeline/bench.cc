@@ -2,7 +2,12 @@
 
 #include <ATen/Parallel.h>
 
+#include <unistd.h>
+
+#include <atomic>
+#include <chrono>
 #include <cstdio>
+#include <thread>
 #include <filesystem>
 #include <fstream>
 #include <sstream>
@@ -62,15 +67,34 @@ struct Point {
   Profile profile;
 };
 
-// Resets the kernel's peak-RSS counter so that VmHWM measures one configuration (Linux >= 4.0).
-void ResetPeakMemory() { std::ofstream("/proc/self/clear_refs") << "5"; }
+// Peak resident memory while it lives, sampled every 20 ms from /proc/self/statm (the kernel's
+// own peak counter, VmHWM, cannot be reset without privileges).
+class PeakMemorySampler {
+ public:
+  PeakMemorySampler() : thread_([this] {
+    while (!stop_) {
+      peak_ = std::max(peak_.load(), ResidentMb());
+      std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    }
+  }) {}
+  ~PeakMemorySampler() { Stop(); }
+  double Stop() {
+    stop_ = true;
+    if (thread_.joinable()) thread_.join();
+    return peak_;
+  }
 
-double PeakMemoryMb() {
-  std::ifstream in("/proc/self/status");
-  for (std::string line; std::getline(in, line);)
-    if (line.rfind("VmHWM:", 0) == 0) return std::stod(line.substr(6)) / 1024.0;
-  return 0;
-}
+ private:
+  static double ResidentMb() {
+    std::ifstream in("/proc/self/statm");
+    double size = 0, resident = 0;
+    in >> size >> resident;
+    return resident * static_cast<double>(sysconf(_SC_PAGESIZE)) / (1024.0 * 1024.0);
+  }
+  std::atomic<bool> stop_{false};
+  std::atomic<double> peak_{0};
+  std::thread thread_;
+};
 
 }  // namespace
 
@@ -134,7 +158,7 @@ std::string Bench(const BenchOptions& o) {
   for (Point& p : points) {
     // Encoding is part of each point's time; the cache only shares it between the views of one point.
     FeatureCache cache;
-    ResetPeakMemory();
+    PeakMemorySampler memory;
     for (int t : scene.test) {
       const ViewResult r = RenderTarget(network, scene.data, t, scene.SourcesFor(t, p.config.source_views), p.config, &cache, &p.profile);
       p.psnr += r.psnr / scene.test.size();
@@ -142,7 +166,7 @@ std::string Bench(const BenchOptions& o) {
       p.seconds += r.seconds / scene.test.size();
       p.samples += r.samples_per_ray / scene.test.size();
     }
-    p.peak_mb = PeakMemoryMb();
+    p.peak_mb = memory.Stop();
     at::set_num_threads(baseline.threads);
     std::printf("bench: %-28s psnr %6.2f ssim %.3f %7.1f s/view %5.1f samples/ray\n", p.label.c_str(), p.psnr, p.ssim, p.seconds, p.samples);
     std::fflush(stdout);

@@ -47,7 +47,7 @@ struct RenderStageOptions {
   double termination = 1e-4; // early ray termination threshold in the fine pass (0: off)
   int path_frames = 30;      // camera-path video frames (0: no video)
   int path_size = 256;       // longest side of the video frames
-  int chunk_rays = 2048;
+  int chunk_rays = 1024;
   void Check() const;
 };
 // Target views: the registered held-out photos, or, when there are none, each source view rendered

@@ -20,7 +20,7 @@ struct ProtocolConfig {
   double feature_scale = 1;  // sources are encoded at this fraction of their size (coarser feature maps)
   double render_scale = 1;   // rays are cast at this fraction of the resolution; the image is upsampled to score it
   int threads = 0;           // LibTorch intra-op threads; 0 leaves the setting alone
-  int chunk_rays = 4096;
+  int chunk_rays = 1024;  // larger chunks are no faster here and hold gigabytes of temporaries
   // Called after each chunk of rays with the fraction of the image done (progress display).
   std::function<void(double)> progress;
 };
