@@ -582,16 +582,25 @@ void RunPipeline(const RunOptions& o) {
     return out;
   };
   // A stage is up to date when its record is done with the same parameters (and inputs, where
-  // given) and its outputs still have the recorded digests.
+  // given) and its outputs still have the recorded digests, or were since rewritten by a later
+  // stage that records them too (register adds photos and poses to sfm's folders).
   auto up_to_date = [&](const std::string& stage, const json& params, const std::map<std::string, std::string>* inputs) {
     const std::optional<StageRecord> r = ws.ReadStage(stage);
     if (!r || r->status != "done") return false;
     for (const auto& [key, value] : params.items())
       if (!r->params.contains(key) || r->params[key] != value) return false;
     if (inputs && r->inputs != *inputs) return false;
+    const json manifest = ws.ReadManifest();
+    const json stages = manifest.value("stages", json::object());
     for (const auto& [path, digest] : r->outputs) {
       const fs::path p = ws.root() / path;
-      if (!fs::exists(p) || (fs::is_directory(p) ? DigestDirectory(p) : DigestFile(p)) != digest) return false;
+      if (!fs::exists(p)) return false;
+      if ((fs::is_directory(p) ? DigestDirectory(p) : DigestFile(p)) == digest) continue;
+      bool rewritten = false;
+      for (const auto& [other, record] : stages.items())
+        rewritten = rewritten || (other != stage && record.value("finished_at", "") > r->finished_at &&
+                                  record.value("outputs", json::object()).contains(path));
+      if (!rewritten) return false;
     }
     return true;
   };

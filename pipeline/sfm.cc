@@ -231,7 +231,7 @@ std::vector<std::string> RegisterPhotos(const RegisterOptions& o) {
       throw Error(Msg() << name << ": colmap image_registrator could not register it; see " << ws.ColmapLogPath("image_registrator").string());
   // The registrator moves nothing that was there; the registered model replaces the sfm one.
   ReplaceDirectory(registered, ws.SparseDir());
-  StageRecord record = DoneRecord(ws, json::object(), inputs, {ws.SparseDir()}, timer);
+  StageRecord record = DoneRecord(ws, json::object(), inputs, {ws.ImagesDir(), ws.SparseDir()}, timer);
   record.message = "registered as test views: " + list;
   record.params["names"] = names;
   ws.WriteStage("register", record);
