@@ -2,6 +2,7 @@
 // What every stage shares: timing, the manifest record, and the rule that a workspace folder
 // belongs to sparsenvs before anything is written into it.
 #include <chrono>
+#include <filesystem>
 #include <string>
 
 #include "io/workspace.h"
@@ -11,6 +12,26 @@ namespace sparsenvs {
 // Refuses a folder that is a file, or a non-empty folder without a sparsenvs manifest (it is the
 // user's data or another tool's), before a stage writes anything.
 void CheckWorkspaceUsable(const Workspace& workspace);
+
+// One writer per workspace: holds <ws>/.sparsenvs.lock (holding the pid) while it lives. A lock of
+// a process that no longer exists is stale and taken over. Once held, leftovers of a killed run are
+// cleared: staged "*.tmp-*" folders and files are removed, and a folder that a swap had moved aside
+// ("X.old.tmp-*" without X) is put back.
+class WorkspaceLock {
+ public:
+  // Checks the folder with CheckWorkspaceUsable first; throws sparsenvs::Error when another live
+  // process holds the lock.
+  explicit WorkspaceLock(const Workspace& workspace);
+  ~WorkspaceLock();
+  WorkspaceLock(const WorkspaceLock&) = delete;
+  WorkspaceLock& operator=(const WorkspaceLock&) = delete;
+
+ private:
+  std::filesystem::path path_;
+  bool created_ = false;
+};
+
+constexpr char kLockFileName[] = ".sparsenvs.lock";
 
 class StageTimer {
  public:

@@ -2,6 +2,8 @@
 
 #include <boost/program_options.hpp>
 #include <iostream>
+#include <optional>
+#include <type_traits>
 
 #include "io/check.h"
 #include "pipeline/export.h"
@@ -10,6 +12,7 @@
 #include "pipeline/train.h"
 #include "pipeline/synth.h"
 #include "pipeline/sfm.h"
+#include "pipeline/stage.h"
 #include "pipeline/pose_error.h"
 #include "io/atomic_file.h"
 #include <sstream>
@@ -25,6 +28,11 @@ namespace po = boost::program_options;
 namespace {
 
 constexpr int kUsageError = 2;
+
+template <typename T, typename = void>
+struct HasWorkspace : std::false_type {};
+template <typename T>
+struct HasWorkspace<T, std::void_t<decltype(std::declval<T>().workspace)>> : std::true_type {};
 
 // Parses `args` into `options` through `bind`, handles --help, runs options.Check(), then `run`.
 // User errors become one line on stderr and exit status 1; bad usage exits with 2.
@@ -53,6 +61,9 @@ int RunCommand(const char* name, const char* summary, const std::vector<std::str
     return kUsageError;
   }
   try {
+    // Commands on a workspace hold its lock for their whole run.
+    std::optional<WorkspaceLock> lock;
+    if constexpr (HasWorkspace<Options>::value) lock.emplace(Workspace(options.workspace));
     run(options);
   } catch (const Error& e) {
     std::cerr << "sparsenvs " << name << ": error: " << e.what() << "\n";

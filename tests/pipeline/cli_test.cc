@@ -2,6 +2,9 @@
 // input that must leave a workspace exactly as it was.
 #include <gtest/gtest.h>
 
+#include <sys/wait.h>
+#include <unistd.h>
+
 #include <cmath>
 
 #include "io/atomic_file.h"
@@ -116,13 +119,55 @@ TEST(CliTest, BadInputLeavesTheWorkspaceAsItWas) {
   testing::WriteBytes(ws / "manifest.json", manifest);
 }
 
+TEST(CliTest, OneWriterPerWorkspaceAndLeftoversOfAKilledRunAreCleared) {
+  testing::TempDir dir;
+  testing::WriteSyntheticLlffScene(dir / "scene", 4, 64, 48, 1);
+  const auto ws = dir / "ws";
+  const std::vector<std::string> import = {"import-llff", "--scene", (dir / "scene").string(), "--workspace", ws.string(), "--factor", "1"};
+  ASSERT_EQ(RunCli(import).status, 0);
+  EXPECT_FALSE(fs::exists(ws / ".sparsenvs.lock")) << "the lock goes with the process";
+
+  // A live holder (this test's own pid): refused, nothing changed.
+  testing::WriteBytes(ws / ".sparsenvs.lock", std::to_string(::getpid()) + "\n");
+  const auto before = testing::Snapshot(ws);
+  const auto busy = RunCli({"export", "--workspace", ws.string(), "--format", "llff"});
+  EXPECT_EQ(busy.status, 1);
+  EXPECT_NE(busy.err.find("is busy"), std::string::npos) << busy.err;
+  EXPECT_NE(busy.err.find(std::to_string(::getpid())), std::string::npos) << busy.err;
+  EXPECT_EQ(Lines(busy.err), 1);
+  EXPECT_EQ(testing::Snapshot(ws), before);
+
+  // A dead holder: a child that has exited. Its lock is stale and taken over; what a killed run
+  // left (a staged folder, a temporary file, a folder moved aside by a swap) is cleared or restored.
+  const pid_t child = ::fork();
+  if (child == 0) ::_exit(0);
+  ::waitpid(child, nullptr, 0);
+  testing::WriteBytes(ws / ".sparsenvs.lock", std::to_string(child) + "\n");
+  testing::WriteBytes(ws / "renders.tmp-99999-0/views/a.png", "half");
+  testing::WriteBytes(ws / "scene/cameras.json.tmp-99999-1", "half");
+  fs::rename(ws / "scene", ws / "scene.old.tmp-99999-2");
+  const auto stale = RunCli({"export", "--workspace", ws.string(), "--format", "llff"});
+  EXPECT_EQ(stale.status, 0) << stale.err;
+  EXPECT_NE(stale.err.find("stale lock"), std::string::npos) << stale.err;
+  EXPECT_TRUE(fs::exists(ws / "scene/cameras.json"));
+  EXPECT_FALSE(fs::exists(ws / "scene/cameras.json.tmp-99999-1"));
+  EXPECT_FALSE(fs::exists(ws / "renders.tmp-99999-0"));
+  EXPECT_FALSE(fs::exists(ws / "scene.old.tmp-99999-2"));
+  EXPECT_FALSE(fs::exists(ws / ".sparsenvs.lock"));
+}
+
 TEST(CliTest, RefusesFoldersThatAreNotWorkspaces) {
   testing::TempDir dir;
   testing::WriteSyntheticLlffScene(dir / "scene", 3, 64, 48, 1);
   testing::WriteBytes(dir / "photos/holiday.jpg", "precious");
   ExpectCleanFailure({"import-llff", "--scene", (dir / "scene").string(), "--workspace", (dir / "photos").string(), "--factor", "1"},
                      dir / "photos", "not a sparsenvs workspace");
-  ExpectCleanFailure({"export", "--workspace", (dir / "photos").string(), "--format", "llff"}, dir / "photos", "no scene");
+  ExpectCleanFailure({"export", "--workspace", (dir / "photos").string(), "--format", "llff"}, dir / "photos", "not a sparsenvs workspace");
+  // A workspace that does not exist: the command says what is missing and leaves no folder behind.
+  const auto missing = RunCli({"export", "--workspace", (dir / "nowhere").string(), "--format", "llff"});
+  EXPECT_EQ(missing.status, 1);
+  EXPECT_NE(missing.err.find("no scene"), std::string::npos) << missing.err;
+  EXPECT_FALSE(fs::exists(dir / "nowhere"));
 }
 
 }  // namespace
