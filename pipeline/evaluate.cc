@@ -24,6 +24,7 @@ void EvalOptions::Check() const {
   if (protocol != "llff" && protocol != "blender") throw Error(Msg() << "unknown protocol '" << protocol << "'");
   if (checkpoint.empty()) throw Error("missing --checkpoint");
   if (max_views < 0 || chunk_rays < 1) throw Error("--max-views must be >= 0 and --chunk-rays >= 1");
+  if (!(render_scale > 0 && render_scale <= 1)) throw Error("--render-scale must be in (0, 1]");
 }
 
 EvalSummary Evaluate(const EvalOptions& o) {
@@ -43,6 +44,7 @@ EvalSummary Evaluate(const EvalOptions& o) {
   config.render.fine_samples = o.fine_samples >= 0 ? o.fine_samples : checkpoint.config.fine_samples;
   config.render.inverse_depth = llff;
   config.chunk_rays = o.chunk_rays;
+  config.render_scale = o.render_scale;
   const RenderOptions& render = config.render;
   std::ostringstream csv;
   csv << "view,sources,psnr,ssim,seconds,rays_per_second,samples_per_ray\n";
@@ -84,6 +86,7 @@ EvalSummary Evaluate(const EvalOptions& o) {
                         {"resolution", {data.width(), data.height()}},
                         {"coarse_samples", render.coarse_samples},
                         {"fine_samples", render.fine_samples},
+                        {"render_scale", o.render_scale},
                         {"views", summary.views},
                         {"psnr", summary.psnr},
                         {"ssim", summary.ssim},

@@ -13,7 +13,8 @@ struct EvalOptions {
   int max_views = 0;       // 0: every test view of the protocol; N: the first N (a quick look, not the protocol)
   int coarse_samples = 0;  // 0: the checkpoint's
   int fine_samples = -1;   // -1: the checkpoint's
-  int chunk_rays = 2048;
+  double render_scale = 1;  // rays at this fraction of the resolution, upsampled before scoring (not the protocol when < 1)
+  int chunk_rays = 1024;
   void Check() const;      // throws sparsenvs::Error
 };
 

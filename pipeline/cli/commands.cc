@@ -307,6 +307,7 @@ void BindEval(po::options_description& d, EvalOptions* o) {
       "max-views", po::value(&o->max_views)->default_value(o->max_views), "render only the first N test views (0: all, the protocol)")(
       "coarse-samples", po::value(&o->coarse_samples)->default_value(o->coarse_samples), "0: the checkpoint's")(
       "fine-samples", po::value(&o->fine_samples)->default_value(o->fine_samples), "-1: the checkpoint's")(
+      "render-scale", po::value(&o->render_scale)->default_value(o->render_scale), "rays at this fraction of the resolution, upsampled")(
       "chunk-rays", po::value(&o->chunk_rays)->default_value(o->chunk_rays), "rays rendered at once");
 }
 
