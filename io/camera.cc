@@ -150,4 +150,15 @@ Camera CameraFromFieldOfView(int width, int height, double camera_angle_x) {
   return camera;
 }
 
+Rigid3 LookAt(const Eigen::Vector3d& centre, const Eigen::Vector3d& target, const Eigen::Vector3d& up) {
+  const Eigen::Vector3d forward = (target - centre).normalized();
+  const Eigen::Vector3d right = forward.cross(up).normalized();
+  Rigid3 pose;
+  pose.rotation.row(0) = right.transpose();
+  pose.rotation.row(1) = forward.cross(right).transpose();
+  pose.rotation.row(2) = forward.transpose();
+  pose.centre = centre;
+  return pose;
+}
+
 }  // namespace sparsenvs

@@ -49,6 +49,10 @@ struct Rigid3 {
 };
 
 // ---- COLMAP: cam_from_world as unit quaternion (qw, qx, qy, qz) and translation.
+// A camera at `centre` looking at `target`, its image "up" as close to `up` as the view allows
+// (OpenCV axes: right = forward x up, down = forward x right).
+Rigid3 LookAt(const Eigen::Vector3d& centre, const Eigen::Vector3d& target, const Eigen::Vector3d& up);
+
 Rigid3 RigidFromColmap(const Eigen::Vector4d& qvec_wxyz, const Eigen::Vector3d& tvec);
 // Returns the quaternion with qw >= 0, as COLMAP normalises it.
 Eigen::Vector4d ColmapQvec(const Rigid3& cam_from_world);

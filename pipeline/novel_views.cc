@@ -106,19 +106,6 @@ std::function<void(double)> Progress(const std::string& label) {
   };
 }
 
-// A camera at `centre` looking at `target`, image "up" along `up`.
-Rigid3 LookAt(const Eigen::Vector3d& centre, const Eigen::Vector3d& target, const Eigen::Vector3d& up) {
-  const Eigen::Vector3d forward = (target - centre).normalized();
-  const Eigen::Vector3d right = forward.cross(up).normalized();  // OpenCV axes: right = down x forward, down = -up
-  const Eigen::Vector3d down = forward.cross(right);
-  Rigid3 r;
-  r.rotation.row(0) = right.transpose();
-  r.rotation.row(1) = down.transpose();
-  r.rotation.row(2) = forward.transpose();
-  r.centre = centre;
-  return r;
-}
-
 }  // namespace
 
 std::vector<Rigid3> CameraPath(const TrainingScene& scene, const std::vector<int>& views, int frames) {

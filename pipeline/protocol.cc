@@ -26,16 +26,11 @@ ProtocolScene LoadProtocolScene(const std::string& dir, const std::string& proto
 
 SourceViews FeatureCache::Sources(Network& network, const TrainingScene& scene, const std::vector<int>& views, double feature_scale) {
   torch::NoGradGuard no_grad;
-  std::vector<torch::Tensor> images, features, ks, rs, ts;
+  std::vector<torch::Tensor> features;
   for (int i : views) {
-    const TrainingView& v = scene.views[i];
-    images.push_back(ToFloatImage(v.image));
-    ks.push_back(v.tensors.intrinsics);
-    rs.push_back(v.tensors.rotation);
-    ts.push_back(v.tensors.translation);
     torch::Tensor& cached = cache_[{i, feature_scale}];
     if (!cached.defined()) {
-      torch::Tensor input = images.back().unsqueeze(0);
+      torch::Tensor input = ToFloatImage(scene.views[i].image).unsqueeze(0);
       if (feature_scale != 1) {
         const int64_t h = std::max<int64_t>(16, std::lround(input.size(2) * feature_scale));
         const int64_t w = std::max<int64_t>(16, std::lround(input.size(3) * feature_scale));
@@ -46,14 +41,7 @@ SourceViews FeatureCache::Sources(Network& network, const TrainingScene& scene, 
     }
     features.push_back(cached);
   }
-  SourceViews s;
-  s.images = torch::stack(images);
-  s.features = torch::stack(features);
-  s.intrinsics = torch::stack(ks);
-  s.rotation = torch::stack(rs);
-  s.translation = torch::stack(ts);
-  s.centres = -torch::matmul(s.rotation.transpose(1, 2), s.translation.unsqueeze(-1)).squeeze(-1);
-  return s;
+  return StackSources(scene, views, torch::stack(features));
 }
 
 ViewResult RenderTarget(Network& network, const TrainingScene& scene, int target, const std::vector<int>& sources,

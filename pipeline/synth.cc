@@ -172,18 +172,6 @@ void Render(const std::vector<Primitive>& prims, const Light& light, const Camer
     }
 }
 
-Rigid3 LookAt(const Vector3d& centre, const Vector3d& target, const Vector3d& up) {
-  const Vector3d forward = (target - centre).normalized();
-  const Vector3d right = forward.cross(up).normalized();  // OpenCV: x right, y down = forward x right
-  const Vector3d down = forward.cross(right);
-  Rigid3 pose;
-  pose.rotation.row(0) = right.transpose();
-  pose.rotation.row(1) = down.transpose();
-  pose.rotation.row(2) = forward.transpose();
-  pose.centre = centre;
-  return pose;
-}
-
 cv::Mat Rgb(const cv::Mat& rgba) {
   cv::Mat rgb(rgba.size(), CV_32FC3);
   rgba.forEach<cv::Vec4f>([&](const cv::Vec4f& p, const int* pos) { rgb.at<cv::Vec3f>(pos[0], pos[1]) = {p[0], p[1], p[2]}; });

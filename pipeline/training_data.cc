@@ -87,7 +87,7 @@ PixelSample SamplePixels(const TrainingView& view, const torch::Tensor& pick) {
   return s;
 }
 
-SourceViews EncodeSources(Network& network, const TrainingScene& scene, const std::vector<int>& indices) {
+SourceViews StackSources(const TrainingScene& scene, const std::vector<int>& indices, const torch::Tensor& features) {
   std::vector<torch::Tensor> images, ks, rs, ts;
   for (int i : indices) {
     const TrainingView& v = scene.views[i];
@@ -96,7 +96,20 @@ SourceViews EncodeSources(Network& network, const TrainingScene& scene, const st
     rs.push_back(v.tensors.rotation);
     ts.push_back(v.tensors.translation);
   }
-  return network->Encode(torch::stack(images), torch::stack(ks), torch::stack(rs), torch::stack(ts));
+  SourceViews s;
+  s.images = torch::stack(images);
+  s.features = features;
+  s.intrinsics = torch::stack(ks);
+  s.rotation = torch::stack(rs);
+  s.translation = torch::stack(ts);
+  s.centres = -torch::matmul(s.rotation.transpose(1, 2), s.translation.unsqueeze(-1)).squeeze(-1);
+  return s;
+}
+
+SourceViews EncodeSources(Network& network, const TrainingScene& scene, const std::vector<int>& indices) {
+  SourceViews s = StackSources(scene, indices, {});
+  s.features = network->feature_net(s.images);
+  return s;
 }
 
 }  // namespace sparsenvs

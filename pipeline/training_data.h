@@ -55,6 +55,9 @@ struct PixelSample {
 PixelSample SamplePixels(const TrainingView& view, const torch::Tensor& pick);
 
 // The network's source tensors for views `indices` of a scene (feature net run on them).
+// The images and cameras of scene.views[indices] as SourceViews with the given feature maps
+// ([V,d,h,w]; undefined leaves them unset).
+SourceViews StackSources(const TrainingScene& scene, const std::vector<int>& indices, const torch::Tensor& features);
 SourceViews EncodeSources(Network& network, const TrainingScene& scene, const std::vector<int>& indices);
 
 }  // namespace sparsenvs
