@@ -513,10 +513,10 @@ void EvalStage(const EvalStageOptions& o) {
     std::string curve;
     if (fs::exists(FinetuneDir(ws) / "training_curve.png")) {
       fs::copy_file(FinetuneDir(ws) / "training_curve.png", staged / "finetune_curve.png");
-      curve = "<h2>Fine-tuning</h2><img src=\"finetune_curve.png\">";
+      curve = "<h2>Fine-tuning</h2><img class=wide src=\"finetune_curve.png\">";
     }
     std::string speed;
-    if (fs::exists(ws.root() / "bench" / "bench.png")) speed = "<h2>Speed against error</h2><img src=\"../bench/bench.png\">";
+    if (fs::exists(ws.root() / "bench" / "bench.png")) speed = "<h2>Speed against error</h2><img class=wide src=\"../bench/bench.png\">";
     const std::string video = stills.value("video", "");
     const std::string path = video.empty() ? (stills.value("path_frames", 0) > 0 ? "<p>Camera path: frames in renders/path/ (no ffmpeg video).</p>" : "")
                                            : "<h2>Camera path</h2><video src=\"../renders/" + video + "\" controls loop autoplay muted></video>";
@@ -529,7 +529,7 @@ void EvalStage(const EvalStageOptions& o) {
     std::ostringstream html;
     html << "<!doctype html>\n<html><head><meta charset=utf-8><title>sparsenvs report: " << HtmlEscape(scene.name) << "</title>\n<style>"
          << "body{font-family:sans-serif;margin:2em;color:#222}table{border-collapse:collapse}td,th{padding:4px 8px;text-align:center}"
-         << "table.summary td,table.summary th{border:1px solid #ccc}img{max-width:320px}</style></head><body>\n"
+         << "table.summary td,table.summary th{border:1px solid #ccc}img{max-width:320px}img.wide{max-width:800px}</style></head><body>\n"
          << "<h1>sparsenvs report: " << HtmlEscape(scene.name) << "</h1>\n<p>Weights " << HtmlEscape(stills.value("weights", ""))
          << (stills.value("finetuned", false) ? " (fine-tuned " + std::to_string(stills.value("finetune_steps", 0)) + " steps)" : " (no fine-tuning)")
          << ", " << scene.width() << "&times;" << scene.height() << ", rays at scale " << stills.value("render_scale", 1.0) << ", generated "

@@ -66,6 +66,11 @@ std::vector<PoseError> ComparePoses(const Scene& estimated, const Scene& referen
     e.centre_percent = 100 * (scale * a * src.col(i) + translation - dst.col(i)).norm() / std::max(extent, 1e-300);
     const double ref_focal = ref[i]->camera.fx * est[i]->camera.width / ref[i]->camera.width;
     e.focal_percent = 100 * std::abs(est[i]->camera.fx / ref_focal - 1);
+    for (int j = 0; j < n; ++j) {
+      const Eigen::Matrix3d r_est = est[i]->cam_from_world.rotation * est[j]->cam_from_world.rotation.transpose();
+      const Eigen::Matrix3d r_ref = ref[i]->cam_from_world.rotation * ref[j]->cam_from_world.rotation.transpose();
+      e.relative_rotation_deg = std::max(e.relative_rotation_deg, AngleDeg(r_ref * r_est.transpose()));
+    }
     errors.push_back(e);
   }
   return errors;

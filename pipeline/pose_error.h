@@ -12,6 +12,9 @@ namespace sparsenvs {
 struct PoseError {
   std::string name;
   double rotation_deg = 0, centre_percent = 0, focal_percent = 0;
+  // Largest error of this view's rotation relative to each other view (R_i R_j^T against the
+  // reference's): free of the alignment, whose rotation is poorly fixed by near-collinear centres.
+  double relative_rotation_deg = 0;
 };
 
 // Views are matched by name; at least 3 must match (2 for a pair, aligned by centres and the mean

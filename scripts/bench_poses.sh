@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
 # Pose accuracy of `sfm` on fern's raw phone photos against the LLFF release's poses: every triple
 # of consecutive photos and four disjoint pairs. Writes CSV (default bench/poses.csv):
-#   set,photos,registered,max_rotation_deg,max_centre_percent,focal_percent,seconds
+#   set,photos,registered,max_rotation_deg,max_centre_percent,focal_percent,seconds,max_relative_rotation_deg
+# (rotation after the Umeyama alignment on centres, as specified, and relative rotation R_i R_j^T,
+# which does not depend on the alignment: three near-collinear centres fix its rotation poorly)
 #   bash scripts/bench_poses.sh [out.csv] [max image size = 1600]
 set -uo pipefail
 cd "$(dirname "$0")/.."
@@ -17,7 +19,7 @@ mapfile -t photos < <(ls "$raw" | sort)
 sets=()
 for ((i = 0; i + 2 < ${#photos[@]}; i++)); do sets+=("${photos[i]} ${photos[i+1]} ${photos[i+2]}"); done
 for ((i = 0; i + 1 < ${#photos[@]}; i += 2)); do sets+=("${photos[i]} ${photos[i+1]}"); done
-echo "set,photos,registered,max_rotation_deg,max_centre_percent,focal_percent,seconds" > "$out"
+echo "set,photos,registered,max_rotation_deg,max_centre_percent,focal_percent,seconds,max_relative_rotation_deg" > "$out"
 n=0
 for set in "${sets[@]}"; do
   n=$((n + 1))
@@ -30,12 +32,12 @@ for set in "${sets[@]}"; do
     seconds=$(awk -v ns=$(( $(date +%s%N) - start )) 'BEGIN { printf "%.1f", ns / 1e9 }')
     "$bin" pose-error --workspace "$tmp/ws" --reference "$data/llff/fern/poses_bounds.npy" --names "$data/llff/fern/raw_names.txt" > "$tmp/err.csv"
     awk -F, -v set="$n" -v photos="$set" -v count="$count" -v seconds="$seconds" 'NR > 1 {
-        if ($2 > rot) rot = $2; if ($3 > cen) cen = $3; foc = $4 }
-      END { printf "%s,%s,%d/%d,%.3f,%.3f,%.3f,%.1f\n", set, photos, NR - 1, count, rot, cen, foc, seconds }' "$tmp/err.csv" >> "$out"
+        if ($2 > rot) rot = $2; if ($3 > cen) cen = $3; foc = $4; if ($5 > rel) rel = $5 }
+      END { printf "%s,%s,%d/%d,%.3f,%.3f,%.3f,%.1f,%.3f\n", set, photos, NR - 1, count, rot, cen, foc, seconds, rel }' "$tmp/err.csv" >> "$out"
   else
     seconds=$(awk -v ns=$(( $(date +%s%N) - start )) 'BEGIN { printf "%.1f", ns / 1e9 }')
     registered=$(grep -o "registered [0-9]* of [0-9]*" "$tmp/sfm.log" | head -n1 | awk '{print $2 "/" $4}')
-    printf "%s,%s,%s,,,,%.1f\n" "$n" "$set" "${registered:-0/$count}" "$seconds" >> "$out"
+    printf "%s,%s,%s,,,,%.1f,\n" "$n" "$set" "${registered:-0/$count}" "$seconds" >> "$out"
   fi
   tail -n1 "$out"
 done

@@ -277,9 +277,9 @@ int PoseErrorCommand(const std::vector<std::string>& args) {
         } else {
           for (const auto& p : ListImages(std::filesystem::path(o.reference).parent_path() / "images")) names.push_back(p.filename().string());
         }
-        std::printf("view,rotation_deg,centre_percent,focal_percent\n");
+        std::printf("view,rotation_deg,centre_percent,focal_percent,relative_rotation_deg\n");
         for (const PoseError& e : ComparePoses(ReadSceneJson(ws.CamerasPath()), ReferenceFromPosesBounds(o.reference, names)))
-          std::printf("%s,%.4f,%.4f,%.4f\n", e.name.c_str(), e.rotation_deg, e.centre_percent, e.focal_percent);
+          std::printf("%s,%.4f,%.4f,%.4f,%.4f\n", e.name.c_str(), e.rotation_deg, e.centre_percent, e.focal_percent, e.relative_rotation_deg);
       });
 }
 
