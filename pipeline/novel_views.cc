@@ -563,11 +563,6 @@ void RunOptions::Check() const {
 void RunPipeline(const RunOptions& o) {
   const Workspace ws(o.workspace);
   CheckWorkspaceUsable(ws);
-  auto digests = [](const std::string& dir) {
-    std::map<std::string, std::string> out;
-    for (const fs::path& p : ListImages(dir)) out[p.string()] = DigestFile(p);
-    return out;
-  };
   // A stage is up to date when its record is done with the same parameters (and inputs, where
   // given) and its outputs still have the recorded digests, or were since rewritten by a later
   // stage that records them too (register adds photos and poses to sfm's folders).
@@ -611,7 +606,7 @@ void RunPipeline(const RunOptions& o) {
 
   if (o.images.empty() && !ws.ReadStage("sfm") && !ws.HasScene()) throw Error("missing --images (the workspace has no sfm run or scene yet)");
   if (!o.images.empty()) {
-    const auto photos = digests(o.images);
+    const auto photos = PhotoDigests(ListImages(o.images));
     SfmOptions sfm;
     sfm.images = o.images;
     sfm.workspace = o.workspace;
@@ -623,7 +618,7 @@ void RunPipeline(const RunOptions& o) {
                         s.focal_source.c_str(), s.seconds);
           });
     if (!o.holdout.empty()) {
-      const auto held = digests(o.holdout);
+      const auto held = PhotoDigests(ListImages(o.holdout));
       stage("register", json::object(), &held, [&] {
         for (const std::string& name : RegisterPhotos({o.workspace, o.holdout})) std::printf("register: %s is a test view\n", name.c_str());
       });

@@ -5,11 +5,18 @@
 
 #include "io/atomic_file.h"
 #include "io/check.h"
+#include "io/digest.h"
 #include "io/exif.h"
 #include "io/image_io.h"
 
 namespace sparsenvs {
 namespace fs = std::filesystem;
+
+std::map<std::string, std::string> PhotoDigests(const std::vector<fs::path>& photos) {
+  std::map<std::string, std::string> digests;
+  for (const fs::path& p : photos) digests[p.string()] = DigestFile(p);
+  return digests;
+}
 
 std::vector<fs::path> ListImages(const fs::path& dir) {
   std::error_code ec;

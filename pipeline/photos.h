@@ -2,6 +2,7 @@
 // Photo folders as users have them: list the images, and downscale them with EXIF kept (so the
 // EXIF focal prior still holds at the new size).
 #include <filesystem>
+#include <map>
 #include <string>
 #include <vector>
 
@@ -10,6 +11,9 @@ namespace sparsenvs {
 // Image files directly in `dir`, sorted by name. Throws sparsenvs::Error naming the folder when it
 // is missing, unreadable or holds no images.
 std::vector<std::filesystem::path> ListImages(const std::filesystem::path& dir);
+// Path (as given) -> digest of each photo: the inputs that sfm and register record, and that `run`
+// compares to decide whether they are up to date.
+std::map<std::string, std::string> PhotoDigests(const std::vector<std::filesystem::path>& photos);
 
 struct DownscaleOptions {
   std::string images;   // input folder

@@ -57,10 +57,9 @@ SfmSummary RunSfm(const SfmOptions& o) {
   // Refuse duplicates and mixed sizes before anything is written.
   std::map<std::string, fs::path> by_digest;
   std::optional<cv::Size> size;
-  std::map<std::string, std::string> inputs;
+  const std::map<std::string, std::string> inputs = PhotoDigests(photos);
   for (const fs::path& p : photos) {
-    const std::string digest = DigestFile(p);
-    inputs[p.string()] = digest;
+    const std::string& digest = inputs.at(p.string());
     if (by_digest.count(digest)) throw Error(Msg() << p.string() << ": is identical to " << by_digest[digest].string() << "; remove one of them");
     by_digest[digest] = p;
     const cv::Size s = ReadImageSize(p);
@@ -177,12 +176,10 @@ std::vector<std::string> RegisterPhotos(const RegisterOptions& o) {
   std::set<std::string> existing;
   for (const auto& [id, image] : before.images) existing.insert(image.name);
   const std::vector<fs::path> photos = ListImages(o.images);
-  std::map<std::string, std::string> inputs;
-  for (const fs::path& p : photos) {
+  for (const fs::path& p : photos)
     if (existing.count(p.filename().string()))
       throw Error(Msg() << p.string() << ": a photo of this name is already in the model; rename it");
-    inputs[p.string()] = DigestFile(p);
-  }
+  const std::map<std::string, std::string> inputs = PhotoDigests(photos);
   // The new photos at the size the model's camera has, EXIF kept; staged, checked, then moved in.
   const fs::path staged = MakeStagingDirectory(ws.ImagesDir());
   std::vector<std::string> names;
