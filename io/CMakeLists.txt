@@ -5,6 +5,7 @@ add_library(sparsenvs_io
   colmap_model.cc
   digest.cc
   exif.cc
+  gif.cc
   image_io.cc
   llff.cc
   npy.cc

@@ -16,6 +16,7 @@
 #include "io/atomic_file.h"
 #include "io/check.h"
 #include "io/digest.h"
+#include "io/gif.h"
 #include "io/image_io.h"
 #include "io/scene.h"
 #include "io/workspace.h"
@@ -171,6 +172,8 @@ std::vector<Rigid3> CameraPath(const TrainingScene& scene, const std::vector<int
 namespace {
 
 std::string Stem(const std::string& name) { return fs::path(name).stem().string(); }
+// LibTorch's messages run over many lines (with a C++ backtrace); an error line keeps the first.
+std::string FirstLine(const std::string& text) { return text.substr(0, text.find('\n')); }
 
 cv::Mat ErrorMap(const cv::Mat& render, const cv::Mat& truth) {
   cv::Mat diff, grey(render.size(), CV_8U);
@@ -299,11 +302,18 @@ void Finetune(const FinetuneOptions& o) {
 
 // ---- render
 
+namespace {
+void CheckVideoFormat(const std::string& video) {
+  if (video != "auto" && video != "mp4" && video != "gif") throw Error(Msg() << "--video must be auto, mp4 or gif, not '" << video << "'");
+}
+}  // namespace
+
 void RenderStageOptions::Check() const {
   if (workspace.empty()) throw Error("missing --workspace");
   if (!(render_scale > 0 && render_scale <= 1)) throw Error("--render-scale must be in (0, 1]");
   if (termination < 0 || termination >= 1) throw Error("--termination must be in [0, 1)");
   if (path_frames < 0 || path_size < 16 || chunk_rays < 1) throw Error("--path-frames >= 0, --path-size >= 16 and --chunk-rays >= 1");
+  CheckVideoFormat(video);
 }
 
 void RenderStage(const RenderStageOptions& o) {
@@ -374,6 +384,7 @@ void RenderStage(const RenderStageOptions& o) {
       double near = 1e300, far = 0;
       for (int i : train) near = std::min(near, RayRange(scene.views[i]).first), far = std::max(far, RayRange(scene.views[i]).second);
       const auto progress = Progress("render: camera path");
+      std::vector<cv::Mat> frames;
       for (size_t f = 0; f < path.size(); ++f) {
         const RenderedImage image = RenderImage(network, sources, ToTensors(camera, path[f]), rw, rh, near, far, config.render, o.chunk_rays);
         cv::Mat frame = image.rgb;
@@ -381,18 +392,25 @@ void RenderStage(const RenderStageOptions& o) {
         char name[32];
         std::snprintf(name, sizeof(name), "%03zu.png", f);
         SaveImageRgb(staged / "path" / name, frame);
+        frames.push_back(frame);
         progress(static_cast<double>(f + 1) / path.size());
       }
-      // MP4 through ffmpeg; without it the frames stay as PNGs (and the report says so).
-      const fs::path log = staged / "ffmpeg.log";
-      try {
-        const ProcessResult result = RunProcess({"ffmpeg", "-y", "-loglevel", "error", "-framerate", "15", "-i", (staged / "path" / "%03d.png").string(),
-                                                 "-c:v", "libx264", "-pix_fmt", "yuv420p", (staged / "path.mp4").string()},
-                                                log);
-        if (result.exit_status == 0) video = "path.mp4";
-        else std::printf("render: ffmpeg failed (see renders/ffmpeg.log); the frames are in renders/path/\n");
-      } catch (const Error& e) {
-        std::printf("render: no video (%s); the frames are in renders/path/\n", e.what());
+      // MP4 through ffmpeg; GIF (our own encoder) when asked for or when ffmpeg is missing or fails.
+      if (o.video != "gif") {
+        try {
+          const ProcessResult result = RunProcess({"ffmpeg", "-y", "-loglevel", "error", "-framerate", "15", "-i", (staged / "path" / "%03d.png").string(),
+                                                   "-c:v", "libx264", "-pix_fmt", "yuv420p", (staged / "path.mp4").string()},
+                                                  staged / "ffmpeg.log");
+          if (result.exit_status == 0) video = "path.mp4";
+          else std::printf("render: ffmpeg failed (see renders/ffmpeg.log); writing a GIF instead\n");
+        } catch (const Error& e) {
+          std::printf("render: no ffmpeg (%s); writing a GIF instead\n", e.what());
+        }
+        if (video.empty() && o.video == "mp4") throw Error("render: --video mp4 needs a working ffmpeg (scripts/setup.sh installs it); use --video auto or gif without it");
+      }
+      if (video.empty()) {
+        WriteAnimatedGif(staged / "path.gif", frames, 7);  // 7 cs: the MP4's 15 frames per second
+        video = "path.gif";
       }
     }
     WriteFileAtomic(staged / "stills.json", json{{"views", stills},
@@ -417,7 +435,7 @@ void RenderStage(const RenderStageOptions& o) {
   ws.WriteStage("render", DoneRecord(ws,
                                      {{"weights_digest", weights.digest}, {"render_scale", o.render_scale}, {"termination", o.termination},
                                       {"coarse_samples", o.coarse_samples}, {"fine_samples", o.fine_samples}, {"path_frames", o.path_frames},
-                                      {"path_size", o.path_size}},
+                                      {"path_size", o.path_size}, {"video", o.video}},
                                      {{weights.path, weights.digest}}, {ws.RendersDir()}, timer));
   std::printf("render: wrote %s\n", ws.RendersDir().string().c_str());
 }
@@ -443,14 +461,18 @@ void EvalStage(const EvalStageOptions& o) {
     try {
       lpips = torch::jit::load(o.lpips);
     } catch (const c10::Error& e) {
-      throw Error(Msg() << o.lpips << ": not a TorchScript module (" << std::string(e.what()).substr(0, 80) << ")");
+      throw Error(Msg() << o.lpips << ": not a TorchScript module (" << FirstLine(e.what()).substr(0, 120) << ")");
     }
     lpips->eval();
   }
   auto lpips_distance = [&](const cv::Mat& a, const cv::Mat& b) {
     torch::NoGradGuard no_grad;
     auto to_input = [](const cv::Mat& image) { return (ToFloatImage(ImageToUint8(image)) * 2 - 1).unsqueeze(0); };
-    return lpips->forward({to_input(a), to_input(b)}).toTensor().mean().item<double>();
+    try {
+      return lpips->forward({to_input(a), to_input(b)}).toTensor().mean().item<double>();
+    } catch (const c10::Error& e) {
+      throw Error(Msg() << o.lpips << ": forward(a, b) on two [1,3,H,W] images failed (" << FirstLine(e.what()).substr(0, 120) << ")");
+    }
   };
 
   const fs::path staged = MakeStagingDirectory(ws.MetricsDir());
@@ -518,8 +540,9 @@ void EvalStage(const EvalStageOptions& o) {
     std::string speed;
     if (fs::exists(ws.root() / "bench" / "bench.png")) speed = "<h2>Speed against error</h2><img class=wide src=\"../bench/bench.png\">";
     const std::string video = stills.value("video", "");
-    const std::string path = video.empty() ? (stills.value("path_frames", 0) > 0 ? "<p>Camera path: frames in renders/path/ (no ffmpeg video).</p>" : "")
-                                           : "<h2>Camera path</h2><video src=\"../renders/" + video + "\" controls loop autoplay muted></video>";
+    std::string path;
+    if (video.size() > 4 && video.substr(video.size() - 4) == ".gif") path = "<h2>Camera path</h2><img src=\"../renders/" + video + "\">";
+    else if (!video.empty()) path = "<h2>Camera path</h2><video src=\"../renders/" + video + "\" controls loop autoplay muted></video>";
     char summary[512];
     std::snprintf(summary, sizeof(summary),
                   "<table class=summary><tr><th>targets</th><th>views</th><th>PSNR (dB)</th><th>SSIM</th>%s<th>s / view</th><th>rays/s</th></tr>"
@@ -554,6 +577,7 @@ void EvalStage(const EvalStageOptions& o) {
 void RunOptions::Check() const {
   if (workspace.empty()) throw Error("missing --workspace");
   if (finetune < 0) throw Error("--finetune must be >= 0");
+  CheckVideoFormat(video);
   static const std::set<std::string> stages = {"sfm", "register", "normalize", "infer", "finetune", "render", "eval"};
   for (const std::string* s : {&from, &only})
     if (!s->empty() && !stages.count(*s)) throw Error(Msg() << "unknown stage '" << *s << "' (sfm, register, normalize, infer, finetune, render, eval)");
@@ -642,9 +666,10 @@ void RunPipeline(const RunOptions& o) {
   r.render_scale = o.render_scale;
   r.path_frames = o.path_frames;
   r.path_size = o.path_size;
+  r.video = o.video;
   const std::string active = ws.ReadStage("infer") ? ActiveWeights(ws, "render").digest : "";
   stage("render", {{"weights_digest", active}, {"render_scale", r.render_scale}, {"termination", r.termination}, {"path_frames", r.path_frames},
-                   {"path_size", r.path_size}},
+                   {"path_size", r.path_size}, {"video", r.video}},
         nullptr, [&] { RenderStage(r); });
   stage("eval", {{"lpips", ""}}, nullptr, [&] { EvalStage({o.workspace, ""}); });
   if (ran == 0) std::printf("run: nothing to do; every stage of %s is up to date\n", o.workspace.c_str());

@@ -47,11 +47,12 @@ struct RenderStageOptions {
   double termination = 1e-4; // early ray termination threshold in the fine pass (0: off)
   int path_frames = 30;      // camera-path video frames (0: no video)
   int path_size = 256;       // longest side of the video frames
+  std::string video = "auto";  // auto: MP4 through ffmpeg, GIF without it; mp4; gif
   int chunk_rays = 1024;
   void Check() const;
 };
 // Target views: the registered held-out photos, or, when there are none, each source view rendered
-// from the others (leave-one-out). Writes ws/renders/{views/*.png, stills.json, path/*.png, path.mp4}.
+// from the others (leave-one-out). Writes ws/renders/{views/*.png, stills.json, path/*.png, path.mp4 or path.gif}.
 void RenderStage(const RenderStageOptions& options);
 
 struct EvalStageOptions {
@@ -72,6 +73,7 @@ struct RunOptions {
   double render_scale = 0.5;
   int path_frames = 30;
   int path_size = 256;
+  std::string video = "auto";
   void Check() const;
 };
 void RunPipeline(const RunOptions& options);

@@ -46,17 +46,21 @@ std::string Quote(const std::string& s) {
 }
 }  // namespace
 
-CliResult RunCli(const std::vector<std::string>& args) {
+CliResult RunShell(const std::string& command) {
   TempDir capture;
-  std::string command = Quote(SPARSENVS_BINARY);
-  for (const std::string& a : args) command += " " + Quote(a);
-  command += " >" + Quote((capture / "out").string()) + " 2>" + Quote((capture / "err").string());
-  const int raw = std::system(command.c_str());
+  const std::string redirected = command + " >" + Quote((capture / "out").string()) + " 2>" + Quote((capture / "err").string());
+  const int raw = std::system(redirected.c_str());
   CliResult result;
   result.status = WIFEXITED(raw) ? WEXITSTATUS(raw) : 128 + WTERMSIG(raw);
   result.out = ReadFile(capture / "out");
   result.err = ReadFile(capture / "err");
   return result;
+}
+
+CliResult RunCli(const std::vector<std::string>& args) {
+  std::string command = Quote(SPARSENVS_BINARY);
+  for (const std::string& a : args) command += " " + Quote(a);
+  return RunShell(command);
 }
 
 bool HaveProgram(const std::string& name) {

@@ -44,6 +44,8 @@ struct CliResult {
 };
 // Runs the built sparsenvs binary with `args` (each shell-quoted).
 CliResult RunCli(const std::vector<std::string>& args);
+// Runs a shell command line, capturing its stdout and stderr.
+CliResult RunShell(const std::string& command);
 bool HaveProgram(const std::string& name);
 
 // Runs f, which must throw sparsenvs::Error with a one-line message containing `must_mention`.

@@ -369,7 +369,7 @@ int RenderStageCommand(const std::vector<std::string>& args) {
   return RunCommand<RenderStageOptions>(
       "render",
       "Render the target views (held-out photos, or each source view from the others) as PNG stills with colour-mapped "
-      "depth, and a camera path (spiral or orbit) as MP4 through ffmpeg, into ws/renders/.",
+      "depth, and a camera path (spiral or orbit) as MP4 through ffmpeg or as a GIF, into ws/renders/.",
       args,
       [](po::options_description& d, RenderStageOptions* o) {
         d.add_options()("workspace", po::value(&o->workspace)->required(), "workspace after infer")(
@@ -379,6 +379,7 @@ int RenderStageCommand(const std::vector<std::string>& args) {
             "fine-samples", po::value(&o->fine_samples)->default_value(o->fine_samples), "-1: the weights'")(
             "path-frames", po::value(&o->path_frames)->default_value(o->path_frames), "camera-path frames (0: no video)")(
             "path-size", po::value(&o->path_size)->default_value(o->path_size), "longest side of the video frames")(
+            "video", po::value(&o->video)->default_value(o->video), "auto (MP4 through ffmpeg, GIF without it), mp4 or gif")(
             "chunk-rays", po::value(&o->chunk_rays)->default_value(o->chunk_rays), "rays rendered at once");
       },
       [](const RenderStageOptions& o) { RenderStage(o); });
@@ -414,7 +415,8 @@ int RunPipelineCommand(const std::vector<std::string>& args) {
             "resolution", po::value(&o->resolution)->default_value(o->resolution), "longest image side the network works at")(
             "render-scale", po::value(&o->render_scale)->default_value(o->render_scale), "rays at this fraction of the resolution")(
             "path-frames", po::value(&o->path_frames)->default_value(o->path_frames), "camera-path frames (0: no video)")(
-            "path-size", po::value(&o->path_size)->default_value(o->path_size), "longest side of the video frames");
+            "path-size", po::value(&o->path_size)->default_value(o->path_size), "longest side of the video frames")(
+            "video", po::value(&o->video)->default_value(o->video), "auto (MP4 through ffmpeg, GIF without it), mp4 or gif");
       },
       [](const RunOptions& o) { RunPipeline(o); });
 }

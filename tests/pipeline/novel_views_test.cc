@@ -3,6 +3,7 @@
 #include "pipeline/novel_views.h"
 
 #include <gtest/gtest.h>
+#include <torch/script.h>
 
 #include <Eigen/Geometry>
 #include <cmath>
@@ -93,6 +94,92 @@ TEST(NovelViewsTest, InferRenderEvalWriteEveryArtifact) {
   const std::string html = ReadFile(ws.MetricsDir() / "report.html");
   EXPECT_NE(html.find("../renders/views/img_008.png"), std::string::npos);
   EXPECT_NE(html.find("views/img_008_error.png"), std::string::npos);
+}
+
+// PATH pointed at an empty folder for the life of the object (ffmpeg, colmap, ... are not found).
+class NoProgramsOnPath {
+ public:
+  NoProgramsOnPath() : saved_(std::getenv("PATH") ? std::getenv("PATH") : "") { setenv("PATH", empty_.path().c_str(), 1); }
+  ~NoProgramsOnPath() { setenv("PATH", saved_.c_str(), 1); }
+
+ private:
+  testing::TempDir empty_;
+  std::string saved_;
+};
+
+TEST(NovelViewsTest, WithoutFfmpegTheCameraPathBecomesAGif) {
+  Fixture f;
+  Infer({f.ws, f.ckpt, 32});
+  RenderStageOptions r;
+  r.workspace = f.ws;
+  r.path_frames = 4;
+  r.path_size = 32;
+  {
+    NoProgramsOnPath no_ffmpeg;
+    RenderStage(r);
+  }
+  EvalStage({f.ws, ""});
+  const Workspace ws(f.ws);
+  EXPECT_FALSE(fs::exists(ws.RendersDir() / "path.mp4"));
+  const std::string gif = ReadFile(ws.RendersDir() / "path.gif");
+  EXPECT_EQ(gif.substr(0, 6), "GIF89a");
+  // Four frames: four image descriptors after four graphic-control blocks.
+  size_t frames = 0;
+  for (size_t at = gif.find("\x21\xf9\x04"); at != std::string::npos; at = gif.find("\x21\xf9\x04", at + 1)) ++frames;
+  EXPECT_EQ(frames, 4u);
+  EXPECT_EQ(json::parse(ReadFile(ws.RendersDir() / "stills.json"))["video"], "path.gif");
+  EXPECT_NE(ReadFile(ws.MetricsDir() / "report.html").find("<img src=\"../renders/path.gif\">"), std::string::npos);
+  r.video = "mp4";
+  NoProgramsOnPath no_ffmpeg;
+  testing::ExpectError([&] { RenderStage(r); }, "ffmpeg");
+  EXPECT_TRUE(fs::exists(ws.RendersDir() / "path.gif")) << "a failed render keeps the previous renders";
+}
+
+// LPIPS itself needs weights we cannot download; what the project owns is the plumbing: a
+// TorchScript module given the render and the truth as RGB [1,3,H,W] in [-1,1], its mean reported.
+// Two stand-in modules whose values are computed here from the PNGs check scaling, order and layout.
+TEST(NovelViewsTest, LpipsWeightsGetBothImagesAsRgbInMinusOneToOne) {
+  Fixture f;
+  Infer({f.ws, f.ckpt, 32});
+  RenderStageOptions r;
+  r.workspace = f.ws;
+  r.render_scale = 1;
+  r.path_frames = 0;
+  RenderStage(r);
+  const Workspace ws(f.ws);
+  auto save_module = [&](const std::string& name, const std::string& forward) {
+    torch::jit::Module m(name);
+    m.define(forward);
+    const std::string path = (f.dir / (name + ".pt")).string();
+    m.save(path);
+    return path;
+  };
+  // 1: the red channel's mean difference, a - b (render first).
+  EvalStage({f.ws, save_module("red", "def forward(self, a, b):\n  return (a[:, 0] - b[:, 0]).mean()\n")});
+  json metrics = json::parse(ReadFile(ws.MetricsDir() / "metrics.json"));
+  const cv::Mat render = cv::imread((ws.RendersDir() / "views/img_008.png").string());
+  const cv::Mat truth = cv::imread((ws.MetricsDir() / "views/img_008_truth.png").string());
+  double red = 0, squared = 0;
+  for (int y = 0; y < render.rows; ++y)
+    for (int x = 0; x < render.cols; ++x) {
+      const cv::Vec3b a = render.at<cv::Vec3b>(y, x), b = truth.at<cv::Vec3b>(y, x);  // BGR
+      red += 2.0 * (a[2] - b[2]) / 255.0;
+      for (int c = 0; c < 3; ++c) squared += std::pow(2.0 * (a[c] - b[c]) / 255.0, 2);
+    }
+  const int pixels = render.rows * render.cols;
+  EXPECT_NEAR(metrics["per_view"][1]["lpips"].get<double>(), red / pixels, 1e-5);
+  // 2: mean squared difference over [N,C,H,W] reduced to one value per image, as LPIPS returns.
+  EvalStage({f.ws, save_module("mse", "def forward(self, a, b):\n  return ((a - b) ** 2).mean([1, 2, 3])\n")});
+  metrics = json::parse(ReadFile(ws.MetricsDir() / "metrics.json"));
+  EXPECT_NEAR(metrics["per_view"][1]["lpips"].get<double>(), squared / (3 * pixels), 1e-5);
+  EXPECT_NE(ReadFile(ws.MetricsDir() / "per_view.csv").find(",lpips,"), std::string::npos);
+  // A module that cannot take two images, and a file that is no module: one line naming the file.
+  const std::string before = ReadFile(ws.MetricsDir() / "metrics.json");
+  const std::string one_input = save_module("one", "def forward(self, a):\n  return a.mean()\n");
+  testing::ExpectError([&] { EvalStage({f.ws, one_input}); }, one_input);
+  testing::WriteBytes(f.dir / "junk.pt", "not a zip archive");
+  testing::ExpectError([&] { EvalStage({f.ws, (f.dir / "junk.pt").string()}); }, "junk.pt");
+  EXPECT_EQ(ReadFile(ws.MetricsDir() / "metrics.json"), before);
 }
 
 TEST(NovelViewsTest, WithoutHeldOutViewsEachSourceIsRenderedFromTheOthers) {
