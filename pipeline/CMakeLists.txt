@@ -5,6 +5,7 @@ add_library(sparsenvs_pipeline
   colmap_runner.cc
   evaluate.cc
   export.cc
+  few_view_sfm.cc
   import.cc
   novel_views.cc
   photos.cc
@@ -21,6 +22,6 @@ add_library(sparsenvs_pipeline
   training_data.cc
 )
 target_compile_options(sparsenvs_pipeline PRIVATE ${SPARSENVS_WARNINGS})
-target_link_libraries(sparsenvs_pipeline PUBLIC sparsenvs_io sparsenvs_model PRIVATE opencv_calib3d opencv_imgcodecs)
+target_link_libraries(sparsenvs_pipeline PUBLIC sparsenvs_io sparsenvs_model PRIVATE opencv_calib3d opencv_imgcodecs Ceres::ceres SQLite::SQLite3)
 
 add_subdirectory(cli)

@@ -15,6 +15,7 @@
 #include "io/image_io.h"
 #include "io/llff.h"
 #include "pipeline/colmap_runner.h"
+#include "pipeline/few_view_sfm.h"
 #include "pipeline/photos.h"
 #include "pipeline/stage.h"
 
@@ -45,6 +46,8 @@ void SfmOptions::Check() const {
   if (ColmapModelId(camera_model) < 0) throw Error(Msg() << "unknown --camera-model '" << camera_model << "'");
   if (focal_px < 0) throw Error("--focal-px must be positive (or 0 for the EXIF focal)");
   if (max_image_size < 64) throw Error("--max-image-size must be at least 64");
+  if (mapper != "auto" && mapper != "colmap" && mapper != "own") throw Error(Msg() << "--mapper must be auto, colmap or own, not '" << mapper << "'");
+  if (max_num_features < 100) throw Error("--max-num-features must be at least 100");
   if (init_min_tri_angle_deg <= 0 || init_min_num_inliers < 8) throw Error("need --init-min-tri-angle > 0 and --init-min-num-inliers >= 8");
 }
 
@@ -100,62 +103,118 @@ SfmSummary RunSfm(const SfmOptions& o) {
                    summary.focal_px);
     }
   }
-  ReplaceDirectory(staged_images, ws.ImagesDir());
 
-  // COLMAP, from a clean colmap/ folder.
-  std::error_code ec;
-  fs::remove_all(ws.ColmapDir(), ec);
-  fs::create_directories(ws.SparseDir().parent_path());
-  const std::string db = ws.ColmapDatabasePath().string(), images = ws.ImagesDir().string();
+  // COLMAP into a staged colmap/ folder: the workspace's images and model change only when the
+  // whole stage succeeds. A failed run's folder becomes colmap/ when there is no earlier model,
+  // else colmap.failed/ (the earlier model stays), so that the logs it names can be read.
+  const fs::path staged = MakeStagingDirectory(ws.ColmapDir());
+  const fs::path sparse = staged / "sparse" / "0";
+  auto log_path = [&](const std::string& step) { return staged / "logs" / (step + ".log"); };
+  fs::create_directories(sparse.parent_path());
+  const std::string db = (staged / "database.db").string(), images = staged_images.string();
   const double cx = 0.5 * used_size.width, cy = 0.5 * used_size.height;
   const int model_id = ColmapModelId(o.camera_model);
-  std::vector<double> params = {summary.focal_px};
-  if (model_id == 1 || model_id == 4) params.push_back(summary.focal_px);  // fx, fy
-  params.push_back(cx);
-  params.push_back(cy);
-  params.resize(ColmapModelNumParams(model_id), 0.0);  // distortion starts at zero
+  std::vector<double> camera_params = {summary.focal_px};
+  if (model_id == 1 || model_id == 4) camera_params.push_back(summary.focal_px);  // fx, fy
+  camera_params.push_back(cx);
+  camera_params.push_back(cy);
+  camera_params.resize(ColmapModelNumParams(model_id), 0.0);  // distortion starts at zero
   std::string param_text;
-  for (double p : params) param_text += (param_text.empty() ? "" : ",") + Number(p);
+  for (double p : camera_params) param_text += (param_text.empty() ? "" : ",") + Number(p);
   const std::string threads = std::to_string(std::max(1u, std::thread::hardware_concurrency()));
+  const json params = {{"camera_model", o.camera_model}, {"focal_px", o.focal_px}, {"max_image_size", o.max_image_size},
+                       {"max_num_features", o.max_num_features}, {"refine_focal", o.refine_focal},
+                       {"init_min_tri_angle_deg", o.init_min_tri_angle_deg}, {"init_min_num_inliers", o.init_min_num_inliers},
+                       {"mapper", o.mapper}};
+  const bool has_model = [&] {
+    const auto previous = ws.ReadStage("sfm");
+    return previous && previous->status == "done";
+  }();
+  const fs::path failed_dir = has_model ? ws.root() / "colmap.failed" : ws.ColmapDir();
+  auto fail = [&](std::string message) {
+    std::error_code ignored;
+    fs::remove_all(sparse, ignored);
+    fs::remove_all(staged_images, ignored);
+    ReplaceDirectory(staged, failed_dir);
+    for (size_t at; (at = message.find(staged.string())) != std::string::npos;) message.replace(at, staged.string().size(), failed_dir.string());
+    if (!has_model) {
+      StageRecord record = DoneRecord(ws, params, inputs, {}, timer);
+      record.status = "failed";
+      record.message = message;
+      ws.WriteStage("sfm", record);
+    }
+    throw Error(message);
+  };
   json steps = json::object();
   auto run = [&](const std::string& step, const std::vector<std::string>& flags) {
-    const ProcessResult r = RunColmap(step, flags, ws.ColmapLogPath(step));
+    const ProcessResult r = RunColmap(step, flags, log_path(step));
     steps[step] = {{"exit_status", r.exit_status}, {"seconds", r.seconds}};
   };
-  run("feature_extractor", {"--database_path", db, "--image_path", images, "--ImageReader.single_camera", "1", "--ImageReader.camera_model",
-                            o.camera_model, "--ImageReader.camera_params", param_text, "--SiftExtraction.use_gpu", "0",
-                            "--SiftExtraction.num_threads", threads, "--SiftExtraction.max_image_size", std::to_string(o.max_image_size)});
-  run("exhaustive_matcher", {"--database_path", db, "--SiftMatching.use_gpu", "0", "--SiftMatching.num_threads", threads,
-                             "--SiftMatching.guided_matching", "1"});
-  const std::string refine = o.refine_focal ? "1" : "0";
-  run("mapper", {"--database_path", db, "--image_path", images, "--output_path", ws.SparseDir().parent_path().string(),
-                 "--Mapper.init_min_num_inliers", std::to_string(o.init_min_num_inliers), "--Mapper.init_min_tri_angle",
-                 Number(o.init_min_tri_angle_deg), "--Mapper.abs_pose_min_num_inliers", "15", "--Mapper.min_num_matches", "15",
-                 "--Mapper.ba_refine_focal_length", refine, "--Mapper.ba_refine_extra_params", refine, "--Mapper.ba_refine_principal_point",
-                 "0", "--Mapper.multiple_models", "0", "--Mapper.num_threads", threads});
-  if (!fs::exists(ws.SparseDir() / "cameras.bin"))
-    throw Error(Msg() << "colmap mapper reconstructed nothing from " << o.images << " (too few matches?); see " << ws.ColmapLogPath("mapper").string());
-  const ColmapModel model = ReadColmapModel(ws.SparseDir());
+  try {
+    run("feature_extractor", {"--database_path", db, "--image_path", images, "--ImageReader.single_camera", "1", "--ImageReader.camera_model",
+                              o.camera_model, "--ImageReader.camera_params", param_text, "--SiftExtraction.use_gpu", "0",
+                              "--SiftExtraction.num_threads", threads, "--SiftExtraction.max_image_size", std::to_string(o.max_image_size),
+                              "--SiftExtraction.max_num_features", std::to_string(o.max_num_features)});
+    run("exhaustive_matcher", {"--database_path", db, "--SiftMatching.use_gpu", "0", "--SiftMatching.num_threads", threads,
+                               "--SiftMatching.guided_matching", "1"});
+  } catch (const Error& e) {
+    fail(e.what());
+  }
+  std::string colmap_outcome;
+  if (o.mapper != "own") {
+    const std::string refine = o.refine_focal ? "1" : "0";
+    try {
+      run("mapper", {"--database_path", db, "--image_path", images, "--output_path", sparse.parent_path().string(),
+                     "--Mapper.init_min_num_inliers", std::to_string(o.init_min_num_inliers), "--Mapper.init_min_tri_angle",
+                     Number(o.init_min_tri_angle_deg), "--Mapper.abs_pose_min_num_inliers", "15", "--Mapper.min_num_matches", "15",
+                     "--Mapper.ba_refine_focal_length", refine, "--Mapper.ba_refine_extra_params", refine, "--Mapper.ba_refine_principal_point",
+                     "0", "--Mapper.multiple_models", "0", "--Mapper.num_threads", threads});
+      summary.registered = fs::exists(sparse / "cameras.bin") ? static_cast<int>(ReadColmapModel(sparse).images.size()) : 0;
+      colmap_outcome = "colmap mapper registered " + std::to_string(summary.registered) + "/" + std::to_string(summary.images) + " photos";
+    } catch (const Error& e) {
+      if (o.mapper == "colmap") fail(e.what());
+      colmap_outcome = "colmap mapper failed";
+    }
+    if (summary.registered < summary.images && o.mapper == "colmap")
+      fail(colmap_outcome + "; see " + log_path("mapper").string() + " (--mapper auto tries the few-view solver)");
+  }
+  summary.mapper = "colmap";
+  if (summary.registered < summary.images) {
+    // Our own few-view solver on COLMAP's matches, written as sparse/0 in COLMAP's format.
+    if (!colmap_outcome.empty()) std::fprintf(stderr, "sfm: %s; trying the few-view solver on its matches\n", colmap_outcome.c_str());
+    const StageTimer solve_timer;
+    FewViewSfmOptions few;
+    few.refine_focal = o.refine_focal;
+    const FewViewSfmResult solved = SolveFewViews(ReadMatchDatabase(db), few);
+    steps["few_view_solver"] = {{"registered", solved.model.images.size()}, {"seconds", solve_timer.Seconds()}};
+    std::string unplaced;
+    for (const std::string& u : solved.unregistered) unplaced += (unplaced.empty() ? "" : "; ") + u;
+    if (solved.model.images.size() < static_cast<size_t>(summary.images))
+      fail((colmap_outcome.empty() ? "" : colmap_outcome + " (see " + log_path("mapper").string() + "); ") + "the few-view solver placed " +
+           std::to_string(solved.model.images.size()) + "/" + std::to_string(summary.images) + " photos: " + unplaced);
+    std::error_code ignored;
+    fs::remove_all(sparse, ignored);
+    fs::create_directories(sparse);
+    WriteColmapModelBinary(solved.model, sparse);
+    summary.mapper = "few-view solver";
+  }
+  const ColmapModel model = ReadColmapModel(sparse);
   summary.registered = static_cast<int>(model.images.size());
   summary.points = static_cast<int>(model.points3d.size());
   for (const auto& [id, p] : model.points3d) {
     summary.mean_reprojection_error_px += p.error / model.points3d.size();
     summary.mean_track_length += static_cast<double>(p.track.size()) / model.points3d.size();
   }
+  ReplaceDirectory(staged_images, ws.ImagesDir());
+  ReplaceDirectory(staged, ws.ColmapDir());
+  std::error_code ignored;
+  fs::remove_all(ws.root() / "colmap.failed", ignored);
   summary.seconds = timer.Seconds();
-  StageRecord record = DoneRecord(ws, {{"camera_model", o.camera_model}, {"focal_px", o.focal_px}, {"max_image_size", o.max_image_size},
-                                       {"refine_focal", o.refine_focal}, {"init_min_tri_angle_deg", o.init_min_tri_angle_deg},
-                                       {"init_min_num_inliers", o.init_min_num_inliers}},
-                                  inputs, {ws.ImagesDir(), ws.SparseDir()}, timer);
+  StageRecord record = DoneRecord(ws, params, inputs, {ws.ImagesDir(), ws.SparseDir()}, timer);
   record.versions["colmap"] = ColmapVersion();
   record.message = "focal prior " + Number(summary.focal_px) + " px from " + summary.focal_source + "; registered " +
-                   std::to_string(summary.registered) + "/" + std::to_string(summary.images) + "; steps " + steps.dump();
-  if (summary.registered < summary.images) {
-    record.status = "failed";
-    ws.WriteStage("sfm", record);
-    throw Error(Msg() << "colmap mapper registered " << summary.registered << " of " << summary.images << " photos; see "
-                      << ws.ColmapLogPath("mapper").string());
-  }
+                   std::to_string(summary.registered) + "/" + std::to_string(summary.images) + " by the " + summary.mapper +
+                   (colmap_outcome.empty() || summary.mapper == "colmap" ? "" : " (" + colmap_outcome + ")") + "; steps " + steps.dump();
   ws.WriteStage("sfm", record);
   return summary;
 }

@@ -17,6 +17,10 @@ struct SfmOptions {
   bool refine_focal = false;              // 2-3 views rarely constrain focal; the EXIF prior is kept
   double init_min_tri_angle_deg = 4.0;    // COLMAP's default 16 rejects most 2-3 photo captures
   int init_min_num_inliers = 30;          // COLMAP's default 100
+  int max_num_features = 8192;            // SIFT features per photo (COLMAP's default)
+  // auto: COLMAP's mapper, then our few-view solver on its matches when it places fewer than all
+  // photos; colmap: the mapper only; own: the few-view solver only.
+  std::string mapper = "auto";
   bool force = false;                     // replace a workspace that holds a different run
   void Check() const;                     // throws sparsenvs::Error
 };
@@ -25,6 +29,7 @@ struct SfmSummary {
   int images = 0, registered = 0, points = 0;
   double mean_reprojection_error_px = 0, mean_track_length = 0, focal_px = 0, seconds = 0;
   std::string focal_source;
+  std::string mapper;  // which one produced the model: "colmap" or "few-view solver"
 };
 
 // Writes <ws>/images, <ws>/colmap/{database.db, sparse/0, logs/<step>.log}. Throws when COLMAP

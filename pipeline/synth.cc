@@ -184,6 +184,7 @@ void SynthOptions::Check() const {
   if (kind != "forward" && kind != "object") throw Error(Msg() << "--kind must be forward or object, got '" << kind << "'");
   if (out.empty()) throw Error("missing --out");
   if (views < 0 || (views > 0 && views < 3)) throw Error("--views must be at least 3 (or 0 for the default)");
+  if (!(baseline > 0) || baseline > 20) throw Error("--baseline must be in (0, 20]");
   if (width < 0 || height < 0 || (width > 0 && width < 16) || (height > 0 && height < 16)) throw Error("--width/--height must be >= 16");
 }
 
@@ -223,7 +224,7 @@ int Synthesize(const SynthOptions& o) {
     prims.push_back(wall);
     prims.push_back(floor);
     const int columns = static_cast<int>(std::ceil(std::sqrt(n * 4.0 / 3)));
-    const double spacing = rng.Uniform(0.08, 0.15) * depth / 4;
+    const double spacing = rng.Uniform(0.08, 0.15) * depth / 4 * o.baseline;
     for (int i = 0; i < n; ++i) {
       const Vector3d c((i % columns - 0.5 * (columns - 1)) * spacing + rng.Uniform(-0.2, 0.2) * spacing,
                        (i / columns - 0.5 * (n / columns)) * spacing + rng.Uniform(-0.2, 0.2) * spacing, rng.Uniform(-0.1, 0.1) * spacing);

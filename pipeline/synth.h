@@ -12,6 +12,7 @@ struct SynthOptions {
   std::string out;               // scene folder (created; refused if it already holds a scene)
   int views = 0;                 // 0: 20 forward, 40 object
   int width = 0, height = 0;     // 0: 252 x 189 forward, 200 x 200 object
+  double baseline = 1;           // forward: scales the camera grid's spacing (1: LLFF-like, 2-3 % of the depth)
   void Check() const;            // throws sparsenvs::Error
 };
 

@@ -196,7 +196,8 @@ int TrainCommand(const std::vector<std::string>& args) {
 
 constexpr char kSfmSummary[] =
     "Estimate poses and intrinsics of 2-3 photos with COLMAP (few-view settings, one shared camera, EXIF focal as "
-    "the prior). Logs in <workspace>/colmap/logs/<step>.log.";
+    "the prior); where COLMAP's mapper places fewer than all photos, our few-view solver (essential matrix, PnP, Ceres "
+    "bundle adjustment) works on its matches. Logs in <workspace>/colmap/logs/<step>.log.";
 int SfmCommand(const std::vector<std::string>& args) {
   return RunCommand<SfmOptions>(
       "sfm", kSfmSummary, args,
@@ -209,13 +210,16 @@ int SfmCommand(const std::vector<std::string>& args) {
             "refine-focal", po::bool_switch(&o->refine_focal), "let bundle adjustment refine focal and distortion")(
             "init-min-tri-angle", po::value(&o->init_min_tri_angle_deg)->default_value(o->init_min_tri_angle_deg), "degrees")(
             "init-min-num-inliers", po::value(&o->init_min_num_inliers)->default_value(o->init_min_num_inliers), "initial pair inliers")(
+            "max-num-features", po::value(&o->max_num_features)->default_value(o->max_num_features), "SIFT features per photo")(
+            "mapper", po::value(&o->mapper)->default_value(o->mapper),
+            "auto (COLMAP's mapper, then the few-view solver if it places fewer than all photos), colmap or own")(
             "force", po::bool_switch(&o->force), "replace a workspace that holds another run");
       },
       [](const SfmOptions& o) {
         const SfmSummary s = RunSfm(o);
-        std::printf("sfm: registered %d/%d photos, %d points, reprojection error %.3f px, mean track %.2f, focal %.1f px (%s), %.1f s\n",
-                    s.registered, s.images, s.points, s.mean_reprojection_error_px, s.mean_track_length, s.focal_px, s.focal_source.c_str(),
-                    s.seconds);
+        std::printf("sfm: %s registered %d/%d photos, %d points, reprojection error %.3f px, mean track %.2f, focal %.1f px (%s), %.1f s\n",
+                    s.mapper.c_str(), s.registered, s.images, s.points, s.mean_reprojection_error_px, s.mean_track_length, s.focal_px,
+                    s.focal_source.c_str(), s.seconds);
       });
 }
 
@@ -295,7 +299,8 @@ int SynthCommand(const std::vector<std::string>& args) {
             "out", po::value(&o->out)->required(), "scene folder to write")(
             "views", po::value(&o->views)->default_value(o->views), "views (0: 20 forward, 40 object)")(
             "width", po::value(&o->width)->default_value(o->width), "image width (0: 252 forward, 200 object)")(
-            "height", po::value(&o->height)->default_value(o->height), "image height (0: 189 forward, 200 object)");
+            "height", po::value(&o->height)->default_value(o->height), "image height (0: 189 forward, 200 object)")(
+            "baseline", po::value(&o->baseline)->default_value(o->baseline), "forward: camera spacing scale (1: LLFF-like)");
       },
       [](const SynthOptions& o) { std::cout << "wrote " << Synthesize(o) << " views to " << o.out << "\n"; });
 }
