@@ -14,7 +14,7 @@ option(SPARSENVS_SANITIZE "Build with AddressSanitizer + UndefinedBehaviorSaniti
 # Our own code is compiled with warnings on; third-party headers are included as SYSTEM.
 set(SPARSENVS_WARNINGS -Wall -Wextra -Wpedantic -Wshadow=local -Wno-unused-parameter)
 if(SPARSENVS_SANITIZE)
-  add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer)
+  add_compile_options(-fsanitize=address,undefined -fno-sanitize-recover=undefined -fno-omit-frame-pointer)
   add_link_options(-fsanitize=address,undefined)
 endif()
 

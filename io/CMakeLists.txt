@@ -6,6 +6,7 @@ add_library(sparsenvs_io
   digest.cc
   exif.cc
   gif.cc
+  json_file.cc
   image_io.cc
   llff.cc
   npy.cc

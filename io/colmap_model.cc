@@ -93,6 +93,10 @@ void CheckConsistency(const ColmapModel& model, const std::string& dir) {
     if (!model.cameras.count(image.camera_id))
       throw Error(Msg() << dir << ": image " << id << " (" << image.name << ") refers to missing camera " << image.camera_id);
     if (image.qvec.norm() < 1e-12) throw Error(Msg() << dir << ": image " << id << " (" << image.name << ") has a zero quaternion");
+    for (size_t k = 0; k < image.point3d_ids.size(); ++k)
+      if (image.point3d_ids[k] != kInvalidPoint3DId && !model.points3d.count(image.point3d_ids[k]))
+        throw Error(Msg() << dir << ": image " << id << " (" << image.name << ") keypoint " << k << " refers to missing point "
+                          << image.point3d_ids[k]);
   }
   for (const auto& [id, point] : model.points3d)
     for (const auto& element : point.track) {

@@ -1,5 +1,7 @@
 #include "io/image_io.h"
 
+#include <optional>
+
 #include <unistd.h>
 
 #include <algorithm>
@@ -69,7 +71,40 @@ class CaptureStderr {
   int saved_ = -1;
 };
 
-cv::Mat Decode(const std::string& bytes, const std::filesystem::path& path, int flags) {
+// Width and height as a PNG's IHDR or a JPEG's start-of-frame header states them, read before
+// decoding so that a header claiming a huge image is refused without allocating it.
+std::optional<cv::Size> HeaderSize(const std::string& bytes) {
+  auto u8 = [&](size_t i) { return static_cast<unsigned>(static_cast<unsigned char>(bytes[i])); };
+  auto be16 = [&](size_t i) { return u8(i) << 8 | u8(i + 1); };
+  auto be32 = [&](size_t i) { return static_cast<uint64_t>(be16(i)) << 16 | be16(i + 2); };
+  if (bytes.size() >= 24 && bytes.compare(0, 8, "\x89PNG\r\n\x1a\n", 8) == 0 && bytes.compare(12, 4, "IHDR") == 0) {
+    const uint64_t w = be32(16), h = be32(20);
+    return cv::Size(static_cast<int>(std::min<uint64_t>(w, INT32_MAX)), static_cast<int>(std::min<uint64_t>(h, INT32_MAX)));
+  }
+  if (!IsJpeg(bytes)) return std::nullopt;
+  for (size_t i = 2; i + 9 < bytes.size();) {
+    if (u8(i) != 0xff) return std::nullopt;
+    const unsigned marker = u8(i + 1);
+    if (marker == 0xff) {  // fill byte
+      ++i;
+      continue;
+    }
+    if (marker == 0x01 || (marker >= 0xd0 && marker <= 0xd8)) {  // no length field
+      i += 2;
+      continue;
+    }
+    const bool is_frame = marker >= 0xc0 && marker <= 0xcf && marker != 0xc4 && marker != 0xc8 && marker != 0xcc;
+    if (is_frame) return cv::Size(static_cast<int>(be16(i + 7)), static_cast<int>(be16(i + 5)));
+    if (marker == 0xda) return std::nullopt;  // image data before any frame header
+    i += 2 + be16(i + 2);
+  }
+  return std::nullopt;
+}
+
+cv::Mat Decode(const std::string& bytes, const std::filesystem::path& path, int flags, int64_t max_pixels) {
+  if (const auto size = HeaderSize(bytes); size && static_cast<int64_t>(size->width) * size->height > max_pixels)
+    throw Error(Msg() << path.string() << ": header says " << size->width << "x" << size->height << ", above the limit of " << max_pixels
+                      << " pixels");
   if (IsJpeg(bytes) && !JpegIsComplete(bytes))
     throw Error(Msg() << path.string() << ": truncated JPEG (no end-of-image marker after the image data)");
   cv::Mat decoded;
@@ -102,7 +137,7 @@ cv::Mat LoadImageRgb(const std::filesystem::path& path, const ImageLoadOptions& 
   // IMREAD_UNCHANGED keeps alpha and 16-bit but ignores EXIF orientation, which only JPEGs carry
   // here: those are decoded with IMREAD_COLOR, which applies it.
   const std::string bytes = ReadImageBytes(path);
-  cv::Mat raw = Decode(bytes, path, IsJpeg(bytes) ? cv::IMREAD_COLOR : cv::IMREAD_UNCHANGED);
+  cv::Mat raw = Decode(bytes, path, IsJpeg(bytes) ? cv::IMREAD_COLOR : cv::IMREAD_UNCHANGED, options.max_pixels);
   if (static_cast<int64_t>(raw.total()) > options.max_pixels)
     throw Error(Msg() << path.string() << ": image is " << raw.cols << "x" << raw.rows << ", above the limit of " << options.max_pixels << " pixels");
   double scale = 0;
@@ -134,7 +169,7 @@ cv::Mat LoadImageRgb(const std::filesystem::path& path, const ImageLoadOptions& 
 }
 
 cv::Size ReadImageSize(const std::filesystem::path& path) {
-  return Decode(ReadImageBytes(path), path, cv::IMREAD_COLOR).size();
+  return Decode(ReadImageBytes(path), path, cv::IMREAD_COLOR, ImageLoadOptions().max_pixels).size();
 }
 
 cv::Mat ResizeArea(const cv::Mat& image, int width, int height) {

@@ -98,6 +98,13 @@ Scene LoadLlffScene(const fs::path& dir, int factor) {
     view.split = i % 8 == 0 ? "test" : "train";
     CameraFromLlff(rows[i].block, &view.source_camera, &view.cam_from_world);
     const cv::Size size = ReadImageSize(files[i]);
+    // One image size, with the aspect ratio of poses_bounds.npy's H x W (LLFF stacks the images).
+    if (i > 0 && size != cv::Size(scene.views[0].camera.width, scene.views[0].camera.height))
+      throw Error(Msg() << files[i].string() << ": is " << size.width << "x" << size.height << " but " << files[0].filename().string() << " is "
+                        << scene.views[0].camera.width << "x" << scene.views[0].camera.height << "; an LLFF scene has one image size");
+    if (std::abs(static_cast<double>(size.width) / size.height - static_cast<double>(view.source_camera.width) / view.source_camera.height) > 0.01 * size.width / size.height)
+      throw Error(Msg() << files[i].string() << ": is " << size.width << "x" << size.height << ", not of the " << view.source_camera.width << "x"
+                        << view.source_camera.height << " aspect poses_bounds.npy gives");
     view.camera = view.source_camera.Scaled(size.width, size.height);
     view.near = rows[i].near;
     view.far = rows[i].far;

@@ -8,6 +8,7 @@
 
 #include "io/atomic_file.h"
 #include "io/check.h"
+#include "io/json_file.h"
 
 namespace sparsenvs {
 namespace {
@@ -144,13 +145,7 @@ Scene SceneFromJson(const json& j, const std::string& origin) {
 }
 
 Scene ReadSceneJson(const std::filesystem::path& path) {
-  json j;
-  try {
-    j = json::parse(ReadFile(path));
-  } catch (const json::parse_error& e) {
-    throw Error(Msg() << path.string() << ": malformed JSON (" << e.what() << ")");
-  }
-  return SceneFromJson(j, path.string());
+  return SceneFromJson(ReadJsonFile(path), path.string());
 }
 
 void WriteSceneJson(const Scene& scene, const std::filesystem::path& path) {

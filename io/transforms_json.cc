@@ -1,5 +1,6 @@
 #include "io/transforms_json.h"
 
+
 #include <algorithm>
 #include <cmath>
 #include <nlohmann/json.hpp>
@@ -7,19 +8,12 @@
 #include "io/atomic_file.h"
 #include "io/check.h"
 #include "io/image_io.h"
+#include "io/json_file.h"
 
 namespace sparsenvs {
 namespace fs = std::filesystem;
 using nlohmann::json;
 namespace {
-
-json ParseJsonFile(const fs::path& path) {
-  try {
-    return json::parse(ReadFile(path));
-  } catch (const json::parse_error& e) {
-    throw Error(Msg() << path.string() << ": malformed JSON (" << e.what() << ")");
-  }
-}
 
 double Number(const json& j, const char* key, const std::string& where) {
   if (!j.is_object() || !j.contains(key)) throw Error(Msg() << where << ": missing field '" << key << "'");
@@ -90,7 +84,7 @@ Scene LoadBlenderScene(const fs::path& dir, int resolution) {
   for (const char* split : {"train", "val", "test"}) {
     const fs::path file = dir / (std::string("transforms_") + split + ".json");
     if (!fs::exists(file)) continue;
-    const json j = ParseJsonFile(file);
+    const json j = ReadJsonFile(file);
     const double angle = Number(j, "camera_angle_x", file.string());
     if (angle <= 0 || angle >= M_PI) throw Error(Msg() << file.string() << ": camera_angle_x " << angle << " is not in (0, pi)");
     const json& frames = Frames(j, file.string());
@@ -115,7 +109,7 @@ Scene LoadBlenderScene(const fs::path& dir, int resolution) {
 }
 
 Scene LoadTransformsScene(const fs::path& file) {
-  const json j = ParseJsonFile(file);
+  const json j = ReadJsonFile(file);
   const std::string origin = file.string();
   const json& frames = Frames(j, origin);
   const fs::path base = file.parent_path();

@@ -5,6 +5,7 @@
 
 #include "io/atomic_file.h"
 #include "io/check.h"
+#include "io/json_file.h"
 #include "sparsenvs/version.h"
 
 namespace sparsenvs {
@@ -23,14 +24,14 @@ void Workspace::RequireScene() const {
 
 json Workspace::ReadManifest() const {
   if (!fs::exists(ManifestPath())) return json::object();
-  json manifest;
-  try {
-    manifest = json::parse(ReadFile(ManifestPath()));
-  } catch (const json::parse_error& e) {
-    throw Error(Msg() << ManifestPath().string() << ": malformed JSON (" << e.what() << "); move it away to start this workspace afresh");
-  }
+  const json manifest = ReadJsonFile(ManifestPath(), "move it away to start this workspace afresh");
   if (!manifest.is_object() || (manifest.contains("format") && manifest["format"] != "sparsenvs-manifest"))
     throw Error(Msg() << ManifestPath().string() << ": not a sparsenvs manifest (is this folder another tool's?)");
+  if (manifest.contains("version") && (!manifest["version"].is_number_integer() || manifest["version"].get<int64_t>() > 1))
+    throw Error(Msg() << ManifestPath().string() << ": manifest version " << manifest["version"].dump()
+                      << " is not one this sparsenvs reads (1); it was written by a newer sparsenvs");
+  if (manifest.contains("stages") && !manifest["stages"].is_object())
+    throw Error(Msg() << ManifestPath().string() << ": 'stages' is not an object; move the file away to start this workspace afresh");
   return manifest;
 }
 

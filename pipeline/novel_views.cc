@@ -577,6 +577,7 @@ void EvalStage(const EvalStageOptions& o) {
 void RunOptions::Check() const {
   if (workspace.empty()) throw Error("missing --workspace");
   if (finetune < 0) throw Error("--finetune must be >= 0");
+  if (focal_px < 0) throw Error("--focal-px must be positive (or 0 for the EXIF focal)");
   CheckVideoFormat(video);
   static const std::set<std::string> stages = {"sfm", "register", "normalize", "infer", "finetune", "render", "eval"};
   for (const std::string* s : {&from, &only})
@@ -635,11 +636,12 @@ void RunPipeline(const RunOptions& o) {
     sfm.images = o.images;
     sfm.workspace = o.workspace;
     sfm.force = o.force;
+    sfm.focal_px = o.focal_px;
     stage("sfm", {{"camera_model", sfm.camera_model}, {"focal_px", sfm.focal_px}, {"max_image_size", sfm.max_image_size}}, &photos,
           [&] {
             const SfmSummary s = RunSfm(sfm);
-            std::printf("sfm: registered %d/%d photos, %d points, focal %.1f px (%s), %.1f s\n", s.registered, s.images, s.points, s.focal_px,
-                        s.focal_source.c_str(), s.seconds);
+            std::printf("sfm: %s registered %d/%d photos, %d points, focal %.1f px (%s), %.1f s\n", s.mapper.c_str(), s.registered, s.images,
+                        s.points, s.focal_px, s.focal_source.c_str(), s.seconds);
           });
     if (!o.holdout.empty()) {
       const auto held = PhotoDigests(ListImages(o.holdout));

@@ -67,6 +67,7 @@ struct RunOptions {
   std::string images, workspace, holdout;  // holdout: folder of photos registered as evaluation targets
   std::string checkpoint = kDefaultCheckpoint;
   int finetune = 0;                        // fine-tuning steps (0: none)
+  double focal_px = 0;                     // sfm's focal prior (0: from EXIF)
   std::string from, only;                  // rerun from this stage on / only this stage
   bool force = false;                      // rerun every stage
   int resolution = 504;

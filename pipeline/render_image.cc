@@ -1,10 +1,45 @@
 #include "pipeline/render_image.h"
 
 #include <algorithm>
+#include <cstdio>
 #include <cstring>
+#include <fstream>
 #include <opencv2/imgproc.hpp>
 
 namespace sparsenvs {
+
+namespace {
+
+bool IsOutOfMemory(const std::exception& e) {
+  const std::string what = e.what();
+  return what.find("can't allocate memory") != std::string::npos || what.find("bad_alloc") != std::string::npos ||
+         what.find("std::bad_alloc") != std::string::npos;
+}
+
+}  // namespace
+
+int64_t AvailableMemoryBytes() {
+  std::ifstream meminfo("/proc/meminfo");
+  std::string key;
+  int64_t kib = 0;
+  std::string unit;
+  while (meminfo >> key >> kib >> unit)
+    if (key == "MemAvailable:") return kib * 1024;
+  return -1;
+}
+
+int64_t RenderBytesPerRay(const RenderOptions& options, int source_views) {
+  // Measured: 1024-ray chunks of 32 + 32 samples from 3 views peak near 3 GB (bench profile), i.e.
+  // ~16 kB per sample and source view; taken as linear in both.
+  const int64_t samples = options.coarse_samples + std::max(0, options.fine_samples);
+  return 16'000 * std::max<int64_t>(samples, 1) * std::max(source_views, 1);
+}
+
+int ChunkForMemory(int requested, int64_t bytes_per_ray, int64_t available_bytes) {
+  if (available_bytes <= 0) return requested;
+  const int64_t fits = available_bytes / 2 / std::max<int64_t>(bytes_per_ray, 1);  // half of what is free
+  return static_cast<int>(std::clamp<int64_t>(fits, kMinChunkRays, requested));
+}
 
 RenderedImage RenderImage(Network& network, const SourceViews& sources, const CameraTensors& camera, int width, int height, double near,
                           double far, const RenderOptions& options, int chunk_rays, const std::function<void(double)>& progress) {
@@ -13,15 +48,31 @@ RenderedImage RenderImage(Network& network, const SourceViews& sources, const Ca
   const int64_t total = pixels.size(0);
   torch::Tensor rgb = torch::empty({total, 3}), depth = torch::empty({total}), opacity = torch::empty({total});
   double samples = 0;
-  for (int64_t start = 0; start < total; start += chunk_rays) {
-    const int64_t n = std::min<int64_t>(chunk_rays, total - start);
-    const RenderOutput out = RenderRays(network, sources, PixelRays(camera, pixels.narrow(0, start, n), near, far), options);
+  // Smaller tiles instead of failing: a chunk that would not fit in half the free memory is
+  // shrunk up front, and one whose allocation fails anyway is halved and retried.
+  const int64_t bytes_per_ray = RenderBytesPerRay(options, static_cast<int>(sources.num_views()));
+  int chunk = ChunkForMemory(chunk_rays, bytes_per_ray, AvailableMemoryBytes());
+  if (chunk < chunk_rays)
+    std::fprintf(stderr, "render: notice: %d-ray tiles would need %.1f GB; rendering %d rays at a time\n", chunk_rays,
+                 chunk_rays * static_cast<double>(bytes_per_ray) / 1e9, chunk);
+  for (int64_t start = 0; start < total;) {
+    const int64_t n = std::min<int64_t>(chunk, total - start);
+    RenderOutput out;
+    try {
+      out = RenderRays(network, sources, PixelRays(camera, pixels.narrow(0, start, n), near, far), options);
+    } catch (const std::exception& e) {
+      if (!IsOutOfMemory(e) || chunk <= kMinChunkRays) throw;
+      chunk = std::max(kMinChunkRays, chunk / 2);
+      std::fprintf(stderr, "render: notice: out of memory; retrying with %d-ray tiles\n", chunk);
+      continue;
+    }
     const CompositeOutput& best = out.best();
     samples += out.samples_per_ray * static_cast<double>(n);
     rgb.narrow(0, start, n).copy_(best.rgb.clamp(0, 1));
     depth.narrow(0, start, n).copy_(best.depth);
     opacity.narrow(0, start, n).copy_(best.opacity);
-    if (progress) progress(static_cast<double>(start + n) / static_cast<double>(total));
+    start += n;
+    if (progress) progress(static_cast<double>(start) / static_cast<double>(total));
   }
   RenderedImage image;
   image.samples_per_ray = samples / static_cast<double>(total);

@@ -301,7 +301,7 @@ void NormalizeOptions::Check() const {
 Scene Normalize(const NormalizeOptions& o) {
   const StageTimer timer;
   const Workspace ws(o.workspace);
-  if (!fs::exists(ws.SparseDir() / "cameras.bin"))
+  if (!fs::exists(ws.SparseDir() / "cameras.bin") && !fs::exists(ws.SparseDir() / "cameras.txt"))
     throw Error(Msg() << o.workspace << ": no COLMAP model (colmap/sparse/0); run `sparsenvs sfm` first");
   const ColmapModel model = ReadColmapModel(ws.SparseDir());
   Scene scene;
@@ -366,9 +366,15 @@ Scene Normalize(const NormalizeOptions& o) {
     dropped_distortion = dropped_distortion || v.source_camera.has_distortion();
     v.source_camera.distortion = {0, 0, 0, 0};
   }
+  std::vector<LlffRow> rows;  // may refuse the camera: before anything is staged
+  try {
+    rows = PosesBoundsFromScene(pinhole);
+  } catch (const Error& e) {
+    throw Error(Msg() << ws.SparseDir().string() << ": " << e.what());
+  }
   const fs::path staged = MakeStagingDirectory(ws.SceneDir());
   WriteSceneJson(scene, staged / ws.CamerasPath().filename());
-  WritePosesBounds(PosesBoundsFromScene(pinhole), staged / ws.PosesBoundsPath().filename());
+  WritePosesBounds(rows, staged / ws.PosesBoundsPath().filename());
   WriteFileAtomic(staged / ws.ViewsPath().filename(), views.dump(1) + "\n");
   WriteFileAtomic(staged / ws.NormalizationPath().filename(),
                   json{{"format", "sparsenvs-normalization"}, {"version", 1}, {"scene_from_colmap", matrix}, {"scale", scale},

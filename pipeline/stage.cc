@@ -27,8 +27,12 @@ void CheckWorkspaceUsable(const Workspace& workspace) {
     return;
   }
   bool empty = true;
-  for (const auto& entry : fs::directory_iterator(root, ec))
-    if (entry.path().filename() != kLockFileName) empty = false;
+  // A folder holding only what a command killed before its first record leaves (the lock, staging
+  // folders) is still a new workspace: the lock clears the leftovers.
+  for (const auto& entry : fs::directory_iterator(root, ec)) {
+    const std::string name = entry.path().filename().string();
+    if (name != kLockFileName && name.find(".tmp-") == std::string::npos) empty = false;
+  }
   if (!empty)
     throw Error(Msg() << root.string() << ": folder is not empty and is not a sparsenvs workspace (no manifest.json); "
                       << "choose an empty or new folder");

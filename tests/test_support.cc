@@ -97,7 +97,10 @@ void WriteBytes(const fs::path& path, const std::string& bytes) {
 #include <opencv2/imgcodecs.hpp>
 #include <random>
 
+#include "io/camera.h"
+#include "io/image_io.h"
 #include "io/llff.h"
+#include <opencv2/imgproc.hpp>
 
 namespace sparsenvs::testing {
 
@@ -136,6 +139,98 @@ std::vector<std::vector<double>> WriteSyntheticLlffScene(const fs::path& dir, in
   std::vector<std::vector<double>> out;
   for (int i = 0; i < n; ++i) out.emplace_back(array.data.begin() + 17 * i, array.data.begin() + 17 * (i + 1));
   return out;
+}
+
+namespace {
+
+struct TexturedRect {
+  Eigen::Vector3d origin, u, v;  // points origin + a u + b v, a in [0, width], b in [0, height]; u, v orthonormal
+  double width, height;
+  cv::Mat texture;               // CV_32FC3, spanning the rectangle
+};
+
+cv::Mat NoiseTexture(uint64_t seed) {
+  cv::RNG rng(seed);
+  cv::Mat sum(384, 384, CV_32FC3, cv::Scalar::all(0));
+  for (double sigma : {1.0, 3.0, 9.0}) {
+    cv::Mat octave(384, 384, CV_32FC3);
+    rng.fill(octave, cv::RNG::UNIFORM, 0.0, 1.0);
+    cv::GaussianBlur(octave, octave, cv::Size(0, 0), sigma);
+    cv::normalize(octave, octave, 0, 1, cv::NORM_MINMAX);
+    sum += octave / 3;
+  }
+  return sum;
+}
+
+cv::Vec3f Bilinear(const cv::Mat& texture, double x, double y) {
+  const int x0 = std::min(static_cast<int>(x), texture.cols - 2), y0 = std::min(static_cast<int>(y), texture.rows - 2);
+  const float fx = static_cast<float>(x - x0), fy = static_cast<float>(y - y0);
+  auto at = [&](int dy, int dx) { return texture.at<cv::Vec3f>(y0 + dy, x0 + dx); };
+  return (1 - fy) * ((1 - fx) * at(0, 0) + fx * at(0, 1)) + fy * ((1 - fx) * at(1, 0) + fx * at(1, 1));
+}
+
+std::vector<TexturedRect> RoomCorner() {
+  using V = Eigen::Vector3d;
+  std::vector<TexturedRect> rects = {
+      {V(-5, -4, 9), V(1, 0, 0), V(0, 1, 0), 10, 7, {}},   // back wall, z = 9
+      {V(-5, 3, 2), V(1, 0, 0), V(0, 0, 1), 10, 7, {}},    // floor, y = 3 (y points down)
+      {V(-3, -4, 2), V(0, 0, 1), V(0, 1, 0), 7, 7, {}},    // left wall, x = -3
+      {V(0, 1.2, 5), V(1, 0, 0), V(0, 1, 0), 1.8, 1.8, {}},  // box front, z = 5
+      {V(0, 1.2, 5), V(0, 0, 1), V(1, 0, 0), 1.8, 1.8, {}},  // box top, y = 1.2
+      {V(1.8, 1.2, 5), V(0, 0, 1), V(0, 1, 0), 1.8, 1.8, {}},  // box side, x = 1.8
+  };
+  for (size_t i = 0; i < rects.size(); ++i) rects[i].texture = NoiseTexture(100 + i);
+  return rects;
+}
+
+cv::Mat RenderRects(const std::vector<TexturedRect>& rects, const Camera& camera, const Rigid3& pose) {
+  cv::Mat image(camera.height, camera.width, CV_32FC3);
+  const Eigen::Matrix3d world_from_cam = pose.rotation.transpose();
+  for (int y = 0; y < camera.height; ++y)
+    for (int x = 0; x < camera.width; ++x) {
+      cv::Vec3f sum(0, 0, 0);
+      for (double dy : {0.25, 0.75})
+        for (double dx : {0.25, 0.75}) {
+          const Eigen::Vector3d d = world_from_cam * camera.Unproject({x + dx, y + dy});
+          double best = INFINITY;
+          cv::Vec3f colour(0.5f, 0.5f, 0.5f);
+          for (const TexturedRect& r : rects) {
+            const Eigen::Vector3d n = r.u.cross(r.v);
+            const double t = n.dot(r.origin - pose.centre) / n.dot(d);
+            if (!(t > 0 && t < best)) continue;
+            const Eigen::Vector3d local = pose.centre + t * d - r.origin;
+            const double a = local.dot(r.u) / r.width, b = local.dot(r.v) / r.height;
+            if (a < 0 || a > 1 || b < 0 || b > 1) continue;
+            best = t;
+            colour = Bilinear(r.texture, a * (r.texture.cols - 1), b * (r.texture.rows - 1));
+          }
+          sum += colour / 4;
+        }
+      image.at<cv::Vec3f>(y, x) = sum;
+    }
+  return image;
+}
+
+}  // namespace
+
+Scene WriteRoomCornerPhotos(const fs::path& dir, int count) {
+  const std::vector<TexturedRect> rects = RoomCorner();
+  Camera camera;
+  camera.width = 640, camera.height = 480;
+  camera.fx = camera.fy = 560, camera.cx = 320, camera.cy = 240;
+  const std::vector<Eigen::Vector3d> centres = {{-0.7, 0, 0}, {0.6, 0.15, 0.2}, {0.1, -0.6, -0.3}};
+  const std::vector<Eigen::Vector3d> targets = {{0.3, 0.5, 6}, {-0.2, 0.4, 6.5}, {0, 0.9, 6}};
+  Scene scene;
+  fs::create_directories(dir);
+  for (int i = 0; i < count; ++i) {
+    SceneView v;
+    v.name = "corner_" + std::to_string(i) + ".png";
+    v.camera = v.source_camera = camera;
+    v.cam_from_world = LookAt(centres[i], targets[i], Eigen::Vector3d(0.05 * i, -1, 0).normalized());
+    SaveImageRgb(dir / v.name, RenderRects(rects, camera, v.cam_from_world));
+    scene.views.push_back(v);
+  }
+  return scene;
 }
 
 }  // namespace sparsenvs::testing

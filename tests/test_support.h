@@ -8,6 +8,8 @@
 #include <map>
 #include <string>
 
+#include "io/scene.h"
+
 namespace sparsenvs::testing {
 
 // SPARSENVS_DATA (environment) or the configured default ../shared/data.
@@ -63,4 +65,9 @@ namespace sparsenvs::testing {
 // Returns the poses_bounds rows it wrote, as doubles N x 17.
 std::vector<std::vector<double>> WriteSyntheticLlffScene(const std::filesystem::path& dir, int n, int width, int height, int factor,
                                                          unsigned seed = 1);
+
+// Photos (640 x 480, PNG, focal 560 px) of a procedural room corner with a box in it, ray-cast from
+// `count` (2 or 3) known cameras; returns those cameras. Textured planes with multi-scale noise,
+// which gives SIFT distinctive corners (the training scenes' smooth sinusoids and checkers do not).
+Scene WriteRoomCornerPhotos(const std::filesystem::path& dir, int count);
 }  // namespace sparsenvs::testing

@@ -415,6 +415,7 @@ int RunPipelineCommand(const std::vector<std::string>& args) {
             "holdout", po::value(&o->holdout), "folder of further photos to register and evaluate against")(
             "checkpoint", po::value(&o->checkpoint)->default_value(o->checkpoint), "weights")(
             "finetune", po::value(&o->finetune)->default_value(o->finetune), "fine-tuning steps (0: none)")(
+            "focal-px", po::value(&o->focal_px)->default_value(o->focal_px), "sfm's focal prior in pixels (0: EXIF)")(
             "from", po::value(&o->from), "rerun from this stage on")("only", po::value(&o->only), "run only this stage")(
             "force", po::bool_switch(&o->force), "rerun every stage (and replace another run's photos)")(
             "resolution", po::value(&o->resolution)->default_value(o->resolution), "longest image side the network works at")(
