@@ -15,6 +15,8 @@ option(SPARSENVS_SANITIZE "Build with AddressSanitizer + UndefinedBehaviorSaniti
 set(SPARSENVS_WARNINGS -Wall -Wextra -Wpedantic -Wshadow=local -Wno-unused-parameter)
 if(SPARSENVS_SANITIZE)
   add_compile_options(-fsanitize=address,undefined -fno-sanitize-recover=undefined -fno-omit-frame-pointer)
+  # GCC 12 reports false maybe-uninitialized warnings inside libstdc++ under ASan.
+  list(APPEND SPARSENVS_WARNINGS -Wno-maybe-uninitialized)
   add_link_options(-fsanitize=address,undefined)
 endif()
 

@@ -27,8 +27,8 @@ RaySamples Fuse(Network& network, const SourceViews& sources, const RayBatch& ra
 }
 
 RayBatch SelectRays(const RayBatch& rays, const torch::Tensor& index) {
-  return {rays.origins.index_select(0, index), rays.directions.index_select(0, index), rays.near.index_select(0, index),
-          rays.far.index_select(0, index)};
+  auto pick = [&](const torch::Tensor& x) { return x.defined() ? x.index_select(0, index) : x; };
+  return {pick(rays.origins), pick(rays.directions), pick(rays.near), pick(rays.far), pick(rays.coarse_uniforms), pick(rays.fine_uniforms)};
 }
 
 // Gathers along dim 1 of x [R,N,...] by index [R,N].
@@ -45,7 +45,7 @@ CompositeOutput FinePass(Network& network, const SourceViews& sources, const Ray
   // Each coarse sample owns the interval between the midpoints to its neighbours.
   const torch::Tensor mids = 0.5 * (z_coarse.narrow(1, 1, n - 1) + z_coarse.narrow(1, 0, n - 1));
   const torch::Tensor bins = torch::cat({z_coarse.narrow(1, 0, 1), mids, z_coarse.narrow(1, n - 1, 1)}, 1);
-  const torch::Tensor z_fine = SamplePdf(bins, coarse_weights.detach(), options.fine_samples, options.generator).detach();
+  const torch::Tensor z_fine = SamplePdf(bins, coarse_weights.detach(), options.fine_samples, options.generator, rays.fine_uniforms).detach();
   const auto [z_all, order] = torch::sort(torch::cat({z_coarse, z_fine}, 1), 1);
 
   // Early termination: the first coarse sample after which the coarse transmittance is below the
@@ -78,7 +78,8 @@ CompositeOutput FinePass(Network& network, const SourceViews& sources, const Ray
 RenderOutput RenderRays(Network& network, const SourceViews& sources, const RayBatch& rays, const RenderOptions& options) {
   RenderOutput out;
   const int64_t r = rays.origins.size(0);
-  const torch::Tensor z_coarse = StratifiedDepths(rays.near, rays.far, options.coarse_samples, options.inverse_depth, options.generator);
+  const torch::Tensor z_coarse = StratifiedDepths(rays.near, rays.far, options.coarse_samples, options.inverse_depth, options.generator,
+                                                    rays.coarse_uniforms);
   double samples = 0;
   const RaySamples coarse = Fuse(network, sources, rays, z_coarse, options.skip_unseen, {}, &samples);
   const torch::Tensor coarse_sigma = network->Density(coarse.fused, coarse.count);

@@ -11,6 +11,10 @@ struct RayBatch {
   torch::Tensor origins;     // [R,3]
   torch::Tensor directions;  // [R,3]; sample depth z means the point origin + z * direction
   torch::Tensor near, far;   // [R]
+  // Optional per-ray uniforms in [0,1) for the jittered coarse depths [R,coarse] and the fine pass's
+  // inverse-transform draws [R,fine]; where defined they replace draws from the generator, so that
+  // a batch split into shards (distributed training) samples exactly as the whole batch would.
+  torch::Tensor coarse_uniforms, fine_uniforms;
 };
 
 struct RenderOptions {

@@ -5,15 +5,16 @@
 namespace sparsenvs {
 
 // N depths per ray in [near, far]: linear in inverse depth (forward-facing scenes) or in depth
-// (360 degree scenes). With `generator` each sample is jittered uniformly inside its bin;
-// without, bin midpoints. near, far: [R] -> [R,N], increasing along each ray.
+// (360 degree scenes). With `uniforms` ([R,N] in [0,1)) or `generator` each sample is jittered
+// inside its bin; without either, bin midpoints. near, far: [R] -> [R,N], increasing along each ray.
 torch::Tensor StratifiedDepths(const torch::Tensor& near, const torch::Tensor& far, int64_t n, bool inverse_depth,
-                               c10::optional<at::Generator> generator = c10::nullopt);
+                               c10::optional<at::Generator> generator = c10::nullopt, const torch::Tensor& uniforms = {});
 
 // n samples from the piecewise-constant pdf over `bins` ([R,K+1], increasing) with `weights`
 // ([R,K] >= 0; each row normalised after adding 1e-5, so empty rays sample uniformly). Inverse
-// transform of uniform u: stratified midpoints without a generator, random with one. -> [R,n]
+// transform of uniform u: `uniforms` ([R,n]) where given, else random with a generator, else
+// stratified midpoints. -> [R,n]
 torch::Tensor SamplePdf(const torch::Tensor& bins, const torch::Tensor& weights, int64_t n,
-                        c10::optional<at::Generator> generator = c10::nullopt);
+                        c10::optional<at::Generator> generator = c10::nullopt, const torch::Tensor& uniforms = {});
 
 }  // namespace sparsenvs

@@ -2,6 +2,7 @@
 add_library(sparsenvs_pipeline
   bench.cc
   checkpoint.cc
+  distributed.cc
   colmap_runner.cc
   evaluate.cc
   export.cc
@@ -22,6 +23,8 @@ add_library(sparsenvs_pipeline
   training_data.cc
 )
 target_compile_options(sparsenvs_pipeline PRIVATE ${SPARSENVS_WARNINGS})
+# ProcessGroupGloo.hpp is only declared with these (Debian's LibTorch is built with c10d and Gloo).
+set_source_files_properties(distributed.cc PROPERTIES COMPILE_DEFINITIONS "USE_DISTRIBUTED;USE_C10D_GLOO")
 target_link_libraries(sparsenvs_pipeline PUBLIC sparsenvs_io sparsenvs_model PRIVATE opencv_calib3d opencv_imgcodecs Ceres::ceres SQLite::SQLite3)
 
 add_subdirectory(cli)

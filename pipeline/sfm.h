@@ -17,7 +17,7 @@ struct SfmOptions {
   bool refine_focal = false;              // 2-3 views rarely constrain focal; the EXIF prior is kept
   double init_min_tri_angle_deg = 4.0;    // COLMAP's default 16 rejects most 2-3 photo captures
   int init_min_num_inliers = 30;          // COLMAP's default 100
-  int max_num_features = 8192;            // SIFT features per photo (COLMAP's default)
+  int max_num_features = 4096;            // SIFT features per photo: half of COLMAP's 8192, 2x faster at 1600 px, as accurate (README)
   // auto: COLMAP's mapper, then our few-view solver on its matches when it places fewer than all
   // photos; colmap: the mapper only; own: the few-view solver only.
   std::string mapper = "auto";

@@ -12,6 +12,7 @@
 #include "io/check.h"
 #include "model/renderer.h"
 #include "pipeline/checkpoint.h"
+#include "pipeline/distributed.h"
 #include "pipeline/plot.h"
 #include "pipeline/training_data.h"
 
@@ -133,6 +134,9 @@ void TrainOptions::Check() const {
   if (max_image_size < 32) throw Error("--max-image-size must be at least 32");
   if (log_every < 1 || checkpoint_every < 1 || validate_every < 1) throw Error("--log-every, --checkpoint-every and --validate-every must be >= 1");
   if (checkpoint_every % log_every != 0) throw Error("--checkpoint-every must be a multiple of --log-every (so a resumed log lines up)");
+  distributed.Check();
+  if (batch_rays % distributed.world_size != 0)
+    throw Error(Msg() << "--batch-rays " << batch_rays << " does not split evenly over " << distributed.world_size << " ranks");
   try {
     network.Check();
   } catch (const std::invalid_argument& e) {
@@ -189,6 +193,7 @@ TrainSummary TrainOnScenes(const TrainOptions& options, const std::vector<Traini
     initial = LoadCheckpoint(options.init_checkpoint);
     config = initial->config;
   }
+  Distributed dist(options.distributed);
   torch::manual_seed(options.seed);
   Network network(config);
   if (initial) GetWeights(*initial, network, options.init_checkpoint);
@@ -231,7 +236,8 @@ TrainSummary TrainOnScenes(const TrainOptions& options, const std::vector<Traini
   summary.first_step = step;
   double loss_sum = 0, mse_sum = 0;
   int in_window = 0;
-  while (step < options.steps && !g_stop_requested) {
+  bool stop = false;
+  while (step < options.steps && !stop) {
     const double lr = LearningRate(options, step);
     for (auto& group : adam.param_groups()) static_cast<torch::optim::AdamOptions&>(group.options()).lr(lr);
     // The draw: scene, target view, number of sources, sources among the nearest, pixels.
@@ -249,6 +255,13 @@ TrainSummary TrainOnScenes(const TrainOptions& options, const std::vector<Traini
     const torch::Tensor pick = torch::randint(scene.width() * scene.height(), {options.batch_rays}, generator, torch::kLong);
     const PixelSample sample = SamplePixels(view, pick);
     const auto [near, far] = RayRange(view);
+    // The batch's jitter is drawn here for every ray, so that each rank's share of the rays samples
+    // exactly as the whole batch would on one rank (the same draws, in the renderer's order).
+    const torch::Tensor coarse_uniforms = torch::rand({options.batch_rays, config.coarse_samples}, generator);
+    const torch::Tensor fine_uniforms = config.fine_samples > 0 ? torch::rand({options.batch_rays, config.fine_samples}, generator) : torch::Tensor();
+    const auto [begin, end] = dist.Share(options.batch_rays);
+    auto share = [&, begin = begin, end = end](const torch::Tensor& x) { return x.defined() ? x.slice(0, begin, end) : x; };
+    const torch::Tensor colours = share(sample.colours);
 
     const SourceViews s = EncodeSources(network, scene, sources);
     RenderOptions render;
@@ -256,38 +269,48 @@ TrainSummary TrainOnScenes(const TrainOptions& options, const std::vector<Traini
     render.fine_samples = config.fine_samples;
     render.inverse_depth = scene.kind == SceneKind::kForwardFacing;
     render.generator = generator;
-    const RenderOutput result = RenderRays(network, s, PixelRays(view.tensors, sample.pixels, near, far), render);
-    const torch::Tensor loss = RenderLoss(result, sample.colours);
+    RayBatch rays = PixelRays(view.tensors, share(sample.pixels), near, far);
+    rays.coarse_uniforms = share(coarse_uniforms);
+    rays.fine_uniforms = share(fine_uniforms);
+    const RenderOutput result = RenderRays(network, s, rays, render);
+    const torch::Tensor loss = RenderLoss(result, colours);
     adam.zero_grad();
     loss.backward();
+    dist.AverageGradients(network->parameters());
     adam.step();
     ++step;
 
-    loss_sum += loss.item<double>();
-    mse_sum += torch::mse_loss(result.best().rgb, sample.colours).item<double>();
+    // Loss and error averaged over the ranks; a stop asked of any rank stops all at this step.
+    torch::Tensor stats = torch::tensor({loss.item<double>(), torch::mse_loss(result.best().rgb, colours).item<double>(),
+                                         g_stop_requested ? 1.0 : 0.0},
+                                        torch::kFloat64);
+    dist.Sum(stats);
+    stop = stats[2].item<double>() > 0;
+    loss_sum += stats[0].item<double>() / dist.world_size();
+    mse_sum += stats[1].item<double>() / dist.world_size();
     ++in_window;
     if (step % options.log_every == 0) {
       const double psnr = -10 * std::log10(mse_sum / in_window);
       log.push_back({step, loss_sum / in_window, psnr, lr, elapsed()});
-      std::printf("train: step %d loss %.5f psnr %.2f lr %.2e %.1f s\n", step, loss_sum / in_window, psnr, lr, elapsed());
+      if (dist.is_root()) std::printf("train: step %d loss %.5f psnr %.2f lr %.2e %.1f s\n", step, loss_sum / in_window, psnr, lr, elapsed());
       std::fflush(stdout);
       summary.last_psnr = psnr;
       loss_sum = mse_sum = 0;
       in_window = 0;
     }
-    if (step % options.validate_every == 0)
+    if (step % options.validate_every == 0 && dist.is_root())
       for (const TrainingScene& held_back : validation) {
         validation_log.push_back({step, held_back.name, Validate(network, held_back, config)});
         std::printf("train: step %d validation (%s) psnr %.2f\n", step, held_back.name.c_str(), validation_log.back().psnr);
       }
-    if (step % options.checkpoint_every == 0) save(elapsed());
+    if (step % options.checkpoint_every == 0 && dist.is_root()) save(elapsed());
   }
-  save(elapsed());
+  if (dist.is_root()) save(elapsed());
   std::signal(SIGINT, previous_int);
   std::signal(SIGTERM, previous_term);
   summary.last_step = step;
   summary.seconds = elapsed();
-  if (g_stop_requested) std::cout << "train: stopped by signal at step " << step << "; checkpoint saved, rerun with --resume\n";
+  if (stop) std::cout << "train: stopped by signal at step " << step << "; checkpoint saved, rerun with --resume\n";
   return summary;
 }
 

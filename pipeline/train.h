@@ -6,6 +6,7 @@
 #include <vector>
 
 #include "model/network_config.h"
+#include "pipeline/distributed.h"
 #include "pipeline/training_data.h"
 
 namespace sparsenvs {
@@ -26,6 +27,7 @@ struct TrainOptions {
   int seed = 0;
   NetworkConfig network;                       // used when starting fresh; a resumed run keeps its own
   std::string init_checkpoint;                 // start from these weights (and their config) instead of random ones
+  DistributedOptions distributed;              // world size 1: one process
   void Check() const;                          // throws sparsenvs::Error
 };
 

@@ -6,14 +6,14 @@
 #   focal_percent,seconds,max_relative_rotation_deg
 # (rotation after the Umeyama alignment on centres, as specified, and relative rotation R_i R_j^T,
 # which does not depend on the alignment: three near-collinear centres fix its rotation poorly)
-#   bash scripts/bench_poses.sh [out.csv] [max image size = 1600] [mapper = auto] [max features = 8192]
+#   bash scripts/bench_poses.sh [out.csv] [max image size = 1600] [mapper = auto] [max features = 4096]
 # mapper: auto (COLMAP, our few-view solver where it gives up), colmap, own (the few-view solver only)
 set -uo pipefail
 cd "$(dirname "$0")/.."
 out=${1:-bench/poses.csv}
 size=${2:-1600}
 mapper=${3:-auto}
-features=${4:-8192}
+features=${4:-4096}
 data=${SPARSENVS_DATA:-../shared/data}
 raw=$data/llff/fern/raw
 bin=build/pipeline/cli/sparsenvs

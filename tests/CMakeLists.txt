@@ -1,5 +1,6 @@
 # One test binary per unit, mirroring the source tree. Labels: unit (no data), data (needs
-# ../shared/data), colmap (needs the colmap binary), stability (hard numerical cases, fp32 against fp64).
+# ../shared/data), colmap (needs the colmap binary), stability (hard numerical cases, fp32 against fp64),
+# distributed (several training processes on loopback).
 set(SPARSENVS_DATA_DIR "${CMAKE_SOURCE_DIR}/../shared/data" CACHE PATH "Root of the shared evaluation/training data")
 
 add_library(sparsenvs_test_support STATIC test_support.cc)
@@ -47,5 +48,7 @@ add_dependencies(bad_input_corpus_test sparsenvs)
 add_dependencies(import_export_data_test sparsenvs)
 add_dependencies(colmap_crosscheck_test sparsenvs)
 sparsenvs_test(novel_views_test pipeline/novel_views_test.cc "unit" sparsenvs_pipeline)
+sparsenvs_test(distributed_test pipeline/distributed_test.cc "distributed" sparsenvs_pipeline)
+add_dependencies(distributed_test sparsenvs)
 sparsenvs_test(kill_rerun_test pipeline/kill_rerun_test.cc "unit;colmap" sparsenvs_pipeline)
 add_dependencies(kill_rerun_test sparsenvs)

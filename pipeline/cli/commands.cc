@@ -162,7 +162,8 @@ void BindNetworkConfig(po::options_description& d, NetworkConfig* config) {
 
 constexpr char kTrainSummary[] =
     "Train the generalizable model: per step a scene, a target view, 2-4 sources among its nearest views and a batch of "
-    "rays. Checkpoints every N steps and on Ctrl-C; --resume continues bit for bit. fern and lego are refused.";
+    "rays. Checkpoints every N steps and on Ctrl-C; --resume continues bit for bit. fern and lego are refused. "
+    "Data-parallel over several processes or machines with --world-size/--rank/--master-addr/--master-port (c10d, Gloo).";
 int TrainCommand(const std::vector<std::string>& args) {
   return RunCommand<TrainOptions>(
       "train", kTrainSummary, args,
@@ -184,10 +185,19 @@ int TrainCommand(const std::vector<std::string>& args) {
             "log-every", po::value(&o->log_every)->default_value(o->log_every), "steps per log row")(
             "checkpoint-every", po::value(&o->checkpoint_every)->default_value(o->checkpoint_every), "steps per checkpoint")(
             "validate-every", po::value(&o->validate_every)->default_value(o->validate_every), "steps per validation")(
-            "seed", po::value(&o->seed)->default_value(o->seed), "random seed");
+            "seed", po::value(&o->seed)->default_value(o->seed), "random seed")(
+            "world-size", po::value(&o->distributed.world_size)->default_value(1), "ranks of a data-parallel run (or WORLD_SIZE)")(
+            "rank", po::value(&o->distributed.rank)->default_value(0), "this process's rank (or RANK)")(
+            "master-addr", po::value(&o->distributed.master_addr)->default_value(o->distributed.master_addr), "rank 0's address (or MASTER_ADDR)")(
+            "master-port", po::value(&o->distributed.master_port)->default_value(o->distributed.master_port), "rank 0's TCP port (or MASTER_PORT)")(
+            "dist-timeout", po::value(&o->distributed.timeout_s)->default_value(o->distributed.timeout_s),
+            "seconds a rank waits for the others before the run ends with an error");
         BindNetworkConfig(d, &o->network);
       },
-      [](const TrainOptions& o) {
+      [](const TrainOptions& given) {
+        TrainOptions o = given;
+        o.distributed.FromEnvironment();  // the usual variables, where the flags were left at their defaults
+        o.Check();
         const TrainSummary s = Train(o);
         std::cout << "train: steps " << s.first_step << " -> " << s.last_step << ", " << s.seconds << " s in total, last PSNR "
                   << s.last_psnr << " dB\n";
