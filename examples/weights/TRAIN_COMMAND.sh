@@ -4,12 +4,14 @@
 #   steps 0-452:  the 12 real training scenes only (beer held back for validation)
 #   steps 452-:   plus 40 procedural scenes from scripts/make_synth_data.sh (synth_forward_000 and
 #                 synth_object_000 held back for validation)
+#   steps 3176-:  the same global batches over 2 data-parallel ranks of one thread each
+#                 (scripts/train_distributed.sh; measured 1.4-1.8x the steps per second of one process)
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 bash scripts/make_synth_data.sh 20 runs/synth
 resume=()
 [[ -f examples/weights/default/latest.ckpt ]] && resume=(--resume)
-exec build/pipeline/cli/sparsenvs train \
+exec bash scripts/train_distributed.sh 2 \
   --data ../shared/data/train \
   --scene runs/synth/synth_* \
   --validation-scene beer synth_forward_000 synth_object_000 \
