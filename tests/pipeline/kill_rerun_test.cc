@@ -17,34 +17,14 @@
 #include "io/atomic_file.h"
 #include "io/scene.h"
 #include "io/workspace.h"
-#include "model/network.h"
-#include "pipeline/checkpoint.h"
 #include "pipeline/pose_error.h"
+#include "tests/pipeline/tiny_weights.h"
 #include "tests/test_support.h"
 
 namespace sparsenvs {
 namespace {
 namespace fs = std::filesystem;
 using nlohmann::json;
-
-NetworkConfig Tiny() {
-  NetworkConfig c;
-  c.enc_channels_1 = 8, c.enc_channels_2 = 8, c.enc_channels_3 = 8, c.enc_channels_4 = 16;
-  c.feature_transformer_layers = 1, c.feature_transformer_heads = 2, c.feature_dim = 8;
-  c.fusion_dim = 8, c.fusion_layers = 1, c.fusion_heads = 2, c.ray_heads = 2;
-  c.density_hidden = 8, c.color_hidden = 8, c.coarse_samples = 6, c.fine_samples = 4;
-  return c;
-}
-
-std::string TinyCheckpoint(const fs::path& path) {
-  torch::manual_seed(0);
-  Network network(Tiny());
-  Checkpoint c;
-  c.config = Tiny();
-  PutWeights(network, &c);
-  SaveCheckpoint(c, path.string());
-  return path.string();
-}
 
 // Starts the CLI in a process group of its own, waits until `ready()` holds, then SIGKILLs the
 // whole group (COLMAP included, as a closed terminal would). Returns false if the run ended first.
@@ -100,7 +80,7 @@ struct Scene10 {
   std::string ckpt;
   Scene10() {
     testing::WriteSyntheticLlffScene(dir / "scene", 10, 256, 192, 8);  // 32 x 24, views 0 and 8 held out
-    ckpt = TinyCheckpoint(dir / "tiny.ckpt");
+    ckpt = testing::SaveTinyCheckpoint((dir / "tiny.ckpt").string());
   }
   // A workspace with the scene imported; `run` then starts at infer.
   fs::path Workspace(const std::string& name) {
@@ -156,7 +136,7 @@ TEST(KillRerunTest, KilledDuringSfmARerunStartsSfmAfreshAndFindsTheKnownCameras)
   }
   testing::TempDir dir;
   const Scene truth = testing::WriteRoomCornerPhotos(dir / "photos", 3);
-  const std::string ckpt = TinyCheckpoint(dir / "tiny.ckpt");
+  const std::string ckpt = testing::SaveTinyCheckpoint((dir / "tiny.ckpt").string());
   const fs::path ws = dir / "ws";
   const std::vector<std::string> run = {"run", "--images", (dir / "photos").string(), "--workspace", ws.string(), "--checkpoint", ckpt,
                                         "--resolution", "32", "--path-frames", "0", "--focal-px", "560"};

@@ -15,21 +15,13 @@
 #include "io/workspace.h"
 #include "pipeline/checkpoint.h"
 #include "pipeline/import.h"
+#include "tests/pipeline/tiny_weights.h"
 #include "tests/test_support.h"
 
 namespace sparsenvs {
 namespace {
 namespace fs = std::filesystem;
 using nlohmann::json;
-
-NetworkConfig Tiny() {
-  NetworkConfig c;
-  c.enc_channels_1 = 8, c.enc_channels_2 = 8, c.enc_channels_3 = 8, c.enc_channels_4 = 16;
-  c.feature_transformer_layers = 1, c.feature_transformer_heads = 2, c.feature_dim = 8;
-  c.fusion_dim = 8, c.fusion_layers = 1, c.fusion_heads = 2, c.ray_heads = 2;
-  c.density_hidden = 8, c.color_hidden = 8, c.coarse_samples = 6, c.fine_samples = 4;
-  return c;
-}
 
 // A workspace holding an imported 10-view LLFF scene (views 0 and 8 are test views) and tiny weights.
 struct Fixture {
@@ -42,13 +34,7 @@ struct Fixture {
     import.workspace = ws = (dir / "ws").string();
     import.factor = 8;
     ImportLlff(import);
-    torch::manual_seed(0);
-    Network network(Tiny());
-    Checkpoint c;
-    c.config = Tiny();
-    PutWeights(network, &c);
-    ckpt = (dir / "tiny.ckpt").string();
-    SaveCheckpoint(c, ckpt);
+    ckpt = testing::SaveTinyCheckpoint((dir / "tiny.ckpt").string());
   }
 };
 
