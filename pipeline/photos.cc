@@ -1,5 +1,7 @@
 #include "pipeline/photos.h"
 
+#include <cstdio>
+
 #include <algorithm>
 #include <cmath>
 
@@ -50,6 +52,9 @@ std::vector<fs::path> DownscalePhotos(const DownscaleOptions& options) {
     const double scale = std::min(1.0, static_cast<double>(options.max_size) / std::max(rgb.cols, rgb.rows));
     const int width = std::max(1, static_cast<int>(std::lround(rgb.cols * scale)));
     const int height = std::max(1, static_cast<int>(std::lround(rgb.rows * scale)));
+    if (scale < 1)
+      std::fprintf(stderr, "notice: %s is %dx%d; using it at %dx%d (longest side %d)\n", files[i].string().c_str(), rgb.cols, rgb.rows, width,
+                   height, options.max_size);
     const std::string bytes = EncodeImageRgb(ResizeArea(rgb, width, height), files[i].extension().string(), 8, options.jpeg_quality);
     // Written under a temporary name, given its EXIF, then renamed: no half-written photo is left.
     const fs::path target = fs::path(options.out) / files[i].filename();

@@ -15,6 +15,7 @@
 #include "io/workspace.h"
 #include "pipeline/checkpoint.h"
 #include "pipeline/import.h"
+#include "pipeline/render_image.h"
 #include "tests/pipeline/tiny_weights.h"
 #include "tests/test_support.h"
 
@@ -187,6 +188,20 @@ TEST(NovelViewsTest, WithoutHeldOutViewsEachSourceIsRenderedFromTheOthers) {
   EXPECT_EQ(stills["views"][0]["target"], "leave-one-out");
   EXPECT_EQ(stills["views"][0]["sources"].size(), 2u);
   for (const auto& s : stills["views"][0]["sources"]) EXPECT_NE(s, stills["views"][0]["view"]);
+}
+
+// Tiles of rays fit in half of the free memory; the per-ray figure is the bench's measurement
+// (4096-ray tiles of 32 + 32 samples from 3 views held about 12 GB, i.e. ~2.9 MB per ray).
+TEST(NovelViewsTest, RenderTilesShrinkToFitInHalfTheFreeMemory) {
+  RenderOptions o;
+  o.coarse_samples = 32, o.fine_samples = 32;
+  const int64_t per_ray = RenderBytesPerRay(o, 3);
+  EXPECT_NEAR(per_ray / 12e9 * 4096, 1.0, 0.1);
+  EXPECT_EQ(ChunkForMemory(1024, per_ray, int64_t{64} << 30), 1024);  // plenty free: as asked
+  EXPECT_EQ(ChunkForMemory(1024, per_ray, int64_t{1} << 30), static_cast<int>((int64_t{1} << 29) / per_ray));
+  EXPECT_EQ(ChunkForMemory(1024, per_ray, 1000), kMinChunkRays);       // never below the floor
+  EXPECT_EQ(ChunkForMemory(1024, per_ray, -1), 1024);                  // unknown: as asked
+  EXPECT_GT(AvailableMemoryBytes(), 0);
 }
 
 // A scene of cameras that all look down world +z with image "up" along world -y (OpenCV axes:
