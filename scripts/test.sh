@@ -2,9 +2,12 @@
 # Configures, builds and runs the whole test suite. Data tests read SPARSENVS_DATA (default
 # ../shared/data next to the checkout) and skip with a message when it is absent, unless
 # SPARSENVS_REQUIRE_DATA=1 (as in CI) makes them fail instead.
-# Then the parsers (the io library: images, EXIF, .npy, COLMAP models, JSON formats, workspace
-# files, GIF) are rebuilt with AddressSanitizer + UndefinedBehaviorSanitizer in build-asan/ and
-# their tests run again there; SPARSENVS_SKIP_SANITIZERS=1 skips that pass.
+# Then the parser and pipeline tests are rebuilt with AddressSanitizer + UndefinedBehaviorSanitizer
+# (-O1, errors fatal) in build-asan/ and run again there: the io library's tests (images, EXIF,
+# .npy, COLMAP models, JSON formats, workspace files, GIF) and the pipeline's unit tests, the CLI
+# ones through a sanitized binary. Left out there: the data/colmap/stability suites and the
+# several-minute corpus, kill and distributed tests, which run in the first pass.
+# SPARSENVS_SKIP_SANITIZERS=1 skips the second pass.
 #   bash scripts/test.sh [extra ctest arguments, e.g. -L unit]
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -18,11 +21,14 @@ cd "$build"
 SPARSENVS_DATA="$data" ctest --output-on-failure -j "$jobs" "$@"
 [[ "${SPARSENVS_SKIP_SANITIZERS:-0}" == 1 ]] && exit 0
 cd "$root"
-parsers=(camera_test npy_test colmap_model_test image_io_test scene_formats_test workspace_test gif_test)
+sanitized=(camera_test npy_test colmap_model_test image_io_test scene_formats_test workspace_test gif_test
+           volume_rendering_test photos_test metrics_test evaluate_test synth_test train_test novel_views_test cli_test)
 asan=${SPARSENVS_ASAN_BUILD_DIR:-build-asan}
-cmake -S . -B "$asan" -DCMAKE_BUILD_TYPE=RelWithDebInfo -DSPARSENVS_SANITIZE=ON -DSPARSENVS_BUILD_TESTS=ON -DSPARSENVS_DATA_DIR="$data" >/dev/null
-cmake --build "$asan" -j "$jobs" --target "${parsers[@]}"
+cmake -S . -B "$asan" -DCMAKE_BUILD_TYPE=RelWithDebInfo -DCMAKE_CXX_FLAGS_RELWITHDEBINFO="-O1 -g1" -DSPARSENVS_SANITIZE=ON \
+  -DSPARSENVS_BUILD_TESTS=ON -DSPARSENVS_DATA_DIR="$data" >/dev/null
+cmake --build "$asan" -j "$jobs" --target sparsenvs "${sanitized[@]}"
 cd "$asan"
-pattern="^($(IFS='|'; echo "${parsers[*]}"))\$"
-ASAN_OPTIONS=detect_leaks=1:abort_on_error=1 UBSAN_OPTIONS=print_stacktrace=1 SPARSENVS_DATA="$data" \
+pattern="^($(IFS='|'; echo "${sanitized[*]}"))\$"
+# Leak checking is off: LibTorch's process-lifetime allocations would drown real reports.
+ASAN_OPTIONS=detect_leaks=0:abort_on_error=1 UBSAN_OPTIONS=print_stacktrace=1 SPARSENVS_DATA="$data" \
   ctest --output-on-failure -j "$jobs" -R "$pattern"
