@@ -15,6 +15,7 @@
 #include <thread>
 
 #include "io/atomic_file.h"
+#include "io/check.h"
 #include "io/scene.h"
 #include "io/workspace.h"
 #include "pipeline/pose_error.h"
@@ -109,7 +110,14 @@ TEST(KillRerunTest, KilledDuringFinetuningOrRenderingARerunGivesTheUninterrupted
   };
   const std::vector<KillPoint> points = {
       {"during fine-tuning, after its first checkpoint",
-       [](const fs::path& ws) { return fs::exists(ws / "model/finetune/latest.ckpt") && ReadFile(ws / "model/finetune/train_log.csv").find("\n60,") != std::string::npos; }},
+       [](const fs::path& ws) {
+         // The checkpoint is written before the log: either may be missing or mid-rename.
+         try {
+           return fs::exists(ws / "model/finetune/latest.ckpt") && ReadFile(ws / "model/finetune/train_log.csv").find("\n60,") != std::string::npos;
+         } catch (const Error&) {
+           return false;
+         }
+       }},
       {"during rendering of the camera path", [](const fs::path& ws) { return StagedHolds(ws, "renders", "path/005.png"); }},
   };
   for (const KillPoint& point : points) {
