@@ -37,6 +37,10 @@ class ThrowOnDestroy {
 
 }  // namespace internal
 
+// The first line of a library's message (LibTorch's and c10d's run over many, with a backtrace),
+// so that an error built from it stays one line.
+inline std::string FirstLine(const std::string& text) { return text.substr(0, text.find('\n')); }
+
 // Builds a message fluently: throw Error(Msg() << path << ": expected 17 columns, found " << n);
 class Msg {
  public:

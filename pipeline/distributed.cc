@@ -9,12 +9,6 @@
 #include "io/check.h"
 
 namespace sparsenvs {
-namespace {
-
-std::string FirstLine(const std::string& text) { return text.substr(0, text.find('\n')); }
-
-}  // namespace
-
 void DistributedOptions::FromEnvironment() {
   auto env = [](const char* name) -> const char* { return std::getenv(name); };
   try {

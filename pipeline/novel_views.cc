@@ -172,8 +172,6 @@ std::vector<Rigid3> CameraPath(const TrainingScene& scene, const std::vector<int
 namespace {
 
 std::string Stem(const std::string& name) { return fs::path(name).stem().string(); }
-// LibTorch's messages run over many lines (with a C++ backtrace); an error line keeps the first.
-std::string FirstLine(const std::string& text) { return text.substr(0, text.find('\n')); }
 
 cv::Mat ErrorMap(const cv::Mat& render, const cv::Mat& truth) {
   cv::Mat diff, grey(render.size(), CV_8U);

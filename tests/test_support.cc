@@ -1,5 +1,6 @@
 #include "tests/test_support.h"
 
+#include <fcntl.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -61,6 +62,25 @@ CliResult RunCli(const std::vector<std::string>& args) {
   std::string command = Quote(SPARSENVS_BINARY);
   for (const std::string& a : args) command += " " + Quote(a);
   return RunShell(command);
+}
+
+pid_t SpawnCli(const std::vector<std::string>& args, const fs::path& log, const std::map<std::string, std::string>& env,
+               bool own_process_group) {
+  const pid_t pid = ::fork();
+  if (pid == 0) {
+    if (own_process_group) ::setpgid(0, 0);
+    const int fd = ::open(log.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+    ::dup2(fd, STDOUT_FILENO);
+    ::dup2(fd, STDERR_FILENO);
+    for (const auto& [name, value] : env) ::setenv(name.c_str(), value.c_str(), 1);
+    std::vector<char*> argv = {const_cast<char*>(SPARSENVS_BINARY)};
+    for (const std::string& a : args) argv.push_back(const_cast<char*>(a.c_str()));
+    argv.push_back(nullptr);
+    ::execv(SPARSENVS_BINARY, argv.data());
+    ::_exit(127);
+  }
+  if (own_process_group) ::setpgid(pid, pid);  // also from here, so that it holds before the caller signals
+  return pid;
 }
 
 bool HaveProgram(const std::string& name) {

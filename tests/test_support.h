@@ -2,6 +2,7 @@
 // Helpers shared by the tests: the data folder, temporary folders, running the CLI, and
 // snapshots of a folder's contents (to prove that a failed command changed nothing).
 #include <gtest/gtest.h>
+#include <sys/types.h>
 
 #include <filesystem>
 #include <functional>
@@ -46,6 +47,11 @@ struct CliResult {
 };
 // Runs the built sparsenvs binary with `args` (each shell-quoted).
 CliResult RunCli(const std::vector<std::string>& args);
+// Starts the built sparsenvs binary with `args` in the background, stdout and stderr into `log`,
+// with `env` added to its environment; in a process group of its own (pgid = pid) when asked, so
+// that the whole tree can be signalled. Returns its pid.
+pid_t SpawnCli(const std::vector<std::string>& args, const std::filesystem::path& log, const std::map<std::string, std::string>& env = {},
+               bool own_process_group = false);
 // Runs a shell command line, capturing its stdout and stderr.
 CliResult RunShell(const std::string& command);
 bool HaveProgram(const std::string& name);

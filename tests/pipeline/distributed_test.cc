@@ -8,7 +8,6 @@
 
 #include <chrono>
 #include <cstdlib>
-#include <fcntl.h>
 #include <thread>
 
 #include "io/atomic_file.h"
@@ -20,21 +19,8 @@ namespace sparsenvs {
 namespace {
 namespace fs = std::filesystem;
 
-// Starts the CLI with stdout/stderr in `log`; returns its pid.
 pid_t Spawn(const std::vector<std::string>& args, const fs::path& log, const std::string& threads) {
-  const pid_t pid = fork();
-  if (pid == 0) {
-    const int fd = open(log.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
-    dup2(fd, STDOUT_FILENO);
-    dup2(fd, STDERR_FILENO);
-    setenv("OMP_NUM_THREADS", threads.c_str(), 1);
-    std::vector<char*> argv = {const_cast<char*>(SPARSENVS_BINARY)};
-    for (const std::string& a : args) argv.push_back(const_cast<char*>(a.c_str()));
-    argv.push_back(nullptr);
-    execv(SPARSENVS_BINARY, argv.data());
-    _exit(127);
-  }
-  return pid;
+  return testing::SpawnCli(args, log, {{"OMP_NUM_THREADS", threads}});
 }
 
 // Exit status of `pid`, or -1 when it is still running after `seconds` (then it is killed).

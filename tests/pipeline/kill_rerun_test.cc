@@ -9,7 +9,6 @@
 #include <unistd.h>
 
 #include <chrono>
-#include <fcntl.h>
 #include <functional>
 #include <nlohmann/json.hpp>
 #include <thread>
@@ -30,19 +29,7 @@ using nlohmann::json;
 // Starts the CLI in a process group of its own, waits until `ready()` holds, then SIGKILLs the
 // whole group (COLMAP included, as a closed terminal would). Returns false if the run ended first.
 bool KillWhen(const std::vector<std::string>& args, const fs::path& log, const std::function<bool()>& ready) {
-  const pid_t pid = fork();
-  if (pid == 0) {
-    setpgid(0, 0);
-    const int fd = open(log.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
-    dup2(fd, STDOUT_FILENO);
-    dup2(fd, STDERR_FILENO);
-    std::vector<char*> argv = {const_cast<char*>(SPARSENVS_BINARY)};
-    for (const std::string& a : args) argv.push_back(const_cast<char*>(a.c_str()));
-    argv.push_back(nullptr);
-    execv(SPARSENVS_BINARY, argv.data());
-    _exit(127);
-  }
-  setpgid(pid, pid);
+  const pid_t pid = testing::SpawnCli(args, log, {}, /*own_process_group=*/true);
   const auto deadline = std::chrono::steady_clock::now() + std::chrono::minutes(5);
   int status = 0;
   while (std::chrono::steady_clock::now() < deadline) {
