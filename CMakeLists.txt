@@ -27,8 +27,11 @@ find_package(Boost REQUIRED COMPONENTS program_options)
 find_package(Torch REQUIRED)
 find_package(Ceres REQUIRED)
 find_package(SQLite3 REQUIRED)
+find_package(assimp REQUIRED)
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(EXIV2 REQUIRED IMPORTED_TARGET exiv2)
+# libzip's own CMake package needs the zip tools installed; its pkg-config file does not.
+pkg_check_modules(LIBZIP REQUIRED IMPORTED_TARGET libzip)
 
 configure_file(${CMAKE_SOURCE_DIR}/io/version.h.in ${CMAKE_BINARY_DIR}/generated/sparsenvs/version.h)
 

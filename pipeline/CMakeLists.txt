@@ -7,7 +7,9 @@ add_library(sparsenvs_pipeline
   evaluate.cc
   export.cc
   few_view_sfm.cc
+  furniture.cc
   import.cc
+  mesh.cc
   novel_views.cc
   photos.cc
   sfm.cc
@@ -25,6 +27,6 @@ add_library(sparsenvs_pipeline
 target_compile_options(sparsenvs_pipeline PRIVATE ${SPARSENVS_WARNINGS})
 # ProcessGroupGloo.hpp is only declared with these (Debian's LibTorch is built with c10d and Gloo).
 set_source_files_properties(distributed.cc PROPERTIES COMPILE_DEFINITIONS "USE_DISTRIBUTED;USE_C10D_GLOO")
-target_link_libraries(sparsenvs_pipeline PUBLIC sparsenvs_io sparsenvs_model PRIVATE opencv_calib3d opencv_imgcodecs Ceres::ceres SQLite::SQLite3)
+target_link_libraries(sparsenvs_pipeline PUBLIC sparsenvs_io sparsenvs_model PRIVATE opencv_calib3d opencv_imgcodecs Ceres::ceres SQLite::SQLite3 assimp::assimp PkgConfig::LIBZIP)
 
 add_subdirectory(cli)

@@ -172,16 +172,82 @@ void Render(const std::vector<Primitive>& prims, const Light& light, const Camer
     }
 }
 
-cv::Mat Rgb(const cv::Mat& rgba) {
-  cv::Mat rgb(rgba.size(), CV_32FC3);
-  rgba.forEach<cv::Vec4f>([&](const cv::Vec4f& p, const int* pos) { rgb.at<cv::Vec3f>(pos[0], pos[1]) = {p[0], p[1], p[2]}; });
-  return rgb;
-}
-
 }  // namespace
 
+GeneratedSceneWriter::GeneratedSceneWriter(fs::path dir, bool forward, const Camera& camera, double camera_angle_x)
+    : dir_(std::move(dir)), forward_(forward), camera_(camera), camera_angle_x_(camera_angle_x) {}
+
+void GeneratedSceneWriter::Add(const cv::Mat& rgb, const cv::Mat& alpha, const cv::Mat& depth, const Rigid3& pose) {
+  const int i = views_++;
+  char name[32];
+  if (forward_) {
+    std::snprintf(name, sizeof(name), "view_%03d.png", i);
+    fs::create_directories(dir_ / "images");
+    SaveImageRgb(dir_ / "images" / name, rgb);
+    cv::Mat depth64;
+    depth.convertTo(depth64, CV_64F);
+    std::vector<double> depths;
+    for (int y = 0; y < depth64.rows; ++y)
+      for (int x = 0; x < depth64.cols; ++x)
+        if (depth64.at<double>(y, x) > 0) depths.push_back(depth64.at<double>(y, x));
+    if (depths.empty()) throw Error(Msg() << "generated view " << i << " sees nothing: LLFF bounds need depths");
+    std::sort(depths.begin(), depths.end());
+    // LLFF's bounds: the 0.1 and 99.9 percentiles of the depths this view sees.
+    rows_.push_back({LlffFromCamera(camera_, pose), depths[depths.size() / 1000], depths[depths.size() * 999 / 1000]});
+  } else {
+    const bool test = i % 8 == 0;
+    std::snprintf(name, sizeof(name), "r_%d", i);
+    const fs::path dir = dir_ / (test ? "test" : "train");
+    fs::create_directories(dir);
+    cv::Mat a = alpha.empty() ? cv::Mat(rgb.size(), CV_32F, cv::Scalar(1)) : alpha;
+    std::vector<cv::Mat> channels;
+    cv::split(rgb, channels);
+    cv::Mat bgra;
+    cv::merge(std::vector<cv::Mat>{channels[2], channels[1], channels[0], a}, bgra);
+    bgra.convertTo(bgra, CV_8UC4, 255.0);
+    std::vector<uchar> png;
+    cv::imencode(".png", bgra, png);
+    WriteFileAtomic(dir / (std::string(name) + ".png"), std::string(png.begin(), png.end()));
+    const Eigen::Matrix4d m = OpenGlCamToWorld(pose);
+    nlohmann::json matrix = nlohmann::json::array();
+    for (int r = 0; r < 4; ++r) matrix.push_back({m(r, 0), m(r, 1), m(r, 2), m(r, 3)});
+    (test ? frames_test_ : frames_train_).push_back({{"file_path", std::string("./") + (test ? "test/" : "train/") + name}, {"transform_matrix", matrix}});
+  }
+}
+
+void GeneratedSceneWriter::Finish() {
+  if (forward_) {
+    WritePosesBounds(rows_, dir_ / "poses_bounds.npy");
+  } else {
+    WriteFileAtomic(dir_ / "transforms_train.json", nlohmann::json{{"camera_angle_x", camera_angle_x_}, {"frames", frames_train_}}.dump(2));
+    WriteFileAtomic(dir_ / "transforms_test.json", nlohmann::json{{"camera_angle_x", camera_angle_x_}, {"frames", frames_test_}}.dump(2));
+  }
+}
+
+FurnitureOptions SynthOptions::Furniture() const {
+  FurnitureOptions f;
+  f.source = catalogues;
+  f.kind = kind.empty() ? "object" : kind;
+  f.out = out;
+  f.count = count;
+  f.seed = seed;
+  f.views = views;
+  f.width = width;
+  f.height = height;
+  f.background = background;
+  f.jobs = jobs;
+  return f;
+}
+
 void SynthOptions::Check() const {
-  if (kind != "forward" && kind != "object") throw Error(Msg() << "--kind must be forward or object, got '" << kind << "'");
+  if (source == "furniture") {
+    if (baseline != 1) throw Error("--baseline applies to --source procedural only");
+    Furniture().Check();
+    return;
+  }
+  if (source != "procedural") throw Error(Msg() << "--source must be procedural or furniture, got '" << source << "'");
+  if (count != 0) throw Error("--count applies to --source furniture only (procedural writes one scene)");
+  if (!kind.empty() && kind != "forward" && kind != "object") throw Error(Msg() << "--kind must be forward or object, got '" << kind << "'");
   if (out.empty()) throw Error("missing --out");
   if (views < 0 || (views > 0 && views < 3)) throw Error("--views must be at least 3 (or 0 for the default)");
   if (!(baseline > 0) || baseline > 20) throw Error("--baseline must be in (0, 20]");
@@ -193,7 +259,7 @@ int Synthesize(const SynthOptions& o) {
   if (fs::exists(out / "poses_bounds.npy") || fs::exists(out / "transforms_train.json"))
     throw Error(Msg() << out.string() << ": already holds a scene; choose another --out");
   SceneBuilder rng(o.seed * 2 + (o.kind == "object" ? 1 : 0));
-  const bool forward = o.kind == "forward";
+  const bool forward = o.kind != "object";
   const int n = o.views > 0 ? o.views : forward ? 20 : 40;
   Camera camera;
   camera.width = o.width > 0 ? o.width : forward ? 252 : 200;
@@ -242,46 +308,17 @@ int Synthesize(const SynthOptions& o) {
 
   fs::create_directories(out);
   const fs::path staged = MakeStagingDirectory(out / "scene");
-  std::vector<LlffRow> rows;
-  nlohmann::json frames_train = nlohmann::json::array(), frames_test = nlohmann::json::array();
+  GeneratedSceneWriter writer(staged, forward, camera, fov_x);
   for (int i = 0; i < n; ++i) {
     cv::Mat rgba, depth;
     Render(prims, light, camera, poses[i], &rgba, &depth);
-    char name[32];
-    if (forward) {
-      std::snprintf(name, sizeof(name), "view_%03d.png", i);
-      fs::create_directories(staged / "images");
-      SaveImageRgb(staged / "images" / name, Rgb(rgba));
-      std::vector<double> depths;
-      for (int y = 0; y < depth.rows; ++y)
-        for (int x = 0; x < depth.cols; ++x)
-          if (depth.at<double>(y, x) > 0) depths.push_back(depth.at<double>(y, x));
-      std::sort(depths.begin(), depths.end());
-      // LLFF's bounds: the 0.1 and 99.9 percentiles of the depths this view sees.
-      rows.push_back({LlffFromCamera(camera, poses[i]), depths[depths.size() / 1000], depths[depths.size() * 999 / 1000]});
-    } else {
-      const bool test = i % 8 == 0;
-      std::snprintf(name, sizeof(name), "r_%d", i);
-      const fs::path dir = staged / (test ? "test" : "train");
-      fs::create_directories(dir);
-      cv::Mat bgra;
-      cv::cvtColor(rgba, bgra, cv::COLOR_RGBA2BGRA);
-      bgra.convertTo(bgra, CV_8UC4, 255.0);
-      std::vector<uchar> png;
-      cv::imencode(".png", bgra, png);
-      WriteFileAtomic(dir / (std::string(name) + ".png"), std::string(png.begin(), png.end()));
-      const Eigen::Matrix4d m = OpenGlCamToWorld(poses[i]);
-      nlohmann::json matrix = nlohmann::json::array();
-      for (int r = 0; r < 4; ++r) matrix.push_back({m(r, 0), m(r, 1), m(r, 2), m(r, 3)});
-      (test ? frames_test : frames_train).push_back({{"file_path", std::string("./") + (test ? "test/" : "train/") + name}, {"transform_matrix", matrix}});
-    }
+    std::vector<cv::Mat> channels;
+    cv::split(rgba, channels);
+    cv::Mat rgb;
+    cv::merge(std::vector<cv::Mat>{channels[0], channels[1], channels[2]}, rgb);
+    writer.Add(rgb, forward ? cv::Mat() : channels[3], depth, poses[i]);
   }
-  if (forward) {
-    WritePosesBounds(rows, staged / "poses_bounds.npy");
-  } else {
-    WriteFileAtomic(staged / "transforms_train.json", nlohmann::json{{"camera_angle_x", fov_x}, {"frames", frames_train}}.dump(2));
-    WriteFileAtomic(staged / "transforms_test.json", nlohmann::json{{"camera_angle_x", fov_x}, {"frames", frames_test}}.dump(2));
-  }
+  writer.Finish();
   // Move the finished scene's entries into `out`.
   for (const auto& entry : fs::directory_iterator(staged)) fs::rename(entry.path(), out / entry.path().filename());
   fs::remove_all(staged);

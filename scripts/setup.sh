@@ -15,6 +15,8 @@ packages=(
   libceres-dev
   libtorch-dev
   libgloo-dev
+  # Mesh loading (OBJ/MTL) and zip archives for the furniture training scenes (pipeline/furniture.cc).
+  libassimp-dev libzip-dev
   # LibTorch runs ~3x slower on the ATLAS BLAS that colmap pulls in; this one wins the alternative.
   libopenblas0-pthread
   googletest libgtest-dev libgmock-dev
@@ -22,7 +24,8 @@ packages=(
   ffmpeg
 )
 if [[ "${1:-}" == "--training" ]]; then
-  packages+=(sweethome3d-furniture libassimp-dev libzip-dev)
+  # The Sweet Home 3D furniture catalogues (125 MB) that scripts/make_furniture_data.sh renders.
+  packages+=(sweethome3d-furniture)
 fi
 
 missing=()

@@ -52,3 +52,5 @@ sparsenvs_test(distributed_test pipeline/distributed_test.cc "distributed" spars
 add_dependencies(distributed_test sparsenvs)
 sparsenvs_test(kill_rerun_test pipeline/kill_rerun_test.cc "unit;colmap" sparsenvs_pipeline)
 add_dependencies(kill_rerun_test sparsenvs)
+sparsenvs_test(mesh_test pipeline/mesh_test.cc "unit" sparsenvs_pipeline)
+sparsenvs_test(furniture_test pipeline/furniture_test.cc "unit" sparsenvs_pipeline PkgConfig::LIBZIP)

@@ -1,6 +1,7 @@
 #include "pipeline/cli/commands.h"
 
 #include <boost/program_options.hpp>
+#include <iomanip>
 #include <iostream>
 #include <optional>
 #include <type_traits>
@@ -182,6 +183,10 @@ int TrainCommand(const std::vector<std::string>& args) {
             "min-views", po::value(&o->min_views)->default_value(o->min_views), "fewest source views per step")(
             "max-views", po::value(&o->max_views)->default_value(o->max_views), "most source views per step")(
             "max-image-size", po::value(&o->max_image_size)->default_value(o->max_image_size), "longest image side while training")(
+            "data-fraction", po::value(&o->data_fraction)->default_value(o->data_fraction),
+            "share of the steps that draw a --data scene, the rest drawing a --scene one (0: all scenes alike)")(
+            "lazy-images", po::bool_switch(&o->lazy_images),
+            "decode each training image when a step uses it instead of holding all in memory (for large --scene sets)")(
             "log-every", po::value(&o->log_every)->default_value(o->log_every), "steps per log row")(
             "checkpoint-every", po::value(&o->checkpoint_every)->default_value(o->checkpoint_every), "steps per checkpoint")(
             "validate-every", po::value(&o->validate_every)->default_value(o->validate_every), "steps per validation")(
@@ -298,21 +303,38 @@ int PoseErrorCommand(const std::vector<std::string>& args) {
 }
 
 constexpr char kSynthSummary[] =
-    "Generate a procedural scene with exact cameras: textured spheres, boxes and planes under Lambert + ambient "
-    "light; forward-facing as LLFF, object-centric as Blender. Deterministic given --seed.";
+    "Generate training scenes with exact cameras, forward-facing as LLFF, object-centric as Blender; deterministic given --seed.\n"
+    "  --source procedural: one scene of textured spheres, boxes and planes under Lambert + ambient light, into --out.\n"
+    "  --source furniture: --count scenes rendered from the Sweet Home 3D catalogues (Debian: sweethome3d-furniture) into\n"
+    "    --out/object_NNNN (one model, views around it) or --out/forward_NNNN (models on a floor before a wall), with\n"
+    "    --out/manifest.json naming every model and its licence; a rerun skips the scenes already written.";
 int SynthCommand(const std::vector<std::string>& args) {
   return RunCommand<SynthOptions>(
       "synth", kSynthSummary, args,
       [](po::options_description& d, SynthOptions* o) {
-        d.add_options()("seed", po::value(&o->seed)->default_value(o->seed), "random seed")(
-            "kind", po::value(&o->kind)->default_value(o->kind), "forward | object")(
-            "out", po::value(&o->out)->required(), "scene folder to write")(
-            "views", po::value(&o->views)->default_value(o->views), "views (0: 20 forward, 40 object)")(
-            "width", po::value(&o->width)->default_value(o->width), "image width (0: 252 forward, 200 object)")(
-            "height", po::value(&o->height)->default_value(o->height), "image height (0: 189 forward, 200 object)")(
-            "baseline", po::value(&o->baseline)->default_value(o->baseline), "forward: camera spacing scale (1: LLFF-like)");
+        d.add_options()("source", po::value(&o->source)->default_value(o->source), "procedural | furniture")(
+            "seed", po::value(&o->seed)->default_value(o->seed), "random seed")(
+            "kind", po::value(&o->kind), "forward | object (default: forward for procedural, object for furniture)")(
+            "out", po::value(&o->out)->required(), "scene folder (procedural) or folder of scenes (furniture) to write")(
+            "views", po::value(&o->views)->default_value(o->views), "views (0: procedural 20 forward / 40 object; furniture 30 / 50)")(
+            "width", po::value(&o->width)->default_value(o->width), "image width (0: procedural 252 / 200; furniture 400 / 400)")(
+            "height", po::value(&o->height)->default_value(o->height), "image height (0: procedural 189 / 200; furniture 300 / 400)")(
+            "baseline", po::value(&o->baseline)->default_value(o->baseline), "procedural forward: camera spacing scale (1: LLFF-like)")(
+            "count", po::value(&o->count)->default_value(o->count), "furniture: number of scenes")(
+            "catalogues", po::value(&o->catalogues)->default_value(o->catalogues), "furniture: folder of .sh3f catalogues (or one file)")(
+            "background", po::value(&o->background)->default_value(o->background), "furniture object scenes: white (alpha kept) | random")(
+            "jobs", po::value(&o->jobs)->default_value(o->jobs), "furniture: scenes rendered at once (0: the core count)");
       },
-      [](const SynthOptions& o) { std::cout << "wrote " << Synthesize(o) << " views to " << o.out << "\n"; });
+      [](const SynthOptions& o) {
+        if (o.source == "procedural") {
+          std::cout << "wrote " << Synthesize(o) << " views to " << o.out << "\n";
+          return;
+        }
+        const FurnitureReport r = SynthesizeFurniture(o.Furniture());
+        std::cout << "synth: " << r.written << " scenes written, " << r.already_there << " already there, " << r.skipped << " skipped, in "
+                  << std::fixed << std::setprecision(1) << r.seconds << " s; manifest: " << (std::filesystem::path(o.out) / "manifest.json").string()
+                  << "\n";
+      });
 }
 
 void BindEval(po::options_description& d, EvalOptions* o) {
