@@ -226,7 +226,7 @@ void Infer(const InferOptions& o) {
   {
     torch::NoGradGuard no_grad;
     for (int i : sources)
-      features.tensors["features/" + scene.views[i].name] = network->feature_net(ToFloatImage(scene.views[i].image).unsqueeze(0)).squeeze(0);
+      features.tensors["features/" + scene.views[i].name] = network->feature_net(ToFloatImage(ViewImage(scene.views[i])).unsqueeze(0)).squeeze(0);
   }
   features.meta = {{"weights", o.checkpoint}, {"weights_digest", digest}, {"resolution", o.resolution},
                    {"size", {scene.width(), scene.height()}}};

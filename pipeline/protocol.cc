@@ -30,7 +30,7 @@ SourceViews FeatureCache::Sources(Network& network, const TrainingScene& scene, 
   for (int i : views) {
     torch::Tensor& cached = cache_[{i, feature_scale}];
     if (!cached.defined()) {
-      torch::Tensor input = ToFloatImage(scene.views[i].image).unsqueeze(0);
+      torch::Tensor input = ToFloatImage(ViewImage(scene.views[i])).unsqueeze(0);
       if (feature_scale != 1) {
         const int64_t h = std::max<int64_t>(16, std::lround(input.size(2) * feature_scale));
         const int64_t w = std::max<int64_t>(16, std::lround(input.size(3) * feature_scale));
@@ -73,7 +73,7 @@ ViewResult RenderTarget(Network& network, const TrainingScene& scene, int target
   }
   result.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   result.samples_per_ray = image.samples_per_ray;
-  result.truth = TensorToImage(ToFloatImage(view.image));
+  result.truth = TensorToImage(ToFloatImage(ViewImage(view)));
   result.psnr = Psnr(result.rgb, result.truth);
   result.ssim = Ssim(result.rgb, result.truth);
   return result;

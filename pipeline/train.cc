@@ -29,7 +29,8 @@ int64_t RandomInt(at::Generator& generator, int64_t n) { return torch::randint(n
 json OptionsToJson(const TrainOptions& o) {
   return {{"data", o.data}, {"extra_scenes", o.extra_scenes}, {"validation_scenes", o.validation_scenes}, {"batch_rays", o.batch_rays},
           {"lr", o.lr}, {"lr_end", o.lr_end}, {"lr_decay_steps", o.lr_decay_steps}, {"min_views", o.min_views},
-          {"max_views", o.max_views}, {"max_image_size", o.max_image_size}, {"seed", o.seed}};
+          {"max_views", o.max_views}, {"max_image_size", o.max_image_size}, {"seed", o.seed},
+          {"data_fraction", o.data_fraction}};
 }
 
 double LearningRate(const TrainOptions& o, int step) {
@@ -132,6 +133,7 @@ void TrainOptions::Check() const {
   if (lr_decay_steps < 1) throw Error("--lr-decay-steps must be at least 1");
   if (min_views < 1 || max_views < min_views) throw Error("need 1 <= --min-views <= --max-views");
   if (max_image_size < 32) throw Error("--max-image-size must be at least 32");
+  if (!(data_fraction >= 0 && data_fraction < 1)) throw Error("--data-fraction must be in [0, 1)");
   if (log_every < 1 || checkpoint_every < 1 || validate_every < 1) throw Error("--log-every, --checkpoint-every and --validate-every must be >= 1");
   if (checkpoint_every % log_every != 0) throw Error("--checkpoint-every must be a multiple of --log-every (so a resumed log lines up)");
   distributed.Check();
@@ -151,12 +153,13 @@ TrainSummary Train(const TrainOptions& options) {
     throw Error(Msg() << checkpoint_path.string() << ": a run already exists here; pass --resume to continue it or choose another --out");
 
   // Scenes: every folder under --data plus --scene folders; the validation scenes are held back.
-  std::vector<fs::path> folders;
+  std::vector<fs::path> folders, data_folders;
   if (!options.data.empty()) {
     if (!fs::is_directory(options.data)) throw Error(Msg() << options.data << ": training data folder not found");
     for (const auto& entry : fs::directory_iterator(options.data))
-      if (entry.is_directory()) folders.push_back(entry.path());
+      if (entry.is_directory()) data_folders.push_back(entry.path());
   }
+  folders = data_folders;
   for (const std::string& s : options.extra_scenes) folders.emplace_back(s);
   std::sort(folders.begin(), folders.end());
   std::vector<TrainingScene> scenes;
@@ -164,9 +167,10 @@ TrainSummary Train(const TrainOptions& options) {
   for (const fs::path& folder : folders) {
     const std::string name = folder.filename().string();
     if (IsEvaluationScene(name)) throw Error(Msg() << folder.string() << ": fern and lego are evaluation scenes and are never trained on");
-    TrainingScene scene = LoadTrainingScene(folder, options.max_image_size);
     const bool held_back =
         std::find(options.validation_scenes.begin(), options.validation_scenes.end(), name) != options.validation_scenes.end();
+    TrainingScene scene = LoadTrainingScene(folder, options.max_image_size, options.lazy_images && !held_back);
+    scene.from_data = std::find(data_folders.begin(), data_folders.end(), folder) != data_folders.end();
     std::cout << "train: scene " << name << ": " << scene.views.size() << " views " << scene.width() << "x" << scene.height() << " ("
               << ToString(scene.kind) << ")" << (held_back ? ", held back for validation" : "") << "\n";
     if (held_back) validation.push_back(std::move(scene));
@@ -180,6 +184,11 @@ TrainSummary TrainOnScenes(const TrainOptions& options, const std::vector<Traini
   const fs::path out = options.out;
   const fs::path checkpoint_path = out / "latest.ckpt", log_path = out / "train_log.csv";
   if (scenes.empty()) throw Error("no training scenes");
+  // With --data-fraction, the two lists the draw picks from.
+  std::vector<const TrainingScene*> from_data, from_scenes;
+  for (const TrainingScene& s : scenes) (s.from_data ? from_data : from_scenes).push_back(&s);
+  if (options.data_fraction > 0 && (from_data.empty() || from_scenes.empty()))
+    throw Error("--data-fraction needs training scenes from both --data and --scene");
   NetworkConfig config = options.network;
   int step = 0;
   std::optional<Checkpoint> resumed;
@@ -241,7 +250,12 @@ TrainSummary TrainOnScenes(const TrainOptions& options, const std::vector<Traini
     const double lr = LearningRate(options, step);
     for (auto& group : adam.param_groups()) static_cast<torch::optim::AdamOptions&>(group.options()).lr(lr);
     // The draw: scene, target view, number of sources, sources among the nearest, pixels.
-    const TrainingScene& scene = scenes[RandomInt(generator, scenes.size())];
+    const TrainingScene& scene = [&]() -> const TrainingScene& {
+      if (options.data_fraction <= 0) return scenes[RandomInt(generator, scenes.size())];
+      const bool data = torch::rand({1}, generator).item<double>() < options.data_fraction;
+      const std::vector<const TrainingScene*>& list = data ? from_data : from_scenes;
+      return *list[RandomInt(generator, list.size())];
+    }();
     const int n = static_cast<int>(scene.views.size());
     const int target = static_cast<int>(RandomInt(generator, n));
     const int v = std::min(n - 1, options.min_views + static_cast<int>(RandomInt(generator, options.max_views - options.min_views + 1)));

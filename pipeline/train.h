@@ -23,6 +23,9 @@ struct TrainOptions {
   int lr_decay_steps = 100000;                 // lr reaches lr_end here (independent of --steps)
   int min_views = 2, max_views = 4;            // sources per step, drawn uniformly
   int max_image_size = 400;                    // longest image side while training
+  double data_fraction = 0;                    // > 0: this share of the steps draws a --data scene, the rest a --scene one
+                                               // (0: every scene equally likely, whichever list it came from)
+  bool lazy_images = false;                    // decode training images when used instead of holding them (validation scenes stay loaded)
   int log_every = 10, checkpoint_every = 100, validate_every = 500;
   int seed = 0;
   NetworkConfig network;                       // used when starting fresh; a resumed run keeps its own

@@ -21,43 +21,76 @@ Scene ReadAnyScene(const fs::path& dir) {
   throw Error(Msg() << dir.string() << ": not a scene folder (no poses_bounds.npy, transforms_train.json or transforms.json)");
 }
 
-TrainingScene MakeTrainingScene(const Scene& scene, const std::string& name, int max_size) {
+namespace {
+
+// The working size for an image of `file_width` x `file_height`: at most max_size on the longer side.
+cv::Size WorkingSize(int file_width, int file_height, int max_size) {
+  const double scale = std::min(1.0, static_cast<double>(max_size) / std::max(file_width, file_height));
+  return {static_cast<int>(std::lround(file_width * scale)), static_cast<int>(std::lround(file_height * scale))};
+}
+
+// Undistorts (when the camera has distortion) and resizes a decoded file to `size`.
+cv::Mat PrepareImage(cv::Mat rgb, const Camera& file_camera, const cv::Size& size) {
+  if (file_camera.has_distortion()) {
+    cv::Mat k, undistorted;
+    cv::eigen2cv(file_camera.K(), k);
+    cv::undistort(rgb, undistorted, k, std::vector<double>(file_camera.distortion.begin(), file_camera.distortion.end()), k);
+    rgb = undistorted;
+  }
+  return ResizeArea(rgb, size.width, size.height);
+}
+
+}  // namespace
+
+torch::Tensor ViewImage(const TrainingView& view) {
+  if (view.image.defined()) return view.image;
+  cv::Mat rgb = LoadImageRgb(view.source_image);
+  if (rgb.cols != view.file_camera.width || rgb.rows != view.file_camera.height)
+    throw Error(Msg() << view.source_image.string() << ": image size differs from the scene's first image; sparsenvs needs one size per scene");
+  return ImageToUint8(PrepareImage(rgb, view.file_camera, {view.camera.width, view.camera.height}));
+}
+
+TrainingScene MakeTrainingScene(const Scene& scene, const std::string& name, int max_size, bool lazy) {
   TrainingScene out;
   out.name = name;
   out.kind = scene.kind;
+  cv::Size file_size;
   for (const SceneView& v : scene.views) {
-    cv::Mat rgb = LoadImageRgb(v.source_image);
-    // source_camera describes the stored images at their reference size; scale it to the file's.
-    Camera camera = v.source_camera.Scaled(rgb.cols, rgb.rows);
-    if (camera.has_distortion()) {
-      cv::Mat k, undistorted;
-      cv::eigen2cv(camera.K(), k);
-      cv::undistort(rgb, undistorted, k, std::vector<double>(camera.distortion.begin(), camera.distortion.end()), k);
-      rgb = undistorted;
-      camera.distortion = {0, 0, 0, 0};
+    cv::Mat rgb;
+    // A lazy scene decodes its first image only, for the size.
+    if (!lazy || out.views.empty()) {
+      rgb = LoadImageRgb(v.source_image);
+      if (!out.views.empty() && rgb.size() != file_size)
+        throw Error(Msg() << v.source_image.string() << ": image size differs from the scene's first image; sparsenvs needs one size per scene");
+      file_size = rgb.size();
     }
-    const double scale = std::min(1.0, static_cast<double>(max_size) / std::max(rgb.cols, rgb.rows));
-    const int width = static_cast<int>(std::lround(rgb.cols * scale)), height = static_cast<int>(std::lround(rgb.rows * scale));
-    rgb = ResizeArea(rgb, width, height);
-    camera = camera.Scaled(width, height);
+    // source_camera describes the stored images at their reference size; scale it to the file's.
+    const Camera file_camera = v.source_camera.Scaled(file_size.width, file_size.height);
+    const cv::Size size = WorkingSize(file_size.width, file_size.height, max_size);
+    Camera camera = file_camera;
+    camera.distortion = {0, 0, 0, 0};
+    camera = camera.Scaled(size.width, size.height);
     TrainingView view;
     view.name = v.name;
     view.split = v.split;
-    view.image = ImageToUint8(rgb);
+    if (lazy) {
+      view.source_image = v.source_image;
+      view.file_camera = file_camera;
+    } else {
+      view.image = ImageToUint8(PrepareImage(rgb, file_camera, size));
+    }
     view.camera = camera;
     view.cam_from_world = v.cam_from_world;
     view.tensors = ToTensors(camera, v.cam_from_world);
     view.near = v.near;
     view.far = v.far;
-    if (!out.views.empty() && (view.image.size(1) != out.views.front().image.size(1) || view.image.size(2) != out.views.front().image.size(2)))
-      throw Error(Msg() << v.source_image.string() << ": image size differs from the scene's first image; sparsenvs needs one size per scene");
     out.views.push_back(std::move(view));
   }
   return out;
 }
 
-TrainingScene LoadTrainingScene(const fs::path& dir, int max_size) {
-  return MakeTrainingScene(ReadAnyScene(dir), dir.filename().string(), max_size);
+TrainingScene LoadTrainingScene(const fs::path& dir, int max_size, bool lazy) {
+  return MakeTrainingScene(ReadAnyScene(dir), dir.filename().string(), max_size, lazy);
 }
 
 std::pair<double, double> RayRange(const TrainingView& view) { return {0.9 * view.near, 1.1 * view.far}; }
@@ -79,11 +112,12 @@ std::vector<int> NearestViews(const TrainingScene& scene, int target, const std:
 }
 
 PixelSample SamplePixels(const TrainingView& view, const torch::Tensor& pick) {
-  const int64_t width = view.image.size(2);
+  const torch::Tensor image = ViewImage(view);
+  const int64_t width = image.size(2);
   const torch::Tensor rows = torch::div(pick, width, "floor"), columns = pick - rows * width;
   PixelSample s;
   s.pixels = torch::stack({columns, rows}, 1).to(torch::kFloat32) + 0.5;
-  s.colours = ToFloatImage(view.image.flatten(1).index_select(1, pick).t());
+  s.colours = ToFloatImage(image.flatten(1).index_select(1, pick).t());
   return s;
 }
 
@@ -91,7 +125,7 @@ SourceViews StackSources(const TrainingScene& scene, const std::vector<int>& ind
   std::vector<torch::Tensor> images, ks, rs, ts;
   for (int i : indices) {
     const TrainingView& v = scene.views[i];
-    images.push_back(ToFloatImage(v.image));
+    images.push_back(ToFloatImage(ViewImage(v)));
     ks.push_back(v.tensors.intrinsics);
     rs.push_back(v.tensors.rotation);
     ts.push_back(v.tensors.translation);

@@ -15,19 +15,27 @@ namespace sparsenvs {
 struct TrainingView {
   std::string name;
   std::string split;
-  torch::Tensor image;  // uint8 [3,H,W]
+  torch::Tensor image;  // uint8 [3,H,W]; undefined for a lazy view (read with ViewImage)
   Camera camera;        // undistorted pinhole at the image's size
   Rigid3 cam_from_world;
   CameraTensors tensors;
   double near = 0, far = 0;
+  // A lazy view: the file, and its camera at the file's size (before undistortion and resizing).
+  std::filesystem::path source_image;
+  Camera file_camera;
 };
+
+// The view's image: `image`, or for a lazy view the file decoded, undistorted and resized as an
+// eager load would have done it (the same bytes).
+torch::Tensor ViewImage(const TrainingView& view);
 
 struct TrainingScene {
   std::string name;
   SceneKind kind = SceneKind::kForwardFacing;
   std::vector<TrainingView> views;
-  int width() const { return static_cast<int>(views.front().image.size(2)); }
-  int height() const { return static_cast<int>(views.front().image.size(1)); }
+  bool from_data = false;  // training: one of the --data folders (not a --scene one)
+  int width() const { return views.front().camera.width; }
+  int height() const { return views.front().camera.height; }
 };
 
 // Which reader a folder needs: LLFF (poses_bounds.npy, images folder detected), Blender
@@ -35,8 +43,11 @@ struct TrainingScene {
 Scene ReadAnyScene(const std::filesystem::path& dir);
 // Reads the scene and its images; distorted cameras are undistorted (OpenCV, same K); images are
 // area-downsampled so the longest side is at most max_size. Images must share one size.
-TrainingScene LoadTrainingScene(const std::filesystem::path& dir, int max_size);
-TrainingScene MakeTrainingScene(const Scene& scene, const std::string& name, int max_size);
+// lazy: keep only the cameras in memory and decode a view's image each time it is used (for
+// training on more scenes than memory holds: the files stay in the page cache, shared between
+// processes). Every image of a lazy scene must have the first one's size.
+TrainingScene LoadTrainingScene(const std::filesystem::path& dir, int max_size, bool lazy = false);
+TrainingScene MakeTrainingScene(const Scene& scene, const std::string& name, int max_size, bool lazy = false);
 
 // Sampling range for rays of a view: its LLFF-style bounds widened by 10 % each way, as NeRF-style
 // loaders do for forward-facing scenes.

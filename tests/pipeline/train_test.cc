@@ -71,6 +71,58 @@ TEST(TrainTest, TenStepsThenTenResumedEqualTwentyStraight) {
   EXPECT_TRUE(fs::exists(dir / "resumed/training_curve.png"));
 }
 
+TEST(TrainTest, LazyImagesTrainExactlyAsLoadedOnes) {
+  // Decoding each image when used gives the bytes an eager load holds, so the run is the same.
+  testing::TempDir dir;
+  testing::WriteSyntheticLlffScene(dir / "data/scene_a", 6, 96, 72, 1, 1);  // resized to 64 x 48 on load
+  testing::WriteSyntheticLlffScene(dir / "data/scene_v", 4, 64, 48, 1, 3);
+  const TrainingScene eager = LoadTrainingScene(dir / "data/scene_a", 64), lazy = LoadTrainingScene(dir / "data/scene_a", 64, true);
+  ASSERT_EQ(eager.views.size(), lazy.views.size());
+  for (size_t i = 0; i < eager.views.size(); ++i) {
+    EXPECT_FALSE(lazy.views[i].image.defined());
+    EXPECT_TRUE(torch::equal(ViewImage(lazy.views[i]), eager.views[i].image));
+    EXPECT_EQ(lazy.views[i].camera.fx, eager.views[i].camera.fx);
+    EXPECT_EQ(lazy.views[i].camera.width, 64);
+  }
+  Train(TinyRun(dir / "data", dir / "eager", 6));
+  TrainOptions o = TinyRun(dir / "data", dir / "lazy", 6);
+  o.lazy_images = true;
+  Train(o);
+  const Checkpoint a = LoadCheckpoint(dir / "eager/latest.ckpt"), b = LoadCheckpoint(dir / "lazy/latest.ckpt");
+  for (const auto& [name, tensor] : a.tensors) EXPECT_TRUE(torch::equal(tensor, b.tensors.at(name))) << name;
+  // A lazy scene whose file changed size under it is refused when the view is used.
+  testing::WriteSyntheticLlffScene(dir / "data/scene_c", 4, 96, 72, 1, 4);
+  const TrainingScene changed = LoadTrainingScene(dir / "data/scene_c", 64, true);
+  testing::WriteSyntheticLlffScene(dir / "other", 4, 80, 60, 1, 4);
+  fs::copy_file(dir / "other/images/" / fs::path(changed.views[2].source_image).filename(), changed.views[2].source_image,
+                fs::copy_options::overwrite_existing);
+  testing::ExpectError([&] { ViewImage(changed.views[2]); }, "image size differs");
+}
+
+TEST(TrainTest, DataFractionDrawsFromBothListsAndNeedsBoth) {
+  testing::TempDir dir;
+  testing::WriteSyntheticLlffScene(dir / "data/scene_a", 6, 64, 48, 1, 1);
+  testing::WriteSyntheticLlffScene(dir / "data/scene_v", 4, 64, 48, 1, 3);
+  testing::WriteSyntheticLlffScene(dir / "extra/scene_e", 6, 64, 48, 1, 5);
+  TrainOptions o = TinyRun(dir / "data", dir / "only_data", 2);
+  o.data_fraction = 0.5;
+  testing::ExpectError([&] { Train(o); }, "--data-fraction");
+  // With both lists the run trains, and differs from the uniform draw's run over the same scenes.
+  o.extra_scenes = {(dir / "extra/scene_e").string()};
+  o.out = (dir / "fraction").string();
+  o.steps = 6;
+  Train(o);
+  TrainOptions uniform = o;
+  uniform.data_fraction = 0;
+  uniform.out = (dir / "uniform").string();
+  Train(uniform);
+  const Checkpoint a = LoadCheckpoint(dir / "fraction/latest.ckpt"), b = LoadCheckpoint(dir / "uniform/latest.ckpt");
+  EXPECT_EQ(a.meta["options"]["data_fraction"], 0.5);
+  EXPECT_FALSE(torch::equal(a.tensors.at("model/density_mlp.6.weight"), b.tensors.at("model/density_mlp.6.weight")));
+  o.data_fraction = 1;
+  EXPECT_THROW(o.Check(), Error);
+}
+
 TEST(TrainTest, RefusesToOverwriteARunAndToTrainOnEvaluationScenes) {
   testing::TempDir dir;
   testing::WriteSyntheticLlffScene(dir / "data/scene_a", 4, 64, 48, 1);
