@@ -320,12 +320,7 @@ void RenderForwardScene(const FurnitureOptions& o, const std::vector<FurnitureMo
   const int n = o.views > 0 ? o.views : 30;
   const int width = o.width > 0 ? o.width : 400, height = o.height > 0 ? o.height : 300;
   const double fov_x = rng.Uniform(0.9, 1.2);  // fern's photos: 1.1 rad
-  Camera camera;
-  camera.width = width;
-  camera.height = height;
-  camera.fx = camera.fy = 0.5 * width / std::tan(0.5 * fov_x);
-  camera.cx = 0.5 * width;
-  camera.cy = 0.5 * height;
+  const Camera camera = CameraFromFieldOfView(width, height, fov_x);
   const RasterOptions lighting = RandomLighting(rng, Vector3d(0, -1, -0.3).normalized());
   const int columns = static_cast<int>(std::ceil(std::sqrt(n * 4.0 / 3)));
   const double spacing = rng.Uniform(0.08, 0.15) * depth / 4;

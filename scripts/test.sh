@@ -4,9 +4,10 @@
 # SPARSENVS_REQUIRE_DATA=1 (as in CI) makes them fail instead.
 # Then the parser and pipeline tests are rebuilt with AddressSanitizer + UndefinedBehaviorSanitizer
 # (-O1, errors fatal) in build-asan/ and run again there: the io library's tests (images, EXIF,
-# .npy, COLMAP models, JSON formats, workspace files, GIF) and the pipeline's unit tests, the CLI
-# ones through a sanitized binary. Left out there: the data/colmap/stability suites and the
-# several-minute corpus, kill and distributed tests, which run in the first pass.
+# .npy, COLMAP models, JSON formats, workspace files, GIF) and the pipeline's unit tests (the
+# furniture catalogue reader and the rasteriser among them), the CLI ones through a sanitized
+# binary. Left out there: the data/colmap/stability suites and the several-minute corpus, kill and
+# distributed tests, which run in the first pass.
 # SPARSENVS_SKIP_SANITIZERS=1 skips the second pass.
 #   bash scripts/test.sh [extra ctest arguments, e.g. -L unit]
 set -euo pipefail
@@ -22,7 +23,8 @@ SPARSENVS_DATA="$data" ctest --output-on-failure -j "$jobs" "$@"
 [[ "${SPARSENVS_SKIP_SANITIZERS:-0}" == 1 ]] && exit 0
 cd "$root"
 sanitized=(camera_test npy_test colmap_model_test image_io_test scene_formats_test workspace_test gif_test
-           volume_rendering_test photos_test metrics_test evaluate_test synth_test train_test novel_views_test cli_test)
+           volume_rendering_test photos_test metrics_test evaluate_test synth_test train_test novel_views_test cli_test
+           mesh_test furniture_test)
 asan=${SPARSENVS_ASAN_BUILD_DIR:-build-asan}
 cmake -S . -B "$asan" -DCMAKE_BUILD_TYPE=RelWithDebInfo -DCMAKE_CXX_FLAGS_RELWITHDEBINFO="-O1 -g1" -DSPARSENVS_SANITIZE=ON \
   -DSPARSENVS_BUILD_TESTS=ON -DSPARSENVS_DATA_DIR="$data" >/dev/null

@@ -54,3 +54,4 @@ sparsenvs_test(kill_rerun_test pipeline/kill_rerun_test.cc "unit;colmap" sparsen
 add_dependencies(kill_rerun_test sparsenvs)
 sparsenvs_test(mesh_test pipeline/mesh_test.cc "unit" sparsenvs_pipeline)
 sparsenvs_test(furniture_test pipeline/furniture_test.cc "unit" sparsenvs_pipeline PkgConfig::LIBZIP)
+add_dependencies(furniture_test sparsenvs)

@@ -269,6 +269,27 @@ TEST(Furniture, BadOptionsAndSources) {
   testing::ExpectError([&] { ReadFurnitureCatalogues(dir.path()); }, "Bad.sh3f");
 }
 
+TEST(Furniture, CommandLine) {
+  TempDir dir;
+  const std::string catalogue = WriteCatalogue(dir.path()).string();
+  auto run = [](const std::vector<std::string>& args) { return testing::RunCli(args); };
+  testing::CliResult r = run({"synth", "--source", "furniture", "--out", (dir / "x").string()});
+  EXPECT_EQ(r.status, 2);
+  EXPECT_NE(r.err.find("--count"), std::string::npos) << r.err;
+  r = run({"synth", "--seed", "1", "--count", "3", "--out", (dir / "x").string()});
+  EXPECT_EQ(r.status, 2);
+  EXPECT_NE(r.err.find("--source furniture only"), std::string::npos) << r.err;
+  r = run({"synth", "--source", "furniture", "--count", "2", "--catalogues", (dir / "missing").string(), "--out", (dir / "x").string()});
+  EXPECT_EQ(r.status, 1);
+  EXPECT_NE(r.err.find("sweethome3d-furniture"), std::string::npos) << r.err;
+  EXPECT_FALSE(fs::exists(dir / "x" / "manifest.json"));
+  r = run({"synth", "--source", "furniture", "--count", "2", "--views", "4", "--width", "32", "--height", "32", "--catalogues", catalogue, "--out",
+           (dir / "x").string()});
+  EXPECT_EQ(r.status, 0) << r.err;
+  EXPECT_NE(r.out.find("manifest"), std::string::npos) << r.out;
+  EXPECT_TRUE(fs::exists(dir / "x" / "manifest.json"));
+}
+
 // Debian's catalogues, when installed: nearly all models load.
 TEST(Furniture, DebianCataloguesLoad) {
   const fs::path debian = FurnitureOptions().source;
