@@ -6,6 +6,9 @@
 #                 synth_object_000 held back for validation)
 #   steps 3176-:  the same global batches over 2 data-parallel ranks of one thread each
 #                 (scripts/train_distributed.sh; measured 1.4-1.8x the steps per second of one process)
+#   steps 4023-5491 are also the baseline of the furniture comparison: the same command from step
+#                 4023 with the furniture scenes added (examples/weights/experiments/furniture_4023_5491/)
+#                 scored lower on fern and lego, so this run goes on without them
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 bash scripts/make_synth_data.sh 20 runs/synth
