@@ -597,14 +597,15 @@ FurnitureReport SynthesizeFurniture(const FurnitureOptions& o) {
       }
       const auto scene_start = std::chrono::steady_clock::now();
       const fs::path staged = MakeStagingDirectory(out / name);
+      // Object scene i shows this model; forward scenes draw theirs.
+      const FurnitureModel& object_model = models[static_cast<size_t>(order[static_cast<size_t>(i) % order.size()])];
       json record;
       std::string reason;
       try {
         Rng rng(o.seed, i, o.kind == "object" ? 1 : 2);
         if (o.kind == "object") {
-          const FurnitureModel& model = models[static_cast<size_t>(order[static_cast<size_t>(i) % order.size()])];
-          if (IsEvaluationModel(model)) throw Error("excluded: a NeRF-synthetic evaluation scene is made from this model");
-          RenderObjectScene(o, model, rng, staged, &record);
+          if (IsEvaluationModel(object_model)) throw Error("excluded: a NeRF-synthetic evaluation scene is made from this model");
+          RenderObjectScene(o, object_model, rng, staged, &record);
         } else {
           RenderForwardScene(o, models, textures, rng, staged, &record);
         }
@@ -641,8 +642,7 @@ FurnitureReport SynthesizeFurniture(const FurnitureOptions& o) {
                   << report.written + report.already_there + report.skipped << "/" << o.count << "]" << std::endl;
       } else {
         ++report.skipped;
-        const FurnitureModel& m = models[static_cast<size_t>(order[static_cast<size_t>(i) % order.size()])];
-        skipped[name] = o.kind == "object" ? json{{"id", m.id}, {"reason", reason}} : json{{"reason", reason}};
+        skipped[name] = o.kind == "object" ? json{{"id", object_model.id}, {"reason", reason}} : json{{"reason", reason}};
         std::cout << "synth: " << name << " skipped: " << reason << " [" << report.written + report.already_there + report.skipped << "/" << o.count << "]"
                   << std::endl;
       }

@@ -40,13 +40,17 @@ cv::Mat PrepareImage(cv::Mat rgb, const Camera& file_camera, const cv::Size& siz
   return ResizeArea(rgb, size.width, size.height);
 }
 
+// Every image of a scene has the first one's size (eager loads check each file, lazy ones on use).
+void CheckSceneImageSize(const fs::path& file, const cv::Size& size, const cv::Size& first) {
+  if (size != first) throw Error(Msg() << file.string() << ": image size differs from the scene's first image; sparsenvs needs one size per scene");
+}
+
 }  // namespace
 
 torch::Tensor ViewImage(const TrainingView& view) {
   if (view.image.defined()) return view.image;
   cv::Mat rgb = LoadImageRgb(view.source_image);
-  if (rgb.cols != view.file_camera.width || rgb.rows != view.file_camera.height)
-    throw Error(Msg() << view.source_image.string() << ": image size differs from the scene's first image; sparsenvs needs one size per scene");
+  CheckSceneImageSize(view.source_image, rgb.size(), {view.file_camera.width, view.file_camera.height});
   return ImageToUint8(PrepareImage(rgb, view.file_camera, {view.camera.width, view.camera.height}));
 }
 
@@ -60,8 +64,7 @@ TrainingScene MakeTrainingScene(const Scene& scene, const std::string& name, int
     // A lazy scene decodes its first image only, for the size.
     if (!lazy || out.views.empty()) {
       rgb = LoadImageRgb(v.source_image);
-      if (!out.views.empty() && rgb.size() != file_size)
-        throw Error(Msg() << v.source_image.string() << ": image size differs from the scene's first image; sparsenvs needs one size per scene");
+      if (!out.views.empty()) CheckSceneImageSize(v.source_image, rgb.size(), file_size);
       file_size = rgb.size();
     }
     // source_camera describes the stored images at their reference size; scale it to the file's.
