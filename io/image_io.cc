@@ -5,8 +5,11 @@
 #include <unistd.h>
 
 #include <algorithm>
-#include <cstdio>
 #include <cctype>
+#include <cerrno>
+#include <cstdio>
+#include <cstring>
+#include <fstream>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 #include <vector>
@@ -71,13 +74,59 @@ class CaptureStderr {
   int saved_ = -1;
 };
 
+constexpr char kPngSignature[] = "\x89PNG\r\n\x1a\n";
+constexpr size_t kPngHeaderBytes = 33;  // signature (8), IHDR length and type (8), IHDR data (13), CRC (4)
+
+// The first `count` bytes of a file (fewer when it is shorter).
+std::string ReadFilePrefix(const std::filesystem::path& path, size_t count) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw Error(Msg() << path.string() << ": cannot open (" << std::strerror(errno) << ")");
+  std::string bytes(count, '\0');
+  in.read(bytes.data(), static_cast<std::streamsize>(count));
+  bytes.resize(static_cast<size_t>(in.gcount()));
+  if (bytes.empty()) throw Error(Msg() << path.string() << ": empty file, not an image");
+  return bytes;
+}
+
+// PNG's CRC-32 (ISO 3309 polynomial, reflected, as in the PNG specification's annex D), bit by bit.
+uint32_t PngCrc32(const char* data, size_t size) {
+  uint32_t crc = 0xFFFFFFFFu;
+  for (size_t i = 0; i < size; ++i) {
+    crc ^= static_cast<unsigned char>(data[i]);
+    for (int bit = 0; bit < 8; ++bit) crc = (crc >> 1) ^ (0xEDB88320u & (0u - (crc & 1u)));
+  }
+  return crc ^ 0xFFFFFFFFu;
+}
+
+// A PNG's size from its signature and IHDR chunk alone (the PNG specification, section 11.2.2).
+cv::Size PngHeaderSize(const std::string& head, const std::filesystem::path& path, int64_t max_pixels) {
+  if (head.size() < kPngHeaderBytes || head.compare(8, 8, std::string("\0\0\0\x0dIHDR", 8)) != 0)
+    throw Error(Msg() << path.string() << ": truncated or corrupt PNG (no complete IHDR chunk after the signature)");
+  auto u8 = [&](size_t i) { return static_cast<uint64_t>(static_cast<unsigned char>(head[i])); };
+  const uint64_t stored_crc = u8(29) << 24 | u8(30) << 16 | u8(31) << 8 | u8(32);
+  if (stored_crc != PngCrc32(head.data() + 12, 17)) throw Error(Msg() << path.string() << ": corrupt PNG header (IHDR checksum mismatch)");
+  const uint64_t width = u8(16) << 24 | u8(17) << 16 | u8(18) << 8 | u8(19);
+  const uint64_t height = u8(20) << 24 | u8(21) << 16 | u8(22) << 8 | u8(23);
+  const unsigned depth = u8(24), colour = u8(25);
+  // Allowed bit depths per colour type: grey 1-16, RGB 8/16, palette 1-8, grey+alpha and RGBA 8/16.
+  const bool depth_ok = colour == 0 ? (depth == 1 || depth == 2 || depth == 4 || depth == 8 || depth == 16)
+                        : colour == 3 ? (depth == 1 || depth == 2 || depth == 4 || depth == 8)
+                        : (colour == 2 || colour == 4 || colour == 6) && (depth == 8 || depth == 16);
+  if (!depth_ok) throw Error(Msg() << path.string() << ": corrupt PNG header (bit depth " << depth << " with colour type " << colour << ")");
+  if (width == 0 || height == 0 || width > INT32_MAX || height > INT32_MAX)
+    throw Error(Msg() << path.string() << ": corrupt PNG header (size " << width << "x" << height << ")");
+  if (width * height > static_cast<uint64_t>(max_pixels))
+    throw Error(Msg() << path.string() << ": header says " << width << "x" << height << ", above the limit of " << max_pixels << " pixels");
+  return cv::Size(static_cast<int>(width), static_cast<int>(height));
+}
+
 // Width and height as a PNG's IHDR or a JPEG's start-of-frame header states them, read before
 // decoding so that a header claiming a huge image is refused without allocating it.
 std::optional<cv::Size> HeaderSize(const std::string& bytes) {
   auto u8 = [&](size_t i) { return static_cast<unsigned>(static_cast<unsigned char>(bytes[i])); };
   auto be16 = [&](size_t i) { return u8(i) << 8 | u8(i + 1); };
   auto be32 = [&](size_t i) { return static_cast<uint64_t>(be16(i)) << 16 | be16(i + 2); };
-  if (bytes.size() >= 24 && bytes.compare(0, 8, "\x89PNG\r\n\x1a\n", 8) == 0 && bytes.compare(12, 4, "IHDR") == 0) {
+  if (bytes.size() >= 24 && bytes.compare(0, 8, kPngSignature, 8) == 0 && bytes.compare(12, 4, "IHDR") == 0) {
     const uint64_t w = be32(16), h = be32(20);
     return cv::Size(static_cast<int>(std::min<uint64_t>(w, INT32_MAX)), static_cast<int>(std::min<uint64_t>(h, INT32_MAX)));
   }
@@ -168,8 +217,13 @@ cv::Mat LoadImageRgb(const std::filesystem::path& path, const ImageLoadOptions& 
   return rgb;
 }
 
-cv::Size ReadImageSize(const std::filesystem::path& path) {
-  return Decode(ReadImageBytes(path), path, cv::IMREAD_COLOR, ImageLoadOptions().max_pixels).size();
+cv::Size ReadImageSize(const std::filesystem::path& path, ImageCheck check) {
+  const int64_t max_pixels = ImageLoadOptions().max_pixels;
+  if (check == ImageCheck::kHeader) {
+    const std::string head = ReadFilePrefix(path, kPngHeaderBytes);
+    if (head.size() >= 8 && head.compare(0, 8, kPngSignature, 8) == 0) return PngHeaderSize(head, path, max_pixels);
+  }
+  return Decode(ReadImageBytes(path), path, cv::IMREAD_COLOR, max_pixels).size();
 }
 
 cv::Mat ResizeArea(const cv::Mat& image, int width, int height) {

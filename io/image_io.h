@@ -20,8 +20,13 @@ struct ImageLoadOptions {
 
 // Throws sparsenvs::Error naming the file if it is missing, not an image, truncated or too large.
 cv::Mat LoadImageRgb(const std::filesystem::path& path, const ImageLoadOptions& options = {});
-// Width and height of the upright image (it is decoded: a file that cannot be decoded is refused).
-cv::Size ReadImageSize(const std::filesystem::path& path);
+// How ReadImageSize looks at a file: kDecode decodes it (a file that cannot be decoded is refused
+// here); kHeader reads a PNG's first 33 bytes only (signature and IHDR: the size, bit depth and colour
+// type must be valid and the size within max_pixels), so a PNG damaged after its header is refused
+// later, when it is loaded. Other formats are always decoded (a JPEG's EXIF orientation may swap its sides).
+enum class ImageCheck { kDecode, kHeader };
+// Width and height of the upright image.
+cv::Size ReadImageSize(const std::filesystem::path& path, ImageCheck check = ImageCheck::kDecode);
 // Area-averaged resize (the downsampling LLFF and NeRF use for their smaller image folders).
 cv::Mat ResizeArea(const cv::Mat& image, int width, int height);
 // Encodes CV_32FC3 RGB in [0,1] as `extension` (".png", ".jpg", ...), 8 or 16 bits per channel.

@@ -75,7 +75,7 @@ int DetectLlffFactor(const fs::path& dir) {
   return best;
 }
 
-Scene LoadLlffScene(const fs::path& dir, int factor) {
+Scene LoadLlffScene(const fs::path& dir, int factor, ImageCheck check) {
   if (factor < 1) throw Error(Msg() << dir.string() << ": factor must be >= 1, got " << factor);
   const fs::path poses_path = dir / "poses_bounds.npy";
   if (!fs::exists(poses_path)) throw Error(Msg() << dir.string() << ": not an LLFF scene (no poses_bounds.npy)");
@@ -97,7 +97,7 @@ Scene LoadLlffScene(const fs::path& dir, int factor) {
     view.source_image = files[i];
     view.split = i % 8 == 0 ? "test" : "train";
     CameraFromLlff(rows[i].block, &view.source_camera, &view.cam_from_world);
-    const cv::Size size = ReadImageSize(files[i]);
+    const cv::Size size = ReadImageSize(files[i], check);
     // One image size, with the aspect ratio of poses_bounds.npy's H x W (LLFF stacks the images).
     if (i > 0 && size != cv::Size(scene.views[0].camera.width, scene.views[0].camera.height))
       throw Error(Msg() << files[i].string() << ": is " << size.width << "x" << size.height << " but " << files[0].filename().string() << " is "

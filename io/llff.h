@@ -4,6 +4,7 @@
 #include <filesystem>
 #include <vector>
 
+#include "io/image_io.h"
 #include "io/npy.h"
 #include "io/scene.h"
 
@@ -26,7 +27,9 @@ void WritePosesBounds(const std::vector<LlffRow>& rows, const std::filesystem::p
 // `factor` 1 reads images/, otherwise images_<factor>/. The working camera is the row's camera
 // scaled to the actual image size; source_camera keeps the row's H, W, focal. Test views are every
 // 8th image (index % 8 == 0), LLFF's usual hold-out.
-Scene LoadLlffScene(const std::filesystem::path& dir, int factor);
+// `check` says how each image's size is read (ImageCheck in io/image_io.h), here and in the Blender and
+// transforms.json loaders.
+Scene LoadLlffScene(const std::filesystem::path& dir, int factor, ImageCheck check = ImageCheck::kDecode);
 // The factor of the images folder an LLFF scene has: 1 for images/, N for images_N/; the largest N
 // when there are several (the smallest images). Throws when there is none.
 int DetectLlffFactor(const std::filesystem::path& dir);

@@ -75,7 +75,7 @@ fs::path ResolveImage(const fs::path& base, const std::string& file_path, const 
 
 }  // namespace
 
-Scene LoadBlenderScene(const fs::path& dir, int resolution) {
+Scene LoadBlenderScene(const fs::path& dir, int resolution, ImageCheck check) {
   if (resolution < 8) throw Error(Msg() << dir.string() << ": resolution must be >= 8, got " << resolution);
   const fs::path train = dir / "transforms_train.json";
   if (!fs::exists(train)) throw Error(Msg() << dir.string() << ": not a Blender scene (no transforms_train.json)");
@@ -94,7 +94,7 @@ Scene LoadBlenderScene(const fs::path& dir, int resolution) {
       view.source_image = ResolveImage(dir, FilePath(frames[i], where), where);
       view.name = std::string(split) + "_" + view.source_image.stem().string() + ".png";
       view.split = split;
-      const cv::Size size = ReadImageSize(view.source_image);
+      const cv::Size size = ReadImageSize(view.source_image, check);
       view.source_camera = CameraFromFieldOfView(size.width, size.height, angle);
       const int height = static_cast<int>(std::lround(static_cast<double>(resolution) * size.height / size.width));
       view.camera = view.source_camera.Scaled(resolution, height);
@@ -108,7 +108,7 @@ Scene LoadBlenderScene(const fs::path& dir, int resolution) {
   return scene;
 }
 
-Scene LoadTransformsScene(const fs::path& file) {
+Scene LoadTransformsScene(const fs::path& file, ImageCheck check) {
   const json j = ReadJsonFile(file);
   const std::string origin = file.string();
   const json& frames = Frames(j, origin);
@@ -120,7 +120,7 @@ Scene LoadTransformsScene(const fs::path& file) {
     SceneView view;
     view.source_image = ResolveImage(base, FilePath(frame, where), where);
     view.name = view.source_image.filename().string();
-    const cv::Size size = ReadImageSize(view.source_image);
+    const cv::Size size = ReadImageSize(view.source_image, check);
     // Per-frame values override the top-level ones (instant-ngp allows both).
     auto get = [&](const char* key, double fallback) { return NumberOr(frame, key, NumberOr(j, key, fallback, origin), where); };
     Camera& c = view.source_camera;

@@ -5,6 +5,7 @@
 #include <nlohmann/json_fwd.hpp>
 #include <string>
 
+#include "io/image_io.h"
 #include "io/scene.h"
 
 namespace sparsenvs {
@@ -12,13 +13,13 @@ namespace sparsenvs {
 // Reads transforms_train.json (required), transforms_val.json and transforms_test.json (if present).
 // View names are "<split>_<file stem>.png"; cameras from camera_angle_x at the images' stored size;
 // the working camera is scaled to `resolution` x `resolution`*aspect; near 2, far 6 (DESIGN §2).
-Scene LoadBlenderScene(const std::filesystem::path& dir, int resolution);
+Scene LoadBlenderScene(const std::filesystem::path& dir, int resolution, ImageCheck check = ImageCheck::kDecode);
 
 // Reads an instant-ngp transforms.json: intrinsics from fl_x/fl_y (or camera_angle_x/_y), cx, cy,
 // w, h, k1, k2, p1, p2 at the top level, each overridable per frame. A frame whose image is smaller
 // than w x h (a shrunk copy) gets its camera scaled to the actual size. Bounds come from
 // SetBoundsFromCameraGeometry: the format has none. Every 8th frame (in file-name order) is a test view.
-Scene LoadTransformsScene(const std::filesystem::path& file);
+Scene LoadTransformsScene(const std::filesystem::path& file, ImageCheck check = ImageCheck::kDecode);
 
 // instant-ngp / nerfstudio transforms.json for `scene`, with per-frame intrinsics, file paths given
 // as image_prefix + view name (relative to the JSON's folder).

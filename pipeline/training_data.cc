@@ -14,10 +14,10 @@
 namespace sparsenvs {
 namespace fs = std::filesystem;
 
-Scene ReadAnyScene(const fs::path& dir) {
-  if (fs::exists(dir / "poses_bounds.npy")) return LoadLlffScene(dir, DetectLlffFactor(dir));
-  if (fs::exists(dir / "transforms_train.json")) return LoadBlenderScene(dir, 400);
-  if (fs::exists(dir / "transforms.json")) return LoadTransformsScene(dir / "transforms.json");
+Scene ReadAnyScene(const fs::path& dir, ImageCheck check) {
+  if (fs::exists(dir / "poses_bounds.npy")) return LoadLlffScene(dir, DetectLlffFactor(dir), check);
+  if (fs::exists(dir / "transforms_train.json")) return LoadBlenderScene(dir, 400, check);
+  if (fs::exists(dir / "transforms.json")) return LoadTransformsScene(dir / "transforms.json", check);
   throw Error(Msg() << dir.string() << ": not a scene folder (no poses_bounds.npy, transforms_train.json or transforms.json)");
 }
 
@@ -93,7 +93,7 @@ TrainingScene MakeTrainingScene(const Scene& scene, const std::string& name, int
 }
 
 TrainingScene LoadTrainingScene(const fs::path& dir, int max_size, bool lazy) {
-  return MakeTrainingScene(ReadAnyScene(dir), dir.filename().string(), max_size, lazy);
+  return MakeTrainingScene(ReadAnyScene(dir, ImageCheck::kHeader), dir.filename().string(), max_size, lazy);
 }
 
 std::pair<double, double> RayRange(const TrainingView& view) { return {0.9 * view.near, 1.1 * view.far}; }

@@ -7,6 +7,7 @@
 #include <string>
 #include <vector>
 
+#include "io/image_io.h"
 #include "io/scene.h"
 #include "pipeline/tensor_bridge.h"
 
@@ -39,13 +40,16 @@ struct TrainingScene {
 };
 
 // Which reader a folder needs: LLFF (poses_bounds.npy, images folder detected), Blender
-// (transforms_train.json) or instant-ngp (transforms.json).
-Scene ReadAnyScene(const std::filesystem::path& dir);
+// (transforms_train.json) or instant-ngp (transforms.json). `check` as in io/image_io.h.
+Scene ReadAnyScene(const std::filesystem::path& dir, ImageCheck check = ImageCheck::kDecode);
 // Reads the scene and its images; distorted cameras are undistorted (OpenCV, same K); images are
 // area-downsampled so the longest side is at most max_size. Images must share one size.
 // lazy: keep only the cameras in memory and decode a view's image each time it is used (for
 // training on more scenes than memory holds: the files stay in the page cache, shared between
 // processes). Every image of a lazy scene must have the first one's size.
+// Only the PNG headers are read for the cameras (ImageCheck::kHeader): an eager load then decodes
+// every image, a lazy one its first, and a PNG damaged after its header is refused (naming the
+// file) by an eager load, or, when lazy, by the step that first uses it.
 TrainingScene LoadTrainingScene(const std::filesystem::path& dir, int max_size, bool lazy = false);
 TrainingScene MakeTrainingScene(const Scene& scene, const std::string& name, int max_size, bool lazy = false);
 

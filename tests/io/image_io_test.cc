@@ -132,5 +132,94 @@ TEST(ImageIoTest, CorruptFilesAreRejectedWithTheirName) {
   EXPECT_THROW(LoadImageRgb(dir / "big.png", small), Error);
 }
 
+// ImageCheck::kHeader reads a PNG's size from its first 33 bytes; the sizes must be those that
+// decoding gives, for every kind of PNG OpenCV writes, and other formats fall back to decoding.
+TEST(ImageIoTest, HeaderSizeOfPngsIsTheDecodedSize) {
+  testing::TempDir dir;
+  const std::vector<std::pair<std::string, cv::Mat>> images = {
+      {"rgb8.png", cv::Mat(23, 37, CV_8UC3, cv::Scalar(1, 2, 3))},    {"rgb16.png", cv::Mat(5, 300, CV_16UC3, cv::Scalar(9, 8, 7))},
+      {"grey8.png", cv::Mat(41, 2, CV_8UC1, cv::Scalar(4))},          {"grey16.png", cv::Mat(1, 1, CV_16UC1, cv::Scalar(5))},
+      {"rgba8.png", cv::Mat(17, 19, CV_8UC4, cv::Scalar(1, 2, 3, 4))}, {"wide.png", cv::Mat(3, 1999, CV_8UC3, cv::Scalar(0))}};
+  for (const auto& [name, mat] : images) {
+    cv::imwrite((dir / name).string(), mat);
+    EXPECT_EQ(ReadImageSize(dir / name, ImageCheck::kHeader), cv::Size(mat.cols, mat.rows)) << name;
+    EXPECT_EQ(ReadImageSize(dir / name, ImageCheck::kDecode), cv::Size(mat.cols, mat.rows)) << name;
+  }
+  // A bilevel (1-bit) PNG.
+  cv::imwrite((dir / "bilevel.png").string(), cv::Mat(13, 29, CV_8UC1, cv::Scalar(255)), {cv::IMWRITE_PNG_BILEVEL, 1});
+  EXPECT_EQ(ReadImageSize(dir / "bilevel.png", ImageCheck::kHeader), cv::Size(29, 13));
+  // A JPEG shown rotated by its EXIF orientation is decoded, so its sides come out swapped.
+  const auto rotated = dir / "rotated.jpg";
+  cv::imwrite(rotated.string(), cv::Mat(20, 40, CV_8UC3, cv::Scalar(10, 20, 30)));
+  {
+    auto image = Exiv2::ImageFactory::open(rotated.string());
+    image->readMetadata();
+    image->exifData()["Exif.Image.Orientation"] = uint16_t(6);
+    image->writeMetadata();
+  }
+  EXPECT_EQ(ReadImageSize(rotated, ImageCheck::kHeader), cv::Size(20, 40));
+}
+
+TEST(ImageIoTest, HeaderCheckRefusesBadPngHeadersWithTheFileName) {
+  testing::TempDir dir;
+  std::vector<uchar> encoded;
+  cv::imencode(".png", cv::Mat(48, 64, CV_8UC3, cv::Scalar(1, 2, 3)), encoded);
+  const std::string png(encoded.begin(), encoded.end());
+  // The IHDR fields at their offsets: width 16-19, height 20-23, depth 24, colour type 25, CRC 29-32.
+  auto with = [&](size_t offset, const std::string& bytes) { return png.substr(0, offset) + bytes + png.substr(offset + bytes.size()); };
+  const std::vector<std::pair<std::string, std::string>> cases = {
+      {"empty.png", ""},
+      {"signature only.png", png.substr(0, 8)},
+      {"cut in the header.png", png.substr(0, 32)},
+      {"flipped width bit.png", with(18, std::string(1, static_cast<char>(png[18] ^ 0x10)))},
+      {"wrong chunk.png", with(12, "IDAT")},
+  };
+  for (const auto& [name, bytes] : cases) {
+    testing::WriteBytes(dir / name, bytes);
+    try {
+      ReadImageSize(dir / name, ImageCheck::kHeader);
+      ADD_FAILURE() << "accepted " << name;
+    } catch (const Error& e) {
+      EXPECT_NE(std::string(e.what()).find(name), std::string::npos) << e.what();
+    }
+  }
+  // Headers with a correct checksum but impossible or huge contents. The checksum is recomputed by
+  // the test's own table-driven CRC-32 (PNG specification, annex D).
+  auto crc32 = [](const std::string& data) {
+    uint32_t table[256];
+    for (uint32_t n = 0; n < 256; ++n) {
+      uint32_t c = n;
+      for (int k = 0; k < 8; ++k) c = c & 1 ? 0xEDB88320u ^ (c >> 1) : c >> 1;
+      table[n] = c;
+    }
+    uint32_t c = 0xFFFFFFFFu;
+    for (unsigned char b : data) c = table[(c ^ b) & 0xFF] ^ (c >> 8);
+    return c ^ 0xFFFFFFFFu;
+  };
+  auto be32 = [](uint32_t v) { return std::string{static_cast<char>(v >> 24), static_cast<char>(v >> 16), static_cast<char>(v >> 8), static_cast<char>(v)}; };
+  auto ihdr = [&](uint32_t width, uint32_t height, char depth, char colour) {
+    const std::string chunk = "IHDR" + be32(width) + be32(height) + std::string{depth, colour, 0, 0, 0};
+    return png.substr(0, 12) + chunk + be32(crc32(chunk)) + png.substr(33);
+  };
+  testing::WriteBytes(dir / "same.png", ihdr(64, 48, 8, 2));
+  EXPECT_EQ(ReadImageSize(dir / "same.png", ImageCheck::kHeader), cv::Size(64, 48));  // the test's CRC agrees
+  for (const auto& [name, bytes] : std::vector<std::pair<std::string, std::string>>{{"zero width.png", ihdr(0, 48, 8, 2)},
+                                                                                    {"depth 3.png", ihdr(64, 48, 3, 2)},
+                                                                                    {"colour type 5.png", ihdr(64, 48, 8, 5)},
+                                                                                    {"huge.png", ihdr(200000, 200000, 8, 2)}}) {
+    testing::WriteBytes(dir / name, bytes);
+    try {
+      ReadImageSize(dir / name, ImageCheck::kHeader);
+      ADD_FAILURE() << "accepted " << name;
+    } catch (const Error& e) {
+      EXPECT_NE(std::string(e.what()).find(name), std::string::npos) << e.what();
+    }
+  }
+  // Damage after the header: the header check passes, decoding refuses (the documented contract).
+  testing::WriteBytes(dir / "cut later.png", png.substr(0, png.size() / 2));
+  EXPECT_EQ(ReadImageSize(dir / "cut later.png", ImageCheck::kHeader), cv::Size(64, 48));
+  EXPECT_THROW(ReadImageSize(dir / "cut later.png", ImageCheck::kDecode), Error);
+}
+
 }  // namespace
 }  // namespace sparsenvs

@@ -99,6 +99,23 @@ TEST(TrainTest, LazyImagesTrainExactlyAsLoadedOnes) {
   testing::ExpectError([&] { ViewImage(changed.views[2]); }, "image size differs");
 }
 
+TEST(TrainTest, APngDamagedAfterItsHeaderIsRefusedWhenDecoded) {
+  // Training scenes are read with ImageCheck::kHeader: the damage shows when the image is decoded,
+  // which an eager load does for every image and a lazy one for the view a step uses.
+  testing::TempDir dir;
+  testing::WriteSyntheticLlffScene(dir / "scene", 4, 64, 48, 1, 2);
+  const fs::path damaged = dir / "scene/images/img_002.png";
+  ASSERT_TRUE(fs::exists(damaged));
+  const std::string bytes = ReadFile(damaged);
+  testing::WriteBytes(damaged, bytes.substr(0, bytes.size() / 2));
+  testing::ExpectError([&] { ReadAnyScene(dir / "scene"); }, damaged.string());  // the default check decodes
+  testing::ExpectError([&] { LoadTrainingScene(dir / "scene", 64); }, damaged.string());
+  const TrainingScene lazy = LoadTrainingScene(dir / "scene", 64, true);
+  ASSERT_EQ(lazy.views.size(), 4u);
+  EXPECT_EQ(ViewImage(lazy.views[1]).size(2), 64);
+  testing::ExpectError([&] { ViewImage(lazy.views[2]); }, damaged.string());
+}
+
 TEST(TrainTest, DataFractionDrawsFromBothListsAndNeedsBoth) {
   testing::TempDir dir;
   testing::WriteSyntheticLlffScene(dir / "data/scene_a", 6, 64, 48, 1, 1);
