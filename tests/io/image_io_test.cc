@@ -167,24 +167,8 @@ TEST(ImageIoTest, HeaderCheckRefusesBadPngHeadersWithTheFileName) {
   const std::string png(encoded.begin(), encoded.end());
   // The IHDR fields at their offsets: width 16-19, height 20-23, depth 24, colour type 25, CRC 29-32.
   auto with = [&](size_t offset, const std::string& bytes) { return png.substr(0, offset) + bytes + png.substr(offset + bytes.size()); };
-  const std::vector<std::pair<std::string, std::string>> cases = {
-      {"empty.png", ""},
-      {"signature only.png", png.substr(0, 8)},
-      {"cut in the header.png", png.substr(0, 32)},
-      {"flipped width bit.png", with(18, std::string(1, static_cast<char>(png[18] ^ 0x10)))},
-      {"wrong chunk.png", with(12, "IDAT")},
-  };
-  for (const auto& [name, bytes] : cases) {
-    testing::WriteBytes(dir / name, bytes);
-    try {
-      ReadImageSize(dir / name, ImageCheck::kHeader);
-      ADD_FAILURE() << "accepted " << name;
-    } catch (const Error& e) {
-      EXPECT_NE(std::string(e.what()).find(name), std::string::npos) << e.what();
-    }
-  }
-  // Headers with a correct checksum but impossible or huge contents. The checksum is recomputed by
-  // the test's own table-driven CRC-32 (PNG specification, annex D).
+  // Headers with a correct checksum but impossible or huge contents get it from the test's own
+  // table-driven CRC-32 (PNG specification, annex D).
   auto crc32 = [](const std::string& data) {
     uint32_t table[256];
     for (uint32_t n = 0; n < 256; ++n) {
@@ -203,10 +187,18 @@ TEST(ImageIoTest, HeaderCheckRefusesBadPngHeadersWithTheFileName) {
   };
   testing::WriteBytes(dir / "same.png", ihdr(64, 48, 8, 2));
   EXPECT_EQ(ReadImageSize(dir / "same.png", ImageCheck::kHeader), cv::Size(64, 48));  // the test's CRC agrees
-  for (const auto& [name, bytes] : std::vector<std::pair<std::string, std::string>>{{"zero width.png", ihdr(0, 48, 8, 2)},
-                                                                                    {"depth 3.png", ihdr(64, 48, 3, 2)},
-                                                                                    {"colour type 5.png", ihdr(64, 48, 8, 5)},
-                                                                                    {"huge.png", ihdr(200000, 200000, 8, 2)}}) {
+  const std::vector<std::pair<std::string, std::string>> cases = {
+      {"empty.png", ""},
+      {"signature only.png", png.substr(0, 8)},
+      {"cut in the header.png", png.substr(0, 32)},
+      {"flipped width bit.png", with(18, std::string(1, static_cast<char>(png[18] ^ 0x10)))},
+      {"wrong chunk.png", with(12, "IDAT")},
+      {"zero width.png", ihdr(0, 48, 8, 2)},
+      {"depth 3.png", ihdr(64, 48, 3, 2)},
+      {"colour type 5.png", ihdr(64, 48, 8, 5)},
+      {"huge.png", ihdr(200000, 200000, 8, 2)},
+  };
+  for (const auto& [name, bytes] : cases) {
     testing::WriteBytes(dir / name, bytes);
     try {
       ReadImageSize(dir / name, ImageCheck::kHeader);
