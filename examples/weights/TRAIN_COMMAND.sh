@@ -9,6 +9,10 @@
 #   steps 4023-5491 are also the baseline of the furniture comparison: the same command from step
 #                 4023 with the furniture scenes added (examples/weights/experiments/furniture_4023_5491/)
 #                 scored lower on fern and lego, so this run goes on without them
+#   steps 7184-:  --lr-decay-steps 100000 -> 20000 (the rate drops from 4.2e-4 to 2.2e-4 and reaches
+#                 5e-5 at step 20000): the mean batch PSNR had been flat at 19.7-20.1 dB for 2.5k steps,
+#                 and at about 1 s per step the 100k-step decay would not reach its low rates in the
+#                 steps this project can run on 2 cores
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 bash scripts/make_synth_data.sh 20 runs/synth
@@ -21,7 +25,7 @@ exec bash scripts/train_distributed.sh 2 \
   --out examples/weights/default \
   --steps 200000 \
   --batch-rays 512 \
-  --lr 5e-4 --lr-end 5e-5 --lr-decay-steps 100000 \
+  --lr 5e-4 --lr-end 5e-5 --lr-decay-steps 20000 \
   --min-views 2 --max-views 4 \
   --max-image-size 400 \
   --net.coarse_samples 32 --net.fine_samples 32 \
