@@ -75,6 +75,13 @@ class CaptureStderr {
 };
 
 constexpr char kPngSignature[] = "\x89PNG\r\n\x1a\n";
+
+// The big-endian 32-bit number at bytes[i..i+3] (PNG's byte order).
+uint64_t BigEndian32(const std::string& bytes, size_t i) {
+  uint64_t value = 0;
+  for (size_t k = 0; k < 4; ++k) value = value << 8 | static_cast<unsigned char>(bytes[i + k]);
+  return value;
+}
 constexpr size_t kPngHeaderBytes = 33;  // signature (8), IHDR length and type (8), IHDR data (13), CRC (4)
 
 // The first `count` bytes of a file (fewer when it is shorter).
@@ -102,11 +109,9 @@ uint32_t PngCrc32(const char* data, size_t size) {
 cv::Size PngHeaderSize(const std::string& head, const std::filesystem::path& path, int64_t max_pixels) {
   if (head.size() < kPngHeaderBytes || head.compare(8, 8, std::string("\0\0\0\x0dIHDR", 8)) != 0)
     throw Error(Msg() << path.string() << ": truncated or corrupt PNG (no complete IHDR chunk after the signature)");
-  auto u8 = [&](size_t i) { return static_cast<uint64_t>(static_cast<unsigned char>(head[i])); };
-  const uint64_t stored_crc = u8(29) << 24 | u8(30) << 16 | u8(31) << 8 | u8(32);
-  if (stored_crc != PngCrc32(head.data() + 12, 17)) throw Error(Msg() << path.string() << ": corrupt PNG header (IHDR checksum mismatch)");
-  const uint64_t width = u8(16) << 24 | u8(17) << 16 | u8(18) << 8 | u8(19);
-  const uint64_t height = u8(20) << 24 | u8(21) << 16 | u8(22) << 8 | u8(23);
+  auto u8 = [&](size_t i) { return static_cast<unsigned>(static_cast<unsigned char>(head[i])); };
+  if (BigEndian32(head, 29) != PngCrc32(head.data() + 12, 17)) throw Error(Msg() << path.string() << ": corrupt PNG header (IHDR checksum mismatch)");
+  const uint64_t width = BigEndian32(head, 16), height = BigEndian32(head, 20);
   const unsigned depth = u8(24), colour = u8(25);
   // Allowed bit depths per colour type: grey 1-16, RGB 8/16, palette 1-8, grey+alpha and RGBA 8/16.
   const bool depth_ok = colour == 0 ? (depth == 1 || depth == 2 || depth == 4 || depth == 8 || depth == 16)
@@ -125,9 +130,8 @@ cv::Size PngHeaderSize(const std::string& head, const std::filesystem::path& pat
 std::optional<cv::Size> HeaderSize(const std::string& bytes) {
   auto u8 = [&](size_t i) { return static_cast<unsigned>(static_cast<unsigned char>(bytes[i])); };
   auto be16 = [&](size_t i) { return u8(i) << 8 | u8(i + 1); };
-  auto be32 = [&](size_t i) { return static_cast<uint64_t>(be16(i)) << 16 | be16(i + 2); };
   if (bytes.size() >= 24 && bytes.compare(0, 8, kPngSignature, 8) == 0 && bytes.compare(12, 4, "IHDR") == 0) {
-    const uint64_t w = be32(16), h = be32(20);
+    const uint64_t w = BigEndian32(bytes, 16), h = BigEndian32(bytes, 20);
     return cv::Size(static_cast<int>(std::min<uint64_t>(w, INT32_MAX)), static_cast<int>(std::min<uint64_t>(h, INT32_MAX)));
   }
   if (!IsJpeg(bytes)) return std::nullopt;
