@@ -10,6 +10,16 @@ endif()
 
 option(SPARSENVS_BUILD_TESTS "Build the unit tests" ON)
 option(SPARSENVS_SANITIZE "Build with AddressSanitizer + UndefinedBehaviorSanitizer" OFF)
+# Unity build: each target's files are compiled in batches of up to 16 as one translation unit.
+# Parsing LibTorch's headers costs more than compiling our code (syntax-only is ~80 % of a model
+# file's compile), so once per batch instead of once per file: the model library built in 31 s
+# instead of 105 s, the whole tree in 508 s instead of 621 s (-j2, side by side). Turn it off
+# for quicker rebuilds of a single file while developing.
+option(SPARSENVS_UNITY_BUILD "Compile each target's files in batches (unity build)" ON)
+if(SPARSENVS_UNITY_BUILD)
+  set(CMAKE_UNITY_BUILD ON)
+  set(CMAKE_UNITY_BUILD_BATCH_SIZE 16)
+endif()
 
 # Our own code is compiled with warnings on; third-party headers are included as SYSTEM.
 set(SPARSENVS_WARNINGS -Wall -Wextra -Wpedantic -Wshadow=local -Wno-unused-parameter)
