@@ -13,8 +13,8 @@ option(SPARSENVS_SANITIZE "Build with AddressSanitizer + UndefinedBehaviorSaniti
 # Unity build: each target's files are compiled in batches of up to 16 as one translation unit.
 # Parsing LibTorch's headers costs more than compiling our code (syntax-only is ~80 % of a model
 # file's compile), so once per batch instead of once per file: the model library built in 31 s
-# instead of 105 s, the whole tree in 508 s instead of 621 s (-j2, side by side). Turn it off
-# for quicker rebuilds of a single file while developing.
+# instead of 105 s, the whole tree in 508 s instead of 621 s (-j2, one build after the other in
+# fresh folders). Turn it off for quicker rebuilds of a single file while developing.
 option(SPARSENVS_UNITY_BUILD "Compile each target's files in batches (unity build)" ON)
 if(SPARSENVS_UNITY_BUILD)
   set(CMAKE_UNITY_BUILD ON)
