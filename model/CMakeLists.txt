@@ -1,6 +1,7 @@
 # sparsenvs_model: the network and the volume renderer. LibTorch only; no files, no io.
 add_library(sparsenvs_model
   attention.cc
+  blas.cc
   cost.cc
   feature_net.cc
   network.cc
@@ -12,4 +13,18 @@ add_library(sparsenvs_model
 target_include_directories(sparsenvs_model PUBLIC ${CMAKE_SOURCE_DIR})
 target_include_directories(sparsenvs_model SYSTEM PUBLIC ${TORCH_INCLUDE_DIRS})
 target_compile_options(sparsenvs_model PRIVATE ${SPARSENVS_WARNINGS})
-target_link_libraries(sparsenvs_model PUBLIC ${TORCH_LIBRARIES})
+target_link_libraries(sparsenvs_model PUBLIC ${TORCH_LIBRARIES} PRIVATE ${CMAKE_DL_LIBS})
+
+# Debian's Ceres exports ATLAS's libf77blas.so and libatlas.so on its link interface, so every
+# binary that links Ceres names libf77blas.so.3 among its own dependencies. The dynamic linker
+# then binds LibTorch's sgemm_ to ATLAS (found first, breadth-first) instead of the OpenBLAS that
+# LibTorch's libblas.so.3 resolves to. Naming OpenBLAS right after LibTorch, ahead of Ceres, makes
+# it the first provider of the BLAS symbols: training steps took half the time (40 steps of the
+# shipped run: 25-27 s against 49-51 s). tests/pipeline/blas_test.cc checks which one wins.
+find_library(SPARSENVS_OPENBLAS NAMES libopenblas.so.0 openblas
+  PATHS /usr/lib/x86_64-linux-gnu/openblas-pthread /usr/lib/x86_64-linux-gnu)
+if(SPARSENVS_OPENBLAS)
+  target_link_libraries(sparsenvs_model PUBLIC "-Wl,--push-state,--no-as-needed,${SPARSENVS_OPENBLAS},--pop-state")
+else()
+  message(WARNING "OpenBLAS not found (Debian: libopenblas0-pthread): LibTorch may run on a slower BLAS")
+endif()

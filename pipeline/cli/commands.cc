@@ -20,6 +20,7 @@
 #include "pipeline/bench.h"
 #include "pipeline/novel_views.h"
 #include "pipeline/evaluate.h"
+#include "model/blas.h"
 #include "model/cost.h"
 #include "pipeline/checkpoint.h"
 #include "sparsenvs/version.h"
@@ -529,7 +530,8 @@ int ModelInfoCommand(const std::vector<std::string>& args) {
 }
 
 int VersionCommand(const std::vector<std::string>&) {
-  std::cout << "sparsenvs " << kVersion << "\n";
+  std::cout << "sparsenvs " << kVersion << "\n"
+            << "blas: " << DescribeBlas(BoundBlas()) << "\n";
   return 0;
 }
 

@@ -35,7 +35,10 @@ TEST(CliTest, HelpListsEveryCommandAndEachHasItsOwnHelp) {
   EXPECT_EQ(bad_checkpoint.status, 1);
   EXPECT_NE(bad_checkpoint.err.find("/nonexistent.ckpt"), std::string::npos);
   EXPECT_EQ(RunCli({}).status, 0);
-  EXPECT_NE(RunCli({"--version"}).out.find("sparsenvs "), std::string::npos);
+  const auto version = RunCli({"--version"});
+  EXPECT_NE(version.out.find("sparsenvs "), std::string::npos);
+  // The binary links Ceres, whose Debian package drags in ATLAS: OpenBLAS must still win sgemm_.
+  EXPECT_NE(version.out.find("blas: OpenBLAS"), std::string::npos) << version.out;
 }
 
 TEST(CliTest, UsageErrorsExitWithTwoAndOneLine) {
