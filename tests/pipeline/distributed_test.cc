@@ -90,9 +90,10 @@ std::pair<double, double> Difference(const Checkpoint& a, const Checkpoint& b, c
 }
 
 // The all-reduced gradient of two half batches is the gradient of the whole batch: after one step
-// Adam's first moment (0.1 x the gradient) agrees to float rounding, and so do the weights. Over
-// more steps Adam's division by the root of its second moment magnifies that rounding for
-// parameters whose gradients are near zero, so the weights are held to a fraction of one step.
+// Adam's first moment (0.1 x the gradient) agrees to float rounding, and the weights as closely as
+// Adam's first step allows (below). Over more steps Adam's division by the root of its second
+// moment magnifies that rounding for parameters whose gradients are near zero, so the weights are
+// held to a fraction of one step.
 TEST(DistributedTest, TwoRanksOnHalfBatchesEndWithTheWeightsOfOneRankOnWholeBatches) {
   Fixture f;
   auto [one, two] = OneRankAndTwo(f, 1);
@@ -100,7 +101,12 @@ TEST(DistributedTest, TwoRanksOnHalfBatchesEndWithTheWeightsOfOneRankOnWholeBatc
   const auto [weights, weights_relative] = Difference(one, two, "model/");
   std::printf("after 1 step: gradient moments differ by %.3g (%.3g of the largest), weights by %.3g\n", moment, moment_relative, weights);
   EXPECT_LT(moment_relative, 1e-5);
-  EXPECT_LT(weights, 1e-5);
+  // Adam's first update is lr g / (|g| + eps), whose slope in g is at most 1 / eps (at g = 0): a
+  // gradient difference dg (the first moment holds (1 - beta1) g) moves a weight by at most
+  // lr dg / eps. Where gradients vanish that is far above float rounding of the weights (the 1e-6:
+  // a few ulps of a float weight of size ~1). The BLAS's summation order sets dg.
+  const double lr = 5e-4, eps = 1e-8, beta1 = 0.9;
+  EXPECT_LT(weights, lr * (moment / (1 - beta1)) / eps + 1e-6);
   std::tie(one, two) = OneRankAndTwo(f, 6);
   EXPECT_EQ(two.meta["step"], 6);
   const double after6 = Difference(one, two, "model/").first;
