@@ -157,6 +157,58 @@ Network NetworkFromCheckpoint(const Checkpoint& checkpoint, const std::string& o
   return network;
 }
 
+NetworkConfig GrownConfig(const NetworkConfig& from, const Growth& growth, const std::string& origin) {
+  NetworkConfig to = from;
+  auto grow = [&](int wanted, int* field, const char* name) {
+    if (wanted == 0) return;
+    if (wanted < *field) throw Error(Msg() << origin << ": " << name << " " << *field << " cannot shrink to " << wanted);
+    *field = wanted;
+  };
+  grow(growth.density_hidden, &to.density_hidden, "density_hidden");
+  grow(growth.color_hidden, &to.color_hidden, "color_hidden");
+  grow(growth.fusion_layers, &to.fusion_layers, "fusion_layers");
+  if (to.fusion_layers != from.fusion_layers && from.fusion != "vit")
+    throw Error(Msg() << origin << ": only a \"vit\" fusion can take more layers (this one is \"" << from.fusion << "\")");
+  return to;
+}
+
+Network GrowNetwork(const Checkpoint& checkpoint, const NetworkConfig& to, const std::string& origin) {
+  // Only the sizes GrownConfig changes may differ: any other change would alter the function.
+  NetworkConfig expected = GrownConfig(checkpoint.config, {to.density_hidden, to.color_hidden, to.fusion_layers}, origin);
+  if (ConfigToJson(expected) != ConfigToJson(to)) throw Error(Msg() << origin << ": only density_hidden, color_hidden and fusion_layers can grow");
+  Network network(to);
+  torch::NoGradGuard no_grad;
+  auto fill = [&](const std::string& name, torch::Tensor& target) {
+    const auto it = checkpoint.tensors.find("model/" + name);
+    if (it == checkpoint.tensors.end()) return false;
+    const torch::Tensor& old = it->second;
+    if (old.dim() != target.dim()) throw Error(Msg() << origin << ": weights '" << name << "' have " << old.dim() << " dimensions, the grown network " << target.dim());
+    torch::Tensor block = target;
+    for (int64_t d = 0; d < old.dim(); ++d) {
+      if (old.size(d) > target.size(d)) throw Error(Msg() << origin << ": weights '" << name << "' are larger than the grown network's");
+      block = block.narrow(d, 0, old.size(d));
+    }
+    block.copy_(old);
+    // A Linear weight [out,in] whose inputs grew: the old outputs must not see the new hidden units.
+    if (old.dim() == 2 && old.size(1) < target.size(1)) target.narrow(0, 0, old.size(0)).narrow(1, old.size(1), target.size(1) - old.size(1)).zero_();
+    return true;
+  };
+  const std::string appended = "fusion_layers.";
+  for (auto& p : network->named_parameters()) {
+    if (fill(p.key(), p.value())) continue;
+    // Parameters the checkpoint lacks belong to appended fusion layers; anything else is an error.
+    const std::string& name = p.key();
+    const bool in_new_layer = name.rfind(appended, 0) == 0 && std::stoi(name.substr(appended.size())) >= checkpoint.config.fusion_layers;
+    if (!in_new_layer) throw Error(Msg() << origin << ": checkpoint has no weights for '" << name << "'");
+    // x + Attn(LN x) + FFN(LN ...): with both output projections zero the layer is the identity.
+    const bool output = name.find(".attention.out.") != std::string::npos || name.find(".ffn2.") != std::string::npos;
+    if (output) p.value().zero_();
+  }
+  for (auto& b : network->named_buffers())
+    if (!fill(b.key(), b.value())) throw Error(Msg() << origin << ": checkpoint has no buffer '" << b.key() << "'");
+  return network;
+}
+
 void PutAdamState(Network& network, torch::optim::Adam& adam, Checkpoint* checkpoint) {
   for (const auto& p : network->named_parameters()) {
     const auto it = adam.state().find(StateKey(adam.state(), p.value()));

@@ -39,6 +39,22 @@ void GetWeights(const Checkpoint& checkpoint, Network& network, const std::strin
 // Builds the network the checkpoint describes and loads its weights.
 Network NetworkFromCheckpoint(const Checkpoint& checkpoint, const std::string& origin);
 
+// The sizes a trained network can grow by without changing what it computes.
+struct Growth {
+  int density_hidden = 0;  // wider density MLP (0: keep)
+  int color_hidden = 0;    // wider colour MLP (0: keep)
+  int fusion_layers = 0;   // more view-fusion Transformer layers, appended (0: keep)
+};
+// The checkpoint's configuration with `growth` applied. Throws sparsenvs::Error naming `origin` for a
+// size below the checkpoint's or extra layers on an "mha" fusion.
+NetworkConfig GrownConfig(const NetworkConfig& from, const Growth& growth, const std::string& origin);
+// A network of config `to` (GrownConfig of the checkpoint's) that computes what the checkpoint's
+// network computes: every trained weight is copied into the leading block of its grown tensor; new
+// hidden units keep their fresh incoming weights and get zero outgoing ones, and each appended
+// pre-norm layer gets zero output projections, so that it starts as the identity. Training then
+// moves the new weights away from zero (their gradients are not zero).
+Network GrowNetwork(const Checkpoint& checkpoint, const NetworkConfig& to, const std::string& origin);
+
 // Adam's per-parameter state (step, exp_avg, exp_avg_sq) under "adam/", keyed by parameter name.
 void PutAdamState(Network& network, torch::optim::Adam& adam, Checkpoint* checkpoint);
 void GetAdamState(const Checkpoint& checkpoint, Network& network, torch::optim::Adam& adam);

@@ -30,7 +30,7 @@ json OptionsToJson(const TrainOptions& o) {
   return {{"data", o.data}, {"extra_scenes", o.extra_scenes}, {"validation_scenes", o.validation_scenes}, {"batch_rays", o.batch_rays},
           {"lr", o.lr}, {"lr_end", o.lr_end}, {"lr_decay_steps", o.lr_decay_steps}, {"min_views", o.min_views},
           {"max_views", o.max_views}, {"max_image_size", o.max_image_size}, {"seed", o.seed},
-          {"data_fraction", o.data_fraction}};
+          {"data_fraction", o.data_fraction}, {"init", o.init_checkpoint}};
 }
 
 double LearningRate(const TrainOptions& o, int step) {

@@ -6,16 +6,19 @@
 #   bash scripts/train_distributed.sh N [train arguments, e.g. --data ../shared/data/train --out runs/ddp]
 # Across machines, run `sparsenvs train ... --world-size N --rank R --master-addr HOST0 --master-port P`
 # on each (or set WORLD_SIZE, RANK, MASTER_ADDR, MASTER_PORT); see the README.
+# SPARSENVS=path runs that binary instead of build/'s (e.g. a copy, so that rebuilding does not
+# replace the program of a run in progress).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 n=${1:?usage: train_distributed.sh N [train arguments]}
 shift
 port=${MASTER_PORT:-29500}
 threads=$(( $(nproc) / n > 0 ? $(nproc) / n : 1 ))
+bin=${SPARSENVS:-build/pipeline/cli/sparsenvs}
 pids=()
 trap 'kill "${pids[@]}" 2>/dev/null || true' INT TERM
 for ((rank = n - 1; rank >= 0; rank--)); do
-  OMP_NUM_THREADS=$threads build/pipeline/cli/sparsenvs train "$@" --world-size "$n" --rank "$rank" \
+  OMP_NUM_THREADS=$threads "$bin" train "$@" --world-size "$n" --rank "$rank" \
     --master-addr 127.0.0.1 --master-port "$port" &
   pids+=($!)
 done

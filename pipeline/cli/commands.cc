@@ -192,6 +192,7 @@ int TrainCommand(const std::vector<std::string>& args) {
             "checkpoint-every", po::value(&o->checkpoint_every)->default_value(o->checkpoint_every), "steps per checkpoint")(
             "validate-every", po::value(&o->validate_every)->default_value(o->validate_every), "steps per validation")(
             "seed", po::value(&o->seed)->default_value(o->seed), "random seed")(
+            "init", po::value(&o->init_checkpoint), "a fresh run starts from these weights and their configuration (see `grow`)")(
             "world-size", po::value(&o->distributed.world_size)->default_value(1), "ranks of a data-parallel run (or WORLD_SIZE)")(
             "rank", po::value(&o->distributed.rank)->default_value(0), "this process's rank (or RANK)")(
             "master-addr", po::value(&o->distributed.master_addr)->default_value(o->distributed.master_addr), "rank 0's address (or MASTER_ADDR)")(
@@ -529,6 +530,41 @@ int ModelInfoCommand(const std::vector<std::string>& args) {
       });
 }
 
+struct GrowOptions {
+  std::string checkpoint, out;
+  Growth growth;
+  void Check() const {
+    if (growth.density_hidden < 0 || growth.color_hidden < 0 || growth.fusion_layers < 0) throw Error("grow: sizes must be >= 0 (0: keep)");
+  }
+};
+
+constexpr char kGrowSummary[] =
+    "Write a larger network that computes exactly what --checkpoint computes: wider density or colour MLPs, more "
+    "view-fusion layers. New units start with zero outgoing weights and new layers as the identity; train it further "
+    "with `train --init OUT`. Only the weights are kept (no optimizer state, step 0).";
+int GrowCommand(const std::vector<std::string>& args) {
+  return RunCommand<GrowOptions>(
+      "grow", kGrowSummary, args,
+      [](po::options_description& d, GrowOptions* o) {
+        d.add_options()("checkpoint", po::value(&o->checkpoint)->required(), "trained weights")(
+            "out", po::value(&o->out)->required(), "the grown checkpoint file")(
+            "density-hidden", po::value(&o->growth.density_hidden)->default_value(0), "density MLP width (0: keep)")(
+            "color-hidden", po::value(&o->growth.color_hidden)->default_value(0), "colour MLP width (0: keep)")(
+            "fusion-layers", po::value(&o->growth.fusion_layers)->default_value(0), "view-fusion layers (0: keep)");
+      },
+      [](const GrowOptions& o) {
+        const Checkpoint from = LoadCheckpoint(o.checkpoint);
+        torch::manual_seed(0);  // the fresh incoming weights of new units
+        Network network = GrowNetwork(from, GrownConfig(from.config, o.growth, o.checkpoint), o.checkpoint);
+        Checkpoint grown;
+        grown.config = network->config;
+        PutWeights(network, &grown);
+        grown.meta = {{"grown_from", o.checkpoint}, {"grown_from_step", from.meta.value("step", 0)}};
+        SaveCheckpoint(grown, o.out);
+        std::cout << "grow: wrote " << o.out << " (" << ConfigToJson(grown.config).dump() << ")\n";
+      });
+}
+
 int VersionCommand(const std::vector<std::string>&) {
   std::cout << "sparsenvs " << kVersion << "\n"
             << "blas: " << DescribeBlas(BoundBlas()) << "\n";
@@ -560,6 +596,7 @@ const std::vector<Command> kCommands = {
     {"eval-blender", "evaluate on a Blender scene (DESIGN §5 protocol)", EvalBlenderCommand},
     {"bench", "speed against error: sweep render settings on an evaluation scene", BenchCommand},
     {"model-info", "parameters per module and FLOPs per ray of a checkpoint", ModelInfoCommand},
+    {"grow", "a larger network that computes what a checkpoint computes", GrowCommand},
 };
 
 int HelpCommand(const std::vector<std::string>& args) {

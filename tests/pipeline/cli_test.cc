@@ -9,6 +9,7 @@
 
 #include "io/atomic_file.h"
 #include "io/npy.h"
+#include "pipeline/checkpoint.h"
 #include "tests/test_support.h"
 
 namespace sparsenvs {
@@ -21,7 +22,7 @@ int Lines(const std::string& s) { return static_cast<int>(std::count(s.begin(), 
 TEST(CliTest, HelpListsEveryCommandAndEachHasItsOwnHelp) {
   const auto help = RunCli({"help"});
   EXPECT_EQ(help.status, 0);
-  for (const char* command : {"import-llff", "import-blender", "import-transforms", "export", "downscale", "train", "model-info"}) {
+  for (const char* command : {"import-llff", "import-blender", "import-transforms", "export", "downscale", "train", "model-info", "grow"}) {
     EXPECT_NE(help.out.find(command), std::string::npos) << command;
     const auto own = RunCli({command, "--help"});
     EXPECT_EQ(own.status, 0) << command;
@@ -50,6 +51,35 @@ TEST(CliTest, UsageErrorsExitWithTwoAndOneLine) {
     EXPECT_EQ(r.status, 2) << args[0] << " " << r.err;
     EXPECT_EQ(Lines(r.err), 1) << r.err;
   }
+}
+
+TEST(CliTest, GrowWritesTheWiderNetworkAndRefusesToShrinkOne) {
+  testing::TempDir dir;
+  NetworkConfig config;
+  config.enc_channels_1 = 8, config.enc_channels_2 = 8, config.enc_channels_3 = 8, config.enc_channels_4 = 16;
+  config.feature_transformer_heads = 2, config.feature_dim = 8, config.fusion_dim = 8, config.fusion_layers = 1;
+  config.fusion_heads = 2, config.ray_heads = 2, config.density_hidden = 8, config.color_hidden = 8;
+  Network network(config);
+  Checkpoint c;
+  c.config = config;
+  PutWeights(network, &c);
+  c.meta = {{"step", 12}};
+  SaveCheckpoint(c, dir / "small.ckpt");
+  const std::string small = (dir / "small.ckpt").string(), grown = (dir / "grown.ckpt").string();
+  const auto ok = RunCli({"grow", "--checkpoint", small, "--out", grown, "--density-hidden", "16", "--fusion-layers", "2"});
+  ASSERT_EQ(ok.status, 0) << ok.err;
+  const Checkpoint back = LoadCheckpoint(grown);
+  EXPECT_EQ(back.config.density_hidden, 16);
+  EXPECT_EQ(back.config.fusion_layers, 2);
+  EXPECT_EQ(back.config.color_hidden, 8);  // 0: kept
+  EXPECT_EQ(back.meta.value("grown_from_step", 0), 12);
+  EXPECT_EQ(back.tensors.at("model/density_mlp.0.weight").size(0), 16);
+
+  const auto shrink = RunCli({"grow", "--checkpoint", small, "--out", (dir / "no.ckpt").string(), "--color-hidden", "4"});
+  EXPECT_EQ(shrink.status, 1);
+  EXPECT_EQ(Lines(shrink.err), 1) << shrink.err;
+  EXPECT_NE(shrink.err.find("small.ckpt: color_hidden 8 cannot shrink to 4"), std::string::npos) << shrink.err;
+  EXPECT_FALSE(fs::exists(dir / "no.ckpt"));
 }
 
 TEST(CliTest, ImportLlffThenExportReproducesPosesBoundsByteForByte) {

@@ -8,6 +8,7 @@
 #include "io/check.h"
 #include "pipeline/checkpoint.h"
 #include "pipeline/training_data.h"
+#include "tests/model/network_fixtures.h"
 #include "tests/test_support.h"
 
 namespace sparsenvs {
@@ -210,6 +211,57 @@ TEST(CheckpointTest, RoundTripsAndRejectsDamage) {
   other.density_hidden = 12;
   Network wrong(other);
   EXPECT_THROW(GetWeights(back, wrong, "a.ckpt"), Error);
+}
+
+TEST(GrowTest, TheGrownNetworkComputesWhatTheCheckpointComputesAndItsNewWeightsLearn) {
+  NetworkConfig config = fixtures::TinyConfig();  // 1 fusion layer, density and colour MLPs 16 wide
+  Network original(config);
+  Checkpoint c;
+  PutWeights(original, &c);
+  c.config = config;
+  const NetworkConfig to = GrownConfig(config, {40, 24, 3}, "a.ckpt");
+  EXPECT_EQ(to.density_hidden, 40);
+  EXPECT_EQ(to.color_hidden, 24);
+  EXPECT_EQ(to.fusion_layers, 3);
+  torch::manual_seed(3);
+  Network grown = GrowNetwork(c, to, "a.ckpt");
+  EXPECT_GT(grown->parameters().size(), original->parameters().size());
+
+  // fp64 forward passes on the same sources and samples: what the grown one adds must be exactly zero.
+  const fixtures::TestCameras cams = fixtures::ArcCameras(3, 40, 32, 1.0, torch::kDouble);
+  torch::manual_seed(6);
+  const torch::Tensor images = torch::rand({3, 3, 32, 40}, torch::kDouble);
+  const RayBatch rays = fixtures::TargetRays(24, 1.0, torch::kDouble);
+  const torch::Tensor points = fixtures::SamplePoints(rays, 16);
+  auto run = [&](Network& network) {
+    network->to(torch::kDouble);
+    return network->forward(network->Encode(images, cams.intrinsics, cams.rotation, cams.translation), points, rays.directions);
+  };
+  const SampleOutput a = run(original);
+  const SampleOutput b = run(grown);
+  ASSERT_GT(a.sigma.abs().max().item<double>(), 0);
+  EXPECT_LT((a.sigma - b.sigma).abs().max().item<double>(), 1e-12);
+  EXPECT_LT((a.rgb - b.rgb).abs().max().item<double>(), 1e-12);
+
+  // Every new weight block gets a gradient, so that training can use it.
+  (b.sigma.sum() + b.rgb.sum()).backward();
+  auto grad_norm = [&](const std::string& name, int64_t dim, int64_t from) {
+    const torch::Tensor g = grown->named_parameters()[name].grad();
+    return g.narrow(dim, from, g.size(dim) - from).abs().sum().item<double>();
+  };
+  EXPECT_GT(grad_norm("fusion_layers.2.attention.out.weight", 0, 0), 0);
+  EXPECT_GT(grad_norm("fusion_layers.2.ffn2.weight", 0, 0), 0);
+  EXPECT_GT(grad_norm("density_mlp.6.weight", 1, 16), 0);  // the new units' outgoing weights
+  EXPECT_GT(grad_norm("color_mlp.3.weight", 1, 16), 0);
+
+  // Sizes that cannot grow without changing the function, or that would shrink, are refused.
+  EXPECT_THROW(GrownConfig(config, {8, 0, 0}, "a.ckpt"), Error);
+  NetworkConfig wider = to;
+  wider.fusion_dim = 32;
+  EXPECT_THROW(GrowNetwork(c, wider, "a.ckpt"), Error);
+  NetworkConfig mha = config;
+  mha.fusion = "mha";
+  EXPECT_THROW(GrownConfig(mha, {0, 0, 2}, "a.ckpt"), Error);
 }
 
 }  // namespace

@@ -1,0 +1,34 @@
+#!/usr/bin/env bash
+# A larger network grown from the shipped weights at step 20001 and trained further: does capacity
+# move the plateau (beer validation 19.4-19.8 dB since step 7500, fern within 20.6-20.9)?
+#   `sparsenvs grow`: density MLP 64 -> 128 wide, colour MLP 32 -> 64, view fusion 2 -> 3 layers
+#   (33.5 instead of 19.0 MFLOP per ray); the grown network starts out computing exactly what the
+#   step-20001 network computes.
+#   Then the default run's data, draws and batch, with a short rate schedule from 1e-4 to the
+#   floor 5e-5 over 6000 steps. Its control is the default run itself over its steps 14000-20001,
+#   where its rate fell from 1.0e-4 to 5e-5.
+# Rerunning it resumes the run where its checkpoint stopped.
+set -euo pipefail
+cd "$(dirname "$0")/../../../.."
+out=examples/weights/experiments/grown_20001
+bash scripts/make_synth_data.sh 20 runs/synth
+mkdir -p runs
+if [[ ! -f runs/grown_20001_init.ckpt ]]; then
+  build/pipeline/cli/sparsenvs grow --checkpoint examples/weights/default/latest.ckpt --out runs/grown_20001_init.ckpt \
+    --density-hidden 128 --color-hidden 64 --fusion-layers 3
+fi
+resume=()
+[[ -f $out/latest.ckpt ]] && resume=(--resume)
+exec bash scripts/train_distributed.sh 2 \
+  --data ../shared/data/train \
+  --scene runs/synth/synth_* \
+  --validation-scene beer synth_forward_000 synth_object_000 \
+  --init runs/grown_20001_init.ckpt \
+  --out $out \
+  --steps 200000 \
+  --batch-rays 512 \
+  --lr 1e-4 --lr-end 5e-5 --lr-decay-steps 6000 \
+  --min-views 2 --max-views 4 \
+  --max-image-size 400 \
+  --log-every 10 --checkpoint-every 100 --validate-every 500 \
+  --seed 1 "${resume[@]}"
