@@ -30,7 +30,7 @@ json OptionsToJson(const TrainOptions& o) {
   return {{"data", o.data}, {"extra_scenes", o.extra_scenes}, {"validation_scenes", o.validation_scenes}, {"batch_rays", o.batch_rays},
           {"lr", o.lr}, {"lr_end", o.lr_end}, {"lr_decay_steps", o.lr_decay_steps}, {"min_views", o.min_views},
           {"max_views", o.max_views}, {"max_image_size", o.max_image_size}, {"seed", o.seed},
-          {"data_fraction", o.data_fraction}, {"init", o.init_checkpoint}};
+          {"data_fraction", o.data_fraction}, {"mirror", o.mirror}, {"init", o.init_checkpoint}};
 }
 
 double LearningRate(const TrainOptions& o, int step) {
@@ -134,6 +134,7 @@ void TrainOptions::Check() const {
   if (min_views < 1 || max_views < min_views) throw Error("need 1 <= --min-views <= --max-views");
   if (max_image_size < 32) throw Error("--max-image-size must be at least 32");
   if (!(data_fraction >= 0 && data_fraction < 1)) throw Error("--data-fraction must be in [0, 1)");
+  if (!(mirror >= 0 && mirror <= 1)) throw Error("--mirror must be in [0, 1]");
   if (log_every < 1 || checkpoint_every < 1 || validate_every < 1) throw Error("--log-every, --checkpoint-every and --validate-every must be >= 1");
   if (checkpoint_every % log_every != 0) throw Error("--checkpoint-every must be a multiple of --log-every (so a resumed log lines up)");
   distributed.Check();
@@ -250,21 +251,36 @@ TrainSummary TrainOnScenes(const TrainOptions& options, const std::vector<Traini
     const double lr = LearningRate(options, step);
     for (auto& group : adam.param_groups()) static_cast<torch::optim::AdamOptions&>(group.options()).lr(lr);
     // The draw: scene, target view, number of sources, sources among the nearest, pixels.
-    const TrainingScene& scene = [&]() -> const TrainingScene& {
+    const TrainingScene& drawn = [&]() -> const TrainingScene& {
       if (options.data_fraction <= 0) return scenes[RandomInt(generator, scenes.size())];
       const bool data = torch::rand({1}, generator).item<double>() < options.data_fraction;
       const std::vector<const TrainingScene*>& list = data ? from_data : from_scenes;
       return *list[RandomInt(generator, list.size())];
     }();
-    const int n = static_cast<int>(scene.views.size());
-    const int target = static_cast<int>(RandomInt(generator, n));
+    const int n = static_cast<int>(drawn.views.size());
+    int target = static_cast<int>(RandomInt(generator, n));
     const int v = std::min(n - 1, options.min_views + static_cast<int>(RandomInt(generator, options.max_views - options.min_views + 1)));
     std::vector<int> all(n);
     for (int i = 0; i < n; ++i) all[i] = i;
-    const std::vector<int> nearest = NearestViews(scene, target, all, std::min(n - 1, 2 * v));
+    const std::vector<int> nearest = NearestViews(drawn, target, all, std::min(n - 1, 2 * v));
     const torch::Tensor order = torch::randperm(static_cast<int64_t>(nearest.size()), generator, torch::kLong);
     std::vector<int> sources;
     for (int i = 0; i < v; ++i) sources.push_back(nearest[order[i].item<int64_t>()]);
+    // --mirror: the step sees the reflected scene, its target as view 0 and its sources after it.
+    // (No draw without the option, so runs without it draw as they always did.)
+    TrainingScene reflected;
+    const bool mirror = options.mirror > 0 && torch::rand({1}, generator).item<double>() < options.mirror;
+    if (mirror) {
+      reflected.name = drawn.name;
+      reflected.kind = drawn.kind;
+      reflected.views.push_back(MirroredView(drawn.views[target]));
+      for (int& source : sources) {
+        reflected.views.push_back(MirroredView(drawn.views[source]));
+        source = static_cast<int>(reflected.views.size()) - 1;
+      }
+      target = 0;
+    }
+    const TrainingScene& scene = mirror ? reflected : drawn;
     const TrainingView& view = scene.views[target];
     const torch::Tensor pick = torch::randint(scene.width() * scene.height(), {options.batch_rays}, generator, torch::kLong);
     const PixelSample sample = SamplePixels(view, pick);

@@ -96,6 +96,19 @@ TrainingScene LoadTrainingScene(const fs::path& dir, int max_size, bool lazy) {
   return MakeTrainingScene(ReadAnyScene(dir, ImageCheck::kHeader), dir.filename().string(), max_size, lazy);
 }
 
+TrainingView MirroredView(const TrainingView& view) {
+  TrainingView m = view;
+  m.image = ViewImage(view).flip({2}).contiguous();
+  m.source_image.clear();
+  m.camera.cx = view.camera.width - view.camera.cx;
+  // x_cam = R (X - c) becomes S x_cam = (S R S) (S X - S c) with S = diag(-1, 1, 1).
+  const Eigen::Matrix3d s = Eigen::Vector3d(-1, 1, 1).asDiagonal();
+  m.cam_from_world.rotation = s * view.cam_from_world.rotation * s;
+  m.cam_from_world.centre = s * view.cam_from_world.centre;
+  m.tensors = ToTensors(m.camera, m.cam_from_world);
+  return m;
+}
+
 std::pair<double, double> RayRange(const TrainingView& view) { return {0.9 * view.near, 1.1 * view.far}; }
 
 std::vector<int> NearestViews(const TrainingScene& scene, int target, const std::vector<int>& candidates, int count) {

@@ -53,6 +53,12 @@ Scene ReadAnyScene(const std::filesystem::path& dir, ImageCheck check = ImageChe
 TrainingScene LoadTrainingScene(const std::filesystem::path& dir, int max_size, bool lazy = false);
 TrainingScene MakeTrainingScene(const Scene& scene, const std::string& name, int max_size, bool lazy = false);
 
+// The view in a mirror: the world reflected in its plane x = 0 and the image flipped left to right
+// (principal point cx -> width - cx). The reflected views of a scene are the views of the reflected
+// scene: a world point X seen at (u, v) is seen at (width - u, v) as (-X.x, X.y, X.z). The image is
+// held in memory (a lazy view is decoded).
+TrainingView MirroredView(const TrainingView& view);
+
 // Sampling range for rays of a view: its LLFF-style bounds widened by 10 % each way, as NeRF-style
 // loaders do for forward-facing scenes.
 std::pair<double, double> RayRange(const TrainingView& view);

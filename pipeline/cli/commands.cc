@@ -186,6 +186,8 @@ int TrainCommand(const std::vector<std::string>& args) {
             "max-image-size", po::value(&o->max_image_size)->default_value(o->max_image_size), "longest image side while training")(
             "data-fraction", po::value(&o->data_fraction)->default_value(o->data_fraction),
             "share of the steps that draw a --data scene, the rest drawing a --scene one (0: all scenes alike)")(
+            "mirror", po::value(&o->mirror)->default_value(o->mirror),
+            "share of the steps that see their scene in a mirror (world reflected, images flipped left to right)")(
             "lazy-images", po::bool_switch(&o->lazy_images),
             "decode each training image when a step uses it instead of holding all in memory (for large --scene sets)")(
             "log-every", po::value(&o->log_every)->default_value(o->log_every), "steps per log row")(

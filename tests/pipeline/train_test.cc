@@ -4,6 +4,8 @@
 
 #include <gtest/gtest.h>
 
+#include <random>
+
 #include "io/atomic_file.h"
 #include "io/check.h"
 #include "pipeline/checkpoint.h"
@@ -165,6 +167,75 @@ TEST(TrainTest, SamplePixelsPicksThePixelCentresAndColoursOfTheFlatIndices) {
   EXPECT_TRUE(torch::equal(s.colours, ToFloatImage(view.image).permute({1, 2, 0}).reshape({-1, 3}).index_select(0, pick)));
   EXPECT_EQ(s.pixels[3][0].item<float>(), 6.5f);  // index 34 = row 4, column 6
   EXPECT_EQ(s.pixels[3][1].item<float>(), 4.5f);
+}
+
+TEST(TrainTest, AMirroredViewSeesTheReflectedWorldAtTheFlippedPixel) {
+  // Reference: a world point placed by unprojecting a pixel of the original camera, reflected in
+  // x = 0 by hand, must project to the pixel flipped left to right in the mirrored camera, and the
+  // mirrored image holds the original's pixel columns in reverse order.
+  testing::TempDir dir;
+  testing::WriteSyntheticLlffScene(dir / "scene", 4, 64, 48, 1, 7);
+  const TrainingScene scene = LoadTrainingScene(dir / "scene", 64, true);
+  TrainingView view = scene.views[2];
+  view.camera.cx = 27.3;  // off centre, so that cx -> width - cx shows
+  view.tensors = ToTensors(view.camera, view.cam_from_world);
+  const TrainingView m = MirroredView(view);
+  const int w = view.camera.width, h = view.camera.height;
+  const torch::Tensor image = ViewImage(view);
+  ASSERT_TRUE(m.image.defined());
+  for (int c = 0; c < w; ++c) EXPECT_TRUE(torch::equal(m.image.select(2, w - 1 - c), image.select(2, c))) << c;
+  EXPECT_NEAR(m.cam_from_world.rotation.determinant(), 1.0, 1e-12);
+  std::mt19937 random(3);
+  std::uniform_real_distribution<double> unit(0, 1);
+  for (int i = 0; i < 50; ++i) {
+    const Eigen::Vector2d pixel(unit(random) * w, unit(random) * h);
+    const double depth = 0.5 + 5 * unit(random);
+    const Eigen::Vector3d x = view.cam_from_world.rotation.transpose() * (depth * view.camera.Unproject(pixel)) + view.cam_from_world.centre;
+    const Eigen::Vector3d reflected(-x.x(), x.y(), x.z());
+    const Eigen::Vector3d in_mirror = m.cam_from_world * reflected;
+    EXPECT_NEAR(in_mirror.z(), depth, 1e-9);
+    const Eigen::Vector2d seen = m.camera.Project(in_mirror);
+    EXPECT_NEAR(seen.x(), w - pixel.x(), 1e-9);
+    EXPECT_NEAR(seen.y(), pixel.y(), 1e-9);
+    // The training rays through the flipped pixel reach the reflected point at the same depth.
+    const RayBatch rays = PixelRays(m.tensors, torch::tensor({{static_cast<float>(w - pixel.x()), static_cast<float>(pixel.y())}}), 1, 2);
+    const torch::Tensor at = rays.origins[0] + depth * rays.directions[0];
+    for (int k = 0; k < 3; ++k) EXPECT_NEAR(at[k].item<double>(), reflected[k], 2e-4 * (1 + std::abs(reflected[k])));
+  }
+  // Reflecting twice gives the view back.
+  const TrainingView twice = MirroredView(m);
+  EXPECT_TRUE(torch::equal(twice.image, image));
+  EXPECT_NEAR(twice.camera.cx, view.camera.cx, 1e-12);
+  EXPECT_TRUE(twice.cam_from_world.rotation == view.cam_from_world.rotation);
+  EXPECT_TRUE(twice.cam_from_world.centre == view.cam_from_world.centre);
+}
+
+TEST(TrainTest, MirroredStepsChangeTheRunAndResumeExactly) {
+  testing::TempDir dir;
+  testing::WriteSyntheticLlffScene(dir / "data/scene_a", 6, 64, 48, 1, 1);
+  testing::WriteSyntheticLlffScene(dir / "data/scene_v", 4, 64, 48, 1, 3);
+  TrainOptions o = TinyRun(dir / "data", dir / "straight", 10);
+  o.mirror = 0.5;
+  Train(o);
+  TrainOptions first = o;
+  first.out = (dir / "resumed").string();
+  first.steps = 5;
+  Train(first);
+  TrainOptions rest = first;
+  rest.steps = 10;
+  rest.resume = true;
+  Train(rest);
+  TrainOptions plain = o;
+  plain.mirror = 0;
+  plain.out = (dir / "plain").string();
+  Train(plain);
+  const Checkpoint a = LoadCheckpoint(dir / "straight/latest.ckpt"), b = LoadCheckpoint(dir / "resumed/latest.ckpt"),
+                   c = LoadCheckpoint(dir / "plain/latest.ckpt");
+  EXPECT_EQ(a.meta["options"]["mirror"], 0.5);
+  for (const auto& [name, tensor] : a.tensors) EXPECT_TRUE(torch::equal(tensor, b.tensors.at(name))) << name;
+  EXPECT_FALSE(torch::equal(a.tensors.at("model/density_mlp.6.weight"), c.tensors.at("model/density_mlp.6.weight")));
+  o.mirror = 1.5;
+  EXPECT_THROW(o.Check(), Error);
 }
 
 TEST(CheckpointTest, RoundTripsAndRejectsDamage) {
