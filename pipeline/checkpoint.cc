@@ -167,15 +167,42 @@ NetworkConfig GrownConfig(const NetworkConfig& from, const Growth& growth, const
   grow(growth.density_hidden, &to.density_hidden, "density_hidden");
   grow(growth.color_hidden, &to.color_hidden, "color_hidden");
   grow(growth.fusion_layers, &to.fusion_layers, "fusion_layers");
+  grow(growth.enc_channels_1, &to.enc_channels_1, "enc_channels_1");
+  grow(growth.enc_channels_2, &to.enc_channels_2, "enc_channels_2");
+  grow(growth.enc_channels_3, &to.enc_channels_3, "enc_channels_3");
   if (to.fusion_layers != from.fusion_layers && from.fusion != "vit")
     throw Error(Msg() << origin << ": only a \"vit\" fusion can take more layers (this one is \"" << from.fusion << "\")");
   return to;
 }
 
+namespace {
+
+// The sizes of the parts of a layer's input, in order: two for a feature-net decoder layer, which
+// reads an upsampled map concatenated with the encoder's skip, one (`width`) for any other layer.
+std::vector<int64_t> InputParts(const std::string& name, const NetworkConfig& c, int64_t width) {
+  if (name == "feature_net.up1.weight") return {c.enc_channels_4, c.enc_channels_3};
+  if (name == "feature_net.up2.weight") return {c.enc_channels_3, c.enc_channels_2};
+  return {width};
+}
+
+// Where each old input column lands in the grown layer: part i's old channels at the start of its new range.
+torch::Tensor OldInputColumns(const std::vector<int64_t>& old_parts, const std::vector<int64_t>& new_parts) {
+  std::vector<int64_t> columns;
+  int64_t offset = 0;
+  for (size_t i = 0; i < old_parts.size(); ++i) {
+    for (int64_t j = 0; j < old_parts[i]; ++j) columns.push_back(offset + j);
+    offset += new_parts[i];
+  }
+  return torch::tensor(columns, torch::kInt64);
+}
+
+}  // namespace
+
 Network GrowNetwork(const Checkpoint& checkpoint, const NetworkConfig& to, const std::string& origin) {
   // Only the sizes GrownConfig changes may differ: any other change would alter the function.
-  NetworkConfig expected = GrownConfig(checkpoint.config, {to.density_hidden, to.color_hidden, to.fusion_layers}, origin);
-  if (ConfigToJson(expected) != ConfigToJson(to)) throw Error(Msg() << origin << ": only density_hidden, color_hidden and fusion_layers can grow");
+  const Growth growth{to.density_hidden, to.color_hidden, to.fusion_layers, to.enc_channels_1, to.enc_channels_2, to.enc_channels_3};
+  if (ConfigToJson(GrownConfig(checkpoint.config, growth, origin)) != ConfigToJson(to))
+    throw Error(Msg() << origin << ": only density_hidden, color_hidden, fusion_layers and enc_channels_1-3 can grow");
   Network network(to);
   torch::NoGradGuard no_grad;
   auto fill = [&](const std::string& name, torch::Tensor& target) {
@@ -183,14 +210,18 @@ Network GrowNetwork(const Checkpoint& checkpoint, const NetworkConfig& to, const
     if (it == checkpoint.tensors.end()) return false;
     const torch::Tensor& old = it->second;
     if (old.dim() != target.dim()) throw Error(Msg() << origin << ": weights '" << name << "' have " << old.dim() << " dimensions, the grown network " << target.dim());
-    torch::Tensor block = target;
-    for (int64_t d = 0; d < old.dim(); ++d) {
-      if (old.size(d) > target.size(d)) throw Error(Msg() << origin << ": weights '" << name << "' are larger than the grown network's");
-      block = block.narrow(d, 0, old.size(d));
+    for (int64_t d = 0; d < old.dim(); ++d)
+      if (old.size(d) > target.size(d) || (d >= 2 && old.size(d) != target.size(d)))
+        throw Error(Msg() << origin << ": weights '" << name << "' do not fit the grown network's " << target.sizes());
+    if (old.dim() < 2) {
+      target.narrow(0, 0, old.size(0)).copy_(old);
+      return true;
     }
-    block.copy_(old);
-    // A Linear weight [out,in] whose inputs grew: the old outputs must not see the new hidden units.
-    if (old.dim() == 2 && old.size(1) < target.size(1)) target.narrow(0, 0, old.size(0)).narrow(1, old.size(1), target.size(1) - old.size(1)).zero_();
+    // A weight [out, in, ...]: the old outputs keep their weights on the old inputs and must not see
+    // the new ones. Each part of a concatenated input keeps its old channels at its new offset.
+    const torch::Tensor columns = OldInputColumns(InputParts(name, checkpoint.config, old.size(1)), InputParts(name, to, target.size(1)));
+    if (columns.size(0) != old.size(1)) throw Error(Msg() << origin << ": weights '" << name << "' have " << old.size(1) << " inputs, expected " << columns.size(0));
+    target.narrow(0, 0, old.size(0)).zero_().index_copy_(1, columns, old);
     return true;
   };
   const std::string appended = "fusion_layers.";

@@ -44,13 +44,17 @@ struct Growth {
   int density_hidden = 0;  // wider density MLP (0: keep)
   int color_hidden = 0;    // wider colour MLP (0: keep)
   int fusion_layers = 0;   // more view-fusion Transformer layers, appended (0: keep)
+  // Wider feature-net encoder at H/2, H/4, H/8 (0: keep). The H/16 width stays: it is the d_model
+  // of the feature Transformer, whose LayerNorms would see the new channels.
+  int enc_channels_1 = 0, enc_channels_2 = 0, enc_channels_3 = 0;
 };
 // The checkpoint's configuration with `growth` applied. Throws sparsenvs::Error naming `origin` for a
 // size below the checkpoint's or extra layers on an "mha" fusion.
 NetworkConfig GrownConfig(const NetworkConfig& from, const Growth& growth, const std::string& origin);
 // A network of config `to` (GrownConfig of the checkpoint's) that computes what the checkpoint's
-// network computes: every trained weight is copied into the leading block of its grown tensor; new
-// hidden units keep their fresh incoming weights and get zero outgoing ones, and each appended
+// network computes: every trained weight is copied into its grown tensor (the leading block; a layer
+// reading concatenated maps gets each part's old channels at that part's new offset); new hidden
+// units and channels keep their fresh incoming weights and get zero outgoing ones, and each appended
 // pre-norm layer gets zero output projections, so that it starts as the identity. Training then
 // moves the new weights away from zero (their gradients are not zero).
 Network GrowNetwork(const Checkpoint& checkpoint, const NetworkConfig& to, const std::string& origin);

@@ -536,13 +536,15 @@ struct GrowOptions {
   std::string checkpoint, out;
   Growth growth;
   void Check() const {
-    if (growth.density_hidden < 0 || growth.color_hidden < 0 || growth.fusion_layers < 0) throw Error("grow: sizes must be >= 0 (0: keep)");
+    for (int size : {growth.density_hidden, growth.color_hidden, growth.fusion_layers, growth.enc_channels_1, growth.enc_channels_2,
+                     growth.enc_channels_3})
+      if (size < 0) throw Error("grow: sizes must be >= 0 (0: keep)");
   }
 };
 
 constexpr char kGrowSummary[] =
     "Write a larger network that computes exactly what --checkpoint computes: wider density or colour MLPs, more "
-    "view-fusion layers. New units start with zero outgoing weights and new layers as the identity; train it further "
+    "view-fusion layers, a wider feature-net encoder. New units start with zero outgoing weights and new layers as the identity; train it further "
     "with `train --init OUT`. Only the weights are kept (no optimizer state, step 0).";
 int GrowCommand(const std::vector<std::string>& args) {
   return RunCommand<GrowOptions>(
@@ -552,7 +554,10 @@ int GrowCommand(const std::vector<std::string>& args) {
             "out", po::value(&o->out)->required(), "the grown checkpoint file")(
             "density-hidden", po::value(&o->growth.density_hidden)->default_value(0), "density MLP width (0: keep)")(
             "color-hidden", po::value(&o->growth.color_hidden)->default_value(0), "colour MLP width (0: keep)")(
-            "fusion-layers", po::value(&o->growth.fusion_layers)->default_value(0), "view-fusion layers (0: keep)");
+            "fusion-layers", po::value(&o->growth.fusion_layers)->default_value(0), "view-fusion layers (0: keep)")(
+            "enc-channels-1", po::value(&o->growth.enc_channels_1)->default_value(0), "feature-net channels at H/2 (0: keep)")(
+            "enc-channels-2", po::value(&o->growth.enc_channels_2)->default_value(0), "feature-net channels at H/4 (0: keep)")(
+            "enc-channels-3", po::value(&o->growth.enc_channels_3)->default_value(0), "feature-net channels at H/8 (0: keep)");
       },
       [](const GrowOptions& o) {
         const Checkpoint from = LoadCheckpoint(o.checkpoint);

@@ -66,7 +66,8 @@ TEST(CliTest, GrowWritesTheWiderNetworkAndRefusesToShrinkOne) {
   c.meta = {{"step", 12}};
   SaveCheckpoint(c, dir / "small.ckpt");
   const std::string small = (dir / "small.ckpt").string(), grown = (dir / "grown.ckpt").string();
-  const auto ok = RunCli({"grow", "--checkpoint", small, "--out", grown, "--density-hidden", "16", "--fusion-layers", "2"});
+  const auto ok =
+      RunCli({"grow", "--checkpoint", small, "--out", grown, "--density-hidden", "16", "--fusion-layers", "2", "--enc-channels-2", "12"});
   ASSERT_EQ(ok.status, 0) << ok.err;
   const Checkpoint back = LoadCheckpoint(grown);
   EXPECT_EQ(back.config.density_hidden, 16);
@@ -74,6 +75,8 @@ TEST(CliTest, GrowWritesTheWiderNetworkAndRefusesToShrinkOne) {
   EXPECT_EQ(back.config.color_hidden, 8);  // 0: kept
   EXPECT_EQ(back.meta.value("grown_from_step", 0), 12);
   EXPECT_EQ(back.tensors.at("model/density_mlp.0.weight").size(0), 16);
+  EXPECT_EQ(back.config.enc_channels_2, 12);
+  EXPECT_EQ(back.tensors.at("model/feature_net.down1.conv2.weight").size(0), 12);
 
   const auto shrink = RunCli({"grow", "--checkpoint", small, "--out", (dir / "no.ckpt").string(), "--color-hidden", "4"});
   EXPECT_EQ(shrink.status, 1);

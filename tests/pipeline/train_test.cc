@@ -290,10 +290,13 @@ TEST(GrowTest, TheGrownNetworkComputesWhatTheCheckpointComputesAndItsNewWeightsL
   Checkpoint c;
   PutWeights(original, &c);
   c.config = config;
-  const NetworkConfig to = GrownConfig(config, {40, 24, 3}, "a.ckpt");
+  // TinyConfig's encoder is 8 / 8 / 12 / 16 wide; the decoder's up2 reads [H/8 map (12) | H/4 skip (8)].
+  const NetworkConfig to = GrownConfig(config, {40, 24, 3, 12, 16, 20}, "a.ckpt");
   EXPECT_EQ(to.density_hidden, 40);
   EXPECT_EQ(to.color_hidden, 24);
   EXPECT_EQ(to.fusion_layers, 3);
+  EXPECT_EQ(to.enc_channels_2, 16);
+  EXPECT_EQ(to.enc_channels_4, 16);
   torch::manual_seed(3);
   Network grown = GrowNetwork(c, to, "a.ckpt");
   EXPECT_GT(grown->parameters().size(), original->parameters().size());
@@ -324,12 +327,24 @@ TEST(GrowTest, TheGrownNetworkComputesWhatTheCheckpointComputesAndItsNewWeightsL
   EXPECT_GT(grad_norm("fusion_layers.2.ffn2.weight", 0, 0), 0);
   EXPECT_GT(grad_norm("density_mlp.6.weight", 1, 16), 0);  // the new units' outgoing weights
   EXPECT_GT(grad_norm("color_mlp.3.weight", 1, 16), 0);
+  EXPECT_GT(grad_norm("feature_net.head.weight", 1, 8), 0);  // the new H/4 channels' outgoing weights
+  EXPECT_GT(grad_norm("feature_net.down3.conv1.weight", 1, 12), 0);
+  const torch::Tensor up2 = grown->named_parameters()["feature_net.up2.weight"].grad();
+  EXPECT_GT(up2.narrow(1, 12, 8).abs().sum().item<double>(), 0);  // the new H/8 channels, between the two parts
+  // The old skip channels moved from columns 12-19 to 20-27, with their weights (8 old outputs).
+  const torch::Tensor up2_old = c.tensors.at("model/feature_net.up2.weight");
+  EXPECT_TRUE(torch::equal(grown->named_parameters()["feature_net.up2.weight"].narrow(0, 0, 8).narrow(1, 20, 8),
+                           up2_old.narrow(1, 12, 8).to(torch::kDouble)));
 
   // Sizes that cannot grow without changing the function, or that would shrink, are refused.
   EXPECT_THROW(GrownConfig(config, {8, 0, 0}, "a.ckpt"), Error);
+  EXPECT_THROW(GrownConfig(config, {0, 0, 0, 0, 0, 8}, "a.ckpt"), Error);
   NetworkConfig wider = to;
   wider.fusion_dim = 32;
   EXPECT_THROW(GrowNetwork(c, wider, "a.ckpt"), Error);
+  NetworkConfig wider_h16 = to;  // the feature Transformer's width
+  wider_h16.enc_channels_4 = 32;
+  EXPECT_THROW(GrowNetwork(c, wider_h16, "a.ckpt"), Error);
   NetworkConfig mha = config;
   mha.fusion = "mha";
   EXPECT_THROW(GrownConfig(mha, {0, 0, 2}, "a.ckpt"), Error);
