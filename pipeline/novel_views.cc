@@ -264,8 +264,10 @@ void Finetune(const FinetuneOptions& o) {
                       << " usable source view; finetune needs at least 2 (each view is the target of the others)");
   // A run with other settings or other base weights is not continued but replaced.
   const fs::path dir = FinetuneDir(ws);
-  const json settings = {{"base_digest", DigestFile(base)}, {"lr", o.lr}, {"batch_rays", o.batch_rays}, {"seed", o.seed},
-                         {"views", scene.views.size()}};
+  json settings = {{"base_digest", DigestFile(base)}, {"lr", o.lr}, {"batch_rays", o.batch_rays}, {"seed", o.seed},
+                   {"views", scene.views.size()}};
+  json params = {{"steps", o.steps}, {"lr", o.lr}, {"batch_rays", o.batch_rays}, {"seed", o.seed}, {"base", base}};
+  if (o.freeze_features) settings["freeze_features"] = params["freeze_features"] = true;  // absent: a run from before the option
   const fs::path settings_path = dir / "settings.json";
   if (fs::exists(settings_path) && json::parse(ReadFile(settings_path), nullptr, false) != settings) {
     std::printf("finetune: settings or base weights changed; starting over\n");
@@ -289,10 +291,11 @@ void Finetune(const FinetuneOptions& o) {
   t.validate_every = 1 << 30;
   t.seed = o.seed;
   t.init_checkpoint = base;
+  t.freeze_features = o.freeze_features;
   const TrainSummary summary = TrainOnScenes(t, {scene}, {});
   if (summary.last_step < o.steps)
     throw Error(Msg() << "finetune stopped at step " << summary.last_step << " of " << o.steps << "; rerun it to continue");
-  ws.WriteStage("finetune", DoneRecord(ws, {{"steps", o.steps}, {"lr", o.lr}, {"batch_rays", o.batch_rays}, {"seed", o.seed}, {"base", base}},
+  ws.WriteStage("finetune", DoneRecord(ws, params,
                                        {{base, settings["base_digest"]}}, {dir / "latest.ckpt"}, timer));
   std::printf("finetune: %d steps on %zu views (last logged PSNR %.2f dB) -> %s\n", summary.last_step, scene.views.size(), summary.last_psnr,
               ws.Relative(dir / "latest.ckpt").c_str());

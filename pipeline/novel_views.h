@@ -31,6 +31,7 @@ struct FinetuneOptions {
   int steps = 1000;  // total steps; rerun with more to continue
   int batch_rays = 512;
   double lr = 1e-4;
+  bool freeze_features = false;  // train only the per-ray network (view fusion, ray attention, density and colour heads)
   int checkpoint_every = 50;
   int seed = 0;
   void Check() const;

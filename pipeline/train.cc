@@ -30,7 +30,8 @@ json OptionsToJson(const TrainOptions& o) {
   return {{"data", o.data}, {"extra_scenes", o.extra_scenes}, {"validation_scenes", o.validation_scenes}, {"batch_rays", o.batch_rays},
           {"lr", o.lr}, {"lr_end", o.lr_end}, {"lr_decay_steps", o.lr_decay_steps}, {"min_views", o.min_views},
           {"max_views", o.max_views}, {"max_image_size", o.max_image_size}, {"seed", o.seed},
-          {"data_fraction", o.data_fraction}, {"mirror", o.mirror}, {"init", o.init_checkpoint}};
+          {"data_fraction", o.data_fraction}, {"mirror", o.mirror}, {"init", o.init_checkpoint},
+          {"freeze_features", o.freeze_features}};
 }
 
 double LearningRate(const TrainOptions& o, int step) {
@@ -207,7 +208,12 @@ TrainSummary TrainOnScenes(const TrainOptions& options, const std::vector<Traini
   torch::manual_seed(options.seed);
   Network network(config);
   if (initial) GetWeights(*initial, network, options.init_checkpoint);
-  torch::optim::Adam adam(network->parameters(), torch::optim::AdamOptions(options.lr));
+  if (options.freeze_features)
+    for (torch::Tensor& p : network->feature_net->parameters()) p.set_requires_grad(false);
+  std::vector<torch::Tensor> trained;
+  for (const torch::Tensor& p : network->parameters())
+    if (p.requires_grad()) trained.push_back(p);
+  torch::optim::Adam adam(trained, torch::optim::AdamOptions(options.lr));
   at::Generator generator = at::detail::createCPUGenerator(static_cast<uint64_t>(options.seed));
   std::vector<LogRow> log;
   std::vector<ValidationRow> validation_log;
@@ -306,7 +312,7 @@ TrainSummary TrainOnScenes(const TrainOptions& options, const std::vector<Traini
     const torch::Tensor loss = RenderLoss(result, colours);
     adam.zero_grad();
     loss.backward();
-    dist.AverageGradients(network->parameters());
+    dist.AverageGradients(trained);
     adam.step();
     ++step;
 

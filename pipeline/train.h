@@ -26,6 +26,7 @@ struct TrainOptions {
   double data_fraction = 0;                    // > 0: this share of the steps draws a --data scene, the rest a --scene one
                                                // (0: every scene equally likely, whichever list it came from)
   double mirror = 0;                           // this share of the steps sees its scene in a mirror (MirroredView: target and sources)
+  bool freeze_features = false;                // the feature net keeps its weights; only the per-ray network learns
   bool lazy_images = false;                    // decode training images when used instead of holding them (validation scenes stay loaded)
   int log_every = 10, checkpoint_every = 100, validate_every = 500;
   int seed = 0;

@@ -400,6 +400,8 @@ int FinetuneCommand(const std::vector<std::string>& args) {
             "steps", po::value(&o->steps)->default_value(o->steps), "total steps (e.g. 1000, 10000, 30000)")(
             "batch-rays", po::value(&o->batch_rays)->default_value(o->batch_rays), "rays per step")(
             "lr", po::value(&o->lr)->default_value(o->lr), "learning rate (decays to a tenth at the last step)")(
+            "freeze-features", po::bool_switch(&o->freeze_features),
+            "keep the feature net's weights; train only view fusion, ray attention and the density and colour heads")(
             "checkpoint-every", po::value(&o->checkpoint_every)->default_value(o->checkpoint_every), "steps between checkpoints")(
             "seed", po::value(&o->seed)->default_value(o->seed), "random seed");
       },

@@ -238,6 +238,42 @@ TEST(TrainTest, MirroredStepsChangeTheRunAndResumeExactly) {
   EXPECT_THROW(o.Check(), Error);
 }
 
+TEST(TrainTest, FrozenFeaturesKeepTheirWeightsWhileTheRestLearnsAndResumes) {
+  testing::TempDir dir;
+  testing::WriteSyntheticLlffScene(dir / "data/scene_a", 6, 64, 48, 1, 1);
+  testing::WriteSyntheticLlffScene(dir / "data/scene_v", 4, 64, 48, 1, 3);
+  TrainOptions o = TinyRun(dir / "data", dir / "straight", 10);
+  o.freeze_features = true;
+  Train(o);
+  TrainOptions first = o;
+  first.out = (dir / "resumed").string();
+  first.steps = 5;
+  Train(first);
+  TrainOptions rest = first;
+  rest.steps = 10;
+  rest.resume = true;
+  Train(rest);
+  const Checkpoint a = LoadCheckpoint(dir / "straight/latest.ckpt"), b = LoadCheckpoint(dir / "resumed/latest.ckpt");
+  for (const auto& [name, tensor] : a.tensors) EXPECT_TRUE(torch::equal(tensor, b.tensors.at(name))) << name;
+  // The run's starting weights: the same seed, the same construction.
+  torch::manual_seed(o.seed);
+  Network fresh(o.network);
+  int frozen = 0, moved = 0;
+  for (const auto& p : fresh->named_parameters()) {
+    const bool same = torch::equal(p.value(), a.tensors.at("model/" + p.key()));
+    if (p.key().rfind("feature_net.", 0) == 0) {
+      EXPECT_TRUE(same) << p.key() << " changed though frozen";
+      EXPECT_FALSE(a.tensors.count("adam/" + p.key() + "/exp_avg")) << p.key();
+      ++frozen;
+    } else {
+      moved += !same;
+    }
+  }
+  EXPECT_GT(frozen, 10);
+  EXPECT_GT(moved, 10);  // view fusion, ray attention, density and colour heads all trained
+  EXPECT_EQ(a.meta["options"]["freeze_features"], true);
+}
+
 TEST(CheckpointTest, RoundTripsAndRejectsDamage) {
   testing::TempDir dir;
   NetworkConfig config = TinyRun(dir.path(), dir.path(), 1).network;
