@@ -210,14 +210,14 @@ TEST(TrainTest, AMirroredViewSeesTheReflectedWorldAtTheFlippedPixel) {
   EXPECT_TRUE(twice.cam_from_world.centre == view.cam_from_world.centre);
 }
 
-TEST(TrainTest, MirroredStepsChangeTheRunAndResumeExactly) {
-  testing::TempDir dir;
-  testing::WriteSyntheticLlffScene(dir / "data/scene_a", 6, 64, 48, 1, 1);
-  testing::WriteSyntheticLlffScene(dir / "data/scene_v", 4, 64, 48, 1, 3);
-  TrainOptions o = TinyRun(dir / "data", dir / "straight", 10);
-  o.mirror = 0.5;
-  Train(o);
-  TrainOptions first = o;
+// Trains `o` (10 steps) into dir/straight, and 5 steps plus 5 resumed into dir/resumed; expects the
+// two checkpoints equal tensor for tensor and returns the straight one.
+Checkpoint TrainStraightAndResumed(const TrainOptions& o, const fs::path& dir) {
+  TrainOptions straight = o;
+  straight.out = (dir / "straight").string();
+  straight.steps = 10;
+  Train(straight);
+  TrainOptions first = straight;
   first.out = (dir / "resumed").string();
   first.steps = 5;
   Train(first);
@@ -225,14 +225,25 @@ TEST(TrainTest, MirroredStepsChangeTheRunAndResumeExactly) {
   rest.steps = 10;
   rest.resume = true;
   Train(rest);
+  Checkpoint a = LoadCheckpoint(dir / "straight/latest.ckpt");
+  const Checkpoint b = LoadCheckpoint(dir / "resumed/latest.ckpt");
+  for (const auto& [name, tensor] : a.tensors) EXPECT_TRUE(torch::equal(tensor, b.tensors.at(name))) << name << " differs after resuming";
+  return a;
+}
+
+TEST(TrainTest, MirroredStepsChangeTheRunAndResumeExactly) {
+  testing::TempDir dir;
+  testing::WriteSyntheticLlffScene(dir / "data/scene_a", 6, 64, 48, 1, 1);
+  testing::WriteSyntheticLlffScene(dir / "data/scene_v", 4, 64, 48, 1, 3);
+  TrainOptions o = TinyRun(dir / "data", dir / "straight", 10);
+  o.mirror = 0.5;
+  const Checkpoint a = TrainStraightAndResumed(o, dir.path());
   TrainOptions plain = o;
   plain.mirror = 0;
   plain.out = (dir / "plain").string();
   Train(plain);
-  const Checkpoint a = LoadCheckpoint(dir / "straight/latest.ckpt"), b = LoadCheckpoint(dir / "resumed/latest.ckpt"),
-                   c = LoadCheckpoint(dir / "plain/latest.ckpt");
+  const Checkpoint c = LoadCheckpoint(dir / "plain/latest.ckpt");
   EXPECT_EQ(a.meta["options"]["mirror"], 0.5);
-  for (const auto& [name, tensor] : a.tensors) EXPECT_TRUE(torch::equal(tensor, b.tensors.at(name))) << name;
   EXPECT_FALSE(torch::equal(a.tensors.at("model/density_mlp.6.weight"), c.tensors.at("model/density_mlp.6.weight")));
   o.mirror = 1.5;
   EXPECT_THROW(o.Check(), Error);
@@ -244,17 +255,7 @@ TEST(TrainTest, FrozenFeaturesKeepTheirWeightsWhileTheRestLearnsAndResumes) {
   testing::WriteSyntheticLlffScene(dir / "data/scene_v", 4, 64, 48, 1, 3);
   TrainOptions o = TinyRun(dir / "data", dir / "straight", 10);
   o.freeze_features = true;
-  Train(o);
-  TrainOptions first = o;
-  first.out = (dir / "resumed").string();
-  first.steps = 5;
-  Train(first);
-  TrainOptions rest = first;
-  rest.steps = 10;
-  rest.resume = true;
-  Train(rest);
-  const Checkpoint a = LoadCheckpoint(dir / "straight/latest.ckpt"), b = LoadCheckpoint(dir / "resumed/latest.ckpt");
-  for (const auto& [name, tensor] : a.tensors) EXPECT_TRUE(torch::equal(tensor, b.tensors.at(name))) << name;
+  const Checkpoint a = TrainStraightAndResumed(o, dir.path());
   // The run's starting weights: the same seed, the same construction.
   torch::manual_seed(o.seed);
   Network fresh(o.network);
