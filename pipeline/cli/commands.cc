@@ -349,6 +349,8 @@ void BindEval(po::options_description& d, EvalOptions* o) {
       "coarse-samples", po::value(&o->coarse_samples)->default_value(o->coarse_samples), "0: the checkpoint's")(
       "fine-samples", po::value(&o->fine_samples)->default_value(o->fine_samples), "-1: the checkpoint's")(
       "render-scale", po::value(&o->render_scale)->default_value(o->render_scale), "rays at this fraction of the resolution, upsampled")(
+      "feature-scale", po::value(&o->feature_scale)->default_value(o->feature_scale),
+      "sources encoded at this fraction of their size (e.g. the training images' scale)")(
       "chunk-rays", po::value(&o->chunk_rays)->default_value(o->chunk_rays), "rays rendered at once");
 }
 

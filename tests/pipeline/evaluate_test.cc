@@ -8,6 +8,7 @@
 #include <nlohmann/json.hpp>
 
 #include "io/atomic_file.h"
+#include "io/check.h"
 #include "pipeline/checkpoint.h"
 #include "tests/test_support.h"
 
@@ -53,6 +54,17 @@ TEST(EvaluateTest, LlffProtocolRendersEveryEighthViewFromItsThreeNearest) {
   EXPECT_TRUE(metrics["complete_protocol"].get<bool>());
   for (const char* f : {"views/img_000_render.png", "views/img_000_truth.png", "views/img_008_depth.png", "per_view.csv"})
     EXPECT_TRUE(std::filesystem::exists(dir / "eval" / f)) << f;
+
+  // Sources encoded at half their size: coarser feature maps, another render, the same images scored.
+  o.feature_scale = 0.5;
+  o.out = (dir / "half").string();
+  const EvalSummary half = Evaluate(o);
+  const auto half_metrics = nlohmann::json::parse(ReadFile(dir / "half/metrics.json"));
+  EXPECT_EQ(half_metrics["feature_scale"], 0.5);
+  EXPECT_EQ(half_metrics["resolution"][0], 32);
+  EXPECT_NE(half.psnr, s.psnr);
+  o.feature_scale = 0;
+  EXPECT_THROW(o.Check(), Error);
 }
 
 }  // namespace
