@@ -66,6 +66,9 @@ CliResult RunCli(const std::vector<std::string>& args) {
 
 pid_t SpawnCli(const std::vector<std::string>& args, const fs::path& log, const std::map<std::string, std::string>& env,
                bool own_process_group) {
+  // The log exists when this returns, so that a caller may read it before the child has run.
+  const int created = ::open(log.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+  if (created >= 0) ::close(created);
   const pid_t pid = ::fork();
   if (pid == 0) {
     if (own_process_group) ::setpgid(0, 0);

@@ -49,7 +49,7 @@ struct CliResult {
 CliResult RunCli(const std::vector<std::string>& args);
 // Starts the built sparsenvs binary with `args` in the background, stdout and stderr into `log`,
 // with `env` added to its environment; in a process group of its own (pgid = pid) when asked, so
-// that the whole tree can be signalled. Returns its pid.
+// that the whole tree can be signalled. `log` exists (empty) on return. Returns its pid.
 pid_t SpawnCli(const std::vector<std::string>& args, const std::filesystem::path& log, const std::map<std::string, std::string>& env = {},
                bool own_process_group = false);
 // Runs a shell command line, capturing its stdout and stderr.
