@@ -11,24 +11,9 @@
 set -euo pipefail
 cd "$(dirname "$0")/../../../.."
 out=examples/weights/experiments/grown_20001
-bash scripts/make_synth_data.sh 20 runs/synth
 mkdir -p runs
 if [[ ! -f runs/grown_20001_init.ckpt ]]; then
   build/pipeline/cli/sparsenvs grow --checkpoint examples/weights/default/latest.ckpt --out runs/grown_20001_init.ckpt \
     --density-hidden 128 --color-hidden 64 --fusion-layers 3
 fi
-resume=()
-[[ -f $out/latest.ckpt ]] && resume=(--resume)
-exec bash scripts/train_distributed.sh 2 \
-  --data ../shared/data/train \
-  --scene runs/synth/synth_* \
-  --validation-scene beer synth_forward_000 synth_object_000 \
-  --init runs/grown_20001_init.ckpt \
-  --out $out \
-  --steps 200000 \
-  --batch-rays 512 \
-  --lr 1e-4 --lr-end 5e-5 --lr-decay-steps 6000 \
-  --min-views 2 --max-views 4 \
-  --max-image-size 400 \
-  --log-every 10 --checkpoint-every 100 --validate-every 500 \
-  --seed 1 "${resume[@]}"
+exec bash examples/weights/experiments/branch_20001.sh $out runs/grown_20001_init.ckpt

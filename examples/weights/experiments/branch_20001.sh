@@ -1,0 +1,27 @@
+#!/usr/bin/env bash
+# The recipe every branch of the shipped step-20001 weights trains with (grown_20001, mirror_20001,
+# features_20001): the default run's data, draws and batch, the rate from 1e-4 to the floor 5e-5
+# over 6000 steps, seed 1, so that the branches compare with each other and with the default run's
+# steps 14000-20001 (its rate fell from 1.0e-4 to 5e-5). Resumes when OUT holds a checkpoint.
+#   bash examples/weights/experiments/branch_20001.sh OUT INIT [further train arguments]
+set -euo pipefail
+cd "$(dirname "$0")/../../.."
+out=${1:?usage: branch_20001.sh OUT INIT [train arguments]}
+init=${2:?usage: branch_20001.sh OUT INIT [train arguments]}
+shift 2
+bash scripts/make_synth_data.sh 20 runs/synth
+resume=()
+[[ -f $out/latest.ckpt ]] && resume=(--resume)
+exec bash scripts/train_distributed.sh 2 \
+  --data ../shared/data/train \
+  --scene runs/synth/synth_* \
+  --validation-scene beer synth_forward_000 synth_object_000 \
+  --init "$init" \
+  --out "$out" \
+  --steps 200000 \
+  --batch-rays 512 \
+  --lr 1e-4 --lr-end 5e-5 --lr-decay-steps 6000 \
+  --min-views 2 --max-views 4 \
+  --max-image-size 400 \
+  --log-every 10 --checkpoint-every 100 --validate-every 500 \
+  --seed 1 "$@" "${resume[@]}"
