@@ -30,7 +30,7 @@ json OptionsToJson(const TrainOptions& o) {
   return {{"data", o.data}, {"extra_scenes", o.extra_scenes}, {"validation_scenes", o.validation_scenes}, {"batch_rays", o.batch_rays},
           {"lr", o.lr}, {"lr_end", o.lr_end}, {"lr_decay_steps", o.lr_decay_steps}, {"min_views", o.min_views},
           {"max_views", o.max_views}, {"max_image_size", o.max_image_size}, {"seed", o.seed},
-          {"data_fraction", o.data_fraction}, {"mirror", o.mirror}, {"init", o.init_checkpoint},
+          {"data_fraction", o.data_fraction}, {"mirror", o.mirror}, {"pool_factor_max", o.pool_factor_max}, {"init", o.init_checkpoint},
           {"freeze_features", o.freeze_features}};
 }
 
@@ -136,6 +136,7 @@ void TrainOptions::Check() const {
   if (max_image_size < 32) throw Error("--max-image-size must be at least 32");
   if (!(data_fraction >= 0 && data_fraction < 1)) throw Error("--data-fraction must be in [0, 1)");
   if (!(mirror >= 0 && mirror <= 1)) throw Error("--mirror must be in [0, 1]");
+  if (pool_factor_max < 2) throw Error("--pool-factor-max must be at least 2 (sources come from the 2·V nearest views or more)");
   if (log_every < 1 || checkpoint_every < 1 || validate_every < 1) throw Error("--log-every, --checkpoint-every and --validate-every must be >= 1");
   if (checkpoint_every % log_every != 0) throw Error("--checkpoint-every must be a multiple of --log-every (so a resumed log lines up)");
   distributed.Check();
@@ -266,12 +267,7 @@ TrainSummary TrainOnScenes(const TrainOptions& options, const std::vector<Traini
     const int n = static_cast<int>(drawn.views.size());
     int target = static_cast<int>(RandomInt(generator, n));
     const int v = std::min(n - 1, options.min_views + static_cast<int>(RandomInt(generator, options.max_views - options.min_views + 1)));
-    std::vector<int> all(n);
-    for (int i = 0; i < n; ++i) all[i] = i;
-    const std::vector<int> nearest = NearestViews(drawn, target, all, std::min(n - 1, 2 * v));
-    const torch::Tensor order = torch::randperm(static_cast<int64_t>(nearest.size()), generator, torch::kLong);
-    std::vector<int> sources;
-    for (int i = 0; i < v; ++i) sources.push_back(nearest[order[i].item<int64_t>()]);
+    std::vector<int> sources = DrawSources(drawn, target, v, options.pool_factor_max, generator);
     // --mirror: the step sees the reflected scene, its target as view 0 and its sources after it.
     // (No draw without the option, so runs without it draw as they always did.)
     TrainingScene reflected;

@@ -127,6 +127,18 @@ std::vector<int> NearestViews(const TrainingScene& scene, int target, const std:
   return out;
 }
 
+std::vector<int> DrawSources(const TrainingScene& scene, int target, int count, int pool_factor_max, at::Generator& generator) {
+  const int n = static_cast<int>(scene.views.size());
+  const int factor = pool_factor_max > 2 ? 2 + static_cast<int>(torch::randint(pool_factor_max - 1, {1}, generator, torch::kLong).item<int64_t>()) : 2;
+  std::vector<int> all(n);
+  for (int i = 0; i < n; ++i) all[i] = i;
+  const std::vector<int> nearest = NearestViews(scene, target, all, std::min(n - 1, factor * count));
+  const torch::Tensor order = torch::randperm(static_cast<int64_t>(nearest.size()), generator, torch::kLong);
+  std::vector<int> sources;
+  for (int i = 0; i < count; ++i) sources.push_back(nearest[order[i].item<int64_t>()]);
+  return sources;
+}
+
 PixelSample SamplePixels(const TrainingView& view, const torch::Tensor& pick) {
   const torch::Tensor image = ViewImage(view);
   const int64_t width = image.size(2);

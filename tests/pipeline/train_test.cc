@@ -4,7 +4,9 @@
 
 #include <gtest/gtest.h>
 
+#include <map>
 #include <random>
+#include <set>
 
 #include "io/atomic_file.h"
 #include "io/check.h"
@@ -246,6 +248,65 @@ TEST(TrainTest, MirroredStepsChangeTheRunAndResumeExactly) {
   EXPECT_EQ(a.meta["options"]["mirror"], 0.5);
   EXPECT_FALSE(torch::equal(a.tensors.at("model/density_mlp.6.weight"), c.tensors.at("model/density_mlp.6.weight")));
   o.mirror = 1.5;
+  EXPECT_THROW(o.Check(), Error);
+}
+
+TEST(TrainTest, SourcesComeFromTheTwoVNearestOrAWiderPoolWhenAsked) {
+  // Thirty forward-facing views on a line, one unit apart: the k·V nearest to view 15 are the
+  // views within k·V/2 units of it, so the pool a draw came from shows in its farthest source.
+  TrainingScene scene;
+  for (int i = 0; i < 30; ++i) {
+    TrainingView v;
+    v.cam_from_world.centre = Eigen::Vector3d(i, 0, 0);
+    scene.views.push_back(v);
+  }
+  const int target = 15, count = 3;
+  auto farthest = [&](const std::vector<int>& sources) {
+    int d = 0;
+    for (int s : sources) {
+      EXPECT_NE(s, target);
+      d = std::max(d, std::abs(s - target));
+    }
+    return d;
+  };
+  // pool_factor_max 2 reproduces the draw made before the option: the 6 nearest, a permutation.
+  at::Generator a = at::detail::createCPUGenerator(7), b = at::detail::createCPUGenerator(7);
+  for (int step = 0; step < 50; ++step) {
+    const std::vector<int> drawn = DrawSources(scene, target, count, 2, a);
+    const std::vector<int> nearest = {14, 16, 13, 17, 12, 18};  // by distance, ties to the lower index
+    const torch::Tensor order = torch::randperm(6, b, torch::kLong);
+    for (int i = 0; i < count; ++i) EXPECT_EQ(drawn[i], nearest[order[i].item<int64_t>()]);
+  }
+  // pool_factor_max 4: pools of 6, 9 and 12 views, so sources up to 6 units away, and the wider
+  // pools drawn about two times in three.
+  std::map<int, int> widest;
+  for (int step = 0; step < 600; ++step) {
+    const std::vector<int> drawn = DrawSources(scene, target, count, 4, a);
+    EXPECT_EQ(std::set<int>(drawn.begin(), drawn.end()).size(), static_cast<size_t>(count));
+    ++widest[farthest(drawn)];
+  }
+  EXPECT_LE(widest.rbegin()->first, 6);
+  int beyond = 0;
+  for (const auto& [d, n] : widest) beyond += d > 3 ? n : 0;
+  // A source lies beyond the 6 nearest with probability 1 - C(6,3)/C(9,3) from a pool of 9 and
+  // 1 - C(6,3)/C(12,3) from one of 12, each pool a third of the steps: (0.762 + 0.909) / 3 = 0.557.
+  EXPECT_NEAR(beyond / 600.0, 0.557, 0.07);
+  // Fewer views than the pool: every other view is a candidate.
+  TrainingScene small;
+  small.views.assign(scene.views.begin(), scene.views.begin() + 4);
+  const std::vector<int> all = DrawSources(small, 0, 3, 4, a);
+  EXPECT_EQ(std::set<int>(all.begin(), all.end()), (std::set<int>{1, 2, 3}));
+}
+
+TEST(TrainTest, AWiderSourcePoolIsRecordedAndResumesExactly) {
+  testing::TempDir dir;
+  testing::WriteSyntheticLlffScene(dir / "data/scene_a", 12, 64, 48, 1, 1);
+  testing::WriteSyntheticLlffScene(dir / "data/scene_v", 4, 64, 48, 1, 3);
+  TrainOptions o = TinyRun(dir / "data", dir / "straight", 10);
+  o.pool_factor_max = 4;
+  const Checkpoint a = TrainStraightAndResumed(o, dir.path());
+  EXPECT_EQ(a.meta["options"]["pool_factor_max"], 4);
+  o.pool_factor_max = 1;
   EXPECT_THROW(o.Check(), Error);
 }
 
