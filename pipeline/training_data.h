@@ -71,8 +71,8 @@ std::vector<int> NearestViews(const TrainingScene& scene, int target, const std:
 // A training step's sources: `count` views drawn without replacement from the k·count views nearest
 // to `target` (all others in the scene when it has fewer), k = 2, or with pool_factor_max > 2 drawn
 // uniformly from 2..pool_factor_max per step, so that some steps see wider baselines (the spacing
-// of 2-3 photos a user takes rather than of a dense capture). pool_factor_max = 2 makes the
-// draws runs have always made: no draw for k.
+// of 2-3 photos a user takes rather than of a dense capture). With pool_factor_max = 2 nothing is
+// drawn for k, so runs without the option draw as they always did.
 std::vector<int> DrawSources(const TrainingScene& scene, int target, int count, int pool_factor_max, at::Generator& generator);
 
 // Pixel centres and colours of a view at flat indices `pick` (row * width + column), without
