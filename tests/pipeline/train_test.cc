@@ -233,11 +233,16 @@ Checkpoint TrainStraightAndResumed(const TrainOptions& o, const fs::path& dir) {
   return a;
 }
 
+// A tiny run over dir/data: scene_a with `views` views to train on, scene_v held back.
+TrainOptions TinyRunOnTwoScenes(const fs::path& dir, int views) {
+  testing::WriteSyntheticLlffScene(dir / "data/scene_a", views, 64, 48, 1, 1);
+  testing::WriteSyntheticLlffScene(dir / "data/scene_v", 4, 64, 48, 1, 3);
+  return TinyRun(dir / "data", dir / "straight", 10);
+}
+
 TEST(TrainTest, MirroredStepsChangeTheRunAndResumeExactly) {
   testing::TempDir dir;
-  testing::WriteSyntheticLlffScene(dir / "data/scene_a", 6, 64, 48, 1, 1);
-  testing::WriteSyntheticLlffScene(dir / "data/scene_v", 4, 64, 48, 1, 3);
-  TrainOptions o = TinyRun(dir / "data", dir / "straight", 10);
+  TrainOptions o = TinyRunOnTwoScenes(dir.path(), 6);
   o.mirror = 0.5;
   const Checkpoint a = TrainStraightAndResumed(o, dir.path());
   TrainOptions plain = o;
@@ -300,9 +305,7 @@ TEST(TrainTest, SourcesComeFromTheTwoVNearestOrAWiderPoolWhenAsked) {
 
 TEST(TrainTest, AWiderSourcePoolIsRecordedAndResumesExactly) {
   testing::TempDir dir;
-  testing::WriteSyntheticLlffScene(dir / "data/scene_a", 12, 64, 48, 1, 1);
-  testing::WriteSyntheticLlffScene(dir / "data/scene_v", 4, 64, 48, 1, 3);
-  TrainOptions o = TinyRun(dir / "data", dir / "straight", 10);
+  TrainOptions o = TinyRunOnTwoScenes(dir.path(), 12);
   o.pool_factor_max = 4;
   const Checkpoint a = TrainStraightAndResumed(o, dir.path());
   EXPECT_EQ(a.meta["options"]["pool_factor_max"], 4);
@@ -312,9 +315,7 @@ TEST(TrainTest, AWiderSourcePoolIsRecordedAndResumesExactly) {
 
 TEST(TrainTest, FrozenFeaturesKeepTheirWeightsWhileTheRestLearnsAndResumes) {
   testing::TempDir dir;
-  testing::WriteSyntheticLlffScene(dir / "data/scene_a", 6, 64, 48, 1, 1);
-  testing::WriteSyntheticLlffScene(dir / "data/scene_v", 4, 64, 48, 1, 3);
-  TrainOptions o = TinyRun(dir / "data", dir / "straight", 10);
+  TrainOptions o = TinyRunOnTwoScenes(dir.path(), 6);
   o.freeze_features = true;
   const Checkpoint a = TrainStraightAndResumed(o, dir.path());
   // The run's starting weights: the same seed, the same construction.
