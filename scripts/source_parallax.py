@@ -2,11 +2,12 @@
 """How far apart training sources sit, against fern's protocol and fern's raw photos.
 
 The parallax of a source is the angle, at the target view's focus point, between the target's
-camera centre and the source's. The focus point lies on the target's optical axis: for forward-facing
-scenes at the depth LLFF's spiral focuses on, 1 / (0.25 / near + 0.75 / far) from the view's
-bounds; for object scenes at the distance of the point nearest to every optical axis. Training draws are simulated as `sparsenvs train` makes them (pipeline/train.cc,
-DrawSources): a target, V = 2..4 sources drawn from its k·V nearest views (camera-centre
-distance for forward-facing scenes, viewing-direction angle for object ones).
+camera centre and the source's. The focus point lies on the target's optical axis: for
+forward-facing scenes at the depth LLFF's spiral focuses on, 1 / (0.25 / near + 0.75 / far) from
+the view's bounds; for object scenes at the distance of the point nearest to every optical axis.
+Training draws are simulated as `sparsenvs train` makes them (DrawSources in
+pipeline/training_data.cc): a target, V = 2..4 sources drawn from its k·V nearest views
+(camera-centre distance for forward-facing scenes, viewing-direction angle for object ones).
 
   python3 scripts/source_parallax.py [DATA=../shared/data]
 
