@@ -23,7 +23,7 @@ namespace fs = std::filesystem;
 namespace {
 
 const char* const kKeys[] = {"coarse", "fine", "views", "feature_scale", "render_scale", "skip_unseen",
-                             "reuse_coarse", "empty_ray", "termination", "threads", "chunk"};
+                             "reuse_coarse", "empty_ray", "termination", "threads", "chunk", "mirror"};
 
 std::vector<std::string> SplitOn(const std::string& text, char separator) {
   std::vector<std::string> parts;
@@ -48,8 +48,9 @@ void Apply(const std::string& key, const std::string& value, ProtocolConfig* c) 
   if (key == "coarse" && v >= 2) c->render.coarse_samples = static_cast<int>(v);
   else if (key == "fine" && v >= 0) c->render.fine_samples = static_cast<int>(v);
   else if (key == "views" && v >= 1) c->source_views = static_cast<int>(v);
-  else if (key == "feature_scale" && v > 0 && v <= 1) c->feature_scale = v;
+  else if (key == "feature_scale" && v > 0 && v <= 4) c->feature_scale = v;
   else if (key == "render_scale" && v > 0 && v <= 1) c->render_scale = v;
+  else if (key == "mirror" && (v == 0 || v == 1)) c->mirror_average = v == 1;
   else if (key == "skip_unseen" && (v == 0 || v == 1)) c->render.skip_unseen = v == 1;
   else if (key == "reuse_coarse" && (v == 0 || v == 1)) c->render.reuse_coarse = v == 1;
   else if (key == "empty_ray" && v >= 0 && v < 1) c->render.empty_ray_opacity = v;

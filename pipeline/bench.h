@@ -20,7 +20,7 @@ struct BenchOptions {
 };
 
 // Keys: coarse, fine, views, feature_scale, render_scale, skip_unseen, reuse_coarse, empty_ray,
-// termination, threads, chunk. Writes bench.csv, bench.png (PSNR against seconds per view, Pareto front)
+// termination, threads, chunk, mirror (0/1: ProtocolConfig::mirror_average). Writes bench.csv, bench.png (PSNR against seconds per view, Pareto front)
 // and profile.csv (seconds per network part for each configuration). Returns the output folder.
 std::string Bench(const BenchOptions& options);
 

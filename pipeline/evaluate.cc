@@ -25,7 +25,7 @@ void EvalOptions::Check() const {
   if (checkpoint.empty()) throw Error("missing --checkpoint");
   if (max_views < 0 || chunk_rays < 1) throw Error("--max-views must be >= 0 and --chunk-rays >= 1");
   if (!(render_scale > 0 && render_scale <= 1)) throw Error("--render-scale must be in (0, 1]");
-  if (!(feature_scale > 0 && feature_scale <= 1)) throw Error("--feature-scale must be in (0, 1]");
+  if (!(feature_scale > 0 && feature_scale <= 4)) throw Error("--feature-scale must be in (0, 4]");
 }
 
 EvalSummary Evaluate(const EvalOptions& o) {
@@ -47,6 +47,7 @@ EvalSummary Evaluate(const EvalOptions& o) {
   config.chunk_rays = o.chunk_rays;
   config.render_scale = o.render_scale;
   config.feature_scale = o.feature_scale;
+  config.mirror_average = o.mirror_average;
   const RenderOptions& render = config.render;
   std::ostringstream csv;
   csv << "view,sources,psnr,ssim,seconds,rays_per_second,samples_per_ray\n";
@@ -90,6 +91,7 @@ EvalSummary Evaluate(const EvalOptions& o) {
                         {"fine_samples", render.fine_samples},
                         {"render_scale", o.render_scale},
                         {"feature_scale", o.feature_scale},
+                        {"mirror_average", o.mirror_average},
                         {"views", summary.views},
                         {"psnr", summary.psnr},
                         {"ssim", summary.ssim},

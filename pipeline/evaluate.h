@@ -15,6 +15,7 @@ struct EvalOptions {
   int fine_samples = -1;   // -1: the checkpoint's
   double render_scale = 1;  // rays at this fraction of the resolution, upsampled before scoring (not the protocol when < 1)
   double feature_scale = 1;  // sources encoded at this fraction of their size (the images scored stay the protocol's)
+  bool mirror_average = false;  // also render each target in the mirrored scene and average (ProtocolConfig)
   int chunk_rays = 1024;
   void Check() const;      // throws sparsenvs::Error
 };

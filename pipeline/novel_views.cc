@@ -206,6 +206,7 @@ void InferOptions::Check() const {
   if (workspace.empty()) throw Error("missing --workspace");
   if (checkpoint.empty()) throw Error("missing --checkpoint");
   if (resolution < 32) throw Error("--resolution must be at least 32");
+  if (!(feature_scale > 0 && feature_scale <= 4)) throw Error("--feature-scale must be in (0, 4]");
 }
 
 void Infer(const InferOptions& o) {
@@ -223,18 +224,16 @@ void Infer(const InferOptions& o) {
   const std::string digest = DigestFile(o.checkpoint);
   Checkpoint features;
   features.config = checkpoint.config;
-  {
-    torch::NoGradGuard no_grad;
-    for (int i : sources)
-      features.tensors["features/" + scene.views[i].name] = network->feature_net(ToFloatImage(ViewImage(scene.views[i])).unsqueeze(0)).squeeze(0);
-  }
+  for (int i : sources) features.tensors["features/" + scene.views[i].name] = EncodeView(network, scene.views[i], o.feature_scale);
   features.meta = {{"weights", o.checkpoint}, {"weights_digest", digest}, {"resolution", o.resolution},
-                   {"size", {scene.width(), scene.height()}}};
+                   {"feature_scale", o.feature_scale}, {"size", {scene.width(), scene.height()}}};
   fs::create_directories(ws.ModelDir());
   SaveCheckpoint(features, FeaturesPath(ws));
-  ws.WriteStage("infer", DoneRecord(ws, {{"checkpoint", o.checkpoint}, {"resolution", o.resolution}}, {{o.checkpoint, digest}},
-                                    {FeaturesPath(ws)}, timer));
-  std::printf("infer: %zu source feature maps at %dx%d from %s (step %d) -> %s\n", sources.size(), scene.width(), scene.height(),
+  ws.WriteStage("infer", DoneRecord(ws, {{"checkpoint", o.checkpoint}, {"resolution", o.resolution}, {"feature_scale", o.feature_scale}},
+                                    {{o.checkpoint, digest}}, {FeaturesPath(ws)}, timer));
+  const torch::Tensor& first = features.tensors.begin()->second;
+  std::printf("infer: %zu source feature maps of %lldx%lld (images %dx%d, feature scale %g) from %s (step %d) -> %s\n", sources.size(),
+              static_cast<long long>(first.size(2)), static_cast<long long>(first.size(1)), scene.width(), scene.height(), o.feature_scale,
               o.checkpoint.c_str(), checkpoint.meta.value("step", 0), ws.Relative(FeaturesPath(ws)).c_str());
 }
 
@@ -330,12 +329,14 @@ void RenderStage(const RenderStageOptions& o) {
   const std::vector<int> train = ViewsOfSplit(scene, "train"), test = ViewsOfSplit(scene, "test");
   if (train.size() < 2) throw Error(Msg() << ws.CamerasPath().string() << ": render needs at least 2 source views");
 
+  const double feature_scale = infer.params.value("feature_scale", 1.0);
   FeatureCache cache;
   if (fs::exists(FeaturesPath(ws))) {
     const Checkpoint features = LoadCheckpoint(FeaturesPath(ws));
-    if (features.meta.value("weights_digest", "") == weights.digest)
+    if (features.meta.value("weights_digest", "") == weights.digest && features.meta.value("feature_scale", 1.0) == feature_scale)
       for (int i : train)
-        if (auto it = features.tensors.find("features/" + scene.views[i].name); it != features.tensors.end()) cache.Put(i, 1.0, it->second);
+        if (auto it = features.tensors.find("features/" + scene.views[i].name); it != features.tensors.end())
+          cache.Put(i, feature_scale, it->second);
   }
   ProtocolConfig config;
   config.render.coarse_samples = o.coarse_samples > 0 ? o.coarse_samples : checkpoint.config.coarse_samples;
@@ -343,6 +344,7 @@ void RenderStage(const RenderStageOptions& o) {
   config.render.inverse_depth = scene.kind == SceneKind::kForwardFacing;
   config.render.termination = o.termination;
   config.render_scale = o.render_scale;
+  config.feature_scale = feature_scale;
   config.chunk_rays = o.chunk_rays;
 
   const fs::path staged = MakeStagingDirectory(ws.RendersDir());
@@ -381,7 +383,7 @@ void RenderStage(const RenderStageOptions& o) {
       const int rw = std::max(2, static_cast<int>(std::lround(width * o.render_scale)));
       const int rh = std::max(2, static_cast<int>(std::lround(height * o.render_scale)));
       const Camera camera = first.camera.Scaled(rw, rh);
-      const SourceViews sources = cache.Sources(network, scene, train, 1.0);
+      const SourceViews sources = cache.Sources(network, scene, train, feature_scale);
       double near = 1e300, far = 0;
       for (int i : train) near = std::min(near, RayRange(scene.views[i]).first), far = std::max(far, RayRange(scene.views[i]).second);
       const auto progress = Progress("render: camera path");
@@ -420,6 +422,7 @@ void RenderStage(const RenderStageOptions& o) {
                                                  {"finetune_steps", weights.finetune_steps},
                                                  {"resolution", {scene.width(), scene.height()}},
                                                  {"render_scale", o.render_scale},
+                                                 {"feature_scale", feature_scale},
                                                  {"coarse_samples", config.render.coarse_samples},
                                                  {"fine_samples", config.render.fine_samples},
                                                  {"termination", o.termination},
@@ -579,6 +582,7 @@ void RunOptions::Check() const {
   if (workspace.empty()) throw Error("missing --workspace");
   if (finetune < 0) throw Error("--finetune must be >= 0");
   if (focal_px < 0) throw Error("--focal-px must be positive (or 0 for the EXIF focal)");
+  InferOptions{workspace, kDefaultCheckpoint, resolution, feature_scale}.Check();
   CheckVideoFormat(video);
   static const std::set<std::string> stages = {"sfm", "register", "normalize", "infer", "finetune", "render", "eval"};
   for (const std::string* s : {&from, &only})
@@ -654,8 +658,8 @@ void RunPipeline(const RunOptions& o) {
   }
   if (!fs::exists(o.checkpoint)) throw Error(Msg() << o.checkpoint << ": weights not found (give --checkpoint)");
   const std::map<std::string, std::string> weights = {{o.checkpoint, DigestFile(o.checkpoint)}};
-  stage("infer", {{"checkpoint", o.checkpoint}, {"resolution", o.resolution}}, &weights,
-        [&] { Infer({o.workspace, o.checkpoint, o.resolution}); });
+  stage("infer", {{"checkpoint", o.checkpoint}, {"resolution", o.resolution}, {"feature_scale", o.feature_scale}}, &weights,
+        [&] { Infer({o.workspace, o.checkpoint, o.resolution, o.feature_scale}); });
   if (o.finetune > 0) {
     FinetuneOptions f;
     f.workspace = o.workspace;

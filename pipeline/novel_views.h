@@ -21,9 +21,11 @@ struct InferOptions {
   std::string workspace;
   std::string checkpoint = kDefaultCheckpoint;
   int resolution = 504;  // longest image side the network works at
+  double feature_scale = 1;  // sources encoded at this multiple of the working resolution (EncodeView)
   void Check() const;
 };
-// Writes ws/model/features.ckpt (each source view's feature map, tied to the weights' digest).
+// Writes ws/model/features.ckpt (each source view's feature map, tied to the weights' digest);
+// render encodes and rays sample the sources at infer's resolution and feature scale.
 void Infer(const InferOptions& options);
 
 struct FinetuneOptions {
@@ -72,6 +74,7 @@ struct RunOptions {
   std::string from, only;                  // rerun from this stage on / only this stage
   bool force = false;                      // rerun every stage
   int resolution = 504;
+  double feature_scale = 1;
   double render_scale = 0.5;
   int path_frames = 30;
   int path_size = 256;

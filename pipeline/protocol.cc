@@ -24,21 +24,28 @@ ProtocolScene LoadProtocolScene(const std::string& dir, const std::string& proto
   return p;
 }
 
-SourceViews FeatureCache::Sources(Network& network, const TrainingScene& scene, const std::vector<int>& views, double feature_scale) {
+torch::Tensor EncodeView(Network& network, const TrainingView& view, double feature_scale) {
+  torch::NoGradGuard no_grad;
+  torch::Tensor input = ToFloatImage(ViewImage(view)).unsqueeze(0);
+  if (feature_scale != 1) {
+    const int64_t h = std::max<int64_t>(16, std::lround(input.size(2) * feature_scale));
+    const int64_t w = std::max<int64_t>(16, std::lround(input.size(3) * feature_scale));
+    // Area averaging to shrink; bilinear to enlarge (area would only repeat pixels).
+    auto resize = torch::nn::functional::InterpolateFuncOptions().size(std::vector<int64_t>{h, w});
+    if (feature_scale < 1) resize.mode(torch::kArea);
+    else resize.mode(torch::kBilinear).align_corners(false);
+    input = torch::nn::functional::interpolate(input, resize);
+  }
+  return network->feature_net(input).squeeze(0);
+}
+
+SourceViews FeatureCache::Sources(Network& network, const TrainingScene& scene, const std::vector<int>& views, double feature_scale,
+                                  bool mirrored) {
   torch::NoGradGuard no_grad;
   std::vector<torch::Tensor> features;
   for (int i : views) {
-    torch::Tensor& cached = cache_[{i, feature_scale}];
-    if (!cached.defined()) {
-      torch::Tensor input = ToFloatImage(ViewImage(scene.views[i])).unsqueeze(0);
-      if (feature_scale != 1) {
-        const int64_t h = std::max<int64_t>(16, std::lround(input.size(2) * feature_scale));
-        const int64_t w = std::max<int64_t>(16, std::lround(input.size(3) * feature_scale));
-        input = torch::nn::functional::interpolate(
-            input, torch::nn::functional::InterpolateFuncOptions().size(std::vector<int64_t>{h, w}).mode(torch::kArea));
-      }
-      cached = network->feature_net(input).squeeze(0);
-    }
+    torch::Tensor& cached = cache_[{i, feature_scale, mirrored}];
+    if (!cached.defined()) cached = EncodeView(network, scene.views[i], feature_scale);
     features.push_back(cached);
   }
   return StackSources(scene, views, torch::stack(features));
@@ -55,15 +62,38 @@ ViewResult RenderTarget(Network& network, const TrainingScene& scene, int target
       scene.kind == SceneKind::kForwardFacing ? RayRange(view) : std::pair<double, double>{view.near, view.far};
 
   const auto start = std::chrono::steady_clock::now();
-  const SourceViews s = cache->Sources(network, scene, sources, config.feature_scale);
   const int width = scene.width(), height = scene.height();
   const int rw = std::max(1, static_cast<int>(std::lround(width * config.render_scale)));
   const int rh = std::max(1, static_cast<int>(std::lround(height * config.render_scale)));
-  const CameraTensors camera = rw == width && rh == height ? view.tensors : ToTensors(view.camera.Scaled(rw, rh), view.cam_from_world);
-  network->profile = profile;
   RenderOptions render = config.render;
   render.generator = c10::nullopt;
-  const RenderedImage image = RenderImage(network, s, camera, rw, rh, result.near, result.far, render, config.chunk_rays, config.progress);
+  // One render of `target` in `in` (the scene or its mirror); progress runs over both halves.
+  auto render_in = [&](const TrainingScene& in, bool mirrored, double progress_from, double progress_share) {
+    const SourceViews s = cache->Sources(network, in, sources, config.feature_scale, mirrored);
+    const TrainingView& v = in.views[target];
+    const CameraTensors camera = rw == width && rh == height ? v.tensors : ToTensors(v.camera.Scaled(rw, rh), v.cam_from_world);
+    std::function<void(double)> progress;
+    if (config.progress) progress = [&](double f) { config.progress(progress_from + progress_share * f); };
+    return RenderImage(network, s, camera, rw, rh, result.near, result.far, render, config.chunk_rays, progress);
+  };
+  network->profile = profile;
+  RenderedImage image = render_in(scene, false, 0, config.mirror_average ? 0.5 : 1);
+  if (config.mirror_average) {
+    // The views used, reflected; the others stay as they are (unused). Bounds are unchanged by a
+    // reflection, so the same near/far apply.
+    TrainingScene mirror = scene;
+    for (int i : sources) mirror.views[i] = MirroredView(scene.views[i]);
+    mirror.views[target] = MirroredView(scene.views[target]);
+    const RenderedImage reflected = render_in(mirror, true, 0.5, 0.5);
+    cv::Mat rgb, depth;
+    cv::flip(reflected.rgb, rgb, 1);
+    cv::flip(reflected.depth, depth, 1);
+    image.rgb = 0.5 * (image.rgb + rgb);
+    image.depth = 0.5 * (image.depth + depth);
+    cv::flip(reflected.opacity, depth, 1);
+    image.opacity = 0.5 * (image.opacity + depth);
+    image.samples_per_ray = 0.5 * (image.samples_per_ray + reflected.samples_per_ray);
+  }
   network->profile = nullptr;
   result.rgb = image.rgb;
   result.depth = image.depth;

@@ -4,6 +4,7 @@
 #include <functional>
 #include <map>
 #include <string>
+#include <tuple>
 #include <vector>
 
 #include <opencv2/core.hpp>
@@ -19,6 +20,9 @@ struct ProtocolConfig {
   int source_views = 3;
   double feature_scale = 1;  // sources are encoded at this fraction of their size (coarser feature maps)
   double render_scale = 1;   // rays are cast at this fraction of the resolution; the image is upsampled to score it
+  // Also render the target in the mirrored scene (MirroredView of the target and its sources), flip
+  // that render back and average the two: a test-time ensemble at twice the cost.
+  bool mirror_average = false;
   int threads = 0;           // LibTorch intra-op threads; 0 leaves the setting alone
   int chunk_rays = 1024;  // larger chunks are no faster here and hold gigabytes of temporaries
   // Called after each chunk of rays with the fraction of the image done (progress display).
@@ -46,15 +50,21 @@ struct ProtocolScene {
 };
 ProtocolScene LoadProtocolScene(const std::string& dir, const std::string& protocol);  // protocol: "llff" or "blender"
 
-// Encoded source feature maps per (view, feature scale): each source is encoded once per scene.
+// The feature map of a view's image encoded at `feature_scale` times its size: area-averaged when
+// smaller, bilinearly enlarged when larger (finer feature maps than the image's own H/4). -> [d,h,w]
+torch::Tensor EncodeView(Network& network, const TrainingView& view, double feature_scale);
+
+// Encoded source feature maps per (view, feature scale, mirrored): each source is encoded once per
+// scene. `mirrored`: the scene's views named by `views` are MirroredView copies of the cached scene's.
 class FeatureCache {
  public:
-  SourceViews Sources(Network& network, const TrainingScene& scene, const std::vector<int>& views, double feature_scale);
-  void Put(int view, double feature_scale, const torch::Tensor& features) { cache_[{view, feature_scale}] = features; }
+  SourceViews Sources(Network& network, const TrainingScene& scene, const std::vector<int>& views, double feature_scale,
+                      bool mirrored = false);
+  void Put(int view, double feature_scale, const torch::Tensor& features) { cache_[{view, feature_scale, false}] = features; }
   void Clear() { cache_.clear(); }
 
  private:
-  std::map<std::pair<int, double>, torch::Tensor> cache_;
+  std::map<std::tuple<int, double, bool>, torch::Tensor> cache_;
 };
 
 // Renders scene.views[target] from `sources` and scores it against the view's image. profile, if

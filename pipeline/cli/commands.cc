@@ -352,7 +352,9 @@ void BindEval(po::options_description& d, EvalOptions* o) {
       "fine-samples", po::value(&o->fine_samples)->default_value(o->fine_samples), "-1: the checkpoint's")(
       "render-scale", po::value(&o->render_scale)->default_value(o->render_scale), "rays at this fraction of the resolution, upsampled")(
       "feature-scale", po::value(&o->feature_scale)->default_value(o->feature_scale),
-      "sources encoded at this fraction of their size (e.g. the training images' scale)")(
+      "sources encoded at this fraction of their size (e.g. the training images' scale; above 1 upsampled)")(
+      "mirror-average", po::bool_switch(&o->mirror_average),
+      "also render each target in the mirrored scene, flip it back and average the two (twice the time)")(
       "chunk-rays", po::value(&o->chunk_rays)->default_value(o->chunk_rays), "rays rendered at once");
 }
 
@@ -388,7 +390,9 @@ int InferCommand(const std::vector<std::string>& args) {
       [](po::options_description& d, InferOptions* o) {
         d.add_options()("workspace", po::value(&o->workspace)->required(), "workspace with a scene (after normalize or import)")(
             "checkpoint", po::value(&o->checkpoint)->default_value(o->checkpoint), "weights")(
-            "resolution", po::value(&o->resolution)->default_value(o->resolution), "longest image side the network works at");
+            "resolution", po::value(&o->resolution)->default_value(o->resolution), "longest image side the network works at")(
+            "feature-scale", po::value(&o->feature_scale)->default_value(o->feature_scale),
+            "sources encoded at this multiple of the working resolution (above 1: enlarged, finer feature maps)");
       },
       [](const InferOptions& o) { Infer(o); });
 }
@@ -461,6 +465,8 @@ int RunPipelineCommand(const std::vector<std::string>& args) {
             "from", po::value(&o->from), "rerun from this stage on")("only", po::value(&o->only), "run only this stage")(
             "force", po::bool_switch(&o->force), "rerun every stage (and replace another run's photos)")(
             "resolution", po::value(&o->resolution)->default_value(o->resolution), "longest image side the network works at")(
+            "feature-scale", po::value(&o->feature_scale)->default_value(o->feature_scale),
+            "sources encoded at this multiple of the working resolution (infer's --feature-scale)")(
             "render-scale", po::value(&o->render_scale)->default_value(o->render_scale), "rays at this fraction of the resolution")(
             "path-frames", po::value(&o->path_frames)->default_value(o->path_frames), "camera-path frames (0: no video)")(
             "path-size", po::value(&o->path_size)->default_value(o->path_size), "longest side of the video frames")(
@@ -472,7 +478,7 @@ int RunPipelineCommand(const std::vector<std::string>& args) {
 constexpr char kBenchSummary[] =
     "Speed against error: the evaluation protocol's first --views test views under the baseline (the checkpoint's "
     "samples, exact savings on, approximations off) and under each --sweep / --config, in one process. Keys: coarse, "
-    "fine, views, feature_scale, render_scale, skip_unseen, reuse_coarse, empty_ray, termination, threads, chunk. Writes "
+    "fine, views, feature_scale, render_scale, skip_unseen, reuse_coarse, empty_ray, termination, threads, chunk, mirror. Writes "
     "bench.csv (with speed-up and PSNR change against the baseline), bench.png and profile.csv.";
 int BenchCommand(const std::vector<std::string>& args) {
   return RunCommand<BenchOptions>(

@@ -6,10 +6,14 @@
 #include <Eigen/Core>
 #include <algorithm>
 #include <nlohmann/json.hpp>
+#include <opencv2/core.hpp>
 
 #include "io/atomic_file.h"
 #include "io/check.h"
 #include "pipeline/checkpoint.h"
+#include "pipeline/metrics.h"
+#include "pipeline/protocol.h"
+#include "tests/pipeline/tiny_weights.h"
 #include "tests/test_support.h"
 
 namespace sparsenvs {
@@ -65,6 +69,72 @@ TEST(EvaluateTest, LlffProtocolRendersEveryEighthViewFromItsThreeNearest) {
   EXPECT_NE(half.psnr, s.psnr);
   o.feature_scale = 0;
   EXPECT_THROW(o.Check(), Error);
+  o.feature_scale = 2;  // enlarged (bilinear): finer feature maps than the image's own
+  EXPECT_NO_THROW(o.Check());
+  o.feature_scale = 5;
+  EXPECT_THROW(o.Check(), Error);
+}
+
+// Sources encoded above their size: the feature maps grow with the enlarged input (H/4 of it).
+TEST(EvaluateTest, AFeatureScaleAboveOneGivesFinerFeatureMaps) {
+  testing::TempDir dir;
+  testing::WriteSyntheticLlffScene(dir / "scene", 10, 256, 192, 8);  // images_8: 32 x 24
+  const ProtocolScene p = LoadProtocolScene((dir / "scene").string(), "llff");
+  torch::manual_seed(0);
+  Network network(testing::TinyStageConfig());
+  network->eval();
+  FeatureCache cache;
+  const SourceViews one = cache.Sources(network, p.data, {1, 2}, 1);
+  const SourceViews two = cache.Sources(network, p.data, {1, 2}, 2);
+  ASSERT_EQ(one.features.dim(), 4);
+  EXPECT_EQ(one.features.size(2), 6);   // 24 / 4
+  EXPECT_EQ(one.features.size(3), 8);   // 32 / 4
+  EXPECT_EQ(two.features.size(2), 12);  // 48 / 4
+  EXPECT_EQ(two.features.size(3), 16);  // 64 / 4
+}
+
+// Averaging a render with the flipped render of the mirrored scene makes the result exactly
+// mirror-equivariant, whatever the weights: the average for the mirrored scene must be the mirror
+// image of the average for the scene, while the plain renders of a random network are not.
+TEST(EvaluateTest, MirrorAveragedRendersOfAMirroredSceneAreMirrorImages) {
+  testing::TempDir dir;
+  testing::WriteSyntheticLlffScene(dir / "scene", 10, 256, 192, 8);
+  const ProtocolScene p = LoadProtocolScene((dir / "scene").string(), "llff");
+  TrainingScene mirrored = p.data;
+  for (TrainingView& v : mirrored.views) v = MirroredView(v);
+  torch::manual_seed(0);
+  Network network(testing::TinyStageConfig());
+  network->eval();
+  const int target = p.test.back();
+  const std::vector<int> sources = p.SourcesFor(target);
+  ProtocolConfig config;
+  config.render.coarse_samples = 6;
+  config.render.fine_samples = 4;
+  config.render.inverse_depth = true;
+  // Max |a - flip(b)| over the image.
+  auto flipped_gap = [](const cv::Mat& a, const cv::Mat& b) {
+    cv::Mat f;
+    cv::flip(b, f, 1);
+    return cv::norm(a, f, cv::NORM_INF);
+  };
+  auto render = [&](const TrainingScene& scene, bool average) {
+    FeatureCache cache;
+    config.mirror_average = average;
+    return RenderTarget(network, scene, target, sources, config, &cache);
+  };
+  const ViewResult plain = render(p.data, false), plain_mirrored = render(mirrored, false);
+  const ViewResult average = render(p.data, true), average_mirrored = render(mirrored, true);
+  const double plain_gap = flipped_gap(plain.rgb, plain_mirrored.rgb);
+  EXPECT_GT(plain_gap, 3e-4);  // a random network is not symmetric
+  EXPECT_LT(flipped_gap(average.rgb, average_mirrored.rgb), plain_gap / 100);
+  EXPECT_LT(flipped_gap(average.depth, average_mirrored.depth), 1e-4 * p.data.views[target].far);
+  // The average is the mean of the plain render and the flipped plain render of the mirror.
+  cv::Mat flipped;
+  cv::flip(plain_mirrored.rgb, flipped, 1);
+  const cv::Mat expected = 0.5 * (plain.rgb + flipped);
+  EXPECT_LT(cv::norm(average.rgb, expected, cv::NORM_INF), 1e-5);
+  // The scores are of the averaged image against the unflipped truth.
+  EXPECT_NEAR(average.psnr, Psnr(average.rgb, average.truth), 1e-9);
 }
 
 }  // namespace

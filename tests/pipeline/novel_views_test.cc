@@ -83,6 +83,37 @@ TEST(NovelViewsTest, InferRenderEvalWriteEveryArtifact) {
   EXPECT_NE(html.find("views/img_008_error.png"), std::string::npos);
 }
 
+// infer --feature-scale 2: feature maps of the sources enlarged twice (H/4 of 48 x 64), and render
+// samples them: its stills equal those of a render that encodes the sources itself at that scale,
+// and differ from the scale-1 render.
+TEST(NovelViewsTest, InfersFeatureScaleReachesTheFeatureMapsAndTheRender) {
+  Fixture f;
+  const Workspace ws(f.ws);
+  RenderStageOptions r;
+  r.workspace = f.ws;
+  r.render_scale = 1;
+  r.path_frames = 0;
+  Infer({f.ws, f.ckpt, 32});
+  RenderStage(r);
+  const cv::Mat at_one = cv::imread((ws.RendersDir() / "views/img_008.png").string());
+  Infer({f.ws, f.ckpt, 32, 2.0});
+  const Checkpoint features = LoadCheckpoint(ws.ModelDir() / "features.ckpt");
+  EXPECT_EQ(features.meta["feature_scale"], 2.0);
+  for (const auto& [name, map] : features.tensors) {
+    EXPECT_EQ(map.size(1), 12) << name;  // 24 * 2 / 4
+    EXPECT_EQ(map.size(2), 16) << name;  // 32 * 2 / 4
+  }
+  RenderStage(r);
+  EXPECT_EQ(json::parse(ReadFile(ws.RendersDir() / "stills.json"))["feature_scale"], 2.0);
+  const cv::Mat cached = cv::imread((ws.RendersDir() / "views/img_008.png").string());
+  fs::remove(ws.ModelDir() / "features.ckpt");
+  RenderStage(r);
+  const cv::Mat encoded = cv::imread((ws.RendersDir() / "views/img_008.png").string());
+  EXPECT_EQ(cv::norm(cached, encoded, cv::NORM_INF), 0);
+  EXPECT_GT(cv::norm(cached, at_one, cv::NORM_INF), 0);
+  EXPECT_THROW((InferOptions{f.ws, f.ckpt, 32, 5.0}.Check()), Error);
+}
+
 // PATH pointed at an empty folder for the life of the object (ffmpeg, colmap, ... are not found).
 class NoProgramsOnPath {
  public:
@@ -327,6 +358,10 @@ TEST(NovelViewsTest, RunSkipsWhatIsUpToDateAndRerunsWhatAnOptionChanged) {
   RunPipeline(o);
   EXPECT_EQ(ws.ReadStage("infer")->finished_at, infer_done);
   EXPECT_NE(ws.ReadStage("render")->params["render_scale"], 0.5);
+  o.feature_scale = 1.5;  // an infer option: infer and every later stage run again
+  RunPipeline(o);
+  EXPECT_EQ(ws.ReadStage("infer")->params["feature_scale"], 1.5);
+  EXPECT_EQ(json::parse(ReadFile(ws.RendersDir() / "stills.json"))["feature_scale"], 1.5);
   // A removed output is noticed.
   fs::remove(ws.MetricsDir() / "metrics.json");
   RunPipeline(o);
