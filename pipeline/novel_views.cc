@@ -267,6 +267,9 @@ void Finetune(const FinetuneOptions& o) {
                    {"views", scene.views.size()}};
   json params = {{"steps", o.steps}, {"lr", o.lr}, {"batch_rays", o.batch_rays}, {"seed", o.seed}, {"base", base}};
   if (o.freeze_features) settings["freeze_features"] = params["freeze_features"] = true;  // absent: a run from before the option
+  // The sources are encoded as infer and render encode them (absent at 1: runs from before the option).
+  const double feature_scale = infer.params.value("feature_scale", 1.0);
+  if (feature_scale != 1) settings["feature_scale"] = params["feature_scale"] = feature_scale;
   const fs::path settings_path = dir / "settings.json";
   if (fs::exists(settings_path) && json::parse(ReadFile(settings_path), nullptr, false) != settings) {
     std::printf("finetune: settings or base weights changed; starting over\n");
@@ -291,6 +294,7 @@ void Finetune(const FinetuneOptions& o) {
   t.seed = o.seed;
   t.init_checkpoint = base;
   t.freeze_features = o.freeze_features;
+  t.feature_scale = feature_scale;
   const TrainSummary summary = TrainOnScenes(t, {scene}, {});
   if (summary.last_step < o.steps)
     throw Error(Msg() << "finetune stopped at step " << summary.last_step << " of " << o.steps << "; rerun it to continue");

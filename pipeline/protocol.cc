@@ -26,17 +26,7 @@ ProtocolScene LoadProtocolScene(const std::string& dir, const std::string& proto
 
 torch::Tensor EncodeView(Network& network, const TrainingView& view, double feature_scale) {
   torch::NoGradGuard no_grad;
-  torch::Tensor input = ToFloatImage(ViewImage(view)).unsqueeze(0);
-  if (feature_scale != 1) {
-    const int64_t h = std::max<int64_t>(16, std::lround(input.size(2) * feature_scale));
-    const int64_t w = std::max<int64_t>(16, std::lround(input.size(3) * feature_scale));
-    // Area averaging to shrink; bilinear to enlarge (area would only repeat pixels).
-    auto resize = torch::nn::functional::InterpolateFuncOptions().size(std::vector<int64_t>{h, w});
-    if (feature_scale < 1) resize.mode(torch::kArea);
-    else resize.mode(torch::kBilinear).align_corners(false);
-    input = torch::nn::functional::interpolate(input, resize);
-  }
-  return network->feature_net(input).squeeze(0);
+  return network->feature_net(ResizeForEncoder(ToFloatImage(ViewImage(view)).unsqueeze(0), feature_scale)).squeeze(0);
 }
 
 SourceViews FeatureCache::Sources(Network& network, const TrainingScene& scene, const std::vector<int>& views, double feature_scale,

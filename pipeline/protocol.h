@@ -50,8 +50,7 @@ struct ProtocolScene {
 };
 ProtocolScene LoadProtocolScene(const std::string& dir, const std::string& protocol);  // protocol: "llff" or "blender"
 
-// The feature map of a view's image encoded at `feature_scale` times its size: area-averaged when
-// smaller, bilinearly enlarged when larger (finer feature maps than the image's own H/4). -> [d,h,w]
+// The feature map of a view's image encoded at `feature_scale` times its size (ResizeForEncoder). -> [d,h,w]
 torch::Tensor EncodeView(Network& network, const TrainingView& view, double feature_scale);
 
 // Encoded source feature maps per (view, feature scale, mirrored): each source is encoded once per

@@ -31,6 +31,7 @@ json OptionsToJson(const TrainOptions& o) {
           {"lr", o.lr}, {"lr_end", o.lr_end}, {"lr_decay_steps", o.lr_decay_steps}, {"min_views", o.min_views},
           {"max_views", o.max_views}, {"max_image_size", o.max_image_size}, {"seed", o.seed},
           {"data_fraction", o.data_fraction}, {"mirror", o.mirror}, {"pool_factor_max", o.pool_factor_max}, {"init", o.init_checkpoint},
+          {"feature_scale", o.feature_scale},
           {"freeze_features", o.freeze_features}};
 }
 
@@ -95,7 +96,7 @@ void PlotLog(const fs::path& path, const std::vector<LogRow>& rows, const std::v
 }
 
 // Renders fixed pixels of the validation views from their nearest sources: PSNR in dB.
-double Validate(Network& network, const TrainingScene& scene, const NetworkConfig& config) {
+double Validate(Network& network, const TrainingScene& scene, const NetworkConfig& config, double feature_scale) {
   torch::NoGradGuard no_grad;
   at::Generator generator = at::detail::createCPUGenerator(1234);
   std::vector<int> all(scene.views.size());
@@ -104,7 +105,7 @@ double Validate(Network& network, const TrainingScene& scene, const NetworkConfi
   int count = 0;
   for (int target : {0, static_cast<int>(scene.views.size()) / 2}) {
     const std::vector<int> sources = NearestViews(scene, target, all, 3);
-    const SourceViews s = EncodeSources(network, scene, sources);
+    const SourceViews s = EncodeSources(network, scene, sources, feature_scale);
     const TrainingView& view = scene.views[target];
     const torch::Tensor pick = torch::randint(scene.width() * scene.height(), {1024}, generator, torch::kLong);
     const PixelSample sample = SamplePixels(view, pick);
@@ -136,6 +137,7 @@ void TrainOptions::Check() const {
   if (max_image_size < 32) throw Error("--max-image-size must be at least 32");
   if (!(data_fraction >= 0 && data_fraction < 1)) throw Error("--data-fraction must be in [0, 1)");
   if (!(mirror >= 0 && mirror <= 1)) throw Error("--mirror must be in [0, 1]");
+  if (!(feature_scale > 0 && feature_scale <= 4)) throw Error("--feature-scale must be in (0, 4]");
   if (pool_factor_max < 2) throw Error("--pool-factor-max must be at least 2 (sources come from the 2·V nearest views or more)");
   if (log_every < 1 || checkpoint_every < 1 || validate_every < 1) throw Error("--log-every, --checkpoint-every and --validate-every must be >= 1");
   if (checkpoint_every % log_every != 0) throw Error("--checkpoint-every must be a multiple of --log-every (so a resumed log lines up)");
@@ -295,7 +297,7 @@ TrainSummary TrainOnScenes(const TrainOptions& options, const std::vector<Traini
     auto share = [&, begin = begin, end = end](const torch::Tensor& x) { return x.defined() ? x.slice(0, begin, end) : x; };
     const torch::Tensor colours = share(sample.colours);
 
-    const SourceViews s = EncodeSources(network, scene, sources);
+    const SourceViews s = EncodeSources(network, scene, sources, options.feature_scale);
     RenderOptions render;
     render.coarse_samples = config.coarse_samples;
     render.fine_samples = config.fine_samples;
@@ -332,7 +334,7 @@ TrainSummary TrainOnScenes(const TrainOptions& options, const std::vector<Traini
     }
     if (step % options.validate_every == 0 && dist.is_root())
       for (const TrainingScene& held_back : validation) {
-        validation_log.push_back({step, held_back.name, Validate(network, held_back, config)});
+        validation_log.push_back({step, held_back.name, Validate(network, held_back, config, options.feature_scale)});
         std::printf("train: step %d validation (%s) psnr %.2f\n", step, held_back.name.c_str(), validation_log.back().psnr);
       }
     if (step % options.checkpoint_every == 0 && dist.is_root()) save(elapsed());

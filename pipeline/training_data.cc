@@ -168,10 +168,20 @@ SourceViews StackSources(const TrainingScene& scene, const std::vector<int>& ind
   return s;
 }
 
-SourceViews EncodeSources(Network& network, const TrainingScene& scene, const std::vector<int>& indices) {
+SourceViews EncodeSources(Network& network, const TrainingScene& scene, const std::vector<int>& indices, double feature_scale) {
   SourceViews s = StackSources(scene, indices, {});
-  s.features = network->feature_net(s.images);
+  s.features = network->feature_net(ResizeForEncoder(s.images, feature_scale));
   return s;
+}
+
+torch::Tensor ResizeForEncoder(const torch::Tensor& images, double scale) {
+  if (scale == 1) return images;
+  const int64_t h = std::max<int64_t>(16, std::lround(images.size(2) * scale));
+  const int64_t w = std::max<int64_t>(16, std::lround(images.size(3) * scale));
+  auto resize = torch::nn::functional::InterpolateFuncOptions().size(std::vector<int64_t>{h, w});
+  if (scale < 1) resize.mode(torch::kArea);  // bilinear would alias; area would only repeat pixels when enlarging
+  else resize.mode(torch::kBilinear).align_corners(false);
+  return torch::nn::functional::interpolate(images, resize);
 }
 
 }  // namespace sparsenvs

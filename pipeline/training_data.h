@@ -86,6 +86,12 @@ PixelSample SamplePixels(const TrainingView& view, const torch::Tensor& pick);
 // The images and cameras of scene.views[indices] as SourceViews with the given feature maps
 // ([V,d,h,w]; undefined leaves them unset).
 SourceViews StackSources(const TrainingScene& scene, const std::vector<int>& indices, const torch::Tensor& features);
-SourceViews EncodeSources(Network& network, const TrainingScene& scene, const std::vector<int>& indices);
+// feature_scale: the images are resized by it before the feature net (ResizeForEncoder); the
+// sources' colours and cameras stay at the scene's size.
+SourceViews EncodeSources(Network& network, const TrainingScene& scene, const std::vector<int>& indices, double feature_scale = 1);
+
+// Images [N,3,H,W] resized by `scale` for the feature net: area-averaged when smaller, bilinearly
+// enlarged when larger (finer feature maps than the images' own H/4); unchanged at 1.
+torch::Tensor ResizeForEncoder(const torch::Tensor& images, double scale);
 
 }  // namespace sparsenvs

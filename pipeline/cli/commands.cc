@@ -188,6 +188,8 @@ int TrainCommand(const std::vector<std::string>& args) {
             "share of the steps that draw a --data scene, the rest drawing a --scene one (0: all scenes alike)")(
             "mirror", po::value(&o->mirror)->default_value(o->mirror),
             "share of the steps that see their scene in a mirror (world reflected, images flipped left to right)")(
+            "feature-scale", po::value(&o->feature_scale)->default_value(o->feature_scale),
+            "sources resized by this before the feature net (above 1: enlarged, finer feature maps; as infer's --feature-scale)")(
             "pool-factor-max", po::value(&o->pool_factor_max)->default_value(o->pool_factor_max),
             "sources among the k·V nearest views, k drawn from 2..this per step (wider baselines; 2: always the 2·V nearest)")(
             "lazy-images", po::bool_switch(&o->lazy_images),

@@ -313,6 +313,36 @@ TEST(TrainTest, AWiderSourcePoolIsRecordedAndResumesExactly) {
   EXPECT_THROW(o.Check(), Error);
 }
 
+// --feature-scale 2: the feature net sees the sources enlarged (maps of H/2 of the image), the
+// gradient reaches it through the resize, the run differs from one at scale 1 and resumes exactly.
+TEST(TrainTest, EnlargedSourcesGiveFinerFeatureMapsThatLearnAndResume) {
+  testing::TempDir dir;
+  TrainOptions o = TinyRunOnTwoScenes(dir.path(), 6);
+  const TrainingScene scene = LoadTrainingScene(dir / "data/scene_a", 400);
+  torch::manual_seed(0);
+  Network network(o.network);
+  const SourceViews one = EncodeSources(network, scene, {0, 1}), two = EncodeSources(network, scene, {0, 1}, 2);
+  EXPECT_EQ(one.features.size(2) * 2, two.features.size(2));
+  EXPECT_EQ(one.features.size(3) * 2, two.features.size(3));
+  EXPECT_EQ(two.images.size(2), scene.height());  // the colours stay at the scene's size
+  two.features.sum().backward();
+  const torch::Tensor grad = network->feature_net->parameters().front().grad();
+  ASSERT_TRUE(grad.defined());
+  EXPECT_GT(grad.abs().sum().item<double>(), 0);
+
+  o.feature_scale = 2;
+  const Checkpoint a = TrainStraightAndResumed(o, dir.path());
+  EXPECT_EQ(a.meta["options"]["feature_scale"], 2.0);
+  TrainOptions plain = o;
+  plain.feature_scale = 1;
+  plain.out = (dir / "plain").string();
+  Train(plain);
+  const Checkpoint c = LoadCheckpoint(dir / "plain/latest.ckpt");
+  EXPECT_FALSE(torch::equal(a.tensors.at("model/density_mlp.6.weight"), c.tensors.at("model/density_mlp.6.weight")));
+  o.feature_scale = 0;
+  EXPECT_THROW(o.Check(), Error);
+}
+
 TEST(TrainTest, FrozenFeaturesKeepTheirWeightsWhileTheRestLearnsAndResumes) {
   testing::TempDir dir;
   TrainOptions o = TinyRunOnTwoScenes(dir.path(), 6);
