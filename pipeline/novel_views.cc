@@ -8,7 +8,9 @@
 #include <cmath>
 #include <cstdio>
 #include <fstream>
+#include <map>
 #include <nlohmann/json.hpp>
+#include <optional>
 #include <opencv2/imgproc.hpp>
 #include <set>
 #include <sstream>
@@ -202,11 +204,37 @@ std::string HtmlEscape(const std::string& text) {
 
 // ---- infer
 
+namespace {
+// The source views' feature maps at `feature_scale` times the working resolution, as infer computes
+// them and render recomputes them when infer's are stale. Enlarged (feature_scale > 1) with
+// feature_source "photos", the photos are read again at that size, so the feature net sees their
+// own detail (a photo smaller than that is enlarged the rest of the way); with "working", the
+// working images are enlarged.
+std::map<int, torch::Tensor> EncodeWorkspaceSources(Network& network, const Workspace& ws, const TrainingScene& scene,
+                                                    const std::vector<int>& sources, double feature_scale, const std::string& feature_source) {
+  std::optional<TrainingScene> detail;
+  if (feature_scale > 1 && feature_source == "photos")
+    detail = WorkspaceScene(ws, static_cast<int>(std::lround(std::max(scene.width(), scene.height()) * feature_scale)));
+  std::map<int, torch::Tensor> out;
+  for (int i : sources) {
+    if (!detail) {
+      out[i] = EncodeView(network, scene.views[i], feature_scale);
+      continue;
+    }
+    const TrainingView& v = detail->views[i];
+    out[i] = EncodeView(network, v, std::lround(scene.views[i].camera.width * feature_scale) / static_cast<double>(v.camera.width));
+  }
+  return out;
+}
+}  // namespace
+
 void InferOptions::Check() const {
   if (workspace.empty()) throw Error("missing --workspace");
   if (checkpoint.empty()) throw Error("missing --checkpoint");
   if (resolution < 32) throw Error("--resolution must be at least 32");
   if (!(feature_scale > 0 && feature_scale <= 4)) throw Error("--feature-scale must be in (0, 4]");
+  if (feature_source != "photos" && feature_source != "working")
+    throw Error(Msg() << "--feature-source must be photos or working, not '" << feature_source << "'");
 }
 
 void Infer(const InferOptions& o) {
@@ -224,17 +252,21 @@ void Infer(const InferOptions& o) {
   const std::string digest = DigestFile(o.checkpoint);
   Checkpoint features;
   features.config = checkpoint.config;
-  for (int i : sources) features.tensors["features/" + scene.views[i].name] = EncodeView(network, scene.views[i], o.feature_scale);
-  features.meta = {{"weights", o.checkpoint}, {"weights_digest", digest}, {"resolution", o.resolution},
-                   {"feature_scale", o.feature_scale}, {"size", {scene.width(), scene.height()}}};
+  for (const auto& [i, map] : EncodeWorkspaceSources(network, ws, scene, sources, o.feature_scale, o.feature_source))
+    features.tensors["features/" + scene.views[i].name] = map;
+  const json params = {{"checkpoint", o.checkpoint}, {"resolution", o.resolution}, {"feature_scale", o.feature_scale},
+                       {"feature_source", o.feature_source}};
+  features.meta = params;
+  features.meta["weights_digest"] = digest;
+  features.meta["size"] = {scene.width(), scene.height()};
   fs::create_directories(ws.ModelDir());
   SaveCheckpoint(features, FeaturesPath(ws));
-  ws.WriteStage("infer", DoneRecord(ws, {{"checkpoint", o.checkpoint}, {"resolution", o.resolution}, {"feature_scale", o.feature_scale}},
-                                    {{o.checkpoint, digest}}, {FeaturesPath(ws)}, timer));
+  ws.WriteStage("infer", DoneRecord(ws, params, {{o.checkpoint, digest}}, {FeaturesPath(ws)}, timer));
   const torch::Tensor& first = features.tensors.begin()->second;
-  std::printf("infer: %zu source feature maps of %lldx%lld (images %dx%d, feature scale %g) from %s (step %d) -> %s\n", sources.size(),
-              static_cast<long long>(first.size(2)), static_cast<long long>(first.size(1)), scene.width(), scene.height(), o.feature_scale,
-              o.checkpoint.c_str(), checkpoint.meta.value("step", 0), ws.Relative(FeaturesPath(ws)).c_str());
+  std::printf("infer: %zu source feature maps of %lldx%lld (images %dx%d, feature scale %g from the %s images) from %s (step %d) -> %s\n",
+              sources.size(), static_cast<long long>(first.size(2)), static_cast<long long>(first.size(1)), scene.width(), scene.height(),
+              o.feature_scale, o.feature_scale > 1 && o.feature_source == "photos" ? "photos'" : "working", o.checkpoint.c_str(),
+              checkpoint.meta.value("step", 0), ws.Relative(FeaturesPath(ws)).c_str());
 }
 
 // ---- finetune
@@ -333,15 +365,21 @@ void RenderStage(const RenderStageOptions& o) {
   const std::vector<int> train = ViewsOfSplit(scene, "train"), test = ViewsOfSplit(scene, "test");
   if (train.size() < 2) throw Error(Msg() << ws.CamerasPath().string() << ": render needs at least 2 source views");
 
+  // The sources encoded as infer encoded them: its feature maps, or (other weights since, e.g.
+  // fine-tuned ones, or a removed file) the same encoding again.
   const double feature_scale = infer.params.value("feature_scale", 1.0);
+  const std::string feature_source = infer.params.value("feature_source", "working");
   FeatureCache cache;
+  std::map<int, torch::Tensor> maps;
   if (fs::exists(FeaturesPath(ws))) {
     const Checkpoint features = LoadCheckpoint(FeaturesPath(ws));
-    if (features.meta.value("weights_digest", "") == weights.digest && features.meta.value("feature_scale", 1.0) == feature_scale)
+    if (features.meta.value("weights_digest", "") == weights.digest && features.meta.value("feature_scale", 1.0) == feature_scale &&
+        features.meta.value("feature_source", "working") == feature_source)
       for (int i : train)
-        if (auto it = features.tensors.find("features/" + scene.views[i].name); it != features.tensors.end())
-          cache.Put(i, feature_scale, it->second);
+        if (auto it = features.tensors.find("features/" + scene.views[i].name); it != features.tensors.end()) maps[i] = it->second;
   }
+  if (maps.size() != train.size()) maps = EncodeWorkspaceSources(network, ws, scene, train, feature_scale, feature_source);
+  for (const auto& [i, map] : maps) cache.Put(i, feature_scale, map);
   ProtocolConfig config;
   config.render.coarse_samples = o.coarse_samples > 0 ? o.coarse_samples : checkpoint.config.coarse_samples;
   config.render.fine_samples = o.fine_samples >= 0 ? o.fine_samples : checkpoint.config.fine_samples;
@@ -427,6 +465,7 @@ void RenderStage(const RenderStageOptions& o) {
                                                  {"resolution", {scene.width(), scene.height()}},
                                                  {"render_scale", o.render_scale},
                                                  {"feature_scale", feature_scale},
+                                                 {"feature_source", feature_source},
                                                  {"coarse_samples", config.render.coarse_samples},
                                                  {"fine_samples", config.render.fine_samples},
                                                  {"termination", o.termination},
@@ -586,7 +625,7 @@ void RunOptions::Check() const {
   if (workspace.empty()) throw Error("missing --workspace");
   if (finetune < 0) throw Error("--finetune must be >= 0");
   if (focal_px < 0) throw Error("--focal-px must be positive (or 0 for the EXIF focal)");
-  InferOptions{workspace, kDefaultCheckpoint, resolution, feature_scale}.Check();
+  InferOptions{workspace, kDefaultCheckpoint, resolution, feature_scale, feature_source}.Check();
   CheckVideoFormat(video);
   static const std::set<std::string> stages = {"sfm", "register", "normalize", "infer", "finetune", "render", "eval"};
   for (const std::string* s : {&from, &only})
@@ -662,8 +701,9 @@ void RunPipeline(const RunOptions& o) {
   }
   if (!fs::exists(o.checkpoint)) throw Error(Msg() << o.checkpoint << ": weights not found (give --checkpoint)");
   const std::map<std::string, std::string> weights = {{o.checkpoint, DigestFile(o.checkpoint)}};
-  stage("infer", {{"checkpoint", o.checkpoint}, {"resolution", o.resolution}, {"feature_scale", o.feature_scale}}, &weights,
-        [&] { Infer({o.workspace, o.checkpoint, o.resolution, o.feature_scale}); });
+  stage("infer",
+        {{"checkpoint", o.checkpoint}, {"resolution", o.resolution}, {"feature_scale", o.feature_scale}, {"feature_source", o.feature_source}},
+        &weights, [&] { Infer({o.workspace, o.checkpoint, o.resolution, o.feature_scale, o.feature_source}); });
   if (o.finetune > 0) {
     FinetuneOptions f;
     f.workspace = o.workspace;

@@ -22,6 +22,7 @@ struct InferOptions {
   std::string checkpoint = kDefaultCheckpoint;
   int resolution = 504;  // longest image side the network works at
   double feature_scale = 1;  // sources encoded at this multiple of the working resolution (EncodeView)
+  std::string feature_source = "photos";  // above 1: "photos" read again at that size, or "working" images enlarged
   void Check() const;
 };
 // Writes ws/model/features.ckpt (each source view's feature map, tied to the weights' digest);
@@ -75,6 +76,7 @@ struct RunOptions {
   bool force = false;                      // rerun every stage
   int resolution = 504;
   double feature_scale = 1;
+  std::string feature_source = "photos";
   double render_scale = 0.5;
   int path_frames = 30;
   int path_size = 256;

@@ -394,7 +394,9 @@ int InferCommand(const std::vector<std::string>& args) {
             "checkpoint", po::value(&o->checkpoint)->default_value(o->checkpoint), "weights")(
             "resolution", po::value(&o->resolution)->default_value(o->resolution), "longest image side the network works at")(
             "feature-scale", po::value(&o->feature_scale)->default_value(o->feature_scale),
-            "sources encoded at this multiple of the working resolution (above 1: enlarged, finer feature maps)");
+            "sources encoded at this multiple of the working resolution (above 1: finer feature maps)")(
+            "feature-source", po::value(&o->feature_source)->default_value(o->feature_source),
+            "above scale 1, encode the photos read again at that size (photos: their own detail) or the working images enlarged (working)");
       },
       [](const InferOptions& o) { Infer(o); });
 }
@@ -469,6 +471,7 @@ int RunPipelineCommand(const std::vector<std::string>& args) {
             "resolution", po::value(&o->resolution)->default_value(o->resolution), "longest image side the network works at")(
             "feature-scale", po::value(&o->feature_scale)->default_value(o->feature_scale),
             "sources encoded at this multiple of the working resolution (infer's --feature-scale)")(
+            "feature-source", po::value(&o->feature_source)->default_value(o->feature_source), "photos or working (infer's --feature-source)")(
             "render-scale", po::value(&o->render_scale)->default_value(o->render_scale), "rays at this fraction of the resolution")(
             "path-frames", po::value(&o->path_frames)->default_value(o->path_frames), "camera-path frames (0: no video)")(
             "path-size", po::value(&o->path_size)->default_value(o->path_size), "longest side of the video frames")(

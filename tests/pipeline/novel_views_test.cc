@@ -12,9 +12,12 @@
 
 #include "io/atomic_file.h"
 #include "io/check.h"
+#include "io/scene.h"
 #include "io/workspace.h"
 #include "pipeline/checkpoint.h"
 #include "pipeline/import.h"
+#include "pipeline/protocol.h"
+#include "pipeline/training_data.h"
 #include "pipeline/render_image.h"
 #include "tests/pipeline/tiny_weights.h"
 #include "tests/test_support.h"
@@ -112,6 +115,26 @@ TEST(NovelViewsTest, InfersFeatureScaleReachesTheFeatureMapsAndTheRender) {
   EXPECT_EQ(cv::norm(cached, encoded, cv::NORM_INF), 0);
   EXPECT_GT(cv::norm(cached, at_one, cv::NORM_INF), 0);
   EXPECT_THROW((InferOptions{f.ws, f.ckpt, 32, 5.0}.Check()), Error);
+  EXPECT_THROW((InferOptions{f.ws, f.ckpt, 32, 2.0, "jpeg"}.Check()), Error);
+
+  // Working images of 16 x 12 from photos of 32 x 24: "photos" encodes the photos themselves at
+  // twice the working size, "working" the working images enlarged.
+  Scene s = ReadSceneJson(ws.CamerasPath());
+  for (SceneView& v : s.views) v.source_image = ws.ImagePath(v.name);
+  const TrainingScene photos = MakeTrainingScene(s, "photos", 32);
+  ASSERT_EQ(photos.width(), 32);
+  Network network = NetworkFromCheckpoint(LoadCheckpoint(f.ckpt), f.ckpt);
+  network->eval();
+  for (const char* source : {"photos", "working"}) {
+    Infer({f.ws, f.ckpt, 16, 2.0, source});
+    const Checkpoint maps = LoadCheckpoint(ws.ModelDir() / "features.ckpt");
+    EXPECT_EQ(maps.meta["feature_source"], source);
+    const torch::Tensor& map = maps.tensors.at("features/img_001.png");
+    EXPECT_EQ(map.size(2), 8);  // 16 * 2 / 4
+    const torch::Tensor own = EncodeView(network, photos.views[1], 1);
+    const bool same = torch::allclose(map, own, 1e-5, 1e-6);
+    EXPECT_EQ(same, std::string(source) == "photos") << source;
+  }
 }
 
 // PATH pointed at an empty folder for the life of the object (ffmpeg, colmap, ... are not found).
