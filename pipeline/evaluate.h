@@ -3,6 +3,8 @@
 // which resolution, from which sources; per-view PNGs, metrics.json and per_view.csv.
 #include <string>
 
+#include "pipeline/protocol.h"
+
 namespace sparsenvs {
 
 struct EvalOptions {
@@ -14,7 +16,7 @@ struct EvalOptions {
   int coarse_samples = 0;  // 0: the checkpoint's
   int fine_samples = -1;   // -1: the checkpoint's
   double render_scale = 1;  // rays at this fraction of the resolution, upsampled before scoring (not the protocol when < 1)
-  double feature_scale = 1;  // sources encoded at this fraction of their size (the images scored stay the protocol's)
+  double feature_scale = kDefaultFeatureScale;  // sources encoded at this multiple of their size (the images scored stay the protocol's)
   bool mirror_average = false;  // also render each target in the mirrored scene and average (ProtocolConfig)
   int chunk_rays = 1024;
   void Check() const;      // throws sparsenvs::Error

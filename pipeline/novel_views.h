@@ -5,6 +5,7 @@
 #include <string>
 #include <vector>
 
+#include "pipeline/protocol.h"
 #include "pipeline/training_data.h"
 
 namespace sparsenvs {
@@ -21,8 +22,8 @@ struct InferOptions {
   std::string workspace;
   std::string checkpoint = kDefaultCheckpoint;
   int resolution = 504;  // longest image side the network works at
-  double feature_scale = 1;  // sources encoded at this multiple of the working resolution (EncodeView)
-  std::string feature_source = "photos";  // above 1: "photos" read again at that size, or "working" images enlarged
+  double feature_scale = kDefaultFeatureScale;  // sources encoded at this multiple of the working resolution (EncodeView)
+  std::string feature_source = "working";  // above scale 1: "working" images enlarged, or "photos" read again at that size
   void Check() const;
 };
 // Writes ws/model/features.ckpt (each source view's feature map, tied to the weights' digest);
@@ -75,8 +76,8 @@ struct RunOptions {
   std::string from, only;                  // rerun from this stage on / only this stage
   bool force = false;                      // rerun every stage
   int resolution = 504;
-  double feature_scale = 1;
-  std::string feature_source = "photos";
+  double feature_scale = kDefaultFeatureScale;
+  std::string feature_source = "working";
   double render_scale = 0.5;
   int path_frames = 30;
   int path_size = 256;

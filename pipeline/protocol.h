@@ -14,11 +14,18 @@
 
 namespace sparsenvs {
 
+// Sources are encoded at twice their size unless told otherwise: the feature maps are then at H/2 of
+// the image instead of H/4. Measured with the shipped weights (README, "Finer feature maps"): fern
+// +0.51 dB and lego's first 5 test views +0.31 dB with full-resolution rays; fern's raw photos
+// +0.08 dB and beer (a training scene held out of the batches) -0.02 dB with half-resolution rays.
+// Training keeps its own --feature-scale (1 by default).
+constexpr double kDefaultFeatureScale = 2;
+
 // What a configuration may change besides the weights.
 struct ProtocolConfig {
   RenderOptions render;
   int source_views = 3;
-  double feature_scale = 1;  // sources are encoded at this fraction of their size (coarser feature maps)
+  double feature_scale = kDefaultFeatureScale;  // sources are encoded at this multiple of their size (EncodeView)
   double render_scale = 1;   // rays are cast at this fraction of the resolution; the image is upsampled to score it
   // Also render the target in the mirrored scene (MirroredView of the target and its sources), flip
   // that render back and average the two: a test-time ensemble at twice the cost.

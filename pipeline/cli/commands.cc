@@ -354,7 +354,7 @@ void BindEval(po::options_description& d, EvalOptions* o) {
       "fine-samples", po::value(&o->fine_samples)->default_value(o->fine_samples), "-1: the checkpoint's")(
       "render-scale", po::value(&o->render_scale)->default_value(o->render_scale), "rays at this fraction of the resolution, upsampled")(
       "feature-scale", po::value(&o->feature_scale)->default_value(o->feature_scale),
-      "sources encoded at this fraction of their size (e.g. the training images' scale; above 1 upsampled)")(
+      "sources encoded at this multiple of their size (above 1 enlarged: finer feature maps)")(
       "mirror-average", po::bool_switch(&o->mirror_average),
       "also render each target in the mirrored scene, flip it back and average the two (twice the time)")(
       "chunk-rays", po::value(&o->chunk_rays)->default_value(o->chunk_rays), "rays rendered at once");
@@ -396,7 +396,7 @@ int InferCommand(const std::vector<std::string>& args) {
             "feature-scale", po::value(&o->feature_scale)->default_value(o->feature_scale),
             "sources encoded at this multiple of the working resolution (above 1: finer feature maps)")(
             "feature-source", po::value(&o->feature_source)->default_value(o->feature_source),
-            "above scale 1, encode the photos read again at that size (photos: their own detail) or the working images enlarged (working)");
+            "above scale 1, encode the working images enlarged (working) or the photos read again at that size (photos: their own detail)");
       },
       [](const InferOptions& o) { Infer(o); });
 }

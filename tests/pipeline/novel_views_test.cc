@@ -96,7 +96,7 @@ TEST(NovelViewsTest, InfersFeatureScaleReachesTheFeatureMapsAndTheRender) {
   r.workspace = f.ws;
   r.render_scale = 1;
   r.path_frames = 0;
-  Infer({f.ws, f.ckpt, 32});
+  Infer({f.ws, f.ckpt, 32, 1.0});
   RenderStage(r);
   const cv::Mat at_one = cv::imread((ws.RendersDir() / "views/img_008.png").string());
   Infer({f.ws, f.ckpt, 32, 2.0});
