@@ -51,10 +51,17 @@ StageRecord RequireStage(const Workspace& ws, const std::string& stage, const st
   return *record;
 }
 
-// The workspace's scene at the network's working resolution (undistorted, longest side `resolution`).
-TrainingScene WorkspaceScene(const Workspace& ws, int resolution) {
+// The workspace's scene at the network's working resolution (undistorted, longest side `resolution`);
+// with `only`, just those views (indices into the full list, in that order), so that no other photo
+// is decoded.
+TrainingScene WorkspaceScene(const Workspace& ws, int resolution, const std::vector<int>* only = nullptr) {
   ws.RequireScene();
   Scene scene = ReadSceneJson(ws.CamerasPath());
+  if (only) {
+    std::vector<SceneView> kept;
+    for (int i : *only) kept.push_back(scene.views.at(i));
+    scene.views = std::move(kept);
+  }
   for (SceneView& v : scene.views) v.source_image = ws.ImagePath(v.name);
   return MakeTrainingScene(scene, ws.root().filename().string(), resolution);
 }
@@ -212,16 +219,17 @@ namespace {
 // working images are enlarged.
 std::map<int, torch::Tensor> EncodeWorkspaceSources(Network& network, const Workspace& ws, const TrainingScene& scene,
                                                     const std::vector<int>& sources, double feature_scale, const std::string& feature_source) {
-  std::optional<TrainingScene> detail;
+  std::optional<TrainingScene> detail;  // the sources' photos only, detail->views[k] for sources[k]
   if (feature_scale > 1 && feature_source == "photos")
-    detail = WorkspaceScene(ws, static_cast<int>(std::lround(std::max(scene.width(), scene.height()) * feature_scale)));
+    detail = WorkspaceScene(ws, static_cast<int>(std::lround(std::max(scene.width(), scene.height()) * feature_scale)), &sources);
   std::map<int, torch::Tensor> out;
-  for (int i : sources) {
+  for (size_t k = 0; k < sources.size(); ++k) {
+    const int i = sources[k];
     if (!detail) {
       out[i] = EncodeView(network, scene.views[i], feature_scale);
       continue;
     }
-    const TrainingView& v = detail->views[i];
+    const TrainingView& v = detail->views[k];
     out[i] = EncodeView(network, v, std::lround(scene.views[i].camera.width * feature_scale) / static_cast<double>(v.camera.width));
   }
   return out;
