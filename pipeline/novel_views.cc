@@ -218,7 +218,9 @@ namespace {
 // own detail (a photo smaller than that is enlarged the rest of the way); with "working", the
 // working images are enlarged.
 std::map<int, torch::Tensor> EncodeWorkspaceSources(Network& network, const Workspace& ws, const TrainingScene& scene,
-                                                    const std::vector<int>& sources, double feature_scale, const std::string& feature_source) {
+                                                    const std::vector<int>& sources, double feature_scale, const std::string& feature_source,
+                                                    bool mirrored = false) {
+  auto encode = [&](const TrainingView& v, double scale) { return EncodeView(network, mirrored ? MirroredView(v) : v, scale); };
   std::optional<TrainingScene> detail;  // the sources' photos only, detail->views[k] for sources[k]
   if (feature_scale > 1 && feature_source == "photos")
     detail = WorkspaceScene(ws, static_cast<int>(std::lround(std::max(scene.width(), scene.height()) * feature_scale)), &sources);
@@ -226,11 +228,11 @@ std::map<int, torch::Tensor> EncodeWorkspaceSources(Network& network, const Work
   for (size_t k = 0; k < sources.size(); ++k) {
     const int i = sources[k];
     if (!detail) {
-      out[i] = EncodeView(network, scene.views[i], feature_scale);
+      out[i] = encode(scene.views[i], feature_scale);
       continue;
     }
     const TrainingView& v = detail->views[k];
-    out[i] = EncodeView(network, v, std::lround(scene.views[i].camera.width * feature_scale) / static_cast<double>(v.camera.width));
+    out[i] = encode(v, std::lround(scene.views[i].camera.width * feature_scale) / static_cast<double>(v.camera.width));
   }
   return out;
 }
@@ -360,6 +362,18 @@ void RenderStageOptions::Check() const {
   CheckVideoFormat(video);
 }
 
+namespace {
+// What the render stage records: an option that changes the output reruns it. mirror_average is
+// recorded only when set, so that renders from before the option stay up to date.
+json RenderParams(const RenderStageOptions& o, const std::string& weights_digest) {
+  json p = {{"weights_digest", weights_digest}, {"render_scale", o.render_scale}, {"termination", o.termination},
+            {"coarse_samples", o.coarse_samples}, {"fine_samples", o.fine_samples}, {"path_frames", o.path_frames},
+            {"path_size", o.path_size}, {"video", o.video}};
+  if (o.mirror_average) p["mirror_average"] = true;
+  return p;
+}
+}  // namespace
+
 void RenderStage(const RenderStageOptions& o) {
   const StageTimer timer;
   const Workspace ws(o.workspace);
@@ -388,6 +402,14 @@ void RenderStage(const RenderStageOptions& o) {
   }
   if (maps.size() != train.size()) maps = EncodeWorkspaceSources(network, ws, scene, train, feature_scale, feature_source);
   for (const auto& [i, map] : maps) cache.Put(i, feature_scale, map);
+  // The mirror's sources, encoded from the same images (photos or working ones) reflected.
+  TrainingScene mirror;
+  if (o.mirror_average) {
+    for (const auto& [i, map] : EncodeWorkspaceSources(network, ws, scene, train, feature_scale, feature_source, true))
+      cache.Put(i, feature_scale, map, true);
+    mirror = scene;
+    for (int i : train) mirror.views[i] = MirroredView(scene.views[i]);
+  }
   ProtocolConfig config;
   config.render.coarse_samples = o.coarse_samples > 0 ? o.coarse_samples : checkpoint.config.coarse_samples;
   config.render.fine_samples = o.fine_samples >= 0 ? o.fine_samples : checkpoint.config.fine_samples;
@@ -396,6 +418,7 @@ void RenderStage(const RenderStageOptions& o) {
   config.render_scale = o.render_scale;
   config.feature_scale = feature_scale;
   config.chunk_rays = o.chunk_rays;
+  config.mirror_average = o.mirror_average;
 
   const fs::path staged = MakeStagingDirectory(ws.RendersDir());
   try {
@@ -434,12 +457,17 @@ void RenderStage(const RenderStageOptions& o) {
       const int rh = std::max(2, static_cast<int>(std::lround(height * o.render_scale)));
       const Camera camera = first.camera.Scaled(rw, rh);
       const SourceViews sources = cache.Sources(network, scene, train, feature_scale);
+      const std::optional<SourceViews> mirrored =
+          o.mirror_average ? std::optional<SourceViews>(cache.Sources(network, mirror, train, feature_scale, true)) : std::nullopt;
       double near = 1e300, far = 0;
       for (int i : train) near = std::min(near, RayRange(scene.views[i]).first), far = std::max(far, RayRange(scene.views[i]).second);
       const auto progress = Progress("render: camera path");
       std::vector<cv::Mat> frames;
       for (size_t f = 0; f < path.size(); ++f) {
-        const RenderedImage image = RenderImage(network, sources, ToTensors(camera, path[f]), rw, rh, near, far, config.render, o.chunk_rays);
+        RenderedImage image = RenderImage(network, sources, ToTensors(camera, path[f]), rw, rh, near, far, config.render, o.chunk_rays);
+        if (mirrored)
+          AverageWithMirrored(&image, RenderImage(network, *mirrored, ToTensors(MirroredCamera(camera), MirroredPose(path[f])), rw, rh, near, far,
+                                                  config.render, o.chunk_rays));
         cv::Mat frame = image.rgb;
         if (rw != width || rh != height) cv::resize(image.rgb, frame, cv::Size(width, height), 0, 0, cv::INTER_LINEAR);
         char name[32];
@@ -477,6 +505,7 @@ void RenderStage(const RenderStageOptions& o) {
                                                  {"coarse_samples", config.render.coarse_samples},
                                                  {"fine_samples", config.render.fine_samples},
                                                  {"termination", o.termination},
+                                                 {"mirror_average", o.mirror_average},
                                                  {"video", video},
                                                  {"path_frames", o.path_frames}}
                                                     .dump(2) +
@@ -487,11 +516,7 @@ void RenderStage(const RenderStageOptions& o) {
     throw;
   }
   ReplaceDirectory(staged, ws.RendersDir());
-  ws.WriteStage("render", DoneRecord(ws,
-                                     {{"weights_digest", weights.digest}, {"render_scale", o.render_scale}, {"termination", o.termination},
-                                      {"coarse_samples", o.coarse_samples}, {"fine_samples", o.fine_samples}, {"path_frames", o.path_frames},
-                                      {"path_size", o.path_size}, {"video", o.video}},
-                                     {{weights.path, weights.digest}}, {ws.RendersDir()}, timer));
+  ws.WriteStage("render", DoneRecord(ws, RenderParams(o, weights.digest), {{weights.path, weights.digest}}, {ws.RendersDir()}, timer));
   std::printf("render: wrote %s\n", ws.RendersDir().string().c_str());
 }
 
@@ -582,7 +607,8 @@ void EvalStage(const EvalStageOptions& o) {
     json metrics = {{"targets", target}, {"views", count}, {"psnr", psnr}, {"ssim", ssim}, {"seconds_per_view", seconds},
                     {"rays_per_second", rays_per_second}, {"weights", stills.value("weights", "")}, {"finetuned", stills.value("finetuned", false)},
                     {"finetune_steps", stills.value("finetune_steps", 0)}, {"resolution", stills.value("resolution", json::array())},
-                    {"render_scale", stills.value("render_scale", 1.0)}, {"per_view", per_view}};
+                    {"render_scale", stills.value("render_scale", 1.0)}, {"mirror_average", stills.value("mirror_average", false)},
+                    {"per_view", per_view}};
     if (lpips) metrics["lpips"] = lpips_sum / count;
     WriteFileAtomic(staged / "metrics.json", metrics.dump(2) + "\n");
     WriteFileAtomic(staged / "per_view.csv", csv.str());
@@ -610,7 +636,8 @@ void EvalStage(const EvalStageOptions& o) {
          << "table.summary td,table.summary th{border:1px solid #ccc}img{max-width:320px}img.wide{max-width:800px}</style></head><body>\n"
          << "<h1>sparsenvs report: " << HtmlEscape(scene.name) << "</h1>\n<p>Weights " << HtmlEscape(stills.value("weights", ""))
          << (stills.value("finetuned", false) ? " (fine-tuned " + std::to_string(stills.value("finetune_steps", 0)) + " steps)" : " (no fine-tuning)")
-         << ", " << scene.width() << "&times;" << scene.height() << ", rays at scale " << stills.value("render_scale", 1.0) << ", generated "
+         << ", " << scene.width() << "&times;" << scene.height() << ", rays at scale " << stills.value("render_scale", 1.0)
+         << (stills.value("mirror_average", false) ? ", averaged with the mirrored scene's renders" : "") << ", generated "
          << UtcNow() << ".</p>\n"
          << summary << "\n<h2>Views</h2>\n<table>\n" << rows.str() << "</table>\n" << path << curve << speed << "\n</body></html>\n";
     WriteFileAtomic(staged / "report.html", html.str());
@@ -647,11 +674,12 @@ void RunPipeline(const RunOptions& o) {
   // A stage is up to date when its record is done with the same parameters (and inputs, where
   // given) and its outputs still have the recorded digests, or were since rewritten by a later
   // stage that records them too (register adds photos and poses to sfm's folders).
-  auto up_to_date = [&](const std::string& stage, const json& params, const std::map<std::string, std::string>* inputs) {
+  // absent: for a key a record may lack (an option newer than the record), the value that means.
+  auto up_to_date = [&](const std::string& stage, const json& params, const std::map<std::string, std::string>* inputs, const json& absent) {
     const std::optional<StageRecord> r = ws.ReadStage(stage);
     if (!r || r->status != "done") return false;
     for (const auto& [key, value] : params.items())
-      if (!r->params.contains(key) || r->params[key] != value) return false;
+      if (r->params.contains(key) ? r->params[key] != value : !absent.contains(key) || absent[key] != value) return false;
     if (inputs && r->inputs != *inputs) return false;
     const json manifest = ws.ReadManifest();
     const json stages = manifest.value("stages", json::object());
@@ -670,11 +698,12 @@ void RunPipeline(const RunOptions& o) {
   bool rerun = o.force;  // once a stage runs, every later one runs too
   bool started = o.from.empty();
   int ran = 0;
-  auto stage = [&](const std::string& name, const json& params, const std::map<std::string, std::string>* inputs, const std::function<void()>& body) {
+  auto stage = [&](const std::string& name, const json& params, const std::map<std::string, std::string>* inputs, const std::function<void()>& body,
+                   const json& absent = json::object()) {
     if (!o.only.empty() && name != o.only) return;
     if (name == o.from) started = true, rerun = true;
     if (!started) return;
-    if (!rerun && o.only.empty() && up_to_date(name, params, inputs)) {
+    if (!rerun && o.only.empty() && up_to_date(name, params, inputs, absent)) {
       std::printf("run: %s is up to date\n", name.c_str());
       return;
     }
@@ -726,10 +755,12 @@ void RunPipeline(const RunOptions& o) {
   r.path_frames = o.path_frames;
   r.path_size = o.path_size;
   r.video = o.video;
+  r.mirror_average = o.mirror_average;
   const std::string active = ws.ReadStage("infer") ? ActiveWeights(ws, "render").digest : "";
-  stage("render", {{"weights_digest", active}, {"render_scale", r.render_scale}, {"termination", r.termination}, {"path_frames", r.path_frames},
-                   {"path_size", r.path_size}, {"video", r.video}},
-        nullptr, [&] { RenderStage(r); });
+  json render_params = RenderParams(r, active);
+  for (const char* key : {"coarse_samples", "fine_samples"}) render_params.erase(key);  // not options of run
+  render_params["mirror_average"] = r.mirror_average;
+  stage("render", render_params, nullptr, [&] { RenderStage(r); }, {{"mirror_average", false}});
   stage("eval", {{"lpips", ""}}, nullptr, [&] { EvalStage({o.workspace, ""}); });
   if (ran == 0) std::printf("run: nothing to do; every stage of %s is up to date\n", o.workspace.c_str());
   else if (fs::exists(ws.MetricsDir() / "report.html"))

@@ -54,6 +54,7 @@ struct RenderStageOptions {
   int path_size = 256;       // longest side of the video frames
   std::string video = "auto";  // auto: MP4 through ffmpeg, GIF without it; mp4; gif
   int chunk_rays = 1024;
+  bool mirror_average = false;  // stills and path frames also rendered in the mirrored scene and averaged (ProtocolConfig)
   void Check() const;
 };
 // Target views: the registered held-out photos, or, when there are none, each source view rendered
@@ -82,6 +83,7 @@ struct RunOptions {
   int path_frames = 30;
   int path_size = 256;
   std::string video = "auto";
+  bool mirror_average = false;
   void Check() const;
 };
 void RunPipeline(const RunOptions& options);

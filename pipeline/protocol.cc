@@ -74,16 +74,7 @@ ViewResult RenderTarget(Network& network, const TrainingScene& scene, int target
     TrainingScene mirror = scene;
     for (int i : sources) mirror.views[i] = MirroredView(scene.views[i]);
     mirror.views[target] = MirroredView(scene.views[target]);
-    const RenderedImage reflected = render_in(mirror, true, 0.5, 0.5);
-    auto average_flipped = [](cv::Mat& straight, const cv::Mat& mirrored) {
-      cv::Mat flipped;
-      cv::flip(mirrored, flipped, 1);  // column j of the mirror's render is column width - 1 - j
-      straight = 0.5 * (straight + flipped);
-    };
-    average_flipped(image.rgb, reflected.rgb);
-    average_flipped(image.depth, reflected.depth);
-    average_flipped(image.opacity, reflected.opacity);
-    image.samples_per_ray = 0.5 * (image.samples_per_ray + reflected.samples_per_ray);
+    AverageWithMirrored(&image, render_in(mirror, true, 0.5, 0.5));
   }
   network->profile = nullptr;
   result.rgb = image.rgb;

@@ -66,7 +66,9 @@ class FeatureCache {
  public:
   SourceViews Sources(Network& network, const TrainingScene& scene, const std::vector<int>& views, double feature_scale,
                       bool mirrored = false);
-  void Put(int view, double feature_scale, const torch::Tensor& features) { cache_[{view, feature_scale, false}] = features; }
+  void Put(int view, double feature_scale, const torch::Tensor& features, bool mirrored = false) {
+    cache_[{view, feature_scale, mirrored}] = features;
+  }
   void Clear() { cache_.clear(); }
 
  private:

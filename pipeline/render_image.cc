@@ -18,6 +18,18 @@ bool IsOutOfMemory(const std::exception& e) {
 
 }  // namespace
 
+void AverageWithMirrored(RenderedImage* straight, const RenderedImage& mirrored) {
+  auto average = [](cv::Mat& a, const cv::Mat& b) {
+    cv::Mat flipped;
+    cv::flip(b, flipped, 1);
+    a = 0.5 * (a + flipped);
+  };
+  average(straight->rgb, mirrored.rgb);
+  average(straight->depth, mirrored.depth);
+  average(straight->opacity, mirrored.opacity);
+  straight->samples_per_ray = 0.5 * (straight->samples_per_ray + mirrored.samples_per_ray);
+}
+
 int64_t AvailableMemoryBytes() {
   std::ifstream meminfo("/proc/meminfo");
   std::string key;

@@ -21,6 +21,10 @@ RenderedImage RenderImage(Network& network, const SourceViews& sources, const Ca
                           double far, const RenderOptions& options, int chunk_rays,
                           const std::function<void(double)>& progress = {});
 
+// `straight` becomes the mean of itself and `mirrored`, the same view rendered in the mirrored scene
+// (MirroredView), flipped back: column j of the mirror's render is column width - 1 - j.
+void AverageWithMirrored(RenderedImage* straight, const RenderedImage& mirrored);
+
 constexpr int kMinChunkRays = 16;
 // MemAvailable from /proc/meminfo in bytes (-1 where unknown).
 int64_t AvailableMemoryBytes();

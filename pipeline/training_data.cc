@@ -100,12 +100,24 @@ TrainingView MirroredView(const TrainingView& view) {
   TrainingView m = view;
   m.image = ViewImage(view).flip({2}).contiguous();
   m.source_image.clear();
-  m.camera.cx = view.camera.width - view.camera.cx;
+  m.camera = MirroredCamera(view.camera);
+  m.cam_from_world = MirroredPose(view.cam_from_world);
+  m.tensors = ToTensors(m.camera, m.cam_from_world);
+  return m;
+}
+
+Camera MirroredCamera(const Camera& camera) {
+  Camera m = camera;
+  m.cx = camera.width - camera.cx;
+  return m;
+}
+
+Rigid3 MirroredPose(const Rigid3& cam_from_world) {
   // x_cam = R (X - c) becomes S x_cam = (S R S) (S X - S c) with S = diag(-1, 1, 1).
   const Eigen::Matrix3d s = Eigen::Vector3d(-1, 1, 1).asDiagonal();
-  m.cam_from_world.rotation = s * view.cam_from_world.rotation * s;
-  m.cam_from_world.centre = s * view.cam_from_world.centre;
-  m.tensors = ToTensors(m.camera, m.cam_from_world);
+  Rigid3 m = cam_from_world;
+  m.rotation = s * cam_from_world.rotation * s;
+  m.centre = s * cam_from_world.centre;
   return m;
 }
 

@@ -58,6 +58,9 @@ TrainingScene MakeTrainingScene(const Scene& scene, const std::string& name, int
 // scene: a world point X seen at (u, v) is seen at (width - u, v) as (-X.x, X.y, X.z). The image is
 // held in memory (a lazy view is decoded).
 TrainingView MirroredView(const TrainingView& view);
+// The same reflection for a camera without an image (a camera-path frame, say).
+Camera MirroredCamera(const Camera& camera);
+Rigid3 MirroredPose(const Rigid3& cam_from_world);
 
 // Sampling range for rays of a view: its LLFF-style bounds widened by 10 % each way, as NeRF-style
 // loaders do for forward-facing scenes.

@@ -435,6 +435,8 @@ int RenderStageCommand(const std::vector<std::string>& args) {
             "path-frames", po::value(&o->path_frames)->default_value(o->path_frames), "camera-path frames (0: no video)")(
             "path-size", po::value(&o->path_size)->default_value(o->path_size), "longest side of the video frames")(
             "video", po::value(&o->video)->default_value(o->video), "auto (MP4 through ffmpeg, GIF without it), mp4 or gif")(
+            "mirror-average", po::bool_switch(&o->mirror_average),
+            "also render each still and frame in the mirrored scene, flip it back and average the two (twice the time)")(
             "chunk-rays", po::value(&o->chunk_rays)->default_value(o->chunk_rays), "rays rendered at once");
       },
       [](const RenderStageOptions& o) { RenderStage(o); });
@@ -475,7 +477,8 @@ int RunPipelineCommand(const std::vector<std::string>& args) {
             "render-scale", po::value(&o->render_scale)->default_value(o->render_scale), "rays at this fraction of the resolution")(
             "path-frames", po::value(&o->path_frames)->default_value(o->path_frames), "camera-path frames (0: no video)")(
             "path-size", po::value(&o->path_size)->default_value(o->path_size), "longest side of the video frames")(
-            "video", po::value(&o->video)->default_value(o->video), "auto (MP4 through ffmpeg, GIF without it), mp4 or gif");
+            "video", po::value(&o->video)->default_value(o->video), "auto (MP4 through ffmpeg, GIF without it), mp4 or gif")(
+            "mirror-average", po::bool_switch(&o->mirror_average), "render's --mirror-average");
       },
       [](const RunOptions& o) { RunPipeline(o); });
 }
