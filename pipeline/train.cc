@@ -5,8 +5,10 @@
 #include <csignal>
 #include <fstream>
 #include <iostream>
+#include <map>
 #include <optional>
 #include <sstream>
+#include <tuple>
 
 #include "io/atomic_file.h"
 #include "io/check.h"
@@ -138,6 +140,7 @@ void TrainOptions::Check() const {
   if (!(data_fraction >= 0 && data_fraction < 1)) throw Error("--data-fraction must be in [0, 1)");
   if (!(mirror >= 0 && mirror <= 1)) throw Error("--mirror must be in [0, 1]");
   if (!(feature_scale > 0 && feature_scale <= 4)) throw Error("--feature-scale must be in (0, 4]");
+  if (frozen_maps_bytes < 0) throw Error("the budget for frozen feature maps must not be negative");
   if (pool_factor_max < 2) throw Error("--pool-factor-max must be at least 2 (sources come from the 2·V nearest views or more)");
   if (log_every < 1 || checkpoint_every < 1 || validate_every < 1) throw Error("--log-every, --checkpoint-every and --validate-every must be >= 1");
   if (checkpoint_every % log_every != 0) throw Error("--checkpoint-every must be a multiple of --log-every (so a resumed log lines up)");
@@ -256,6 +259,10 @@ TrainSummary TrainOnScenes(const TrainOptions& options, const std::vector<Traini
   double loss_sum = 0, mse_sum = 0;
   int in_window = 0;
   bool stop = false;
+  // With --freeze-features: the feature maps of the views seen so far, by scene, view and mirror.
+  using FrozenMapKey = std::tuple<const TrainingScene*, int, bool>;
+  std::map<FrozenMapKey, torch::Tensor> frozen_maps;
+  int64_t frozen_bytes = 0;
   while (step < options.steps && !stop) {
     const double lr = LearningRate(options, step);
     for (auto& group : adam.param_groups()) static_cast<torch::optim::AdamOptions&>(group.options()).lr(lr);
@@ -270,6 +277,7 @@ TrainSummary TrainOnScenes(const TrainOptions& options, const std::vector<Traini
     int target = static_cast<int>(RandomInt(generator, n));
     const int v = std::min(n - 1, options.min_views + static_cast<int>(RandomInt(generator, options.max_views - options.min_views + 1)));
     std::vector<int> sources = DrawSources(drawn, target, v, options.pool_factor_max, generator);
+    const std::vector<int> drawn_sources = sources;
     // --mirror: the step sees the reflected scene, its target as view 0 and its sources after it.
     // (No draw without the option, so runs without it draw as they always did.)
     TrainingScene reflected;
@@ -297,7 +305,34 @@ TrainSummary TrainOnScenes(const TrainOptions& options, const std::vector<Traini
     auto share = [&, begin = begin, end = end](const torch::Tensor& x) { return x.defined() ? x.slice(0, begin, end) : x; };
     const torch::Tensor colours = share(sample.colours);
 
-    const SourceViews s = EncodeSources(network, scene, sources, options.feature_scale);
+    SourceViews s;
+    if (!options.freeze_features) {
+      s = EncodeSources(network, scene, sources, options.feature_scale);
+      summary.feature_maps_encoded += static_cast<int64_t>(sources.size());
+    } else {
+      // A frozen feature net gives a view the same map at every step: each source is encoded on
+      // its own (so a kept map is the very tensor a new encoding would give) and kept while the
+      // budget lasts.
+      s = StackSources(scene, sources, {});
+      std::vector<torch::Tensor> maps;
+      for (size_t k = 0; k < sources.size(); ++k) {
+        const FrozenMapKey key{&drawn, drawn_sources[k], mirror};
+        if (const auto kept = frozen_maps.find(key); kept != frozen_maps.end()) {
+          maps.push_back(kept->second);
+          continue;
+        }
+        torch::NoGradGuard no_grad;
+        torch::Tensor map = network->feature_net(ResizeForEncoder(s.images.slice(0, k, k + 1), options.feature_scale));
+        ++summary.feature_maps_encoded;
+        const int64_t bytes = map.numel() * static_cast<int64_t>(map.element_size());
+        if (frozen_bytes + bytes <= options.frozen_maps_bytes) {
+          frozen_maps.emplace(key, map);
+          frozen_bytes += bytes;
+        }
+        maps.push_back(map);
+      }
+      s.features = torch::cat(maps);
+    }
     RenderOptions render;
     render.coarse_samples = config.coarse_samples;
     render.fine_samples = config.fine_samples;

@@ -29,6 +29,8 @@ struct TrainOptions {
   double feature_scale = 1;                    // sources enlarged (or shrunk) by this before the feature net (ResizeForEncoder)
   double mirror = 0;                           // this share of the steps sees its scene in a mirror (MirroredView: target and sources)
   bool freeze_features = false;                // the feature net keeps its weights; only the per-ray network learns
+  int64_t frozen_maps_bytes = int64_t{1} << 30;  // with freeze_features: each source's feature map is kept, up to this
+                                               // many bytes, and reused by later steps (0: encoded every step; the same run)
   bool lazy_images = false;                    // decode training images when used instead of holding them (validation scenes stay loaded)
   int log_every = 10, checkpoint_every = 100, validate_every = 500;
   int seed = 0;
@@ -42,6 +44,7 @@ struct TrainSummary {
   int first_step = 0, last_step = 0;
   double seconds = 0;
   double last_psnr = 0;
+  int64_t feature_maps_encoded = 0;  // source images sent through the feature net by the steps (validation not counted)
 };
 
 TrainSummary Train(const TrainOptions& options);

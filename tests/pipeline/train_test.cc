@@ -367,6 +367,37 @@ TEST(TrainTest, FrozenFeaturesKeepTheirWeightsWhileTheRestLearnsAndResumes) {
   EXPECT_EQ(a.meta["options"]["freeze_features"], true);
 }
 
+TEST(TrainTest, FrozenFeatureMapsAreEncodedOncePerViewAndTrainAsMapsEncodedEveryStep) {
+  testing::TempDir dir;
+  TrainOptions kept = TinyRunOnTwoScenes(dir.path(), 6);
+  kept.freeze_features = true;
+  kept.mirror = 0.5;  // a mirrored view has a map of its own
+  kept.steps = 12;
+  TrainOptions encoded = kept;
+  encoded.out = (dir / "encoded").string();
+  encoded.frozen_maps_bytes = 0;
+  TrainOptions unfrozen = kept;
+  unfrozen.out = (dir / "unfrozen").string();
+  unfrozen.freeze_features = false;
+  const TrainSummary a = Train(kept), b = Train(encoded), c = Train(unfrozen);
+  // scene_a's 6 views, plain and mirrored, at most once each; every step encodes its 2-4 sources.
+  EXPECT_GE(a.feature_maps_encoded, 1);
+  EXPECT_LE(a.feature_maps_encoded, 12);
+  EXPECT_GE(b.feature_maps_encoded, 2 * 12);
+  EXPECT_EQ(b.feature_maps_encoded, c.feature_maps_encoded);  // the same draws
+  const Checkpoint ca = LoadCheckpoint(dir / "straight/latest.ckpt"), cb = LoadCheckpoint(dir / "encoded/latest.ckpt");
+  int compared = 0;
+  for (const auto& [name, tensor] : ca.tensors)
+    if (name.rfind("model/", 0) == 0 || name.rfind("adam/", 0) == 0) {
+      EXPECT_TRUE(torch::equal(tensor, cb.tensors.at(name))) << name;
+      ++compared;
+    }
+  EXPECT_GT(compared, 20);
+  EXPECT_EQ(a.last_psnr, b.last_psnr);
+  kept.frozen_maps_bytes = -1;
+  EXPECT_THROW(kept.Check(), Error);
+}
+
 TEST(CheckpointTest, RoundTripsAndRejectsDamage) {
   testing::TempDir dir;
   NetworkConfig config = TinyRun(dir.path(), dir.path(), 1).network;
