@@ -255,7 +255,7 @@ void GetAdamState(const Checkpoint& checkpoint, Network& network, torch::optim::
   for (const auto& p : network->named_parameters()) {
     const std::string prefix = "adam/" + p.key() + "/";
     const auto avg = checkpoint.tensors.find(prefix + "exp_avg");
-    if (avg == checkpoint.tensors.end()) continue;
+    if (avg == checkpoint.tensors.end() || !p.value().requires_grad()) continue;  // not trained now, or not then
     auto state = std::make_unique<torch::optim::AdamParamState>();
     state->exp_avg(avg->second.clone());
     state->exp_avg_sq(checkpoint.tensors.at(prefix + "exp_avg_sq").clone());

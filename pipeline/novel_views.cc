@@ -309,6 +309,7 @@ void Finetune(const FinetuneOptions& o) {
                    {"views", scene.views.size()}};
   json params = {{"steps", o.steps}, {"lr", o.lr}, {"batch_rays", o.batch_rays}, {"seed", o.seed}, {"base", base}};
   if (o.freeze_features) settings["freeze_features"] = params["freeze_features"] = true;  // absent: a run from before the option
+  if (o.adam_from_base) settings["adam_from_base"] = params["adam_from_base"] = true;
   // The sources are encoded as infer and render encode them (absent at 1: runs from before the option).
   const double feature_scale = infer.params.value("feature_scale", 1.0);
   if (feature_scale != 1) settings["feature_scale"] = params["feature_scale"] = feature_scale;
@@ -336,6 +337,7 @@ void Finetune(const FinetuneOptions& o) {
   t.seed = o.seed;
   t.init_checkpoint = base;
   t.freeze_features = o.freeze_features;
+  t.init_adam = o.adam_from_base;
   t.feature_scale = feature_scale;
   const TrainSummary summary = TrainOnScenes(t, {scene}, {});
   if (summary.last_step < o.steps)

@@ -36,6 +36,7 @@ struct FinetuneOptions {
   int batch_rays = 512;
   double lr = 1e-4;
   bool freeze_features = false;  // train only the per-ray network (view fusion, ray attention, density and colour heads)
+  bool adam_from_base = false;   // Adam starts from the base weights' moments (where their checkpoint has them), not afresh
   int checkpoint_every = 50;
   int seed = 0;
   void Check() const;

@@ -34,7 +34,7 @@ json OptionsToJson(const TrainOptions& o) {
           {"max_views", o.max_views}, {"max_image_size", o.max_image_size}, {"seed", o.seed},
           {"data_fraction", o.data_fraction}, {"mirror", o.mirror}, {"pool_factor_max", o.pool_factor_max}, {"init", o.init_checkpoint},
           {"feature_scale", o.feature_scale},
-          {"freeze_features", o.freeze_features}};
+          {"freeze_features", o.freeze_features}, {"init_adam", o.init_adam}};
 }
 
 double LearningRate(const TrainOptions& o, int step) {
@@ -140,6 +140,7 @@ void TrainOptions::Check() const {
   if (!(data_fraction >= 0 && data_fraction < 1)) throw Error("--data-fraction must be in [0, 1)");
   if (!(mirror >= 0 && mirror <= 1)) throw Error("--mirror must be in [0, 1]");
   if (!(feature_scale > 0 && feature_scale <= 4)) throw Error("--feature-scale must be in (0, 4]");
+  if (init_adam && init_checkpoint.empty()) throw Error("--init-adam needs --init");
   if (frozen_maps_bytes < 0) throw Error("the budget for frozen feature maps must not be negative");
   if (pool_factor_max < 2) throw Error("--pool-factor-max must be at least 2 (sources come from the 2·V nearest views or more)");
   if (log_every < 1 || checkpoint_every < 1 || validate_every < 1) throw Error("--log-every, --checkpoint-every and --validate-every must be >= 1");
@@ -220,6 +221,7 @@ TrainSummary TrainOnScenes(const TrainOptions& options, const std::vector<Traini
   for (const torch::Tensor& p : network->parameters())
     if (p.requires_grad()) trained.push_back(p);
   torch::optim::Adam adam(trained, torch::optim::AdamOptions(options.lr));
+  if (initial && options.init_adam) GetAdamState(*initial, network, adam);
   at::Generator generator = at::detail::createCPUGenerator(static_cast<uint64_t>(options.seed));
   std::vector<LogRow> log;
   std::vector<ValidationRow> validation_log;

@@ -36,6 +36,7 @@ struct TrainOptions {
   int seed = 0;
   NetworkConfig network;                       // used when starting fresh; a resumed run keeps its own
   std::string init_checkpoint;                 // start from these weights (and their config) instead of random ones
+  bool init_adam = false;                      // and from its Adam moments where it has them (else Adam starts afresh)
   DistributedOptions distributed;              // world size 1: one process
   void Check() const;                          // throws sparsenvs::Error
 };

@@ -199,6 +199,7 @@ int TrainCommand(const std::vector<std::string>& args) {
             "validate-every", po::value(&o->validate_every)->default_value(o->validate_every), "steps per validation")(
             "seed", po::value(&o->seed)->default_value(o->seed), "random seed")(
             "init", po::value(&o->init_checkpoint), "a fresh run starts from these weights and their configuration (see `grow`)")(
+            "init-adam", po::bool_switch(&o->init_adam), "and from the Adam moments saved with them, where the --init file has them")(
             "world-size", po::value(&o->distributed.world_size)->default_value(1), "ranks of a data-parallel run (or WORLD_SIZE)")(
             "rank", po::value(&o->distributed.rank)->default_value(0), "this process's rank (or RANK)")(
             "master-addr", po::value(&o->distributed.master_addr)->default_value(o->distributed.master_addr), "rank 0's address (or MASTER_ADDR)")(
@@ -414,6 +415,8 @@ int FinetuneCommand(const std::vector<std::string>& args) {
             "lr", po::value(&o->lr)->default_value(o->lr), "learning rate (decays to a tenth at the last step)")(
             "freeze-features", po::bool_switch(&o->freeze_features),
             "keep the feature net's weights; train only view fusion, ray attention and the density and colour heads")(
+            "adam-from-base", po::bool_switch(&o->adam_from_base),
+            "start Adam from the moments saved with the base weights (a training checkpoint) instead of afresh")(
             "checkpoint-every", po::value(&o->checkpoint_every)->default_value(o->checkpoint_every), "steps between checkpoints")(
             "seed", po::value(&o->seed)->default_value(o->seed), "random seed");
       },

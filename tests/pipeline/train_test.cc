@@ -398,6 +398,45 @@ TEST(TrainTest, FrozenFeatureMapsAreEncodedOncePerViewAndTrainAsMapsEncodedEvery
   EXPECT_THROW(kept.Check(), Error);
 }
 
+TEST(TrainTest, InitAdamCarriesTheBaseRunsMomentsOnlyForWhatStillLearns) {
+  testing::TempDir dir;
+  TrainOptions base = TinyRunOnTwoScenes(dir.path(), 6);
+  base.steps = 10;
+  Train(base);  // dir/straight/latest.ckpt: weights and Adam's state at step 10
+  const std::string p = "density_mlp.6.weight", f = "feature_net.";
+  const Checkpoint b = LoadCheckpoint(dir / "straight/latest.ckpt");
+  ASSERT_EQ(b.tensors.at("adam/" + p + "/step").item<int64_t>(), 10);
+
+  auto branch = [&](const std::string& name, bool init_adam, bool freeze) {
+    TrainOptions o = TinyRun(dir / "data", dir / name, 3);
+    o.init_checkpoint = (dir / "straight/latest.ckpt").string();
+    o.init_adam = init_adam;
+    o.freeze_features = freeze;
+    Train(o);
+    return LoadCheckpoint(dir / name / "latest.ckpt");
+  };
+  const Checkpoint carried = branch("carried", true, false), fresh = branch("fresh", false, false),
+                   frozen = branch("frozen", true, true);
+  // Adam's step counts on from the base run's 10 (its bias correction and moments with it).
+  EXPECT_EQ(carried.tensors.at("adam/" + p + "/step").item<int64_t>(), 13);
+  EXPECT_EQ(fresh.tensors.at("adam/" + p + "/step").item<int64_t>(), 3);
+  EXPECT_EQ(frozen.tensors.at("adam/" + p + "/step").item<int64_t>(), 13);
+  // The second moments decay from the base's by beta2 = 0.999 per step; fresh ones start at zero.
+  const torch::Tensor v0 = b.tensors.at("adam/" + p + "/exp_avg_sq");
+  EXPECT_TRUE(torch::all(carried.tensors.at("adam/" + p + "/exp_avg_sq") >= v0 * std::pow(0.999, 3) * (1 - 1e-6)).item<bool>());
+  EXPECT_FALSE(torch::equal(carried.tensors.at("model/" + p), fresh.tensors.at("model/" + p)));
+  // A frozen feature net takes none of the base's moments for its weights.
+  int frozen_states = 0, base_states = 0;
+  for (const auto& [name, tensor] : frozen.tensors) frozen_states += name.rfind("adam/" + f, 0) == 0;
+  for (const auto& [name, tensor] : b.tensors) base_states += name.rfind("adam/" + f, 0) == 0;
+  EXPECT_EQ(frozen_states, 0);
+  EXPECT_GT(base_states, 10);
+  EXPECT_EQ(carried.meta["options"]["init_adam"], true);
+  TrainOptions no_init = base;
+  no_init.init_adam = true;
+  EXPECT_THROW(no_init.Check(), Error);
+}
+
 TEST(CheckpointTest, RoundTripsAndRejectsDamage) {
   testing::TempDir dir;
   NetworkConfig config = TinyRun(dir.path(), dir.path(), 1).network;
