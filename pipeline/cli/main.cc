@@ -11,10 +11,13 @@
 namespace {
 
 // Large temporaries are slow here: the kernel spends up to ~45 % of a render handing out fresh
-// pages when glibc returns freed memory (DESIGN §6). Keep freed memory in the process instead.
+// pages when glibc returns freed memory (DESIGN §6). Keep freed memory in the process instead:
+// no mmap'ed chunks, and no trimming at all (-1). The earlier trim threshold of 1 GiB still let a
+// fine-tune at feature scale 2 (peaks near 6 GB) give memory back and fault it in again at every
+// step, half of its time in the kernel.
 void KeepFreedMemory() {
   mallopt(M_MMAP_MAX, 0);
-  mallopt(M_TRIM_THRESHOLD, 1 << 30);
+  mallopt(M_TRIM_THRESHOLD, -1);
   mallopt(M_TOP_PAD, 256 << 20);
 }
 
