@@ -1,6 +1,7 @@
 # sparsenvs_model: the network and the volume renderer. LibTorch only; no files, no io.
 add_library(sparsenvs_model
   attention.cc
+  bilinear.cc
   blas.cc
   cost.cc
   feature_net.cc

@@ -6,31 +6,63 @@
 
 namespace sparsenvs {
 
-BlasBinding BoundBlas() {
-  BlasBinding binding;
+namespace {
+
+// Calls fn(handle, base) with the library that provides sgemm_ (only that one counts: an OpenBLAS
+// loaded beside it but shadowed is not used); false when there is none.
+template <typename Fn>
+bool WithBoundBlas(Fn fn) {
   void* const sgemm = dlsym(RTLD_DEFAULT, "sgemm_");
   Dl_info info{};
-  if (sgemm == nullptr || dladdr(sgemm, &info) == 0 || info.dli_fname == nullptr) return binding;
-  binding.library = info.dli_fname;
-  // Only the library that provides sgemm_ counts: an OpenBLAS loaded beside it but shadowed is not used.
+  if (sgemm == nullptr || dladdr(sgemm, &info) == 0 || info.dli_fname == nullptr) return false;
   void* const handle = dlopen(info.dli_fname, RTLD_LAZY | RTLD_NOLOAD);
-  if (handle == nullptr) return binding;
-  using ConfigFn = char* (*)();
-  if (auto config = reinterpret_cast<ConfigFn>(dlsym(handle, "openblas_get_config"))) {
-    Dl_info config_info{};
-    if (dladdr(reinterpret_cast<void*>(config), &config_info) != 0 && config_info.dli_fbase == info.dli_fbase) {
+  if (handle == nullptr) return false;
+  fn(handle, info);
+  dlclose(handle);
+  return true;
+}
+
+// The symbol `name` of that library itself, or nullptr.
+void* OwnSymbol(void* handle, const Dl_info& library, const char* name) {
+  void* const symbol = dlsym(handle, name);
+  Dl_info symbol_info{};
+  if (symbol == nullptr || dladdr(symbol, &symbol_info) == 0 || symbol_info.dli_fbase != library.dli_fbase) return nullptr;
+  return symbol;
+}
+
+}  // namespace
+
+BlasBinding BoundBlas() {
+  BlasBinding binding;
+  WithBoundBlas([&](void* handle, const Dl_info& info) {
+    binding.library = info.dli_fname;
+    using ConfigFn = char* (*)();
+    using ThreadsFn = int (*)();
+    if (auto config = reinterpret_cast<ConfigFn>(OwnSymbol(handle, info, "openblas_get_config"))) {
       if (const char* text = config()) binding.openblas_config = text;
     }
-  }
-  dlclose(handle);
+    if (auto threads = reinterpret_cast<ThreadsFn>(OwnSymbol(handle, info, "openblas_get_num_threads"))) binding.threads = threads();
+  });
   return binding;
+}
+
+bool SetBlasThreads(int threads) {
+  bool set = false;
+  WithBoundBlas([&](void* handle, const Dl_info& info) {
+    using SetFn = void (*)(int);
+    if (auto fn = reinterpret_cast<SetFn>(OwnSymbol(handle, info, "openblas_set_num_threads"))) {
+      fn(threads);
+      set = true;
+    }
+  });
+  return set;
 }
 
 std::string DescribeBlas(const BlasBinding& blas) {
   if (blas.library.empty()) return "none loaded";
   const std::string file = std::filesystem::path(blas.library).filename().string();
   if (blas.openblas_config.empty()) return file + " (not OpenBLAS: matrix products run ~2x slower than with libopenblas0-pthread)";
-  return blas.openblas_config + " (" + file + ")";
+  return blas.openblas_config + " (" + file + "), " + std::to_string(blas.threads) + (blas.threads == 1 ? " thread" : " threads");
 }
 
 }  // namespace sparsenvs

@@ -1,5 +1,7 @@
 #include "model/network.h"
 
+#include "model/bilinear.h"
+
 #include <chrono>
 #include <limits>
 #include <stdexcept>
@@ -7,18 +9,6 @@
 namespace sparsenvs {
 namespace F = torch::nn::functional;
 namespace {
-
-// Bilinear lookup of per-view maps at pixel positions; zero outside. maps: [V,C,h,w] covering the
-// same extent as the W x H image (align_corners = false keeps pixel centres at +0.5 at any
-// resolution), pixels: [V,M,2] -> [M,V,C]
-torch::Tensor Lookup(const torch::Tensor& maps, const torch::Tensor& pixels, const torch::Tensor& valid, double width,
-                     double height) {
-  torch::Tensor grid = torch::stack({pixels.select(2, 0) * (2.0 / width) - 1, pixels.select(2, 1) * (2.0 / height) - 1}, -1);
-  grid = torch::where(valid.unsqueeze(-1), grid, torch::full_like(grid, -2.0));  // invalid: off the map
-  const torch::Tensor sampled = F::grid_sample(maps, grid.unsqueeze(1),
-                                               F::GridSampleFuncOptions().mode(torch::kBilinear).padding_mode(torch::kZeros).align_corners(false));
-  return sampled.squeeze(2).permute({2, 0, 1});  // [V,C,1,M] -> [M,V,C]
-}
 
 torch::Tensor NegativeInfinity(const torch::Tensor& like) {
   return torch::full({}, -std::numeric_limits<double>::infinity(), like.options());
@@ -151,8 +141,8 @@ SampleFeatures NetworkImpl::FuseProjected(const SourceViews& s, const torch::Ten
   torch::Tensor f, colours;
   {
     ProfileScope scope(profile, "lookup");
-    f = Lookup(s.features, projection.pixels, projection.valid, width, height);       // [M,V,d]
-    colours = Lookup(s.images, projection.pixels, projection.valid, width, height);  // [M,V,3]
+    f = BilinearLookup(s.features, projection.pixels, projection.valid, width, height);       // [M,V,d]
+    colours = BilinearLookup(s.images, projection.pixels, projection.valid, width, height);  // [M,V,3]
   }
   const torch::Tensor valid = projection.valid.transpose(0, 1);  // [M,V]
   const torch::Tensor mask = valid.unsqueeze(-1).to(f.dtype());

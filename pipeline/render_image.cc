@@ -1,5 +1,7 @@
 #include "pipeline/render_image.h"
 
+#include "model/bilinear.h"
+
 #include <algorithm>
 #include <cstdio>
 #include <cstring>
@@ -56,13 +58,17 @@ int ChunkForMemory(int requested, int64_t bytes_per_ray, int64_t available_bytes
 RenderedImage RenderImage(Network& network, const SourceViews& sources, const CameraTensors& camera, int width, int height, double near,
                           double far, const RenderOptions& options, int chunk_rays, const std::function<void(double)>& progress) {
   torch::NoGradGuard no_grad;
+  // Every tile looks up the same maps: read them channels-last (model/bilinear.h).
+  SourceViews views = sources;
+  views.features = ChannelsLastForLookup(sources.features);
+  views.images = ChannelsLastForLookup(sources.images);
   const torch::Tensor pixels = AllPixels(width, height);
   const int64_t total = pixels.size(0);
   torch::Tensor rgb = torch::empty({total, 3}), depth = torch::empty({total}), opacity = torch::empty({total});
   double samples = 0;
   // Smaller tiles instead of failing: a chunk that would not fit in half the free memory is
   // shrunk up front, and one whose allocation fails anyway is halved and retried.
-  const int64_t bytes_per_ray = RenderBytesPerRay(options, static_cast<int>(sources.num_views()));
+  const int64_t bytes_per_ray = RenderBytesPerRay(options, static_cast<int>(views.num_views()));
   int chunk = ChunkForMemory(chunk_rays, bytes_per_ray, AvailableMemoryBytes());
   if (chunk < chunk_rays)
     std::fprintf(stderr, "render: notice: %d-ray tiles would need %.1f GB; rendering %d rays at a time\n", chunk_rays,
@@ -71,7 +77,7 @@ RenderedImage RenderImage(Network& network, const SourceViews& sources, const Ca
     const int64_t n = std::min<int64_t>(chunk, total - start);
     RenderOutput out;
     try {
-      out = RenderRays(network, sources, PixelRays(camera, pixels.narrow(0, start, n), near, far), options);
+      out = RenderRays(network, views, PixelRays(camera, pixels.narrow(0, start, n), near, far), options);
     } catch (const std::exception& e) {
       if (!IsOutOfMemory(e) || chunk <= kMinChunkRays) throw;
       chunk = std::max(kMinChunkRays, chunk / 2);

@@ -6,6 +6,7 @@
 #include <iostream>
 #include <thread>
 
+#include "model/blas.h"
 #include "pipeline/cli/commands.h"
 
 namespace {
@@ -28,6 +29,9 @@ int main(int argc, char** argv) {
   // LibTorch defaults to one thread here; use every core unless the user set OMP_NUM_THREADS.
   if (std::getenv("OMP_NUM_THREADS") == nullptr)
     at::set_num_threads(static_cast<int>(std::max(1u, std::thread::hardware_concurrency())));
+  // One OpenBLAS thread unless the user set OPENBLAS_NUM_THREADS (model/blas.h says why): 20
+  // fine-tune steps took 26-28 s instead of 45 s, a render 0.63 of the time.
+  if (std::getenv("OPENBLAS_NUM_THREADS") == nullptr) sparsenvs::SetBlasThreads(1);
 
   const auto& commands = sparsenvs::Commands();
   if (argc < 2 || !std::strcmp(argv[1], "--help") || !std::strcmp(argv[1], "-h")) return commands.front().run({});

@@ -29,6 +29,23 @@ TEST(BlasTest, SgemmBindsToOpenBlas) {
   EXPECT_NE(DescribeBlas(bound).find("libopenblas"), std::string::npos) << DescribeBlas(bound);
 }
 
+TEST(BlasTest, SetBlasThreadsSetsTheBoundOpenBlasThreadCount) {
+  using GetFn = int (*)();
+  void* const openblas = dlopen("libopenblas.so.0", RTLD_LAZY | RTLD_NOLOAD);
+  ASSERT_NE(openblas, nullptr);
+  const auto get = reinterpret_cast<GetFn>(dlsym(openblas, "openblas_get_num_threads"));
+  ASSERT_NE(get, nullptr);
+  const int before = get();
+  for (int threads : {1, 2, 1}) {
+    ASSERT_TRUE(SetBlasThreads(threads));
+    EXPECT_EQ(get(), threads);
+    EXPECT_EQ(BoundBlas().threads, threads);
+  }
+  EXPECT_NE(DescribeBlas(BoundBlas()).find(", 1 thread"), std::string::npos) << DescribeBlas(BoundBlas());
+  SetBlasThreads(before);
+  dlclose(openblas);
+}
+
 TEST(BlasTest, MatmulThroughTheBoundBlasIsExact) {
   // Small integers are exact in float: a wrong binding (e.g. a mismatched Fortran interface)
   // would show as a wrong product, not just a slow one.

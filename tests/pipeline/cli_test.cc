@@ -6,6 +6,7 @@
 #include <unistd.h>
 
 #include <cmath>
+#include <cstdlib>
 
 #include "io/atomic_file.h"
 #include "io/npy.h"
@@ -40,6 +41,10 @@ TEST(CliTest, HelpListsEveryCommandAndEachHasItsOwnHelp) {
   EXPECT_NE(version.out.find("sparsenvs "), std::string::npos);
   // The binary links Ceres, whose Debian package drags in ATLAS: OpenBLAS must still win sgemm_.
   EXPECT_NE(version.out.find("blas: OpenBLAS"), std::string::npos) << version.out;
+  // and run on one thread of its own beside LibTorch's (model/blas.h), unless the user says otherwise.
+  if (std::getenv("OPENBLAS_NUM_THREADS") == nullptr) {
+    EXPECT_NE(version.out.find(", 1 thread\n"), std::string::npos) << version.out;
+  }
 }
 
 TEST(CliTest, UsageErrorsExitWithTwoAndOneLine) {
