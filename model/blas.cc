@@ -8,7 +8,7 @@ namespace sparsenvs {
 
 namespace {
 
-// Calls fn(handle, base) with the library that provides sgemm_ (only that one counts: an OpenBLAS
+// Calls fn(handle, info) with the library that provides sgemm_ (only that one counts: an OpenBLAS
 // loaded beside it but shadowed is not used); false when there is none.
 template <typename Fn>
 bool WithBoundBlas(Fn fn) {

@@ -17,7 +17,7 @@ BlasBinding BoundBlas();
 // Sets the bound OpenBLAS's own thread count; false when the bound BLAS is not OpenBLAS. The
 // binary sets 1: LibTorch already spreads its ops over the cores, and OpenBLAS's worker threads
 // wait for work by calling sched_yield in a loop, so on 2 cores they took a core from LibTorch's
-// threads between products (a fine-tune spent a third of its CPU time in the kernel for it).
+// threads between products (a fine-tune spent a quarter of its CPU time in the kernel for it).
 bool SetBlasThreads(int threads);
 
 // One line for logs: "OpenBLAS 0.3.21 ... (libopenblas.so.0), 1 thread" or the library's file name.

@@ -6,6 +6,7 @@
 
 #include <atomic>
 #include <chrono>
+#include <cmath>
 #include <cstdio>
 #include <thread>
 #include <filesystem>
@@ -64,7 +65,7 @@ struct Point {
   Point(std::string label_, const ProtocolConfig& config_) : label(std::move(label_)), config(config_) {}
   std::string label;
   ProtocolConfig config;
-  double psnr = 0, ssim = 0, seconds = 0, samples = 0, peak_mb = 0;
+  double psnr = 0, ssim = 0, seconds = 0, samples = 0, peak_mb = 0, steal = -1;
   Profile profile;
 };
 
@@ -107,6 +108,31 @@ void BenchOptions::Check() const {
     const size_t eq = sweep.find('=');
     if (eq == std::string::npos) throw Error(Msg() << "--sweep '" << sweep << "' is not key=v1,v2,...");
   }
+}
+
+CpuTimes ParseCpuLine(const std::string& line) {
+  std::istringstream in(line);
+  std::string label;
+  double field[8];
+  if (!(in >> label) || label != "cpu") return {};
+  for (double& f : field)
+    if (!(in >> f)) return {};
+  CpuTimes t;
+  for (double f : field) t.total += f;
+  t.steal = field[7];
+  return t;
+}
+
+CpuTimes ReadCpuTimes() {
+  std::ifstream stat("/proc/stat");
+  std::string line;
+  return std::getline(stat, line) ? ParseCpuLine(line) : CpuTimes{};
+}
+
+double StealShare(const CpuTimes& before, const CpuTimes& after) {
+  const double total = after.total - before.total;
+  if (before.total <= 0 || after.total <= 0 || total <= 0) return -1;
+  return (after.steal - before.steal) / total;
 }
 
 std::string Bench(const BenchOptions& o) {
@@ -160,6 +186,7 @@ std::string Bench(const BenchOptions& o) {
     // Encoding is part of each point's time; the cache only shares it between the views of one point.
     FeatureCache cache;
     PeakMemorySampler memory;
+    const CpuTimes cpu_before = ReadCpuTimes();
     for (int t : scene.test) {
       const ViewResult r = RenderTarget(network, scene.data, t, scene.SourcesFor(t, p.config.source_views), p.config, &cache, &p.profile);
       p.psnr += r.psnr / scene.test.size();
@@ -168,15 +195,17 @@ std::string Bench(const BenchOptions& o) {
       p.samples += r.samples_per_ray / scene.test.size();
     }
     p.peak_mb = memory.Stop();
+    p.steal = StealShare(cpu_before, ReadCpuTimes());
     at::set_num_threads(baseline.threads);
-    std::printf("bench: %-28s psnr %6.2f ssim %.3f %7.1f s/view %5.1f samples/ray\n", p.label.c_str(), p.psnr, p.ssim, p.seconds, p.samples);
+    std::printf("bench: %-28s psnr %6.2f ssim %.3f %7.1f s/view %5.1f samples/ray, CPU steal %s\n", p.label.c_str(), p.psnr, p.ssim,
+                p.seconds, p.samples, p.steal < 0 ? "unknown" : (std::to_string(static_cast<int>(std::lround(100 * p.steal))) + " %").c_str());
     std::fflush(stdout);
   }
 
   const Point& base = points.front();
   const double rays = static_cast<double>(scene.data.width()) * scene.data.height();
   std::ostringstream csv, profile;
-  csv << "config,psnr,ssim,seconds_per_view,rays_per_second,samples_per_ray,peak_memory_mb,speedup,psnr_change,pareto\n";
+  csv << "config,psnr,ssim,seconds_per_view,rays_per_second,samples_per_ray,peak_memory_mb,speedup,psnr_change,pareto,cpu_steal\n";
   profile << "config,part,seconds_per_view\n";
   PlotSeries all{"configurations", {}, {}, true}, front{"Pareto front", {}, {}, false};
   std::vector<std::pair<double, double>> front_points;
@@ -185,7 +214,9 @@ std::string Bench(const BenchOptions& o) {
     for (const Point& q : points)
       if (&q != &p && q.seconds <= p.seconds && q.psnr >= p.psnr && (q.seconds < p.seconds || q.psnr > p.psnr)) dominated = true;
     csv << '"' << p.label << "\"," << p.psnr << "," << p.ssim << "," << p.seconds << "," << rays / p.seconds << "," << p.samples << ","
-        << p.peak_mb << "," << base.seconds / p.seconds << "," << p.psnr - base.psnr << "," << (dominated ? 0 : 1) << "\n";
+        << p.peak_mb << "," << base.seconds / p.seconds << "," << p.psnr - base.psnr << "," << (dominated ? 0 : 1) << ",";
+    if (p.steal >= 0) csv << p.steal;
+    csv << "\n";
     for (const auto& [part, seconds] : p.profile) profile << '"' << p.label << "\"," << part << "," << seconds / scene.test.size() << "\n";
     all.x.push_back(p.seconds);
     all.y.push_back(p.psnr);

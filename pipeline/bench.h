@@ -19,6 +19,17 @@ struct BenchOptions {
   void Check() const;    // throws sparsenvs::Error
 };
 
+// CPU time the hypervisor gave to other machines ("steal", proc(5)) as a share of all CPU time
+// between two readings of /proc/stat's "cpu" line; on a shared virtual machine it slows every
+// configuration measured while it lasts, so bench.csv reports it per configuration.
+struct CpuTimes {
+  double total = 0;  // user + nice + system + idle + iowait + irq + softirq + steal (guest time is within user)
+  double steal = 0;
+};
+CpuTimes ParseCpuLine(const std::string& line);  // "cpu  u n s i w q sq st g gn"; zeros when malformed
+CpuTimes ReadCpuTimes();                         // from /proc/stat; zeros where unreadable
+double StealShare(const CpuTimes& before, const CpuTimes& after);  // -1 when unknown
+
 // Keys: coarse, fine, views, feature_scale, render_scale, skip_unseen, reuse_coarse, empty_ray,
 // termination, threads, chunk, mirror (0/1: ProtocolConfig::mirror_average). Writes bench.csv, bench.png (PSNR against seconds per view, Pareto front)
 // and profile.csv (seconds per network part for each configuration). Returns the output folder.

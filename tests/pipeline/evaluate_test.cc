@@ -5,11 +5,13 @@
 
 #include <Eigen/Core>
 #include <algorithm>
+#include <sstream>
 #include <nlohmann/json.hpp>
 #include <opencv2/core.hpp>
 
 #include "io/atomic_file.h"
 #include "io/check.h"
+#include "pipeline/bench.h"
 #include "pipeline/checkpoint.h"
 #include "pipeline/metrics.h"
 #include "pipeline/protocol.h"
@@ -18,6 +20,78 @@
 
 namespace sparsenvs {
 namespace {
+
+// proc(5): the "cpu" line of /proc/stat holds user, nice, system, idle, iowait, irq, softirq,
+// steal, guest and guest_nice, in ticks; guest time is already counted in user and nice.
+TEST(BenchTest, CpuStealIsTheStealTicksShareOfAllTicks) {
+  const CpuTimes a = ParseCpuLine("cpu  8219940 5341294 1537652 1470564 6033 0 3070 68881 0 0");
+  EXPECT_DOUBLE_EQ(a.total, 8219940.0 + 5341294 + 1537652 + 1470564 + 6033 + 0 + 3070 + 68881);
+  EXPECT_DOUBLE_EQ(a.steal, 68881);
+  const CpuTimes b = ParseCpuLine("cpu  8221109 5341294 1537674 1470918 6033 0 3076 69354 5 0");
+  // 10 s on 2 cores: 1169 user, 22 system, 354 idle, 6 softirq and 473 stolen ticks.
+  EXPECT_NEAR(StealShare(a, b), 473.0 / (1169 + 22 + 354 + 6 + 473), 1e-12);
+  EXPECT_EQ(ParseCpuLine("cpu0 1 2 3 4 5 6 7 8").total, 0);  // one core's line, not the sum
+  EXPECT_EQ(ParseCpuLine("cpu 1 2 3").total, 0);
+  EXPECT_EQ(StealShare(CpuTimes{}, b), -1);
+  EXPECT_EQ(StealShare(b, b), -1);
+  const CpuTimes now = ReadCpuTimes();  // Linux: readable, steal within the total
+  EXPECT_GT(now.total, 0);
+  EXPECT_LE(now.steal, now.total);
+}
+
+TEST(BenchTest, EveryConfigurationGetsARowAgainstTheBaseline) {
+  testing::TempDir dir;
+  testing::WriteSyntheticLlffScene(dir / "scene", 10, 256, 192, 8);  // images_8: 32 x 24
+  NetworkConfig c;
+  c.enc_channels_1 = 8, c.enc_channels_2 = 8, c.enc_channels_3 = 8, c.enc_channels_4 = 16;
+  c.feature_transformer_layers = 1, c.feature_transformer_heads = 2, c.feature_dim = 8;
+  c.fusion_dim = 8, c.fusion_layers = 1, c.fusion_heads = 2, c.ray_heads = 2;
+  c.density_hidden = 8, c.color_hidden = 8, c.coarse_samples = 6, c.fine_samples = 4;
+  Network network(c);
+  Checkpoint checkpoint;
+  PutWeights(network, &checkpoint);
+  SaveCheckpoint(checkpoint, dir / "tiny.ckpt");
+  BenchOptions o;
+  o.scene = (dir / "scene").string();
+  o.checkpoint = (dir / "tiny.ckpt").string();
+  o.out = (dir / "bench").string();
+  o.sweeps = {"coarse=3,12"};
+  o.configs = {"render_scale=0.5;fine=0"};
+  Bench(o);
+  std::istringstream csv(ReadFile(dir / "bench/bench.csv"));
+  std::string line;
+  std::getline(csv, line);
+  EXPECT_EQ(line, "config,psnr,ssim,seconds_per_view,rays_per_second,samples_per_ray,peak_memory_mb,speedup,psnr_change,pareto,cpu_steal");
+  std::vector<std::vector<std::string>> rows;
+  while (std::getline(csv, line)) {
+    std::vector<std::string> fields;
+    std::istringstream in(line);
+    for (std::string f; std::getline(in, f, ',');) fields.push_back(f);
+    rows.push_back(fields);
+  }
+  ASSERT_EQ(rows.size(), 4u);
+  EXPECT_EQ(rows[0][0], "\"baseline\"");
+  EXPECT_EQ(rows[1][0], "\"coarse=3\"");
+  EXPECT_EQ(rows[3][0], "\"render_scale=0.5;fine=0\"");
+  EXPECT_DOUBLE_EQ(std::stod(rows[0][7]), 1);  // the baseline's speed-up and PSNR change
+  EXPECT_DOUBLE_EQ(std::stod(rows[0][8]), 0);
+  // Samples per ray follow the sample counts (coarse + fine, less the few no source sees).
+  EXPECT_LE(std::stod(rows[0][5]), 10);
+  EXPECT_GT(std::stod(rows[0][5]), 7);
+  EXPECT_LE(std::stod(rows[1][5]), 7);
+  EXPECT_GT(std::stod(rows[2][5]), std::stod(rows[0][5]));
+  EXPECT_LE(std::stod(rows[3][5]), 6);
+  for (const auto& row : rows) {
+    ASSERT_EQ(row.size(), 11u);
+    EXPECT_NEAR(std::stod(row[8]), std::stod(row[1]) - std::stod(rows[0][1]), 1e-4);
+    EXPECT_NEAR(std::stod(row[7]), std::stod(rows[0][3]) / std::stod(row[3]), 1e-3 * std::stod(row[7]));
+    const double steal = std::stod(row[10]);
+    EXPECT_GE(steal, 0);
+    EXPECT_LE(steal, 1);
+  }
+  EXPECT_TRUE(std::filesystem::exists(dir / "bench/bench.png"));
+  EXPECT_NE(ReadFile(dir / "bench/profile.csv").find("view_fusion"), std::string::npos);
+}
 
 TEST(EvaluateTest, LlffProtocolRendersEveryEighthViewFromItsThreeNearest) {
   testing::TempDir dir;
