@@ -42,18 +42,9 @@ TEST(BenchTest, CpuStealIsTheStealTicksShareOfAllTicks) {
 TEST(BenchTest, EveryConfigurationGetsARowAgainstTheBaseline) {
   testing::TempDir dir;
   testing::WriteSyntheticLlffScene(dir / "scene", 10, 256, 192, 8);  // images_8: 32 x 24
-  NetworkConfig c;
-  c.enc_channels_1 = 8, c.enc_channels_2 = 8, c.enc_channels_3 = 8, c.enc_channels_4 = 16;
-  c.feature_transformer_layers = 1, c.feature_transformer_heads = 2, c.feature_dim = 8;
-  c.fusion_dim = 8, c.fusion_layers = 1, c.fusion_heads = 2, c.ray_heads = 2;
-  c.density_hidden = 8, c.color_hidden = 8, c.coarse_samples = 6, c.fine_samples = 4;
-  Network network(c);
-  Checkpoint checkpoint;
-  PutWeights(network, &checkpoint);
-  SaveCheckpoint(checkpoint, dir / "tiny.ckpt");
   BenchOptions o;
   o.scene = (dir / "scene").string();
-  o.checkpoint = (dir / "tiny.ckpt").string();
+  o.checkpoint = testing::SaveTinyCheckpoint((dir / "tiny.ckpt").string());  // 6 coarse + 4 fine samples
   o.out = (dir / "bench").string();
   o.sweeps = {"coarse=3,12"};
   o.configs = {"render_scale=0.5;fine=0"};
