@@ -1,10 +1,10 @@
 #include "model/network.h"
 
-#include "model/bilinear.h"
-
 #include <chrono>
 #include <limits>
 #include <stdexcept>
+
+#include "model/bilinear.h"
 
 namespace sparsenvs {
 namespace F = torch::nn::functional;

@@ -1,12 +1,12 @@
 #include "pipeline/render_image.h"
 
-#include "model/bilinear.h"
-
 #include <algorithm>
 #include <cstdio>
 #include <cstring>
 #include <fstream>
 #include <opencv2/imgproc.hpp>
+
+#include "model/bilinear.h"
 
 namespace sparsenvs {
 

@@ -30,7 +30,7 @@ int main(int argc, char** argv) {
   if (std::getenv("OMP_NUM_THREADS") == nullptr)
     at::set_num_threads(static_cast<int>(std::max(1u, std::thread::hardware_concurrency())));
   // One OpenBLAS thread unless the user set OPENBLAS_NUM_THREADS (model/blas.h says why): 20
-  // fine-tune steps took 26-28 s instead of 45 s, a render 0.63 of the time.
+  // fine-tune steps took 26-28 s instead of 45 s, a render 0.68 of the time.
   if (std::getenv("OPENBLAS_NUM_THREADS") == nullptr) sparsenvs::SetBlasThreads(1);
 
   const auto& commands = sparsenvs::Commands();
