@@ -35,6 +35,10 @@ find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs)
 find_package(nlohmann_json 3 REQUIRED)
 find_package(Boost REQUIRED COMPONENTS program_options)
 find_package(Torch REQUIRED)
+# at::parallel_for is a header template: with LibTorch's OpenMP backend it runs in parallel only in
+# code compiled with -fopenmp; without it, our own kernels (model/small_attention.cc,
+# model/bilinear.cc) and the render's tiles ran on one thread.
+find_package(OpenMP REQUIRED COMPONENTS CXX)
 find_package(Ceres REQUIRED)
 find_package(SQLite3 REQUIRED)
 find_package(assimp REQUIRED)

@@ -14,7 +14,7 @@ add_library(sparsenvs_model
 target_include_directories(sparsenvs_model PUBLIC ${CMAKE_SOURCE_DIR})
 target_include_directories(sparsenvs_model SYSTEM PUBLIC ${TORCH_INCLUDE_DIRS})
 target_compile_options(sparsenvs_model PRIVATE ${SPARSENVS_WARNINGS})
-target_link_libraries(sparsenvs_model PUBLIC ${TORCH_LIBRARIES} PRIVATE ${CMAKE_DL_LIBS})
+target_link_libraries(sparsenvs_model PUBLIC ${TORCH_LIBRARIES} OpenMP::OpenMP_CXX PRIVATE ${CMAKE_DL_LIBS})
 
 # Debian's Ceres exports ATLAS's libf77blas.so and libatlas.so on its link interface, so every
 # binary that links Ceres names libf77blas.so.3 among its own dependencies. The dynamic linker

@@ -2,6 +2,7 @@
 
 #include <chrono>
 #include <limits>
+#include <mutex>
 #include <stdexcept>
 
 #include "model/bilinear.h"
@@ -88,12 +89,17 @@ SourceViews NetworkImpl::Encode(const torch::Tensor& images, const torch::Tensor
 
 namespace {
 
-// Adds the seconds from construction to destruction to (*profile)[name] when profile is set.
+// Adds the seconds from construction to destruction to (*profile)[name] when profile is set. Tiles
+// rendered on several threads add to the same profile, so the update takes a lock.
 class ProfileScope {
  public:
   ProfileScope(Profile* profile, const char* name) : profile_(profile), name_(name), start_(std::chrono::steady_clock::now()) {}
   ~ProfileScope() {
-    if (profile_) (*profile_)[name_] += std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count();
+    if (!profile_) return;
+    const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count();
+    static std::mutex mutex;
+    const std::lock_guard<std::mutex> lock(mutex);
+    (*profile_)[name_] += seconds;
   }
   ProfileScope(const ProfileScope&) = delete;
   ProfileScope& operator=(const ProfileScope&) = delete;

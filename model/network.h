@@ -46,7 +46,8 @@ struct SampleFeatures {
   torch::Tensor count;  // [M]   number of source views that see the sample (float)
 };
 
-// Seconds spent per part of the forward pass, accumulated while NetworkImpl::profile points here.
+// Seconds spent per part of the forward pass, accumulated while NetworkImpl::profile points here
+// (summed over the threads when several render tiles at once).
 using Profile = std::map<std::string, double>;
 
 struct NetworkImpl : torch::nn::Module {

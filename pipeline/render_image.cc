@@ -1,9 +1,13 @@
 #include "pipeline/render_image.h"
 
+#include <ATen/Parallel.h>
+
 #include <algorithm>
+#include <atomic>
 #include <cstdio>
 #include <cstring>
 #include <fstream>
+#include <mutex>
 #include <opencv2/imgproc.hpp>
 
 #include "model/bilinear.h"
@@ -65,32 +69,69 @@ RenderedImage RenderImage(Network& network, const SourceViews& sources, const Ca
   const torch::Tensor pixels = AllPixels(width, height);
   const int64_t total = pixels.size(0);
   torch::Tensor rgb = torch::empty({total, 3}), depth = torch::empty({total}), opacity = torch::empty({total});
-  double samples = 0;
-  // Smaller tiles instead of failing: a chunk that would not fit in half the free memory is
-  // shrunk up front, and one whose allocation fails anyway is halved and retried.
-  const int64_t bytes_per_ray = RenderBytesPerRay(options, static_cast<int>(views.num_views()));
+  // Tiles are rendered one per thread, each tile's operations on that thread alone: the network's
+  // operations are small (D = 32) and scale poorly within one tile, two tiles at once twice as well.
+  // A shared generator (jittered samples) would make the result depend on the order: one thread then.
+  const int workers = options.generator ? 1 : std::max(1, at::get_num_threads());
+  // Smaller tiles instead of failing: tiles that would not fit in half the free memory (one per
+  // thread) are shrunk up front, and a tile whose allocation fails anyway is rendered again below
+  // on this thread alone, halving the tile until it fits.
+  const int64_t bytes_per_ray = RenderBytesPerRay(options, static_cast<int>(views.num_views())) * workers;
   int chunk = ChunkForMemory(chunk_rays, bytes_per_ray, AvailableMemoryBytes());
   if (chunk < chunk_rays)
-    std::fprintf(stderr, "render: notice: %d-ray tiles would need %.1f GB; rendering %d rays at a time\n", chunk_rays,
-                 chunk_rays * static_cast<double>(bytes_per_ray) / 1e9, chunk);
-  for (int64_t start = 0; start < total;) {
-    const int64_t n = std::min<int64_t>(chunk, total - start);
-    RenderOutput out;
-    try {
-      out = RenderRays(network, views, PixelRays(camera, pixels.narrow(0, start, n), near, far), options);
-    } catch (const std::exception& e) {
-      if (!IsOutOfMemory(e) || chunk <= kMinChunkRays) throw;
-      chunk = std::max(kMinChunkRays, chunk / 2);
-      std::fprintf(stderr, "render: notice: out of memory; retrying with %d-ray tiles\n", chunk);
-      continue;
-    }
+    std::fprintf(stderr, "render: notice: %d-ray tiles on %d threads would need %.1f GB; rendering %d rays per tile\n", chunk_rays,
+                 workers, chunk_rays * static_cast<double>(bytes_per_ray) / 1e9, chunk);
+  const int64_t tiles = (total + chunk - 1) / chunk;
+  std::vector<double> tile_samples(tiles, -1);  // samples per ray of each tile; -1: not rendered
+  std::mutex progress_mutex;
+  int64_t rendered = 0;
+  auto render_tile = [&](int64_t start, int64_t n) {
+    const RenderOutput out = RenderRays(network, views, PixelRays(camera, pixels.narrow(0, start, n), near, far), options);
     const CompositeOutput& best = out.best();
-    samples += out.samples_per_ray * static_cast<double>(n);
     rgb.narrow(0, start, n).copy_(best.rgb.clamp(0, 1));
     depth.narrow(0, start, n).copy_(best.depth);
     opacity.narrow(0, start, n).copy_(best.opacity);
-    start += n;
-    if (progress) progress(static_cast<double>(start) / static_cast<double>(total));
+    if (!progress) return out.samples_per_ray;
+    const std::lock_guard<std::mutex> lock(progress_mutex);
+    rendered += n;
+    progress(static_cast<double>(rendered) / static_cast<double>(total));
+    return out.samples_per_ray;
+  };
+  std::atomic<int64_t> next{0};
+  std::atomic<bool> out_of_memory{false};
+  // Each worker takes the next tile until none is left. Inside at::parallel_for, LibTorch runs the
+  // tile's own operations on the calling thread.
+  at::parallel_for(0, workers, 1, [&](int64_t, int64_t) {
+    torch::NoGradGuard worker_no_grad;  // grad mode is per thread
+    for (int64_t t; !out_of_memory && (t = next++) < tiles;) {
+      const int64_t start = t * chunk, n = std::min<int64_t>(chunk, total - start);
+      try {
+        tile_samples[t] = render_tile(start, n);
+      } catch (const std::exception& e) {
+        if (!IsOutOfMemory(e)) throw;
+        out_of_memory = true;
+      }
+    }
+  });
+  double samples = 0;
+  for (int64_t t = 0; t < tiles; ++t) {
+    const int64_t tile_start = t * chunk, tile_end = std::min<int64_t>(tile_start + chunk, total);
+    if (tile_samples[t] >= 0) {
+      samples += tile_samples[t] * static_cast<double>(tile_end - tile_start);
+      continue;
+    }
+    if (t == 0 || tile_samples[t - 1] >= 0) std::fprintf(stderr, "render: notice: out of memory; rendering the rest one tile at a time\n");
+    for (int64_t start = tile_start, part = chunk; start < tile_end;) {
+      const int64_t n = std::min<int64_t>(part, tile_end - start);
+      try {
+        samples += render_tile(start, n) * static_cast<double>(n);
+        start += n;
+      } catch (const std::exception& e) {
+        if (!IsOutOfMemory(e) || part <= kMinChunkRays) throw;
+        part = std::max<int64_t>(kMinChunkRays, part / 2);
+        std::fprintf(stderr, "render: notice: out of memory; retrying with %lld-ray tiles\n", static_cast<long long>(part));
+      }
+    }
   }
   RenderedImage image;
   image.samples_per_ray = samples / static_cast<double>(total);

@@ -15,6 +15,8 @@
 #include "pipeline/checkpoint.h"
 #include "pipeline/metrics.h"
 #include "pipeline/protocol.h"
+#include "pipeline/render_image.h"
+#include "tests/model/network_fixtures.h"
 #include "tests/pipeline/tiny_weights.h"
 #include "tests/test_support.h"
 
@@ -200,6 +202,52 @@ TEST(EvaluateTest, MirrorAveragedRendersOfAMirroredSceneAreMirrorImages) {
   EXPECT_LT(cv::norm(average.rgb, expected, cv::NORM_INF), 1e-5);
   // The scores are of the averaged image against the unflipped truth.
   EXPECT_NEAR(average.psnr, Psnr(average.rgb, average.truth), 1e-9);
+}
+
+// RenderImage renders its tiles on every LibTorch thread at once. The reference is the same image
+// rendered as one batch of rays on one thread: a tile written to the wrong rows, or two threads
+// sharing state, would differ from it.
+TEST(RenderImageTest, TilesOnTwoThreadsGiveTheImageOfOneBatchOnOneThread) {
+  const int saved_threads = at::get_num_threads();
+  fixtures::Fixture f = fixtures::Build(3);
+  f.network->eval();
+  const int width = 20, height = 16;
+  CameraTensors camera;
+  camera.intrinsics = torch::tensor({{1.2 * width, 0.0, width / 2.0}, {0.0, 1.2 * width, height / 2.0}, {0.0, 0.0, 1.0}});
+  fixtures::LookAt(torch::tensor({0.3, 0.2, -4.0}), torch::zeros({3}), &camera.rotation, &camera.translation);
+  RenderOptions options;
+  options.coarse_samples = 8, options.fine_samples = 8, options.inverse_depth = false;
+  const double near = 2.5, far = 6.0;
+
+  at::set_num_threads(1);
+  RenderOutput whole;
+  {
+    torch::NoGradGuard no_grad;
+    whole = RenderRays(f.network, f.sources, PixelRays(camera, AllPixels(width, height), near, far), options);
+  }
+  at::set_num_threads(2);
+  std::vector<double> progress;
+  const RenderedImage tiled =
+      RenderImage(f.network, f.sources, camera, width, height, near, far, options, 16, [&](double p) { progress.push_back(p); });
+  at::set_num_threads(saved_threads);
+
+  const torch::Tensor rgb = whole.best().rgb.clamp(0, 1).view({height, width, 3});
+  const torch::Tensor depth = whole.best().depth.view({height, width});
+  double rgb_error = 0, depth_error = 0;
+  for (int y = 0; y < height; ++y)
+    for (int x = 0; x < width; ++x) {
+      const cv::Vec3f c = tiled.rgb.at<cv::Vec3f>(y, x);
+      for (int k = 0; k < 3; ++k) rgb_error = std::max(rgb_error, std::abs(c[k] - rgb[y][x][k].item<double>()));
+      depth_error = std::max(depth_error, std::abs(tiled.depth.at<float>(y, x) - depth[y][x].item<double>()));
+    }
+  EXPECT_LT(rgb_error, 1e-5);
+  EXPECT_LT(depth_error, 1e-4);
+  EXPECT_GT(whole.best().rgb.std().item<double>(), 1e-3) << "a constant image would not show misplaced tiles";
+  EXPECT_NEAR(tiled.samples_per_ray, whole.samples_per_ray, 1e-9);
+  // 320 rays in tiles of 16: one report per tile, rising to 1.
+  ASSERT_EQ(progress.size(), 20u);
+  EXPECT_TRUE(std::is_sorted(progress.begin(), progress.end()));
+  EXPECT_DOUBLE_EQ(progress.back(), 1.0);
 }
 
 }  // namespace
