@@ -16,7 +16,7 @@ root=$(pwd)
 jobs=$(nproc)
 build=${SPARSENVS_BUILD_DIR:-build}
 data=${SPARSENVS_DATA:-$(cd .. && pwd)/shared/data}
-cmake -S . -B "$build" -DCMAKE_BUILD_TYPE=Release -DSPARSENVS_BUILD_TESTS=ON -DSPARSENVS_DATA_DIR="$data" >/dev/null
+bash scripts/configure.sh "$build" -DCMAKE_BUILD_TYPE=Release -DSPARSENVS_BUILD_TESTS=ON -DSPARSENVS_DATA_DIR="$data" >/dev/null
 cmake --build "$build" -j "$jobs"
 cd "$build"
 SPARSENVS_DATA="$data" ctest --output-on-failure -j "$jobs" "$@"
@@ -26,7 +26,7 @@ sanitized=(camera_test npy_test colmap_model_test image_io_test scene_formats_te
            volume_rendering_test photos_test metrics_test evaluate_test synth_test train_test novel_views_test cli_test
            mesh_test furniture_test)
 asan=${SPARSENVS_ASAN_BUILD_DIR:-build-asan}
-cmake -S . -B "$asan" -DCMAKE_BUILD_TYPE=RelWithDebInfo -DCMAKE_CXX_FLAGS_RELWITHDEBINFO="-O1 -g1" -DSPARSENVS_SANITIZE=ON \
+bash scripts/configure.sh "$asan" -DCMAKE_BUILD_TYPE=RelWithDebInfo -DCMAKE_CXX_FLAGS_RELWITHDEBINFO="-O1 -g1" -DSPARSENVS_SANITIZE=ON \
   -DSPARSENVS_BUILD_TESTS=ON -DSPARSENVS_DATA_DIR="$data" >/dev/null
 cmake --build "$asan" -j "$jobs" --target sparsenvs "${sanitized[@]}"
 cd "$asan"
