@@ -70,12 +70,13 @@ RenderedImage RenderImage(Network& network, const SourceViews& sources, const Ca
   const int64_t total = pixels.size(0);
   torch::Tensor rgb = torch::empty({total, 3}), depth = torch::empty({total}), opacity = torch::empty({total});
   // Tiles are rendered one per thread, each tile's operations on that thread alone: the network's
-  // operations are small (D = 32) and scale poorly within one tile, two tiles at once twice as well.
-  // A shared generator (jittered samples) would make the result depend on the order: one thread then.
+  // operations are small (D = 32) and a second thread inside one tile adds about 1.15x, where two
+  // tiles at once keep both cores busy (README "Measured"). A shared generator (jittered samples)
+  // would make the result depend on the order of the tiles: one thread then.
   const int workers = options.generator ? 1 : std::max(1, at::get_num_threads());
   // Smaller tiles instead of failing: tiles that would not fit in half the free memory (one per
-  // thread) are shrunk up front, and a tile whose allocation fails anyway is rendered again below
-  // on this thread alone, halving the tile until it fits.
+  // thread) are shrunk up front, and the tiles left when an allocation fails anyway are rendered
+  // below on this thread alone, halving the tile until it fits.
   const int64_t bytes_per_ray = RenderBytesPerRay(options, static_cast<int>(views.num_views())) * workers;
   int chunk = ChunkForMemory(chunk_rays, bytes_per_ray, AvailableMemoryBytes());
   if (chunk < chunk_rays)
@@ -91,37 +92,41 @@ RenderedImage RenderImage(Network& network, const SourceViews& sources, const Ca
     rgb.narrow(0, start, n).copy_(best.rgb.clamp(0, 1));
     depth.narrow(0, start, n).copy_(best.depth);
     opacity.narrow(0, start, n).copy_(best.opacity);
-    if (!progress) return out.samples_per_ray;
-    const std::lock_guard<std::mutex> lock(progress_mutex);
-    rendered += n;
-    progress(static_cast<double>(rendered) / static_cast<double>(total));
+    if (progress) {
+      const std::lock_guard<std::mutex> lock(progress_mutex);
+      rendered += n;
+      progress(static_cast<double>(rendered) / static_cast<double>(total));
+    }
     return out.samples_per_ray;
   };
   std::atomic<int64_t> next{0};
-  std::atomic<bool> out_of_memory{false};
+  std::atomic<bool> stop{false};  // an allocation failed or a tile threw: take no further tiles
   // Each worker takes the next tile until none is left. Inside at::parallel_for, LibTorch runs the
   // tile's own operations on the calling thread.
   at::parallel_for(0, workers, 1, [&](int64_t, int64_t) {
     torch::NoGradGuard worker_no_grad;  // grad mode is per thread
-    for (int64_t t; !out_of_memory && (t = next++) < tiles;) {
-      const int64_t start = t * chunk, n = std::min<int64_t>(chunk, total - start);
+    for (int64_t t; !stop && (t = next++) < tiles;) {
+      const int64_t start = t * chunk;
       try {
-        tile_samples[t] = render_tile(start, n);
+        tile_samples[t] = render_tile(start, std::min<int64_t>(chunk, total - start));
       } catch (const std::exception& e) {
+        stop = true;
         if (!IsOutOfMemory(e)) throw;
-        out_of_memory = true;
       }
     }
   });
   double samples = 0;
+  int64_t part = chunk;
+  bool noticed = false;
   for (int64_t t = 0; t < tiles; ++t) {
     const int64_t tile_start = t * chunk, tile_end = std::min<int64_t>(tile_start + chunk, total);
     if (tile_samples[t] >= 0) {
       samples += tile_samples[t] * static_cast<double>(tile_end - tile_start);
       continue;
     }
-    if (t == 0 || tile_samples[t - 1] >= 0) std::fprintf(stderr, "render: notice: out of memory; rendering the rest one tile at a time\n");
-    for (int64_t start = tile_start, part = chunk; start < tile_end;) {
+    if (!noticed) std::fprintf(stderr, "render: notice: out of memory; rendering the rest one tile at a time\n");
+    noticed = true;
+    for (int64_t start = tile_start; start < tile_end;) {
       const int64_t n = std::min<int64_t>(part, tile_end - start);
       try {
         samples += render_tile(start, n) * static_cast<double>(n);

@@ -8,7 +8,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 data=${1:-../shared/data}
 out=${2:-bench}
-bin=build/pipeline/cli/sparsenvs
+bin=${SPARSENVS_BIN:-build/pipeline/cli/sparsenvs}  # another binary to compare: SPARSENVS_BIN=...
 half="render_scale=0.5"
 "$bin" bench --scene "$data/llff/fern" --views 1 --out "$out/fern" \
   --sweep render_scale=0.5,0.25 \
