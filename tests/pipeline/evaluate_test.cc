@@ -231,17 +231,11 @@ TEST(RenderImageTest, TilesOnTwoThreadsGiveTheImageOfOneBatchOnOneThread) {
       RenderImage(f.network, f.sources, camera, width, height, near, far, options, 16, [&](double p) { progress.push_back(p); });
   at::set_num_threads(saved_threads);
 
-  const torch::Tensor rgb = whole.best().rgb.clamp(0, 1).view({height, width, 3});
-  const torch::Tensor depth = whole.best().depth.view({height, width});
-  double rgb_error = 0, depth_error = 0;
-  for (int y = 0; y < height; ++y)
-    for (int x = 0; x < width; ++x) {
-      const cv::Vec3f c = tiled.rgb.at<cv::Vec3f>(y, x);
-      for (int k = 0; k < 3; ++k) rgb_error = std::max(rgb_error, std::abs(c[k] - rgb[y][x][k].item<double>()));
-      depth_error = std::max(depth_error, std::abs(tiled.depth.at<float>(y, x) - depth[y][x].item<double>()));
-    }
-  EXPECT_LT(rgb_error, 1e-5);
-  EXPECT_LT(depth_error, 1e-4);
+  const cv::Mat rgb = TensorToImage(whole.best().rgb.clamp(0, 1).view({height, width, 3}));
+  torch::Tensor depth = whole.best().depth.contiguous();
+  const cv::Mat depth_image(height, width, CV_32F, depth.data_ptr<float>());
+  EXPECT_LT(cv::norm(tiled.rgb, rgb, cv::NORM_INF), 1e-5);
+  EXPECT_LT(cv::norm(tiled.depth, depth_image, cv::NORM_INF), 1e-4);
   EXPECT_GT(whole.best().rgb.std().item<double>(), 1e-3) << "a constant image would not show misplaced tiles";
   EXPECT_NEAR(tiled.samples_per_ray, whole.samples_per_ray, 1e-9);
   // 320 rays in tiles of 16: one report per tile, rising to 1.
