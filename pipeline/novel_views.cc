@@ -286,6 +286,7 @@ void FinetuneOptions::Check() const {
   if (steps < 1) throw Error("--steps must be at least 1");
   if (batch_rays < 1 || !(lr > 0)) throw Error("--batch-rays and --lr must be positive");
   if (checkpoint_every < 10 || checkpoint_every % 10) throw Error("--checkpoint-every must be a positive multiple of 10");
+  if (step_threads < 0) throw Error("--step-threads must not be negative (0: LibTorch's thread count)");
 }
 
 void Finetune(const FinetuneOptions& o) {
@@ -339,6 +340,7 @@ void Finetune(const FinetuneOptions& o) {
   t.freeze_features = o.freeze_features;
   t.init_adam = o.adam_from_base;
   t.feature_scale = feature_scale;
+  t.step_threads = o.step_threads;
   const TrainSummary summary = TrainOnScenes(t, {scene}, {});
   if (summary.last_step < o.steps)
     throw Error(Msg() << "finetune stopped at step " << summary.last_step << " of " << o.steps << "; rerun it to continue");

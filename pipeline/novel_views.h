@@ -39,6 +39,7 @@ struct FinetuneOptions {
   bool adam_from_base = false;   // Adam starts from the base weights' moments (where their checkpoint has them), not afresh
   int checkpoint_every = 50;
   int seed = 0;
+  int step_threads = 0;  // TrainOptions::step_threads (0: LibTorch's thread count); not a setting of the run
   void Check() const;
 };
 // Fine-tunes the infer stage's weights on the workspace's source views (each in turn the target,

@@ -1,5 +1,8 @@
 #include "pipeline/train.h"
 
+#include <ATen/Parallel.h>
+#include <torch/csrc/autograd/autograd.h>
+
 #include <atomic>
 #include <cmath>
 #include <csignal>
@@ -124,7 +127,59 @@ double Validate(Network& network, const TrainingScene& scene, const NetworkConfi
   return -10 * std::log10(mse_sum / count);
 }
 
+
+// Sums per-thread gradient lists [thread][parameter] into the parameters' .grad (in thread order).
+void SetSummedGradients(const std::vector<torch::Tensor>& parameters, const std::vector<std::vector<torch::Tensor>>& grads) {
+  for (size_t i = 0; i < parameters.size(); ++i) {
+    torch::Tensor sum;
+    for (const auto& g : grads)
+      if (g[i].defined()) sum = sum.defined() ? sum + g[i] : g[i];
+    if (sum.defined()) const_cast<torch::Tensor&>(parameters[i]).mutable_grad() = sum;
+  }
+}
+
+
 }  // namespace
+
+StepOutput StepOnThreads(Network& network, SourceViews s, const RayBatch& rays, const torch::Tensor& colours, const RenderOptions& render,
+                         const std::vector<torch::Tensor>& per_ray, int threads) {
+  TORCH_CHECK(rays.coarse_uniforms.defined(), "StepOnThreads: the rays' jitter must be drawn beforehand");
+  const int64_t r = rays.origins.size(0);
+  const torch::Tensor maps = s.features;
+  const bool encode = maps.requires_grad();
+  if (encode) s.features = maps.detach().requires_grad_(true);  // the rays' graphs end here
+  std::vector<torch::Tensor> inputs = per_ray;
+  if (encode) inputs.push_back(s.features);
+  const int parts = static_cast<int>(std::min<int64_t>(threads, r));
+  std::vector<std::vector<torch::Tensor>> grads(parts);
+  std::vector<torch::Tensor> losses(parts), rgbs(parts);
+  RenderOptions options = render;
+  options.generator = c10::nullopt;
+  at::parallel_for(0, parts, 1, [&](int64_t begin, int64_t end) {
+    torch::AutoGradMode grad(true);
+    for (int64_t k = begin; k < end; ++k) {
+      const int64_t from = r * k / parts, to = r * (k + 1) / parts;
+      auto part = [&](const torch::Tensor& x) { return x.defined() ? x.slice(0, from, to) : x; };
+      const RayBatch share{part(rays.origins), part(rays.directions), part(rays.near), part(rays.far), part(rays.coarse_uniforms),
+                           part(rays.fine_uniforms)};
+      const RenderOutput out = RenderRays(network, s, share, options);
+      const torch::Tensor loss = RenderLoss(out, part(colours)) * (static_cast<double>(to - from) / r);
+      grads[k] = torch::autograd::grad({loss}, inputs, {}, false, false, /*allow_unused=*/true);
+      losses[k] = loss.detach();
+      rgbs[k] = out.best().rgb.detach();
+    }
+  });
+  SetSummedGradients(per_ray, grads);
+  if (encode) {
+    torch::Tensor maps_grad;
+    for (const auto& g : grads)
+      if (g.back().defined()) maps_grad = maps_grad.defined() ? maps_grad + g.back() : g.back();
+    if (maps_grad.defined()) torch::autograd::backward({maps}, {maps_grad});
+  }
+  StepOutput result{losses[0], torch::cat(rgbs)};
+  for (int k = 1; k < parts; ++k) result.loss = result.loss + losses[k];
+  return result;
+}
 
 bool IsEvaluationScene(const std::string& folder_name) { return folder_name == "fern" || folder_name == "lego"; }
 
@@ -142,6 +197,7 @@ void TrainOptions::Check() const {
   if (!(feature_scale > 0 && feature_scale <= 4)) throw Error("--feature-scale must be in (0, 4]");
   if (init_adam && init_checkpoint.empty()) throw Error("--init-adam needs --init");
   if (frozen_maps_bytes < 0) throw Error("the budget for frozen feature maps must not be negative");
+  if (step_threads < 0) throw Error("--step-threads must not be negative (0: LibTorch's thread count)");
   if (pool_factor_max < 2) throw Error("--pool-factor-max must be at least 2 (sources come from the 2·V nearest views or more)");
   if (log_every < 1 || checkpoint_every < 1 || validate_every < 1) throw Error("--log-every, --checkpoint-every and --validate-every must be >= 1");
   if (checkpoint_every % log_every != 0) throw Error("--checkpoint-every must be a multiple of --log-every (so a resumed log lines up)");
@@ -221,6 +277,13 @@ TrainSummary TrainOnScenes(const TrainOptions& options, const std::vector<Traini
   for (const torch::Tensor& p : network->parameters())
     if (p.requires_grad()) trained.push_back(p);
   torch::optim::Adam adam(trained, torch::optim::AdamOptions(options.lr));
+  std::vector<torch::Tensor> per_ray;  // the trained parameters outside the feature net
+  {
+    const std::vector<torch::Tensor> encoder = network->feature_net->parameters();
+    for (const torch::Tensor& p : trained)
+      if (std::none_of(encoder.begin(), encoder.end(), [&](const torch::Tensor& e) { return e.is_same(p); })) per_ray.push_back(p);
+  }
+  const int threads = options.step_threads > 0 ? options.step_threads : at::get_num_threads();
   if (initial && options.init_adam) GetAdamState(*initial, network, adam);
   at::Generator generator = at::detail::createCPUGenerator(static_cast<uint64_t>(options.seed));
   std::vector<LogRow> log;
@@ -245,7 +308,8 @@ TrainSummary TrainOnScenes(const TrainOptions& options, const std::vector<Traini
     c.tensors["rng/generator"] = generator.get_state();
     json validation_json = json::array();
     for (const auto& r : validation_log) validation_json.push_back({r.step, r.scene, r.psnr});
-    c.meta = {{"step", step}, {"seconds", seconds}, {"options", OptionsToJson(options)}, {"validation", validation_json}};
+    c.meta = {{"step", step}, {"seconds", seconds}, {"options", OptionsToJson(options)}, {"step_threads", threads},
+              {"validation", validation_json}};
     SaveCheckpoint(c, checkpoint_path);
     WriteLog(log_path, log);
     PlotLog(out / "training_curve.png", log, validation_log);
@@ -343,16 +407,24 @@ TrainSummary TrainOnScenes(const TrainOptions& options, const std::vector<Traini
     RayBatch rays = PixelRays(view.tensors, share(sample.pixels), near, far);
     rays.coarse_uniforms = share(coarse_uniforms);
     rays.fine_uniforms = share(fine_uniforms);
-    const RenderOutput result = RenderRays(network, s, rays, render);
-    const torch::Tensor loss = RenderLoss(result, colours);
     adam.zero_grad();
-    loss.backward();
+    torch::Tensor loss, best_rgb;
+    if (threads > 1) {
+      const StepOutput o = StepOnThreads(network, s, rays, colours, render, per_ray, threads);
+      loss = o.loss;
+      best_rgb = o.rgb;
+    } else {
+      const RenderOutput result = RenderRays(network, s, rays, render);
+      loss = RenderLoss(result, colours);
+      loss.backward();
+      best_rgb = result.best().rgb;
+    }
     dist.AverageGradients(trained);
     adam.step();
     ++step;
 
     // Loss and error averaged over the ranks; a stop asked of any rank stops all at this step.
-    torch::Tensor stats = torch::tensor({loss.item<double>(), torch::mse_loss(result.best().rgb, colours).item<double>(),
+    torch::Tensor stats = torch::tensor({loss.item<double>(), torch::mse_loss(best_rgb, colours).item<double>(),
                                          g_stop_requested ? 1.0 : 0.0},
                                         torch::kFloat64);
     dist.Sum(stats);

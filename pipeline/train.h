@@ -6,6 +6,7 @@
 #include <vector>
 
 #include "model/network_config.h"
+#include "model/renderer.h"
 #include "pipeline/distributed.h"
 #include "pipeline/training_data.h"
 
@@ -38,6 +39,10 @@ struct TrainOptions {
   std::string init_checkpoint;                 // start from these weights (and their config) instead of random ones
   bool init_adam = false;                      // and from its Adam moments where it has them (else Adam starts afresh)
   DistributedOptions distributed;              // world size 1: one process
+  // Threads one step's work is spread over (StepOnThreads): 0 takes LibTorch's thread count. At 1
+  // the step runs as one autograd graph, as runs before the option did; a run resumes bit for bit
+  // with the same count (other counts change the gradients by float rounding only).
+  int step_threads = 0;
   void Check() const;                          // throws sparsenvs::Error
 };
 
@@ -51,6 +56,25 @@ struct TrainSummary {
 TrainSummary Train(const TrainOptions& options);
 // The loop itself on scenes already in memory (Train reads them from options.data / extra_scenes).
 TrainSummary TrainOnScenes(const TrainOptions& options, const std::vector<TrainingScene>& scenes, const std::vector<TrainingScene>& validation);
+
+struct StepOutput {
+  torch::Tensor loss;  // the batch's loss (RenderLoss), detached
+  torch::Tensor rgb;   // [R,3] the best colours of every ray, detached
+};
+// One step's forward and backward with the rays in `threads` contiguous parts, each part's
+// per-ray network run serially on its own thread. The feature net stays on the calling thread: its
+// convolutions run in oneDNN, which took minutes a step when called from these threads (one source
+// each). A thread takes its gradients with autograd::grad, so no
+// tensor is accumulated into from two threads; they are summed in thread order into the
+// parameters' .grad, which makes a step deterministic for a given thread count, and the feature
+// maps' summed gradient then flows back through the feature net once. Up to float rounding this is
+// the gradient of the whole batch's graph: each part's loss is weighted by its share of the rays.
+// s: the sources, their feature maps with the feature net's graph when it learns; rays and
+// colours [R,3], the rays' jitter uniforms set (the generator is not used here).
+// per_ray: the trained parameters outside the feature net; their .grad is set (replaced), while the
+// feature net's is accumulated into by its backward, so zero it first.
+StepOutput StepOnThreads(Network& network, SourceViews s, const RayBatch& rays, const torch::Tensor& colours, const RenderOptions& render,
+                         const std::vector<torch::Tensor>& per_ray, int threads);
 
 // Names of evaluation scenes that must never be trained on; a scene folder with one of these
 // names is refused.

@@ -198,6 +198,8 @@ int TrainCommand(const std::vector<std::string>& args) {
             "checkpoint-every", po::value(&o->checkpoint_every)->default_value(o->checkpoint_every), "steps per checkpoint")(
             "validate-every", po::value(&o->validate_every)->default_value(o->validate_every), "steps per validation")(
             "seed", po::value(&o->seed)->default_value(o->seed), "random seed")(
+            "step-threads", po::value(&o->step_threads)->default_value(o->step_threads),
+            "threads a step's rays are spread over (0: LibTorch's thread count; 1: one graph, as runs before the option)")(
             "init", po::value(&o->init_checkpoint), "a fresh run starts from these weights and their configuration (see `grow`)")(
             "init-adam", po::bool_switch(&o->init_adam), "and from the Adam moments saved with them, where the --init file has them")(
             "world-size", po::value(&o->distributed.world_size)->default_value(1), "ranks of a data-parallel run (or WORLD_SIZE)")(
@@ -418,7 +420,9 @@ int FinetuneCommand(const std::vector<std::string>& args) {
             "adam-from-base", po::bool_switch(&o->adam_from_base),
             "start Adam from the moments saved with the base weights (a training checkpoint) instead of afresh")(
             "checkpoint-every", po::value(&o->checkpoint_every)->default_value(o->checkpoint_every), "steps between checkpoints")(
-            "seed", po::value(&o->seed)->default_value(o->seed), "random seed");
+            "seed", po::value(&o->seed)->default_value(o->seed), "random seed")(
+            "step-threads", po::value(&o->step_threads)->default_value(o->step_threads),
+            "threads a step's rays are spread over (0: LibTorch's thread count; 1: one graph, as before the option)");
       },
       [](const FinetuneOptions& o) { Finetune(o); });
 }

@@ -2,6 +2,7 @@
 // bad checkpoints or evaluation scenes are refused.
 #include "pipeline/train.h"
 
+#include <ATen/Parallel.h>
 #include <gtest/gtest.h>
 
 #include <map>
@@ -74,6 +75,98 @@ TEST(TrainTest, TenStepsThenTenResumedEqualTwentyStraight) {
   const std::string log = ReadFile(dir / "resumed/train_log.csv");
   EXPECT_EQ(std::count(log.begin(), log.end(), '\n'), 5) << log;
   EXPECT_TRUE(fs::exists(dir / "resumed/training_curve.png"));
+}
+
+// LibTorch's thread count for the scope of a test.
+class ThreadCount {
+ public:
+  explicit ThreadCount(int n) : saved_(at::get_num_threads()) { at::set_num_threads(n); }
+  ~ThreadCount() { at::set_num_threads(saved_); }
+
+ private:
+  int saved_;
+};
+
+TEST(TrainTest, AStepOnThreadsGivesTheGradientOfTheWholeBatchsGraph) {
+  // The reference is the whole batch as one graph with one backward, in double precision; three
+  // parts of 37 rays (12 / 12 / 13) on two threads must give the same loss, colours and gradient
+  // of every parameter, the feature net's through the summed gradient of its maps.
+  const ThreadCount threads(2);
+  for (const bool learn_features : {true, false}) {
+    SCOPED_TRACE(learn_features ? "feature net learning" : "feature net frozen");
+    fixtures::Fixture whole = fixtures::Build(3, torch::kFloat64), parts = fixtures::Build(3, torch::kFloat64);
+    if (!learn_features) whole.sources.features = whole.sources.features.detach(), parts.sources.features = parts.sources.features.detach();
+    RayBatch rays = fixtures::TargetRays(37, 1.0, torch::kFloat64);
+    torch::manual_seed(3);
+    rays.coarse_uniforms = torch::rand({37, 16}, torch::kFloat64);
+    rays.fine_uniforms = torch::rand({37, 16}, torch::kFloat64);
+    const torch::Tensor colours = torch::rand({37, 3}, torch::kFloat64);
+    RenderOptions render;
+    render.coarse_samples = render.fine_samples = 16;
+
+    const RenderOutput out = RenderRays(whole.network, whole.sources, rays, render);
+    const torch::Tensor loss = RenderLoss(out, colours);
+    loss.backward();
+
+    std::vector<torch::Tensor> per_ray;
+    for (const auto& item : parts.network->named_parameters())
+      if (item.key().rfind("feature_net.", 0) != 0) per_ray.push_back(item.value());
+    const StepOutput step = StepOnThreads(parts.network, parts.sources, rays, colours, render, per_ray, 3);
+    EXPECT_NEAR(step.loss.item<double>(), loss.item<double>(), 1e-12);
+    EXPECT_TRUE(torch::allclose(step.rgb, out.best().rgb, 0, 1e-12));
+
+    const auto reference = whole.network->named_parameters();
+    int compared = 0, encoder_moved = 0;
+    for (const auto& item : parts.network->named_parameters()) {
+      const std::string& name = item.key();
+      const torch::Tensor& p = item.value();
+      const torch::Tensor& expected = reference[name].grad();
+      const bool encoder = name.rfind("feature_net.", 0) == 0;
+      if (encoder && !learn_features) {
+        EXPECT_FALSE(expected.defined() || p.grad().defined()) << name;
+        continue;
+      }
+      ASSERT_TRUE(expected.defined()) << name;
+      ASSERT_TRUE(p.grad().defined()) << name;
+      const double difference = (p.grad() - expected).abs().max().item<double>();
+      EXPECT_TRUE(torch::allclose(p.grad(), expected, 1e-9, 1e-12)) << name << " differs by " << difference;
+      encoder_moved += encoder && expected.abs().max().item<double>() > 0;
+      ++compared;
+    }
+    EXPECT_GT(compared, 10);
+    if (learn_features) {
+      EXPECT_GT(encoder_moved, 0);  // the maps' gradient reached the feature net
+    }
+  }
+}
+
+TEST(TrainTest, StepsOnThreadsResumeExactly) {
+  const ThreadCount threads(2);
+  testing::TempDir dir;
+  testing::WriteSyntheticLlffScene(dir / "data/scene_a", 6, 64, 48, 1, 1);
+  testing::WriteSyntheticLlffScene(dir / "data/scene_v", 4, 64, 48, 1, 3);
+  auto run = [&](const char* out, int steps, bool resume, int step_threads) {
+    TrainOptions o = TinyRun(dir / "data", dir / out, steps);
+    o.resume = resume;
+    o.step_threads = step_threads;
+    return Train(o);
+  };
+  run("straight", 10, false, 0);  // 0: LibTorch's count, 2
+  run("resumed", 5, false, 2);
+  EXPECT_EQ(run("resumed", 10, true, 2).first_step, 5);
+  run("one", 10, false, 1);
+  const Checkpoint a = LoadCheckpoint(dir / "straight/latest.ckpt"), b = LoadCheckpoint(dir / "resumed/latest.ckpt");
+  const Checkpoint one = LoadCheckpoint(dir / "one/latest.ckpt");
+  EXPECT_EQ(a.meta["step_threads"], 2);
+  EXPECT_EQ(one.meta["step_threads"], 1);
+  double largest = 0;
+  for (const auto& [name, tensor] : a.tensors) {
+    EXPECT_TRUE(torch::equal(tensor, b.tensors.at(name))) << name << " differs after resuming";
+    if (name.rfind("model/", 0) == 0) largest = std::max(largest, (tensor - one.tensors.at(name)).abs().max().item<double>());
+  }
+  // One graph on one thread trains the same run up to the rounding that Adam magnifies (its
+  // step is at most lr = 5e-4 per parameter and step: 5e-3 over the 10 steps).
+  EXPECT_LT(largest, 1e-3);
 }
 
 TEST(TrainTest, LazyImagesTrainExactlyAsLoadedOnes) {
