@@ -127,7 +127,6 @@ double Validate(Network& network, const TrainingScene& scene, const NetworkConfi
   return -10 * std::log10(mse_sum / count);
 }
 
-
 // Sums per-thread gradient lists [thread][parameter] into the parameters' .grad (in thread order).
 void SetSummedGradients(const std::vector<torch::Tensor>& parameters, const std::vector<std::vector<torch::Tensor>>& grads) {
   for (size_t i = 0; i < parameters.size(); ++i) {
@@ -137,7 +136,6 @@ void SetSummedGradients(const std::vector<torch::Tensor>& parameters, const std:
     if (sum.defined()) const_cast<torch::Tensor&>(parameters[i]).mutable_grad() = sum;
   }
 }
-
 
 }  // namespace
 
