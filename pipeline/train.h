@@ -39,7 +39,7 @@ struct TrainOptions {
   std::string init_checkpoint;                 // start from these weights (and their config) instead of random ones
   bool init_adam = false;                      // and from its Adam moments where it has them (else Adam starts afresh)
   DistributedOptions distributed;              // world size 1: one process
-  // Threads one step's work is spread over (StepOnThreads): 0 takes LibTorch's thread count. At 1
+  // Threads a step's rays are spread over (StepOnThreads): 0 takes LibTorch's thread count. At 1
   // the step runs as one autograd graph, as runs before the option did; a run resumes bit for bit
   // with the same count (other counts change the gradients by float rounding only).
   int step_threads = 0;
@@ -63,8 +63,8 @@ struct StepOutput {
 };
 // One step's forward and backward with the rays in `threads` contiguous parts, each part's
 // per-ray network run serially on its own thread. The feature net stays on the calling thread: its
-// convolutions run in oneDNN, which took minutes a step when called from these threads (one source
-// each). A thread takes its gradients with autograd::grad, so no
+// convolutions run in oneDNN, which was far slower called from these threads (one source each: 10
+// steps had not finished after 9 min). A thread takes its gradients with autograd::grad, so no
 // tensor is accumulated into from two threads; they are summed in thread order into the
 // parameters' .grad, which makes a step deterministic for a given thread count, and the feature
 // maps' summed gradient then flows back through the feature net once. Up to float rounding this is
