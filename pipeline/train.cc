@@ -127,14 +127,13 @@ double Validate(Network& network, const TrainingScene& scene, const NetworkConfi
   return -10 * std::log10(mse_sum / count);
 }
 
-// Sums per-thread gradient lists [thread][parameter] into the parameters' .grad (in thread order).
-void SetSummedGradients(const std::vector<torch::Tensor>& parameters, const std::vector<std::vector<torch::Tensor>>& grads) {
-  for (size_t i = 0; i < parameters.size(); ++i) {
-    torch::Tensor sum;
-    for (const auto& g : grads)
-      if (g[i].defined()) sum = sum.defined() ? sum + g[i] : g[i];
-    if (sum.defined()) const_cast<torch::Tensor&>(parameters[i]).mutable_grad() = sum;
-  }
+// The sum over threads, in thread order, of gradient i of per-thread lists [thread][input];
+// undefined where no thread has one.
+torch::Tensor SumOverThreads(const std::vector<std::vector<torch::Tensor>>& grads, size_t i) {
+  torch::Tensor sum;
+  for (const auto& g : grads)
+    if (g[i].defined()) sum = sum.defined() ? sum + g[i] : g[i];
+  return sum;
 }
 
 }  // namespace
@@ -167,13 +166,11 @@ StepOutput StepOnThreads(Network& network, SourceViews s, const RayBatch& rays, 
       rgbs[k] = out.best().rgb.detach();
     }
   });
-  SetSummedGradients(per_ray, grads);
-  if (encode) {
-    torch::Tensor maps_grad;
-    for (const auto& g : grads)
-      if (g.back().defined()) maps_grad = maps_grad.defined() ? maps_grad + g.back() : g.back();
-    if (maps_grad.defined()) torch::autograd::backward({maps}, {maps_grad});
-  }
+  for (size_t i = 0; i < per_ray.size(); ++i)
+    if (torch::Tensor sum = SumOverThreads(grads, i); sum.defined()) const_cast<torch::Tensor&>(per_ray[i]).mutable_grad() = sum;
+  if (encode)
+    if (const torch::Tensor maps_grad = SumOverThreads(grads, per_ray.size()); maps_grad.defined())
+      torch::autograd::backward({maps}, {maps_grad});
   StepOutput result{losses[0], torch::cat(rgbs)};
   for (int k = 1; k < parts; ++k) result.loss = result.loss + losses[k];
   return result;

@@ -1,6 +1,7 @@
 #pragma once
 // Shared by the model tests: a tiny network configuration, source cameras on an arc around the
 // origin, target rays between them, and the network with its encoded sources.
+#include <ATen/Parallel.h>
 #include <malloc.h>
 #include <torch/torch.h>
 
@@ -20,6 +21,18 @@ inline const bool kAllocatorTuned = [] {
   mallopt(M_TOP_PAD, 256 << 20);
   return true;
 }();
+
+// LibTorch's thread count for a scope, restored when it ends.
+class ThreadCount {
+ public:
+  explicit ThreadCount(int n) : saved_(at::get_num_threads()) { at::set_num_threads(n); }
+  ~ThreadCount() { at::set_num_threads(saved_); }
+  ThreadCount(const ThreadCount&) = delete;
+  ThreadCount& operator=(const ThreadCount&) = delete;
+
+ private:
+  int saved_;
+};
 
 inline NetworkConfig TinyConfig() {
   NetworkConfig c;

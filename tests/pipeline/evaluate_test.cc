@@ -208,7 +208,6 @@ TEST(EvaluateTest, MirrorAveragedRendersOfAMirroredSceneAreMirrorImages) {
 // rendered as one batch of rays on one thread: a tile written to the wrong rows, or two threads
 // sharing state, would differ from it.
 TEST(RenderImageTest, TilesOnTwoThreadsGiveTheImageOfOneBatchOnOneThread) {
-  const int saved_threads = at::get_num_threads();
   fixtures::Fixture f = fixtures::Build(3);
   f.network->eval();
   const int width = 20, height = 16;
@@ -219,17 +218,18 @@ TEST(RenderImageTest, TilesOnTwoThreadsGiveTheImageOfOneBatchOnOneThread) {
   options.coarse_samples = 8, options.fine_samples = 8, options.inverse_depth = false;
   const double near = 2.5, far = 6.0;
 
-  at::set_num_threads(1);
   RenderOutput whole;
   {
+    const fixtures::ThreadCount one(1);
     torch::NoGradGuard no_grad;
     whole = RenderRays(f.network, f.sources, PixelRays(camera, AllPixels(width, height), near, far), options);
   }
-  at::set_num_threads(2);
   std::vector<double> progress;
-  const RenderedImage tiled =
-      RenderImage(f.network, f.sources, camera, width, height, near, far, options, 16, [&](double p) { progress.push_back(p); });
-  at::set_num_threads(saved_threads);
+  RenderedImage tiled;
+  {
+    const fixtures::ThreadCount two(2);
+    tiled = RenderImage(f.network, f.sources, camera, width, height, near, far, options, 16, [&](double p) { progress.push_back(p); });
+  }
 
   const cv::Mat rgb = TensorToImage(whole.best().rgb.clamp(0, 1).view({height, width, 3}));
   torch::Tensor depth = whole.best().depth.contiguous();

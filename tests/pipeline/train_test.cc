@@ -2,7 +2,6 @@
 // bad checkpoints or evaluation scenes are refused.
 #include "pipeline/train.h"
 
-#include <ATen/Parallel.h>
 #include <gtest/gtest.h>
 
 #include <map>
@@ -77,21 +76,11 @@ TEST(TrainTest, TenStepsThenTenResumedEqualTwentyStraight) {
   EXPECT_TRUE(fs::exists(dir / "resumed/training_curve.png"));
 }
 
-// LibTorch's thread count for the scope of a test.
-class ThreadCount {
- public:
-  explicit ThreadCount(int n) : saved_(at::get_num_threads()) { at::set_num_threads(n); }
-  ~ThreadCount() { at::set_num_threads(saved_); }
-
- private:
-  int saved_;
-};
-
 TEST(TrainTest, AStepOnThreadsGivesTheGradientOfTheWholeBatchsGraph) {
   // The reference is the whole batch as one graph with one backward, in double precision; three
   // parts of 37 rays (12 / 12 / 13) on two threads must give the same loss, colours and gradient
   // of every parameter, the feature net's through the summed gradient of its maps.
-  const ThreadCount threads(2);
+  const fixtures::ThreadCount threads(2);
   for (const bool learn_features : {true, false}) {
     SCOPED_TRACE(learn_features ? "feature net learning" : "feature net frozen");
     fixtures::Fixture whole = fixtures::Build(3, torch::kFloat64), parts = fixtures::Build(3, torch::kFloat64);
@@ -141,7 +130,7 @@ TEST(TrainTest, AStepOnThreadsGivesTheGradientOfTheWholeBatchsGraph) {
 }
 
 TEST(TrainTest, StepsOnThreadsResumeExactly) {
-  const ThreadCount threads(2);
+  const fixtures::ThreadCount threads(2);
   testing::TempDir dir;
   testing::WriteSyntheticLlffScene(dir / "data/scene_a", 6, 64, 48, 1, 1);
   testing::WriteSyntheticLlffScene(dir / "data/scene_v", 4, 64, 48, 1, 3);
