@@ -105,11 +105,13 @@ json SceneToJson(const Scene& scene) {
                      {"near", v.near},
                      {"far", v.far}});
   }
-  return {{"format", "sparsenvs-cameras"},
-          {"version", 1},
-          {"conventions", "OpenCV camera axes (x right, y down, z forward); x_cam = rotation * (x_world - centre); pixel centres at +0.5"},
-          {"kind", ToString(scene.kind)},
-          {"views", views}};
+  json out = {{"format", "sparsenvs-cameras"},
+              {"version", 1},
+              {"conventions", "OpenCV camera axes (x right, y down, z forward); x_cam = rotation * (x_world - centre); pixel centres at +0.5"},
+              {"kind", ToString(scene.kind)},
+              {"views", views}};
+  if (scene.background) out["background"] = *scene.background;
+  return out;
 }
 
 Scene SceneFromJson(const json& j, const std::string& origin) {
@@ -120,6 +122,12 @@ Scene SceneFromJson(const json& j, const std::string& origin) {
   const std::string kind = Field<std::string>(j, "kind", origin);
   if (kind != "forward" && kind != "object") throw Error(Msg() << origin << ": unknown scene kind '" << kind << "'");
   scene.kind = kind == "object" ? SceneKind::kObject : SceneKind::kForwardFacing;
+  if (j.contains("background")) {
+    const auto background = Field<std::array<float, 3>>(j, "background", origin);
+    for (float c : background)
+      if (!(c >= 0 && c <= 1)) throw Error(Msg() << origin << ": 'background' must be three values in [0, 1]");
+    scene.background = background;
+  }
   const json views = Field<json>(j, "views", origin);
   if (!views.is_array()) throw Error(Msg() << origin << ": 'views' is not a list");
   for (size_t i = 0; i < views.size(); ++i) {

@@ -1,8 +1,10 @@
 #pragma once
 // The scene every stage after import works on: named views with a camera, a pose and depth bounds.
 // Stored in the workspace as scene/cameras.json (canonical) beside an LLFF poses_bounds.npy.
+#include <array>
 #include <filesystem>
 #include <nlohmann/json_fwd.hpp>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -27,6 +29,9 @@ struct SceneView {
 struct Scene {
   SceneKind kind = SceneKind::kForwardFacing;
   std::vector<SceneView> views;
+  // The colour the images were composited over (RGB in [0, 1]; Blender scenes: white, under their
+  // alpha): what a ray that leaves the scene sees. None for photos, which have no transparent pixels.
+  std::optional<std::array<float, 3>> background;
 
   const SceneView* Find(const std::string& name) const;
   std::vector<const SceneView*> Split(const std::string& split) const;

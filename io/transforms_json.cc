@@ -81,6 +81,7 @@ Scene LoadBlenderScene(const fs::path& dir, int resolution, ImageCheck check) {
   if (!fs::exists(train)) throw Error(Msg() << dir.string() << ": not a Blender scene (no transforms_train.json)");
   Scene scene;
   scene.kind = SceneKind::kObject;
+  scene.background = std::array<float, 3>{1, 1, 1};  // LoadImageRgb composites RGBA over white
   for (const char* split : {"train", "val", "test"}) {
     const fs::path file = dir / (std::string("transforms_") + split + ".json");
     if (!fs::exists(file)) continue;

@@ -24,6 +24,9 @@ struct NetworkConfig {
   bool use_feature_transformer = true;  // false: no Transformer in the feature net
   bool use_class_token = true;          // false: the nearest view's token is the fused token
   std::string fusion = "vit";           // "vit" or "mha" (one plain multi-head attention layer)
+  // Trained with what a ray leaves transparent taking its scene's background colour (Blender
+  // scenes: white; RenderOptions::background); false: black, as every checkpoint before the field.
+  bool composite_background = false;
 
   // Throws std::invalid_argument naming the field for inconsistent values.
   void Check() const;
@@ -38,7 +41,11 @@ void ForEachConfigField(Config& c, F&& f) {
       f("fusion_layers", c.fusion_layers), f("fusion_heads", c.fusion_heads), f("ray_heads", c.ray_heads),
       f("density_hidden", c.density_hidden), f("color_hidden", c.color_hidden), f("coarse_samples", c.coarse_samples),
       f("fine_samples", c.fine_samples), f("use_feature_transformer", c.use_feature_transformer),
-      f("use_class_token", c.use_class_token), f("fusion", c.fusion);
+      f("use_class_token", c.use_class_token), f("fusion", c.fusion), f("composite_background", c.composite_background);
 }
+
+// Fields added after checkpoints were shipped: a config without one means the default, which is
+// what those checkpoints were trained with. Every other field must be present.
+inline bool ConfigFieldMayBeAbsent(const std::string& name) { return name == "composite_background"; }
 
 }  // namespace sparsenvs

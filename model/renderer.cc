@@ -103,8 +103,18 @@ RenderOutput RenderRays(Network& network, const SourceViews& sources, const RayB
       out.fine.weights = torch::zeros({r, part.weights.size(1)}, part.weights.options()).index_copy(0, index, part.weights);
     }
   }
+  if (options.background.defined()) {
+    const torch::Tensor background = options.background.to(out.coarse.rgb.options()).view({1, 3});
+    for (CompositeOutput* c : {&out.coarse, &out.fine})
+      if (c->rgb.defined()) c->rgb = c->rgb + (1 - c->opacity).unsqueeze(1) * background;
+  }
   out.samples_per_ray = r > 0 ? samples / static_cast<double>(r) : 0;
   return out;
+}
+
+torch::Tensor RenderBackground(const NetworkConfig& config, const std::optional<std::array<float, 3>>& scene_background) {
+  if (!config.composite_background || !scene_background) return {};
+  return torch::tensor({(*scene_background)[0], (*scene_background)[1], (*scene_background)[2]}, torch::kFloat);
 }
 
 torch::Tensor RenderLoss(const RenderOutput& output, const torch::Tensor& target) {

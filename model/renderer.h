@@ -2,6 +2,9 @@
 // Coarse-to-fine rendering of ray batches with the network (DESIGN §4.6).
 #include <torch/torch.h>
 
+#include <array>
+#include <optional>
+
 #include "model/network.h"
 #include "model/volume_rendering.h"
 
@@ -29,7 +32,14 @@ struct RenderOptions {
   double empty_ray_opacity = 0;  // a ray whose coarse opacity is below this keeps its coarse result (no fine pass)
   double termination = 0;        // the fine pass leaves out samples past the point where the coarse
                                  // transmittance falls below this (early ray termination)
+  // [3]: the colour a ray's remaining transmittance takes (rgb + (1 - opacity) * background), as
+  // NeRF renders its white-background synthetic scenes; undefined: black (nothing added).
+  torch::Tensor background;
 };
+
+// The background a network renders a scene over: the scene's, where the weights were trained to
+// composite one (NetworkConfig::composite_background), else undefined (black).
+torch::Tensor RenderBackground(const NetworkConfig& config, const std::optional<std::array<float, 3>>& scene_background);
 
 struct RenderOutput {
   CompositeOutput coarse;

@@ -53,7 +53,10 @@ json ConfigToJson(const NetworkConfig& config) {
 NetworkConfig ConfigFromJson(const json& j, const std::string& origin) {
   NetworkConfig config;
   ForEachConfigField(config, [&](const char* name, auto& value) {
-    if (!j.contains(name)) throw Error(Msg() << origin << ": network config has no '" << name << "'");
+    if (!j.contains(name)) {
+      if (ConfigFieldMayBeAbsent(name)) return;
+      throw Error(Msg() << origin << ": network config has no '" << name << "'");
+    }
     try {
       value = j.at(name).get<std::decay_t<decltype(value)>>();
     } catch (const json::exception&) {

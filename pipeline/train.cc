@@ -37,7 +37,8 @@ json OptionsToJson(const TrainOptions& o) {
           {"max_views", o.max_views}, {"max_image_size", o.max_image_size}, {"seed", o.seed},
           {"data_fraction", o.data_fraction}, {"mirror", o.mirror}, {"pool_factor_max", o.pool_factor_max}, {"init", o.init_checkpoint},
           {"feature_scale", o.feature_scale},
-          {"freeze_features", o.freeze_features}, {"init_adam", o.init_adam}};
+          {"freeze_features", o.freeze_features}, {"init_adam", o.init_adam},
+          {"composite_background", o.composite_background}};
 }
 
 double LearningRate(const TrainOptions& o, int step) {
@@ -120,6 +121,7 @@ double Validate(Network& network, const TrainingScene& scene, const NetworkConfi
     options.coarse_samples = config.coarse_samples;
     options.fine_samples = config.fine_samples;
     options.inverse_depth = scene.kind == SceneKind::kForwardFacing;
+    options.background = RenderBackground(config, scene.background);
     const RenderOutput out = RenderRays(network, s, rays, options);
     mse_sum += torch::mse_loss(out.best().rgb, sample.colours).item<double>();
     ++count;
@@ -262,6 +264,7 @@ TrainSummary TrainOnScenes(const TrainOptions& options, const std::vector<Traini
     initial = LoadCheckpoint(options.init_checkpoint);
     config = initial->config;
   }
+  if (!resumed && options.composite_background) config.composite_background = true;
   Distributed dist(options.distributed);
   torch::manual_seed(options.seed);
   Network network(config);
@@ -398,6 +401,7 @@ TrainSummary TrainOnScenes(const TrainOptions& options, const std::vector<Traini
     render.coarse_samples = config.coarse_samples;
     render.fine_samples = config.fine_samples;
     render.inverse_depth = scene.kind == SceneKind::kForwardFacing;
+    render.background = RenderBackground(config, scene.background);
     render.generator = generator;
     RayBatch rays = PixelRays(view.tensors, share(sample.pixels), near, far);
     rays.coarse_uniforms = share(coarse_uniforms);

@@ -38,6 +38,7 @@ struct TrainOptions {
   NetworkConfig network;                       // used when starting fresh; a resumed run keeps its own
   std::string init_checkpoint;                 // start from these weights (and their config) instead of random ones
   bool init_adam = false;                      // and from its Adam moments where it has them (else Adam starts afresh)
+  bool composite_background = false;           // a fresh run (--init too) sets NetworkConfig::composite_background
   DistributedOptions distributed;              // world size 1: one process
   // Threads a step's rays are spread over (StepOnThreads): 0 takes LibTorch's thread count. At 1
   // the step runs as one autograd graph, as runs before the option did; a run resumes bit for bit

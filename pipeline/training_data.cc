@@ -58,6 +58,7 @@ TrainingScene MakeTrainingScene(const Scene& scene, const std::string& name, int
   TrainingScene out;
   out.name = name;
   out.kind = scene.kind;
+  out.background = scene.background;
   cv::Size file_size;
   for (const SceneView& v : scene.views) {
     cv::Mat rgb;

@@ -35,6 +35,7 @@ struct TrainingScene {
   SceneKind kind = SceneKind::kForwardFacing;
   std::vector<TrainingView> views;
   bool from_data = false;  // training: one of the --data folders (not a --scene one)
+  std::optional<std::array<float, 3>> background;  // Scene::background
   int width() const { return views.front().camera.width; }
   int height() const { return views.front().camera.height; }
 };

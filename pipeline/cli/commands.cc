@@ -202,6 +202,9 @@ int TrainCommand(const std::vector<std::string>& args) {
             "threads a step's rays are spread over (0: LibTorch's thread count; 1: one graph, as runs before the option)")(
             "init", po::value(&o->init_checkpoint), "a fresh run starts from these weights and their configuration (see `grow`)")(
             "init-adam", po::bool_switch(&o->init_adam), "and from the Adam moments saved with them, where the --init file has them")(
+            "composite-background", po::bool_switch(&o->composite_background),
+            "a fresh run (with --init too) renders what a ray leaves transparent in its scene's background colour (Blender scenes: "
+            "white) instead of black, and its weights record it")(
             "world-size", po::value(&o->distributed.world_size)->default_value(1), "ranks of a data-parallel run (or WORLD_SIZE)")(
             "rank", po::value(&o->distributed.rank)->default_value(0), "this process's rank (or RANK)")(
             "master-addr", po::value(&o->distributed.master_addr)->default_value(o->distributed.master_addr), "rank 0's address (or MASTER_ADDR)")(

@@ -44,6 +44,11 @@ TEST(LlffTest, SceneJsonRoundTripIsExact) {
   const Scene back = ReadSceneJson(dir / "cameras.json");
   EXPECT_EQ(SerializeNpy(NpyFromPosesBounds(PosesBoundsFromScene(back))), ReadFile(dir / "poses_bounds.npy"));
   EXPECT_EQ(back.views[1].camera.fx, scene.views[1].camera.fx);
+  EXPECT_FALSE(back.background);  // photos: nothing is transparent
+  Scene grey = scene;
+  grey.background = std::array<float, 3>{0.25f, 0.5f, 1.f};
+  WriteSceneJson(grey, dir / "grey.json");
+  EXPECT_EQ(ReadSceneJson(dir / "grey.json").background, grey.background);
 }
 
 TEST(SceneJsonTest, RejectsMalformedAndIncompleteFiles) {
@@ -75,6 +80,11 @@ TEST(SceneJsonTest, RejectsMalformedAndIncompleteFiles) {
   j = good;
   j["views"][0]["far"] = 0.5;
   with(j, "not 0 < near < far");
+  j = good;
+  j["background"] = {1.0, 2.0, 0.0};
+  with(j, "'background' must be three values in [0, 1]");
+  j["background"] = {1.0, 1.0};
+  with(j, "background");
 }
 
 TEST(LlffTest, RejectsBadPosesBounds) {
@@ -137,6 +147,7 @@ TEST(BlenderTest, LoadsCamerasThatSeeTheOrigin) {
   const Scene scene = LoadBlenderScene(WriteBlenderScene(dir), 40);
   ASSERT_EQ(scene.views.size(), 2u);
   EXPECT_EQ(scene.kind, SceneKind::kObject);
+  EXPECT_EQ(scene.background, (std::array<float, 3>{1, 1, 1}));  // what the RGBA images are composited over
   const SceneView& v = scene.views[0];
   EXPECT_EQ(v.name, "train_r_0.png");
   EXPECT_EQ(scene.views[1].split, "test");

@@ -112,6 +112,38 @@ TEST(NetworkTest, RaysLeftOutOfTheFinePassKeepTheirCoarseResult) {
   EXPECT_LT(b.samples_per_ray, a.samples_per_ray);
 }
 
+TEST(NetworkTest, WhatARayLeavesTransparentTakesTheBackground) {
+  Fixture f = Build(3, torch::kFloat64);
+  RayBatch rays = TargetRays(24, 1, torch::kFloat64);
+  rays.directions.narrow(0, 0, 4).copy_(torch::tensor({0.0, 0.0, -1.0}).expand({4, 3}));  // no view sees these
+  {
+    // A thin scene (softplus of about -4 per sample), so that rays are partly transparent.
+    torch::NoGradGuard no_grad;
+    for (auto& p : f.network->density_mlp->named_parameters())
+      if (p.key() == "6.weight") p.value().mul_(0.1);
+      else if (p.key() == "6.bias") p.value().fill_(-4);
+  }
+  RenderOptions black;
+  black.coarse_samples = 12;
+  black.fine_samples = 8;
+  RenderOptions grey = black;
+  grey.background = torch::tensor({0.25, 0.5, 1.0}, torch::kFloat32);  // the scene's colour, cast to the rays' type
+  const RenderOutput a = RenderRays(f.network, f.sources, rays, black), b = RenderRays(f.network, f.sources, rays, grey);
+  const torch::Tensor background = grey.background.to(torch::kFloat64);
+  // A ray no source sees has no density: black without a background, exactly the background with one.
+  EXPECT_EQ(a.fine.rgb.narrow(0, 0, 4).abs().max().item<double>(), 0);
+  EXPECT_TRUE(torch::equal(b.fine.rgb.narrow(0, 0, 4), background.expand({4, 3})));
+  EXPECT_TRUE(torch::equal(b.coarse.rgb.narrow(0, 0, 4), background.expand({4, 3})));
+  // Elsewhere the background fills what the samples' weights leave: 1 - sum_n T_n alpha_n, the
+  // weights summed here rather than the transmittance the renderer keeps.
+  for (const auto& [plain, composited] : {std::pair{&a.coarse, &b.coarse}, std::pair{&a.fine, &b.fine}}) {
+    const torch::Tensor left = 1 - plain->weights.sum(1, true);
+    EXPECT_GT(left.narrow(0, 4, 20).max().item<double>(), 1e-3) << "the test needs rays that are partly transparent";
+    EXPECT_LT((composited->rgb - (plain->rgb + left * background)).abs().max().item<double>(), 1e-12);
+    EXPECT_TRUE(torch::equal(composited->opacity, plain->opacity));
+  }
+}
+
 TEST(NetworkTest, EarlyTerminationLeavesOutOnlySamplesPastTheCoarseSurface) {
   Fixture f = Build(3, torch::kFloat64);
   const RayBatch rays = TargetRays(32, 1, torch::kFloat64);

@@ -11,6 +11,7 @@
 #include "io/atomic_file.h"
 #include "io/check.h"
 #include "pipeline/checkpoint.h"
+#include "pipeline/synth.h"
 #include "pipeline/training_data.h"
 #include "tests/model/network_fixtures.h"
 #include "tests/test_support.h"
@@ -425,6 +426,47 @@ TEST(TrainTest, EnlargedSourcesGiveFinerFeatureMapsThatLearnAndResume) {
   EXPECT_THROW(o.Check(), Error);
 }
 
+TEST(TrainTest, CompositedBackgroundsChangeOnlyScenesThatHaveOneAndResume) {
+  testing::TempDir dir;
+  TrainOptions o = TinyRunOnTwoScenes(dir.path(), 6);
+  auto density_weight = [](const fs::path& run) { return LoadCheckpoint(run / "latest.ckpt").tensors.at("model/density_mlp.6.weight"); };
+  // Forward-facing LLFF scenes have no background: compositing one adds nothing, bit for bit.
+  TrainOptions plain = o, composited = o;
+  plain.out = (dir / "plain").string();
+  composited.out = (dir / "composited").string();
+  composited.composite_background = true;
+  Train(plain);
+  Train(composited);
+  EXPECT_TRUE(torch::equal(density_weight(plain.out), density_weight(composited.out)));
+  EXPECT_TRUE(LoadCheckpoint(dir / "composited/latest.ckpt").config.composite_background);
+  EXPECT_FALSE(LoadCheckpoint(dir / "plain/latest.ckpt").config.composite_background);
+
+  // A generated object scene (Blender format, white under its alpha) changes the run.
+  SynthOptions s;
+  s.seed = 2, s.kind = "object", s.out = (dir / "objects/object").string(), s.views = 8, s.width = 48, s.height = 48;
+  Synthesize(s);
+  ASSERT_EQ(LoadTrainingScene(s.out, 48).background, (std::array<float, 3>{1, 1, 1}));
+  o.extra_scenes = {s.out};
+  o.composite_background = true;
+  const Checkpoint a = TrainStraightAndResumed(o, dir.path());
+  EXPECT_TRUE(a.config.composite_background);
+  EXPECT_EQ(a.meta["options"]["composite_background"], true);
+  plain = o;
+  plain.composite_background = false;
+  plain.out = (dir / "plain_objects").string();
+  Train(plain);
+  EXPECT_FALSE(torch::equal(a.tensors.at("model/density_mlp.6.weight"), density_weight(plain.out)));
+
+  // A run from other weights (--init) takes their configuration and this switch.
+  TrainOptions branch = plain;
+  branch.out = (dir / "branch").string();
+  branch.init_checkpoint = (dir / "plain_objects/latest.ckpt").string();
+  branch.composite_background = true;
+  branch.steps = 2;
+  Train(branch);
+  EXPECT_TRUE(LoadCheckpoint(dir / "branch/latest.ckpt").config.composite_background);
+}
+
 TEST(TrainTest, FrozenFeaturesKeepTheirWeightsWhileTheRestLearnsAndResumes) {
   testing::TempDir dir;
   TrainOptions o = TinyRunOnTwoScenes(dir.path(), 6);
@@ -563,6 +605,20 @@ TEST(CheckpointTest, RoundTripsAndRejectsDamage) {
   other.density_hidden = 12;
   Network wrong(other);
   EXPECT_THROW(GetWeights(back, wrong, "a.ckpt"), Error);
+}
+
+TEST(CheckpointTest, ConfigFieldsAddedLaterDefaultToWhatOlderWeightsWereTrainedWith) {
+  NetworkConfig config;
+  config.composite_background = true;
+  nlohmann::json j = ConfigToJson(config);
+  EXPECT_TRUE(ConfigFromJson(j, "c").composite_background);
+  j.erase("composite_background");
+  EXPECT_FALSE(ConfigFromJson(j, "c").composite_background);
+  j.erase("fusion_dim");  // a field every checkpoint has had
+  testing::ExpectError([&] { ConfigFromJson(j, "c.ckpt"); }, "c.ckpt: network config has no 'fusion_dim'");
+  // The shipped weights predate the field: they composite nothing, as they were trained.
+  const Checkpoint shipped = LoadCheckpoint(fs::path(SPARSENVS_SOURCE_DIR) / "examples/weights/default/latest.ckpt");
+  EXPECT_FALSE(shipped.config.composite_background);
 }
 
 TEST(GrowTest, TheGrownNetworkComputesWhatTheCheckpointComputesAndItsNewWeightsLearn) {

@@ -3,7 +3,9 @@
 # features_20001): the default run's data, draws and batch, the rate from 1e-4 to the floor 5e-5
 # over 6000 steps, seed 1, so that the branches compare with each other and with the default run's
 # steps 14000-20001 (its rate fell from 1.0e-4 to 5e-5). Resumes when OUT holds a checkpoint.
-#   bash examples/weights/experiments/branch_20001.sh OUT INIT [further train arguments]
+#   [RANKS=N] bash examples/weights/experiments/branch_20001.sh OUT INIT [further train arguments]
+# RANKS: data-parallel processes (2, the default, is what the earlier branches ran; 1 is one process
+# whose steps spread their rays over both threads, the same batches at 0.75 of the step time).
 set -euo pipefail
 cd "$(dirname "$0")/../../.."
 out=${1:?usage: branch_20001.sh OUT INIT [train arguments]}
@@ -12,7 +14,7 @@ shift 2
 bash scripts/make_synth_data.sh 20 runs/synth
 resume=()
 [[ -f $out/latest.ckpt ]] && resume=(--resume)
-exec bash scripts/train_distributed.sh 2 \
+exec bash scripts/train_distributed.sh "${RANKS:-2}" \
   --data ../shared/data/train \
   --scene runs/synth/synth_* \
   --validation-scene beer synth_forward_000 synth_object_000 \
