@@ -204,6 +204,36 @@ TEST(EvaluateTest, MirrorAveragedRendersOfAMirroredSceneAreMirrorImages) {
   EXPECT_NEAR(average.psnr, Psnr(average.rgb, average.truth), 1e-9);
 }
 
+TEST(EvaluateTest, ATargetIsCompositedOnlyWhereTheWeightsAndTheSceneBothHaveABackground) {
+  testing::TempDir dir;
+  testing::WriteSyntheticLlffScene(dir / "scene", 10, 128, 96, 8);
+  const ProtocolScene p = LoadProtocolScene((dir / "scene").string(), "llff");
+  torch::manual_seed(0);
+  Network network(testing::TinyStageConfig());
+  network->eval();
+  const int target = p.test.back();
+  ProtocolConfig config;
+  config.render.coarse_samples = 6;
+  config.render.fine_samples = 4;
+  auto render = [&](const TrainingScene& scene, bool composite) {
+    network->config.composite_background = composite;
+    FeatureCache cache;
+    return RenderTarget(network, scene, target, p.SourcesFor(target), config, &cache).rgb;
+  };
+  TrainingScene grey = p.data;
+  grey.background = std::array<float, 3>{0.5f, 0.5f, 0.5f};
+  const cv::Mat plain = render(p.data, false);
+  EXPECT_EQ(cv::norm(plain, render(grey, false), cv::NORM_INF), 0);      // weights trained on black
+  EXPECT_EQ(cv::norm(plain, render(p.data, true), cv::NORM_INF), 0);     // a scene without a background
+  const cv::Mat composited = render(grey, true);
+  double lowest, highest;
+  const cv::Mat added = composited - plain;
+  cv::minMaxLoc(added.reshape(1), &lowest, &highest);
+  EXPECT_GE(lowest, -1e-6);   // the background only adds ...
+  EXPECT_GT(highest, 1e-3);   // ... where a ray is left partly transparent
+  EXPECT_LE(highest, 0.5 + 1e-6);
+}
+
 // RenderImage renders its tiles on every LibTorch thread at once. The reference is the same image
 // rendered as one batch of rays on one thread: a tile written to the wrong rows, or two threads
 // sharing state, would differ from it.
