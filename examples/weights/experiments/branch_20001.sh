@@ -6,6 +6,7 @@
 #   [RANKS=N] bash examples/weights/experiments/branch_20001.sh OUT INIT [further train arguments]
 # RANKS: data-parallel processes (2, the default, is what the earlier branches ran; 1 is one process
 # whose steps spread their rays over both threads, the same batches at 0.75 of the step time).
+# EXTRA_SCENES: further training scene folders (globs) beside the procedural ones.
 set -euo pipefail
 cd "$(dirname "$0")/../../.."
 out=${1:?usage: branch_20001.sh OUT INIT [train arguments]}
@@ -16,7 +17,7 @@ resume=()
 [[ -f $out/latest.ckpt ]] && resume=(--resume)
 exec bash scripts/train_distributed.sh "${RANKS:-2}" \
   --data ../shared/data/train \
-  --scene runs/synth/synth_* \
+  --scene runs/synth/synth_* ${EXTRA_SCENES:-} \
   --validation-scene beer synth_forward_000 synth_object_000 \
   --init "$init" \
   --out "$out" \

@@ -14,23 +14,6 @@
 set -euo pipefail
 cd "$(dirname "$0")/../../../.."
 out=examples/weights/experiments/furniture_bg_20001
-bash scripts/make_synth_data.sh 20 runs/synth
-bin=${SPARSENVS:-build/pipeline/cli/sparsenvs}
-"$bin" synth --source furniture --kind object --count 100 --seed 0 --out runs/furniture
-resume=()
-[[ -f $out/latest.ckpt ]] && resume=(--resume)
-exec "$bin" train \
-  --data ../shared/data/train \
-  --scene runs/synth/synth_* runs/furniture/object_* \
-  --data-fraction 0.25 \
-  --validation-scene beer synth_forward_000 synth_object_000 \
-  --init examples/weights/default/latest.ckpt \
-  --composite-background \
-  --out "$out" \
-  --steps 200000 \
-  --batch-rays 512 \
-  --lr 1e-4 --lr-end 5e-5 --lr-decay-steps 6000 \
-  --min-views 2 --max-views 4 \
-  --max-image-size 400 \
-  --log-every 10 --checkpoint-every 100 --validate-every 500 \
-  --seed 1 "${resume[@]}"
+"${SPARSENVS:-build/pipeline/cli/sparsenvs}" synth --source furniture --kind object --count 100 --seed 0 --out runs/furniture
+EXTRA_SCENES="runs/furniture/object_*" RANKS=1 exec bash examples/weights/experiments/branch_20001.sh $out \
+  examples/weights/default/latest.ckpt --composite-background --data-fraction 0.25
