@@ -4,12 +4,14 @@
 #include <string>
 #include <vector>
 
+#include "pipeline/protocol.h"
+
 namespace sparsenvs {
 
 struct BenchOptions {
   std::string scene;
   std::string protocol;  // "llff" or "blender"; empty: llff when the folder has poses_bounds.npy
-  std::string checkpoint = "examples/weights/default/latest.ckpt";
+  std::string checkpoint = kDefaultCheckpoint;
   std::string out;       // default: bench/<scene folder name>
   int views = 1;         // test views per configuration
   // "key=v1,v2,...": each value is one configuration, the baseline with only that key changed.

@@ -9,6 +9,7 @@
 #include <map>
 #include <nlohmann/json.hpp>
 #include <string>
+#include <vector>
 
 #include "model/network.h"
 
@@ -38,6 +39,23 @@ void PutWeights(Network& network, Checkpoint* checkpoint);
 void GetWeights(const Checkpoint& checkpoint, Network& network, const std::string& origin);
 // Builds the network the checkpoint describes and loads its weights.
 Network NetworkFromCheckpoint(const Checkpoint& checkpoint, const std::string& origin);
+
+// The weighted mean of the "model/" tensors of checkpoints of one network (weight averaging: runs
+// branched from the same weights and averaged often render better than any one of them). Every
+// checkpoint must have the same config and the same model tensors (names, shapes, dtypes), except
+// the fields that only say how the weights render (coarse_samples, fine_samples,
+// composite_background): those are the first checkpoint's, and each one that differed is listed
+// with its value in meta["config_kept_from_first"]. Floating tensors are summed, each times its
+// weight, in double precision, divided by the sum of the weights and stored in their own dtype; any
+// other tensor must be equal in all of them. `weights` (empty: all 1) must be >= 0 with a positive
+// sum. The result holds weights only (no optimizer state, no step) and records its inputs, with
+// their normalized weights, in meta["averaged_from"]. Throws sparsenvs::Error naming the file
+// (`origins`) that differs.
+Checkpoint AverageCheckpoints(const std::vector<Checkpoint>& checkpoints, const std::vector<std::string>& origins,
+                              std::vector<double> weights = {});
+
+// Where the weights come from, for logs: "step 20001", or "the mean of 6 checkpoints" for an average.
+std::string WeightsProvenance(const Checkpoint& checkpoint);
 
 // The sizes a trained network can grow by without changing what it computes.
 struct Growth {

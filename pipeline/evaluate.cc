@@ -85,6 +85,7 @@ EvalSummary Evaluate(const EvalOptions& o) {
                         {"scene", o.scene},
                         {"checkpoint", o.checkpoint},
                         {"checkpoint_step", checkpoint.meta.value("step", 0)},
+                        {"checkpoint_weights", WeightsProvenance(checkpoint)},
                         {"complete_protocol", o.max_views == 0},
                         {"resolution", {data.width(), data.height()}},
                         {"coarse_samples", render.coarse_samples},

@@ -10,7 +10,7 @@ namespace sparsenvs {
 struct EvalOptions {
   std::string scene;       // LLFF folder (poses_bounds.npy + images_8/) or Blender folder
   std::string protocol;    // "llff" or "blender"
-  std::string checkpoint = "examples/weights/default/latest.ckpt";
+  std::string checkpoint = kDefaultCheckpoint;
   std::string out;         // default: eval/<protocol>_<scene folder name>
   int max_views = 0;       // 0: every test view of the protocol; N: the first N (a quick look, not the protocol)
   int coarse_samples = 0;  // 0: the checkpoint's

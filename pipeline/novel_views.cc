@@ -273,10 +273,10 @@ void Infer(const InferOptions& o) {
   SaveCheckpoint(features, FeaturesPath(ws));
   ws.WriteStage("infer", DoneRecord(ws, params, {{o.checkpoint, digest}}, {FeaturesPath(ws)}, timer));
   const torch::Tensor& first = features.tensors.begin()->second;
-  std::printf("infer: %zu source feature maps of %lldx%lld (images %dx%d, feature scale %g from the %s images) from %s (step %d) -> %s\n",
+  std::printf("infer: %zu source feature maps of %lldx%lld (images %dx%d, feature scale %g from the %s images) from %s (%s) -> %s\n",
               sources.size(), static_cast<long long>(first.size(2)), static_cast<long long>(first.size(1)), scene.width(), scene.height(),
               o.feature_scale, o.feature_scale > 1 && o.feature_source == "photos" ? "photos'" : "working", o.checkpoint.c_str(),
-              checkpoint.meta.value("step", 0), ws.Relative(FeaturesPath(ws)).c_str());
+              WeightsProvenance(checkpoint).c_str(), ws.Relative(FeaturesPath(ws)).c_str());
 }
 
 // ---- finetune

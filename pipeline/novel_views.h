@@ -16,8 +16,6 @@ namespace sparsenvs {
 // point nearest every optical axis for object scenes.
 std::vector<Rigid3> CameraPath(const TrainingScene& scene, const std::vector<int>& views, int frames);
 
-constexpr char kDefaultCheckpoint[] = "examples/weights/default/latest.ckpt";
-
 struct InferOptions {
   std::string workspace;
   std::string checkpoint = kDefaultCheckpoint;

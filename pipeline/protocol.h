@@ -21,6 +21,11 @@ namespace sparsenvs {
 // Training keeps its own --feature-scale (1 by default).
 constexpr double kDefaultFeatureScale = 2;
 
+// The shipped weights every command renders with unless told otherwise (relative to the repository):
+// the mean of the shipped run's step-20001 weights and of its five branches with the same network
+// (examples/weights/AVERAGE_COMMAND.sh; README, "Averaged weights").
+constexpr char kDefaultCheckpoint[] = "examples/weights/default/averaged.ckpt";
+
 // What a configuration may change besides the weights.
 struct ProtocolConfig {
   RenderOptions render;

@@ -3,9 +3,11 @@
 #include <ATen/Parallel.h>
 #include <torch/csrc/autograd/autograd.h>
 
+#include <algorithm>
 #include <atomic>
 #include <cmath>
 #include <csignal>
+#include <cstdio>
 #include <fstream>
 #include <iostream>
 #include <map>
@@ -282,7 +284,14 @@ TrainSummary TrainOnScenes(const TrainOptions& options, const std::vector<Traini
       if (std::none_of(encoder.begin(), encoder.end(), [&](const torch::Tensor& e) { return e.is_same(p); })) per_ray.push_back(p);
   }
   const int threads = options.step_threads > 0 ? options.step_threads : at::get_num_threads();
-  if (initial && options.init_adam) GetAdamState(*initial, network, adam);
+  if (initial && options.init_adam) {
+    const bool has_moments = std::any_of(initial->tensors.begin(), initial->tensors.end(),
+                                         [](const auto& t) { return t.first.rfind("adam/", 0) == 0; });
+    if (!has_moments)
+      std::fprintf(stderr, "notice: %s holds no optimizer state (weights only, as `grow` and `average` write them); Adam starts afresh\n",
+                   options.init_checkpoint.c_str());
+    GetAdamState(*initial, network, adam);
+  }
   at::Generator generator = at::detail::createCPUGenerator(static_cast<uint64_t>(options.seed));
   std::vector<LogRow> log;
   std::vector<ValidationRow> validation_log;

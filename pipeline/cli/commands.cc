@@ -538,7 +538,7 @@ int ModelInfoCommand(const std::vector<std::string>& args) {
         if (!o.checkpoint.empty()) {
           const Checkpoint checkpoint = LoadCheckpoint(o.checkpoint);
           network = NetworkFromCheckpoint(checkpoint, o.checkpoint);
-          std::cout << "checkpoint " << o.checkpoint << " (step " << checkpoint.meta.value("step", 0) << ")\n";
+          std::cout << "checkpoint " << o.checkpoint << " (" << WeightsProvenance(checkpoint) << ")\n";
         }
         std::cout << "config " << ConfigToJson(network->config).dump() << "\n\nparameters per module:\n";
         int64_t total = 0;
@@ -602,6 +602,42 @@ int GrowCommand(const std::vector<std::string>& args) {
       });
 }
 
+struct AverageOptions {
+  std::vector<std::string> checkpoints;
+  std::vector<double> weights;
+  std::string out;
+  void Check() const {
+    if (checkpoints.size() < 2) throw Error("give two or more --checkpoint files");
+    if (!weights.empty() && weights.size() != checkpoints.size())
+      throw Error(Msg() << weights.size() << " --weights for " << checkpoints.size() << " checkpoints");
+  }
+};
+
+constexpr char kAverageSummary[] =
+    "Write the mean of the weights of two or more checkpoints of the same network (branches trained on from the same weights, or one "
+    "run's later checkpoints): one network that renders at the cost of one. Only the weights are kept (no optimizer state, step 0); "
+    "train on from it with `train --init OUT`.";
+int AverageCommand(const std::vector<std::string>& args) {
+  return RunCommand<AverageOptions>(
+      "average", kAverageSummary, args,
+      [](po::options_description& d, AverageOptions* o) {
+        d.add_options()("checkpoint", po::value(&o->checkpoints)->multitoken()->required(), "the checkpoints to average")(
+            "weights", po::value(&o->weights)->multitoken(), "one weight per checkpoint (default: equal)")(
+            "out", po::value(&o->out)->required(), "the averaged checkpoint file");
+      },
+      [](const AverageOptions& o) {
+        std::vector<Checkpoint> checkpoints;
+        for (const std::string& file : o.checkpoints) checkpoints.push_back(LoadCheckpoint(file));
+        const Checkpoint mean = AverageCheckpoints(checkpoints, o.checkpoints, o.weights);
+        if (mean.meta.contains("config_kept_from_first"))
+          for (const auto& [field, value] : mean.meta["config_kept_from_first"].items())
+            std::cerr << "notice: the checkpoints differ in '" << field << "'; the average keeps " << o.checkpoints[0] << "'s "
+                      << value.dump() << "\n";
+        SaveCheckpoint(mean, o.out);
+        std::cout << "average: wrote " << o.out << " (the mean of " << checkpoints.size() << " checkpoints)\n";
+      });
+}
+
 int VersionCommand(const std::vector<std::string>&) {
   std::cout << "sparsenvs " << kVersion << "\n"
             << "blas: " << DescribeBlas(BoundBlas()) << "\n";
@@ -634,6 +670,7 @@ const std::vector<Command> kCommands = {
     {"bench", "speed against error: sweep render settings on an evaluation scene", BenchCommand},
     {"model-info", "parameters per module and FLOPs per ray of a checkpoint", ModelInfoCommand},
     {"grow", "a larger network that computes what a checkpoint computes", GrowCommand},
+    {"average", "the mean of the weights of checkpoints of one network", AverageCommand},
 };
 
 int HelpCommand(const std::vector<std::string>& args) {

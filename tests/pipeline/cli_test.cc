@@ -20,10 +20,19 @@ using testing::RunCli;
 
 int Lines(const std::string& s) { return static_cast<int>(std::count(s.begin(), s.end(), '\n')); }
 
+// A network small enough to write and read in milliseconds.
+NetworkConfig SmallConfig() {
+  NetworkConfig config;
+  config.enc_channels_1 = 8, config.enc_channels_2 = 8, config.enc_channels_3 = 8, config.enc_channels_4 = 16;
+  config.feature_transformer_heads = 2, config.feature_dim = 8, config.fusion_dim = 8, config.fusion_layers = 1;
+  config.fusion_heads = 2, config.ray_heads = 2, config.density_hidden = 8, config.color_hidden = 8;
+  return config;
+}
+
 TEST(CliTest, HelpListsEveryCommandAndEachHasItsOwnHelp) {
   const auto help = RunCli({"help"});
   EXPECT_EQ(help.status, 0);
-  for (const char* command : {"import-llff", "import-blender", "import-transforms", "export", "downscale", "train", "model-info", "grow"}) {
+  for (const char* command : {"import-llff", "import-blender", "import-transforms", "export", "downscale", "train", "model-info", "grow", "average"}) {
     EXPECT_NE(help.out.find(command), std::string::npos) << command;
     const auto own = RunCli({command, "--help"});
     EXPECT_EQ(own.status, 0) << command;
@@ -60,10 +69,7 @@ TEST(CliTest, UsageErrorsExitWithTwoAndOneLine) {
 
 TEST(CliTest, GrowWritesTheWiderNetworkAndRefusesToShrinkOne) {
   testing::TempDir dir;
-  NetworkConfig config;
-  config.enc_channels_1 = 8, config.enc_channels_2 = 8, config.enc_channels_3 = 8, config.enc_channels_4 = 16;
-  config.feature_transformer_heads = 2, config.feature_dim = 8, config.fusion_dim = 8, config.fusion_layers = 1;
-  config.fusion_heads = 2, config.ray_heads = 2, config.density_hidden = 8, config.color_hidden = 8;
+  const NetworkConfig config = SmallConfig();
   Network network(config);
   Checkpoint c;
   c.config = config;
@@ -87,6 +93,39 @@ TEST(CliTest, GrowWritesTheWiderNetworkAndRefusesToShrinkOne) {
   EXPECT_EQ(shrink.status, 1);
   EXPECT_EQ(Lines(shrink.err), 1) << shrink.err;
   EXPECT_NE(shrink.err.find("small.ckpt: color_hidden 8 cannot shrink to 4"), std::string::npos) << shrink.err;
+  EXPECT_FALSE(fs::exists(dir / "no.ckpt"));
+}
+
+TEST(CliTest, AverageWritesTheMeanOfTheWeightsAndRefusesOtherNetworks) {
+  testing::TempDir dir;
+  const NetworkConfig config = SmallConfig();
+  auto write = [&](const NetworkConfig& c, int seed, const std::string& name) {
+    torch::manual_seed(seed);
+    Network network(c);
+    Checkpoint checkpoint;
+    PutWeights(network, &checkpoint);
+    SaveCheckpoint(checkpoint, dir / name);
+    return (dir / name).string();
+  };
+  const std::string a = write(config, 1, "a.ckpt"), b = write(config, 2, "b.ckpt"), mean = (dir / "mean.ckpt").string();
+  const auto ok = RunCli({"average", "--checkpoint", a, b, "--weights", "3", "1", "--out", mean});
+  ASSERT_EQ(ok.status, 0) << ok.err;
+  const Checkpoint back = LoadCheckpoint(mean), first = LoadCheckpoint(a), second = LoadCheckpoint(b);
+  const std::string w = "model/density_mlp.0.weight";
+  const torch::Tensor expected = ((3.0 * first.tensors.at(w).to(torch::kDouble) + second.tensors.at(w).to(torch::kDouble)) / 4.0).to(torch::kFloat);
+  EXPECT_TRUE(torch::equal(back.tensors.at(w), expected));
+  EXPECT_EQ(back.meta["averaged_from"][0]["file"], a);
+
+  NetworkConfig wider = config;
+  wider.color_hidden = 12;
+  const std::string c = write(wider, 3, "c.ckpt");
+  const auto refused = RunCli({"average", "--checkpoint", a, c, "--out", (dir / "no.ckpt").string()});
+  EXPECT_EQ(refused.status, 1);
+  EXPECT_EQ(Lines(refused.err), 1) << refused.err;
+  EXPECT_NE(refused.err.find("c.ckpt: network config 'color_hidden' is 12"), std::string::npos) << refused.err;
+  EXPECT_FALSE(fs::exists(dir / "no.ckpt"));
+  EXPECT_EQ(RunCli({"average", "--checkpoint", a, "--out", (dir / "no.ckpt").string()}).status, 2);
+  EXPECT_EQ(RunCli({"average", "--checkpoint", a, b, "--weights", "1", "--out", (dir / "no.ckpt").string()}).status, 2);
   EXPECT_FALSE(fs::exists(dir / "no.ckpt"));
 }
 

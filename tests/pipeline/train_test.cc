@@ -621,6 +621,104 @@ TEST(CheckpointTest, ConfigFieldsAddedLaterDefaultToWhatOlderWeightsWereTrainedW
   EXPECT_FALSE(shipped.config.composite_background);
 }
 
+TEST(CheckpointTest, AveragedWeightsAreTheWeightedMeanOfOneNetworksCheckpoints) {
+  const NetworkConfig config = fixtures::TinyConfig();
+  auto checkpoint = [&](int seed) {
+    torch::manual_seed(seed);
+    Network network(config);
+    Checkpoint c;
+    PutWeights(network, &c);
+    for (auto& [name, tensor] : c.tensors) tensor = torch::randn_like(tensor);  // no zero-initialised biases shared by both
+    c.meta = {{"step", 100 * seed}};
+    c.tensors["adam/density_mlp.0.weight/exp_avg"] = torch::ones({2});
+    c.tensors["model/extra_count"] = torch::arange(3, torch::kInt64);
+    return c;
+  };
+  const Checkpoint a = checkpoint(1), b = checkpoint(2);
+  const Checkpoint mean = AverageCheckpoints({a, b}, {"a.ckpt", "b.ckpt"}, {1, 3});
+  int compared = 0;
+  for (const auto& [name, tensor] : a.tensors) {
+    if (name.rfind("model/", 0) != 0) {
+      EXPECT_FALSE(mean.tensors.count(name)) << name << ": only the weights are averaged";
+      continue;
+    }
+    const torch::Tensor& got = mean.tensors.at(name);
+    EXPECT_EQ(got.scalar_type(), tensor.scalar_type()) << name;
+    if (name == "model/extra_count") {
+      EXPECT_TRUE(torch::equal(got, tensor));
+      continue;
+    }
+    // The reference in fp64: (a + 3 b) / 4, rounded once to float.
+    const torch::Tensor expected = ((tensor.to(torch::kDouble) + 3.0 * b.tensors.at(name).to(torch::kDouble)) / 4.0).to(torch::kFloat);
+    EXPECT_TRUE(torch::equal(got, expected)) << name;
+    ASSERT_FALSE(torch::equal(tensor, b.tensors.at(name))) << name << ": the two networks must differ for the test to mean something";
+    ++compared;
+  }
+  EXPECT_GT(compared, 20);
+  ASSERT_EQ(mean.meta["averaged_from"].size(), 2u);
+  EXPECT_EQ(mean.meta["averaged_from"][1]["file"], "b.ckpt");
+  EXPECT_EQ(mean.meta["averaged_from"][1]["step"], 200);
+  EXPECT_DOUBLE_EQ(mean.meta["averaged_from"][1]["weight"].get<double>(), 0.75);
+  EXPECT_EQ(WeightsProvenance(mean), "the mean of 2 checkpoints");
+  EXPECT_EQ(WeightsProvenance(b), "step 200");
+  // The mean of a checkpoint with itself is that checkpoint, bit for bit, and it loads as a network.
+  const Checkpoint same = AverageCheckpoints({a, a, a}, {"a.ckpt", "a.ckpt", "a.ckpt"});
+  for (const auto& [name, tensor] : same.tensors) EXPECT_TRUE(torch::equal(tensor, a.tensors.at(name))) << name;
+  Network loaded = NetworkFromCheckpoint(mean, "mean");
+  EXPECT_TRUE(torch::equal(loaded->named_parameters()["density_mlp.0.weight"], mean.tensors.at("model/density_mlp.0.weight")));
+
+  // How the weights render may differ: the average renders as the first checkpoint does, and says so.
+  Checkpoint composited = checkpoint(3);
+  composited.config.composite_background = true;
+  composited.config.fine_samples = 8;
+  const Checkpoint mixed = AverageCheckpoints({a, composited}, {"a.ckpt", "c.ckpt"});
+  EXPECT_FALSE(mixed.config.composite_background);
+  EXPECT_EQ(mixed.config.fine_samples, a.config.fine_samples);
+  EXPECT_EQ(mixed.meta["config_kept_from_first"], nlohmann::json({{"composite_background", false}, {"fine_samples", 16}}));
+  EXPECT_FALSE(mean.meta.contains("config_kept_from_first"));
+
+  // Different networks, different tensors and bad weights are refused with the file that differs.
+  Checkpoint wider = checkpoint(3);
+  wider.config.density_hidden = 24;
+  testing::ExpectError([&] { AverageCheckpoints({a, wider}, {"a.ckpt", "w.ckpt"}); },
+                       "w.ckpt: network config 'density_hidden' is 24, a.ckpt has 16");
+  Checkpoint missing = checkpoint(3);
+  missing.tensors.erase("model/density_mlp.0.weight");
+  testing::ExpectError([&] { AverageCheckpoints({a, missing}, {"a.ckpt", "m.ckpt"}); }, "m.ckpt: has no tensor 'model/density_mlp.0.weight'");
+  Checkpoint extra = checkpoint(3);
+  extra.tensors["model/surplus"] = torch::zeros({1});
+  testing::ExpectError([&] { AverageCheckpoints({a, extra}, {"a.ckpt", "e.ckpt"}); }, "e.ckpt: tensor 'model/surplus' is not in a.ckpt");
+  Checkpoint reshaped = checkpoint(3);
+  reshaped.tensors["model/density_mlp.0.weight"] = reshaped.tensors["model/density_mlp.0.weight"].flatten();
+  testing::ExpectError([&] { AverageCheckpoints({a, reshaped}, {"a.ckpt", "r.ckpt"}); }, "r.ckpt: tensor 'model/density_mlp.0.weight'");
+  Checkpoint counted = checkpoint(3);
+  counted.tensors["model/extra_count"] = torch::arange(1, 4, torch::kInt64);
+  testing::ExpectError([&] { AverageCheckpoints({a, counted}, {"a.ckpt", "c.ckpt"}); }, "c.ckpt: tensor 'model/extra_count' is not a float and differs");
+  testing::ExpectError([&] { AverageCheckpoints({a, b}, {"a.ckpt", "b.ckpt"}, {1, -1}); }, "weight -1");
+  testing::ExpectError([&] { AverageCheckpoints({a, b}, {"a.ckpt", "b.ckpt"}, {0, 0}); }, "sum to zero");
+  testing::ExpectError([&] { AverageCheckpoints({a, b}, {"a.ckpt", "b.ckpt"}, {1}); }, "1 weights for 2 checkpoints");
+}
+
+TEST(CheckpointTest, TheShippedAverageIsTheMeanOfTheCheckpointsItNames) {
+  // examples/weights/AVERAGE_COMMAND.sh wrote it; a branch trained on since must be averaged again.
+  const fs::path root(SPARSENVS_SOURCE_DIR);
+  const Checkpoint shipped = LoadCheckpoint(root / "examples/weights/default/averaged.ckpt");
+  std::vector<Checkpoint> inputs;
+  std::vector<std::string> files;
+  for (const nlohmann::json& input : shipped.meta.at("averaged_from")) {
+    files.push_back(input.at("file"));
+    EXPECT_DOUBLE_EQ(input.at("weight").get<double>(), 1.0 / shipped.meta.at("averaged_from").size()) << "the command averages alike";
+    inputs.push_back(LoadCheckpoint(root / files.back()));
+    EXPECT_EQ(inputs.back().meta.value("step", 0), input.at("step").get<int>()) << files.back() << " has trained on since";
+  }
+  ASSERT_GE(inputs.size(), 2u);
+  const Checkpoint again = AverageCheckpoints(inputs, files);
+  EXPECT_EQ(again.meta, shipped.meta);
+  ASSERT_EQ(again.tensors.size(), shipped.tensors.size());
+  for (const auto& [name, tensor] : again.tensors) EXPECT_TRUE(torch::equal(tensor, shipped.tensors.at(name))) << name;
+  EXPECT_EQ(ConfigToJson(again.config), ConfigToJson(shipped.config));
+}
+
 TEST(GrowTest, TheGrownNetworkComputesWhatTheCheckpointComputesAndItsNewWeightsLearn) {
   NetworkConfig config = fixtures::TinyConfig();  // 1 fusion layer, density and colour MLPs 16 wide
   Network original(config);
