@@ -1,5 +1,6 @@
 #include "pipeline/checkpoint.h"
 
+#include <algorithm>
 #include <cmath>
 #include <cstring>
 
@@ -192,7 +193,6 @@ Checkpoint AverageCheckpoints(const std::vector<Checkpoint>& checkpoints, const 
   if (reference.empty()) throw Error(Msg() << origins[0] << ": checkpoint holds no model weights");
   Checkpoint mean;
   mean.config = first.config;
-  mean.meta = json::object();
   std::map<std::string, torch::Tensor> sums;
   json inputs = json::array();
   for (size_t i = 0; i < checkpoints.size(); ++i) {
@@ -332,6 +332,10 @@ void PutAdamState(Network& network, torch::optim::Adam& adam, Checkpoint* checkp
     checkpoint->tensors["adam/" + p.key() + "/exp_avg_sq"] = state.exp_avg_sq();
     checkpoint->tensors["adam/" + p.key() + "/step"] = torch::full({1}, static_cast<int64_t>(state.step()), torch::kInt64);
   }
+}
+
+bool HasAdamState(const Checkpoint& checkpoint) {
+  return std::any_of(checkpoint.tensors.begin(), checkpoint.tensors.end(), [](const auto& t) { return t.first.rfind("adam/", 0) == 0; });
 }
 
 void GetAdamState(const Checkpoint& checkpoint, Network& network, torch::optim::Adam& adam) {

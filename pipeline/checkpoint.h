@@ -80,5 +80,7 @@ Network GrowNetwork(const Checkpoint& checkpoint, const NetworkConfig& to, const
 // Adam's per-parameter state (step, exp_avg, exp_avg_sq) under "adam/", keyed by parameter name.
 void PutAdamState(Network& network, torch::optim::Adam& adam, Checkpoint* checkpoint);
 void GetAdamState(const Checkpoint& checkpoint, Network& network, torch::optim::Adam& adam);
+// Whether the checkpoint holds any Adam state (a training checkpoint does; `grow` and `average` write weights only).
+bool HasAdamState(const Checkpoint& checkpoint);
 
 }  // namespace sparsenvs

@@ -285,9 +285,7 @@ TrainSummary TrainOnScenes(const TrainOptions& options, const std::vector<Traini
   }
   const int threads = options.step_threads > 0 ? options.step_threads : at::get_num_threads();
   if (initial && options.init_adam) {
-    const bool has_moments = std::any_of(initial->tensors.begin(), initial->tensors.end(),
-                                         [](const auto& t) { return t.first.rfind("adam/", 0) == 0; });
-    if (!has_moments)
+    if (!HasAdamState(*initial))
       std::fprintf(stderr, "notice: %s holds no optimizer state (weights only, as `grow` and `average` write them); Adam starts afresh\n",
                    options.init_checkpoint.c_str());
     GetAdamState(*initial, network, adam);

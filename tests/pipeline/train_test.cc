@@ -655,6 +655,8 @@ TEST(CheckpointTest, AveragedWeightsAreTheWeightedMeanOfOneNetworksCheckpoints) 
     ++compared;
   }
   EXPECT_GT(compared, 20);
+  EXPECT_TRUE(HasAdamState(a));
+  EXPECT_FALSE(HasAdamState(mean));
   ASSERT_EQ(mean.meta["averaged_from"].size(), 2u);
   EXPECT_EQ(mean.meta["averaged_from"][1]["file"], "b.ckpt");
   EXPECT_EQ(mean.meta["averaged_from"][1]["step"], 200);
