@@ -38,6 +38,18 @@ double Percentile(std::vector<double> values, double percent) {
   return values[lo] + (rank - lo) * (values[hi] - values[lo]);
 }
 
+// Depths of the model's points that project into the view's image.
+std::vector<double> DepthsInFrustum(const ColmapModel& model, const SceneView& view) {
+  std::vector<double> depths;
+  for (const auto& [id, point] : model.points3d) {
+    const Eigen::Vector3d x = view.cam_from_world * point.xyz;
+    if (!(x.z() > 0)) continue;
+    const Eigen::Vector2d pixel = view.camera.Project(x);
+    if (pixel.x() >= 0 && pixel.x() < view.camera.width && pixel.y() >= 0 && pixel.y() < view.camera.height) depths.push_back(x.z());
+  }
+  return depths;
+}
+
 }  // namespace
 
 void SfmOptions::Check() const {
@@ -304,6 +316,9 @@ Scene Normalize(const NormalizeOptions& o) {
   if (!fs::exists(ws.SparseDir() / "cameras.bin") && !fs::exists(ws.SparseDir() / "cameras.txt"))
     throw Error(Msg() << o.workspace << ": no COLMAP model (colmap/sparse/0); run `sparsenvs sfm` first");
   const ColmapModel model = ReadColmapModel(ws.SparseDir());
+  std::set<std::string> registered;  // held-out photos, registered into the fixed model
+  if (const auto reg = ws.ReadStage("register"))
+    for (const std::string& name : reg->params.value("names", std::vector<std::string>{})) registered.insert(name);
   Scene scene;
   for (const auto& [id, image] : model.images) {
     SceneView view;
@@ -316,14 +331,19 @@ Scene Normalize(const NormalizeOptions& o) {
     if (depths.size() < 2) throw Error(Msg() << ws.SparseDir().string() << ": image " << image.name << " sees fewer than 2 points");
     view.near = Percentile(depths, 0.1);
     view.far = Percentile(depths, 99.9);
+    if (registered.count(image.name)) {
+      view.split = "test";
+      // A registered photo observes only the points it matched, which can leave out the far ones
+      // in its frustum: a far bound short of the background squeezes it onto the far plane. The
+      // points in its frustum may widen the far bound; the near one stays its own, as a bound
+      // too near costs the samples where inverse-depth sampling puts them most densely.
+      const std::vector<double> in_frustum = DepthsInFrustum(model, view);
+      if (in_frustum.size() >= 2) view.far = std::max(view.far, Percentile(in_frustum, 99.9));
+    }
     if (!(view.near > 0)) view.near = 0.01 * view.far;  // points behind the camera: keep a positive bound
     scene.views.push_back(view);
   }
   std::sort(scene.views.begin(), scene.views.end(), [](const SceneView& a, const SceneView& b) { return a.name < b.name; });
-  if (const auto reg = ws.ReadStage("register"))
-    for (const std::string& name : reg->params.value("names", std::vector<std::string>{}))
-      for (SceneView& v : scene.views)
-        if (v.name == name) v.split = "test";
 
   // Recentre on the average camera and rescale, as LLFF's loader does (bd_factor 0.75).
   Eigen::Vector3d centre = Eigen::Vector3d::Zero(), forward = Eigen::Vector3d::Zero(), down = Eigen::Vector3d::Zero();
