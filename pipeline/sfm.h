@@ -56,7 +56,8 @@ struct NormalizeOptions {
 // normalization.json}: per-image near/far from the 0.1 / 99.9 percentile depths of the points it
 // sees (as LLFF's imgs2poses), then the poses recentred on their average camera and scaled so that
 // the smallest near bound is 1 / 0.75 (as LLFF's loader); the similarity is kept in normalization.json.
-// Photos added by `register` are test views and take no part in the recentring and rescaling.
+// Photos added by `register` are test views and take no part in the recentring and rescaling; their
+// far bound is widened to the 99.9 percentile depth of the model's points inside their frustum.
 Scene Normalize(const NormalizeOptions& options);
 
 }  // namespace sparsenvs
