@@ -57,8 +57,12 @@ struct ProtocolScene {
   TrainingScene data;
   bool llff = true;
   std::vector<int> test, train;
-  // The protocol's sources for a test view: the `count` nearest train views.
-  std::vector<int> SourcesFor(int target, int count = 3) const { return NearestViews(data, target, train, count); }
+  // The protocol's sources for a test view: the `count` nearest train views, by camera-centre
+  // distance (LLFF) or viewing-direction angle (Blender) whatever the scene's kind: an LLFF folder of
+  // an inward-facing capture still follows the LLFF rule.
+  std::vector<int> SourcesFor(int target, int count = 3) const {
+    return NearestViews(data, target, train, count, llff ? Nearness::kCentreDistance : Nearness::kViewAngle);
+  }
 };
 ProtocolScene LoadProtocolScene(const std::string& dir, const std::string& protocol);  // protocol: "llff" or "blender"
 

@@ -124,14 +124,15 @@ Rigid3 MirroredPose(const Rigid3& cam_from_world) {
 
 std::pair<double, double> RayRange(const TrainingView& view) { return {0.9 * view.near, 1.1 * view.far}; }
 
-std::vector<int> NearestViews(const TrainingScene& scene, int target, const std::vector<int>& candidates, int count) {
+std::vector<int> NearestViews(const TrainingScene& scene, int target, const std::vector<int>& candidates, int count, Nearness by) {
+  if (by == Nearness::kBySceneKind) by = scene.kind == SceneKind::kForwardFacing ? Nearness::kCentreDistance : Nearness::kViewAngle;
   const Rigid3& t = scene.views[target].cam_from_world;
   std::vector<std::pair<double, int>> scored;
   for (int c : candidates) {
     if (c == target) continue;
     const Rigid3& p = scene.views[c].cam_from_world;
-    const double score = scene.kind == SceneKind::kForwardFacing ? (p.centre - t.centre).norm()
-                                                                 : std::acos(std::clamp(p.ViewDirection().dot(t.ViewDirection()), -1.0, 1.0));
+    const double score = by == Nearness::kCentreDistance ? (p.centre - t.centre).norm()
+                                                         : std::acos(std::clamp(p.ViewDirection().dot(t.ViewDirection()), -1.0, 1.0));
     scored.emplace_back(score, c);
   }
   std::sort(scored.begin(), scored.end());

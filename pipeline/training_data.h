@@ -67,10 +67,15 @@ Rigid3 MirroredPose(const Rigid3& cam_from_world);
 // loaders do for forward-facing scenes.
 std::pair<double, double> RayRange(const TrainingView& view);
 
+// How NearestViews ranks views: by the scene's kind (camera-centre distance for forward-facing
+// scenes, viewing-direction angle for object scenes), or by one of the two whatever the kind, as
+// the evaluation protocols of DESIGN §5 do (LLFF: centre distance; Blender: angle).
+enum class Nearness { kBySceneKind, kCentreDistance, kViewAngle };
+
 // The `count` views nearest to `target` among `candidates` (indices into scene.views, target
-// excluded): by camera-centre distance for forward-facing scenes, by viewing-direction angle for
-// object scenes (DESIGN §5).
-std::vector<int> NearestViews(const TrainingScene& scene, int target, const std::vector<int>& candidates, int count);
+// excluded), nearest first.
+std::vector<int> NearestViews(const TrainingScene& scene, int target, const std::vector<int>& candidates, int count,
+                              Nearness by = Nearness::kBySceneKind);
 
 // A training step's sources: `count` views drawn without replacement from the k·count views nearest
 // to `target` (all others in the scene when it has fewer), k = 2, or with pool_factor_max > 2 drawn

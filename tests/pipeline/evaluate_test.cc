@@ -4,6 +4,7 @@
 #include <gtest/gtest.h>
 
 #include <Eigen/Core>
+#include <Eigen/Geometry>
 #include <algorithm>
 #include <sstream>
 #include <nlohmann/json.hpp>
@@ -140,6 +141,32 @@ TEST(EvaluateTest, LlffProtocolRendersEveryEighthViewFromItsThreeNearest) {
   EXPECT_NO_THROW(o.Check());
   o.feature_scale = 5;
   EXPECT_THROW(o.Check(), Error);
+}
+
+// Five cameras around a target at the origin looking down +z: two near it but turned away (20°,
+// 30°), two far from it looking almost its way (0°, 1°). The LLFF protocol ranks by centre
+// distance and the Blender one by angle, whatever kind the scene was classified as; other callers
+// rank by the kind.
+TEST(EvaluateTest, ProtocolSourcesFollowTheProtocolWhateverTheScenesKind) {
+  auto camera = [](const Eigen::Vector3d& centre, double yaw_deg) {
+    TrainingView v;
+    v.cam_from_world.rotation = Eigen::AngleAxisd(yaw_deg * M_PI / 180, Eigen::Vector3d::UnitY()).toRotationMatrix();
+    v.cam_from_world.centre = centre;
+    return v;
+  };
+  ProtocolScene p;
+  p.data.kind = SceneKind::kObject;
+  p.data.views = {camera({0, 0, 0}, 0), camera({0.1, 0, 0}, 20), camera({0, 0, 5}, 0), camera({0.2, 0, 0}, 30), camera({5, 0, 0}, 1)};
+  p.test = {0};
+  p.train = {1, 2, 3, 4};
+  p.llff = true;
+  EXPECT_EQ(p.SourcesFor(0, 2), (std::vector<int>{1, 3}));
+  p.llff = false;
+  EXPECT_EQ(p.SourcesFor(0, 2), (std::vector<int>{2, 4}));
+  EXPECT_EQ(NearestViews(p.data, 0, p.train, 2), (std::vector<int>{2, 4}));
+  p.data.kind = SceneKind::kForwardFacing;
+  EXPECT_EQ(NearestViews(p.data, 0, p.train, 2), (std::vector<int>{1, 3}));
+  EXPECT_EQ(p.SourcesFor(0, 2), (std::vector<int>{2, 4}));  // still Blender
 }
 
 // Sources encoded above their size: the feature maps grow with the enlarged input (H/4 of it).
