@@ -16,6 +16,8 @@ import math
 import os
 import sys
 
+from source_parallax import angle  # degrees between two vectors
+
 
 def directions(scene, split):
     frames = json.load(open(os.path.join(scene, "transforms_%s.json" % split)))["frames"]
@@ -24,11 +26,6 @@ def directions(scene, split):
         m = frame["transform_matrix"]
         out["%s_%s.png" % (split, os.path.basename(frame["file_path"]))] = [-m[0][2], -m[1][2], -m[2][2]]
     return out
-
-
-def angle_deg(a, b):
-    dot = sum(x * y for x, y in zip(a, b)) / math.sqrt(sum(x * x for x in a) * sum(y * y for y in b))
-    return math.degrees(math.acos(max(-1.0, min(1.0, dot))))
 
 
 def main(per_view, scene="../shared/data/blender/lego", split_deg="12"):
@@ -42,10 +39,10 @@ def main(per_view, scene="../shared/data/blender/lego", split_deg="12"):
         unknown = [s for s in sources if s not in train]
         if unknown:
             sys.exit("%s: sources %s are not train views of %s" % (per_view, " ".join(unknown), scene))
-        angle = sum(angle_deg(test[row["view"]], train[s]) for s in sources) / len(sources)
-        angles.append(angle)
+        mean_angle = sum(angle(test[row["view"]], train[s]) for s in sources) / len(sources)
+        angles.append(mean_angle)
         scores.append(float(row["psnr"]))
-        print("%-16s %6.2f dB  sources %5.1f deg" % (row["view"], scores[-1], angle))
+        print("%-16s %6.2f dB  sources %5.1f deg" % (row["view"], scores[-1], mean_angle))
     if len(scores) < 3:
         sys.exit("%s: fewer than 3 views" % per_view)
     ma, ms = sum(angles) / len(angles), sum(scores) / len(scores)

@@ -7,11 +7,13 @@
 # RANKS: data-parallel processes (2, the default, is what the earlier branches ran; 1 is one process
 # whose steps spread their rays over both threads, the same batches at 0.75 of the step time).
 # EXTRA_SCENES: further training scene folders (globs) beside the procedural ones.
+# VIEWS: the sources per step as MIN MAX (2 4, the default run's, unless set); SEED: 1 unless set.
 set -euo pipefail
 cd "$(dirname "$0")/../../.."
 out=${1:?usage: branch_20001.sh OUT INIT [train arguments]}
 init=${2:?usage: branch_20001.sh OUT INIT [train arguments]}
 shift 2
+read -r min_views max_views <<< "${VIEWS:-2 4}"
 bash scripts/make_synth_data.sh 20 runs/synth
 resume=()
 [[ -f $out/latest.ckpt ]] && resume=(--resume)
@@ -24,7 +26,7 @@ exec bash scripts/train_distributed.sh "${RANKS:-2}" \
   --steps 200000 \
   --batch-rays 512 \
   --lr 1e-4 --lr-end 5e-5 --lr-decay-steps 6000 \
-  --min-views 2 --max-views 4 \
+  --min-views "${min_views}" --max-views "${max_views}" \
   --max-image-size 400 \
   --log-every 10 --checkpoint-every 100 --validate-every 500 \
-  --seed 1 "$@" "${resume[@]}"
+  --seed "${SEED:-1}" "$@" "${resume[@]}"
