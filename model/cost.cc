@@ -28,13 +28,14 @@ std::vector<ComponentCost> CostPerRay(const NetworkConfig& c, int views, int wid
   if (c.use_feature_transformer) feature += c.feature_transformer_layers * TransformerLayerMacs(p16, c.enc_channels_4);
 
   const double tokens = v + (c.use_class_token ? 1 : 0);
-  const double fusion_in = v * d * dd + 2 * d * dd;
+  const double pc = c.pixel_colours ? 1 : 0;  // pixel_colours: a view's colour (3) and the colour statistics (6)
+  const double fusion_in = v * d * dd + 2 * d * dd + pc * (v * 3 * dd + 6 * dd);
   const double fusion = c.fusion == "vit" ? c.fusion_layers * TransformerLayerMacs(tokens, dd) : tokens * 4 * dd * dd + 2 * tokens * tokens * dd;
   // Ray attention: per sample its projections and its row of scores over the ray's samples.
   const double ray = c.coarse_samples * (4 * dd * dd + 2 * c.coarse_samples * dd) +
                      (c.fine_samples > 0 ? (c.coarse_samples + c.fine_samples) * (4 * dd * dd + 2 * (c.coarse_samples + c.fine_samples) * dd) : 0);
   const double density = dd * h + 2 * h * h + h;
-  const double colour = v * (d * hc + 4 * hc + hc * hc + hc) + 2 * d * hc;
+  const double colour = v * (d * hc + 4 * hc + hc * hc + hc) + 2 * d * hc + pc * (v * 3 * hc + 6 * hc);
   return {{"feature_net", 2 * feature, "image"},
           {"view_fusion_input", 2 * samples * fusion_in, "ray"},
           {"view_fusion", 2 * samples * fusion, "ray"},

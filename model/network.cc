@@ -56,7 +56,7 @@ NetworkImpl::NetworkImpl(const NetworkConfig& c) : config(c) {
   config.Check();
   const int d = c.feature_dim, D = c.fusion_dim;
   feature_net = register_module("feature_net", FeatureNet(c));
-  fusion_in = register_module("fusion_in", torch::nn::Linear(3 * d, D));
+  fusion_in = register_module("fusion_in", torch::nn::Linear(3 * d + c.PixelColourInputs(), D));
   class_token = register_parameter("class_token", torch::randn({1, 1, D}) * 0.02);
   fusion_layers = register_module("fusion_layers", torch::nn::ModuleList());
   if (c.fusion == "vit") {
@@ -70,7 +70,7 @@ NetworkImpl::NetworkImpl(const NetworkConfig& c) : config(c) {
   density_mlp = register_module("density_mlp", torch::nn::Sequential(torch::nn::Linear(D, h), torch::nn::ReLU(), torch::nn::Linear(h, h),
                                                                      torch::nn::ReLU(), torch::nn::Linear(h, h), torch::nn::ReLU(),
                                                                      torch::nn::Linear(h, 1)));
-  color_in = register_module("color_in", torch::nn::Linear(3 * d + 4, c.color_hidden));
+  color_in = register_module("color_in", torch::nn::Linear(3 * d + 4 + c.PixelColourInputs(), c.color_hidden));
   color_mlp = register_module("color_mlp", torch::nn::Sequential(torch::nn::ReLU(), torch::nn::Linear(c.color_hidden, c.color_hidden),
                                                                  torch::nn::ReLU(), torch::nn::Linear(c.color_hidden, 1)));
 }
@@ -163,6 +163,14 @@ SampleFeatures NetworkImpl::FuseProjected(const SourceViews& s, const torch::Ten
   const torch::Tensor mean = (f * mask).sum(1) / denominator;  // [M,d]
   const torch::Tensor var = ((f - mean.unsqueeze(1)).pow(2) * mask).sum(1) / denominator;
   const torch::Tensor mean_var = torch::cat({mean, var}, -1);  // [M,2d]
+  // pixel_colours: each view's colour at the sample [M*V,3] and the colours' mean and variance [M,6].
+  torch::Tensor colour_rows, colour_stats;
+  if (config.pixel_colours) {
+    const torch::Tensor colour_mean = (colours * mask).sum(1) / denominator;
+    const torch::Tensor colour_var = ((colours - colour_mean.unsqueeze(1)).pow(2) * mask).sum(1) / denominator;
+    colour_rows = colours.reshape({m * colours.size(1), 3});
+    colour_stats = torch::cat({colour_mean, colour_var}, -1);
+  }
 
   // eq. (3): Linear([f || mean || var]) = W_f f + (W_mv [mean || var] + b); the second term is
   // computed once per sample instead of once per view (DESIGN §6).
@@ -174,8 +182,13 @@ SampleFeatures NetworkImpl::FuseProjected(const SourceViews& s, const torch::Ten
   {
     ProfileScope scope(profile, "view_fusion");
     const torch::Tensor w_in = fusion_in->weight;
-    torch::Tensor tokens = F::linear(f_rows, w_in.narrow(1, 0, d)).view({m, v, dd}) +
-                           F::linear(mean_var, w_in.narrow(1, d, 2 * d), fusion_in->bias).unsqueeze(1);  // [M,V,D]
+    torch::Tensor per_view_in = F::linear(f_rows, w_in.narrow(1, 0, d));
+    torch::Tensor per_sample_in = F::linear(mean_var, w_in.narrow(1, d, 2 * d), fusion_in->bias);
+    if (config.pixel_colours) {
+      per_view_in = per_view_in + F::linear(colour_rows, w_in.narrow(1, 3 * d, 3));
+      per_sample_in = per_sample_in + F::linear(colour_stats, w_in.narrow(1, 3 * d + 3, 6));
+    }
+    torch::Tensor tokens = per_view_in.view({m, v, dd}) + per_sample_in.unsqueeze(1);  // [M,V,D]
     const int64_t layers = static_cast<int64_t>(fusion_layers->size());
     auto run_layer = [&](int64_t i, const torch::Tensor& x, const torch::Tensor& ignore) {
       const auto& layer = (*fusion_layers)[i];
@@ -215,9 +228,13 @@ SampleFeatures NetworkImpl::FuseProjected(const SourceViews& s, const torch::Ten
   const torch::Tensor source = UnitRows(points.unsqueeze(1) - s.centres.unsqueeze(0));  // [M,V,3]
   const torch::Tensor delta = torch::cat({target - source, (target * source).sum(-1, true)}, -1);  // [M,V,4]
   const torch::Tensor w_c = color_in->weight;
-  const torch::Tensor per_view = F::linear(f_rows, w_c.narrow(1, 0, d)) + F::linear(delta.reshape({m * v, 4}), w_c.narrow(1, 3 * d, 4));
-  const torch::Tensor hidden = per_view.view({m, v, config.color_hidden}) +
-                               F::linear(mean_var, w_c.narrow(1, d, 2 * d), color_in->bias).unsqueeze(1);  // [M,V,hidden]
+  torch::Tensor per_view = F::linear(f_rows, w_c.narrow(1, 0, d)) + F::linear(delta.reshape({m * v, 4}), w_c.narrow(1, 3 * d, 4));
+  torch::Tensor per_sample = F::linear(mean_var, w_c.narrow(1, d, 2 * d), color_in->bias);
+  if (config.pixel_colours) {
+    per_view = per_view + F::linear(colour_rows, w_c.narrow(1, 3 * d + 4, 3));
+    per_sample = per_sample + F::linear(colour_stats, w_c.narrow(1, 3 * d + 7, 6));
+  }
+  const torch::Tensor hidden = per_view.view({m, v, config.color_hidden}) + per_sample.unsqueeze(1);  // [M,V,hidden]
   torch::Tensor logits = color_mlp->forward(hidden).squeeze(-1);                                        // [M,V]
   logits = torch::where(ignore_views & seen, NegativeInfinity(logits), logits);
   const torch::Tensor blend = torch::softmax(logits, 1) * seen_scale;

@@ -27,6 +27,14 @@ struct NetworkConfig {
   // Trained with what a ray leaves transparent taking its scene's background colour (Blender
   // scenes: white; RenderOptions::background); false: black, as every checkpoint before the field.
   bool composite_background = false;
+  // The view tokens and the colour head also read each source's own pixel colour at the sample
+  // (bilinear, at the sources' resolution) and the colours' mean and variance over the views that
+  // see it: photo-consistency at the pixels' scale, which the H/4 feature maps blur. Their weights
+  // are columns appended to fusion_in and color_in, so `grow --pixel-colours` adds them as zeros.
+  bool pixel_colours = false;
+  // Inputs pixel_colours appends to fusion_in and color_in: the view's colour (3), then the mean and
+  // variance over the views (6).
+  int PixelColourInputs() const { return pixel_colours ? 9 : 0; }
 
   // Throws std::invalid_argument naming the field for inconsistent values.
   void Check() const;
@@ -41,11 +49,12 @@ void ForEachConfigField(Config& c, F&& f) {
       f("fusion_layers", c.fusion_layers), f("fusion_heads", c.fusion_heads), f("ray_heads", c.ray_heads),
       f("density_hidden", c.density_hidden), f("color_hidden", c.color_hidden), f("coarse_samples", c.coarse_samples),
       f("fine_samples", c.fine_samples), f("use_feature_transformer", c.use_feature_transformer),
-      f("use_class_token", c.use_class_token), f("fusion", c.fusion), f("composite_background", c.composite_background);
+      f("use_class_token", c.use_class_token), f("fusion", c.fusion), f("composite_background", c.composite_background),
+      f("pixel_colours", c.pixel_colours);
 }
 
 // Fields added after checkpoints were shipped: a config without one means the default, which is
 // what those checkpoints were trained with. Every other field must be present.
-inline bool ConfigFieldMayBeAbsent(const std::string& name) { return name == "composite_background"; }
+inline bool ConfigFieldMayBeAbsent(const std::string& name) { return name == "composite_background" || name == "pixel_colours"; }
 
 }  // namespace sparsenvs

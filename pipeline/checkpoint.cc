@@ -253,6 +253,7 @@ NetworkConfig GrownConfig(const NetworkConfig& from, const Growth& growth, const
   grow(growth.enc_channels_1, &to.enc_channels_1, "enc_channels_1");
   grow(growth.enc_channels_2, &to.enc_channels_2, "enc_channels_2");
   grow(growth.enc_channels_3, &to.enc_channels_3, "enc_channels_3");
+  to.pixel_colours = from.pixel_colours || growth.pixel_colours;
   if (to.fusion_layers != from.fusion_layers && from.fusion != "vit")
     throw Error(Msg() << origin << ": only a \"vit\" fusion can take more layers (this one is \"" << from.fusion << "\")");
   return to;
@@ -283,9 +284,10 @@ torch::Tensor OldInputColumns(const std::vector<int64_t>& old_parts, const std::
 
 Network GrowNetwork(const Checkpoint& checkpoint, const NetworkConfig& to, const std::string& origin) {
   // Only the sizes GrownConfig changes may differ: any other change would alter the function.
-  const Growth growth{to.density_hidden, to.color_hidden, to.fusion_layers, to.enc_channels_1, to.enc_channels_2, to.enc_channels_3};
+  const Growth growth{to.density_hidden, to.color_hidden, to.fusion_layers, to.enc_channels_1, to.enc_channels_2, to.enc_channels_3,
+                      to.pixel_colours};
   if (ConfigToJson(GrownConfig(checkpoint.config, growth, origin)) != ConfigToJson(to))
-    throw Error(Msg() << origin << ": only density_hidden, color_hidden, fusion_layers and enc_channels_1-3 can grow");
+    throw Error(Msg() << origin << ": only density_hidden, color_hidden, fusion_layers and enc_channels_1-3 can grow, and pixel_colours be added");
   Network network(to);
   torch::NoGradGuard no_grad;
   auto fill = [&](const std::string& name, torch::Tensor& target) {

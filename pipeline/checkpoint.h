@@ -65,6 +65,7 @@ struct Growth {
   // Wider feature-net encoder at H/2, H/4, H/8 (0: keep). The H/16 width stays: it is the d_model
   // of the feature Transformer, whose LayerNorms would see the new channels.
   int enc_channels_1 = 0, enc_channels_2 = 0, enc_channels_3 = 0;
+  bool pixel_colours = false;  // add NetworkConfig::pixel_colours' inputs (false: keep)
 };
 // The checkpoint's configuration with `growth` applied. Throws sparsenvs::Error naming `origin` for a
 // size below the checkpoint's or extra layers on an "mha" fusion.

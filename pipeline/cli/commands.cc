@@ -574,7 +574,7 @@ struct GrowOptions {
 
 constexpr char kGrowSummary[] =
     "Write a larger network that computes exactly what --checkpoint computes: wider density or colour MLPs, more "
-    "view-fusion layers, a wider feature-net encoder. New units start with zero outgoing weights and new layers as the identity; train it further "
+    "view-fusion layers, a wider feature-net encoder, the sources' pixel colours as inputs. New units start with zero outgoing weights and new layers as the identity; train it further "
     "with `train --init OUT`. Only the weights are kept (no optimizer state, step 0).";
 int GrowCommand(const std::vector<std::string>& args) {
   return RunCommand<GrowOptions>(
@@ -587,7 +587,9 @@ int GrowCommand(const std::vector<std::string>& args) {
             "fusion-layers", po::value(&o->growth.fusion_layers)->default_value(0), "view-fusion layers (0: keep)")(
             "enc-channels-1", po::value(&o->growth.enc_channels_1)->default_value(0), "feature-net channels at H/2 (0: keep)")(
             "enc-channels-2", po::value(&o->growth.enc_channels_2)->default_value(0), "feature-net channels at H/4 (0: keep)")(
-            "enc-channels-3", po::value(&o->growth.enc_channels_3)->default_value(0), "feature-net channels at H/8 (0: keep)");
+            "enc-channels-3", po::value(&o->growth.enc_channels_3)->default_value(0), "feature-net channels at H/8 (0: keep)")(
+            "pixel-colours", po::bool_switch(&o->growth.pixel_colours),
+            "the view tokens and the colour head also read the sources' pixel colours and their mean and variance (zero weights)");
       },
       [](const GrowOptions& o) {
         const Checkpoint from = LoadCheckpoint(o.checkpoint);

@@ -169,71 +169,103 @@ TEST(NetworkTest, EarlyTerminationLeavesOutOnlySamplesPastTheCoarseSurface) {
 }
 
 TEST(NetworkTest, PermutingSourceViewsChangesNothing) {
-  for (bool class_token : {true, false}) {
+  for (auto [class_token, pixel_colours] : {std::pair{true, false}, {false, false}, {true, true}}) {
     NetworkConfig config = TinyConfig();
     config.use_class_token = class_token;
+    config.pixel_colours = pixel_colours;
     Fixture f = Build(4, torch::kFloat32, 1.0, config);
     const RayBatch rays = TargetRays(32, 1, torch::kFloat32);
     const torch::Tensor points = SamplePoints(rays, 10);
     const SampleOutput a = f.network->forward(f.sources, points, rays.directions);
     const SampleOutput b = f.network->forward(Subset(f.sources, torch::tensor({2, 0, 3, 1})), points, rays.directions);
-    EXPECT_LT((a.sigma - b.sigma).abs().max().item<float>(), 1e-5) << "class token " << class_token;
-    EXPECT_LT((a.rgb - b.rgb).abs().max().item<float>(), 1e-5) << "class token " << class_token;
+    EXPECT_LT((a.sigma - b.sigma).abs().max().item<float>(), 1e-5) << "class token " << class_token << ", pixel colours " << pixel_colours;
+    EXPECT_LT((a.rgb - b.rgb).abs().max().item<float>(), 1e-5) << "class token " << class_token << ", pixel colours " << pixel_colours;
     EXPECT_GT(a.view_count.min().item<float>(), 0) << "the test should see samples from several views";
   }
 }
 
 TEST(NetworkTest, AViewThatSeesNothingEqualsNoView) {
-  Fixture f = Build(3);
-  // A fourth camera behind the others, looking away from the scene: it sees none of the samples.
-  torch::Tensor r, t;
-  LookAt(torch::tensor({0.0, 0.0, -8.0}), torch::tensor({0.0, 0.0, -20.0}), &r, &t);
-  const torch::Tensor extra = torch::rand({1, 3, 32, 40});
-  const SourceViews four = f.network->Encode(torch::cat({f.sources.images, extra}), torch::cat({f.sources.intrinsics, f.sources.intrinsics.narrow(0, 0, 1)}),
-                                             torch::cat({f.sources.rotation, r.unsqueeze(0)}), torch::cat({f.sources.translation, t.unsqueeze(0)}));
-  const RayBatch rays = TargetRays(16, 1, torch::kFloat32);
-  const torch::Tensor points = SamplePoints(rays, 10);
-  const SampleOutput with = f.network->forward(four, points, rays.directions);
-  const SampleOutput without = f.network->forward(f.sources, points, rays.directions);
-  EXPECT_TRUE(torch::equal(with.view_count, without.view_count));
-  EXPECT_LT((with.sigma - without.sigma).abs().max().item<float>(), 1e-5);
-  EXPECT_LT((with.rgb - without.rgb).abs().max().item<float>(), 1e-5);
+  for (bool pixel_colours : {false, true}) {
+    SCOPED_TRACE(pixel_colours ? "pixel colours" : "features only");
+    NetworkConfig config = TinyConfig();
+    config.pixel_colours = pixel_colours;
+    Fixture f = Build(3, torch::kFloat32, 1.0, config);
+    // A fourth camera behind the others, looking away from the scene: it sees none of the samples.
+    torch::Tensor r, t;
+    LookAt(torch::tensor({0.0, 0.0, -8.0}), torch::tensor({0.0, 0.0, -20.0}), &r, &t);
+    const torch::Tensor extra = torch::rand({1, 3, 32, 40});
+    const SourceViews four =
+        f.network->Encode(torch::cat({f.sources.images, extra}), torch::cat({f.sources.intrinsics, f.sources.intrinsics.narrow(0, 0, 1)}),
+                          torch::cat({f.sources.rotation, r.unsqueeze(0)}), torch::cat({f.sources.translation, t.unsqueeze(0)}));
+    const RayBatch rays = TargetRays(16, 1, torch::kFloat32);
+    const torch::Tensor points = SamplePoints(rays, 10);
+    const SampleOutput with = f.network->forward(four, points, rays.directions);
+    const SampleOutput without = f.network->forward(f.sources, points, rays.directions);
+    EXPECT_TRUE(torch::equal(with.view_count, without.view_count));
+    EXPECT_LT((with.sigma - without.sigma).abs().max().item<float>(), 1e-5);
+    EXPECT_LT((with.rgb - without.rgb).abs().max().item<float>(), 1e-5);
+  }
+}
+
+TEST(NetworkTest, OnlyPixelColoursLetTheSourcesPixelsReachTheDensity) {
+  // The same feature maps over other images: without pixel_colours the density reads the maps only
+  // (the colours are blended, not looked at); with it the density sees the pixels too.
+  for (bool pixel_colours : {false, true}) {
+    NetworkConfig config = TinyConfig();
+    config.pixel_colours = pixel_colours;
+    Fixture f = Build(3, torch::kFloat64, 1.0, config);
+    SourceViews other = f.sources;
+    other.images = torch::rand_like(f.sources.images);
+    const RayBatch rays = TargetRays(16, 1, torch::kFloat64);
+    const torch::Tensor points = SamplePoints(rays, 10);
+    const SampleOutput a = f.network->forward(f.sources, points, rays.directions);
+    const SampleOutput b = f.network->forward(other, points, rays.directions);
+    ASSERT_GT(a.view_count.max().item<double>(), 1);
+    const double change = (a.sigma - b.sigma).abs().max().item<double>();
+    if (pixel_colours) EXPECT_GT(change, 1e-6);
+    else EXPECT_EQ(change, 0);
+  }
 }
 
 TEST(NetworkTest, AutogradMatchesFiniteDifferencesInDoublePrecision) {
-  Fixture f = Build(3, torch::kFloat64);
-  const RayBatch rays = TargetRays(6, 1, torch::kFloat64);
-  const torch::Tensor points = SamplePoints(rays, 8);
-  const torch::Tensor z = StratifiedDepths(rays.near, rays.far, 8, true);
-  torch::manual_seed(9);
-  const torch::Tensor colour_weights = torch::rand({6, 3}, torch::kFloat64);
-  auto loss = [&] {
-    // Recompute the features too, so that the feature net's parameters are checked.
-    const SourceViews s = f.network->Encode(f.sources.images, f.sources.intrinsics, f.sources.rotation, f.sources.translation);
-    const SampleOutput out = f.network->forward(s, points, rays.directions);
-    const CompositeOutput c = Composite(out.sigma, out.rgb, z);
-    return (c.rgb * colour_weights).sum() + 0.1 * c.depth.sum();
-  };
-  f.network->zero_grad();
-  loss().backward();
-  int checked = 0;
-  for (const auto& item : f.network->named_parameters()) {
-    torch::Tensor p = item.value();
-    torch::NoGradGuard no_grad;
-    const torch::Tensor flat = p.view(-1), grad = p.grad().view(-1);
-    for (int64_t k : {int64_t{0}, flat.numel() / 2, flat.numel() - 1}) {
-      const double saved = flat[k].item<double>(), h = 1e-6;
-      flat[k] = saved + h;
-      const double up = loss().item<double>();
-      flat[k] = saved - h;
-      const double down = loss().item<double>();
-      flat[k] = saved;
-      const double numeric = (up - down) / (2 * h);
-      EXPECT_NEAR(grad[k].item<double>(), numeric, 1e-6 + 1e-4 * std::abs(numeric)) << item.key() << "[" << k << "]";
-      ++checked;
+  for (bool pixel_colours : {false, true}) {
+    SCOPED_TRACE(pixel_colours ? "pixel colours" : "features only");
+    NetworkConfig config = TinyConfig();
+    config.pixel_colours = pixel_colours;
+    Fixture f = Build(3, torch::kFloat64, 1.0, config);
+    const RayBatch rays = TargetRays(6, 1, torch::kFloat64);
+    const torch::Tensor points = SamplePoints(rays, 8);
+    const torch::Tensor z = StratifiedDepths(rays.near, rays.far, 8, true);
+    torch::manual_seed(9);
+    const torch::Tensor colour_weights = torch::rand({6, 3}, torch::kFloat64);
+    auto loss = [&] {
+      // Recompute the features too, so that the feature net's parameters are checked.
+      const SourceViews s = f.network->Encode(f.sources.images, f.sources.intrinsics, f.sources.rotation, f.sources.translation);
+      const SampleOutput out = f.network->forward(s, points, rays.directions);
+      const CompositeOutput c = Composite(out.sigma, out.rgb, z);
+      return (c.rgb * colour_weights).sum() + 0.1 * c.depth.sum();
+    };
+    f.network->zero_grad();
+    loss().backward();
+    int checked = 0;
+    for (const auto& item : f.network->named_parameters()) {
+      torch::Tensor p = item.value();
+      torch::NoGradGuard no_grad;
+      const torch::Tensor flat = p.view(-1), grad = p.grad().view(-1);
+      for (int64_t k : {int64_t{0}, flat.numel() / 2, flat.numel() - 1}) {
+        const double saved = flat[k].item<double>(), h = 1e-6;
+        flat[k] = saved + h;
+        const double up = loss().item<double>();
+        flat[k] = saved - h;
+        const double down = loss().item<double>();
+        flat[k] = saved;
+        const double numeric = (up - down) / (2 * h);
+        EXPECT_NEAR(grad[k].item<double>(), numeric, 1e-6 + 1e-4 * std::abs(numeric)) << item.key() << "[" << k << "]";
+        ++checked;
+      }
     }
+    EXPECT_GT(checked, 60);
   }
-  EXPECT_GT(checked, 60);
 }
 
 TEST(NetworkTest, HardCasesGiveFiniteOutputsAndGradients) {

@@ -728,7 +728,8 @@ TEST(GrowTest, TheGrownNetworkComputesWhatTheCheckpointComputesAndItsNewWeightsL
   PutWeights(original, &c);
   c.config = config;
   // TinyConfig's encoder is 8 / 8 / 12 / 16 wide; the decoder's up2 reads [H/8 map (12) | H/4 skip (8)].
-  const NetworkConfig to = GrownConfig(config, {40, 24, 3, 12, 16, 20}, "a.ckpt");
+  const NetworkConfig to = GrownConfig(config, {40, 24, 3, 12, 16, 20, true}, "a.ckpt");
+  EXPECT_TRUE(to.pixel_colours);
   EXPECT_EQ(to.density_hidden, 40);
   EXPECT_EQ(to.color_hidden, 24);
   EXPECT_EQ(to.fusion_layers, 3);
@@ -766,6 +767,11 @@ TEST(GrowTest, TheGrownNetworkComputesWhatTheCheckpointComputesAndItsNewWeightsL
   EXPECT_GT(grad_norm("color_mlp.3.weight", 1, 16), 0);
   EXPECT_GT(grad_norm("feature_net.head.weight", 1, 8), 0);  // the new H/4 channels' outgoing weights
   EXPECT_GT(grad_norm("feature_net.down3.conv1.weight", 1, 12), 0);
+  // The pixel colours' columns, appended to fusion_in ([f | mean | var] of d = 8 each) and color_in
+  // (the same and delta_d, 4).
+  EXPECT_EQ(grown->fusion_in->weight.size(1), 3 * 8 + 9);
+  EXPECT_GT(grad_norm("fusion_in.weight", 1, 3 * 8), 0);
+  EXPECT_GT(grad_norm("color_in.weight", 1, 3 * 8 + 4), 0);
   const torch::Tensor up2 = grown->named_parameters()["feature_net.up2.weight"].grad();
   EXPECT_GT(up2.narrow(1, 12, 8).abs().sum().item<double>(), 0);  // the new H/8 channels, between the two parts
   // The old skip channels moved from columns 12-19 to 20-27, with their weights (8 old outputs).
