@@ -163,13 +163,18 @@ SampleFeatures NetworkImpl::FuseProjected(const SourceViews& s, const torch::Ten
   const torch::Tensor mean = (f * mask).sum(1) / denominator;  // [M,d]
   const torch::Tensor var = ((f - mean.unsqueeze(1)).pow(2) * mask).sum(1) / denominator;
   const torch::Tensor mean_var = torch::cat({mean, var}, -1);  // [M,2d]
-  // pixel_colours: each view's colour at the sample [M*V,3] and the colours' mean and variance [M,6].
+  // pixel_colours: each view's colour less the mean over the views [M*V,3] (0 for a view that does
+  // not see the sample), and the mean and the standard deviation over the views [M,6]. Deviations
+  // are a few hundredths to a few tenths: scaled by kColourSpread, so that their zero-started weights
+  // change what a token gets at a pace like the features' (Adam moves each weight by about the rate).
   torch::Tensor colour_rows, colour_stats;
   if (config.pixel_colours) {
-    const torch::Tensor colour_mean = (colours * mask).sum(1) / denominator;
-    const torch::Tensor colour_var = ((colours - colour_mean.unsqueeze(1)).pow(2) * mask).sum(1) / denominator;
-    colour_rows = colours.reshape({m * colours.size(1), 3});
-    colour_stats = torch::cat({colour_mean, colour_var}, -1);
+    constexpr double kColourSpread = 4;
+    const torch::Tensor colour_mean = (colours * mask).sum(1) / denominator;                    // [M,3]
+    const torch::Tensor deviation = (colours - colour_mean.unsqueeze(1)) * mask;                // [M,V,3]
+    const torch::Tensor spread = (deviation.pow(2).sum(1) / denominator).sqrt();                // [M,3]
+    colour_rows = (kColourSpread * deviation).reshape({m * colours.size(1), 3});
+    colour_stats = torch::cat({colour_mean, kColourSpread * spread}, -1);
   }
 
   // eq. (3): Linear([f || mean || var]) = W_f f + (W_mv [mean || var] + b); the second term is

@@ -28,12 +28,13 @@ struct NetworkConfig {
   // scenes: white; RenderOptions::background); false: black, as every checkpoint before the field.
   bool composite_background = false;
   // The view tokens and the colour head also read each source's own pixel colour at the sample
-  // (bilinear, at the sources' resolution) and the colours' mean and variance over the views that
-  // see it: photo-consistency at the pixels' scale, which the H/4 feature maps blur. Their weights
-  // are columns appended to fusion_in and color_in, so `grow --pixel-colours` adds them as zeros.
+  // (bilinear, at the sources' resolution): how far it is from the mean over the views that see the
+  // sample, and that mean and the colours' spread: photo-consistency at the pixels' scale, which the
+  // H/4 feature maps blur. Their weights are columns appended to fusion_in and color_in, so
+  // `grow --pixel-colours` adds them as zeros.
   bool pixel_colours = false;
-  // Inputs pixel_colours appends to fusion_in and color_in: the view's colour (3), then the mean and
-  // variance over the views (6).
+  // Inputs pixel_colours appends to fusion_in and color_in: the view's colour less the mean (3), then
+  // the mean and the standard deviation over the views (6).
   int PixelColourInputs() const { return pixel_colours ? 9 : 0; }
 
   // Throws std::invalid_argument naming the field for inconsistent values.

@@ -589,7 +589,7 @@ int GrowCommand(const std::vector<std::string>& args) {
             "enc-channels-2", po::value(&o->growth.enc_channels_2)->default_value(0), "feature-net channels at H/4 (0: keep)")(
             "enc-channels-3", po::value(&o->growth.enc_channels_3)->default_value(0), "feature-net channels at H/8 (0: keep)")(
             "pixel-colours", po::bool_switch(&o->growth.pixel_colours),
-            "the view tokens and the colour head also read the sources' pixel colours and their mean and variance (zero weights)");
+            "the view tokens and the colour head also read the sources' pixel colours, their mean and spread (zero weights)");
       },
       [](const GrowOptions& o) {
         const Checkpoint from = LoadCheckpoint(o.checkpoint);

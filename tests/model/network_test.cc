@@ -274,10 +274,14 @@ TEST(NetworkTest, HardCasesGiveFiniteOutputsAndGradients) {
     int views;
     double scale;
     bool identical;
+    bool pixel_colours = false;
   };
   for (const Case& c : {Case{"2 views", 2, 1, false}, Case{"scale 1e-3", 3, 1e-3, false}, Case{"scale 1e3", 3, 1e3, false},
-                        Case{"identical views", 3, 1, true}}) {
-    Fixture f = Build(c.views, torch::kFloat32, c.scale);
+                        Case{"identical views", 3, 1, true}, Case{"identical views, pixel colours", 3, 1, true, true},
+                        Case{"scale 1e-3, pixel colours", 3, 1e-3, false, true}}) {
+    NetworkConfig config = TinyConfig();
+    config.pixel_colours = c.pixel_colours;  // identical views: every colour spread is exactly zero
+    Fixture f = Build(c.views, torch::kFloat32, c.scale, config);
     if (c.identical) f.sources = Subset(f.sources, torch::tensor({0, 0, 0}));
     RayBatch rays = TargetRays(24, c.scale, torch::kFloat32);
     // Some rays point away from every frustum, some samples lie behind the source cameras.
