@@ -77,13 +77,13 @@ struct NetworkImpl : torch::nn::Module {
 
   NetworkConfig config;
   FeatureNet feature_net{nullptr};
-  torch::nn::Linear fusion_in{nullptr};  // eq. (3) input: [f || mean || var (|| colour || its mean || var)] -> D
+  torch::nn::Linear fusion_in{nullptr};  // eq. (3) input: [f || mean || var (|| colour - mean || mean || spread)] -> D
   torch::Tensor class_token;             // [1,1,D]
   torch::nn::ModuleList fusion_layers{nullptr};
   SelfAttention ray_attention{nullptr};  // eq. (4)
   torch::nn::LayerNorm ray_norm{nullptr};
   torch::nn::Sequential density_mlp{nullptr};  // eq. (5)
-  torch::nn::Linear color_in{nullptr};         // eq. (6) input: [f || mean || var || delta_d (|| colour || its mean || var)] -> hidden
+  torch::nn::Linear color_in{nullptr};         // eq. (6) input: [f || mean || var || delta_d (|| colour - mean || mean || spread)] -> hidden
   torch::nn::Sequential color_mlp{nullptr};
 };
 TORCH_MODULE(Network);
