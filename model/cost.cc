@@ -28,7 +28,7 @@ std::vector<ComponentCost> CostPerRay(const NetworkConfig& c, int views, int wid
   if (c.use_feature_transformer) feature += c.feature_transformer_layers * TransformerLayerMacs(p16, c.enc_channels_4);
 
   const double tokens = v + (c.use_class_token ? 1 : 0);
-  const double pc = c.pixel_colours ? 1 : 0;  // pixel_colours: a view's colour (3) and the colour statistics (6)
+  const double pc = c.pixel_colours ? 1 : 0;  // pixel_colours: a view's colour less the mean (3), the mean and spread (6)
   const double fusion_in = v * d * dd + 2 * d * dd + pc * (v * 3 * dd + 6 * dd);
   const double fusion = c.fusion == "vit" ? c.fusion_layers * TransformerLayerMacs(tokens, dd) : tokens * 4 * dd * dd + 2 * tokens * tokens * dd;
   // Ray attention: per sample its projections and its row of scores over the ray's samples.
