@@ -542,6 +542,7 @@ void FurnitureOptions::Check() const {
   if (kind != "object" && kind != "forward") throw Error(Msg() << "--kind must be object or forward, got '" << kind << "'");
   if (out.empty()) throw Error("missing --out");
   if (count < 1) throw Error("--count must be at least 1");
+  if (first < 0) throw Error("--first must be >= 0");
   if (views < 0 || (views > 0 && views < 3)) throw Error("--views must be at least 3 (or 0 for the default)");
   if (width < 0 || height < 0 || (width > 0 && width < 16) || (height > 0 && height < 16)) throw Error("--width/--height must be >= 16");
   if (background != "white" && background != "random") throw Error(Msg() << "--background must be white or random, got '" << background << "'");
@@ -585,7 +586,7 @@ FurnitureReport SynthesizeFurniture(const FurnitureOptions& o) {
     return std::string(name);
   };
   auto worker = [&] {
-    for (int i = next++; i < o.count; i = next++) {
+    for (int i = o.first + next++; i < o.first + o.count; i = o.first + next++) {
       const std::string name = name_of(i);
       {
         std::lock_guard<std::mutex> lock(mutex);

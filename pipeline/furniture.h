@@ -50,6 +50,7 @@ struct FurnitureOptions {
   std::string kind = "object";                              // "object" or "forward"
   std::string out;
   int count = 0;               // scenes; object scene i shows model i of the seeded shuffle (wrapping around)
+  int first = 0;               // the scenes are numbered first .. first + count - 1, each as a run from 0 would render it
   int seed = 0;
   int views = 0;               // 0: 50 object, 30 forward
   int width = 0, height = 0;   // 0: 400 x 400 object, 400 x 300 forward

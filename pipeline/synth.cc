@@ -230,6 +230,7 @@ FurnitureOptions SynthOptions::Furniture() const {
   f.kind = kind.empty() ? "object" : kind;
   f.out = out;
   f.count = count;
+  f.first = first;
   f.seed = seed;
   f.views = views;
   f.width = width;
@@ -247,6 +248,7 @@ void SynthOptions::Check() const {
   }
   if (source != "procedural") throw Error(Msg() << "--source must be procedural or furniture, got '" << source << "'");
   if (count != 0) throw Error("--count applies to --source furniture only (procedural writes one scene)");
+  if (first != 0) throw Error("--first applies to --source furniture only");
   if (!kind.empty() && kind != "forward" && kind != "object") throw Error(Msg() << "--kind must be forward or object, got '" << kind << "'");
   if (out.empty()) throw Error("missing --out");
   if (views < 0 || (views > 0 && views < 3)) throw Error("--views must be at least 3 (or 0 for the default)");

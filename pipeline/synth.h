@@ -25,6 +25,7 @@ struct SynthOptions {
   // --source furniture only:
   std::string catalogues = FurnitureOptions().source;
   int count = 0;
+  int first = 0;
   std::string background = "white";
   int jobs = 0;
   void Check() const;  // throws sparsenvs::Error

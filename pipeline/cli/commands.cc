@@ -335,6 +335,8 @@ int SynthCommand(const std::vector<std::string>& args) {
             "height", po::value(&o->height)->default_value(o->height), "image height (0: procedural 189 / 200; furniture 300 / 400)")(
             "baseline", po::value(&o->baseline)->default_value(o->baseline), "procedural forward: camera spacing scale (1: LLFF-like)")(
             "count", po::value(&o->count)->default_value(o->count), "furniture: number of scenes")(
+            "first", po::value(&o->first)->default_value(o->first),
+            "furniture: number of the first scene (scenes first .. first + count - 1, as a run from 0 numbers and draws them)")(
             "catalogues", po::value(&o->catalogues)->default_value(o->catalogues), "furniture: folder of .sh3f catalogues (or one file)")(
             "background", po::value(&o->background)->default_value(o->background), "furniture object scenes: white (alpha kept) | random")(
             "jobs", po::value(&o->jobs)->default_value(o->jobs), "furniture: scenes rendered at once (0: the core count)");

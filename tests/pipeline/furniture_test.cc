@@ -205,6 +205,23 @@ TEST(Furniture, ObjectScenesAreDeterministicResumableAndReadable) {
   b.erase("manifest.json");
   EXPECT_EQ(a, b);
 
+  // Scenes 2 to 4 alone (--first 2 --count 3): the same files as those of the run from scene 0.
+  FurnitureOptions part = o;
+  part.first = 2;
+  part.count = 3;
+  part.out = (dir / "d").string();
+  const FurnitureReport some = SynthesizeFurniture(part);
+  EXPECT_EQ(some.written + some.skipped, 3);
+  auto d = testing::Snapshot(dir / "d");
+  d.erase("manifest.json");
+  std::map<std::string, std::string> expected;
+  for (const auto& [file, bytes] : a)
+    for (const char* scene : {"object_0002", "object_0003", "object_0004"})
+      if (file.rfind(scene, 0) == 0) expected.emplace(file, bytes);
+  EXPECT_FALSE(expected.empty());  // two models are drawn once among scenes 0-3; scene 4 repeats scene 0's
+  EXPECT_EQ(d, expected);
+  EXPECT_EQ(ReadJsonFile(dir / "d" / "manifest.json")["skipped"].size(), static_cast<size_t>(some.skipped));
+
   // Interrupted: one scene gone, a staged one left behind. The rerun writes only that one, the same bytes.
   const std::string victim = manifest["scenes"][0]["scene"];
   fs::remove_all(dir / "b" / victim);
@@ -259,6 +276,9 @@ TEST(Furniture, BadOptionsAndSources) {
   o.out = "x";
   EXPECT_THROW(o.Check(), Error);  // --count missing
   o.count = 1;
+  o.first = -1;
+  EXPECT_THROW(o.Check(), Error);
+  o.first = 0;
   o.kind = "sideways";
   EXPECT_THROW(o.Check(), Error);
   o.kind = "object";
