@@ -107,14 +107,28 @@ RenderOutput RenderRays(Network& network, const SourceViews& sources, const RayB
     const torch::Tensor background = options.background.to(out.coarse.rgb.options()).view({1, 3});
     for (CompositeOutput* c : {&out.coarse, &out.fine})
       if (c->rgb.defined()) c->rgb = c->rgb + (1 - c->opacity).unsqueeze(1) * background;
+  } else if (options.unseen_background.defined()) {
+    const torch::Tensor unseen = (coarse.count.sum(1) == 0).unsqueeze(1).to(out.coarse.rgb.dtype());  // [R,1]
+    const torch::Tensor background = options.unseen_background.to(out.coarse.rgb.options()).view({1, 3});
+    for (CompositeOutput* c : {&out.coarse, &out.fine})
+      if (c->rgb.defined()) c->rgb = c->rgb + unseen * (1 - c->opacity).unsqueeze(1) * background;
   }
   out.samples_per_ray = r > 0 ? samples / static_cast<double>(r) : 0;
   return out;
 }
 
+namespace {
+torch::Tensor Colour(const std::array<float, 3>& c) { return torch::tensor({c[0], c[1], c[2]}, torch::kFloat); }
+}  // namespace
+
 torch::Tensor RenderBackground(const NetworkConfig& config, const std::optional<std::array<float, 3>>& scene_background) {
   if (!config.composite_background || !scene_background) return {};
-  return torch::tensor({(*scene_background)[0], (*scene_background)[1], (*scene_background)[2]}, torch::kFloat);
+  return Colour(*scene_background);
+}
+
+torch::Tensor UnseenRayBackground(const NetworkConfig& config, const std::optional<std::array<float, 3>>& scene_background) {
+  if (config.composite_background || !scene_background) return {};
+  return Colour(*scene_background);
 }
 
 torch::Tensor RenderLoss(const RenderOutput& output, const torch::Tensor& target) {

@@ -35,11 +35,18 @@ struct RenderOptions {
   // [3]: the colour a ray's remaining transmittance takes (rgb + (1 - opacity) * background), as
   // NeRF renders its white-background synthetic scenes; undefined: black (nothing added).
   torch::Tensor background;
+  // [3]: the colour of what is left transparent on a ray none of whose coarse samples any source
+  // sees, where `background` is undefined. Weights trained to leave transparency black were never
+  // shown such a ray with a background to match, and nothing on it is evaluated; undefined: black.
+  torch::Tensor unseen_background;
 };
 
 // The background a network renders a scene over: the scene's, where the weights were trained to
 // composite one (NetworkConfig::composite_background), else undefined (black).
 torch::Tensor RenderBackground(const NetworkConfig& config, const std::optional<std::array<float, 3>>& scene_background);
+// The colour of the rays no source sees (RenderOptions::unseen_background): the scene's background
+// where the weights do not composite one, else undefined (RenderBackground covers every ray).
+torch::Tensor UnseenRayBackground(const NetworkConfig& config, const std::optional<std::array<float, 3>>& scene_background);
 
 struct RenderOutput {
   CompositeOutput coarse;

@@ -112,17 +112,21 @@ TEST(NetworkTest, RaysLeftOutOfTheFinePassKeepTheirCoarseResult) {
   EXPECT_LT(b.samples_per_ray, a.samples_per_ray);
 }
 
+// 24 rays of which no view sees the first 4, and the network made a thin scene (softplus of about
+// -4 per sample), so that the other rays are partly transparent.
+RayBatch PartlyTransparentRays(Fixture& f) {
+  RayBatch rays = TargetRays(24, 1, torch::kFloat64);
+  rays.directions.narrow(0, 0, 4).copy_(torch::tensor({0.0, 0.0, -1.0}).expand({4, 3}));
+  torch::NoGradGuard no_grad;
+  for (auto& p : f.network->density_mlp->named_parameters())
+    if (p.key() == "6.weight") p.value().mul_(0.1);
+    else if (p.key() == "6.bias") p.value().fill_(-4);
+  return rays;
+}
+
 TEST(NetworkTest, WhatARayLeavesTransparentTakesTheBackground) {
   Fixture f = Build(3, torch::kFloat64);
-  RayBatch rays = TargetRays(24, 1, torch::kFloat64);
-  rays.directions.narrow(0, 0, 4).copy_(torch::tensor({0.0, 0.0, -1.0}).expand({4, 3}));  // no view sees these
-  {
-    // A thin scene (softplus of about -4 per sample), so that rays are partly transparent.
-    torch::NoGradGuard no_grad;
-    for (auto& p : f.network->density_mlp->named_parameters())
-      if (p.key() == "6.weight") p.value().mul_(0.1);
-      else if (p.key() == "6.bias") p.value().fill_(-4);
-  }
+  const RayBatch rays = PartlyTransparentRays(f);
   RenderOptions black;
   black.coarse_samples = 12;
   black.fine_samples = 8;
@@ -142,6 +146,39 @@ TEST(NetworkTest, WhatARayLeavesTransparentTakesTheBackground) {
     EXPECT_LT((composited->rgb - (plain->rgb + left * background)).abs().max().item<double>(), 1e-12);
     EXPECT_TRUE(torch::equal(composited->opacity, plain->opacity));
   }
+}
+
+TEST(NetworkTest, OnlyARayNoSourceSeesTakesTheUnseenBackground) {
+  Fixture f = Build(3, torch::kFloat64);
+  const RayBatch rays = PartlyTransparentRays(f);
+  RenderOptions black;
+  black.coarse_samples = 12;
+  black.fine_samples = 8;
+  RenderOptions unseen = black;
+  unseen.unseen_background = torch::tensor({0.25, 0.5, 1.0}, torch::kFloat32);
+  const RenderOutput a = RenderRays(f.network, f.sources, rays, black), b = RenderRays(f.network, f.sources, rays, unseen);
+  const torch::Tensor background = unseen.unseen_background.to(torch::kFloat64).expand({4, 3});
+  for (const auto& [plain, with] : {std::pair{&a.coarse, &b.coarse}, std::pair{&a.fine, &b.fine}}) {
+    EXPECT_TRUE(torch::equal(with->rgb.narrow(0, 0, 4), background));
+    // The rays some source sees keep their colour, bit for bit, though they are partly transparent.
+    EXPECT_GT((1 - plain->opacity.narrow(0, 4, 20)).max().item<double>(), 1e-3);
+    EXPECT_TRUE(torch::equal(with->rgb.narrow(0, 4, 20), plain->rgb.narrow(0, 4, 20)));
+  }
+  // Where the weights composite a background, that one covers every ray and the other is not added.
+  RenderOptions both = unseen;
+  both.background = torch::tensor({0.0, 1.0, 0.0}, torch::kFloat32);
+  RenderOptions composited = black;
+  composited.background = both.background;
+  EXPECT_TRUE(torch::equal(RenderRays(f.network, f.sources, rays, both).fine.rgb, RenderRays(f.network, f.sources, rays, composited).fine.rgb));
+  // Which weights get which: compositing weights the scene's background everywhere, the others on unseen rays only.
+  NetworkConfig config;
+  const std::array<float, 3> white{1, 1, 1};
+  EXPECT_FALSE(RenderBackground(config, white).defined());
+  EXPECT_TRUE(torch::equal(UnseenRayBackground(config, white), torch::ones({3})));
+  EXPECT_FALSE(UnseenRayBackground(config, std::nullopt).defined());
+  config.composite_background = true;
+  EXPECT_TRUE(torch::equal(RenderBackground(config, white), torch::ones({3})));
+  EXPECT_FALSE(UnseenRayBackground(config, white).defined());
 }
 
 TEST(NetworkTest, EarlyTerminationLeavesOutOnlySamplesPastTheCoarseSurface) {

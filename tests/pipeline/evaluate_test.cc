@@ -250,7 +250,18 @@ TEST(EvaluateTest, ATargetIsCompositedOnlyWhereTheWeightsAndTheSceneBothHaveABac
   TrainingScene grey = p.data;
   grey.background = std::array<float, 3>{0.5f, 0.5f, 0.5f};
   const cv::Mat plain = render(p.data, false);
-  EXPECT_EQ(cv::norm(plain, render(grey, false), cv::NORM_INF), 0);      // weights trained on black
+  // Weights trained on black: only a ray that no source sees, black without a background, takes it.
+  const cv::Mat unseen = render(grey, false);
+  int taken = 0;
+  for (int y = 0; y < plain.rows; ++y)
+    for (int x = 0; x < plain.cols; ++x) {
+      const cv::Vec3f a = plain.at<cv::Vec3f>(y, x), b = unseen.at<cv::Vec3f>(y, x);
+      if (a == b) continue;
+      EXPECT_EQ(a, cv::Vec3f(0, 0, 0)) << x << "," << y;
+      EXPECT_EQ(b, cv::Vec3f(0.5f, 0.5f, 0.5f)) << x << "," << y;
+      ++taken;
+    }
+  EXPECT_LT(taken, plain.rows * plain.cols / 4);
   EXPECT_EQ(cv::norm(plain, render(p.data, true), cv::NORM_INF), 0);     // a scene without a background
   const cv::Mat composited = render(grey, true);
   double lowest, highest;

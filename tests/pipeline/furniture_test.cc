@@ -299,6 +299,13 @@ TEST(Furniture, CommandLine) {
   r = run({"synth", "--seed", "1", "--count", "3", "--out", (dir / "x").string()});
   EXPECT_EQ(r.status, 2);
   EXPECT_NE(r.err.find("--source furniture only"), std::string::npos) << r.err;
+  r = run({"synth", "--seed", "1", "--first", "3", "--out", (dir / "x").string()});
+  EXPECT_EQ(r.status, 2);
+  EXPECT_NE(r.err.find("--first applies to --source furniture only"), std::string::npos) << r.err;
+  r = run({"synth", "--source", "furniture", "--count", "2", "--first=-1", "--catalogues", catalogue, "--out", (dir / "x").string()});
+  EXPECT_EQ(r.status, 2);
+  EXPECT_NE(r.err.find("--first must be >= 0"), std::string::npos) << r.err;
+  EXPECT_FALSE(fs::exists(dir / "x"));
   r = run({"synth", "--source", "furniture", "--count", "2", "--catalogues", (dir / "missing").string(), "--out", (dir / "x").string()});
   EXPECT_EQ(r.status, 1);
   EXPECT_NE(r.err.find("sweethome3d-furniture"), std::string::npos) << r.err;
