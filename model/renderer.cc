@@ -131,6 +131,11 @@ torch::Tensor UnseenRayBackground(const NetworkConfig& config, const std::option
   return Colour(*scene_background);
 }
 
+void SetRenderBackgrounds(const NetworkConfig& config, const std::optional<std::array<float, 3>>& scene_background, RenderOptions* options) {
+  options->background = RenderBackground(config, scene_background);
+  options->unseen_background = UnseenRayBackground(config, scene_background);
+}
+
 torch::Tensor RenderLoss(const RenderOutput& output, const torch::Tensor& target) {
   torch::Tensor loss = torch::mse_loss(output.coarse.rgb, target);
   if (output.fine.rgb.defined()) loss = loss + torch::mse_loss(output.fine.rgb, target);

@@ -47,6 +47,8 @@ torch::Tensor RenderBackground(const NetworkConfig& config, const std::optional<
 // The colour of the rays no source sees (RenderOptions::unseen_background): the scene's background
 // where the weights do not composite one, else undefined (RenderBackground covers every ray).
 torch::Tensor UnseenRayBackground(const NetworkConfig& config, const std::optional<std::array<float, 3>>& scene_background);
+// Sets both of them in *options: what a command that renders (not one that trains) uses.
+void SetRenderBackgrounds(const NetworkConfig& config, const std::optional<std::array<float, 3>>& scene_background, RenderOptions* options);
 
 struct RenderOutput {
   CompositeOutput coarse;

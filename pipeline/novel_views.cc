@@ -418,8 +418,7 @@ void RenderStage(const RenderStageOptions& o) {
   config.render.coarse_samples = o.coarse_samples > 0 ? o.coarse_samples : checkpoint.config.coarse_samples;
   config.render.fine_samples = o.fine_samples >= 0 ? o.fine_samples : checkpoint.config.fine_samples;
   config.render.inverse_depth = scene.kind == SceneKind::kForwardFacing;
-  config.render.background = RenderBackground(checkpoint.config, scene.background);  // the camera path's frames
-  config.render.unseen_background = UnseenRayBackground(checkpoint.config, scene.background);
+  SetRenderBackgrounds(checkpoint.config, scene.background, &config.render);  // the camera path's frames
   config.render.termination = o.termination;
   config.render_scale = o.render_scale;
   config.feature_scale = feature_scale;

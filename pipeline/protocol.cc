@@ -57,8 +57,7 @@ ViewResult RenderTarget(Network& network, const TrainingScene& scene, int target
   const int rh = std::max(1, static_cast<int>(std::lround(height * config.render_scale)));
   RenderOptions render = config.render;
   render.generator = c10::nullopt;
-  render.background = RenderBackground(network->config, scene.background);
-  render.unseen_background = UnseenRayBackground(network->config, scene.background);
+  SetRenderBackgrounds(network->config, scene.background, &render);
   // One render of `target` in `in` (the scene or its mirror); progress runs over both halves.
   auto render_in = [&](const TrainingScene& in, bool mirrored, double progress_from, double progress_share) {
     const SourceViews s = cache->Sources(network, in, sources, config.feature_scale, mirrored);

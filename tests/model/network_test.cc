@@ -176,6 +176,10 @@ TEST(NetworkTest, OnlyARayNoSourceSeesTakesTheUnseenBackground) {
   EXPECT_FALSE(RenderBackground(config, white).defined());
   EXPECT_TRUE(torch::equal(UnseenRayBackground(config, white), torch::ones({3})));
   EXPECT_FALSE(UnseenRayBackground(config, std::nullopt).defined());
+  RenderOptions set;
+  SetRenderBackgrounds(config, white, &set);
+  EXPECT_FALSE(set.background.defined());
+  EXPECT_TRUE(torch::equal(set.unseen_background, torch::ones({3})));
   config.composite_background = true;
   EXPECT_TRUE(torch::equal(RenderBackground(config, white), torch::ones({3})));
   EXPECT_FALSE(UnseenRayBackground(config, white).defined());
