@@ -37,7 +37,8 @@ json OptionsToJson(const TrainOptions& o) {
   return {{"data", o.data}, {"extra_scenes", o.extra_scenes}, {"validation_scenes", o.validation_scenes}, {"batch_rays", o.batch_rays},
           {"lr", o.lr}, {"lr_end", o.lr_end}, {"lr_decay_steps", o.lr_decay_steps}, {"min_views", o.min_views},
           {"max_views", o.max_views}, {"max_image_size", o.max_image_size}, {"seed", o.seed},
-          {"data_fraction", o.data_fraction}, {"mirror", o.mirror}, {"pool_factor_max", o.pool_factor_max}, {"init", o.init_checkpoint},
+          {"data_fraction", o.data_fraction}, {"mirror", o.mirror}, {"pool_factor_max", o.pool_factor_max},
+          {"min_samples", o.min_samples}, {"max_samples", o.max_samples}, {"init", o.init_checkpoint},
           {"feature_scale", o.feature_scale},
           {"freeze_features", o.freeze_features}, {"init_adam", o.init_adam},
           {"composite_background", o.composite_background}};
@@ -197,6 +198,8 @@ void TrainOptions::Check() const {
   if (init_adam && init_checkpoint.empty()) throw Error("--init-adam needs --init");
   if (frozen_maps_bytes < 0) throw Error("the budget for frozen feature maps must not be negative");
   if (step_threads < 0) throw Error("--step-threads must not be negative (0: LibTorch's thread count)");
+  if (min_samples < 0 || max_samples < min_samples || (max_samples > 0 && min_samples < 2))
+    throw Error("--min-samples and --max-samples: both 0 (the network's counts), or 2 <= min <= max");
   if (pool_factor_max < 2) throw Error("--pool-factor-max must be at least 2 (sources come from the 2·V nearest views or more)");
   if (log_every < 1 || checkpoint_every < 1 || validate_every < 1) throw Error("--log-every, --checkpoint-every and --validate-every must be >= 1");
   if (checkpoint_every % log_every != 0) throw Error("--checkpoint-every must be a multiple of --log-every (so a resumed log lines up)");
@@ -370,8 +373,15 @@ TrainSummary TrainOnScenes(const TrainOptions& options, const std::vector<Traini
     const auto [near, far] = RayRange(view);
     // The batch's jitter is drawn here for every ray, so that each rank's share of the rays samples
     // exactly as the whole batch would on one rank (the same draws, in the renderer's order).
-    const torch::Tensor coarse_uniforms = torch::rand({options.batch_rays, config.coarse_samples}, generator);
-    const torch::Tensor fine_uniforms = config.fine_samples > 0 ? torch::rand({options.batch_rays, config.fine_samples}, generator) : torch::Tensor();
+    // --min/max-samples: the step's sample counts (no draw without them, as before the option).
+    int coarse_samples = config.coarse_samples, fine_samples = config.fine_samples;
+    if (options.max_samples > 0) {
+      coarse_samples = options.min_samples + static_cast<int>(RandomInt(generator, options.max_samples - options.min_samples + 1));
+      fine_samples = static_cast<int>(std::lround(static_cast<double>(coarse_samples) * config.fine_samples / config.coarse_samples));
+    }
+    ++summary.coarse_sample_counts[coarse_samples];
+    const torch::Tensor coarse_uniforms = torch::rand({options.batch_rays, coarse_samples}, generator);
+    const torch::Tensor fine_uniforms = fine_samples > 0 ? torch::rand({options.batch_rays, fine_samples}, generator) : torch::Tensor();
     const auto [begin, end] = dist.Share(options.batch_rays);
     auto share = [&, begin = begin, end = end](const torch::Tensor& x) { return x.defined() ? x.slice(0, begin, end) : x; };
     const torch::Tensor colours = share(sample.colours);
@@ -405,8 +415,8 @@ TrainSummary TrainOnScenes(const TrainOptions& options, const std::vector<Traini
       s.features = torch::cat(maps);
     }
     RenderOptions render;
-    render.coarse_samples = config.coarse_samples;
-    render.fine_samples = config.fine_samples;
+    render.coarse_samples = coarse_samples;
+    render.fine_samples = fine_samples;
     render.inverse_depth = scene.kind == SceneKind::kForwardFacing;
     render.background = RenderBackground(config, scene.background);
     render.generator = generator;

@@ -2,6 +2,7 @@
 // `sparsenvs train` (DESIGN §5): per step a scene, a target view, V sources among its nearest views
 // and a batch of target rays; Adam with an exponential learning-rate decay; seeded; checkpoints
 // every N steps and on SIGINT/SIGTERM; --resume continues bit for bit.
+#include <map>
 #include <string>
 #include <vector>
 
@@ -29,6 +30,10 @@ struct TrainOptions {
   int pool_factor_max = 2;                     // sources among the k·V nearest views, k drawn from 2..this per step (DrawSources)
   double feature_scale = 1;                    // sources enlarged (or shrunk) by this before the feature net (ResizeForEncoder)
   double mirror = 0;                           // this share of the steps sees its scene in a mirror (MirroredView: target and sources)
+  // > 0: each step draws its coarse sample count k uniformly from [min_samples, max_samples] and
+  // takes k · fine/coarse fine samples (the network's ratio), so that weights learn to render with
+  // counts other than their own (0: every step uses the network's counts, as runs before did).
+  int min_samples = 0, max_samples = 0;
   bool freeze_features = false;                // the feature net keeps its weights; only the per-ray network learns
   int64_t frozen_maps_bytes = int64_t{1} << 30;  // with freeze_features: each source's feature map is kept, up to this
                                                // many bytes, and reused by later steps (0: encoded every step; the same run)
@@ -52,6 +57,7 @@ struct TrainSummary {
   double seconds = 0;
   double last_psnr = 0;
   int64_t feature_maps_encoded = 0;  // source images sent through the feature net by the steps (validation not counted)
+  std::map<int, int> coarse_sample_counts;  // steps of this call by their coarse sample count
 };
 
 TrainSummary Train(const TrainOptions& options);

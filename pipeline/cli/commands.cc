@@ -190,6 +190,9 @@ int TrainCommand(const std::vector<std::string>& args) {
             "share of the steps that see their scene in a mirror (world reflected, images flipped left to right)")(
             "feature-scale", po::value(&o->feature_scale)->default_value(o->feature_scale),
             "sources resized by this before the feature net (above 1: enlarged, finer feature maps; as infer's --feature-scale)")(
+            "min-samples", po::value(&o->min_samples)->default_value(o->min_samples),
+            "with --max-samples: each step draws its coarse sample count from [min, max], fine in the network's ratio (0: its own counts)")(
+            "max-samples", po::value(&o->max_samples)->default_value(o->max_samples), "see --min-samples")(
             "pool-factor-max", po::value(&o->pool_factor_max)->default_value(o->pool_factor_max),
             "sources among the k·V nearest views, k drawn from 2..this per step (wider baselines; 2: always the 2·V nearest)")(
             "lazy-images", po::bool_switch(&o->lazy_images),

@@ -396,6 +396,41 @@ TEST(TrainTest, AWiderSourcePoolIsRecordedAndResumesExactly) {
   EXPECT_THROW(o.Check(), Error);
 }
 
+// --min/max-samples: each step renders with a count drawn from the range (the network has 6 + 4),
+// the run differs from one with the network's counts, it is recorded and it resumes exactly.
+TEST(TrainTest, StepsWithDrawnSampleCountsStayInTheirRangeAndResumeExactly) {
+  testing::TempDir dir;
+  TrainOptions o = TinyRunOnTwoScenes(dir.path(), 6);
+  o.min_samples = 3;
+  o.max_samples = 9;
+  const Checkpoint a = TrainStraightAndResumed(o, dir.path());
+  EXPECT_EQ(a.meta["options"]["min_samples"], 3);
+  EXPECT_EQ(a.meta["options"]["max_samples"], 9);
+  TrainOptions drawn = o;
+  drawn.out = (dir / "drawn").string();
+  const TrainSummary counted = Train(drawn);
+  int steps = 0;
+  for (const auto& [count, n] : counted.coarse_sample_counts) {
+    EXPECT_GE(count, 3);
+    EXPECT_LE(count, 9);
+    steps += n;
+  }
+  EXPECT_EQ(steps, 10);
+  EXPECT_GE(counted.coarse_sample_counts.size(), 3u) << "ten draws from seven counts should give at least three of them";
+  TrainOptions plain = o;
+  plain.min_samples = plain.max_samples = 0;
+  plain.out = (dir / "plain").string();
+  const TrainSummary own = Train(plain);
+  ASSERT_EQ(own.coarse_sample_counts.size(), 1u);
+  EXPECT_EQ(own.coarse_sample_counts.begin()->first, 6);
+  EXPECT_FALSE(torch::equal(a.tensors.at("model/density_mlp.6.weight"),
+                            LoadCheckpoint(dir / "plain/latest.ckpt").tensors.at("model/density_mlp.6.weight")));
+  o.min_samples = 1;
+  EXPECT_THROW(o.Check(), Error);
+  o.min_samples = 10;
+  EXPECT_THROW(o.Check(), Error);
+}
+
 // --feature-scale 2: the feature net sees the sources enlarged (maps of H/2 of the image), the
 // gradient reaches it through the resize, the run differs from one at scale 1 and resumes exactly.
 TEST(TrainTest, EnlargedSourcesGiveFinerFeatureMapsThatLearnAndResume) {
