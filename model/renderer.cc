@@ -103,15 +103,20 @@ RenderOutput RenderRays(Network& network, const SourceViews& sources, const RayB
       out.fine.weights = torch::zeros({r, part.weights.size(1)}, part.weights.options()).index_copy(0, index, part.weights);
     }
   }
-  if (options.background.defined()) {
-    const torch::Tensor background = options.background.to(out.coarse.rgb.options()).view({1, 3});
-    for (CompositeOutput* c : {&out.coarse, &out.fine})
-      if (c->rgb.defined()) c->rgb = c->rgb + (1 - c->opacity).unsqueeze(1) * background;
-  } else if (options.unseen_background.defined()) {
-    const torch::Tensor unseen = (coarse.count.sum(1) == 0).unsqueeze(1).to(out.coarse.rgb.dtype());  // [R,1]
-    const torch::Tensor background = options.unseen_background.to(out.coarse.rgb.options()).view({1, 3});
-    for (CompositeOutput* c : {&out.coarse, &out.fine})
-      if (c->rgb.defined()) c->rgb = c->rgb + unseen * (1 - c->opacity).unsqueeze(1) * background;
+  // What a ray leaves transparent takes the background: on every ray, or (unseen_background) only
+  // on the rays none of whose coarse samples any source sees.
+  const bool every_ray = options.background.defined();
+  const torch::Tensor& colour = every_ray ? options.background : options.unseen_background;
+  if (colour.defined()) {
+    const torch::Tensor background = colour.to(out.coarse.rgb.options()).view({1, 3});
+    torch::Tensor unseen;
+    if (!every_ray) unseen = (coarse.count.sum(1) == 0).unsqueeze(1).to(out.coarse.rgb.dtype());  // [R,1]
+    for (CompositeOutput* c : {&out.coarse, &out.fine}) {
+      if (!c->rgb.defined()) continue;
+      torch::Tensor left = (1 - c->opacity).unsqueeze(1);
+      if (!every_ray) left = unseen * left;
+      c->rgb = c->rgb + left * background;
+    }
   }
   out.samples_per_ray = r > 0 ? samples / static_cast<double>(r) : 0;
   return out;
