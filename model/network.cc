@@ -33,6 +33,8 @@ void NetworkConfig::Check() const {
   if (fusion_dim % fusion_heads || fusion_dim % ray_heads)
     throw std::invalid_argument("network config: fusion_dim must be divisible by fusion_heads and ray_heads");
   if (fusion != "vit" && fusion != "mha") throw std::invalid_argument("network config: fusion must be \"vit\" or \"mha\"");
+  if (ray_position_frequencies < 0 || ray_position_frequencies > 16)
+    throw std::invalid_argument("network config: ray_position_frequencies must be in 0..16");
 }
 
 Projection ProjectToViews(const SourceViews& s, const torch::Tensor& points) {
@@ -64,6 +66,8 @@ NetworkImpl::NetworkImpl(const NetworkConfig& c) : config(c) {
   } else {
     fusion_layers->push_back(SelfAttention(D, c.fusion_heads));
   }
+  if (c.ray_position_frequencies > 0)
+    ray_position = register_module("ray_position", torch::nn::Linear(2 * c.ray_position_frequencies, D));
   ray_attention = register_module("ray_attention", SelfAttention(D, c.ray_heads));
   ray_norm = register_module("ray_norm", torch::nn::LayerNorm(torch::nn::LayerNormOptions({D})));
   const int h = c.density_hidden;
@@ -247,23 +251,36 @@ SampleFeatures NetworkImpl::FuseProjected(const SourceViews& s, const torch::Ten
   return out;
 }
 
-torch::Tensor NetworkImpl::Density(const torch::Tensor& fused, const torch::Tensor& count) {
+torch::Tensor RayPositionCode(const torch::Tensor& position, int frequencies) {
+  const torch::Tensor scales =
+      torch::pow(2.0, torch::arange(frequencies, position.options())) * 3.14159265358979323846;  // [F]
+  const torch::Tensor angles = position.unsqueeze(-1) * scales;                                      // [R,N,F]
+  return torch::cat({torch::sin(angles), torch::cos(angles)}, -1);
+}
+
+torch::Tensor NetworkImpl::Density(const torch::Tensor& fused, const torch::Tensor& count, const torch::Tensor& position) {
   ProfileScope scope(profile, "ray_attention_density");
   // eq. (4): attention along each ray over the samples some view sees.
   const torch::Tensor seen = count > 0;
   torch::Tensor ray_ignore = ~seen;
   ray_ignore = ray_ignore & ~ray_ignore.all(1, true);  // a ray no view sees: attend to all (zeroed anyway)
-  const torch::Tensor along_ray = ray_norm(fused + ray_attention(fused, ray_ignore));
+  torch::Tensor tokens = fused;
+  if (config.ray_position_frequencies > 0) {
+    if (!position.defined()) throw std::invalid_argument("Density: this network reads the samples' positions on their rays; none given");
+    tokens = fused + ray_position(RayPositionCode(position.to(fused.dtype()), config.ray_position_frequencies));
+  }
+  const torch::Tensor along_ray = ray_norm(tokens + ray_attention(tokens, ray_ignore));
   // eq. (5): density; a sample no source view sees has none.
   return F::softplus(density_mlp->forward(along_ray)).squeeze(-1) * seen.to(fused.dtype());
 }
 
-SampleOutput NetworkImpl::forward(const SourceViews& s, const torch::Tensor& points, const torch::Tensor& directions) {
+SampleOutput NetworkImpl::forward(const SourceViews& s, const torch::Tensor& points, const torch::Tensor& directions,
+                                  const torch::Tensor& position) {
   const int64_t r = points.size(0), n = points.size(1);
   const SampleFeatures features = FuseSamples(s, points.reshape({r * n, 3}), directions.repeat_interleave(n, 0));
   SampleOutput out;
   out.view_count = features.count.view({r, n});
-  out.sigma = Density(features.fused.view({r, n, config.fusion_dim}), out.view_count);
+  out.sigma = Density(features.fused.view({r, n, config.fusion_dim}), out.view_count, position);
   out.rgb = features.rgb.view({r, n, 3});
   return out;
 }

@@ -50,22 +50,28 @@ struct SampleFeatures {
 // (summed over the threads when several render tiles at once).
 using Profile = std::map<std::string, double>;
 
+// position [R,N] -> [R,N,2F]: sin(2^k pi t) for k < F, then cos(2^k pi t).
+torch::Tensor RayPositionCode(const torch::Tensor& position, int frequencies);
+
 struct NetworkImpl : torch::nn::Module {
   explicit NetworkImpl(const NetworkConfig& config);
 
   // Runs the feature net on the source images and packs the cameras.
   SourceViews Encode(const torch::Tensor& images, const torch::Tensor& intrinsics, const torch::Tensor& rotation,
                      const torch::Tensor& translation);
-  // points: [R,N,3] world samples of R rays, directions: [R,3] the rays' directions -> SampleOutput
-  SampleOutput forward(const SourceViews& sources, const torch::Tensor& points, const torch::Tensor& directions);
+  // points: [R,N,3] world samples of R rays, directions: [R,3] the rays' directions -> SampleOutput.
+  // position [R,N]: the samples' positions on their rays (SamplePositions), needed where
+  // config.ray_position_frequencies > 0 and ignored otherwise.
+  SampleOutput forward(const SourceViews& sources, const torch::Tensor& points, const torch::Tensor& directions,
+                       const torch::Tensor& position = {});
   // eqs. (2-3, 6-7) for M samples: points [M,3], directions [M,3] of their rays. skip_unseen: run the
   // fusion and colour head only on samples some view sees (the result is the same). active [M] bool,
   // if defined: samples where it is false are treated as seen by no view.
   SampleFeatures FuseSamples(const SourceViews& sources, const torch::Tensor& points, const torch::Tensor& directions,
                              bool skip_unseen = true, const torch::Tensor& active = {});
-  // eqs. (4-5): density of each sample from the fused tokens of its ray. fused: [R,N,D], count: [R,N]
-  // -> sigma [R,N], exactly 0 where count == 0.
-  torch::Tensor Density(const torch::Tensor& fused, const torch::Tensor& count);
+  // eqs. (4-5): density of each sample from the fused tokens of its ray. fused: [R,N,D], count: [R,N],
+  // position: as for forward -> sigma [R,N], exactly 0 where count == 0.
+  torch::Tensor Density(const torch::Tensor& fused, const torch::Tensor& count, const torch::Tensor& position = {});
 
   Profile* profile = nullptr;
 
@@ -80,7 +86,8 @@ struct NetworkImpl : torch::nn::Module {
   torch::nn::Linear fusion_in{nullptr};  // eq. (3) input: [f || mean || var (|| colour - mean || mean || spread)] -> D
   torch::Tensor class_token;             // [1,1,D]
   torch::nn::ModuleList fusion_layers{nullptr};
-  SelfAttention ray_attention{nullptr};  // eq. (4)
+  torch::nn::Linear ray_position{nullptr};  // code of a sample's position on its ray -> D (ray_position_frequencies > 0)
+  SelfAttention ray_attention{nullptr};     // eq. (4)
   torch::nn::LayerNorm ray_norm{nullptr};
   torch::nn::Sequential density_mlp{nullptr};  // eq. (5)
   torch::nn::Linear color_in{nullptr};         // eq. (6) input: [f || mean || var || delta_d (|| colour - mean || mean || spread)] -> hidden

@@ -36,6 +36,13 @@ struct NetworkConfig {
   // Inputs pixel_colours appends to fusion_in and color_in: the view's colour less the mean (3), then
   // the mean and the standard deviation over the views (6).
   int PixelColourInputs() const { return pixel_colours ? 9 : 0; }
+  // The ray attention also reads where each sample lies on its ray: its position t in [0,1] between
+  // the ray's near and far bounds in the coordinate the coarse samples are spaced evenly in (inverse
+  // depth for forward-facing scenes, depth for 360 degree ones), as sin / cos of 2^k pi t for k below
+  // this count, added to the tokens through a linear map. 0: none (attention over a ray's samples is
+  // then blind to their order and spacing). t is free of the scene's scale. `grow
+  // --ray-position-frequencies` adds the map with zero weights.
+  int ray_position_frequencies = 0;
 
   // Throws std::invalid_argument naming the field for inconsistent values.
   void Check() const;
@@ -51,11 +58,13 @@ void ForEachConfigField(Config& c, F&& f) {
       f("density_hidden", c.density_hidden), f("color_hidden", c.color_hidden), f("coarse_samples", c.coarse_samples),
       f("fine_samples", c.fine_samples), f("use_feature_transformer", c.use_feature_transformer),
       f("use_class_token", c.use_class_token), f("fusion", c.fusion), f("composite_background", c.composite_background),
-      f("pixel_colours", c.pixel_colours);
+      f("pixel_colours", c.pixel_colours), f("ray_position_frequencies", c.ray_position_frequencies);
 }
 
 // Fields added after checkpoints were shipped: a config without one means the default, which is
 // what those checkpoints were trained with. Every other field must be present.
-inline bool ConfigFieldMayBeAbsent(const std::string& name) { return name == "composite_background" || name == "pixel_colours"; }
+inline bool ConfigFieldMayBeAbsent(const std::string& name) {
+  return name == "composite_background" || name == "pixel_colours" || name == "ray_position_frequencies";
+}
 
 }  // namespace sparsenvs

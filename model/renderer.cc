@@ -26,6 +26,12 @@ RaySamples Fuse(Network& network, const SourceViews& sources, const RayBatch& ra
   return {f.fused.view({r, n, -1}), f.rgb.view({r, n, 3}), f.count.view({r, n})};
 }
 
+// The samples' positions on their rays where the network reads them, else undefined.
+torch::Tensor Positions(Network& network, const RayBatch& rays, const torch::Tensor& z, const RenderOptions& options) {
+  if (network->config.ray_position_frequencies == 0) return {};
+  return SamplePositions(z.detach(), rays.near, rays.far, options.inverse_depth);
+}
+
 RayBatch SelectRays(const RayBatch& rays, const torch::Tensor& index) {
   auto pick = [&](const torch::Tensor& x) { return x.defined() ? x.index_select(0, index) : x; };
   return {pick(rays.origins), pick(rays.directions), pick(rays.near), pick(rays.far), pick(rays.coarse_uniforms), pick(rays.fine_uniforms)};
@@ -69,7 +75,7 @@ CompositeOutput FinePass(Network& network, const SourceViews& sources, const Ray
   } else {
     all = Fuse(network, sources, rays, z_all, options.skip_unseen, active_all, samples);
   }
-  const torch::Tensor sigma = network->Density(all.fused, all.count);
+  const torch::Tensor sigma = network->Density(all.fused, all.count, Positions(network, rays, z_all, options));
   return Composite(sigma, all.rgb, z_all);
 }
 
@@ -82,7 +88,7 @@ RenderOutput RenderRays(Network& network, const SourceViews& sources, const RayB
                                                     rays.coarse_uniforms);
   double samples = 0;
   const RaySamples coarse = Fuse(network, sources, rays, z_coarse, options.skip_unseen, {}, &samples);
-  const torch::Tensor coarse_sigma = network->Density(coarse.fused, coarse.count);
+  const torch::Tensor coarse_sigma = network->Density(coarse.fused, coarse.count, Positions(network, rays, z_coarse, options));
   out.coarse = Composite(coarse_sigma, coarse.rgb, z_coarse);
   if (options.fine_samples > 0) {
     torch::Tensor index;  // the rays that get a fine pass; undefined: all

@@ -14,6 +14,12 @@ torch::Tensor StratifiedDepths(const torch::Tensor& near, const torch::Tensor& f
   return a * (1 - t) + b * t;
 }
 
+torch::Tensor SamplePositions(const torch::Tensor& z, const torch::Tensor& near, const torch::Tensor& far, bool inverse_depth) {
+  const torch::Tensor a = near.unsqueeze(1), b = far.unsqueeze(1);
+  const torch::Tensor t = inverse_depth ? (1.0 / a - 1.0 / z) / (1.0 / a - 1.0 / b) : (z - a) / (b - a);
+  return t.clamp(0.0, 1.0);
+}
+
 torch::Tensor SamplePdf(const torch::Tensor& bins, const torch::Tensor& weights, int64_t n, c10::optional<at::Generator> generator,
                         const torch::Tensor& uniforms) {
   const int64_t r = weights.size(0);

@@ -254,6 +254,12 @@ NetworkConfig GrownConfig(const NetworkConfig& from, const Growth& growth, const
   grow(growth.enc_channels_2, &to.enc_channels_2, "enc_channels_2");
   grow(growth.enc_channels_3, &to.enc_channels_3, "enc_channels_3");
   to.pixel_colours = from.pixel_colours || growth.pixel_colours;
+  if (growth.ray_position_frequencies != 0) {
+    if (from.ray_position_frequencies != 0 && from.ray_position_frequencies != growth.ray_position_frequencies)
+      throw Error(Msg() << origin << ": the ray position code has " << from.ray_position_frequencies << " frequencies and cannot change to "
+                        << growth.ray_position_frequencies);
+    to.ray_position_frequencies = growth.ray_position_frequencies;
+  }
   if (to.fusion_layers != from.fusion_layers && from.fusion != "vit")
     throw Error(Msg() << origin << ": only a \"vit\" fusion can take more layers (this one is \"" << from.fusion << "\")");
   return to;
@@ -285,9 +291,11 @@ torch::Tensor OldInputColumns(const std::vector<int64_t>& old_parts, const std::
 Network GrowNetwork(const Checkpoint& checkpoint, const NetworkConfig& to, const std::string& origin) {
   // Only the sizes GrownConfig changes may differ: any other change would alter the function.
   const Growth growth{to.density_hidden, to.color_hidden, to.fusion_layers, to.enc_channels_1, to.enc_channels_2, to.enc_channels_3,
-                      to.pixel_colours};
+                      to.pixel_colours, to.ray_position_frequencies};
   if (ConfigToJson(GrownConfig(checkpoint.config, growth, origin)) != ConfigToJson(to))
-    throw Error(Msg() << origin << ": only density_hidden, color_hidden, fusion_layers and enc_channels_1-3 can grow, and pixel_colours be added");
+    throw Error(Msg() << origin
+                      << ": only density_hidden, color_hidden, fusion_layers and enc_channels_1-3 can grow, and pixel_colours or a ray "
+                         "position code be added");
   Network network(to);
   torch::NoGradGuard no_grad;
   auto fill = [&](const std::string& name, torch::Tensor& target) {
@@ -312,8 +320,13 @@ Network GrowNetwork(const Checkpoint& checkpoint, const NetworkConfig& to, const
   const std::string appended = "fusion_layers.";
   for (auto& p : network->named_parameters()) {
     if (fill(p.key(), p.value())) continue;
-    // Parameters the checkpoint lacks belong to appended fusion layers; anything else is an error.
+    // Parameters the checkpoint lacks belong to appended fusion layers or an added position code;
+    // anything else is an error. The code's map starts at zero: the tokens are as they were.
     const std::string& name = p.key();
+    if (name.rfind("ray_position.", 0) == 0 && checkpoint.config.ray_position_frequencies == 0) {
+      p.value().zero_();
+      continue;
+    }
     const bool in_new_layer = name.rfind(appended, 0) == 0 && std::stoi(name.substr(appended.size())) >= checkpoint.config.fusion_layers;
     if (!in_new_layer) throw Error(Msg() << origin << ": checkpoint has no weights for '" << name << "'");
     // x + Attn(LN x) + FFN(LN ...): with both output projections zero the layer is the identity.

@@ -66,15 +66,18 @@ struct Growth {
   // of the feature Transformer, whose LayerNorms would see the new channels.
   int enc_channels_1 = 0, enc_channels_2 = 0, enc_channels_3 = 0;
   bool pixel_colours = false;  // add NetworkConfig::pixel_colours' inputs (false: keep)
+  int ray_position_frequencies = 0;  // add the ray attention's position code of this size (0: keep)
 };
 // The checkpoint's configuration with `growth` applied. Throws sparsenvs::Error naming `origin` for a
-// size below the checkpoint's or extra layers on an "mha" fusion.
+// size below the checkpoint's, extra layers on an "mha" fusion or a position code other than the
+// checkpoint's own.
 NetworkConfig GrownConfig(const NetworkConfig& from, const Growth& growth, const std::string& origin);
 // A network of config `to` (GrownConfig of the checkpoint's) that computes what the checkpoint's
 // network computes: every trained weight is copied into its grown tensor (the leading block; a layer
 // reading concatenated maps gets each part's old channels at that part's new offset); new hidden
 // units and channels keep their fresh incoming weights and get zero outgoing ones, and each appended
-// pre-norm layer gets zero output projections, so that it starts as the identity. Training then
+// pre-norm layer gets zero output projections, so that it starts as the identity, and an added ray
+// position code a zero map. Training then
 // moves the new weights away from zero (their gradients are not zero).
 Network GrowNetwork(const Checkpoint& checkpoint, const NetworkConfig& to, const std::string& origin);
 

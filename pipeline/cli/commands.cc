@@ -579,7 +579,7 @@ struct GrowOptions {
 
 constexpr char kGrowSummary[] =
     "Write a larger network that computes exactly what --checkpoint computes: wider density or colour MLPs, more "
-    "view-fusion layers, a wider feature-net encoder, the sources' pixel colours as inputs. New units start with zero "
+    "view-fusion layers, a wider feature-net encoder, the sources' pixel colours as inputs, a code of each sample's position on its ray for the ray attention. New units start with zero "
     "outgoing weights, new inputs with zero weights and new layers as the identity; train it further with `train --init OUT`. "
     "Only the weights are kept (no optimizer state, step 0).";
 int GrowCommand(const std::vector<std::string>& args) {
@@ -595,7 +595,9 @@ int GrowCommand(const std::vector<std::string>& args) {
             "enc-channels-2", po::value(&o->growth.enc_channels_2)->default_value(0), "feature-net channels at H/4 (0: keep)")(
             "enc-channels-3", po::value(&o->growth.enc_channels_3)->default_value(0), "feature-net channels at H/8 (0: keep)")(
             "pixel-colours", po::bool_switch(&o->growth.pixel_colours),
-            "the view tokens and the colour head also read the sources' pixel colours, their mean and spread (zero weights)");
+            "the view tokens and the colour head also read the sources' pixel colours, their mean and spread (zero weights)")(
+            "ray-position-frequencies", po::value(&o->growth.ray_position_frequencies)->default_value(0),
+            "the ray attention also reads each sample's position on its ray, coded at this many frequencies (zero weights; 0: keep)");
       },
       [](const GrowOptions& o) {
         const Checkpoint from = LoadCheckpoint(o.checkpoint);

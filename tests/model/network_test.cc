@@ -268,21 +268,46 @@ TEST(NetworkTest, OnlyPixelColoursLetTheSourcesPixelsReachTheDensity) {
   }
 }
 
+TEST(NetworkTest, OnlyARayPositionCodeLetsTheDensityReadWhereItsSamplesLie) {
+  // The same samples said to lie elsewhere on their rays: without the code the density cannot tell;
+  // with it, it can. A network with the code refuses to run without the positions.
+  for (int frequencies : {0, 4}) {
+    NetworkConfig config = TinyConfig();
+    config.ray_position_frequencies = frequencies;
+    Fixture f = Build(3, torch::kFloat64, 1.0, config);
+    const RayBatch rays = TargetRays(16, 1, torch::kFloat64);
+    const torch::Tensor points = SamplePoints(rays, 10);
+    const torch::Tensor here = SamplePositions(StratifiedDepths(rays.near, rays.far, 10, true), rays.near, rays.far, true);
+    const SampleOutput a = f.network->forward(f.sources, points, rays.directions, here);
+    const SampleOutput b = f.network->forward(f.sources, points, rays.directions, here.flip(1));
+    ASSERT_GT(a.view_count.max().item<double>(), 1);
+    const double change = (a.sigma - b.sigma).abs().max().item<double>();
+    if (frequencies > 0) {
+      EXPECT_GT(change, 1e-6);
+      EXPECT_THROW(f.network->forward(f.sources, points, rays.directions), std::invalid_argument);
+    } else {
+      EXPECT_EQ(change, 0);
+    }
+  }
+}
+
 TEST(NetworkTest, AutogradMatchesFiniteDifferencesInDoublePrecision) {
-  for (bool pixel_colours : {false, true}) {
-    SCOPED_TRACE(pixel_colours ? "pixel colours" : "features only");
+  for (auto [pixel_colours, frequencies] : {std::pair{false, 0}, {true, 0}, {false, 3}}) {
+    SCOPED_TRACE(pixel_colours ? "pixel colours" : frequencies ? "ray position code" : "features only");
     NetworkConfig config = TinyConfig();
     config.pixel_colours = pixel_colours;
+    config.ray_position_frequencies = frequencies;
     Fixture f = Build(3, torch::kFloat64, 1.0, config);
     const RayBatch rays = TargetRays(6, 1, torch::kFloat64);
     const torch::Tensor points = SamplePoints(rays, 8);
     const torch::Tensor z = StratifiedDepths(rays.near, rays.far, 8, true);
+    const torch::Tensor position = SamplePositions(z, rays.near, rays.far, true);
     torch::manual_seed(9);
     const torch::Tensor colour_weights = torch::rand({6, 3}, torch::kFloat64);
     auto loss = [&] {
       // Recompute the features too, so that the feature net's parameters are checked.
       const SourceViews s = f.network->Encode(f.sources.images, f.sources.intrinsics, f.sources.rotation, f.sources.translation);
-      const SampleOutput out = f.network->forward(s, points, rays.directions);
+      const SampleOutput out = f.network->forward(s, points, rays.directions, position);
       const CompositeOutput c = Composite(out.sigma, out.rgb, z);
       return (c.rgb * colour_weights).sum() + 0.1 * c.depth.sum();
     };
@@ -572,6 +597,22 @@ TEST(SamplingTest, StratifiedDepthsAreLinearInDepthOrDisparity) {
   at::Generator generator = at::detail::createCPUGenerator(1);
   const torch::Tensor jittered = StratifiedDepths(near.expand({1000}), far.expand({1000}), 3, false, generator);
   EXPECT_TRUE(((jittered.select(1, 0) >= 1) & (jittered.select(1, 0) < 2)).all().item<bool>());
+}
+
+TEST(SamplingTest, SamplePositionsPutStratifiedSamplesAtTheirBinsFractions) {
+  // Jittered samples of bin i with offset u lie at (i + u) / N in either coordinate, whatever the
+  // scene's scale; the ends are 0 and 1, and a depth past them is clamped.
+  for (bool inverse : {false, true}) {
+    for (double scale : {1e-3, 1.0, 1e3}) {
+      const torch::Tensor near = torch::tensor({1.0, 2.0}, torch::kFloat64) * scale, far = torch::tensor({4.0, 100.0}, torch::kFloat64) * scale;
+      const torch::Tensor u = torch::tensor({{0.0, 0.25, 0.5, 0.9}, {0.5, 0.1, 0.7, 0.3}}, torch::kFloat64);
+      const torch::Tensor z = StratifiedDepths(near, far, 4, inverse, c10::nullopt, u);
+      const torch::Tensor expected = (torch::arange(4, torch::kFloat64).unsqueeze(0) + u) / 4.0;
+      EXPECT_LT((SamplePositions(z, near, far, inverse) - expected).abs().max().item<double>(), 1e-12) << inverse << " " << scale;
+      const torch::Tensor ends = torch::stack({near, far, far * 2}, 1);
+      EXPECT_TRUE(torch::allclose(SamplePositions(ends, near, far, inverse), torch::tensor({{0.0, 1.0, 1.0}, {0.0, 1.0, 1.0}}, torch::kFloat64)));
+    }
+  }
 }
 
 }  // namespace

@@ -763,8 +763,9 @@ TEST(GrowTest, TheGrownNetworkComputesWhatTheCheckpointComputesAndItsNewWeightsL
   PutWeights(original, &c);
   c.config = config;
   // TinyConfig's encoder is 8 / 8 / 12 / 16 wide; the decoder's up2 reads [H/8 map (12) | H/4 skip (8)].
-  const NetworkConfig to = GrownConfig(config, {40, 24, 3, 12, 16, 20, true}, "a.ckpt");
+  const NetworkConfig to = GrownConfig(config, {40, 24, 3, 12, 16, 20, true, 4}, "a.ckpt");
   EXPECT_TRUE(to.pixel_colours);
+  EXPECT_EQ(to.ray_position_frequencies, 4);
   EXPECT_EQ(to.density_hidden, 40);
   EXPECT_EQ(to.color_hidden, 24);
   EXPECT_EQ(to.fusion_layers, 3);
@@ -780,9 +781,10 @@ TEST(GrowTest, TheGrownNetworkComputesWhatTheCheckpointComputesAndItsNewWeightsL
   const torch::Tensor images = torch::rand({3, 3, 32, 40}, torch::kDouble);
   const RayBatch rays = fixtures::TargetRays(24, 1.0, torch::kDouble);
   const torch::Tensor points = fixtures::SamplePoints(rays, 16);
+  const torch::Tensor position = std::get<0>(torch::rand({24, 16}, torch::kDouble).sort(1));  // the original reads none
   auto run = [&](Network& network) {
     network->to(torch::kDouble);
-    return network->forward(network->Encode(images, cams.intrinsics, cams.rotation, cams.translation), points, rays.directions);
+    return network->forward(network->Encode(images, cams.intrinsics, cams.rotation, cams.translation), points, rays.directions, position);
   };
   const SampleOutput a = run(original);
   const SampleOutput b = run(grown);
@@ -802,6 +804,7 @@ TEST(GrowTest, TheGrownNetworkComputesWhatTheCheckpointComputesAndItsNewWeightsL
   EXPECT_GT(grad_norm("color_mlp.3.weight", 1, 16), 0);
   EXPECT_GT(grad_norm("feature_net.head.weight", 1, 8), 0);  // the new H/4 channels' outgoing weights
   EXPECT_GT(grad_norm("feature_net.down3.conv1.weight", 1, 12), 0);
+  EXPECT_GT(grad_norm("ray_position.weight", 0, 0), 0);  // the position code's map, zero to start
   // The pixel colours' columns, appended to fusion_in ([f | mean | var] of d = 8 each) and color_in
   // (the same and delta_d, 4).
   EXPECT_EQ(grown->fusion_in->weight.size(1), 3 * 8 + 9);
@@ -826,6 +829,8 @@ TEST(GrowTest, TheGrownNetworkComputesWhatTheCheckpointComputesAndItsNewWeightsL
   NetworkConfig mha = config;
   mha.fusion = "mha";
   EXPECT_THROW(GrownConfig(mha, {0, 0, 2}, "a.ckpt"), Error);
+  EXPECT_THROW(GrownConfig(to, {0, 0, 0, 0, 0, 0, false, 6}, "a.ckpt"), Error);  // a code of another size
+  EXPECT_EQ(GrownConfig(to, {0, 0, 0, 0, 0, 0, false, 4}, "a.ckpt").ray_position_frequencies, 4);
 }
 
 }  // namespace
