@@ -11,6 +11,7 @@
 #include "io/atomic_file.h"
 #include "io/check.h"
 #include "pipeline/checkpoint.h"
+#include "pipeline/protocol.h"
 #include "pipeline/synth.h"
 #include "pipeline/training_data.h"
 #include "tests/model/network_fixtures.h"
@@ -754,6 +755,22 @@ TEST(CheckpointTest, TheShippedAverageIsTheMeanOfTheCheckpointsItNames) {
   ASSERT_EQ(again.tensors.size(), shipped.tensors.size());
   for (const auto& [name, tensor] : again.tensors) EXPECT_TRUE(torch::equal(tensor, shipped.tensors.at(name))) << name;
   EXPECT_EQ(ConfigToJson(again.config), ConfigToJson(shipped.config));
+}
+
+TEST(CheckpointTest, TheDefaultWeightsAreTheRayPositionBranchOfTheAverageAtItsStep) {
+  // examples/weights/DEFAULT_COMMAND.sh: the averaged weights grown with a 6-frequency position code,
+  // trained 6005 steps by the branch and copied. A branch trained on since must not be taken for them.
+  const fs::path root(SPARSENVS_SOURCE_DIR);
+  const Checkpoint shipped = LoadCheckpoint(root / kDefaultCheckpoint);
+  const Checkpoint averaged = LoadCheckpoint(root / "examples/weights/default/averaged.ckpt");
+  Growth growth;
+  growth.ray_position_frequencies = 6;
+  EXPECT_EQ(ConfigToJson(shipped.config), ConfigToJson(GrownConfig(averaged.config, growth, "averaged.ckpt")));
+  EXPECT_EQ(shipped.meta.value("step", 0), 6005);
+  const Checkpoint branch = LoadCheckpoint(root / "examples/weights/experiments/ray_position_averaged/latest.ckpt");
+  ASSERT_EQ(branch.meta.value("step", 0), 6005) << "the branch has trained on since; rerun DEFAULT_COMMAND.sh from a copy";
+  ASSERT_EQ(branch.tensors.size(), shipped.tensors.size());
+  for (const auto& [name, tensor] : branch.tensors) EXPECT_TRUE(torch::equal(tensor, shipped.tensors.at(name))) << name;
 }
 
 TEST(GrowTest, TheGrownNetworkComputesWhatTheCheckpointComputesAndItsNewWeightsLearn) {

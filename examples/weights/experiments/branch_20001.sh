@@ -8,6 +8,7 @@
 # whose steps spread their rays over both threads, the same batches at 0.75 of the step time).
 # EXTRA_SCENES: further training scene folders (globs) beside the procedural ones.
 # VIEWS: the sources per step as MIN MAX (2 4, the default run's, unless set); SEED: 1 unless set.
+# STEPS: the step to stop at (200000, beyond any session, unless set: the branches run until stopped).
 set -euo pipefail
 cd "$(dirname "$0")/../../.."
 out=${1:?usage: branch_20001.sh OUT INIT [train arguments]}
@@ -23,7 +24,7 @@ exec bash scripts/train_distributed.sh "${RANKS:-2}" \
   --validation-scene beer synth_forward_000 synth_object_000 \
   --init "$init" \
   --out "$out" \
-  --steps 200000 \
+  --steps "${STEPS:-200000}" \
   --batch-rays 512 \
   --lr 1e-4 --lr-end 5e-5 --lr-decay-steps 6000 \
   --min-views "${min_views}" --max-views "${max_views}" \
