@@ -31,12 +31,10 @@ std::vector<ComponentCost> CostPerRay(const NetworkConfig& c, int views, int wid
   const double pc = c.pixel_colours ? 1 : 0;  // pixel_colours: a view's colour less the mean (3), the mean and spread (6)
   const double fusion_in = v * d * dd + 2 * d * dd + pc * (v * 3 * dd + 6 * dd);
   const double fusion = c.fusion == "vit" ? c.fusion_layers * TransformerLayerMacs(tokens, dd) : tokens * 4 * dd * dd + 2 * tokens * tokens * dd;
-  // Ray attention: per sample its projections and its row of scores over the ray's samples.
-  // (ray_position_frequencies: a sample's position code, 2F inputs, mapped to D, per coarse and fine pass.)
-  const double position = 2.0 * c.ray_position_frequencies * dd;
-  const double ray = (c.coarse_samples + (c.fine_samples > 0 ? c.coarse_samples + c.fine_samples : 0)) * position +
-                     c.coarse_samples * (4 * dd * dd + 2 * c.coarse_samples * dd) +
-                     (c.fine_samples > 0 ? (c.coarse_samples + c.fine_samples) * (4 * dd * dd + 2 * (c.coarse_samples + c.fine_samples) * dd) : 0);
+  // Ray attention over a pass of n samples: per sample its position code's map (2F inputs to D, with
+  // ray_position_frequencies), its projections and its row of scores over the ray's samples.
+  auto ray_pass = [&](double n) { return n * (2.0 * c.ray_position_frequencies * dd + 4 * dd * dd + 2 * n * dd); };
+  const double ray = ray_pass(c.coarse_samples) + (c.fine_samples > 0 ? ray_pass(c.coarse_samples + c.fine_samples) : 0);
   const double density = dd * h + 2 * h * h + h;
   const double colour = v * (d * hc + 4 * hc + hc * hc + hc) + 2 * d * hc + pc * (v * 3 * hc + 6 * hc);
   return {{"feature_net", 2 * feature, "image"},

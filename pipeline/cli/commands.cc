@@ -579,8 +579,9 @@ struct GrowOptions {
 
 constexpr char kGrowSummary[] =
     "Write a larger network that computes exactly what --checkpoint computes: wider density or colour MLPs, more "
-    "view-fusion layers, a wider feature-net encoder, the sources' pixel colours as inputs, a code of each sample's position on its ray for the ray attention. New units start with zero "
-    "outgoing weights, new inputs with zero weights and new layers as the identity; train it further with `train --init OUT`. "
+    "view-fusion layers, a wider feature-net encoder, the sources' pixel colours as inputs, a code of each sample's "
+    "position on its ray for the ray attention. New units start with zero outgoing weights, new inputs with zero "
+    "weights and new layers as the identity; train it further with `train --init OUT`. "
     "Only the weights are kept (no optimizer state, step 0).";
 int GrowCommand(const std::vector<std::string>& args) {
   return RunCommand<GrowOptions>(
