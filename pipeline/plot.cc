@@ -11,6 +11,17 @@
 
 namespace sparsenvs {
 
+std::vector<double> NiceTicks(double lo, double hi, int about) {
+  if (!(hi > lo) || !std::isfinite(lo) || !std::isfinite(hi) || about < 1) return {};
+  const double raw = (hi - lo) / about, magnitude = std::pow(10.0, std::floor(std::log10(raw)));
+  double step = magnitude;
+  for (const double m : {2.0, 5.0, 10.0})  // the nearest of 1, 2, 5, 10 times the magnitude, on a log scale
+    if (std::abs(std::log(m * magnitude / raw)) < std::abs(std::log(step / raw))) step = m * magnitude;
+  std::vector<double> ticks;
+  for (double k = std::ceil(lo / step - 1e-9); k * step <= hi + 1e-9 * step; ++k) ticks.push_back(k * step == 0 ? 0.0 : k * step);
+  return ticks;
+}
+
 void PlotToPng(const std::filesystem::path& path, const std::string& title, const std::string& x_label, const std::string& y_label,
                const std::vector<PlotSeries>& series, int width, int height) {
   double x0 = INFINITY, x1 = -INFINITY, y0 = INFINITY, y1 = -INFINITY;
@@ -33,20 +44,29 @@ void PlotToPng(const std::filesystem::path& path, const std::string& title, cons
   };
   const cv::Scalar grey(200, 200, 200), black(0, 0, 0);
   const auto font = cv::FONT_HERSHEY_SIMPLEX;
-  for (int i = 0; i <= 5; ++i) {
-    const double x = x0 + (x1 - x0) * i / 5, y = y0 + (y1 - y0) * i / 5;
+  // Text placed by its width, kept inside the canvas: a tick label centred under its tick (x) or
+  // right-aligned beside it (y), the title centred above the plot.
+  auto text = [&](const std::string& s, cv::Point at, double align, double scale, int line = cv::LINE_8) {
+    int baseline = 0;
+    const int w = cv::getTextSize(s, font, scale, 1, &baseline).width;
+    at.x = std::clamp(at.x - static_cast<int>(align * w), 2, std::max(2, width - w - 2));
+    cv::putText(canvas, s, at, font, scale, black, 1, line);
+  };
+  char label[32];
+  for (const double x : NiceTicks(x0, x1)) {
     cv::line(canvas, px(x, y0), px(x, y1), grey);
+    std::snprintf(label, sizeof(label), "%.6g", x);
+    text(label, px(x, y0) + cv::Point(0, 20), 0.5, 0.4);
+  }
+  for (const double y : NiceTicks(y0, y1)) {
     cv::line(canvas, px(x0, y), px(x1, y), grey);
-    char label[32];
-    std::snprintf(label, sizeof(label), "%.4g", x);
-    cv::putText(canvas, label, px(x, y0) + cv::Point(-20, 20), font, 0.4, black);
-    std::snprintf(label, sizeof(label), "%.4g", y);
-    cv::putText(canvas, label, px(x0, y) + cv::Point(-65, 5), font, 0.4, black);
+    std::snprintf(label, sizeof(label), "%.6g", y);
+    text(label, px(x0, y) + cv::Point(-6, 5), 1.0, 0.4);
   }
   cv::rectangle(canvas, px(x0, y1), px(x1, y0), black);
-  cv::putText(canvas, title, cv::Point(left, 25), font, 0.6, black, 1, cv::LINE_AA);
-  cv::putText(canvas, x_label, cv::Point(width / 2 - 40, height - 10), font, 0.5, black, 1, cv::LINE_AA);
-  cv::putText(canvas, y_label, cv::Point(5, top - 10), font, 0.45, black, 1, cv::LINE_AA);
+  text(title, cv::Point(left + (width - left - right) / 2, 22), 0.5, 0.6, cv::LINE_AA);
+  text(x_label, cv::Point(left + (width - left - right) / 2, height - 10), 0.5, 0.5, cv::LINE_AA);
+  text(y_label, cv::Point(5, top - 8), 0.0, 0.45, cv::LINE_AA);
   const cv::Scalar colours[] = {{180, 119, 31}, {14, 127, 255}, {44, 160, 44}, {40, 39, 214}, {189, 103, 148}, {75, 86, 140}};
   for (size_t k = 0; k < series.size(); ++k) {
     const auto& s = series[k];
@@ -57,7 +77,17 @@ void PlotToPng(const std::filesystem::path& path, const std::string& title, cons
       else if (i > 0 && std::isfinite(s.x[i - 1]) && std::isfinite(s.y[i - 1]))
         cv::line(canvas, px(s.x[i - 1], s.y[i - 1]), px(s.x[i], s.y[i]), colour, 2, cv::LINE_AA);
     }
-    cv::putText(canvas, s.label, cv::Point(width - right - 220, top + 20 + 18 * static_cast<int>(k)), font, 0.45, colour, 1, cv::LINE_AA);
+  }
+  // The legend last, on a white box, so that no line runs through its labels.
+  int legend_width = 0, baseline = 0;
+  for (const auto& s : series) legend_width = std::max(legend_width, cv::getTextSize(s.label, font, 0.45, 1, &baseline).width);
+  if (!series.empty()) {
+    const cv::Point corner(width - right - legend_width - 16, top + 6);
+    const cv::Rect box(corner, cv::Size(legend_width + 10, 18 * static_cast<int>(series.size()) + 6));
+    cv::rectangle(canvas, box, cv::Scalar(255, 255, 255), cv::FILLED);
+    cv::rectangle(canvas, box, grey);
+    for (size_t k = 0; k < series.size(); ++k)
+      cv::putText(canvas, series[k].label, corner + cv::Point(5, 17 + 18 * static_cast<int>(k)), font, 0.45, colours[k % 6], 1, cv::LINE_AA);
   }
   std::vector<uchar> png;
   if (!cv::imencode(".png", canvas, png)) throw Error(Msg() << path.string() << ": cannot encode plot");
