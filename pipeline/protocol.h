@@ -24,7 +24,7 @@ constexpr double kDefaultFeatureScale = 2;
 // The shipped weights every command renders with unless told otherwise (relative to the repository):
 // the mean of the shipped run's step-20001 weights and of its five branches with the same network
 // (examples/weights/AVERAGE_COMMAND.sh; README, "Averaged weights"), grown with a position code for
-// the ray attention and trained on 6005 steps (examples/weights/DEFAULT_COMMAND.sh; README,
+// the ray attention and trained on 16000 steps (examples/weights/DEFAULT_COMMAND.sh; README,
 // "Positions on the ray").
 constexpr char kDefaultCheckpoint[] = "examples/weights/default/ray_position.ckpt";
 

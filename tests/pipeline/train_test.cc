@@ -4,6 +4,7 @@
 
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <map>
 #include <random>
 #include <set>
@@ -11,6 +12,7 @@
 #include "io/atomic_file.h"
 #include "io/check.h"
 #include "pipeline/checkpoint.h"
+#include "pipeline/plot.h"
 #include "pipeline/protocol.h"
 #include "pipeline/synth.h"
 #include "pipeline/training_data.h"
@@ -76,6 +78,21 @@ TEST(TrainTest, TenStepsThenTenResumedEqualTwentyStraight) {
   const std::string log = ReadFile(dir / "resumed/train_log.csv");
   EXPECT_EQ(std::count(log.begin(), log.end(), '\n'), 5) << log;
   EXPECT_TRUE(fs::exists(dir / "resumed/training_curve.png"));
+}
+
+TEST(PlotTest, TicksAreRoundStepsInsideTheRange) {
+  // Worked by hand: 10..16000 over about 6 ticks is 2665 a tick, nearest to 2000 of 1000 / 2000 /
+  // 5000 on a log scale; 13.47..32.18 is 3.12, nearer 2 than 5; -0.05..1.05 is 0.18, nearest 0.2.
+  auto near = [](const std::vector<double>& got, const std::vector<double>& want) {
+    ASSERT_EQ(got.size(), want.size());
+    for (size_t i = 0; i < got.size(); ++i) EXPECT_NEAR(got[i], want[i], 1e-9 * std::max(1.0, std::abs(want[i])));
+  };
+  near(NiceTicks(10, 16000), {2000, 4000, 6000, 8000, 10000, 12000, 14000, 16000});
+  near(NiceTicks(13.47, 32.18), {14, 16, 18, 20, 22, 24, 26, 28, 30, 32});
+  near(NiceTicks(-0.05, 1.05), {0, 0.2, 0.4, 0.6, 0.8, 1.0});
+  EXPECT_FALSE(std::signbit(NiceTicks(-0.05, 1.05)[0]));  // a tick at zero prints as 0, not -0
+  EXPECT_TRUE(NiceTicks(1, 1).empty());
+  EXPECT_TRUE(NiceTicks(0, INFINITY).empty());
 }
 
 TEST(TrainTest, AStepOnThreadsGivesTheGradientOfTheWholeBatchsGraph) {
@@ -759,16 +776,20 @@ TEST(CheckpointTest, TheShippedAverageIsTheMeanOfTheCheckpointsItNames) {
 
 TEST(CheckpointTest, TheDefaultWeightsAreTheRayPositionBranchOfTheAverageAtItsStep) {
   // examples/weights/DEFAULT_COMMAND.sh: the averaged weights grown with a 6-frequency position code,
-  // trained 6005 steps by the branch and copied. A branch trained on since must not be taken for them.
+  // trained 6005 steps by one branch, on to 16000 by a copy of it, and copied. A branch trained on
+  // since must not be taken for them.
   const fs::path root(SPARSENVS_SOURCE_DIR);
   const Checkpoint shipped = LoadCheckpoint(root / kDefaultCheckpoint);
   const Checkpoint averaged = LoadCheckpoint(root / "examples/weights/default/averaged.ckpt");
   Growth growth;
   growth.ray_position_frequencies = 6;
   EXPECT_EQ(ConfigToJson(shipped.config), ConfigToJson(GrownConfig(averaged.config, growth, "averaged.ckpt")));
-  EXPECT_EQ(shipped.meta.value("step", 0), 6005);
-  const Checkpoint branch = LoadCheckpoint(root / "examples/weights/experiments/ray_position_averaged/latest.ckpt");
-  ASSERT_EQ(branch.meta.value("step", 0), 6005) << "the branch has trained on since; rerun DEFAULT_COMMAND.sh from a copy";
+  EXPECT_EQ(shipped.meta.value("step", 0), 16000);
+  const fs::path experiments = root / "examples/weights/experiments";
+  EXPECT_EQ(LoadCheckpoint(experiments / "ray_position_averaged/latest.ckpt").meta.value("step", 0), 6005)
+      << "ray_position_long starts from a copy of this branch at step 6005; train it on from a copy";
+  const Checkpoint branch = LoadCheckpoint(experiments / "ray_position_long/latest.ckpt");
+  ASSERT_EQ(branch.meta.value("step", 0), 16000) << "the branch has trained on since; rerun DEFAULT_COMMAND.sh from a copy";
   ASSERT_EQ(branch.tensors.size(), shipped.tensors.size());
   for (const auto& [name, tensor] : branch.tensors) EXPECT_TRUE(torch::equal(tensor, shipped.tensors.at(name))) << name;
 }
