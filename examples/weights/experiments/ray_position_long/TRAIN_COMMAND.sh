@@ -9,8 +9,10 @@ set -euo pipefail
 cd "$(dirname "$0")/../../../.."
 from=examples/weights/experiments/ray_position_averaged
 out=examples/weights/experiments/ray_position_long
+# The log first, the checkpoint last and renamed into place: a first run cut short leaves no
+# checkpoint to resume without its log, and the next run copies both again.
 if [[ ! -f $out/latest.ckpt ]]; then
-  cp "$from/latest.ckpt" "$out/latest.ckpt.tmp" && mv "$out/latest.ckpt.tmp" "$out/latest.ckpt"
   cp "$from/train_log.csv" "$out/train_log.csv"
+  cp "$from/latest.ckpt" "$out/latest.ckpt.tmp" && mv "$out/latest.ckpt.tmp" "$out/latest.ckpt"
 fi
 RANKS=1 exec bash examples/weights/experiments/branch_20001.sh $out runs/ray_position_init.ckpt
