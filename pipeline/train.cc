@@ -44,6 +44,16 @@ json OptionsToJson(const TrainOptions& o) {
           {"composite_background", o.composite_background}};
 }
 
+}  // namespace
+
+std::string SnapshotName(int step) {
+  char name[32];
+  std::snprintf(name, sizeof name, "step_%06d.ckpt", step);
+  return name;
+}
+
+namespace {
+
 double LearningRate(const TrainOptions& o, int step) {
   const double t = std::min(1.0, static_cast<double>(step) / o.lr_decay_steps);
   return o.lr * std::pow(o.lr_end / o.lr, t);
@@ -203,6 +213,7 @@ void TrainOptions::Check() const {
   if (pool_factor_max < 2) throw Error("--pool-factor-max must be at least 2 (sources come from the 2·V nearest views or more)");
   if (log_every < 1 || checkpoint_every < 1 || validate_every < 1) throw Error("--log-every, --checkpoint-every and --validate-every must be >= 1");
   if (checkpoint_every % log_every != 0) throw Error("--checkpoint-every must be a multiple of --log-every (so a resumed log lines up)");
+  if (keep_every < 0) throw Error("--keep-every must be >= 0");
   distributed.Check();
   if (batch_rays % distributed.world_size != 0)
     throw Error(Msg() << "--batch-rays " << batch_rays << " does not split evenly over " << distributed.world_size << " ranks");
@@ -321,6 +332,12 @@ TrainSummary TrainOnScenes(const TrainOptions& options, const std::vector<Traini
     SaveCheckpoint(c, checkpoint_path);
     WriteLog(log_path, log);
     PlotLog(out / "training_curve.png", log, validation_log);
+  };
+  auto keep = [&](double seconds) {
+    Checkpoint c;
+    PutWeights(network, &c);
+    c.meta = {{"step", step}, {"seconds", seconds}, {"options", OptionsToJson(options)}, {"step_threads", threads}};
+    SaveCheckpoint(c, out / SnapshotName(step));
   };
 
   g_stop_requested = false;
@@ -463,6 +480,7 @@ TrainSummary TrainOnScenes(const TrainOptions& options, const std::vector<Traini
         std::printf("train: step %d validation (%s) psnr %.2f\n", step, held_back.name.c_str(), validation_log.back().psnr);
       }
     if (step % options.checkpoint_every == 0 && dist.is_root()) save(elapsed());
+    if (options.keep_every > 0 && step % options.keep_every == 0 && dist.is_root()) keep(elapsed());
   }
   if (dist.is_root()) save(elapsed());
   std::signal(SIGINT, previous_int);

@@ -39,6 +39,9 @@ struct TrainOptions {
                                                // many bytes, and reused by later steps (0: encoded every step; the same run)
   bool lazy_images = false;                    // decode training images when used instead of holding them (validation scenes stay loaded)
   int log_every = 10, checkpoint_every = 100, validate_every = 500;
+  // > 0: every this many steps the weights are also kept as step_<step>.ckpt beside latest.ckpt,
+  // without Adam's moments (a snapshot to render with or `average`, not to resume; 0: none kept).
+  int keep_every = 0;
   int seed = 0;
   NetworkConfig network;                       // used when starting fresh; a resumed run keeps its own
   std::string init_checkpoint;                 // start from these weights (and their config) instead of random ones
@@ -61,6 +64,8 @@ struct TrainSummary {
 };
 
 TrainSummary Train(const TrainOptions& options);
+// The file name of the snapshot TrainOptions::keep_every keeps at `step`: step_006000.ckpt.
+std::string SnapshotName(int step);
 // The loop itself on scenes already in memory (Train reads them from options.data / extra_scenes).
 TrainSummary TrainOnScenes(const TrainOptions& options, const std::vector<TrainingScene>& scenes, const std::vector<TrainingScene>& validation);
 

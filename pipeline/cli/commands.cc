@@ -199,6 +199,9 @@ int TrainCommand(const std::vector<std::string>& args) {
             "decode each training image when a step uses it instead of holding all in memory (for large --scene sets)")(
             "log-every", po::value(&o->log_every)->default_value(o->log_every), "steps per log row")(
             "checkpoint-every", po::value(&o->checkpoint_every)->default_value(o->checkpoint_every), "steps per checkpoint")(
+            "keep-every", po::value(&o->keep_every)->default_value(o->keep_every),
+            "also keep the weights every this many steps as step_<step>.ckpt, without Adam's moments, to render or `average` "
+            "(0: only latest.ckpt)")(
             "validate-every", po::value(&o->validate_every)->default_value(o->validate_every), "steps per validation")(
             "seed", po::value(&o->seed)->default_value(o->seed), "random seed")(
             "step-threads", po::value(&o->step_threads)->default_value(o->step_threads),

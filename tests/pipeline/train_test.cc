@@ -80,6 +80,41 @@ TEST(TrainTest, TenStepsThenTenResumedEqualTwentyStraight) {
   EXPECT_TRUE(fs::exists(dir / "resumed/training_curve.png"));
 }
 
+TEST(TrainTest, KeptSnapshotsHoldTheWeightsOfTheirStepWithoutAdam) {
+  testing::TempDir dir;
+  testing::WriteSyntheticLlffScene(dir / "data/scene_a", 5, 64, 48, 1, 1);
+  testing::WriteSyntheticLlffScene(dir / "data/scene_v", 4, 64, 48, 1, 3);
+  TrainOptions o = TinyRun(dir / "data", dir / "kept", 10);
+  o.keep_every = 5;
+  Train(o);
+  Train(TinyRun(dir / "data", dir / "five", 5));  // the same run stopped at step 5
+  EXPECT_EQ(SnapshotName(5), "step_000005.ckpt");
+  std::set<std::string> files;
+  for (const auto& entry : fs::directory_iterator(dir / "kept")) files.insert(entry.path().filename().string());
+  EXPECT_EQ(files, (std::set<std::string>{"latest.ckpt", "step_000005.ckpt", "step_000010.ckpt", "train_log.csv", "training_curve.png"}));
+
+  const Checkpoint latest = LoadCheckpoint(dir / "kept/latest.ckpt"), five = LoadCheckpoint(dir / "five/latest.ckpt");
+  for (const auto& [step, reference] : std::map<int, const Checkpoint*>{{5, &five}, {10, &latest}}) {
+    const Checkpoint kept = LoadCheckpoint(dir / "kept" / SnapshotName(step));
+    EXPECT_EQ(kept.meta["step"], step);
+    EXPECT_FALSE(HasAdamState(kept));
+    EXPECT_FALSE(kept.tensors.count("rng/generator"));
+    int weights = 0;
+    for (const auto& [name, tensor] : reference->tensors) {
+      if (name.rfind("model/", 0) != 0) continue;
+      ASSERT_TRUE(kept.tensors.count(name)) << name;
+      EXPECT_TRUE(torch::equal(tensor, kept.tensors.at(name))) << name << " at step " << step;
+      ++weights;
+    }
+    EXPECT_EQ(weights, static_cast<int>(kept.tensors.size()));
+  }
+  // The two snapshots differ: each holds its own step.
+  const Checkpoint kept5 = LoadCheckpoint(dir / "kept/step_000005.ckpt");
+  EXPECT_FALSE(torch::equal(kept5.tensors.at("model/density_mlp.6.weight"), latest.tensors.at("model/density_mlp.6.weight")));
+  o.keep_every = -1;
+  testing::ExpectError([&] { o.Check(); }, "--keep-every");
+}
+
 TEST(PlotTest, TicksAreRoundStepsInsideTheRange) {
   // Worked by hand: 10..16000 over about 6 ticks is 2665 a tick, nearest to 2000 of 1000 / 2000 /
   // 5000 on a log scale; 13.47..32.18 is 3.12, nearer 2 than 5; -0.05..1.05 is 0.18, nearest 0.2.
