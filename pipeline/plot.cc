@@ -34,7 +34,8 @@ void PlotToPng(const std::filesystem::path& path, const std::string& title, cons
   if (!std::isfinite(x0)) x0 = 0, x1 = 1, y0 = 0, y1 = 1;
   if (x1 - x0 < 1e-12) x1 = x0 + 1;
   if (y1 - y0 < 1e-12) y1 = y0 + 1;
-  const double ym = 0.05 * (y1 - y0);
+  const double xm = 0.05 * (x1 - x0), ym = 0.05 * (y1 - y0);  // no point drawn on the frame
+  x0 -= xm, x1 += xm;
   y0 -= ym, y1 += ym;
   const int left = 70, right = 20, top = 40, bottom = 50;
   cv::Mat canvas(height, width, CV_8UC3, cv::Scalar(255, 255, 255));
@@ -78,12 +79,24 @@ void PlotToPng(const std::filesystem::path& path, const std::string& title, cons
         cv::line(canvas, px(s.x[i - 1], s.y[i - 1]), px(s.x[i], s.y[i]), colour, 2, cv::LINE_AA);
     }
   }
-  // The legend last, on a white box, so that no line runs through its labels.
+  // The legend last, on a white box, so that no line runs through its labels, in the corner of the
+  // plot that hides the fewest data points (top right when several hide none).
   int legend_width = 0, baseline = 0;
   for (const auto& s : series) legend_width = std::max(legend_width, cv::getTextSize(s.label, font, 0.45, 1, &baseline).width);
   if (!series.empty()) {
-    const cv::Point corner(width - right - legend_width - 16, top + 6);
-    const cv::Rect box(corner, cv::Size(legend_width + 10, 18 * static_cast<int>(series.size()) + 6));
+    const cv::Size size(legend_width + 10, 18 * static_cast<int>(series.size()) + 6);
+    const int near_x = left + 6, far_x = width - right - size.width - 6, near_y = top + 6, far_y = height - bottom - size.height - 6;
+    cv::Rect box;
+    int least = -1;
+    for (const cv::Point corner : {cv::Point(far_x, near_y), cv::Point(near_x, near_y), cv::Point(far_x, far_y), cv::Point(near_x, far_y)}) {
+      const cv::Rect candidate(corner, size);
+      int hidden = 0;
+      for (const auto& s : series)
+        for (size_t i = 0; i < s.x.size(); ++i)
+          hidden += std::isfinite(s.x[i]) && std::isfinite(s.y[i]) && (candidate + cv::Size(8, 8) - cv::Point(4, 4)).contains(px(s.x[i], s.y[i]));
+      if (least < 0 || hidden < least) least = hidden, box = candidate;
+    }
+    const cv::Point corner = box.tl();
     cv::rectangle(canvas, box, cv::Scalar(255, 255, 255), cv::FILLED);
     cv::rectangle(canvas, box, grey);
     for (size_t k = 0; k < series.size(); ++k)

@@ -7,6 +7,7 @@
 #include <cmath>
 #include <map>
 #include <random>
+#include <opencv2/imgcodecs.hpp>
 #include <set>
 
 #include "io/atomic_file.h"
@@ -128,6 +129,26 @@ TEST(PlotTest, TicksAreRoundStepsInsideTheRange) {
   EXPECT_FALSE(std::signbit(NiceTicks(-0.05, 1.05)[0]));  // a tick at zero prints as 0, not -0
   EXPECT_TRUE(NiceTicks(1, 1).empty());
   EXPECT_TRUE(NiceTicks(0, INFINITY).empty());
+}
+
+TEST(PlotTest, NoPointIsDrawnOnTheFrameOrUnderTheLegend) {
+  // Points at the data's extremes, two of them under the legend's usual top-right place, none at
+  // the top left; the axes have 5 % margins, the plot area spans x 70..780 and y 40..450 of the
+  // 800 x 500 canvas.
+  testing::TempDir dir;
+  PlotSeries points{"a label long enough to make a wide legend box", {0, 10, 10, 9}, {0, 0.5, 1, 0.97}, true};
+  PlotToPng(dir / "p.png", "t", "x", "y", {points});
+  const cv::Mat png = cv::imread((dir / "p.png").string());
+  ASSERT_EQ(png.cols, 800);
+  ASSERT_EQ(png.rows, 500);
+  for (size_t i = 0; i < points.x.size(); ++i) {
+    const double fx = (points.x[i] + 0.5) / 11.0, fy = (points.y[i] + 0.05) / 1.1;
+    const int col = 70 + static_cast<int>(fx * 710), row = 450 - static_cast<int>(fy * 410);
+    const cv::Vec3b colour = png.at<cv::Vec3b>(row, col);
+    EXPECT_EQ(colour, cv::Vec3b(180, 119, 31)) << "point " << i << " at (" << col << ", " << row << ") is hidden or off the data";
+    EXPECT_GT(col, 74) << "point " << i << " on the frame";
+    EXPECT_LT(col, 776) << "point " << i << " on the frame";
+  }
 }
 
 TEST(TrainTest, AStepOnThreadsGivesTheGradientOfTheWholeBatchsGraph) {
