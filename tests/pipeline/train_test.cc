@@ -6,8 +6,8 @@
 
 #include <cmath>
 #include <map>
-#include <random>
 #include <opencv2/imgcodecs.hpp>
+#include <random>
 #include <set>
 
 #include "io/atomic_file.h"
