@@ -89,11 +89,11 @@ void PlotToPng(const std::filesystem::path& path, const std::string& title, cons
     cv::Rect box;
     int least = -1;
     for (const cv::Point corner : {cv::Point(far_x, near_y), cv::Point(near_x, near_y), cv::Point(far_x, far_y), cv::Point(near_x, far_y)}) {
-      const cv::Rect candidate(corner, size);
+      const cv::Rect candidate(corner, size), covered(corner - cv::Point(4, 4), size + cv::Size(8, 8));  // with a point's radius
       int hidden = 0;
       for (const auto& s : series)
         for (size_t i = 0; i < s.x.size(); ++i)
-          hidden += std::isfinite(s.x[i]) && std::isfinite(s.y[i]) && (candidate + cv::Size(8, 8) - cv::Point(4, 4)).contains(px(s.x[i], s.y[i]));
+          hidden += std::isfinite(s.x[i]) && std::isfinite(s.y[i]) && covered.contains(px(s.x[i], s.y[i]));
       if (least < 0 || hidden < least) least = hidden, box = candidate;
     }
     const cv::Point corner = box.tl();

@@ -320,25 +320,25 @@ TrainSummary TrainOnScenes(const TrainOptions& options, const std::vector<Traini
   }
   fs::create_directories(out);
 
-  auto save = [&](double seconds) {
+  // The weights at this step and what they came from: a kept snapshot; save adds what resuming needs.
+  auto weights_now = [&](double seconds) {
     Checkpoint c;
     PutWeights(network, &c);
+    c.meta = {{"step", step}, {"seconds", seconds}, {"options", OptionsToJson(options)}, {"step_threads", threads}};
+    return c;
+  };
+  auto save = [&](double seconds) {
+    Checkpoint c = weights_now(seconds);
     PutAdamState(network, adam, &c);
     c.tensors["rng/generator"] = generator.get_state();
     json validation_json = json::array();
     for (const auto& r : validation_log) validation_json.push_back({r.step, r.scene, r.psnr});
-    c.meta = {{"step", step}, {"seconds", seconds}, {"options", OptionsToJson(options)}, {"step_threads", threads},
-              {"validation", validation_json}};
+    c.meta["validation"] = validation_json;
     SaveCheckpoint(c, checkpoint_path);
     WriteLog(log_path, log);
     PlotLog(out / "training_curve.png", log, validation_log);
   };
-  auto keep = [&](double seconds) {
-    Checkpoint c;
-    PutWeights(network, &c);
-    c.meta = {{"step", step}, {"seconds", seconds}, {"options", OptionsToJson(options)}, {"step_threads", threads}};
-    SaveCheckpoint(c, out / SnapshotName(step));
-  };
+  auto keep = [&](double seconds) { SaveCheckpoint(weights_now(seconds), out / SnapshotName(step)); };
 
   g_stop_requested = false;
   auto previous_int = std::signal(SIGINT, RequestStop);
