@@ -137,8 +137,9 @@ double StealShare(const CpuTimes& before, const CpuTimes& after) {
 
 std::string Bench(const BenchOptions& o) {
   const std::string protocol = !o.protocol.empty() ? o.protocol : fs::exists(fs::path(o.scene) / "poses_bounds.npy") ? "llff" : "blender";
-  const Checkpoint checkpoint = LoadCheckpoint(o.checkpoint);
-  Network network = NetworkFromCheckpoint(checkpoint, o.checkpoint);
+  const std::string weights = LocateWeights(o.checkpoint);
+  const Checkpoint checkpoint = LoadCheckpoint(weights);
+  Network network = NetworkFromCheckpoint(checkpoint, weights);
   network->eval();
   ProtocolScene scene = LoadProtocolScene(o.scene, protocol);
   if (static_cast<int>(scene.test.size()) > o.views) scene.test.resize(o.views);

@@ -29,8 +29,9 @@ void EvalOptions::Check() const {
 }
 
 EvalSummary Evaluate(const EvalOptions& o) {
-  const Checkpoint checkpoint = LoadCheckpoint(o.checkpoint);
-  Network network = NetworkFromCheckpoint(checkpoint, o.checkpoint);
+  const std::string weights = LocateWeights(o.checkpoint);
+  const Checkpoint checkpoint = LoadCheckpoint(weights);
+  Network network = NetworkFromCheckpoint(checkpoint, weights);
   network->eval();
   ProtocolScene protocol = LoadProtocolScene(o.scene, o.protocol);
   const bool llff = protocol.llff;

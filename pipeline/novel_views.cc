@@ -79,6 +79,12 @@ struct Weights {
   int finetune_steps = 0;
 };
 
+// The weights infer encoded with: the absolute path it recorded (a record from before that field:
+// the path as given, which the default's may still be found from).
+std::string InferWeights(const StageRecord& infer) {
+  return LocateWeights(infer.params.value("weights_path", infer.params.at("checkpoint").get<std::string>()));
+}
+
 // The weights later stages use: the fine-tuned ones once finetune is done, else infer's.
 Weights ActiveWeights(const Workspace& ws, const std::string& needed_by) {
   const StageRecord infer = RequireStage(ws, "infer", needed_by);
@@ -90,7 +96,7 @@ Weights ActiveWeights(const Workspace& ws, const std::string& needed_by) {
     w.finetuned = true;
     w.finetune_steps = finetune->params.value("steps", 0);
   } else {
-    w.path = infer.params.at("checkpoint").get<std::string>();
+    w.path = InferWeights(infer);
   }
   if (!fs::exists(w.path)) throw Error(Msg() << w.path << ": weights not found (recorded by the infer stage); rerun `sparsenvs infer`");
   w.digest = DigestFile(w.path);
@@ -251,15 +257,16 @@ void Infer(const InferOptions& o) {
   const StageTimer timer;
   const Workspace ws(o.workspace);
   CheckWorkspaceUsable(ws);
-  if (!fs::exists(o.checkpoint)) throw Error(Msg() << o.checkpoint << ": weights not found");
-  const Checkpoint checkpoint = LoadCheckpoint(o.checkpoint);
-  Network network = NetworkFromCheckpoint(checkpoint, o.checkpoint);
+  const std::string weights = LocateWeights(o.checkpoint);
+  if (!fs::exists(weights)) throw Error(Msg() << o.checkpoint << ": weights not found");
+  const Checkpoint checkpoint = LoadCheckpoint(weights);
+  Network network = NetworkFromCheckpoint(checkpoint, weights);
   network->eval();
   const TrainingScene scene = WorkspaceScene(ws, o.resolution);
   const std::vector<int> sources = ViewsOfSplit(scene, "train");
   if (sources.size() < 2)
     throw Error(Msg() << ws.CamerasPath().string() << ": has " << sources.size() << " source view; infer needs at least 2");
-  const std::string digest = DigestFile(o.checkpoint);
+  const std::string digest = DigestFile(weights);
   Checkpoint features;
   features.config = checkpoint.config;
   for (const auto& [i, map] : EncodeWorkspaceSources(network, ws, scene, sources, o.feature_scale, o.feature_source))
@@ -271,7 +278,10 @@ void Infer(const InferOptions& o) {
   features.meta["size"] = {scene.width(), scene.height()};
   fs::create_directories(ws.ModelDir());
   SaveCheckpoint(features, FeaturesPath(ws));
-  ws.WriteStage("infer", DoneRecord(ws, params, {{o.checkpoint, digest}}, {FeaturesPath(ws)}, timer));
+  // The path as given is the option `run` compares; later stages load the weights from weights_path.
+  json recorded = params;
+  recorded["weights_path"] = weights;
+  ws.WriteStage("infer", DoneRecord(ws, recorded, {{o.checkpoint, digest}}, {FeaturesPath(ws)}, timer));
   const torch::Tensor& first = features.tensors.begin()->second;
   std::printf("infer: %zu source feature maps of %lldx%lld (images %dx%d, feature scale %g from the %s images) from %s (%s) -> %s\n",
               sources.size(), static_cast<long long>(first.size(2)), static_cast<long long>(first.size(1)), scene.width(), scene.height(),
@@ -294,7 +304,7 @@ void Finetune(const FinetuneOptions& o) {
   const Workspace ws(o.workspace);
   CheckWorkspaceUsable(ws);
   const StageRecord infer = RequireStage(ws, "infer", "finetune");
-  const std::string base = infer.params.at("checkpoint").get<std::string>();
+  const std::string base = InferWeights(infer);
   TrainingScene all = WorkspaceScene(ws, infer.params.value("resolution", 504));
   TrainingScene scene;
   scene.name = all.name;
@@ -741,8 +751,9 @@ void RunPipeline(const RunOptions& o) {
     }
     stage("normalize", json::object(), nullptr, [&] { Normalize({o.workspace}); });
   }
-  if (!fs::exists(o.checkpoint)) throw Error(Msg() << o.checkpoint << ": weights not found (give --checkpoint)");
-  const std::map<std::string, std::string> weights = {{o.checkpoint, DigestFile(o.checkpoint)}};
+  const std::string located = LocateWeights(o.checkpoint);
+  if (!fs::exists(located)) throw Error(Msg() << o.checkpoint << ": weights not found (give --checkpoint)");
+  const std::map<std::string, std::string> weights = {{o.checkpoint, DigestFile(located)}};
   stage("infer",
         {{"checkpoint", o.checkpoint}, {"resolution", o.resolution}, {"feature_scale", o.feature_scale}, {"feature_source", o.feature_source}},
         &weights, [&] { Infer({o.workspace, o.checkpoint, o.resolution, o.feature_scale, o.feature_source}); });

@@ -4,6 +4,7 @@
 
 #include <chrono>
 #include <cmath>
+#include <filesystem>
 #include <opencv2/imgproc.hpp>
 
 #include "io/check.h"
@@ -14,12 +15,19 @@
 #include "pipeline/render_image.h"
 
 namespace sparsenvs {
+namespace fs = std::filesystem;
+
+std::string LocateWeights(const std::string& path) {
+  fs::path p(path);
+  if (!fs::exists(p) && path == kDefaultCheckpoint && fs::exists(fs::path(SPARSENVS_SOURCE_DIR) / p)) p = fs::path(SPARSENVS_SOURCE_DIR) / p;
+  return fs::exists(p) ? fs::absolute(p).lexically_normal().string() : path;
+}
 
 ProtocolScene LoadProtocolScene(const std::string& dir, const std::string& protocol) {
   ProtocolScene p;
   p.llff = protocol == "llff";
   const Scene scene = p.llff ? LoadLlffScene(dir, 8) : LoadBlenderScene(dir, 400);
-  p.data = MakeTrainingScene(scene, std::filesystem::path(dir).filename().string(), p.llff ? 100000 : 400);
+  p.data = MakeTrainingScene(scene, fs::path(dir).filename().string(), p.llff ? 100000 : 400);
   for (size_t i = 0; i < p.data.views.size(); ++i) (p.data.views[i].split == "test" ? p.test : p.train).push_back(static_cast<int>(i));
   return p;
 }

@@ -28,6 +28,12 @@ constexpr double kDefaultFeatureScale = 2;
 // "Positions on the ray").
 constexpr char kDefaultCheckpoint[] = "examples/weights/default/ray_position.ckpt";
 
+// The weights file a command was given, as an absolute path, so that a workspace's stages can be
+// run from any directory. The default (kDefaultCheckpoint, relative) is looked for in the current
+// directory, then in the source tree the binary was built from. A path that is not found is
+// returned as given, for the caller's "not found" error.
+std::string LocateWeights(const std::string& path);
+
 // What a configuration may change besides the weights.
 struct ProtocolConfig {
   RenderOptions render;

@@ -504,5 +504,59 @@ TEST(NovelViewsTest, RunSkipsWhatIsUpToDateAndRerunsWhatAnOptionChanged) {
   (void)render_done;
 }
 
+// Runs the rest of a scope in another working directory.
+class InDirectory {
+ public:
+  explicit InDirectory(const fs::path& dir) : before_(fs::current_path()) { fs::current_path(dir); }
+  ~InDirectory() { fs::current_path(before_); }
+
+ private:
+  fs::path before_;
+};
+
+// infer given weights by a relative path: the stages after it, run from another directory, still
+// find them; `run` from the first directory finds the workspace up to date; the default weights are
+// found from any directory.
+TEST(NovelViewsTest, StagesAfterInferFindItsWeightsFromAnyDirectory) {
+  Fixture f;
+  {
+    InDirectory in(f.dir.path());
+    Infer({f.ws, "tiny.ckpt", 32});
+  }
+  const Workspace ws(f.ws);
+  EXPECT_EQ(ws.ReadStage("infer")->params["checkpoint"], "tiny.ckpt");
+  EXPECT_EQ(fs::path(ws.ReadStage("infer")->params["weights_path"].get<std::string>()), fs::absolute(f.ckpt).lexically_normal());
+  {
+    InDirectory in(f.dir / "scene");
+    ASSERT_FALSE(fs::exists("tiny.ckpt"));
+    FinetuneOptions t;
+    t.workspace = f.ws;
+    t.steps = 10;
+    t.batch_rays = 32;
+    t.checkpoint_every = 10;
+    EXPECT_NO_THROW(Finetune(t));
+    EXPECT_EQ(fs::path(ws.ReadStage("finetune")->params["base"].get<std::string>()), fs::absolute(f.ckpt).lexically_normal());
+    RenderStageOptions r;
+    r.workspace = f.ws;
+    r.path_frames = 0;
+    EXPECT_NO_THROW(RenderStage(r));
+    EXPECT_TRUE(fs::exists(ws.RendersDir() / "views/img_008.png"));
+    const std::string located = LocateWeights(kDefaultCheckpoint);
+    EXPECT_TRUE(fs::path(located).is_absolute()) << located;
+    EXPECT_TRUE(fs::exists(located)) << located;
+    EXPECT_EQ(LocateWeights("tiny.ckpt"), "tiny.ckpt");  // not found: as given, for the caller's error
+  }
+  InDirectory in(f.dir.path());
+  RunOptions o;
+  o.workspace = f.ws;
+  o.checkpoint = "tiny.ckpt";
+  o.resolution = 32;
+  o.path_frames = 0;
+  ::testing::internal::CaptureStdout();
+  RunPipeline(o);
+  const std::string out = ::testing::internal::GetCapturedStdout();
+  EXPECT_NE(out.find("run: infer is up to date"), std::string::npos) << out;
+}
+
 }  // namespace
 }  // namespace sparsenvs
