@@ -454,7 +454,7 @@ void RenderStage(const RenderStageOptions& o) {
       for (int i : sources) names.push_back(scene.views[i].name);
       const double rays = std::round(scene.width() * o.render_scale) * std::round(scene.height() * o.render_scale);
       stills.push_back({{"view", r.name}, {"target", holdout ? "holdout" : "leave-one-out"}, {"sources", names}, {"seconds", r.seconds},
-                        {"rays_per_second", rays / r.seconds}, {"samples_per_ray", r.samples_per_ray}});
+                        {"rays_per_second", rays / r.seconds}, {"samples_per_ray", r.samples_per_ray}, {"near", r.near}, {"far", r.far}});
       std::printf("render: %s from %zu sources, %.1f s (%.0f rays/s, %.1f samples/ray)\n", r.name.c_str(), sources.size(), r.seconds,
                   rays / r.seconds, r.samples_per_ray);
       std::fflush(stdout);
@@ -605,13 +605,17 @@ void EvalStage(const EvalStageOptions& o) {
       csv << "," << v.at("seconds").get<double>() << "," << v.at("rays_per_second").get<double>() << ","
           << v.at("samples_per_ray").get<double>() << "\n";
       per_view.push_back(row);
+      // The depth map's colours (ColouriseDepth): turbo over inverse depth, red at near, blue at far.
+      char depth_caption[128] = "depth: red near, blue far";
+      if (v.contains("near") && v.contains("far"))
+        std::snprintf(depth_caption, sizeof(depth_caption), "depth: red at %.3g, blue at %.3g", v["near"].get<double>(), v["far"].get<double>());
       char cells[512];
       std::snprintf(cells, sizeof(cells), "<td colspan=4>PSNR %.2f dB &middot; SSIM %.3f &middot; %.1f s</td>", p, s, v.at("seconds").get<double>());
       const std::string stem = HtmlEscape(Stem(name));
       rows << "<tr><th colspan=4>" << HtmlEscape(name) << " (" << HtmlEscape(v.at("target").get<std::string>()) << ", sources "
            << HtmlEscape(sources) << ")</th></tr>\n<tr><td><img src=\"views/" << stem << "_truth.png\"><br>ground truth</td>"
            << "<td><img src=\"../renders/views/" << stem << ".png\"><br>render</td><td><img src=\"views/" << stem
-           << "_error.png\"><br>|error| &times; 4</td><td><img src=\"../renders/views/" << stem << "_depth.png\"><br>depth</td></tr>\n<tr>"
+           << "_error.png\"><br>|error| &times; 4</td><td><img src=\"../renders/views/" << stem << "_depth.png\"><br>" << depth_caption << "</td></tr>\n<tr>"
            << cells << "</tr>\n";
       psnr += p, ssim += s, seconds += v.at("seconds").get<double>(), rays_per_second += v.at("rays_per_second").get<double>();
       ++count;

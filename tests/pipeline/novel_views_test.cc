@@ -85,6 +85,12 @@ TEST(NovelViewsTest, InferRenderEvalWriteEveryArtifact) {
   const std::string html = ReadFile(ws.MetricsDir() / "report.html");
   EXPECT_NE(html.find("../renders/views/img_008.png"), std::string::npos);
   EXPECT_NE(html.find("views/img_008_error.png"), std::string::npos);
+  // The depth map's caption gives the depths its colour scale spans, as the stills record them.
+  const json view = json::parse(ReadFile(ws.RendersDir() / "stills.json"))["views"][1];
+  EXPECT_LT(view["near"].get<double>(), view["far"].get<double>());
+  char caption[128];
+  std::snprintf(caption, sizeof(caption), "depth: red at %.3g, blue at %.3g", view["near"].get<double>(), view["far"].get<double>());
+  EXPECT_NE(html.find(caption), std::string::npos) << caption;
 }
 
 // infer --feature-scale 2: feature maps of the sources enlarged twice (H/4 of 48 x 64), and render
