@@ -35,6 +35,7 @@ struct FinetuneOptions {
   double lr = 1e-4;
   bool freeze_features = false;  // train only the per-ray network (view fusion, ray attention, density and colour heads)
   bool adam_from_base = false;   // Adam starts from the base weights' moments (where their checkpoint has them), not afresh
+  std::string learn;             // TrainOptions::learn: only these modules learn (empty: all, or all but the feature net)
   int checkpoint_every = 50;
   int seed = 0;
   int step_threads = 0;  // TrainOptions::step_threads (0: LibTorch's thread count); not a setting of the run

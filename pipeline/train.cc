@@ -34,7 +34,7 @@ extern "C" void RequestStop(int) { g_stop_requested = true; }
 int64_t RandomInt(at::Generator& generator, int64_t n) { return torch::randint(n, {1}, generator, torch::kLong).item<int64_t>(); }
 
 json OptionsToJson(const TrainOptions& o) {
-  return {{"data", o.data}, {"extra_scenes", o.extra_scenes}, {"validation_scenes", o.validation_scenes}, {"batch_rays", o.batch_rays},
+  json j = {{"data", o.data}, {"extra_scenes", o.extra_scenes}, {"validation_scenes", o.validation_scenes}, {"batch_rays", o.batch_rays},
           {"lr", o.lr}, {"lr_end", o.lr_end}, {"lr_decay_steps", o.lr_decay_steps}, {"min_views", o.min_views},
           {"max_views", o.max_views}, {"max_image_size", o.max_image_size}, {"seed", o.seed},
           {"data_fraction", o.data_fraction}, {"mirror", o.mirror}, {"pool_factor_max", o.pool_factor_max},
@@ -42,6 +42,29 @@ json OptionsToJson(const TrainOptions& o) {
           {"feature_scale", o.feature_scale},
           {"freeze_features", o.freeze_features}, {"init_adam", o.init_adam},
           {"composite_background", o.composite_background}};
+  if (!o.learn.empty()) j["learn"] = o.learn;  // absent: every module learns (runs before the option)
+  return j;
+}
+
+// The parameters outside the modules `learn` names stop learning (TrainOptions::learn).
+void LearnOnly(Network& network, const std::string& learn) {
+  std::vector<std::string> modules;
+  for (size_t begin = 0; begin <= learn.size();) {
+    const size_t end = std::min(learn.find(',', begin), learn.size());
+    modules.push_back(learn.substr(begin, end - begin));
+    begin = end + 1;
+  }
+  auto in = [](const std::string& name, const std::string& module) { return name.rfind(module + ".", 0) == 0 || name == module; };
+  const auto named = network->named_parameters();
+  for (const std::string& m : modules)
+    if (std::none_of(named.begin(), named.end(), [&](const auto& item) { return in(item.key(), m); })) {
+      std::string names;
+      for (const auto& child : network->named_children()) names += (names.empty() ? "" : ", ") + child.key();
+      throw Error(Msg() << "--learn: the network has no module '" << m << "' (its modules: " << names << ", class_token)");
+    }
+  for (const auto& item : named)
+    if (std::none_of(modules.begin(), modules.end(), [&](const std::string& m) { return in(item.key(), m); }))
+      item.value().set_requires_grad(false);
 }
 
 }  // namespace
@@ -285,15 +308,19 @@ TrainSummary TrainOnScenes(const TrainOptions& options, const std::vector<Traini
   torch::manual_seed(options.seed);
   Network network(config);
   if (initial) GetWeights(*initial, network, options.init_checkpoint);
-  if (options.freeze_features)
-    for (torch::Tensor& p : network->feature_net->parameters()) p.set_requires_grad(false);
+  if (!options.learn.empty()) LearnOnly(network, options.learn);
+  const std::vector<torch::Tensor> encoder = network->feature_net->parameters();
+  const bool features_frozen = options.freeze_features || std::none_of(encoder.begin(), encoder.end(), [](const torch::Tensor& p) {
+                                 return p.requires_grad();
+                               });
+  if (features_frozen)
+    for (const torch::Tensor& p : encoder) p.set_requires_grad(false);
   std::vector<torch::Tensor> trained;
   for (const torch::Tensor& p : network->parameters())
     if (p.requires_grad()) trained.push_back(p);
   torch::optim::Adam adam(trained, torch::optim::AdamOptions(options.lr));
   std::vector<torch::Tensor> per_ray;  // the trained parameters outside the feature net
   {
-    const std::vector<torch::Tensor> encoder = network->feature_net->parameters();
     for (const torch::Tensor& p : trained)
       if (std::none_of(encoder.begin(), encoder.end(), [&](const torch::Tensor& e) { return e.is_same(p); })) per_ray.push_back(p);
   }
@@ -404,7 +431,7 @@ TrainSummary TrainOnScenes(const TrainOptions& options, const std::vector<Traini
     const torch::Tensor colours = share(sample.colours);
 
     SourceViews s;
-    if (!options.freeze_features) {
+    if (!features_frozen) {
       s = EncodeSources(network, scene, sources, options.feature_scale);
       summary.feature_maps_encoded += static_cast<int64_t>(sources.size());
     } else {

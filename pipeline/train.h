@@ -35,6 +35,9 @@ struct TrainOptions {
   // counts other than their own (0: every step uses the network's counts, as runs before did).
   int min_samples = 0, max_samples = 0;
   bool freeze_features = false;                // the feature net keeps its weights; only the per-ray network learns
+  // Non-empty: only these modules learn (names of NetworkImpl's modules, comma-separated, e.g.
+  // "color_in,color_mlp"); without feature_net among them the feature net is frozen as above.
+  std::string learn;
   int64_t frozen_maps_bytes = int64_t{1} << 30;  // with freeze_features: each source's feature map is kept, up to this
                                                // many bytes, and reused by later steps (0: encoded every step; the same run)
   bool lazy_images = false;                    // decode training images when used instead of holding them (validation scenes stay loaded)

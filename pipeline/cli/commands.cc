@@ -430,6 +430,9 @@ int FinetuneCommand(const std::vector<std::string>& args) {
             "keep the feature net's weights; train only view fusion, ray attention and the density and colour heads")(
             "adam-from-base", po::bool_switch(&o->adam_from_base),
             "start Adam from the moments saved with the base weights (a training checkpoint) instead of afresh")(
+            "learn", po::value(&o->learn),
+            "only these modules learn, comma-separated (e.g. color_in,color_mlp: the colour head); without feature_net its maps "
+            "are kept as with --freeze-features")(
             "checkpoint-every", po::value(&o->checkpoint_every)->default_value(o->checkpoint_every), "steps between checkpoints")(
             "seed", po::value(&o->seed)->default_value(o->seed), "random seed")(
             "step-threads", po::value(&o->step_threads)->default_value(o->step_threads),

@@ -600,6 +600,38 @@ TEST(TrainTest, FrozenFeaturesKeepTheirWeightsWhileTheRestLearnsAndResumes) {
   EXPECT_EQ(a.meta["options"]["freeze_features"], true);
 }
 
+// --learn: the modules it names learn (each of their parameters moves) and nothing else does; the
+// feature net, not named, is frozen with its maps kept; the run resumes bit for bit; a name that is
+// no module of the network is refused with the names that are.
+TEST(TrainTest, LearnTrainsOnlyTheNamedModulesAndResumes) {
+  testing::TempDir dir;
+  TrainOptions o = TinyRunOnTwoScenes(dir.path(), 6);
+  o.learn = "color_in,color_mlp,class_token";
+  const Checkpoint a = TrainStraightAndResumed(o, dir.path());
+  torch::manual_seed(o.seed);
+  Network fresh(o.network);
+  int learned = 0, kept = 0;
+  for (const auto& p : fresh->named_parameters()) {
+    const std::string& name = p.key();
+    const bool named = name.rfind("color_in.", 0) == 0 || name.rfind("color_mlp.", 0) == 0 || name == "class_token";
+    const bool same = torch::equal(p.value(), a.tensors.at("model/" + name));
+    EXPECT_EQ(same, !named) << name;
+    EXPECT_EQ(a.tensors.count("adam/" + name + "/exp_avg") == 1, named) << name;
+    (named ? learned : kept) += 1;
+  }
+  EXPECT_EQ(learned, 2 + 4 + 1);  // color_in and color_mlp's two linear layers: weights and biases; the class token
+  EXPECT_GT(kept, 20);
+  EXPECT_EQ(a.meta["options"]["learn"], o.learn);
+  TrainOptions maps = o;
+  maps.out = (dir / "maps").string();
+  maps.steps = 12;
+  EXPECT_LE(Train(maps).feature_maps_encoded, 6);  // frozen: each of scene_a's views encoded once at most
+  TrainOptions wrong = o;
+  wrong.out = (dir / "wrong").string();
+  wrong.learn = "color_in,colour_mlp";
+  testing::ExpectError([&] { Train(wrong); }, "no module 'colour_mlp'");
+}
+
 TEST(TrainTest, FrozenFeatureMapsAreEncodedOncePerViewAndTrainAsMapsEncodedEveryStep) {
   testing::TempDir dir;
   TrainOptions kept = TinyRunOnTwoScenes(dir.path(), 6);
