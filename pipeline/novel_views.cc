@@ -315,13 +315,18 @@ void Finetune(const FinetuneOptions& o) {
     throw Error(Msg() << ws.CamerasPath().string() << ": has " << scene.views.size()
                       << " usable source view; finetune needs at least 2 (each view is the target of the others)");
   // Each view is the target of the others: with three views or fewer a step fuses fewer sources than
-  // render's three, and the fine-tune then adapts the network to a fusion the renders do not use.
-  if (scene.views.size() <= 3)
+  // render's three, and adapting view fusion or density to that fusion lowered the held-out views
+  // (by up to 4 dB on beer), where the colour head alone did not (README, "Fine-tuning on three
+  // views"). So on such scenes only the colour head learns unless --learn says otherwise.
+  const bool few = scene.views.size() <= 3;
+  const std::string learn = o.learn == "all" ? "" : !o.learn.empty() ? o.learn : few ? kColourHead : "";
+  if (few)
     std::fprintf(stderr,
-                 "finetune: notice: with %zu views each target is drawn from the other %zu, render draws from 3; 1k-step fine-tunes of "
-                 "the default weights on three photos lowered the held-out views of both scenes measured, by up to 4 dB, least with "
-                 "--learn color_in,color_mlp (README, \"Fine-tuning on three views\")\n",
-                 scene.views.size(), scene.views.size() - 1);
+                 "finetune: notice: with %zu views each target is drawn from the other %zu, render draws from 3; %s (README, "
+                 "\"Fine-tuning on three views\")\n",
+                 scene.views.size(), scene.views.size() - 1,
+                 learn == kColourHead ? "only the colour head learns (--learn all: every module, which lowered held-out views here)"
+                                      : "fine-tunes of more than the colour head lowered held-out views here");
   // A run with other settings or other base weights is not continued but replaced.
   const fs::path dir = FinetuneDir(ws);
   json settings = {{"base_digest", DigestFile(base)}, {"lr", o.lr}, {"batch_rays", o.batch_rays}, {"seed", o.seed},
@@ -329,7 +334,7 @@ void Finetune(const FinetuneOptions& o) {
   json params = {{"steps", o.steps}, {"lr", o.lr}, {"batch_rays", o.batch_rays}, {"seed", o.seed}, {"base", base}};
   if (o.freeze_features) settings["freeze_features"] = params["freeze_features"] = true;  // absent: a run from before the option
   if (o.adam_from_base) settings["adam_from_base"] = params["adam_from_base"] = true;
-  if (!o.learn.empty()) settings["learn"] = params["learn"] = o.learn;
+  if (!learn.empty()) settings["learn"] = params["learn"] = learn;
   // The sources are encoded as infer and render encode them (absent at 1: runs from before the option).
   const double feature_scale = infer.params.value("feature_scale", 1.0);
   if (feature_scale != 1) settings["feature_scale"] = params["feature_scale"] = feature_scale;
@@ -358,7 +363,7 @@ void Finetune(const FinetuneOptions& o) {
   t.init_checkpoint = base;
   t.freeze_features = o.freeze_features;
   t.init_adam = o.adam_from_base;
-  t.learn = o.learn;
+  t.learn = learn;
   t.feature_scale = feature_scale;
   t.step_threads = o.step_threads;
   const TrainSummary summary = TrainOnScenes(t, {scene}, {});

@@ -28,6 +28,8 @@ struct InferOptions {
 // render encodes and rays sample the sources at infer's resolution and feature scale.
 void Infer(const InferOptions& options);
 
+constexpr char kColourHead[] = "color_in,color_mlp";  // the modules of the colour head (FinetuneOptions::learn)
+
 struct FinetuneOptions {
   std::string workspace;
   int steps = 1000;  // total steps; rerun with more to continue
@@ -35,7 +37,9 @@ struct FinetuneOptions {
   double lr = 1e-4;
   bool freeze_features = false;  // train only the per-ray network (view fusion, ray attention, density and colour heads)
   bool adam_from_base = false;   // Adam starts from the base weights' moments (where their checkpoint has them), not afresh
-  std::string learn;             // TrainOptions::learn: only these modules learn (empty: all, or all but the feature net)
+  // TrainOptions::learn: only these modules learn; "all": every module; empty: every module, or
+  // only the colour head (kColourHead) on a scene of three views or fewer.
+  std::string learn = "";
   int checkpoint_every = 50;
   int seed = 0;
   int step_threads = 0;  // TrainOptions::step_threads (0: LibTorch's thread count); not a setting of the run

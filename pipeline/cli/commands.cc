@@ -431,8 +431,8 @@ int FinetuneCommand(const std::vector<std::string>& args) {
             "adam-from-base", po::bool_switch(&o->adam_from_base),
             "start Adam from the moments saved with the base weights (a training checkpoint) instead of afresh")(
             "learn", po::value(&o->learn),
-            "only these modules learn, comma-separated (e.g. color_in,color_mlp: the colour head); without feature_net its maps "
-            "are kept as with --freeze-features")(
+            "only these modules learn, comma-separated (color_in,color_mlp: the colour head), or all; without feature_net its maps "
+            "are kept as with --freeze-features (default: all, but only the colour head with three views or fewer)")(
             "checkpoint-every", po::value(&o->checkpoint_every)->default_value(o->checkpoint_every), "steps between checkpoints")(
             "seed", po::value(&o->seed)->default_value(o->seed), "random seed")(
             "step-threads", po::value(&o->step_threads)->default_value(o->step_threads),

@@ -466,6 +466,35 @@ TEST(NovelViewsTest, FinetuneNeedsTwoViewsAndContinuesWhereItStopped) {
   testing::ExpectError([&] { Finetune(o); }, "at least 2");
 }
 
+// With three source views each fine-tune target has two sources, render three: only the colour head
+// learns unless --learn says otherwise; with more views every module learns.
+TEST(NovelViewsTest, FinetuneOnThreeViewsLearnsOnlyTheColourHeadUnlessTold) {
+  Fixture f;
+  const Workspace ws(f.ws);
+  json scene = json::parse(ReadFile(ws.CamerasPath()));
+  json three = scene;
+  three["views"] = json::array({scene["views"][0], scene["views"][1], scene["views"][2], scene["views"][3]});  // a test view, 3 sources
+  WriteFileAtomic(ws.CamerasPath(), three.dump());
+  Infer({f.ws, f.ckpt, 32});
+  FinetuneOptions o;
+  o.workspace = f.ws;
+  o.steps = 10;
+  o.batch_rays = 32;
+  o.checkpoint_every = 10;
+  const fs::path tuned = fs::path(f.ws) / "model/finetune/latest.ckpt";
+  Finetune(o);
+  const Checkpoint base = LoadCheckpoint(f.ckpt), colour = LoadCheckpoint(tuned);
+  EXPECT_EQ(colour.meta["options"]["learn"], kColourHead);
+  EXPECT_TRUE(torch::equal(base.tensors.at("model/density_mlp.0.weight"), colour.tensors.at("model/density_mlp.0.weight")));
+  EXPECT_FALSE(torch::equal(base.tensors.at("model/color_in.weight"), colour.tensors.at("model/color_in.weight")));
+  o.learn = "all";  // another setting: the run starts over, every module learning
+  Finetune(o);
+  const Checkpoint all = LoadCheckpoint(tuned);
+  EXPECT_FALSE(all.meta["options"].contains("learn"));
+  EXPECT_FALSE(torch::equal(base.tensors.at("model/density_mlp.0.weight"), all.tensors.at("model/density_mlp.0.weight")));
+  EXPECT_EQ(ws.ReadStage("finetune")->params.count("learn"), 0u);
+}
+
 TEST(NovelViewsTest, RunSkipsWhatIsUpToDateAndRerunsWhatAnOptionChanged) {
   Fixture f;
   RunOptions o;
