@@ -327,6 +327,10 @@ void Finetune(const FinetuneOptions& o) {
                  scene.views.size(), scene.views.size() - 1,
                  learn == kColourHead ? "only the colour head learns (--learn all: every module, which lowered held-out views here)"
                                       : "fine-tunes of more than the colour head lowered held-out views here");
+  if (!learn.empty()) {  // a misspelt module is refused before an earlier run is replaced
+    Network probe(LoadCheckpoint(base).config);
+    LearnOnly(probe, learn);
+  }
   // A run with other settings or other base weights is not continued but replaced.
   const fs::path dir = FinetuneDir(ws);
   json settings = {{"base_digest", DigestFile(base)}, {"lr", o.lr}, {"batch_rays", o.batch_rays}, {"seed", o.seed},

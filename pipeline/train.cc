@@ -46,7 +46,8 @@ json OptionsToJson(const TrainOptions& o) {
   return j;
 }
 
-// The parameters outside the modules `learn` names stop learning (TrainOptions::learn).
+}  // namespace
+
 void LearnOnly(Network& network, const std::string& learn) {
   std::vector<std::string> modules;
   for (size_t begin = 0; begin <= learn.size();) {
@@ -66,8 +67,6 @@ void LearnOnly(Network& network, const std::string& learn) {
     if (std::none_of(modules.begin(), modules.end(), [&](const std::string& m) { return in(item.key(), m); }))
       item.value().set_requires_grad(false);
 }
-
-}  // namespace
 
 std::string SnapshotName(int step) {
   char name[32];

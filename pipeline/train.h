@@ -69,6 +69,10 @@ struct TrainSummary {
 TrainSummary Train(const TrainOptions& options);
 // The file name of the snapshot TrainOptions::keep_every keeps at `step`: step_006000.ckpt.
 std::string SnapshotName(int step);
+
+// The parameters outside the modules `learn` names (TrainOptions::learn) stop learning; a name that
+// is no module of the network is an error naming those that are.
+void LearnOnly(Network& network, const std::string& learn);
 // The loop itself on scenes already in memory (Train reads them from options.data / extra_scenes).
 TrainSummary TrainOnScenes(const TrainOptions& options, const std::vector<TrainingScene>& scenes, const std::vector<TrainingScene>& validation);
 

@@ -493,6 +493,11 @@ TEST(NovelViewsTest, FinetuneOnThreeViewsLearnsOnlyTheColourHeadUnlessTold) {
   EXPECT_FALSE(all.meta["options"].contains("learn"));
   EXPECT_FALSE(torch::equal(base.tensors.at("model/density_mlp.0.weight"), all.tensors.at("model/density_mlp.0.weight")));
   EXPECT_EQ(ws.ReadStage("finetune")->params.count("learn"), 0u);
+  // A misspelt module is refused before the run so far is replaced.
+  const auto before = testing::Snapshot(f.ws);
+  o.learn = "colour_mlp";
+  testing::ExpectError([&] { Finetune(o); }, "no module 'colour_mlp'");
+  EXPECT_EQ(testing::Snapshot(f.ws), before);
 }
 
 TEST(NovelViewsTest, RunSkipsWhatIsUpToDateAndRerunsWhatAnOptionChanged) {
