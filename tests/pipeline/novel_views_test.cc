@@ -43,6 +43,16 @@ struct Fixture {
   }
 };
 
+// A short fine-tune of the fixture's workspace: small batches, a checkpoint every 10 steps.
+FinetuneOptions TinyFinetune(const std::string& ws, int steps) {
+  FinetuneOptions o;
+  o.workspace = ws;
+  o.steps = steps;
+  o.batch_rays = 32;
+  o.checkpoint_every = 10;
+  return o;
+}
+
 // PSNR written out from its definition, independent of pipeline/metrics.
 double ReferencePsnr(const fs::path& a, const fs::path& b) {
   const cv::Mat x = cv::imread(a.string()), y = cv::imread(b.string());
@@ -442,11 +452,7 @@ TEST(NovelViewsTest, StagesAskedForBeforeTheirInputsSayWhatToRunFirst) {
 TEST(NovelViewsTest, FinetuneNeedsTwoViewsAndContinuesWhereItStopped) {
   Fixture f;
   Infer({f.ws, f.ckpt, 32});
-  FinetuneOptions o;
-  o.workspace = f.ws;
-  o.steps = 20;
-  o.batch_rays = 32;
-  o.checkpoint_every = 10;
+  FinetuneOptions o = TinyFinetune(f.ws, 20);
   Finetune(o);
   const fs::path tuned = fs::path(f.ws) / "model/finetune/latest.ckpt";
   EXPECT_EQ(LoadCheckpoint(tuned).meta["step"], 20);
@@ -476,11 +482,7 @@ TEST(NovelViewsTest, FinetuneOnThreeViewsLearnsOnlyTheColourHeadUnlessTold) {
   three["views"] = json::array({scene["views"][0], scene["views"][1], scene["views"][2], scene["views"][3]});  // a test view, 3 sources
   WriteFileAtomic(ws.CamerasPath(), three.dump());
   Infer({f.ws, f.ckpt, 32});
-  FinetuneOptions o;
-  o.workspace = f.ws;
-  o.steps = 10;
-  o.batch_rays = 32;
-  o.checkpoint_every = 10;
+  FinetuneOptions o = TinyFinetune(f.ws, 10);
   const fs::path tuned = fs::path(f.ws) / "model/finetune/latest.ckpt";
   Finetune(o);
   const Checkpoint base = LoadCheckpoint(f.ckpt), colour = LoadCheckpoint(tuned);
@@ -569,11 +571,7 @@ TEST(NovelViewsTest, StagesAfterInferFindItsWeightsFromAnyDirectory) {
   {
     InDirectory in(f.dir / "scene");
     ASSERT_FALSE(fs::exists("tiny.ckpt"));
-    FinetuneOptions t;
-    t.workspace = f.ws;
-    t.steps = 10;
-    t.batch_rays = 32;
-    t.checkpoint_every = 10;
+    FinetuneOptions t = TinyFinetune(f.ws, 10);
     EXPECT_NO_THROW(Finetune(t));
     EXPECT_EQ(fs::path(ws.ReadStage("finetune")->params["base"].get<std::string>()), fs::absolute(f.ckpt).lexically_normal());
     RenderStageOptions r;
