@@ -59,9 +59,10 @@ void LearnOnly(Network& network, const std::string& learn) {
   const auto named = network->named_parameters();
   for (const std::string& m : modules)
     if (std::none_of(named.begin(), named.end(), [&](const auto& item) { return in(item.key(), m); })) {
-      std::string names;
-      for (const auto& child : network->named_children()) names += (names.empty() ? "" : ", ") + child.key();
-      throw Error(Msg() << "--learn: the network has no module '" << m << "' (its modules: " << names << ", class_token)");
+      std::string names, last;  // the first part of each parameter's name: the modules and the class token
+      for (const auto& item : named)
+        if (const std::string top = item.key().substr(0, item.key().find('.')); top != last) names += (names.empty() ? "" : ", ") + (last = top);
+      throw Error(Msg() << "--learn: the network has no module '" << m << "' (its modules: " << names << ")");
     }
   for (const auto& item : named)
     if (std::none_of(modules.begin(), modules.end(), [&](const std::string& m) { return in(item.key(), m); }))
@@ -307,13 +308,12 @@ TrainSummary TrainOnScenes(const TrainOptions& options, const std::vector<Traini
   torch::manual_seed(options.seed);
   Network network(config);
   if (initial) GetWeights(*initial, network, options.init_checkpoint);
-  if (!options.learn.empty()) LearnOnly(network, options.learn);
   const std::vector<torch::Tensor> encoder = network->feature_net->parameters();
-  const bool features_frozen = options.freeze_features || std::none_of(encoder.begin(), encoder.end(), [](const torch::Tensor& p) {
-                                 return p.requires_grad();
-                               });
-  if (features_frozen)
+  if (options.freeze_features)
     for (const torch::Tensor& p : encoder) p.set_requires_grad(false);
+  if (!options.learn.empty()) LearnOnly(network, options.learn);
+  // Frozen by --freeze-features or left out of --learn: each source's map is then kept (below).
+  const bool features_frozen = std::none_of(encoder.begin(), encoder.end(), [](const torch::Tensor& p) { return p.requires_grad(); });
   std::vector<torch::Tensor> trained;
   for (const torch::Tensor& p : network->parameters())
     if (p.requires_grad()) trained.push_back(p);
