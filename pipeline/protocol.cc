@@ -56,6 +56,8 @@ ViewResult RenderTarget(Network& network, const TrainingScene& scene, int target
   ViewResult result;
   result.name = view.name;
   result.sources = sources;
+  // Object scenes keep their own bounds although training widens every scene's (RayRange): over
+  // the widened range lego's first five views score 0.27 dB lower (README, "Object scenes' ray range").
   std::tie(result.near, result.far) =
       scene.kind == SceneKind::kForwardFacing ? RayRange(view) : std::pair<double, double>{view.near, view.far};
 

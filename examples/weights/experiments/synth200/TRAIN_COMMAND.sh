@@ -1,0 +1,23 @@
+#!/usr/bin/env bash
+# The default weights (default/ray_position.ckpt) trained on with ten times the procedural scenes:
+# the branch recipe (branch_20001.sh, one process) over its 40 scenes (seeds 0-19 of each kind)
+# plus seeds 20-199 of each kind, generated here into runs/synth200 (deterministic; about 1.5 s a
+# scene). The question: does more generated data move the held-out scenes, lego above all, where
+# more steps on the same data did not? Rerunning it resumes where its checkpoint stopped; STEPS
+# sets the step to stop at (unbounded unless set).
+set -euo pipefail
+cd "$(dirname "$0")/../../../.."
+bin=${SPARSENVS:-build/pipeline/cli/sparsenvs}
+out=examples/weights/experiments/synth200
+more=runs/synth200
+mkdir -p "$more"
+for kind in forward object; do
+  for ((i = 20; i < 200; i++)); do
+    dir=$(printf "%s/synth_%s_%03d" "$more" "$kind" "$i")
+    [[ -e "$dir/poses_bounds.npy" || -e "$dir/transforms_train.json" ]] && continue
+    rm -rf "$dir.tmp"
+    "$bin" synth --seed "$i" --kind "$kind" --out "$dir.tmp" > /dev/null && mv "$dir.tmp" "$dir"
+  done
+done
+RANKS=1 EXTRA_SCENES="$more/synth_*" exec bash examples/weights/experiments/branch_20001.sh \
+  $out examples/weights/default/ray_position.ckpt
