@@ -43,8 +43,38 @@ void PlotToPng(const std::filesystem::path& path, const std::string& title, cons
     return cv::Point(left + static_cast<int>((x - x0) / (x1 - x0) * (width - left - right)),
                      height - bottom - static_cast<int>((y - y0) / (y1 - y0) * (height - top - bottom)));
   };
-  const cv::Scalar grey(200, 200, 200), black(0, 0, 0);
   const auto font = cv::FONT_HERSHEY_SIMPLEX;
+  // The legend goes in the corner of the plot that hides the fewest markers (points-only series),
+  // then the fewest line vertices (top right when several tie). Where every corner hides a marker
+  // (a dense line fills the plot), the y range grows upwards until a band above the data holds it.
+  int legend_width = 0, baseline = 0;
+  for (const auto& s : series) legend_width = std::max(legend_width, cv::getTextSize(s.label, font, 0.45, 1, &baseline).width);
+  const cv::Size legend(legend_width + 10, 18 * static_cast<int>(series.size()) + 6);
+  auto place_legend = [&](int* hidden_markers) {
+    const int near_x = left + 6, far_x = width - right - legend.width - 6, near_y = top + 6, far_y = height - bottom - legend.height - 6;
+    cv::Rect box;
+    std::pair<int, int> least{-1, -1};
+    for (const cv::Point corner : {cv::Point(far_x, near_y), cv::Point(near_x, near_y), cv::Point(far_x, far_y), cv::Point(near_x, far_y)}) {
+      const cv::Rect covered(corner - cv::Point(4, 4), legend + cv::Size(8, 8));  // with a marker's radius
+      std::pair<int, int> hidden{0, 0};
+      for (const auto& s : series)
+        for (size_t i = 0; i < s.x.size(); ++i)
+          if (std::isfinite(s.x[i]) && std::isfinite(s.y[i]) && covered.contains(px(s.x[i], s.y[i])))
+            ++(s.points_only ? hidden.first : hidden.second);
+      if (least.first < 0 || hidden < least) least = hidden, box = cv::Rect(corner, legend);
+    }
+    *hidden_markers = least.first;
+    return box;
+  };
+  int hidden_markers = 0;
+  cv::Rect legend_box = series.empty() ? cv::Rect() : place_legend(&hidden_markers);
+  if (hidden_markers > 0) {
+    // The old top y1 maps to the pixel just below the band: (y1' - y1) / (y1' - y0) = r.
+    const double r = std::min(0.5, (legend.height + 12.0) / (height - top - bottom));
+    y1 = (y1 - r * y0) / (1 - r);
+    legend_box = place_legend(&hidden_markers);
+  }
+  const cv::Scalar grey(200, 200, 200), black(0, 0, 0);
   // Text placed by its width, kept inside the canvas: a tick label centred under its tick (x) or
   // right-aligned beside it (y), the title centred above the plot.
   auto text = [&](const std::string& s, cv::Point at, double align, double scale, int line = cv::LINE_8) {
@@ -79,23 +109,9 @@ void PlotToPng(const std::filesystem::path& path, const std::string& title, cons
         cv::line(canvas, px(s.x[i - 1], s.y[i - 1]), px(s.x[i], s.y[i]), colour, 2, cv::LINE_AA);
     }
   }
-  // The legend last, on a white box, so that no line runs through its labels, in the corner of the
-  // plot that hides the fewest data points (top right when several hide none).
-  int legend_width = 0, baseline = 0;
-  for (const auto& s : series) legend_width = std::max(legend_width, cv::getTextSize(s.label, font, 0.45, 1, &baseline).width);
+  // The legend last, on a white box, so that no line runs through its labels.
   if (!series.empty()) {
-    const cv::Size size(legend_width + 10, 18 * static_cast<int>(series.size()) + 6);
-    const int near_x = left + 6, far_x = width - right - size.width - 6, near_y = top + 6, far_y = height - bottom - size.height - 6;
-    cv::Rect box;
-    int least = -1;
-    for (const cv::Point corner : {cv::Point(far_x, near_y), cv::Point(near_x, near_y), cv::Point(far_x, far_y), cv::Point(near_x, far_y)}) {
-      const cv::Rect candidate(corner, size), covered(corner - cv::Point(4, 4), size + cv::Size(8, 8));  // with a point's radius
-      int hidden = 0;
-      for (const auto& s : series)
-        for (size_t i = 0; i < s.x.size(); ++i)
-          hidden += std::isfinite(s.x[i]) && std::isfinite(s.y[i]) && covered.contains(px(s.x[i], s.y[i]));
-      if (least < 0 || hidden < least) least = hidden, box = candidate;
-    }
+    const cv::Rect box = legend_box;
     const cv::Point corner = box.tl();
     cv::rectangle(canvas, box, cv::Scalar(255, 255, 255), cv::FILLED);
     cv::rectangle(canvas, box, grey);

@@ -151,6 +151,27 @@ TEST(PlotTest, NoPointIsDrawnOnTheFrameOrUnderTheLegend) {
   }
 }
 
+TEST(PlotTest, WhereEveryCornerHidesAMarkerTheLegendGetsABandAboveTheData) {
+  // A training curve's case: a line zig-zagging between 0 and 1 over the whole x range, and markers
+  // (validation) in all four corners of the data, each under the legend's box in that corner
+  // without headroom. Every marker's centre pixel must keep its colour (the second series'); the
+  // markers' columns follow from x alone (the x axis does not move), their rows are searched for.
+  testing::TempDir dir;
+  PlotSeries line{"a batch line with a label long enough to make a wide legend box", {}, {}};
+  for (int i = 0; i <= 100; ++i) line.x.push_back(i), line.y.push_back(i % 2);
+  const PlotSeries markers{"markers", {0, 100, 0, 100}, {1, 1, 0, 0}, true};
+  PlotToPng(dir / "p.png", "t", "x", "y", {line, markers});
+  const cv::Mat png = cv::imread((dir / "p.png").string());
+  ASSERT_EQ(png.rows, 500);
+  for (size_t i = 0; i < markers.x.size(); ++i) {
+    const int col = 70 + static_cast<int>((markers.x[i] + 5) / 110.0 * 710);
+    const bool upper = markers.y[i] > 0.5;
+    int found = 0;
+    for (int row = upper ? 40 : 245; row < (upper ? 245 : 450); ++row) found += png.at<cv::Vec3b>(row, col) == cv::Vec3b(14, 127, 255);
+    EXPECT_GT(found, 0) << "marker " << i << " (column " << col << ") is hidden";
+  }
+}
+
 TEST(TrainTest, AStepOnThreadsGivesTheGradientOfTheWholeBatchsGraph) {
   // The reference is the whole batch as one graph with one backward, in double precision; three
   // parts of 37 rays (12 / 12 / 13) on two threads must give the same loss, colours and gradient
