@@ -154,8 +154,8 @@ TEST(PlotTest, NoPointIsDrawnOnTheFrameOrUnderTheLegend) {
 TEST(PlotTest, WhereEveryCornerHidesAMarkerTheLegendGetsABandAboveTheData) {
   // A training curve's case: a line zig-zagging between 0 and 1 over the whole x range, and markers
   // (validation) in all four corners of the data, each under the legend's box in that corner
-  // without headroom. Every marker's centre pixel must keep its colour (the second series'); the
-  // markers' columns follow from x alone (the x axis does not move), their rows are searched for.
+  // without headroom. Every marker's colour (the second series') must show in its column, in its
+  // half of the plot: the columns follow from x alone (the x axis does not move), the rows do not.
   testing::TempDir dir;
   PlotSeries line{"a batch line with a label long enough to make a wide legend box", {}, {}};
   for (int i = 0; i <= 100; ++i) line.x.push_back(i), line.y.push_back(i % 2);
