@@ -40,14 +40,16 @@ struct Texture {
   }
 };
 
-enum class Shape { kSphere, kBox, kPlane };
+enum class Shape { kSphere, kBox, kPlane, kCylinder };
 
 struct Primitive {
   Shape shape = Shape::kSphere;
-  Vector3d centre = Vector3d::Zero();  // sphere/box centre; a point on a plane
-  Vector3d size = Vector3d::Zero();  // sphere: radius in x; box: half extents; plane: unused
-  Eigen::Matrix3d world_from_local = Eigen::Matrix3d::Identity();  // box orientation; plane: z axis is the normal
+  Vector3d centre = Vector3d::Zero();  // sphere/box/cylinder centre; a point on a plane
+  Vector3d size = Vector3d::Zero();  // sphere: radius in x; box: half extents; cylinder: radius in x, half length in z; plane: unused
+  Eigen::Matrix3d world_from_local = Eigen::Matrix3d::Identity();  // orientation; plane: z axis is the normal; cylinder: z axis is the axis
   Texture texture;
+  // Blinn-Phong highlight added to the diffuse shade (white, the light's colour); 0: matte.
+  double specular = 0, shininess = 1;
 };
 
 struct Hit {
@@ -69,6 +71,27 @@ void Intersect(const Primitive& p, const Vector3d& o, const Vector3d& d, Hit* hi
     if (std::abs(denom) < 1e-12) return;
     const double t = n.dot(p.centre - o) / denom;
     if (t > 1e-6 && t < hit->t) *hit = {t, denom < 0 ? n : -n, o + t * d, &p};
+  } else if (p.shape == Shape::kCylinder) {
+    // Capped cylinder in its frame: the side from the quadratic in x and y, the caps as planes z = +-h.
+    const Vector3d lo = p.world_from_local.transpose() * (o - p.centre), ld = p.world_from_local.transpose() * d;
+    const double r = p.size.x(), h = p.size.z();
+    double best = hit->t;
+    Vector3d n_local;
+    const double a = ld.x() * ld.x() + ld.y() * ld.y();
+    if (a > 1e-12) {
+      const double b = lo.x() * ld.x() + lo.y() * ld.y(), c = lo.x() * lo.x() + lo.y() * lo.y() - r * r, disc = b * b - a * c;
+      if (disc >= 0) {
+        const double t = (-b - std::sqrt(disc)) / a;
+        if (t > 1e-6 && t < best && std::abs(lo.z() + t * ld.z()) <= h) best = t, n_local = Vector3d(lo.x() + t * ld.x(), lo.y() + t * ld.y(), 0) / r;
+      }
+    }
+    if (std::abs(ld.z()) > 1e-12)
+      for (double side : {-1.0, 1.0}) {
+        const double t = (side * h - lo.z()) / ld.z();
+        const Vector3d q = lo + t * ld;
+        if (t > 1e-6 && t < best && q.x() * q.x() + q.y() * q.y() <= r * r) best = t, n_local = Vector3d(0, 0, side);
+      }
+    if (best < hit->t) *hit = {best, p.world_from_local * n_local, o + best * d, &p};
   } else {
     // Slab test in the box's frame.
     const Vector3d lo = p.world_from_local.transpose() * (o - p.centre), ld = p.world_from_local.transpose() * d;
@@ -129,6 +152,52 @@ class SceneBuilder {
     }
   }
 
+  // An assembly of parts inside the unit ball, the way built objects are made: pieces in one
+  // frame (a random turn about z), each set against a face of one placed before it; a third are
+  // thin (plates, rods, pins: an extent of 0.015-0.05 against the object's 2), some are
+  // cylinders; colours from a few flat paints with little texture, half of them glossy.
+  void AddAssembly(std::vector<Primitive>* prims, int count) {
+    const Eigen::Matrix3d frame = Eigen::AngleAxisd(Uniform(0, 2 * M_PI), Vector3d::UnitZ()).toRotationMatrix();
+    std::vector<Texture> paints(Int(2, 4));
+    for (Texture& t : paints) {
+      t = RandomTexture();
+      t.b = (t.a + Vector3d(Uniform(-0.1, 0.1), Uniform(-0.1, 0.1), Uniform(-0.1, 0.1))).cwiseMax(0.02).cwiseMin(0.98);
+    }
+    const size_t first = prims->size();
+    for (int tries = 0; static_cast<int>(prims->size() - first) < count && tries < 50 * count; ++tries) {
+      Primitive p;
+      const double kind = Uniform(0, 1);
+      const double thin = Uniform(0.015, 0.05), long_side = Uniform(0.2, 0.7), side = Uniform(0.08, 0.35);
+      p.shape = kind < 0.3 ? Shape::kCylinder : Shape::kBox;
+      if (kind < 0.15) p.size = Vector3d(thin, thin, long_side);                 // pin
+      else if (kind < 0.3) p.size = Vector3d(side, side, Uniform(0.03, 0.3));    // disc or drum
+      else if (kind < 0.45) p.size = Vector3d(thin, thin, long_side);            // rod
+      else if (kind < 0.6) p.size = Vector3d(side, Uniform(0.08, 0.35), thin);   // plate
+      else p.size = Vector3d(side, Uniform(0.08, 0.35), Uniform(0.05, 0.3));     // block
+      // A quarter turn about a random axis puts the long or thin side along any of the frame's axes.
+      const int axis = Int(0, 2);
+      p.world_from_local = frame * Eigen::AngleAxisd(axis == 2 ? 0 : M_PI / 2, axis == 0 ? Vector3d::UnitX() : Vector3d::UnitY()).toRotationMatrix();
+      const Vector3d extent = (p.world_from_local.transpose() * frame).cwiseAbs().transpose() * Vector3d(p.size.x(), p.shape == Shape::kCylinder ? p.size.x() : p.size.y(), p.size.z());
+      if (prims->size() == first) {
+        p.centre = frame * Vector3d(0, 0, Uniform(-0.4, 0));
+      } else {
+        // Against a face of an earlier part (its extent in the frame), shifted along that face.
+        const Primitive& base = (*prims)[Int(static_cast<int>(first), static_cast<int>(prims->size()) - 1)];
+        const Vector3d base_extent = (base.world_from_local.transpose() * frame).cwiseAbs().transpose() *
+                                     Vector3d(base.size.x(), base.shape == Shape::kCylinder ? base.size.x() : base.size.y(), base.size.z());
+        const int face = Int(0, 2);
+        const double sign = Uniform(0, 1) < 0.5 ? -1 : 1;
+        Vector3d offset;
+        for (int k = 0; k < 3; ++k) offset(k) = k == face ? sign * (base_extent(k) + extent(k)) : Uniform(-1, 1) * base_extent(k);
+        p.centre = base.centre + frame * offset;
+      }
+      if ((frame.transpose() * p.centre).cwiseAbs().maxCoeff() + extent.maxCoeff() > 0.95) continue;  // keep it inside the ball
+      p.texture = paints[Int(0, static_cast<int>(paints.size()) - 1)];
+      if (Uniform(0, 1) < 0.5) p.specular = Uniform(0.2, 0.8), p.shininess = std::exp(Uniform(std::log(10.0), std::log(200.0)));
+      prims->push_back(p);
+    }
+  }
+
  private:
   std::mt19937 rng_;
 };
@@ -159,9 +228,16 @@ void Render(const std::vector<Primitive>& prims, const Light& light, const Camer
             sum += Eigen::Vector4d(1, 1, 1, 0);
             continue;
           }
-          const Vector3d albedo = hit.primitive->texture.At(hit.point);
-          const double shade = light.ambient + (1 - light.ambient) * std::max(0.0, hit.normal.dot(light.direction));
-          const Vector3d c = (albedo * shade).cwiseMin(1.0);
+          const Primitive& p = *hit.primitive;
+          const Vector3d albedo = p.texture.At(hit.point);
+          const double lambert = hit.normal.dot(light.direction);
+          const double shade = light.ambient + (1 - light.ambient) * std::max(0.0, lambert);
+          Vector3d c = albedo * shade;
+          if (p.specular > 0 && lambert > 0) {
+            const Vector3d half = (light.direction - (hit.point - pose.centre).normalized()).normalized();
+            c += Vector3d::Constant(p.specular * std::pow(std::max(0.0, hit.normal.dot(half)), p.shininess));
+          }
+          c = c.cwiseMin(1.0);
           sum += Eigen::Vector4d(c.x(), c.y(), c.z(), 1);
         }
       sum /= 4;
@@ -249,7 +325,8 @@ void SynthOptions::Check() const {
   if (source != "procedural") throw Error(Msg() << "--source must be procedural or furniture, got '" << source << "'");
   if (count != 0) throw Error("--count applies to --source furniture only (procedural writes one scene)");
   if (first != 0) throw Error("--first applies to --source furniture only");
-  if (!kind.empty() && kind != "forward" && kind != "object") throw Error(Msg() << "--kind must be forward or object, got '" << kind << "'");
+  if (!kind.empty() && kind != "forward" && kind != "object" && kind != "assembly")
+    throw Error(Msg() << "--kind must be forward, object or assembly, got '" << kind << "'");
   if (out.empty()) throw Error("missing --out");
   if (views < 0 || (views > 0 && views < 3)) throw Error("--views must be at least 3 (or 0 for the default)");
   if (!(baseline > 0) || baseline > 20) throw Error("--baseline must be in (0, 20]");
@@ -260,8 +337,9 @@ int Synthesize(const SynthOptions& o) {
   const fs::path out = o.out;
   if (fs::exists(out / "poses_bounds.npy") || fs::exists(out / "transforms_train.json"))
     throw Error(Msg() << out.string() << ": already holds a scene; choose another --out");
-  SceneBuilder rng(o.seed * 2 + (o.kind == "object" ? 1 : 0));
-  const bool forward = o.kind != "object";
+  // forward and object draw from seeds 2s and 2s + 1 (the scenes of earlier versions); assembly from a range of its own.
+  SceneBuilder rng(o.kind == "assembly" ? (1 << 30) + o.seed : o.seed * 2 + (o.kind == "object" ? 1 : 0));
+  const bool forward = o.kind != "object" && o.kind != "assembly";
   const int n = o.views > 0 ? o.views : forward ? 20 : 40;
   Camera camera;
   camera.width = o.width > 0 ? o.width : forward ? 252 : 200;
@@ -300,7 +378,12 @@ int Synthesize(const SynthOptions& o) {
     }
   } else {
     // Objects inside the unit ball at the origin (z up, as in the Blender scenes); views on the upper hemisphere.
-    rng.AddObjects(&prims, Vector3d::Zero(), 1.0, rng.Int(3, 6));
+    if (o.kind == "assembly") {
+      rng.AddAssembly(&prims, rng.Int(12, 30));
+      light.direction = Vector3d(rng.Uniform(-1, 1), rng.Uniform(-1, 1), rng.Uniform(0.3, 1.5)).normalized();  // from above
+    } else {
+      rng.AddObjects(&prims, Vector3d::Zero(), 1.0, rng.Int(3, 6));
+    }
     for (int i = 0; i < n; ++i) {
       const double azimuth = rng.Uniform(0, 2 * M_PI), elevation = std::asin(rng.Uniform(0.05, 0.95)), radius = rng.Uniform(3.5, 4.5);
       const Vector3d c = radius * Vector3d(std::cos(elevation) * std::cos(azimuth), std::cos(elevation) * std::sin(azimuth), std::sin(elevation));

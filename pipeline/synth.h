@@ -1,6 +1,7 @@
 #pragma once
-// `sparsenvs synth`: procedural scenes with exact cameras (textured spheres, boxes and planes under
-// Lambert + ambient shading), written as LLFF (forward-facing) or Blender (object-centric) scenes.
+// `sparsenvs synth`: procedural scenes with exact cameras (textured spheres, boxes, cylinders and
+// planes under Lambert + ambient shading, a Blinn-Phong highlight on glossy parts), written as LLFF
+// (forward-facing) or Blender (object-centric and assembly) scenes.
 // They are training data, the role the paper's rendered object collection plays, and test fixtures.
 #include <filesystem>
 #include <nlohmann/json.hpp>
@@ -17,7 +18,7 @@ namespace sparsenvs {
 struct SynthOptions {
   std::string source = "procedural";  // "procedural" (one scene into --out) or "furniture" (pipeline/furniture.h: --count scenes under --out)
   int seed = 0;
-  std::string kind;  // "forward": LLFF grid of cameras before a wall; "object": Blender, views around; empty: forward (procedural), object (furniture)
+  std::string kind;  // "forward": LLFF grid of cameras before a wall; "object": Blender, views around; "assembly": as object, of many parts, thin and glossy ones among them; empty: forward (procedural), object (furniture)
   std::string out;   // procedural: the scene folder (created; refused if it already holds a scene); furniture: the folder of scenes
   int views = 0;                 // 0: 20 forward, 40 object
   int width = 0, height = 0;     // 0: 252 x 189 forward, 200 x 200 object

@@ -334,7 +334,7 @@ int SynthCommand(const std::vector<std::string>& args) {
       [](po::options_description& d, SynthOptions* o) {
         d.add_options()("source", po::value(&o->source)->default_value(o->source), "procedural | furniture")(
             "seed", po::value(&o->seed)->default_value(o->seed), "random seed")(
-            "kind", po::value(&o->kind), "forward | object (default: forward for procedural, object for furniture)")(
+            "kind", po::value(&o->kind), "forward | object | assembly (procedural: thin parts, cylinders, glossy paints, Blender format); default: forward for procedural, object for furniture")(
             "out", po::value(&o->out)->required(), "scene folder (procedural) or folder of scenes (furniture) to write")(
             "views", po::value(&o->views)->default_value(o->views), "views (0: procedural 20 forward / 40 object; furniture 30 / 50)")(
             "width", po::value(&o->width)->default_value(o->width), "image width (0: procedural 252 / 200; furniture 400 / 400)")(

@@ -8,6 +8,7 @@
 # whose steps spread their rays over both threads, the same batches at 0.75 of the step time).
 # EXTRA_SCENES: further training scene folders (globs) beside the procedural ones.
 # VIEWS: the sources per step as MIN MAX (2 4, the default run's, unless set); SEED: 1 unless set.
+# VALIDATION: the validation scenes (beer synth_forward_000 synth_object_000 unless set).
 # STEPS: the step to stop at (200000, beyond any session, unless set: the branches run until stopped).
 set -euo pipefail
 cd "$(dirname "$0")/../../.."
@@ -21,7 +22,7 @@ resume=()
 exec bash scripts/train_distributed.sh "${RANKS:-2}" \
   --data ../shared/data/train \
   --scene runs/synth/synth_* ${EXTRA_SCENES:-} \
-  --validation-scene beer synth_forward_000 synth_object_000 \
+  --validation-scene ${VALIDATION:-beer synth_forward_000 synth_object_000} \
   --init "$init" \
   --out "$out" \
   --steps "${STEPS:-200000}" \
