@@ -163,6 +163,11 @@ class SceneBuilder {
       t = RandomTexture();
       t.b = (t.a + Vector3d(Uniform(-0.1, 0.1), Uniform(-0.1, 0.1), Uniform(-0.1, 0.1))).cwiseMax(0.02).cwiseMin(0.98);
     }
+    // A part's half extents along the frame's axes.
+    auto extent_in_frame = [&frame](const Primitive& p) {
+      const Vector3d half(p.size.x(), p.shape == Shape::kCylinder ? p.size.x() : p.size.y(), p.size.z());
+      return Vector3d((frame.transpose() * p.world_from_local).cwiseAbs() * half);
+    };
     const size_t first = prims->size();
     for (int tries = 0; static_cast<int>(prims->size() - first) < count && tries < 50 * count; ++tries) {
       Primitive p;
@@ -177,14 +182,13 @@ class SceneBuilder {
       // A quarter turn about a random axis puts the long or thin side along any of the frame's axes.
       const int axis = Int(0, 2);
       p.world_from_local = frame * Eigen::AngleAxisd(axis == 2 ? 0 : M_PI / 2, axis == 0 ? Vector3d::UnitX() : Vector3d::UnitY()).toRotationMatrix();
-      const Vector3d extent = (p.world_from_local.transpose() * frame).cwiseAbs().transpose() * Vector3d(p.size.x(), p.shape == Shape::kCylinder ? p.size.x() : p.size.y(), p.size.z());
+      const Vector3d extent = extent_in_frame(p);
       if (prims->size() == first) {
         p.centre = frame * Vector3d(0, 0, Uniform(-0.4, 0));
       } else {
         // Against a face of an earlier part (its extent in the frame), shifted along that face.
         const Primitive& base = (*prims)[Int(static_cast<int>(first), static_cast<int>(prims->size()) - 1)];
-        const Vector3d base_extent = (base.world_from_local.transpose() * frame).cwiseAbs().transpose() *
-                                     Vector3d(base.size.x(), base.shape == Shape::kCylinder ? base.size.x() : base.size.y(), base.size.z());
+        const Vector3d base_extent = extent_in_frame(base);
         const int face = Int(0, 2);
         const double sign = Uniform(0, 1) < 0.5 ? -1 : 1;
         Vector3d offset;
