@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # The default weights (default/ray_position.ckpt) trained on with 60 procedural assemblies added
 # (`synth --kind assembly`, seeds 0-59, generated here into runs/assembly; deterministic, about 4 s a
-# scene): objects of 12-30 parts set against each other, a third of them thin (plates, rods, pins
-# 0.03-0.1 across in a unit ball), cylinders among them, half the paints glossy (Blinn-Phong). The
+# scene): objects of 12-30 parts set against each other, nearly half of them thin (plates, rods,
+# pins 0.03-0.1 across in a unit ball), a third cylinders, half of them glossy (Blinn-Phong). The
 # question: do thin parts and highlights, which neither the procedural objects (a few fat spheres
 # and boxes, matte) nor the real scenes hold much of, move the held-out object scenes? The branch
 # recipe (branch_20001.sh, one process); --data-fraction 0.23 keeps the real scenes at their share
