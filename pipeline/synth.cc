@@ -153,9 +153,9 @@ class SceneBuilder {
   }
 
   // An assembly of parts inside the unit ball, the way built objects are made: pieces in one
-  // frame (a random turn about z), each set against a face of one placed before it; a third are
-  // thin (plates, rods, pins: an extent of 0.015-0.05 against the object's 2), some are
-  // cylinders; colours from a few flat paints with little texture, half of them glossy.
+  // frame (a random turn about z), each set against a face of one placed before it; nearly half
+  // are thin (plates, rods, pins: 0.03-0.1 across, in an object about 2 across), a third of all
+  // are cylinders; colours from a few flat paints with little texture, half of the parts glossy.
   void AddAssembly(std::vector<Primitive>* prims, int count) {
     const Eigen::Matrix3d frame = Eigen::AngleAxisd(Uniform(0, 2 * M_PI), Vector3d::UnitZ()).toRotationMatrix();
     std::vector<Texture> paints(Int(2, 4));
@@ -342,7 +342,7 @@ int Synthesize(const SynthOptions& o) {
   if (fs::exists(out / "poses_bounds.npy") || fs::exists(out / "transforms_train.json"))
     throw Error(Msg() << out.string() << ": already holds a scene; choose another --out");
   // forward and object draw from seeds 2s and 2s + 1 (the scenes of earlier versions); assembly from a range of its own.
-  SceneBuilder rng(o.kind == "assembly" ? (1 << 30) + o.seed : o.seed * 2 + (o.kind == "object" ? 1 : 0));
+  SceneBuilder rng(o.kind == "assembly" ? static_cast<int>((1u << 30) + static_cast<unsigned>(o.seed)) : o.seed * 2 + (o.kind == "object" ? 1 : 0));
   const bool forward = o.kind != "object" && o.kind != "assembly";
   const int n = o.views > 0 ? o.views : forward ? 20 : 40;
   Camera camera;
