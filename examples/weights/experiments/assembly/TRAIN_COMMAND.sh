@@ -10,15 +10,8 @@
 # where its checkpoint stopped; STEPS sets the step to stop at (unbounded unless set).
 set -euo pipefail
 cd "$(dirname "$0")/../../../.."
-bin=${SPARSENVS:-build/pipeline/cli/sparsenvs}
 out=examples/weights/experiments/assembly
 more=runs/assembly
-mkdir -p "$more"
-for ((i = 0; i < 60; i++)); do
-  dir=$(printf "%s/synth_assembly_%03d" "$more" "$i")
-  [[ -e "$dir/transforms_train.json" ]] && continue
-  rm -rf "$dir.tmp"
-  "$bin" synth --seed "$i" --kind assembly --out "$dir.tmp" > /dev/null && mv "$dir.tmp" "$dir"
-done
+bash scripts/make_synth_data.sh 60 "$more" assembly
 RANKS=1 EXTRA_SCENES="$more/synth_*" VALIDATION="beer synth_forward_000 synth_object_000 synth_assembly_000" \
   exec bash examples/weights/experiments/branch_20001.sh $out examples/weights/default/ray_position.ckpt --data-fraction 0.23
