@@ -883,24 +883,37 @@ TEST(CheckpointTest, TheShippedAverageIsTheMeanOfTheCheckpointsItNames) {
   EXPECT_EQ(ConfigToJson(again.config), ConfigToJson(shipped.config));
 }
 
-TEST(CheckpointTest, TheDefaultWeightsAreTheRayPositionBranchOfTheAverageAtItsStep) {
+// Whether a committed branch still holds the checkpoint it was copied from, tensor for tensor.
+void ExpectCopyOfBranch(const Checkpoint& copy, const fs::path& branch_dir, int step) {
+  const Checkpoint branch = LoadCheckpoint(branch_dir / "latest.ckpt");
+  ASSERT_EQ(branch.meta.value("step", 0), step) << branch_dir.filename() << " has trained on since; rerun DEFAULT_COMMAND.sh from a copy";
+  EXPECT_EQ(copy.meta.value("step", 0), step);
+  EXPECT_EQ(ConfigToJson(branch.config), ConfigToJson(copy.config));
+  ASSERT_EQ(branch.tensors.size(), copy.tensors.size());
+  for (const auto& [name, tensor] : branch.tensors) EXPECT_TRUE(torch::equal(tensor, copy.tensors.at(name))) << name;
+}
+
+TEST(CheckpointTest, TheRayPositionWeightsAreTheirBranchOfTheAverageAtItsStep) {
   // examples/weights/DEFAULT_COMMAND.sh: the averaged weights grown with a 6-frequency position code,
-  // trained 6005 steps by one branch, on to 16000 by a copy of it, and copied. A branch trained on
-  // since must not be taken for them.
+  // trained 6005 steps by one branch, on to 16000 by a copy of it, and copied.
   const fs::path root(SPARSENVS_SOURCE_DIR);
-  const Checkpoint shipped = LoadCheckpoint(root / kDefaultCheckpoint);
+  const Checkpoint ray_position = LoadCheckpoint(root / "examples/weights/default/ray_position.ckpt");
   const Checkpoint averaged = LoadCheckpoint(root / "examples/weights/default/averaged.ckpt");
   Growth growth;
   growth.ray_position_frequencies = 6;
-  EXPECT_EQ(ConfigToJson(shipped.config), ConfigToJson(GrownConfig(averaged.config, growth, "averaged.ckpt")));
-  EXPECT_EQ(shipped.meta.value("step", 0), 16000);
+  EXPECT_EQ(ConfigToJson(ray_position.config), ConfigToJson(GrownConfig(averaged.config, growth, "averaged.ckpt")));
   const fs::path experiments = root / "examples/weights/experiments";
   EXPECT_EQ(LoadCheckpoint(experiments / "ray_position_averaged/latest.ckpt").meta.value("step", 0), 6005)
       << "ray_position_long starts from a copy of this branch at step 6005; train it on from a copy";
-  const Checkpoint branch = LoadCheckpoint(experiments / "ray_position_long/latest.ckpt");
-  ASSERT_EQ(branch.meta.value("step", 0), 16000) << "the branch has trained on since; rerun DEFAULT_COMMAND.sh from a copy";
-  ASSERT_EQ(branch.tensors.size(), shipped.tensors.size());
-  for (const auto& [name, tensor] : branch.tensors) EXPECT_TRUE(torch::equal(tensor, shipped.tensors.at(name))) << name;
+  ExpectCopyOfBranch(ray_position, experiments / "ray_position_long", 16000);
+}
+
+TEST(CheckpointTest, TheDefaultWeightsAreTheAssemblyBranchOfTheRayPositionWeightsAtTheEndOfItsSchedule) {
+  // DEFAULT_COMMAND.sh's last leg: 6000 steps from ray_position.ckpt, the network unchanged.
+  const fs::path root(SPARSENVS_SOURCE_DIR);
+  const Checkpoint shipped = LoadCheckpoint(root / kDefaultCheckpoint);
+  EXPECT_EQ(ConfigToJson(shipped.config), ConfigToJson(LoadCheckpoint(root / "examples/weights/default/ray_position.ckpt").config));
+  ExpectCopyOfBranch(shipped, root / "examples/weights/experiments/assembly", 6000);
 }
 
 TEST(GrowTest, TheGrownNetworkComputesWhatTheCheckpointComputesAndItsNewWeightsLearn) {
