@@ -508,7 +508,8 @@ TrainSummary TrainOnScenes(const TrainOptions& options, const std::vector<Traini
     if (step % options.checkpoint_every == 0 && dist.is_root()) save(elapsed());
     if (options.keep_every > 0 && step % options.keep_every == 0 && dist.is_root()) keep(elapsed());
   }
-  if (dist.is_root()) save(elapsed());
+  // A resumed run with no step left to take leaves its checkpoint, log and curve as they were.
+  if (dist.is_root() && (step > summary.first_step || !fs::exists(checkpoint_path))) save(elapsed());
   std::signal(SIGINT, previous_int);
   std::signal(SIGTERM, previous_term);
   summary.last_step = step;

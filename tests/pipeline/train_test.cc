@@ -81,6 +81,27 @@ TEST(TrainTest, TenStepsThenTenResumedEqualTwentyStraight) {
   EXPECT_TRUE(fs::exists(dir / "resumed/training_curve.png"));
 }
 
+TEST(TrainTest, AResumedRunWithNoStepsLeftLeavesItsFilesAsTheyWere) {
+  // DEFAULT_COMMAND.sh reruns each finished leg to its step: the committed files must not change.
+  testing::TempDir dir;
+  testing::WriteSyntheticLlffScene(dir / "data/scene_a", 6, 64, 48, 1, 1);
+  testing::WriteSyntheticLlffScene(dir / "data/scene_v", 4, 64, 48, 1, 3);
+  Train(TinyRun(dir / "data", dir / "run", 10));
+  const std::vector<std::string> files = {"latest.ckpt", "train_log.csv", "training_curve.png"};
+  std::vector<std::string> before;
+  for (const std::string& f : files) before.push_back(ReadFile(dir / "run" / f));
+  TrainOptions again = TinyRun(dir / "data", dir / "run", 10);
+  again.resume = true;
+  const TrainSummary summary = Train(again);
+  EXPECT_EQ(summary.first_step, 10);
+  EXPECT_EQ(summary.last_step, 10);
+  for (size_t i = 0; i < files.size(); ++i) EXPECT_EQ(ReadFile(dir / "run" / files[i]), before[i]) << files[i] << " was rewritten";
+  // One step more is written as before.
+  again.steps = 11;
+  Train(again);
+  EXPECT_EQ(LoadCheckpoint(dir / "run/latest.ckpt").meta["step"], 11);
+}
+
 TEST(TrainTest, KeptSnapshotsHoldTheWeightsOfTheirStepWithoutAdam) {
   testing::TempDir dir;
   testing::WriteSyntheticLlffScene(dir / "data/scene_a", 5, 64, 48, 1, 1);

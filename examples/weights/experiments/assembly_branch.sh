@@ -1,0 +1,15 @@
+#!/usr/bin/env bash
+# A branch trained with procedural assemblies among the scenes (`synth --kind assembly`, seeds
+# 0..COUNT-1, generated into SCENES; deterministic, about 4 s a scene): the branch recipe
+# (branch_20001.sh, one process) over its 40 procedural scenes plus the assemblies,
+# --data-fraction 0.23 keeping the real scenes at their share of the default run's steps, and
+# synth_assembly_000 held back for validation. Resumes when OUT holds a checkpoint; STEPS sets the
+# step to stop at (unbounded unless set).
+#   bash examples/weights/experiments/assembly_branch.sh COUNT SCENES OUT INIT
+set -euo pipefail
+cd "$(dirname "$0")/../../.."
+usage="usage: assembly_branch.sh COUNT SCENES OUT INIT"
+count=${1:?$usage} scenes=${2:?$usage} out=${3:?$usage} init=${4:?$usage}
+bash scripts/make_synth_data.sh "$count" "$scenes" assembly
+RANKS=1 EXTRA_SCENES="$scenes/synth_*" VALIDATION="beer synth_forward_000 synth_object_000 synth_assembly_000" \
+  exec bash examples/weights/experiments/branch_20001.sh "$out" "$init" --data-fraction 0.23
