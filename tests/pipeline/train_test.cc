@@ -934,6 +934,7 @@ TEST(CheckpointTest, TheDefaultWeightsAreTheAssemblyBranchOfTheRayPositionWeight
   const fs::path root(SPARSENVS_SOURCE_DIR);
   const Checkpoint shipped = LoadCheckpoint(root / kDefaultCheckpoint);
   EXPECT_EQ(ConfigToJson(shipped.config), ConfigToJson(LoadCheckpoint(root / "examples/weights/default/ray_position.ckpt").config));
+  EXPECT_EQ(shipped.meta.at("options").at("init"), "examples/weights/default/ray_position.ckpt");
   ExpectCopyOfBranch(shipped, root / "examples/weights/experiments/assembly", 6000);
 }
 
