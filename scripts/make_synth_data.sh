@@ -2,15 +2,17 @@
 # Generates procedural training scenes (deterministic; skips scenes already written). Each scene is
 # written to DIR.tmp and renamed to DIR when complete, so a run killed midway leaves no scene that
 # looks finished and is not; rerunning completes it.
-#   bash scripts/make_synth_data.sh [count per kind = 20] [out = runs/synth] [kinds = "forward object"]
+#   bash scripts/make_synth_data.sh [end = 20] [out = runs/synth] [kinds = "forward object"] [first = 0]
+# writes seeds first .. end-1 of each kind (the first 20 of each by default).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-count=${1:-20}
+end=${1:-20}
 out=${2:-runs/synth}
 kinds=${3:-forward object}
+first=${4:-0}
 bin=build/pipeline/cli/sparsenvs
 for kind in $kinds; do
-  for ((i = 0; i < count; i++)); do
+  for ((i = first; i < end; i++)); do
     dir=$(printf "%s/synth_%s_%03d" "$out" "$kind" "$i")
     [[ -e "$dir/poses_bounds.npy" || -e "$dir/transforms_train.json" ]] && continue
     rm -rf "$dir.tmp"

@@ -16,7 +16,9 @@ set -euo pipefail
 cd "$(dirname "$0")/../.."
 bin=${SPARSENVS:-build/pipeline/cli/sparsenvs}
 step_of() { "$bin" model-info --checkpoint "$1/latest.ckpt" | sed -n '1s/.*(step \([0-9]*\)).*/\1/p'; }
-check_step() {
+# Trains a branch to its step (resuming; nothing to do when it is there) and refuses one beyond it.
+leg() {
+  STEPS=$2 bash "$1/TRAIN_COMMAND.sh"
   local step
   step=$(step_of "$1")
   if [[ $step != "$2" ]]; then
@@ -24,14 +26,8 @@ check_step() {
     exit 1
   fi
 }
-first=examples/weights/experiments/ray_position_averaged
-long=examples/weights/experiments/ray_position_long
-assembly=examples/weights/experiments/assembly
-STEPS=6005 bash $first/TRAIN_COMMAND.sh
-STEPS=16000 bash $long/TRAIN_COMMAND.sh
-check_step $first 6005
-check_step $long 16000
-cp $long/latest.ckpt examples/weights/default/ray_position.ckpt
-STEPS=6000 bash $assembly/TRAIN_COMMAND.sh
-check_step $assembly 6000
-cp $assembly/latest.ckpt examples/weights/default/assembly.ckpt
+leg examples/weights/experiments/ray_position_averaged 6005
+leg examples/weights/experiments/ray_position_long 16000
+cp examples/weights/experiments/ray_position_long/latest.ckpt examples/weights/default/ray_position.ckpt
+leg examples/weights/experiments/assembly 6000
+cp examples/weights/experiments/assembly/latest.ckpt examples/weights/default/assembly.ckpt

@@ -10,17 +10,8 @@
 # unless set).
 set -euo pipefail
 cd "$(dirname "$0")/../../../.."
-bin=${SPARSENVS:-build/pipeline/cli/sparsenvs}
 out=examples/weights/experiments/synth200
 more=runs/synth200
-mkdir -p "$more"
-for kind in forward object; do
-  for ((i = 20; i < 200; i++)); do
-    dir=$(printf "%s/synth_%s_%03d" "$more" "$kind" "$i")
-    [[ -e "$dir/poses_bounds.npy" || -e "$dir/transforms_train.json" ]] && continue
-    rm -rf "$dir.tmp"
-    "$bin" synth --seed "$i" --kind "$kind" --out "$dir.tmp" > /dev/null && mv "$dir.tmp" "$dir"
-  done
-done
+bash scripts/make_synth_data.sh 200 "$more" "forward object" 20
 RANKS=1 EXTRA_SCENES="$more/synth_*" exec bash examples/weights/experiments/branch_20001.sh \
   $out examples/weights/default/ray_position.ckpt --data-fraction 0.23
