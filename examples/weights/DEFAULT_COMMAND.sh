@@ -1,16 +1,19 @@
 #!/usr/bin/env bash
-# The exact command behind examples/weights/default/assembly.ckpt, the default weights of every
-# command, and behind examples/weights/default/ray_position.ckpt, the default before it and the
-# start of the last leg. The averaged weights (AVERAGE_COMMAND.sh) grown with a position code for
-# the ray attention, trained 6005 steps by experiments/ray_position_averaged/TRAIN_COMMAND.sh (the
-# branch recipe of experiments/branch_20001.sh, one process) and on to step 16000 by
+# The exact command behind examples/weights/default/assembly200.ckpt, the default weights of every
+# command, and behind the two defaults before it, examples/weights/default/ray_position.ckpt and
+# examples/weights/default/assembly.ckpt, each the start of the leg after it. The averaged weights
+# (AVERAGE_COMMAND.sh) grown with a position code for the ray attention, trained 6005 steps by
+# experiments/ray_position_averaged/TRAIN_COMMAND.sh (the branch recipe of
+# experiments/branch_20001.sh, one process) and on to step 16000 by
 # experiments/ray_position_long/TRAIN_COMMAND.sh (the same run continued from a copy), copied to
 # ray_position.ckpt; then trained 6000 steps from that copy, with procedural assemblies among the
 # scenes, by experiments/assembly/TRAIN_COMMAND.sh (the branch recipe again, fresh Adam) and copied
-# to assembly.ckpt, as they are (3.5 MB with Adam's state, so that a branch can be trained on from
-# them). It trains each leg to its step, resuming where it stopped, and refuses if one has trained
-# beyond its step. (The header of a copy made this way records the --steps of the leg's last run, as
-# the shipped ones do; on 2 cores the weights are the same, a step being deterministic for a given
+# to assembly.ckpt; then 6000 steps from that copy with 200 assemblies (the first 60 the same) by
+# experiments/assembly200/TRAIN_COMMAND.sh and copied to assembly200.ckpt. The copies are the
+# checkpoints as they are (3.5 MB with Adam's state, so that a branch can be trained on from them).
+# It trains each leg to its step, resuming where it stopped, and refuses if one has trained beyond
+# its step. (The header of a copy made this way records the --steps of the leg's last run, as the
+# shipped ones do; on 2 cores the weights are the same, a step being deterministic for a given
 # thread count, and a resumed run the same as one that never stopped.)
 set -euo pipefail
 cd "$(dirname "$0")/../.."
@@ -31,3 +34,5 @@ leg examples/weights/experiments/ray_position_long 16000
 cp examples/weights/experiments/ray_position_long/latest.ckpt examples/weights/default/ray_position.ckpt
 leg examples/weights/experiments/assembly 6000
 cp examples/weights/experiments/assembly/latest.ckpt examples/weights/default/assembly.ckpt
+leg examples/weights/experiments/assembly200 6000
+cp examples/weights/experiments/assembly200/latest.ckpt examples/weights/default/assembly200.ckpt

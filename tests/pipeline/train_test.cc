@@ -929,13 +929,24 @@ TEST(CheckpointTest, TheRayPositionWeightsAreTheirBranchOfTheAverageAtItsStep) {
   ExpectCopyOfBranch(ray_position, experiments / "ray_position_long", 16000);
 }
 
-TEST(CheckpointTest, TheDefaultWeightsAreTheAssemblyBranchOfTheRayPositionWeightsAtTheEndOfItsSchedule) {
-  // DEFAULT_COMMAND.sh's last leg: 6000 steps from ray_position.ckpt, the network unchanged.
+// Whether `copy` is `branch_dir`'s checkpoint at `step`, trained from `init` with its network unchanged.
+void ExpectLegOfDefaultCommand(const fs::path& copy, const std::string& init, const std::string& branch, int step) {
   const fs::path root(SPARSENVS_SOURCE_DIR);
-  const Checkpoint shipped = LoadCheckpoint(root / kDefaultCheckpoint);
-  EXPECT_EQ(ConfigToJson(shipped.config), ConfigToJson(LoadCheckpoint(root / "examples/weights/default/ray_position.ckpt").config));
-  EXPECT_EQ(shipped.meta.at("options").at("init"), "examples/weights/default/ray_position.ckpt");
-  ExpectCopyOfBranch(shipped, root / "examples/weights/experiments/assembly", 6000);
+  const Checkpoint shipped = LoadCheckpoint(root / copy);
+  EXPECT_EQ(ConfigToJson(shipped.config), ConfigToJson(LoadCheckpoint(root / init).config));
+  EXPECT_EQ(shipped.meta.at("options").at("init"), init);
+  ExpectCopyOfBranch(shipped, root / "examples/weights/experiments" / branch, step);
+}
+
+TEST(CheckpointTest, TheAssemblyWeightsAreTheirBranchOfTheRayPositionWeightsAtTheEndOfItsSchedule) {
+  // DEFAULT_COMMAND.sh's third leg: 6000 steps from ray_position.ckpt with 60 assemblies.
+  ExpectLegOfDefaultCommand("examples/weights/default/assembly.ckpt", "examples/weights/default/ray_position.ckpt",
+                            "assembly", 6000);
+}
+
+TEST(CheckpointTest, TheDefaultWeightsAreTheAssembly200BranchOfTheAssemblyWeightsAtTheEndOfItsSchedule) {
+  // DEFAULT_COMMAND.sh's last leg: 6000 steps from assembly.ckpt with 200 assemblies.
+  ExpectLegOfDefaultCommand(kDefaultCheckpoint, "examples/weights/default/assembly.ckpt", "assembly200", 6000);
 }
 
 TEST(GrowTest, TheGrownNetworkComputesWhatTheCheckpointComputesAndItsNewWeightsLearn) {
