@@ -19,7 +19,8 @@ set -euo pipefail
 cd "$(dirname "$0")/../.."
 bin=${SPARSENVS:-build/pipeline/cli/sparsenvs}
 step_of() { "$bin" model-info --checkpoint "$1/latest.ckpt" | sed -n '1s/.*(step \([0-9]*\)).*/\1/p'; }
-# Trains a branch to its step (resuming; nothing to do when it is there) and refuses one beyond it.
+# Trains a branch to its step (resuming; nothing to do when it is there), refuses one beyond it, and
+# copies its checkpoint to examples/weights/default/COPY when a third argument names one.
 leg() {
   STEPS=$2 bash "$1/TRAIN_COMMAND.sh"
   local step
@@ -28,11 +29,9 @@ leg() {
     echo "DEFAULT_COMMAND.sh: $1/latest.ckpt is at step $step, not $2" >&2
     exit 1
   fi
+  if [[ $# -ge 3 ]]; then cp "$1/latest.ckpt" "examples/weights/default/$3"; fi
 }
 leg examples/weights/experiments/ray_position_averaged 6005
-leg examples/weights/experiments/ray_position_long 16000
-cp examples/weights/experiments/ray_position_long/latest.ckpt examples/weights/default/ray_position.ckpt
-leg examples/weights/experiments/assembly 6000
-cp examples/weights/experiments/assembly/latest.ckpt examples/weights/default/assembly.ckpt
-leg examples/weights/experiments/assembly200 6000
-cp examples/weights/experiments/assembly200/latest.ckpt examples/weights/default/assembly200.ckpt
+leg examples/weights/experiments/ray_position_long 16000 ray_position.ckpt
+leg examples/weights/experiments/assembly 6000 assembly.ckpt
+leg examples/weights/experiments/assembly200 6000 assembly200.ckpt
