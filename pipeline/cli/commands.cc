@@ -224,6 +224,11 @@ int TrainCommand(const std::vector<std::string>& args) {
         o.distributed.FromEnvironment();  // the usual variables, where the flags were left at their defaults
         o.Check();
         const TrainSummary s = Train(o);
+        if (s.last_step == s.first_step) {  // no step ran, so there is no PSNR to report
+          std::cout << "train: no step trained; the run is at step " << s.last_step
+                    << (s.last_step >= o.steps ? " (--steps)" : " (stopped)") << "\n";
+          return;
+        }
         std::cout << "train: steps " << s.first_step << " -> " << s.last_step << ", " << s.seconds << " s in total, last PSNR "
                   << s.last_psnr << " dB\n";
       });

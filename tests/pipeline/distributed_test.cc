@@ -1,6 +1,7 @@
 // Data-parallel training over c10d/Gloo on loopback: 2 ranks, each rendering half of every global
 // batch, end with the weights of 1 rank trained on the same global batches; a rank killed mid-run
-// makes the other exit with an error line instead of waiting for ever.
+// makes the other exit with an error line instead of waiting for ever. And the command's last line
+// when a resumed run has nothing left to train.
 #include <gtest/gtest.h>
 #include <signal.h>
 #include <sys/wait.h>
@@ -118,6 +119,23 @@ TEST(DistributedTest, TwoRanksOnHalfBatchesEndWithTheWeightsOfOneRankOnWholeBatc
     return row.substr(0, row.rfind(','));
   };
   EXPECT_EQ(first_row(ReadFile(f.dir / "single_6/train_log.csv")), first_row(ReadFile(f.dir / "pair_6/train_log.csv")));
+}
+
+// A run resumed at the step it was asked to stop at trains nothing: it says so instead of
+// reporting a PSNR of no batch, exits 0 and leaves its checkpoint as it was.
+TEST(DistributedTest, ResumingARunAlreadyAtItsLastStepTrainsNothingAndSaysSo) {
+  Fixture f;
+  auto args = f.Train("done", 2, 1, 0);
+  const auto first = testing::RunCli(args);
+  ASSERT_EQ(first.status, 0) << first.err;
+  EXPECT_NE(first.out.find("train: steps 0 -> 2,"), std::string::npos) << first.out;
+  const std::string before = ReadFile(f.dir / "done/latest.ckpt");
+  args.push_back("--resume");
+  const auto again = testing::RunCli(args);
+  EXPECT_EQ(again.status, 0) << again.err;
+  EXPECT_NE(again.out.find("train: no step trained; the run is at step 2 (--steps)"), std::string::npos) << again.out;
+  EXPECT_EQ(again.out.find("PSNR"), std::string::npos) << again.out;
+  EXPECT_EQ(ReadFile(f.dir / "done/latest.ckpt"), before);
 }
 
 TEST(DistributedTest, WhenARankIsKilledTheOtherExitsWithAnErrorLine) {
