@@ -4,12 +4,13 @@
 # (branch_20001.sh, one process) over its 40 procedural scenes plus the assemblies,
 # --data-fraction 0.23 keeping the real scenes at their share of the default run's steps, and
 # synth_assembly_000 held back for validation. Resumes when OUT holds a checkpoint; STEPS sets the
-# step to stop at (unbounded unless set).
-#   bash examples/weights/experiments/assembly_branch.sh COUNT SCENES OUT INIT
+# step to stop at (unbounded unless set); branch_20001.sh's other variables (LR, SEED) pass through.
+#   bash examples/weights/experiments/assembly_branch.sh COUNT SCENES OUT INIT [further train arguments]
 set -euo pipefail
 cd "$(dirname "$0")/../../.."
-usage="usage: assembly_branch.sh COUNT SCENES OUT INIT"
+usage="usage: assembly_branch.sh COUNT SCENES OUT INIT [train arguments]"
 count=${1:?$usage} scenes=${2:?$usage} out=${3:?$usage} init=${4:?$usage}
+shift 4
 bash scripts/make_synth_data.sh "$count" "$scenes" assembly
 RANKS=1 EXTRA_SCENES="$scenes/synth_*" VALIDATION="beer synth_forward_000 synth_object_000 synth_assembly_000" \
-  exec bash examples/weights/experiments/branch_20001.sh "$out" "$init" --data-fraction 0.23
+  exec bash examples/weights/experiments/branch_20001.sh "$out" "$init" --data-fraction 0.23 "$@"

@@ -8,6 +8,7 @@
 # whose steps spread their rays over both threads, the same batches at 0.75 of the step time).
 # EXTRA_SCENES: further training scene folders (globs) beside the procedural ones.
 # VIEWS: the sources per step as MIN MAX (2 4, the default run's, unless set); SEED: 1 unless set.
+# LR: the rate as START END DECAY_STEPS (1e-4 5e-5 6000, the recipe's, unless set).
 # VALIDATION: the validation scenes (beer synth_forward_000 synth_object_000 unless set).
 # STEPS: the step to stop at (200000, beyond any session, unless set: the branches run until stopped).
 set -euo pipefail
@@ -16,6 +17,7 @@ out=${1:?usage: branch_20001.sh OUT INIT [train arguments]}
 init=${2:?usage: branch_20001.sh OUT INIT [train arguments]}
 shift 2
 read -r min_views max_views <<< "${VIEWS:-2 4}"
+read -r lr lr_end lr_steps <<< "${LR:-1e-4 5e-5 6000}"
 bash scripts/make_synth_data.sh 20 runs/synth
 resume=()
 [[ -f $out/latest.ckpt ]] && resume=(--resume)
@@ -27,7 +29,7 @@ exec bash scripts/train_distributed.sh "${RANKS:-2}" \
   --out "$out" \
   --steps "${STEPS:-200000}" \
   --batch-rays 512 \
-  --lr 1e-4 --lr-end 5e-5 --lr-decay-steps 6000 \
+  --lr "$lr" --lr-end "$lr_end" --lr-decay-steps "$lr_steps" \
   --min-views "${min_views}" --max-views "${max_views}" \
   --max-image-size 400 \
   --log-every 10 --checkpoint-every 100 --validate-every 500 \
