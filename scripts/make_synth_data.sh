@@ -3,7 +3,8 @@
 # written to DIR.tmp and renamed to DIR when complete, so a run killed midway leaves no scene that
 # looks finished and is not; rerunning completes it.
 #   bash scripts/make_synth_data.sh [end = 20] [out = runs/synth] [kinds = "forward object"] [first = 0]
-# writes seeds first .. end-1 of each kind (the first 20 of each by default).
+# writes seeds first .. end-1 of each kind (the first 20 of each by default). SYNTH_ARGS: further
+# `synth` arguments for every scene (e.g. "--views 100"; none unless set).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 end=${1:-20}
@@ -16,7 +17,7 @@ for kind in $kinds; do
     dir=$(printf "%s/synth_%s_%03d" "$out" "$kind" "$i")
     [[ -e "$dir/poses_bounds.npy" || -e "$dir/transforms_train.json" ]] && continue
     rm -rf "$dir.tmp"
-    "$bin" synth --seed "$i" --kind "$kind" --out "$dir.tmp" >/dev/null
+    "$bin" synth --seed "$i" --kind "$kind" ${SYNTH_ARGS:-} --out "$dir.tmp" >/dev/null
     mv "$dir.tmp" "$dir"
   done
 done

@@ -4,7 +4,8 @@
 # (branch_20001.sh, one process) over its 40 procedural scenes plus the assemblies,
 # --data-fraction 0.23 keeping the real scenes at their share of the default run's steps, and
 # synth_assembly_000 held back for validation. Resumes when OUT holds a checkpoint; STEPS sets the
-# step to stop at (unbounded unless set); branch_20001.sh's other variables (LR, SEED) pass through.
+# step to stop at (unbounded unless set); branch_20001.sh's other variables (LR, SEED) pass through,
+# and SYNTH_ARGS to make_synth_data.sh (the assemblies' synth arguments).
 #   bash examples/weights/experiments/assembly_branch.sh COUNT SCENES OUT INIT [further train arguments]
 set -euo pipefail
 cd "$(dirname "$0")/../../.."
