@@ -13,5 +13,6 @@ usage="usage: assembly_branch.sh COUNT SCENES OUT INIT [train arguments]"
 count=${1:?$usage} scenes=${2:?$usage} out=${3:?$usage} init=${4:?$usage}
 shift 4
 bash scripts/make_synth_data.sh "$count" "$scenes" assembly
+unset SYNTH_ARGS  # the assemblies' only: branch_20001.sh generates the procedural scenes as the recipe has them
 RANKS=1 EXTRA_SCENES="$scenes/synth_*" VALIDATION="beer synth_forward_000 synth_object_000 synth_assembly_000" \
   exec bash examples/weights/experiments/branch_20001.sh "$out" "$init" --data-fraction 0.23 "$@"
