@@ -5,7 +5,7 @@
 # images up to 400 px (--max-image-size), so the real scenes were seen at up to 400 px and the object
 # scenes at 200, where the Blender protocol renders lego at 400x400 from sources of that size. The
 # question: do the assemblies at the protocol's resolution move lego and the held-out objects? The
-# same rate, Adam and draws as views200 (5e-5 held, --init-adam, seed 3), so that the two compare.
+# same rate, Adam and seed as views200 (5e-5 held, --init-adam, seed 3), so that the two compare.
 # Rerunning it resumes where its checkpoint stopped; STEPS sets the step to stop at (2500 unless set).
 set -euo pipefail
 cd "$(dirname "$0")/../../../.."
