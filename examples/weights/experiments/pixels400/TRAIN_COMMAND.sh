@@ -6,8 +6,9 @@
 # scenes at 200, where the Blender protocol renders lego at 400x400 from sources of that size. The
 # question: do the assemblies at the protocol's resolution move lego and the held-out objects? The
 # same rate, Adam and seed as views200 (5e-5 held, --init-adam, seed 3), so that the two compare.
-# Rerunning it resumes where its checkpoint stopped; STEPS sets the step to stop at (2500 unless set).
+# Rerunning it resumes where its checkpoint stopped; STEPS sets the step to stop at (4500 unless set:
+# the first run stopped at 2500, a second session trained it on to 4500).
 set -euo pipefail
 cd "$(dirname "$0")/../../../.."
-SYNTH_ARGS="--width 400 --height 400" LR="5e-5 5e-5 2500" SEED=3 STEPS=${STEPS:-2500} exec bash examples/weights/experiments/assembly_branch.sh 200 \
+SYNTH_ARGS="--width 400 --height 400" LR="5e-5 5e-5 2500" SEED=3 STEPS=${STEPS:-4500} exec bash examples/weights/experiments/assembly_branch.sh 200 \
   runs/assembly200_400px examples/weights/experiments/pixels400 examples/weights/experiments/assembly200/latest.ckpt --init-adam
