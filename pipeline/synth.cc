@@ -209,7 +209,20 @@ class SceneBuilder {
 struct Light {
   Vector3d direction;  // towards the light
   double ambient;
+  bool shadows = false;  // parts block the light: a point that cannot see it keeps the ambient term alone
 };
+
+// Whether the ray from a surface point towards the light meets a part (the point lifted off its
+// surface along the normal, so that it does not meet itself).
+bool InShadow(const std::vector<Primitive>& prims, const Light& light, const Hit& hit) {
+  const Vector3d origin = hit.point + 1e-4 * hit.normal;
+  Hit blocker;
+  for (const Primitive& p : prims) {
+    Intersect(p, origin, light.direction, &blocker);
+    if (blocker.primitive) return true;
+  }
+  return false;
+}
 
 // Renders RGB and alpha (2 x 2 supersampled) and depth along the optical axis (at the pixel
 // centre; 0 where the ray hits nothing) for one camera.
@@ -234,7 +247,8 @@ void Render(const std::vector<Primitive>& prims, const Light& light, const Camer
           }
           const Primitive& p = *hit.primitive;
           const Vector3d albedo = p.texture.At(hit.point);
-          const double lambert = hit.normal.dot(light.direction);
+          double lambert = hit.normal.dot(light.direction);
+          if (lambert > 0 && light.shadows && InShadow(prims, light, hit)) lambert = 0;  // no diffuse light, no highlight
           const double shade = light.ambient + (1 - light.ambient) * std::max(0.0, lambert);
           Vector3d c = albedo * shade;
           if (p.specular > 0 && lambert > 0) {
@@ -323,6 +337,7 @@ FurnitureOptions SynthOptions::Furniture() const {
 void SynthOptions::Check() const {
   if (source == "furniture") {
     if (baseline != 1) throw Error("--baseline applies to --source procedural only");
+    if (shadows) throw Error("--shadows applies to --source procedural only");
     Furniture().Check();
     return;
   }
@@ -352,7 +367,7 @@ int Synthesize(const SynthOptions& o) {
   camera.fx = camera.fy = 0.5 * camera.width / std::tan(0.5 * fov_x);
   camera.cx = 0.5 * camera.width;
   camera.cy = 0.5 * camera.height;
-  Light light{Vector3d(rng.Uniform(-1, 1), rng.Uniform(-1, -0.3), rng.Uniform(-1, 0.2)).normalized(), rng.Uniform(0.3, 0.6)};
+  Light light{Vector3d(rng.Uniform(-1, 1), rng.Uniform(-1, -0.3), rng.Uniform(-1, 0.2)).normalized(), rng.Uniform(0.3, 0.6), o.shadows};
 
   std::vector<Primitive> prims;
   std::vector<Rigid3> poses;

@@ -1,6 +1,7 @@
 #pragma once
 // `sparsenvs synth`: procedural scenes with exact cameras (textured spheres, boxes, cylinders and
-// planes under Lambert + ambient shading, a Blinn-Phong highlight on glossy parts), written as LLFF
+// planes under Lambert + ambient shading, a Blinn-Phong highlight on glossy parts, cast shadows when
+// asked), written as LLFF
 // (forward-facing) or Blender (object-centric and assembly) scenes.
 // They are training data, the role the paper's rendered object collection plays, and test fixtures.
 #include <filesystem>
@@ -23,6 +24,7 @@ struct SynthOptions {
   int views = 0;                 // 0: 20 forward, 40 object
   int width = 0, height = 0;     // 0: 252 x 189 forward, 200 x 200 object
   double baseline = 1;           // forward: scales the camera grid's spacing (1: LLFF-like, 2-3 % of the depth)
+  bool shadows = false;          // parts cast hard shadows from the light (off: the scenes of earlier versions)
   // --source furniture only:
   std::string catalogues = FurnitureOptions().source;
   int count = 0;

@@ -345,6 +345,7 @@ int SynthCommand(const std::vector<std::string>& args) {
             "width", po::value(&o->width)->default_value(o->width), "image width (0: procedural 252 / 200; furniture 400 / 400)")(
             "height", po::value(&o->height)->default_value(o->height), "image height (0: procedural 189 / 200; furniture 300 / 400)")(
             "baseline", po::value(&o->baseline)->default_value(o->baseline), "procedural forward: camera spacing scale (1: LLFF-like)")(
+            "shadows", po::bool_switch(&o->shadows), "procedural: parts cast shadows from the light (off: the shading of earlier versions)")(
             "count", po::value(&o->count)->default_value(o->count), "furniture: number of scenes")(
             "first", po::value(&o->first)->default_value(o->first),
             "furniture: number of the first scene (scenes first .. first + count - 1, as a run from 0 numbers and draws them)")(

@@ -96,6 +96,66 @@ TEST(SynthTest, ForwardScenesAreDeterministicLlffWithConsistentCameras) {
   EXPECT_THROW(Synthesize(Small("forward", dir / "a", 3, 128, 96)), Error);  // refuses to overwrite a scene
 }
 
+// Shadows only take light away: the same scene with --shadows has the same cameras, bounds and
+// silhouettes, no pixel brighter, and a share of its surface darker, neither none (no shadows
+// cast) nor most of it (self-shadowing "acne" on lit faces). A shadow belongs to the surface, so
+// the views stay photo-consistent.
+TEST(SynthTest, ShadowsDarkenPartOfTheSceneAndKeepItsGeometry) {
+  testing::TempDir dir;
+  for (const std::string kind : {"forward", "assembly"}) {
+    SCOPED_TRACE(kind);
+    SynthOptions o = Small(kind, dir / (kind + "_lit"), 3, 128, 96);
+    Synthesize(o);
+    o.out = (dir / (kind + "_shadowed")).string();
+    o.shadows = true;
+    Synthesize(o);
+    const bool forward = kind == "forward";
+    const auto load = [&](const std::string& name) { return forward ? LoadLlffScene(dir / name, 1) : LoadBlenderScene(dir / name, 128); };
+    const Scene lit = load(kind + "_lit"), shadowed = load(kind + "_shadowed");
+    ASSERT_EQ(lit.views.size(), shadowed.views.size());
+    int covered = 0, darker = 0, brighter = 0;
+    for (size_t v = 0; v < lit.views.size(); ++v) {
+      EXPECT_TRUE(lit.views[v].cam_from_world.centre.isApprox(shadowed.views[v].cam_from_world.centre)) << v;
+      EXPECT_EQ(lit.views[v].near, shadowed.views[v].near) << v;
+      EXPECT_EQ(lit.views[v].far, shadowed.views[v].far) << v;
+      const cv::Mat a = cv::imread(lit.views[v].source_image.string(), cv::IMREAD_UNCHANGED);
+      const cv::Mat b = cv::imread(shadowed.views[v].source_image.string(), cv::IMREAD_UNCHANGED);
+      ASSERT_EQ(a.type(), b.type());
+      ASSERT_EQ(a.size(), b.size());
+      for (int y = 0; y < a.rows; ++y)
+        for (int x = 0; x < a.cols; ++x) {
+          const uchar* pa = a.ptr<uchar>(y) + x * a.channels();
+          const uchar* pb = b.ptr<uchar>(y) + x * b.channels();
+          if (a.channels() == 4) {
+            ASSERT_EQ(pa[3], pb[3]) << "alpha differs in view " << v << " at " << x << ", " << y;
+            if (pa[3] < 255) continue;
+          }
+          ++covered;
+          bool any_darker = false;
+          for (int c = 0; c < 3; ++c) {
+            brighter += pb[c] > pa[c];
+            any_darker |= pb[c] + 8 < pa[c];
+          }
+          darker += any_darker;
+        }
+    }
+    EXPECT_EQ(brighter, 0);
+    ASSERT_GT(covered, 1000);
+    EXPECT_GT(darker, 0.01 * covered);
+    EXPECT_LT(darker, 0.5 * covered);
+    if (forward) EXPECT_LT(PhotoConsistency(shadowed, CentralGrid(shadowed.views[0].camera)), 0.01);
+  }
+  SynthOptions furniture = Small("object", dir / "furniture", 0);
+  furniture.source = "furniture";
+  furniture.shadows = true;
+  try {  // the furniture renderer has its own shading
+    furniture.Check();
+    ADD_FAILURE() << "--shadows with --source furniture was accepted";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("--shadows"), std::string::npos) << e.what();
+  }
+}
+
 TEST(SynthTest, ObjectScenesAreBlenderScenesLookingAtTheOrigin) {
   testing::TempDir dir;
   Synthesize(Small("object", dir / "o", 5));
