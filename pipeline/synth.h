@@ -1,8 +1,7 @@
 #pragma once
 // `sparsenvs synth`: procedural scenes with exact cameras (textured spheres, boxes, cylinders and
 // planes under Lambert + ambient shading, a Blinn-Phong highlight on glossy parts, cast shadows when
-// asked), written as LLFF
-// (forward-facing) or Blender (object-centric and assembly) scenes.
+// asked), written as LLFF (forward-facing) or Blender (object-centric and assembly) scenes.
 // They are training data, the role the paper's rendered object collection plays, and test fixtures.
 #include <filesystem>
 #include <nlohmann/json.hpp>
