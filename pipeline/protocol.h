@@ -26,9 +26,9 @@ constexpr double kDefaultFeatureScale = 2;
 // (examples/weights/AVERAGE_COMMAND.sh; README, "Averaged weights"), grown with a position code for
 // the ray attention and trained on 16000 steps (examples/weights/default/ray_position.ckpt; README,
 // "Positions on the ray"), then 6000 steps more with 60 procedural assemblies among the scenes
-// (examples/weights/default/assembly.ckpt) and 6000 more with 200 of them
+// (examples/weights/default/assembly.ckpt) and 6000 more with 200 of them rendered at 400x400
 // (examples/weights/DEFAULT_COMMAND.sh; README, "Procedural assemblies").
-constexpr char kDefaultCheckpoint[] = "examples/weights/default/assembly200.ckpt";
+constexpr char kDefaultCheckpoint[] = "examples/weights/default/pixels400_schedule.ckpt";
 
 // The weights file a command was given, as an absolute path, so that a workspace's stages can be
 // run from any directory. The default (kDefaultCheckpoint, relative) is looked for in the current

@@ -944,9 +944,9 @@ TEST(CheckpointTest, TheAssemblyWeightsAreTheirBranchOfTheRayPositionWeightsAtTh
                             "assembly", 6000);
 }
 
-TEST(CheckpointTest, TheDefaultWeightsAreTheAssembly200BranchOfTheAssemblyWeightsAtTheEndOfItsSchedule) {
-  // DEFAULT_COMMAND.sh's last leg: 6000 steps from assembly.ckpt with 200 assemblies.
-  ExpectLegOfDefaultCommand(kDefaultCheckpoint, "examples/weights/default/assembly.ckpt", "assembly200", 6000);
+TEST(CheckpointTest, TheDefaultWeightsAreThePixels400ScheduleBranchOfTheAssemblyWeightsAtTheEndOfItsSchedule) {
+  // DEFAULT_COMMAND.sh's last leg: 6000 steps from assembly.ckpt with 200 assemblies at 400x400.
+  ExpectLegOfDefaultCommand(kDefaultCheckpoint, "examples/weights/default/assembly.ckpt", "pixels400_schedule", 6000);
 }
 
 TEST(GrowTest, TheGrownNetworkComputesWhatTheCheckpointComputesAndItsNewWeightsLearn) {

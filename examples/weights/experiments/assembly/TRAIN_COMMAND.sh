@@ -5,9 +5,9 @@
 # cylinders, half of them glossy (Blinn-Phong). The question: do thin parts and highlights, which
 # neither the procedural objects (a few fat spheres and boxes, matte) nor the real scenes hold much
 # of, move the held-out object scenes? Its step 6000 was the default (default/assembly.ckpt,
-# DEFAULT_COMMAND.sh) and is where assembly200 starts. Rerunning it resumes where its checkpoint
-# stopped; STEPS sets the step to stop at (unbounded unless set); the recipe is
-# assembly_branch.sh's.
+# DEFAULT_COMMAND.sh) and is where assembly200 and pixels400_schedule start. Rerunning it resumes
+# where its checkpoint stopped; STEPS sets the step to stop at (unbounded unless set); the recipe
+# is assembly_branch.sh's.
 set -euo pipefail
 cd "$(dirname "$0")/../../../.."
 exec bash examples/weights/experiments/assembly_branch.sh 60 runs/assembly \
