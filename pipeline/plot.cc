@@ -47,8 +47,8 @@ void PlotToPng(const std::filesystem::path& path, const std::string& title, cons
   // The legend goes in the corner of the plot that hides the fewest markers (points-only series),
   // then the fewest line vertices (top right when several tie). Where every corner hides a marker
   // (a dense line fills the plot), the y range grows upwards until a band above the data holds it.
-  int legend_width = 0, baseline = 0;
-  for (const auto& s : series) legend_width = std::max(legend_width, cv::getTextSize(s.label, font, 0.45, 1, &baseline).width);
+  int legend_width = 0, legend_baseline = 0;
+  for (const auto& s : series) legend_width = std::max(legend_width, cv::getTextSize(s.label, font, 0.45, 1, &legend_baseline).width);
   const cv::Size legend(legend_width + 10, 18 * static_cast<int>(series.size()) + 6);
   auto place_legend = [&](int* hidden_markers) {
     const int near_x = left + 6, far_x = width - right - legend.width - 6, near_y = top + 6, far_y = height - bottom - legend.height - 6;

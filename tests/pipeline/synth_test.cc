@@ -143,7 +143,9 @@ TEST(SynthTest, ShadowsDarkenPartOfTheSceneAndKeepItsGeometry) {
     ASSERT_GT(covered, 1000);
     EXPECT_GT(darker, 0.01 * covered);
     EXPECT_LT(darker, 0.5 * covered);
-    if (forward) EXPECT_LT(PhotoConsistency(shadowed, CentralGrid(shadowed.views[0].camera)), 0.01);
+    if (forward) {
+      EXPECT_LT(PhotoConsistency(shadowed, CentralGrid(shadowed.views[0].camera)), 0.01);
+    }
   }
   SynthOptions furniture = Small("object", dir / "furniture", 0);
   furniture.source = "furniture";
