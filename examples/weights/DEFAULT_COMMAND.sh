@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The exact command behind examples/weights/default/pixels400_schedule.ckpt, the default weights of
-# every command, and behind the two defaults it was trained from, examples/weights/default/ray_position.ckpt
-# and examples/weights/default/assembly.ckpt, each the start of the leg after it. The averaged weights
+# every command, and behind the two defaults it was trained from,
+# examples/weights/default/ray_position.ckpt and examples/weights/default/assembly.ckpt, each the
+# start of the leg after it. The averaged weights
 # (AVERAGE_COMMAND.sh) grown with a position code for the ray attention, trained 6005 steps by
 # experiments/ray_position_averaged/TRAIN_COMMAND.sh (the branch recipe of
 # experiments/branch_20001.sh, one process) and on to step 16000 by
