@@ -4,8 +4,11 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
+#include <fstream>
 #include <map>
+#include <optional>
 #include <opencv2/imgcodecs.hpp>
 #include <random>
 #include <set>
@@ -884,34 +887,70 @@ TEST(CheckpointTest, AveragedWeightsAreTheWeightedMeanOfOneNetworksCheckpoints) 
   testing::ExpectError([&] { AverageCheckpoints({a, b}, {"a.ckpt", "b.ckpt"}, {1}); }, "1 weights for 2 checkpoints");
 }
 
+// The experiment checkpoints the default's lineage passed through left the tree (docs/experiments.md
+// says where git keeps them). Where one is back in its folder, the checks below also compare it
+// tensor for tensor; without it they check what the shipped files' headers record.
+const fs::path kExperiments = "examples/weights/experiments";
+
+std::optional<Checkpoint> LoadIfPresent(const fs::path& path) {
+  if (!fs::exists(path)) return std::nullopt;
+  return LoadCheckpoint(path);
+}
+
 TEST(CheckpointTest, TheShippedAverageIsTheMeanOfTheCheckpointsItNames) {
-  // examples/weights/AVERAGE_COMMAND.sh wrote it; a branch trained on since must be averaged again.
+  // examples/weights/AVERAGE_COMMAND.sh wrote it from the step-20001 run and five branches of it.
   const fs::path root(SPARSENVS_SOURCE_DIR);
   const Checkpoint shipped = LoadCheckpoint(root / "examples/weights/default/averaged.ckpt");
+  const Checkpoint start = LoadCheckpoint(root / "examples/weights/default/latest.ckpt");
+  const nlohmann::json& from = shipped.meta.at("averaged_from");
+  ASSERT_GE(from.size(), 2u);
+  EXPECT_EQ(from[0].at("file"), "examples/weights/default/latest.ckpt");
+  EXPECT_EQ(from[0].at("step"), start.meta.value("step", 0)) << "latest.ckpt has trained on since it was averaged";
+  EXPECT_EQ(ConfigToJson(shipped.config), ConfigToJson(start.config));
   std::vector<Checkpoint> inputs;
   std::vector<std::string> files;
-  for (const nlohmann::json& input : shipped.meta.at("averaged_from")) {
+  for (const nlohmann::json& input : from) {
     files.push_back(input.at("file"));
-    EXPECT_DOUBLE_EQ(input.at("weight").get<double>(), 1.0 / shipped.meta.at("averaged_from").size()) << "the command averages alike";
-    inputs.push_back(LoadCheckpoint(root / files.back()));
-    EXPECT_EQ(inputs.back().meta.value("step", 0), input.at("step").get<int>()) << files.back() << " has trained on since";
+    EXPECT_DOUBLE_EQ(input.at("weight").get<double>(), 1.0 / from.size()) << "the command averages alike";
+    if (files.size() > 1) EXPECT_EQ(fs::path(files.back()).parent_path().parent_path(), kExperiments) << files.back();
+    std::optional<Checkpoint> input_file = LoadIfPresent(root / files.back());
+    if (!input_file) continue;
+    EXPECT_EQ(input_file->meta.value("step", 0), input.at("step").get<int>()) << files.back() << " has trained on since";
+    inputs.push_back(std::move(*input_file));
   }
-  ASSERT_GE(inputs.size(), 2u);
+  // Every input's mean differs from the first input: the average moved the weights.
+  int moved = 0;
+  for (const auto& [name, tensor] : start.tensors)
+    if (name.rfind("model/", 0) == 0 && !torch::equal(tensor, shipped.tensors.at(name))) ++moved;
+  EXPECT_GT(moved, 20);
+  if (inputs.size() < from.size()) return;  // the branch files are not here to recompute the mean
   const Checkpoint again = AverageCheckpoints(inputs, files);
   EXPECT_EQ(again.meta, shipped.meta);
   ASSERT_EQ(again.tensors.size(), shipped.tensors.size());
   for (const auto& [name, tensor] : again.tensors) EXPECT_TRUE(torch::equal(tensor, shipped.tensors.at(name))) << name;
-  EXPECT_EQ(ConfigToJson(again.config), ConfigToJson(shipped.config));
 }
 
-// Whether a committed branch still holds the checkpoint it was copied from, tensor for tensor.
-void ExpectCopyOfBranch(const Checkpoint& copy, const fs::path& branch_dir, int step) {
-  const Checkpoint branch = LoadCheckpoint(branch_dir / "latest.ckpt");
-  ASSERT_EQ(branch.meta.value("step", 0), step) << branch_dir.filename() << " has trained on since; rerun DEFAULT_COMMAND.sh from a copy";
+// Whether `copy` is what `branch`'s run recorded at `step`: its step, and where the branch's
+// checkpoint is still in the tree, the same tensors.
+void ExpectCopyOfBranch(const Checkpoint& copy, const std::string& branch, int step) {
   EXPECT_EQ(copy.meta.value("step", 0), step);
-  EXPECT_EQ(ConfigToJson(branch.config), ConfigToJson(copy.config));
-  ASSERT_EQ(branch.tensors.size(), copy.tensors.size());
-  for (const auto& [name, tensor] : branch.tensors) EXPECT_TRUE(torch::equal(tensor, copy.tensors.at(name))) << name;
+  // The branch's committed log ends at that step, after the seconds the copy's header records.
+  std::ifstream log(fs::path(SPARSENVS_SOURCE_DIR) / kExperiments / branch / "train_log.csv");
+  std::string line, last;
+  while (std::getline(log, line))
+    if (!line.empty()) last = line;
+  ASSERT_EQ(std::count(last.begin(), last.end(), ','), 4) << branch << "/train_log.csv: " << last;
+  EXPECT_EQ(std::stoi(last.substr(0, last.find(','))), step) << branch << " has trained on since";
+  // The checkpoint is written after the step's log row and its validation: seconds later, not minutes.
+  const double logged = std::stod(last.substr(last.rfind(',') + 1)), saved = copy.meta.at("seconds").get<double>();
+  EXPECT_GE(saved, logged - 0.05) << branch;
+  EXPECT_LT(saved, logged + 60) << branch;
+  const std::optional<Checkpoint> from = LoadIfPresent(fs::path(SPARSENVS_SOURCE_DIR) / kExperiments / branch / "latest.ckpt");
+  if (!from) return;
+  ASSERT_EQ(from->meta.value("step", 0), step) << branch << " has trained on since; rerun DEFAULT_COMMAND.sh from a copy";
+  EXPECT_EQ(ConfigToJson(from->config), ConfigToJson(copy.config));
+  ASSERT_EQ(from->tensors.size(), copy.tensors.size());
+  for (const auto& [name, tensor] : from->tensors) EXPECT_TRUE(torch::equal(tensor, copy.tensors.at(name))) << name;
 }
 
 TEST(CheckpointTest, TheRayPositionWeightsAreTheirBranchOfTheAverageAtItsStep) {
@@ -923,19 +962,16 @@ TEST(CheckpointTest, TheRayPositionWeightsAreTheirBranchOfTheAverageAtItsStep) {
   Growth growth;
   growth.ray_position_frequencies = 6;
   EXPECT_EQ(ConfigToJson(ray_position.config), ConfigToJson(GrownConfig(averaged.config, growth, "averaged.ckpt")));
-  const fs::path experiments = root / "examples/weights/experiments";
-  EXPECT_EQ(LoadCheckpoint(experiments / "ray_position_averaged/latest.ckpt").meta.value("step", 0), 6005)
-      << "ray_position_long starts from a copy of this branch at step 6005; train it on from a copy";
-  ExpectCopyOfBranch(ray_position, experiments / "ray_position_long", 16000);
+  ExpectCopyOfBranch(ray_position, "ray_position_long", 16000);
 }
 
-// Whether `copy` is `branch_dir`'s checkpoint at `step`, trained from `init` with its network unchanged.
+// Whether `copy` is `branch`'s checkpoint at `step`, trained from `init` with its network unchanged.
 void ExpectLegOfDefaultCommand(const fs::path& copy, const std::string& init, const std::string& branch, int step) {
   const fs::path root(SPARSENVS_SOURCE_DIR);
   const Checkpoint shipped = LoadCheckpoint(root / copy);
   EXPECT_EQ(ConfigToJson(shipped.config), ConfigToJson(LoadCheckpoint(root / init).config));
   EXPECT_EQ(shipped.meta.at("options").at("init"), init);
-  ExpectCopyOfBranch(shipped, root / "examples/weights/experiments" / branch, step);
+  ExpectCopyOfBranch(shipped, branch, step);
 }
 
 TEST(CheckpointTest, TheAssemblyWeightsAreTheirBranchOfTheRayPositionWeightsAtTheEndOfItsSchedule) {
