@@ -2,7 +2,7 @@
 // The internal camera and pose types, and every conversion between them and the file conventions
 // (COLMAP, LLFF, OpenGL/Blender/instant-ngp). All conversions live in camera.cc and nowhere else.
 //
-// Conventions (DESIGN §2): OpenCV camera axes (x right, y down, z forward); pixel centres at +0.5,
+// Conventions (docs/design.md §2): OpenCV camera axes (x right, y down, z forward); pixel centres at +0.5,
 // so the pixel (0, 0) covers [0, 1) x [0, 1); every transform is named a_from_b.
 #include <Eigen/Core>
 #include <Eigen/Geometry>

@@ -12,7 +12,7 @@ namespace sparsenvs {
 
 // Reads transforms_train.json (required), transforms_val.json and transforms_test.json (if present).
 // View names are "<split>_<file stem>.png"; cameras from camera_angle_x at the images' stored size;
-// the working camera is scaled to `resolution` x `resolution`*aspect; near 2, far 6 (DESIGN §2).
+// the working camera is scaled to `resolution` x `resolution`*aspect; near 2, far 6 (docs/design.md §2).
 Scene LoadBlenderScene(const std::filesystem::path& dir, int resolution, ImageCheck check = ImageCheck::kDecode);
 
 // Reads an instant-ngp transforms.json: intrinsics from fl_x/fl_y (or camera_angle_x/_y), cx, cy,

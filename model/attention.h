@@ -1,7 +1,7 @@
 #pragma once
 // Multi-head self-attention with a key mask, and the pre-norm Transformer layer built from it.
 // Written out (rather than torch::nn::TransformerEncoderLayer) because LibTorch 1.13's C++ layer has
-// no pre-norm variant and because the 4-token attention over views is the hot loop (DESIGN §6).
+// no pre-norm variant and because the 4-token attention over views is the hot loop (docs/design.md §6).
 #include <torch/torch.h>
 
 namespace sparsenvs {

@@ -10,7 +10,7 @@ namespace sparsenvs {
 // Returns [M,V,C]. Without autograd on the maps it reads them through their strides in our own
 // kernel: with the maps channels-last (ChannelsLastForLookup) a lookup reads 4 runs of C
 // contiguous values instead of 4 values from each of C planes, which matters once the maps
-// outgrow the cache (DESIGN §6). With autograd it is grid_sample.
+// outgrow the cache (docs/design.md §6). With autograd it is grid_sample.
 torch::Tensor BilinearLookup(const torch::Tensor& maps, const torch::Tensor& pixels, const torch::Tensor& valid, double width,
                              double height);
 

@@ -1,5 +1,5 @@
 #pragma once
-// The feature net M (DESIGN §4.1): a residual conv encoder to H/16, 2-D sin-cos positional encoding,
+// The feature net M (docs/design.md §4): a residual conv encoder to H/16, 2-D sin-cos positional encoding,
 // Transformer layers over the H/16 tokens, and a decoder with bilinear x2 upsampling and skip
 // connections back to H/4.
 #include <torch/torch.h>

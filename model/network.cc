@@ -182,7 +182,7 @@ SampleFeatures NetworkImpl::FuseProjected(const SourceViews& s, const torch::Ten
   }
 
   // eq. (3): Linear([f || mean || var]) = W_f f + (W_mv [mean || var] + b); the second term is
-  // computed once per sample instead of once per view (DESIGN §6).
+  // computed once per sample instead of once per view (docs/design.md §6).
   // Per-view products are formed on [M*V, .] matrices: at::matmul would run a 3-D non-contiguous
   // operand as M tiny batched products.
   const int64_t v = f.size(1);

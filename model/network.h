@@ -1,5 +1,5 @@
 #pragma once
-// The generalizable renderer of DESIGN §4: per-sample features from every source view, a ViT over
+// The generalizable renderer of docs/design.md §4: per-sample features from every source view, a ViT over
 // views, attention along the ray, a density MLP and colour as a softmax blend of source colours.
 #include <torch/torch.h>
 

@@ -1,5 +1,5 @@
 #pragma once
-// Coarse-to-fine rendering of ray batches with the network (DESIGN §4.6).
+// Coarse-to-fine rendering of ray batches with the network (docs/design.md §4).
 #include <torch/torch.h>
 
 #include <array>

@@ -1,7 +1,7 @@
 #pragma once
 // Scaled dot-product attention over the tokens of many small items (the source views of one
 // sample; the samples of one ray), as a fused CPU kernel with its own backward pass. For such
-// shapes a batched matmul spends nearly all its time on per-matrix overhead (DESIGN §6); this
+// shapes a batched matmul spends nearly all its time on per-matrix overhead (docs/design.md §6); this
 // computes each item's T x T scores in a loop instead, in parallel over items.
 #include <torch/torch.h>
 

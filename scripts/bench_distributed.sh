@@ -12,6 +12,7 @@ out=${1:-runs/bench/distributed.csv}
 scene=${2:-${SPARSENVS_DATA:-../shared/data}/train/beer}
 steps=${3:-40}
 cores=$(nproc)
+bin=${SPARSENVS:-build/pipeline/cli/sparsenvs}
 tmp=$(mktemp -d)
 trap 'rm -rf "$tmp"' EXIT
 mkdir -p "$(dirname "$out")"
@@ -20,11 +21,11 @@ common=(--data "" --scene "$scene" --validation-scene none --steps "$steps" --ba
 per_step() {  # seconds per step between step 10 and the last logged step
   awk -F, 'NR > 1 { s[$1] = $5; last = $1 } END { printf "%.3f", (s[last] - s[10]) / (last - 10) }' "$1"
 }
-OMP_NUM_THREADS=$cores build/pipeline/cli/sparsenvs train "${common[@]}" --out "$tmp/one" > "$tmp/one.log"
+OMP_NUM_THREADS=$cores "$bin" train "${common[@]}" --out "$tmp/one" > "$tmp/one.log"
 one=$(per_step "$tmp/one/train_log.csv")
-OMP_NUM_THREADS=$cores build/pipeline/cli/sparsenvs train "${common[@]}" --step-threads 1 --out "$tmp/one_graph" > "$tmp/one_graph.log"
+OMP_NUM_THREADS=$cores "$bin" train "${common[@]}" --step-threads 1 --out "$tmp/one_graph" > "$tmp/one_graph.log"
 one_graph=$(per_step "$tmp/one_graph/train_log.csv")
-OMP_NUM_THREADS=1 build/pipeline/cli/sparsenvs train "${common[@]}" --out "$tmp/one_thread" > "$tmp/one_thread.log"
+OMP_NUM_THREADS=1 "$bin" train "${common[@]}" --out "$tmp/one_thread" > "$tmp/one_thread.log"
 one_thread=$(per_step "$tmp/one_thread/train_log.csv")
 MASTER_PORT=${MASTER_PORT:-29531} bash scripts/train_distributed.sh 2 "${common[@]}" --out "$tmp/two" > "$tmp/two.log"
 two=$(per_step "$tmp/two/train_log.csv")

@@ -11,7 +11,7 @@ cd "$(dirname "$0")/.."
 ws=${1:?usage: bench_finetune.sh WORKSPACE [out.csv] [steps]}
 out=${2:-runs/bench/finetune.csv}
 steps=${3:-30}
-bin=${SPARSENVS_BIN:-build/pipeline/cli/sparsenvs}
+bin=${SPARSENVS:-build/pipeline/cli/sparsenvs}
 tmp=$(mktemp -d)
 trap 'rm -rf "$tmp"' EXIT
 mkdir -p "$(dirname "$out")"

@@ -16,7 +16,7 @@ mapper=${3:-auto}
 features=${4:-4096}
 data=${SPARSENVS_DATA:-../shared/data}
 raw=$data/llff/fern/raw
-bin=build/pipeline/cli/sparsenvs
+bin=${SPARSENVS:-build/pipeline/cli/sparsenvs}
 mkdir -p "$(dirname "$out")"
 tmp=$(mktemp -d)
 trap 'rm -rf "$tmp"' EXIT

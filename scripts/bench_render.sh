@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Speed against error of the renderer on the two evaluation scenes (README "Speed against error").
+# Speed against error of the renderer on the two evaluation scenes (docs/benchmarks.md, "Speed against error").
 # Each scene's configurations run in one process, side by side with its baseline (the weights'
 # samples at full resolution, the sources encoded at the default feature scale, exact savings on);
 # bench.csv holds the ratios.
@@ -8,7 +8,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 data=${1:-../shared/data}
 out=${2:-bench}
-bin=${SPARSENVS_BIN:-build/pipeline/cli/sparsenvs}  # another binary to compare: SPARSENVS_BIN=...
+bin=${SPARSENVS:-build/pipeline/cli/sparsenvs}  # another binary to compare: SPARSENVS=...
 half="render_scale=0.5"
 "$bin" bench --scene "$data/llff/fern" --views 1 --out "$out/fern" \
   --sweep render_scale=0.5,0.25 \

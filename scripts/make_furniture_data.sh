@@ -9,7 +9,7 @@ cd "$(dirname "$0")/.."
 objects=${1:-820}
 forward=${2:-200}
 out=${3:-runs/furniture}
-bin=${SPARSENVS_BIN:-build/pipeline/cli/sparsenvs}
+bin=${SPARSENVS:-build/pipeline/cli/sparsenvs}
 "$bin" synth --source furniture --kind object --count "$objects" --seed 0 --out "$out"
 "$bin" synth --source furniture --kind forward --count "$forward" --seed 0 --out "$out"
 echo "furniture: $(ls -d "$out"/object_* "$out"/forward_* 2>/dev/null | wc -l) scenes, $(du -sh "$out" | cut -f1) in $out"

@@ -13,7 +13,7 @@ out=${2:-runs/synth}
 kinds=${3:-forward object}
 first=${4:-0}
 shift $(($# < 4 ? $# : 4))
-bin=build/pipeline/cli/sparsenvs
+bin=${SPARSENVS:-build/pipeline/cli/sparsenvs}
 for kind in $kinds; do
   for ((i = first; i < end; i++)); do
     dir=$(printf "%s/synth_%s_%03d" "$out" "$kind" "$i")

@@ -15,7 +15,7 @@ packages=(
   libceres-dev
   libtorch-dev
   libgloo-dev
-  # Mesh loading (OBJ/MTL) and zip archives for the furniture training scenes (pipeline/furniture.cc).
+  # Mesh loading (OBJ/MTL) and zip archives for the furniture training scenes (pipeline/datagen/furniture.cc).
   libassimp-dev libzip-dev
   # LibTorch runs ~3x slower on the ATLAS BLAS that colmap pulls in; this one wins the alternative.
   libopenblas0-pthread

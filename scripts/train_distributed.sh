@@ -5,7 +5,7 @@
 # (each rank renders batch-rays / N of it).
 #   bash scripts/train_distributed.sh N [train arguments, e.g. --data ../shared/data/train --out runs/ddp]
 # Across machines, run `sparsenvs train ... --world-size N --rank R --master-addr HOST0 --master-port P`
-# on each (or set WORLD_SIZE, RANK, MASTER_ADDR, MASTER_PORT); see the README.
+# on each (or set WORLD_SIZE, RANK, MASTER_ADDR, MASTER_PORT); see docs/training.md.
 # SPARSENVS=path runs that binary instead of build/'s (e.g. a copy, so that rebuilding does not
 # replace the program of a run in progress).
 set -euo pipefail

@@ -1,6 +1,11 @@
-# One test binary per unit, mirroring the source tree. Labels: unit (no data), data (needs
-# ../shared/data), colmap (needs the colmap binary), stability (hard numerical cases, fp32 against fp64),
-# distributed (several training processes on loopback).
+# The tests mirror the source tree: one test file per unit (tests/pipeline/sfm/sfm_test.cc tests
+# pipeline/sfm/sfm.cc), and one test binary per folder, so that a folder's files are compiled
+# together (the unity build reads LibTorch's headers once per batch, not once per file). Each test
+# file is its own CTest test, named after the file, running that file's test suites only.
+#
+# Labels: unit (no data), data (needs ../shared/data), colmap (runs the colmap binary), stability
+# (hard numerical cases, fp32 against fp64), distributed (several training processes on loopback),
+# and fast: the tests whose whole set runs in under 2 minutes on 2 cores (`ctest -L fast`).
 set(SPARSENVS_DATA_DIR "${CMAKE_SOURCE_DIR}/../shared/data" CACHE PATH "Root of the shared evaluation/training data")
 
 add_library(sparsenvs_test_support STATIC test_support.cc)
@@ -11,48 +16,108 @@ target_compile_definitions(sparsenvs_test_support PUBLIC
   SPARSENVS_BINARY="$<TARGET_FILE:sparsenvs>"
   SPARSENVS_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
 
-function(sparsenvs_test name source labels)
-  add_executable(${name} ${source})
-  target_compile_options(${name} PRIVATE ${SPARSENVS_WARNINGS})
-  target_link_libraries(${name} PRIVATE sparsenvs_test_support ${ARGN} GTest::gtest_main)
-  add_test(NAME ${name} COMMAND ${name})
-  set_tests_properties(${name} PROPERTIES LABELS "${labels}")
+# sparsenvs_tests(BINARY LIBS lib... TESTS file labels [file labels]...)
+# Builds BINARY from the files and adds one CTest test per file, `<file stem>`, with its labels
+# (";"-separated) and a --gtest_filter of the suites the file defines.
+function(sparsenvs_tests binary)
+  cmake_parse_arguments(T "" "" "LIBS;TESTS" ${ARGN})
+  set(files "")
+  list(LENGTH T_TESTS count)
+  math(EXPR last "${count} - 1")
+  foreach(i RANGE 0 ${last} 2)
+    math(EXPR j "${i} + 1")
+    list(GET T_TESTS ${i} file)
+    list(GET T_TESTS ${j} labels)
+    list(APPEND files ${file})
+    # TEST(Suite, ...) and TEST_F(Suite, ...) run as Suite.*; TEST_P suites instantiated as
+    # INSTANTIATE_TEST_SUITE_P(Prefix, Suite, ...) run as Prefix/Suite.*.
+    file(STRINGS ${CMAKE_CURRENT_SOURCE_DIR}/${file} lines REGEX "^(TEST(_F)?\\(|INSTANTIATE_TEST_SUITE_P\\()")
+    set(suites "")
+    foreach(line IN LISTS lines)
+      if(line MATCHES "^INSTANTIATE_TEST_SUITE_P\\(([A-Za-z0-9_]+), *([A-Za-z0-9_]+)")
+        list(APPEND suites "${CMAKE_MATCH_1}/${CMAKE_MATCH_2}.*")
+      elseif(line MATCHES "^TEST(_F)?\\(([A-Za-z0-9_]+),")
+        list(APPEND suites "${CMAKE_MATCH_2}.*")
+      endif()
+    endforeach()
+    list(REMOVE_DUPLICATES suites)
+    if(NOT suites)
+      message(FATAL_ERROR "${file}: no TEST, TEST_F or INSTANTIATE_TEST_SUITE_P found: its CTest test would run nothing")
+    endif()
+    string(REPLACE ";" ":" filter "${suites}")
+    get_filename_component(name ${file} NAME_WE)
+    add_test(NAME ${name} COMMAND ${binary} --gtest_filter=${filter})
+    string(REPLACE "," ";" labels "${labels}")
+    set_tests_properties(${name} PROPERTIES LABELS "${labels}")
+  endforeach()
+  add_executable(${binary} ${files})
+  target_compile_options(${binary} PRIVATE ${SPARSENVS_WARNINGS})
+  target_link_libraries(${binary} PRIVATE sparsenvs_test_support ${T_LIBS} GTest::gtest_main)
+  # Tests that run the binary build it first.
+  add_dependencies(${binary} sparsenvs)
 endfunction()
 
-sparsenvs_test(camera_test io/camera_test.cc "unit")
-sparsenvs_test(npy_test io/npy_test.cc "unit")
-sparsenvs_test(colmap_model_test io/colmap_model_test.cc "unit")
-sparsenvs_test(image_io_test io/image_io_test.cc "unit")
-sparsenvs_test(gif_test io/gif_test.cc "unit")
-sparsenvs_test(scene_formats_test io/scene_formats_test.cc "unit")
-sparsenvs_test(workspace_test io/workspace_test.cc "unit")
-sparsenvs_test(llff_data_test io/llff_data_test.cc "data")
-sparsenvs_test(blender_data_test io/blender_data_test.cc "data")
-sparsenvs_test(exif_data_test io/exif_data_test.cc "data")
-sparsenvs_test(volume_rendering_test model/volume_rendering_test.cc "unit" sparsenvs_model)
-sparsenvs_test(photos_test pipeline/photos_test.cc "unit" sparsenvs_pipeline)
-sparsenvs_test(network_test model/network_test.cc "unit" sparsenvs_model)
-sparsenvs_test(stability_test model/stability_test.cc "stability" sparsenvs_model)
-sparsenvs_test(train_test pipeline/train_test.cc "unit" sparsenvs_pipeline)
-sparsenvs_test(blas_test pipeline/blas_test.cc "unit" sparsenvs_pipeline)
-sparsenvs_test(synth_test pipeline/synth_test.cc "unit" sparsenvs_pipeline)
-sparsenvs_test(metrics_test pipeline/metrics_test.cc "unit" sparsenvs_pipeline)
-sparsenvs_test(evaluate_test pipeline/evaluate_test.cc "unit" sparsenvs_pipeline)
-sparsenvs_test(cli_test pipeline/cli_test.cc "unit" sparsenvs_pipeline)
-sparsenvs_test(import_export_data_test pipeline/import_export_data_test.cc "data" sparsenvs_pipeline)
-sparsenvs_test(sfm_test pipeline/sfm_test.cc "colmap" sparsenvs_pipeline)
-add_dependencies(sfm_test sparsenvs)
-sparsenvs_test(colmap_crosscheck_test pipeline/colmap_crosscheck_test.cc "colmap;data" sparsenvs_pipeline)
-add_dependencies(cli_test sparsenvs)
-sparsenvs_test(bad_input_corpus_test pipeline/bad_input_corpus_test.cc "unit")
-add_dependencies(bad_input_corpus_test sparsenvs)
-add_dependencies(import_export_data_test sparsenvs)
-add_dependencies(colmap_crosscheck_test sparsenvs)
-sparsenvs_test(novel_views_test pipeline/novel_views_test.cc "unit" sparsenvs_pipeline)
-sparsenvs_test(distributed_test pipeline/distributed_test.cc "distributed" sparsenvs_pipeline)
-add_dependencies(distributed_test sparsenvs)
-sparsenvs_test(kill_rerun_test pipeline/kill_rerun_test.cc "unit;colmap" sparsenvs_pipeline)
-add_dependencies(kill_rerun_test sparsenvs)
-sparsenvs_test(mesh_test pipeline/mesh_test.cc "unit" sparsenvs_pipeline)
-sparsenvs_test(furniture_test pipeline/furniture_test.cc "unit" sparsenvs_pipeline PkgConfig::LIBZIP)
-add_dependencies(furniture_test sparsenvs)
+sparsenvs_tests(io_tests TESTS
+  io/camera_test.cc unit,fast
+  io/npy_test.cc unit,fast
+  io/colmap_model_test.cc unit,fast
+  io/image_io_test.cc unit,fast
+  io/gif_test.cc unit,fast
+  io/scene_formats_test.cc unit,fast
+  io/workspace_test.cc unit,fast
+  io/llff_data_test.cc data
+  io/blender_data_test.cc data
+  io/exif_data_test.cc data)
+
+sparsenvs_tests(model_tests LIBS sparsenvs_model sparsenvs_sfm TESTS
+  model/volume_rendering_test.cc unit,fast
+  model/network_test.cc unit
+  model/stability_test.cc stability
+  # Links Ceres (through the sfm library) as the binary does, to check which BLAS LibTorch binds.
+  model/blas_test.cc unit,fast)
+
+sparsenvs_tests(common_tests LIBS sparsenvs_common TESTS
+  pipeline/common/photos_test.cc unit,fast
+  pipeline/common/metrics_test.cc unit,fast
+  pipeline/common/plot_test.cc unit,fast)
+
+sparsenvs_tests(sfm_tests LIBS sparsenvs_sfm TESTS
+  pipeline/sfm/sfm_test.cc colmap
+  pipeline/sfm/normalize_test.cc unit,fast
+  pipeline/sfm/pose_error_test.cc unit,fast
+  pipeline/sfm/import_export_data_test.cc data
+  pipeline/sfm/colmap_crosscheck_test.cc colmap,data)
+
+sparsenvs_tests(datagen_tests LIBS sparsenvs_datagen sparsenvs_render PkgConfig::LIBZIP TESTS
+  pipeline/datagen/synth_test.cc unit,fast
+  pipeline/datagen/mesh_test.cc unit,fast
+  pipeline/datagen/furniture_test.cc unit,fast)
+
+sparsenvs_tests(render_tests LIBS sparsenvs_render TESTS
+  pipeline/render/checkpoint_test.cc unit,fast
+  pipeline/render/training_data_test.cc unit,fast
+  pipeline/render/render_image_test.cc unit,fast)
+
+sparsenvs_tests(train_tests LIBS sparsenvs_train sparsenvs_eval sparsenvs_datagen TESTS
+  pipeline/train/train_test.cc unit,fast
+  pipeline/train/grow_test.cc unit,fast
+  pipeline/train/average_test.cc unit,fast
+  pipeline/train/default_weights_test.cc unit,fast
+  pipeline/train/distributed_test.cc distributed)
+
+sparsenvs_tests(eval_tests LIBS sparsenvs_eval TESTS
+  pipeline/eval/evaluate_test.cc unit,fast
+  pipeline/eval/model_info_test.cc unit,fast)
+
+sparsenvs_tests(nvs_tests LIBS sparsenvs_nvs TESTS
+  pipeline/nvs/camera_path_test.cc unit,fast
+  pipeline/nvs/infer_test.cc unit,fast
+  pipeline/nvs/render_stage_test.cc unit,fast
+  pipeline/nvs/eval_stage_test.cc unit,fast
+  pipeline/nvs/finetune_test.cc unit,fast
+  pipeline/nvs/run_test.cc unit,fast)
+
+sparsenvs_tests(cli_tests LIBS sparsenvs_render sparsenvs_sfm TESTS
+  pipeline/cli/cli_test.cc unit
+  pipeline/cli/bad_input_corpus_test.cc unit
+  pipeline/cli/kill_rerun_test.cc unit,colmap)

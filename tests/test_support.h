@@ -4,6 +4,7 @@
 #include <gtest/gtest.h>
 #include <sys/types.h>
 
+#include <algorithm>
 #include <filesystem>
 #include <functional>
 #include <map>
@@ -54,6 +55,8 @@ pid_t SpawnCli(const std::vector<std::string>& args, const std::filesystem::path
                bool own_process_group = false);
 // Runs a shell command line, capturing its stdout and stderr.
 CliResult RunShell(const std::string& command);
+// How many lines `text` holds (its newlines): a failed command prints exactly one.
+inline int LineCount(const std::string& text) { return static_cast<int>(std::count(text.begin(), text.end(), '\n')); }
 bool HaveProgram(const std::string& name);
 
 // Runs f, which must throw sparsenvs::Error with a one-line message containing `must_mention`.

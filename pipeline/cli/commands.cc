@@ -7,26 +7,34 @@
 #include <type_traits>
 
 #include "io/check.h"
-#include "pipeline/export.h"
-#include "pipeline/import.h"
-#include "pipeline/photos.h"
-#include "pipeline/train.h"
-#include "pipeline/synth.h"
-#include "pipeline/sfm.h"
-#include "pipeline/stage.h"
-#include "pipeline/pose_error.h"
-#include "io/atomic_file.h"
-#include <sstream>
-#include "pipeline/bench.h"
-#include "pipeline/novel_views.h"
-#include "pipeline/evaluate.h"
 #include "model/blas.h"
-#include "model/cost.h"
-#include "pipeline/checkpoint.h"
+#include "pipeline/cli/option_groups.h"
+#include "pipeline/common/photos.h"
+#include "pipeline/common/stage.h"
+#include "pipeline/datagen/synth.h"
+#include "pipeline/eval/bench.h"
+#include "pipeline/eval/evaluate.h"
+#include "pipeline/eval/model_info.h"
+#include "pipeline/nvs/eval_stage.h"
+#include "pipeline/nvs/finetune.h"
+#include "pipeline/nvs/infer.h"
+#include "pipeline/nvs/render_stage.h"
+#include "pipeline/nvs/run.h"
+#include "pipeline/render/checkpoint.h"
+#include "pipeline/sfm/export.h"
+#include "pipeline/sfm/import.h"
+#include "pipeline/sfm/normalize.h"
+#include "pipeline/sfm/pose_error.h"
+#include "pipeline/sfm/register.h"
+#include "pipeline/sfm/sfm.h"
+#include "pipeline/train/average.h"
+#include "pipeline/train/grow.h"
+#include "pipeline/train/train.h"
 #include "sparsenvs/version.h"
 
 namespace sparsenvs {
 namespace po = boost::program_options;
+using namespace cli;
 namespace {
 
 constexpr int kUsageError = 2;
@@ -91,8 +99,8 @@ int ImportLlffCommand(const std::vector<std::string>& args) {
       "import-llff", kImportLlffSummary, args,
       [](po::options_description& d, ImportLlffOptions* o) {
         d.add_options()("scene", po::value(&o->scene)->required(), "LLFF scene folder")(
-            "workspace", po::value(&o->workspace)->required(), "workspace folder (created if missing)")(
             "factor", po::value(&o->factor)->default_value(o->factor), "read images_<factor>/ (1: images/)");
+        AddWorkspace(d, &o->workspace, "workspace folder (created if missing)");
       },
       [](const ImportLlffOptions& o) { PrintImported(ImportLlff(o), o.workspace); });
 }
@@ -105,8 +113,8 @@ int ImportBlenderCommand(const std::vector<std::string>& args) {
       "import-blender", kImportBlenderSummary, args,
       [](po::options_description& d, ImportBlenderOptions* o) {
         d.add_options()("scene", po::value(&o->scene)->required(), "Blender scene folder")(
-            "workspace", po::value(&o->workspace)->required(), "workspace folder (created if missing)")(
             "resolution", po::value(&o->resolution)->default_value(o->resolution), "output image width in pixels");
+        AddWorkspace(d, &o->workspace, "workspace folder (created if missing)");
       },
       [](const ImportBlenderOptions& o) { PrintImported(ImportBlender(o), o.workspace); });
 }
@@ -119,9 +127,9 @@ int ImportTransformsCommand(const std::vector<std::string>& args) {
       "import-transforms", kImportTransformsSummary, args,
       [](po::options_description& d, ImportTransformsOptions* o) {
         d.add_options()("file", po::value(&o->file)->required(), "transforms.json")(
-            "workspace", po::value(&o->workspace)->required(), "workspace folder (created if missing)")(
             "near", po::value(&o->near)->default_value(o->near), "near bound (0: derived)")(
             "far", po::value(&o->far)->default_value(o->far), "far bound (0: derived)");
+        AddWorkspace(d, &o->workspace, "workspace folder (created if missing)");
       },
       [](const ImportTransformsOptions& o) { PrintImported(ImportTransforms(o), o.workspace); });
 }
@@ -133,8 +141,8 @@ int ExportCommand(const std::vector<std::string>& args) {
   return RunCommand<ExportOptions>(
       "export", kExportSummary, args,
       [](po::options_description& d, ExportOptions* o) {
-        d.add_options()("workspace", po::value(&o->workspace)->required(), "workspace folder")(
-            "format", po::value(&o->format)->required(), "colmap-txt | colmap-bin | llff | transforms")(
+        AddWorkspace(d, &o->workspace, "workspace folder");
+        d.add_options()("format", po::value(&o->format)->required(), "colmap-txt | colmap-bin | llff | transforms")(
             "out", po::value(&o->out), "output folder (default: <workspace>/export/<format>)");
       },
       [](const ExportOptions& o) { std::cout << "wrote " << Export(o) << "\n"; });
@@ -188,8 +196,6 @@ int TrainCommand(const std::vector<std::string>& args) {
             "share of the steps that draw a --data scene, the rest drawing a --scene one (0: all scenes alike)")(
             "mirror", po::value(&o->mirror)->default_value(o->mirror),
             "share of the steps that see their scene in a mirror (world reflected, images flipped left to right)")(
-            "feature-scale", po::value(&o->feature_scale)->default_value(o->feature_scale),
-            "sources resized by this before the feature net (above 1: enlarged, finer feature maps; as infer's --feature-scale)")(
             "min-samples", po::value(&o->min_samples)->default_value(o->min_samples),
             "with --max-samples: each step draws its coarse sample count from [min, max], fine in the network's ratio (0: its own counts)")(
             "max-samples", po::value(&o->max_samples)->default_value(o->max_samples), "see --min-samples")(
@@ -204,8 +210,6 @@ int TrainCommand(const std::vector<std::string>& args) {
             "(0: only latest.ckpt)")(
             "validate-every", po::value(&o->validate_every)->default_value(o->validate_every), "steps per validation")(
             "seed", po::value(&o->seed)->default_value(o->seed), "random seed")(
-            "step-threads", po::value(&o->step_threads)->default_value(o->step_threads),
-            "threads a step's rays are spread over (0: LibTorch's thread count; 1: one graph, as runs before the option)")(
             "init", po::value(&o->init_checkpoint), "a fresh run starts from these weights and their configuration (see `grow`)")(
             "init-adam", po::bool_switch(&o->init_adam), "and from the Adam moments saved with them, where the --init file has them")(
             "composite-background", po::bool_switch(&o->composite_background),
@@ -217,6 +221,8 @@ int TrainCommand(const std::vector<std::string>& args) {
             "master-port", po::value(&o->distributed.master_port)->default_value(o->distributed.master_port), "rank 0's TCP port (or MASTER_PORT)")(
             "dist-timeout", po::value(&o->distributed.timeout_s)->default_value(o->distributed.timeout_s),
             "seconds a rank waits for the others before the run ends with an error");
+        AddFeatureScale(d, &o->feature_scale);
+        AddStepThreads(d, &o->step_threads);
         BindNetworkConfig(d, &o->network);
       },
       [](const TrainOptions& given) {
@@ -243,7 +249,6 @@ int SfmCommand(const std::vector<std::string>& args) {
       "sfm", kSfmSummary, args,
       [](po::options_description& d, SfmOptions* o) {
         d.add_options()("images", po::value(&o->images)->required(), "folder of photos")(
-            "workspace", po::value(&o->workspace)->required(), "workspace folder (created if missing)")(
             "camera-model", po::value(&o->camera_model)->default_value(o->camera_model), "COLMAP camera model")(
             "focal-px", po::value(&o->focal_px)->default_value(o->focal_px), "focal prior in pixels (0: EXIF)")(
             "max-image-size", po::value(&o->max_image_size)->default_value(o->max_image_size), "longest side of the photos as used")(
@@ -254,6 +259,7 @@ int SfmCommand(const std::vector<std::string>& args) {
             "mapper", po::value(&o->mapper)->default_value(o->mapper),
             "auto (COLMAP's mapper, then the few-view solver if it places fewer than all photos), colmap or own")(
             "force", po::bool_switch(&o->force), "replace a workspace that holds another run");
+        AddWorkspace(d, &o->workspace, "workspace folder (created if missing)");
       },
       [](const SfmOptions& o) {
         const SfmSummary s = RunSfm(o);
@@ -270,8 +276,8 @@ int RegisterCommand(const std::vector<std::string>& args) {
       "original cameras do not move. Run normalize afterwards.",
       args,
       [](po::options_description& d, RegisterOptions* o) {
-        d.add_options()("workspace", po::value(&o->workspace)->required(), "workspace with an sfm model")(
-            "images", po::value(&o->images)->required(), "folder of further photos");
+        AddWorkspace(d, &o->workspace, "workspace with an sfm model");
+        d.add_options()("images", po::value(&o->images)->required(), "folder of further photos");
       },
       [](const RegisterOptions& o) {
         const std::vector<std::string> names = RegisterPhotos(o);
@@ -282,21 +288,12 @@ int RegisterCommand(const std::vector<std::string>& args) {
 int NormalizeCommand(const std::vector<std::string>& args) {
   return RunCommand<NormalizeOptions>(
       "normalize", "COLMAP model -> LLFF poses_bounds.npy and cameras.json, recentred and rescaled (normalization.json).", args,
-      [](po::options_description& d, NormalizeOptions* o) { d.add_options()("workspace", po::value(&o->workspace)->required(), "workspace"); },
+      [](po::options_description& d, NormalizeOptions* o) { AddWorkspace(d, &o->workspace, "workspace with an sfm model"); },
       [](const NormalizeOptions& o) {
         const Scene scene = Normalize(o);
         std::cout << "normalize: " << scene.views.size() << " views (" << ToString(scene.kind) << ") in " << o.workspace << "/scene\n";
       });
 }
-
-struct PoseErrorOptions {
-  std::string workspace;
-  std::string reference;  // poses_bounds.npy
-  std::string names;      // file with one name per row; default: the sorted images next to the reference
-  void Check() const {
-    if (workspace.empty() || reference.empty()) throw Error("need --workspace and --reference");
-  }
-};
 
 int PoseErrorCommand(const std::vector<std::string>& args) {
   return RunCommand<PoseErrorOptions>(
@@ -305,26 +302,12 @@ int PoseErrorCommand(const std::vector<std::string>& args) {
       "view rotation error (deg), centre error (% of the reference extent) and focal error (%), as CSV on stdout.",
       args,
       [](po::options_description& d, PoseErrorOptions* o) {
-        d.add_options()("workspace", po::value(&o->workspace)->required(), "workspace with scene/cameras.json")(
-            "reference", po::value(&o->reference)->required(), "reference poses_bounds.npy")(
+        AddWorkspace(d, &o->workspace, "workspace with scene/cameras.json");
+        d.add_options()("reference", po::value(&o->reference)->required(), "reference poses_bounds.npy")(
             "names", po::value(&o->names), "file naming the reference rows, one per line (default: the images in "
                                              "images/ beside the reference, sorted)");
       },
-      [](const PoseErrorOptions& o) {
-        const Workspace ws(o.workspace);
-        ws.RequireScene();
-        std::vector<std::string> names;
-        if (!o.names.empty()) {
-          std::istringstream in(ReadFile(o.names));
-          for (std::string line; std::getline(in, line);)
-            if (!line.empty()) names.push_back(line);
-        } else {
-          for (const auto& p : ListImages(std::filesystem::path(o.reference).parent_path() / "images")) names.push_back(p.filename().string());
-        }
-        std::printf("view,rotation_deg,centre_percent,focal_percent,relative_rotation_deg\n");
-        for (const PoseError& e : ComparePoses(ReadSceneJson(ws.CamerasPath()), ReferenceFromPosesBounds(o.reference, names)))
-          std::printf("%s,%.4f,%.4f,%.4f,%.4f\n", e.name.c_str(), e.rotation_deg, e.centre_percent, e.focal_percent, e.relative_rotation_deg);
-      });
+      [](const PoseErrorOptions& o) { std::cout << PoseErrorCsv(o); });
 }
 
 constexpr char kSynthSummary[] =
@@ -367,17 +350,12 @@ int SynthCommand(const std::vector<std::string>& args) {
 
 void BindEval(po::options_description& d, EvalOptions* o) {
   d.add_options()("scene", po::value(&o->scene)->required(), "scene folder")(
-      "checkpoint", po::value(&o->checkpoint)->default_value(o->checkpoint), "weights")(
       "out", po::value(&o->out), "output folder (default eval/<protocol>_<scene>)")(
-      "max-views", po::value(&o->max_views)->default_value(o->max_views), "render only the first N test views (0: all, the protocol)")(
-      "coarse-samples", po::value(&o->coarse_samples)->default_value(o->coarse_samples), "0: the checkpoint's")(
-      "fine-samples", po::value(&o->fine_samples)->default_value(o->fine_samples), "-1: the checkpoint's")(
-      "render-scale", po::value(&o->render_scale)->default_value(o->render_scale), "rays at this fraction of the resolution, upsampled")(
-      "feature-scale", po::value(&o->feature_scale)->default_value(o->feature_scale),
-      "sources encoded at this multiple of their size (above 1 enlarged: finer feature maps)")(
-      "mirror-average", po::bool_switch(&o->mirror_average),
-      "also render each target in the mirrored scene, flip it back and average the two (twice the time)")(
-      "chunk-rays", po::value(&o->chunk_rays)->default_value(o->chunk_rays), "rays rendered at once");
+      "max-views", po::value(&o->max_views)->default_value(o->max_views), "render only the first N test views (0: all, the protocol)");
+  AddCheckpoint(d, &o->checkpoint);
+  AddSamples(d, &o->coarse_samples, &o->fine_samples);
+  AddFeatureScale(d, &o->feature_scale);
+  AddRays(d, &o->render_scale, &o->mirror_average, &o->chunk_rays);
 }
 
 void PrintEval(const EvalSummary& s) {
@@ -386,7 +364,7 @@ void PrintEval(const EvalSummary& s) {
 }
 
 constexpr char kEvalLlffSummary[] =
-    "Evaluate on an LLFF scene per DESIGN §5: images_8, test views index % 8 == 0, sources the 3 nearest remaining "
+    "Evaluate on an LLFF scene per the protocol of docs/design.md §5: images_8, test views index % 8 == 0, sources the 3 nearest remaining "
     "views by camera-centre distance. Writes per-view PNGs, metrics.json and per_view.csv.";
 int EvalLlffCommand(const std::vector<std::string>& args) {
   return RunCommand<EvalOptions>(
@@ -395,7 +373,7 @@ int EvalLlffCommand(const std::vector<std::string>& args) {
 }
 
 constexpr char kEvalBlenderSummary[] =
-    "Evaluate on a Blender scene per DESIGN §5: 400 x 400 on white, the test views of transforms_test.json, sources "
+    "Evaluate on a Blender scene per the protocol of docs/design.md §5: 400 x 400 on white, the test views of transforms_test.json, sources "
     "the 3 train views nearest in viewing direction. Writes per-view PNGs, metrics.json and per_view.csv.";
 int EvalBlenderCommand(const std::vector<std::string>& args) {
   return RunCommand<EvalOptions>(
@@ -410,13 +388,9 @@ int InferCommand(const std::vector<std::string>& args) {
       "working resolution.",
       args,
       [](po::options_description& d, InferOptions* o) {
-        d.add_options()("workspace", po::value(&o->workspace)->required(), "workspace with a scene (after normalize or import)")(
-            "checkpoint", po::value(&o->checkpoint)->default_value(o->checkpoint), "weights")(
-            "resolution", po::value(&o->resolution)->default_value(o->resolution), "longest image side the network works at")(
-            "feature-scale", po::value(&o->feature_scale)->default_value(o->feature_scale),
-            "sources encoded at this multiple of the working resolution (above 1: finer feature maps)")(
-            "feature-source", po::value(&o->feature_source)->default_value(o->feature_source),
-            "above scale 1, encode the working images enlarged (working) or the photos read again at that size (photos: their own detail)");
+        AddWorkspace(d, &o->workspace, "workspace with a scene (after normalize or import)");
+        AddCheckpoint(d, &o->checkpoint);
+        AddEncoding(d, &o->resolution, &o->feature_scale, &o->feature_source);
       },
       [](const InferOptions& o) { Infer(o); });
 }
@@ -428,8 +402,9 @@ int FinetuneCommand(const std::vector<std::string>& args) {
       "ws/model/finetune/; killed and rerun, it continues from its last checkpoint; rerun with more --steps to go on.",
       args,
       [](po::options_description& d, FinetuneOptions* o) {
-        d.add_options()("workspace", po::value(&o->workspace)->required(), "workspace after infer")(
-            "steps", po::value(&o->steps)->default_value(o->steps), "total steps (e.g. 1000, 10000, 30000)")(
+        AddWorkspace(d, &o->workspace, "workspace after infer");
+        AddStepThreads(d, &o->step_threads);
+        d.add_options()("steps", po::value(&o->steps)->default_value(o->steps), "total steps (e.g. 1000, 10000, 30000)")(
             "batch-rays", po::value(&o->batch_rays)->default_value(o->batch_rays), "rays per step")(
             "lr", po::value(&o->lr)->default_value(o->lr), "learning rate (decays to a tenth at the last step)")(
             "freeze-features", po::bool_switch(&o->freeze_features),
@@ -440,9 +415,7 @@ int FinetuneCommand(const std::vector<std::string>& args) {
             "only these modules learn, comma-separated (color_in,color_mlp: the colour head), or all; without feature_net its maps "
             "are kept as with --freeze-features (default: all, but only the colour head with three views or fewer)")(
             "checkpoint-every", po::value(&o->checkpoint_every)->default_value(o->checkpoint_every), "steps between checkpoints")(
-            "seed", po::value(&o->seed)->default_value(o->seed), "random seed")(
-            "step-threads", po::value(&o->step_threads)->default_value(o->step_threads),
-            "threads a step's rays are spread over (0: LibTorch's thread count; 1: one graph, as before the option)");
+            "seed", po::value(&o->seed)->default_value(o->seed), "random seed");
       },
       [](const FinetuneOptions& o) { Finetune(o); });
 }
@@ -454,17 +427,11 @@ int RenderStageCommand(const std::vector<std::string>& args) {
       "depth, and a camera path (spiral or orbit) as MP4 through ffmpeg or as a GIF, into ws/renders/.",
       args,
       [](po::options_description& d, RenderStageOptions* o) {
-        d.add_options()("workspace", po::value(&o->workspace)->required(), "workspace after infer")(
-            "render-scale", po::value(&o->render_scale)->default_value(o->render_scale), "rays at this fraction of the resolution, upsampled")(
-            "termination", po::value(&o->termination)->default_value(o->termination), "early ray termination threshold (0: off)")(
-            "coarse-samples", po::value(&o->coarse_samples)->default_value(o->coarse_samples), "0: the weights'")(
-            "fine-samples", po::value(&o->fine_samples)->default_value(o->fine_samples), "-1: the weights'")(
-            "path-frames", po::value(&o->path_frames)->default_value(o->path_frames), "camera-path frames (0: no video)")(
-            "path-size", po::value(&o->path_size)->default_value(o->path_size), "longest side of the video frames")(
-            "video", po::value(&o->video)->default_value(o->video), "auto (MP4 through ffmpeg, GIF without it), mp4 or gif")(
-            "mirror-average", po::bool_switch(&o->mirror_average),
-            "also render each still and frame in the mirrored scene, flip it back and average the two (twice the time)")(
-            "chunk-rays", po::value(&o->chunk_rays)->default_value(o->chunk_rays), "rays rendered at once");
+        AddWorkspace(d, &o->workspace, "workspace after infer");
+        AddRays(d, &o->render_scale, &o->mirror_average, &o->chunk_rays);
+        d.add_options()("termination", po::value(&o->termination)->default_value(o->termination), "early ray termination threshold (0: off)");
+        AddSamples(d, &o->coarse_samples, &o->fine_samples);
+        AddCameraPath(d, &o->path_frames, &o->path_size, &o->video);
       },
       [](const RenderStageOptions& o) { RenderStage(o); });
 }
@@ -476,8 +443,8 @@ int EvalStageCommand(const std::vector<std::string>& args) {
       "per_view.csv and report.html.",
       args,
       [](po::options_description& d, EvalStageOptions* o) {
-        d.add_options()("workspace", po::value(&o->workspace)->required(), "workspace after render")(
-            "lpips", po::value(&o->lpips), "TorchScript LPIPS module: forward(a, b) on [1,3,H,W] in [-1,1]");
+        AddWorkspace(d, &o->workspace, "workspace after render");
+        d.add_options()("lpips", po::value(&o->lpips), "TorchScript LPIPS module: forward(a, b) on [1,3,H,W] in [-1,1]");
       },
       [](const EvalStageOptions& o) { EvalStage(o); });
 }
@@ -489,23 +456,17 @@ int RunPipelineCommand(const std::vector<std::string>& args) {
       "eval. Stages whose inputs and options are unchanged are skipped; --from STAGE reruns from a stage, --only STAGE runs one.",
       args,
       [](po::options_description& d, RunOptions* o) {
+        AddWorkspace(d, &o->workspace, "workspace folder (created if missing)");
         d.add_options()("images", po::value(&o->images), "folder of 2-3 photos")(
-            "workspace", po::value(&o->workspace)->required(), "workspace folder (created if missing)")(
             "holdout", po::value(&o->holdout), "folder of further photos to register and evaluate against")(
-            "checkpoint", po::value(&o->checkpoint)->default_value(o->checkpoint), "weights")(
             "finetune", po::value(&o->finetune)->default_value(o->finetune), "fine-tuning steps (0: none)")(
             "focal-px", po::value(&o->focal_px)->default_value(o->focal_px), "sfm's focal prior in pixels (0: EXIF)")(
             "from", po::value(&o->from), "rerun from this stage on")("only", po::value(&o->only), "run only this stage")(
-            "force", po::bool_switch(&o->force), "rerun every stage (and replace another run's photos)")(
-            "resolution", po::value(&o->resolution)->default_value(o->resolution), "longest image side the network works at")(
-            "feature-scale", po::value(&o->feature_scale)->default_value(o->feature_scale),
-            "sources encoded at this multiple of the working resolution (infer's --feature-scale)")(
-            "feature-source", po::value(&o->feature_source)->default_value(o->feature_source), "photos or working (infer's --feature-source)")(
-            "render-scale", po::value(&o->render_scale)->default_value(o->render_scale), "rays at this fraction of the resolution")(
-            "path-frames", po::value(&o->path_frames)->default_value(o->path_frames), "camera-path frames (0: no video)")(
-            "path-size", po::value(&o->path_size)->default_value(o->path_size), "longest side of the video frames")(
-            "video", po::value(&o->video)->default_value(o->video), "auto (MP4 through ffmpeg, GIF without it), mp4 or gif")(
-            "mirror-average", po::bool_switch(&o->mirror_average), "render's --mirror-average");
+            "force", po::bool_switch(&o->force), "rerun every stage (and replace another run's photos)");
+        AddCheckpoint(d, &o->checkpoint);
+        AddEncoding(d, &o->resolution, &o->feature_scale, &o->feature_source);
+        AddRays(d, &o->render_scale, &o->mirror_average, nullptr);
+        AddCameraPath(d, &o->path_frames, &o->path_size, &o->video);
       },
       [](const RunOptions& o) { RunPipeline(o); });
 }
@@ -521,22 +482,14 @@ int BenchCommand(const std::vector<std::string>& args) {
       [](po::options_description& d, BenchOptions* o) {
         d.add_options()("scene", po::value(&o->scene)->required(), "LLFF or Blender evaluation scene folder")(
             "protocol", po::value(&o->protocol), "llff | blender (default: llff when the folder has poses_bounds.npy)")(
-            "checkpoint", po::value(&o->checkpoint)->default_value(o->checkpoint), "weights")(
             "out", po::value(&o->out), "output folder (default bench/<scene>)")(
             "views", po::value(&o->views)->default_value(o->views), "test views per configuration")(
             "sweep", po::value(&o->sweeps)->composing(), "key=v1,v2,...: one configuration per value (repeatable)")(
             "config", po::value(&o->configs)->composing(), "\"key=v;key=v\": one configuration (repeatable)");
+        AddCheckpoint(d, &o->checkpoint);
       },
       [](const BenchOptions& o) { std::cout << "bench: wrote " << Bench(o) << "/bench.csv\n"; });
 }
-
-struct ModelInfoOptions {
-  std::string checkpoint;  // empty: the default configuration, random weights
-  int views = 3, width = 504, height = 378;
-  void Check() const {
-    if (views < 1 || width < 16 || height < 16) throw Error("--views must be >= 1 and --width/--height >= 16");
-  }
-};
 
 constexpr char kModelInfoSummary[] =
     "Print the network configuration, parameters per module and forward FLOPs per ray per component (feature net "
@@ -545,49 +498,14 @@ int ModelInfoCommand(const std::vector<std::string>& args) {
   return RunCommand<ModelInfoOptions>(
       "model-info", kModelInfoSummary, args,
       [](po::options_description& d, ModelInfoOptions* o) {
-        d.add_options()("checkpoint", po::value(&o->checkpoint), "checkpoint file (default: the built-in configuration)")(
+        AddCheckpoint(d, &o->checkpoint);
+        d.add_options()("built-in", po::bool_switch(&o->built_in), "describe the built-in configuration (random weights) instead")(
             "views", po::value(&o->views)->default_value(o->views), "source views")(
             "width", po::value(&o->width)->default_value(o->width), "source image width")(
             "height", po::value(&o->height)->default_value(o->height), "source image height");
       },
-      [](const ModelInfoOptions& o) {
-        Network network(NetworkConfig{});
-        if (!o.checkpoint.empty()) {
-          const Checkpoint checkpoint = LoadCheckpoint(o.checkpoint);
-          network = NetworkFromCheckpoint(checkpoint, o.checkpoint);
-          std::cout << "checkpoint " << o.checkpoint << " (" << WeightsProvenance(checkpoint) << ")\n";
-        }
-        std::cout << "config " << ConfigToJson(network->config).dump() << "\n\nparameters per module:\n";
-        int64_t total = 0;
-        for (const auto& child : network->named_children()) {
-          int64_t n = 0;
-          for (const auto& p : child.value()->parameters()) n += p.numel();
-          total += n;
-          std::printf("  %-16s %10lld\n", child.key().c_str(), static_cast<long long>(n));
-        }
-        std::printf("  %-16s %10lld\n", "class_token", static_cast<long long>(network->class_token.numel()));
-        total += network->class_token.numel();
-        std::printf("  %-16s %10lld (%.2f MB as float32)\n\n", "total", static_cast<long long>(total), total * 4 / 1e6);
-        std::printf("forward FLOPs (%d views, %dx%d sources, %d coarse + %d fine samples):\n", o.views, o.width, o.height,
-                    network->config.coarse_samples, network->config.fine_samples);
-        double per_ray = 0;
-        for (const ComponentCost& c : CostPerRay(network->config, o.views, o.width, o.height)) {
-          std::printf("  %-18s %12.4g per %s\n", c.name.c_str(), c.flops, c.per.c_str());
-          if (c.per == "ray") per_ray += c.flops;
-        }
-        std::printf("  %-18s %12.4g per ray\n", "total per ray", per_ray);
-      });
+      [](const ModelInfoOptions& o) { std::cout << ModelInfo(o); });
 }
-
-struct GrowOptions {
-  std::string checkpoint, out;
-  Growth growth;
-  void Check() const {
-    for (int size : {growth.density_hidden, growth.color_hidden, growth.fusion_layers, growth.enc_channels_1, growth.enc_channels_2,
-                     growth.enc_channels_3})
-      if (size < 0) throw Error("grow: sizes must be >= 0 (0: keep)");
-  }
-};
 
 constexpr char kGrowSummary[] =
     "Write a larger network that computes exactly what --checkpoint computes: wider density or colour MLPs, more "
@@ -602,39 +520,20 @@ int GrowCommand(const std::vector<std::string>& args) {
         d.add_options()("checkpoint", po::value(&o->checkpoint)->required(), "trained weights")(
             "out", po::value(&o->out)->required(), "the grown checkpoint file")(
             "density-hidden", po::value(&o->growth.density_hidden)->default_value(0), "density MLP width (0: keep)")(
-            "color-hidden", po::value(&o->growth.color_hidden)->default_value(0), "colour MLP width (0: keep)")(
             "fusion-layers", po::value(&o->growth.fusion_layers)->default_value(0), "view-fusion layers (0: keep)")(
             "enc-channels-1", po::value(&o->growth.enc_channels_1)->default_value(0), "feature-net channels at H/2 (0: keep)")(
             "enc-channels-2", po::value(&o->growth.enc_channels_2)->default_value(0), "feature-net channels at H/4 (0: keep)")(
             "enc-channels-3", po::value(&o->growth.enc_channels_3)->default_value(0), "feature-net channels at H/8 (0: keep)")(
-            "pixel-colours", po::bool_switch(&o->growth.pixel_colours),
-            "the view tokens and the colour head also read the sources' pixel colours, their mean and spread (zero weights)")(
             "ray-position-frequencies", po::value(&o->growth.ray_position_frequencies)->default_value(0),
             "the ray attention also reads each sample's position on its ray, coded at this many frequencies (zero weights; 0: keep)");
+        // Flags spell "color" as the network's fields and modules do (color_hidden, color_mlp); the
+        // "colour" spellings they had before stay as aliases.
+        AddIntWithAlias(d, "color-hidden", "colour-hidden", &o->growth.color_hidden, "colour MLP width (0: keep)");
+        AddSwitchWithAlias(d, "pixel-colors", "pixel-colours", &o->growth.pixel_colours,
+                           "the view tokens and the colour head also read the sources' pixel colours, their mean and spread (zero weights)");
       },
-      [](const GrowOptions& o) {
-        const Checkpoint from = LoadCheckpoint(o.checkpoint);
-        torch::manual_seed(0);  // the fresh incoming weights of new units
-        Network network = GrowNetwork(from, GrownConfig(from.config, o.growth, o.checkpoint), o.checkpoint);
-        Checkpoint grown;
-        grown.config = network->config;
-        PutWeights(network, &grown);
-        grown.meta = {{"grown_from", o.checkpoint}, {"grown_from_step", from.meta.value("step", 0)}};
-        SaveCheckpoint(grown, o.out);
-        std::cout << "grow: wrote " << o.out << " (" << ConfigToJson(grown.config).dump() << ")\n";
-      });
+      [](const GrowOptions& o) { std::cout << "grow: wrote " << o.out << " (" << ConfigToJson(GrowFile(o).config).dump() << ")\n"; });
 }
-
-struct AverageOptions {
-  std::vector<std::string> checkpoints;
-  std::vector<double> weights;
-  std::string out;
-  void Check() const {
-    if (checkpoints.size() < 2) throw Error("give two or more --checkpoint files");
-    if (!weights.empty() && weights.size() != checkpoints.size())
-      throw Error(Msg() << weights.size() << " --weights for " << checkpoints.size() << " checkpoints");
-  }
-};
 
 constexpr char kAverageSummary[] =
     "Write the mean of the weights of two or more checkpoints of the same network (branches trained on from the same weights, or one "
@@ -649,15 +548,12 @@ int AverageCommand(const std::vector<std::string>& args) {
             "out", po::value(&o->out)->required(), "the averaged checkpoint file");
       },
       [](const AverageOptions& o) {
-        std::vector<Checkpoint> checkpoints;
-        for (const std::string& file : o.checkpoints) checkpoints.push_back(LoadCheckpoint(file));
-        const Checkpoint mean = AverageCheckpoints(checkpoints, o.checkpoints, o.weights);
+        const Checkpoint mean = AverageFiles(o);
         if (mean.meta.contains("config_kept_from_first"))
           for (const auto& [field, value] : mean.meta["config_kept_from_first"].items())
             std::cerr << "notice: the checkpoints differ in '" << field << "'; the average keeps " << o.checkpoints[0] << "'s "
                       << value.dump() << "\n";
-        SaveCheckpoint(mean, o.out);
-        std::cout << "average: wrote " << o.out << " (the mean of " << checkpoints.size() << " checkpoints)\n";
+        std::cout << "average: wrote " << o.out << " (the mean of " << o.checkpoints.size() << " checkpoints)\n";
       });
 }
 
@@ -688,10 +584,10 @@ const std::vector<Command> kCommands = {
     {"downscale", "downscale photos, EXIF kept and adjusted", DownscaleCommand},
     {"synth", "generate a procedural scene with exact cameras", SynthCommand},
     {"train", "train the generalizable model (resumable)", TrainCommand},
-    {"eval-llff", "evaluate on an LLFF scene (DESIGN §5 protocol)", EvalLlffCommand},
-    {"eval-blender", "evaluate on a Blender scene (DESIGN §5 protocol)", EvalBlenderCommand},
+    {"eval-llff", "evaluate on an LLFF scene (the evaluation protocol)", EvalLlffCommand},
+    {"eval-blender", "evaluate on a Blender scene (the evaluation protocol)", EvalBlenderCommand},
     {"bench", "speed against error: sweep render settings on an evaluation scene", BenchCommand},
-    {"model-info", "parameters per module and FLOPs per ray of a checkpoint", ModelInfoCommand},
+    {"model-info", "parameters per module and FLOPs per ray of the default weights or a checkpoint", ModelInfoCommand},
     {"grow", "a larger network that computes what a checkpoint computes", GrowCommand},
     {"average", "the mean of the weights of checkpoints of one network", AverageCommand},
 };

@@ -12,7 +12,7 @@
 namespace {
 
 // Large temporaries are slow here: the kernel spends up to ~45 % of a render handing out fresh
-// pages when glibc returns freed memory (DESIGN §6). Keep freed memory in the process instead:
+// pages when glibc returns freed memory (docs/design.md §6). Keep freed memory in the process instead:
 // no mmap'ed chunks, and no trimming at all (-1). The earlier trim threshold of 1 GiB still let a
 // fine-tune at feature scale 2 (peaks near 6 GB) give memory back and fault it in again at every
 // step, half of its time in the kernel.

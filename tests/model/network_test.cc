@@ -1,4 +1,4 @@
-// The network of DESIGN §4 against properties that a wrong implementation breaks: shapes,
+// The network of docs/design.md §4 against properties that a wrong implementation breaks: shapes,
 // invariance to the order of source views, masking, finite differences, hard geometric cases,
 // precision, and the ability to fit a small scene.
 #include "model/network.h"

@@ -6,7 +6,7 @@
 #include <string>
 
 #include "model/network.h"
-#include "pipeline/checkpoint.h"
+#include "pipeline/render/checkpoint.h"
 
 namespace sparsenvs::testing {
 

@@ -2,7 +2,7 @@
 # The shipped weights at step 20001 trained further with their sources encoded at twice their size
 # (`--feature-scale 2`: the feature net sees each source enlarged, its maps at H/2 of the image
 # instead of H/4). Rendering with the shipped weights at that scale, which they were not trained
-# at, raised fern by 0.51 dB and lego's first five test views by 0.31 dB (README, "Finer feature
+# at, raised fern by 0.51 dB and lego's first five test views by 0.31 dB (docs/experiments.md, "Finer feature
 # maps at render time"); this run asks whether weights that learn at that scale gain more. Its
 # validation renders at that scale too.
 #   Everything else is the recipe of the other step-20001 branches (branch_20001.sh).

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # A branch of the averaged default weights whose every step draws its sample counts: coarse k from
 # 16..64, fine the same (the network's 32 + 32 ratio), so that the weights learn to render with
-# counts other than their own (README, "Sample counts"). Otherwise v3mirror_averaged's recipe:
+# counts other than their own (docs/experiments.md, "Sample counts"). Otherwise v3mirror_averaged's recipe:
 # exactly 3 sources, half the steps mirrored, the branch recipe's rate (branch_20001.sh), seed 2,
 # one process. Rerunning it resumes the run where its checkpoint stopped.
 set -euo pipefail

@@ -3,7 +3,7 @@
 # every step with exactly 3 sources, the number every protocol renders with (the default run
 # draws 2-4), and half the steps mirrored (--mirror 0.5, the best single branch on lego). The
 # branch recipe otherwise (branch_20001.sh: 1e-4 decaying to 5e-5 over 6k steps), seed 2, one
-# process (README, "Averaged weights"). Rerunning it resumes the run where its checkpoint stopped.
+# process (docs/experiments.md, "Averaged weights"). Rerunning it resumes the run where its checkpoint stopped.
 set -euo pipefail
 cd "$(dirname "$0")/../../../.."
 out=examples/weights/experiments/v3mirror_averaged

@@ -5,7 +5,7 @@
 # of the target (V of 2-4): among 40 views on the hemisphere they lie 24 degrees from the target on
 # average, against 11 for the Blender protocol's 3 nearest of lego's 100 training views (15 with 100
 # views; a simulation of synth's camera draws and lego's transforms_train/test.json), and wider pools
-# lowered beer's validation ("Wider source pools" in README.md). The question: do sources as near as
+# lowered beer's validation ("Wider source pools" in docs/experiments.md). The question: do sources as near as
 # the protocol's move lego and the held-out objects? The rate stays at the floor the default ended at (5e-5), Adam's moments carried over
 # (--init-adam), the same procedural scenes and shares as assembly_branch.sh, seed 3 for new draws.
 # Rerunning it resumes where its checkpoint stopped; STEPS sets the step to stop at (2500 unless set).

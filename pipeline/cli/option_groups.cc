@@ -1,0 +1,68 @@
+#include "pipeline/cli/option_groups.h"
+
+#include <string>
+
+namespace sparsenvs::cli {
+
+void AddWorkspace(po::options_description& d, std::string* workspace, const char* what) {
+  d.add_options()("workspace", po::value(workspace)->required(), what);
+}
+
+void AddCheckpoint(po::options_description& d, std::string* checkpoint) {
+  d.add_options()("checkpoint", po::value(checkpoint)->default_value(*checkpoint), "weights");
+}
+
+void AddFeatureScale(po::options_description& d, double* feature_scale) {
+  d.add_options()("feature-scale", po::value(feature_scale)->default_value(*feature_scale),
+                  "sources encoded at this multiple of the working resolution (above 1: enlarged, finer feature maps)");
+}
+
+void AddEncoding(po::options_description& d, int* resolution, double* feature_scale, std::string* feature_source) {
+  d.add_options()("resolution", po::value(resolution)->default_value(*resolution), "longest image side the network works at");
+  AddFeatureScale(d, feature_scale);
+  d.add_options()("feature-source", po::value(feature_source)->default_value(*feature_source),
+                  "above scale 1, encode the working images enlarged (working) or the photos read again at that size (photos: their "
+                  "own detail)");
+}
+
+void AddSamples(po::options_description& d, int* coarse, int* fine) {
+  d.add_options()("coarse-samples", po::value(coarse)->default_value(*coarse), "coarse samples per ray (0: the weights')")(
+      "fine-samples", po::value(fine)->default_value(*fine), "fine samples per ray (-1: the weights')");
+}
+
+void AddRays(po::options_description& d, double* render_scale, bool* mirror_average, int* chunk_rays) {
+  if (render_scale)
+    d.add_options()("render-scale", po::value(render_scale)->default_value(*render_scale),
+                    "rays at this fraction of the resolution, upsampled");
+  if (mirror_average)
+    d.add_options()("mirror-average", po::bool_switch(mirror_average),
+                    "also render in the mirrored scene, flip it back and average the two (twice the time)");
+  if (chunk_rays) d.add_options()("chunk-rays", po::value(chunk_rays)->default_value(*chunk_rays), "rays rendered at once");
+}
+
+void AddCameraPath(po::options_description& d, int* frames, int* size, std::string* video) {
+  d.add_options()("path-frames", po::value(frames)->default_value(*frames), "camera-path frames (0: no video)")(
+      "path-size", po::value(size)->default_value(*size), "longest side of the video frames")(
+      "video", po::value(video)->default_value(*video), "auto (MP4 through ffmpeg, GIF without it), mp4 or gif");
+}
+
+void AddStepThreads(po::options_description& d, int* step_threads) {
+  d.add_options()("step-threads", po::value(step_threads)->default_value(*step_threads),
+                  "threads a step's rays are spread over (0: LibTorch's thread count; 1: one graph, as runs before the option)");
+}
+
+void AddSwitchWithAlias(po::options_description& d, const char* flag, const char* alias, bool* value, const char* help) {
+  // Each spelling sets the field when given; neither clears it, so their order does not matter.
+  d.add_options()(flag, po::bool_switch()->notifier([value](bool on) { *value = *value || on; }), help)(
+      alias, po::bool_switch()->notifier([value](bool on) { *value = *value || on; }), (std::string("the same as --") + flag).c_str());
+}
+
+void AddIntWithAlias(po::options_description& d, const char* flag, const char* alias, int* value, const char* help) {
+  // Neither spelling stores a default, so that one left out cannot overwrite the other; the field
+  // keeps its value unless one is given.
+  const auto set = [value](int v) { *value = v; };
+  d.add_options()(flag, po::value<int>()->notifier(set), (std::string(help) + " (default: " + std::to_string(*value) + ")").c_str())(
+      alias, po::value<int>()->notifier(set), (std::string("the same as --") + flag).c_str());
+}
+
+}  // namespace sparsenvs::cli

@@ -1,0 +1,34 @@
+#pragma once
+// The flags several commands share, each declared once (name, help, default) and bound to the
+// field of whichever options struct takes it. A command that renders, encodes or fine-tunes binds
+// the group, so that `--feature-scale` means the same, with the same help, wherever it appears.
+// The flags are named as the options' fields and the manifest's params are (render_scale ->
+// --render-scale).
+#include <boost/program_options.hpp>
+#include <string>
+
+namespace sparsenvs::cli {
+
+namespace po = boost::program_options;
+
+// --workspace (required); `what` says which state the command expects it in.
+void AddWorkspace(po::options_description& d, std::string* workspace, const char* what);
+// --checkpoint, shown with its default (the default weights).
+void AddCheckpoint(po::options_description& d, std::string* checkpoint);
+// --resolution, --feature-scale, --feature-source: how the sources are encoded (infer, run).
+void AddEncoding(po::options_description& d, int* resolution, double* feature_scale, std::string* feature_source);
+// --feature-scale alone (the evaluation protocol, where the resolution is the protocol's).
+void AddFeatureScale(po::options_description& d, double* feature_scale);
+// --coarse-samples, --fine-samples: 0 / -1 mean the weights' own counts.
+void AddSamples(po::options_description& d, int* coarse, int* fine);
+// --render-scale, --mirror-average, --chunk-rays: how rays are cast (nullptr leaves one out).
+void AddRays(po::options_description& d, double* render_scale, bool* mirror_average, int* chunk_rays);
+// --path-frames, --path-size, --video: the camera-path video.
+void AddCameraPath(po::options_description& d, int* frames, int* size, std::string* video);
+// --step-threads: threads a training or fine-tune step's rays are spread over.
+void AddStepThreads(po::options_description& d, int* step_threads);
+// --flag and its other spelling --alias, both setting `value` (program_options keeps one per name).
+void AddSwitchWithAlias(po::options_description& d, const char* flag, const char* alias, bool* value, const char* help);
+void AddIntWithAlias(po::options_description& d, const char* flag, const char* alias, int* value, const char* help);
+
+}  // namespace sparsenvs::cli

@@ -1,0 +1,253 @@
+#include "pipeline/eval/bench.h"
+
+#include <ATen/Parallel.h>
+
+#include <unistd.h>
+
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <thread>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+
+#include "io/atomic_file.h"
+#include "io/check.h"
+#include "pipeline/render/checkpoint.h"
+#include "pipeline/common/plot.h"
+#include "pipeline/eval/protocol.h"
+
+namespace sparsenvs {
+namespace fs = std::filesystem;
+namespace {
+
+const char* const kKeys[] = {"coarse", "fine", "views", "feature_scale", "render_scale", "skip_unseen",
+                             "reuse_coarse", "empty_ray", "termination", "threads", "chunk", "mirror"};
+
+std::vector<std::string> SplitOn(const std::string& text, char separator) {
+  std::vector<std::string> parts;
+  std::stringstream in(text);
+  for (std::string part; std::getline(in, part, separator);)
+    if (!part.empty()) parts.push_back(part);
+  return parts;
+}
+
+double ParseNumber(const std::string& key, const std::string& value) {
+  try {
+    size_t used = 0;
+    const double v = std::stod(value, &used);
+    if (used == value.size()) return v;
+  } catch (const std::exception&) {
+  }
+  throw Error(Msg() << "bench: '" << value << "' is not a number (key " << key << ")");
+}
+
+void Apply(const std::string& key, const std::string& value, ProtocolConfig* c) {
+  const double v = ParseNumber(key, value);
+  if (key == "coarse" && v >= 2) c->render.coarse_samples = static_cast<int>(v);
+  else if (key == "fine" && v >= 0) c->render.fine_samples = static_cast<int>(v);
+  else if (key == "views" && v >= 1) c->source_views = static_cast<int>(v);
+  else if (key == "feature_scale" && v > 0 && v <= 4) c->feature_scale = v;
+  else if (key == "render_scale" && v > 0 && v <= 1) c->render_scale = v;
+  else if (key == "mirror" && (v == 0 || v == 1)) c->mirror_average = v == 1;
+  else if (key == "skip_unseen" && (v == 0 || v == 1)) c->render.skip_unseen = v == 1;
+  else if (key == "reuse_coarse" && (v == 0 || v == 1)) c->render.reuse_coarse = v == 1;
+  else if (key == "empty_ray" && v >= 0 && v < 1) c->render.empty_ray_opacity = v;
+  else if (key == "termination" && v >= 0 && v < 1) c->render.termination = v;
+  else if (key == "threads" && v >= 1) c->threads = static_cast<int>(v);
+  else if (key == "chunk" && v >= 1) c->chunk_rays = static_cast<int>(v);
+  else throw Error(Msg() << "bench: " << key << "=" << value << " is not a valid setting");
+}
+
+struct Point {
+  Point(std::string label_, const ProtocolConfig& config_) : label(std::move(label_)), config(config_) {}
+  std::string label;
+  ProtocolConfig config;
+  double psnr = 0, ssim = 0, seconds = 0, samples = 0, peak_mb = 0, steal = -1;
+  Profile profile;
+};
+
+// Peak resident memory while it lives, sampled every 20 ms from /proc/self/statm (the kernel's
+// own peak counter, VmHWM, cannot be reset without privileges).
+class PeakMemorySampler {
+ public:
+  PeakMemorySampler() : thread_([this] {
+    while (!stop_) {
+      peak_ = std::max(peak_.load(), ResidentMb());
+      std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    }
+  }) {}
+  ~PeakMemorySampler() { Stop(); }
+  double Stop() {
+    stop_ = true;
+    if (thread_.joinable()) thread_.join();
+    return peak_;
+  }
+
+ private:
+  static double ResidentMb() {
+    std::ifstream in("/proc/self/statm");
+    double size = 0, resident = 0;
+    in >> size >> resident;
+    return resident * static_cast<double>(sysconf(_SC_PAGESIZE)) / (1024.0 * 1024.0);
+  }
+  std::atomic<bool> stop_{false};
+  std::atomic<double> peak_{0};
+  std::thread thread_;
+};
+
+}  // namespace
+
+void BenchOptions::Check() const {
+  if (scene.empty()) throw Error("missing --scene");
+  if (!protocol.empty() && protocol != "llff" && protocol != "blender") throw Error(Msg() << "unknown protocol '" << protocol << "'");
+  if (views < 1) throw Error("--views must be >= 1");
+  for (const std::string& sweep : sweeps) {
+    const size_t eq = sweep.find('=');
+    if (eq == std::string::npos) throw Error(Msg() << "--sweep '" << sweep << "' is not key=v1,v2,...");
+  }
+}
+
+CpuTimes ParseCpuLine(const std::string& line) {
+  std::istringstream in(line);
+  std::string label;
+  double field[8];
+  if (!(in >> label) || label != "cpu") return {};
+  for (double& f : field)
+    if (!(in >> f)) return {};
+  CpuTimes t;
+  for (double f : field) t.total += f;
+  t.steal = field[7];
+  return t;
+}
+
+CpuTimes ReadCpuTimes() {
+  std::ifstream stat("/proc/stat");
+  std::string line;
+  return std::getline(stat, line) ? ParseCpuLine(line) : CpuTimes{};
+}
+
+double StealShare(const CpuTimes& before, const CpuTimes& after) {
+  const double total = after.total - before.total;
+  if (before.total <= 0 || after.total <= 0 || total <= 0) return -1;
+  return (after.steal - before.steal) / total;
+}
+
+namespace {
+
+// The baseline first, then one point per --sweep value and per --config, in the order given.
+std::vector<Point> Points(const BenchOptions& o, const ProtocolConfig& baseline) {
+  std::vector<Point> points{Point("baseline", baseline)};
+  auto valid_key = [](const std::string& key) {
+    for (const char* k : kKeys)
+      if (key == k) return true;
+    throw Error(Msg() << "bench: unknown key '" << key << "'");
+  };
+  for (const std::string& sweep : o.sweeps) {
+    const size_t eq = sweep.find('=');
+    const std::string key = sweep.substr(0, eq);
+    valid_key(key);
+    for (const std::string& value : SplitOn(sweep.substr(eq + 1), ',')) {
+      Point p(key + "=" + value, baseline);
+      Apply(key, value, &p.config);
+      points.push_back(p);
+    }
+  }
+  for (const std::string& config : o.configs) {
+    Point p(config, baseline);
+    for (const std::string& setting : SplitOn(config, ';')) {
+      const size_t eq = setting.find('=');
+      if (eq == std::string::npos) throw Error(Msg() << "--config '" << config << "': '" << setting << "' is not key=value");
+      valid_key(setting.substr(0, eq));
+      Apply(setting.substr(0, eq), setting.substr(eq + 1), &p.config);
+    }
+    points.push_back(p);
+  }
+  return points;
+}
+
+// Renders the scene's test views under the point's configuration: its means, memory and steal.
+void Measure(Network& network, const ProtocolScene& scene, int threads, Point* p) {
+  // Encoding is part of each point's time; the cache only shares it between the views of one point.
+  FeatureCache cache;
+  PeakMemorySampler memory;
+  const CpuTimes cpu_before = ReadCpuTimes();
+  for (int t : scene.test) {
+    const ViewResult r = RenderTarget(network, scene.data, t, scene.SourcesFor(t, p->config.source_views), p->config, &cache, &p->profile);
+    p->psnr += r.psnr / scene.test.size();
+    p->ssim += r.ssim / scene.test.size();
+    p->seconds += r.seconds / scene.test.size();
+    p->samples += r.samples_per_ray / scene.test.size();
+  }
+  p->peak_mb = memory.Stop();
+  p->steal = StealShare(cpu_before, ReadCpuTimes());
+  at::set_num_threads(threads);
+  std::printf("bench: %-28s psnr %6.2f ssim %.3f %7.1f s/view %5.1f samples/ray, CPU steal %s\n", p->label.c_str(), p->psnr, p->ssim,
+              p->seconds, p->samples, p->steal < 0 ? "unknown" : (std::to_string(static_cast<int>(std::lround(100 * p->steal))) + " %").c_str());
+  std::fflush(stdout);
+}
+
+// bench.csv (with the speed-up and PSNR change against the first point and the Pareto flag),
+// profile.csv and bench.png into `out`.
+void WriteResults(const std::vector<Point>& points, const ProtocolScene& scene, const fs::path& out) {
+  const Point& base = points.front();
+  const double rays = static_cast<double>(scene.data.width()) * scene.data.height();
+  std::ostringstream csv, profile;
+  csv << "config,psnr,ssim,seconds_per_view,rays_per_second,samples_per_ray,peak_memory_mb,speedup,psnr_change,pareto,cpu_steal\n";
+  profile << "config,part,seconds_per_view\n";
+  PlotSeries all{"configurations", {}, {}, true}, front{"Pareto front", {}, {}, false};
+  std::vector<std::pair<double, double>> front_points;
+  for (const Point& p : points) {
+    bool dominated = false;
+    for (const Point& q : points)
+      if (&q != &p && q.seconds <= p.seconds && q.psnr >= p.psnr && (q.seconds < p.seconds || q.psnr > p.psnr)) dominated = true;
+    csv << '"' << p.label << "\"," << p.psnr << "," << p.ssim << "," << p.seconds << "," << rays / p.seconds << "," << p.samples << ","
+        << p.peak_mb << "," << base.seconds / p.seconds << "," << p.psnr - base.psnr << "," << (dominated ? 0 : 1) << ",";
+    if (p.steal >= 0) csv << p.steal;
+    csv << "\n";
+    for (const auto& [part, seconds] : p.profile) profile << '"' << p.label << "\"," << part << "," << seconds / scene.test.size() << "\n";
+    all.x.push_back(p.seconds);
+    all.y.push_back(p.psnr);
+    if (!dominated) front_points.emplace_back(p.seconds, p.psnr);
+  }
+  std::sort(front_points.begin(), front_points.end());
+  for (const auto& [x, y] : front_points) front.x.push_back(x), front.y.push_back(y);
+  fs::create_directories(out);
+  WriteFileAtomic(out / "bench.csv", csv.str());
+  WriteFileAtomic(out / "profile.csv", profile.str());
+  PlotToPng(out / "bench.png", "speed against error: " + scene.data.name, "seconds per view", "PSNR (dB)", {all, front});
+}
+
+}  // namespace
+
+std::string Bench(const BenchOptions& o) {
+  const std::string protocol = !o.protocol.empty() ? o.protocol : fs::exists(fs::path(o.scene) / "poses_bounds.npy") ? "llff" : "blender";
+  const std::string weights = LocateWeights(o.checkpoint);
+  const Checkpoint checkpoint = LoadCheckpoint(weights);
+  Network network = NetworkFromCheckpoint(checkpoint, weights);
+  network->eval();
+  ProtocolScene scene = LoadProtocolScene(o.scene, protocol);
+  if (static_cast<int>(scene.test.size()) > o.views) scene.test.resize(o.views);
+
+  ProtocolConfig baseline;
+  baseline.render.coarse_samples = checkpoint.config.coarse_samples;
+  baseline.render.fine_samples = checkpoint.config.fine_samples;
+  baseline.render.inverse_depth = scene.llff;
+  baseline.threads = at::get_num_threads();
+  std::vector<Point> points = Points(o, baseline);
+  {
+    // Warm-up: the first render of a process pays for page faults and allocator growth.
+    FeatureCache cache;
+    ProtocolConfig warm = baseline;
+    warm.render_scale = 0.25;
+    RenderTarget(network, scene.data, scene.test.front(), scene.SourcesFor(scene.test.front()), warm, &cache);
+  }
+  for (Point& p : points) Measure(network, scene, baseline.threads, &p);
+  const fs::path out = o.out.empty() ? fs::path("bench") / scene.data.name : fs::path(o.out);
+  WriteResults(points, scene, out);
+  return out.string();
+}
+
+}  // namespace sparsenvs

@@ -1,0 +1,36 @@
+#pragma once
+// The evaluation protocol of docs/design.md §5 on LLFF and Blender scenes: which views are rendered, at
+// which resolution, from which sources; per-view PNGs, metrics.json and per_view.csv.
+#include <string>
+
+#include "pipeline/eval/protocol.h"
+
+namespace sparsenvs {
+
+struct EvalOptions {
+  std::string scene;       // LLFF folder (poses_bounds.npy + images_8/) or Blender folder
+  std::string protocol;    // "llff" or "blender"
+  std::string checkpoint = kDefaultCheckpoint;
+  std::string out;         // default: eval/<protocol>_<scene folder name>
+  int max_views = 0;       // 0: every test view of the protocol; N: the first N (a quick look, not the protocol)
+  int coarse_samples = 0;  // 0: the checkpoint's
+  int fine_samples = -1;   // -1: the checkpoint's
+  double render_scale = 1;  // rays at this fraction of the resolution, upsampled before scoring (not the protocol when < 1)
+  double feature_scale = kDefaultFeatureScale;  // sources encoded at this multiple of their size (the images scored stay the protocol's)
+  bool mirror_average = false;  // also render each target in the mirrored scene and average (ProtocolConfig)
+  int chunk_rays = 1024;
+  void Check() const;      // throws sparsenvs::Error
+};
+
+struct EvalSummary {
+  int views = 0;
+  double psnr = 0, ssim = 0, seconds_per_view = 0, rays_per_second = 0;
+  std::string out;
+};
+
+// LLFF: images_8 (504 x 378), test views index % 8 == 0, sources the 3 nearest remaining views by
+// camera-centre distance. Blender: 400 x 400 (area-downsampled, on white), test views from
+// transforms_test.json, sources the 3 train views nearest in viewing direction.
+EvalSummary Evaluate(const EvalOptions& options);
+
+}  // namespace sparsenvs

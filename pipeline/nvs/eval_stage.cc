@@ -1,0 +1,166 @@
+#include "pipeline/nvs/eval_stage.h"
+
+#include <torch/script.h>
+
+#include <algorithm>
+#include <cstdio>
+#include <optional>
+#include <sstream>
+
+#include "io/atomic_file.h"
+#include "io/check.h"
+#include "io/digest.h"
+#include "io/image_io.h"
+#include "pipeline/common/metrics.h"
+#include "pipeline/common/stage.h"
+#include "pipeline/nvs/report.h"
+#include "pipeline/nvs/stage_inputs.h"
+#include "pipeline/render/tensor_bridge.h"
+
+namespace sparsenvs {
+namespace fs = std::filesystem;
+using nlohmann::json;
+
+namespace {
+
+// LPIPS through the user's TorchScript module: forward(a, b) on [1,3,H,W] images in [-1, 1].
+class Lpips {
+ public:
+  explicit Lpips(const std::string& path) : path_(path) {
+    try {
+      module_ = torch::jit::load(path);
+    } catch (const c10::Error& e) {
+      throw Error(Msg() << path << ": not a TorchScript module (" << FirstLine(e.what()).substr(0, 120) << ")");
+    }
+    module_.eval();
+  }
+  double Distance(const cv::Mat& a, const cv::Mat& b) {
+    torch::NoGradGuard no_grad;
+    auto to_input = [](const cv::Mat& image) { return (ToFloatImage(ImageToUint8(image)) * 2 - 1).unsqueeze(0); };
+    try {
+      return module_.forward({to_input(a), to_input(b)}).toTensor().mean().item<double>();
+    } catch (const c10::Error& e) {
+      throw Error(Msg() << path_ << ": forward(a, b) on two [1,3,H,W] images failed (" << FirstLine(e.what()).substr(0, 120) << ")");
+    }
+  }
+
+ private:
+  std::string path_;
+  torch::jit::script::Module module_;
+};
+
+// One rendered still against its photo; its truth and error images go into `staged`.
+ViewScore ScoreView(const Workspace& ws, const TrainingScene& scene, const json& still, const fs::path& staged, Lpips* lpips) {
+  ViewScore v;
+  v.name = still.at("view");
+  const auto it = std::find_if(scene.views.begin(), scene.views.end(), [&](const TrainingView& t) { return t.name == v.name; });
+  if (it == scene.views.end()) throw Error(Msg() << ws.StillsPath().string() << ": view " << v.name << " is not in the scene; rerun `sparsenvs render`");
+  const fs::path render_path = renders_layout::Still(ws.RendersDir(), Stem(v.name));
+  const cv::Mat render = LoadImageRgb(render_path);
+  const cv::Mat truth = TensorToImage(ToFloatImage(it->image));
+  if (render.size() != truth.size())
+    throw Error(Msg() << render_path.string() << ": is " << render.cols << "x" << render.rows << ", the scene's views " << truth.cols << "x"
+                      << truth.rows << "; rerun `sparsenvs render`");
+  v.psnr = Psnr(render, truth);
+  v.ssim = Ssim(render, truth);
+  if (lpips) v.lpips = lpips->Distance(render, truth);
+  SaveImageRgb(metrics_layout::Truth(staged, Stem(v.name)), truth);
+  SaveImageRgb(metrics_layout::ErrorMap(staged, Stem(v.name)), ErrorMap(render, truth));
+  v.target = still.at("target");
+  for (const auto& n : still.at("sources")) v.sources += (v.sources.empty() ? "" : " ") + n.get<std::string>();
+  v.seconds = still.at("seconds");
+  v.rays_per_second = still.at("rays_per_second");
+  v.samples_per_ray = still.at("samples_per_ray");
+  if (still.contains("near") && still.contains("far")) v.near = still["near"].get<double>(), v.far = still["far"].get<double>();
+  return v;
+}
+
+std::string PerViewCsv(const std::vector<ViewScore>& views, bool lpips) {
+  std::ostringstream csv;
+  csv << "view,target,sources,psnr,ssim" << (lpips ? ",lpips" : "") << ",seconds,rays_per_second,samples_per_ray\n";
+  for (const ViewScore& v : views) {
+    csv << v.name << "," << v.target << "," << v.sources << "," << v.psnr << "," << v.ssim;
+    if (lpips) csv << "," << *v.lpips;
+    csv << "," << v.seconds << "," << v.rays_per_second << "," << v.samples_per_ray << "\n";
+  }
+  return csv.str();
+}
+
+// metrics.json: the means, how the stills were rendered (from stills.json), and every view.
+json MetricsJson(const std::vector<ViewScore>& views, const json& stills, bool lpips) {
+  json per_view = json::array();
+  double psnr = 0, ssim = 0, lpips_sum = 0, seconds = 0, rays_per_second = 0;
+  for (const ViewScore& v : views) {
+    json row = {{"view", v.name}, {"target", v.target}, {"sources", v.sources}, {"psnr", v.psnr}, {"ssim", v.ssim},
+                {"seconds", v.seconds}, {"rays_per_second", v.rays_per_second}, {"samples_per_ray", v.samples_per_ray}};
+    if (lpips) row["lpips"] = *v.lpips, lpips_sum += *v.lpips;
+    per_view.push_back(row);
+    psnr += v.psnr, ssim += v.ssim, seconds += v.seconds, rays_per_second += v.rays_per_second;
+  }
+  const double n = static_cast<double>(views.size());
+  json metrics = {{"targets", views.front().target}, {"views", views.size()}, {"psnr", psnr / n}, {"ssim", ssim / n},
+                  {"seconds_per_view", seconds / n}, {"rays_per_second", rays_per_second / n}, {"weights", stills.value("weights", "")},
+                  {"finetuned", stills.value("finetuned", false)}, {"finetune_steps", stills.value("finetune_steps", 0)},
+                  {"resolution", stills.value("resolution", json::array())}, {"render_scale", stills.value("render_scale", 1.0)},
+                  {"mirror_average", stills.value("mirror_average", false)}, {"per_view", per_view}};
+  if (lpips) metrics["lpips"] = lpips_sum / n;
+  return metrics;
+}
+
+}  // namespace
+
+void EvalStageOptions::Check() const {
+  if (workspace.empty()) throw Error("missing --workspace");
+  if (!lpips.empty() && !fs::exists(lpips)) throw Error(Msg() << lpips << ": LPIPS weights not found");
+}
+
+void EvalStage(const EvalStageOptions& o) {
+  const StageTimer timer;
+  const Workspace ws(o.workspace);
+  CheckWorkspaceUsable(ws);
+  RequireStage(ws, "render", "eval");
+  const StageRecord infer = RequireStage(ws, "infer", "eval");
+  const json stills = json::parse(ReadFile(ws.StillsPath()), nullptr, false);
+  if (stills.is_discarded() || !stills.contains("views")) throw Error(Msg() << ws.StillsPath().string() << ": malformed; rerun `sparsenvs render`");
+  const TrainingScene scene = WorkspaceScene(ws, infer.params.value("resolution", 504));
+  std::optional<Lpips> lpips;
+  if (!o.lpips.empty()) lpips.emplace(o.lpips);
+
+  const fs::path staged = MakeStagingDirectory(ws.MetricsDir());
+  std::vector<ViewScore> views;
+  json metrics;
+  try {
+    fs::create_directories(metrics_layout::Views(staged));
+    for (const json& still : stills["views"]) views.push_back(ScoreView(ws, scene, still, staged, lpips ? &*lpips : nullptr));
+    if (views.empty()) throw Error(Msg() << ws.StillsPath().string() << ": no rendered views to evaluate");
+    metrics = MetricsJson(views, stills, lpips.has_value());
+    WriteFileAtomic(metrics_layout::Json(staged), metrics.dump(2) + "\n");
+    WriteFileAtomic(metrics_layout::PerView(staged), PerViewCsv(views, lpips.has_value()));
+    ReportInputs report;
+    report.scene = scene.name;
+    report.weights = stills.value("weights", "");
+    report.finetuned = stills.value("finetuned", false);
+    report.finetune_steps = stills.value("finetune_steps", 0);
+    report.width = scene.width(), report.height = scene.height();
+    report.render_scale = stills.value("render_scale", 1.0);
+    report.mirror_average = stills.value("mirror_average", false);
+    report.video = stills.value("video", "");
+    report.finetune_curve = fs::exists(finetune_layout::Curve(ws.FinetuneDir()));
+    if (report.finetune_curve) fs::copy_file(finetune_layout::Curve(ws.FinetuneDir()), metrics_layout::FinetuneCurve(staged));
+    report.bench_plot = fs::exists(ws.BenchPlotPath());
+    report.generated_at = UtcNow();
+    WriteFileAtomic(metrics_layout::Report(staged), ReportHtml(report, views));
+  } catch (...) {
+    std::error_code ec;
+    fs::remove_all(staged, ec);
+    throw;
+  }
+  ReplaceDirectory(staged, ws.MetricsDir());
+  ws.WriteStage("eval", DoneRecord(ws, {{"lpips", o.lpips}}, {{ws.Relative(ws.StillsPath()), DigestFile(ws.StillsPath())}},
+                                   {ws.MetricsDir()}, timer));
+  std::printf("eval: %zu %s views, PSNR %.2f dB, SSIM %.3f, %.1f s per view; report %s\n", views.size(), views.front().target.c_str(),
+              metrics["psnr"].get<double>(), metrics["ssim"].get<double>(), metrics["seconds_per_view"].get<double>(),
+              ws.ReportPath().string().c_str());
+}
+
+}  // namespace sparsenvs

@@ -1,0 +1,16 @@
+#pragma once
+// The eval stage: metrics of the rendered stills against the held-out photos, per-view CSV and
+// report.html.
+#include <string>
+
+namespace sparsenvs {
+
+struct EvalStageOptions {
+  std::string workspace;
+  std::string lpips;  // TorchScript LPIPS module (optional): forward(a, b) on [1,3,H,W] in [-1,1] -> distance
+  void Check() const;
+};
+// Writes ws/metrics/{metrics.json, per_view.csv, report.html, views/*_error.png}.
+void EvalStage(const EvalStageOptions& options);
+
+}  // namespace sparsenvs

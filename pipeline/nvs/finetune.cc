@@ -1,0 +1,106 @@
+#include "pipeline/nvs/finetune.h"
+
+#include <algorithm>
+#include <cstdio>
+
+#include "io/atomic_file.h"
+#include "io/check.h"
+#include "io/digest.h"
+#include "pipeline/common/stage.h"
+#include "pipeline/nvs/stage_inputs.h"
+#include "pipeline/render/checkpoint.h"
+#include "pipeline/train/train.h"
+
+namespace sparsenvs {
+namespace fs = std::filesystem;
+using nlohmann::json;
+
+void FinetuneOptions::Check() const {
+  if (workspace.empty()) throw Error("missing --workspace");
+  if (steps < 1) throw Error("--steps must be at least 1");
+  if (batch_rays < 1 || !(lr > 0)) throw Error("--batch-rays and --lr must be positive");
+  if (checkpoint_every < 10 || checkpoint_every % 10) throw Error("--checkpoint-every must be a positive multiple of 10");
+  if (step_threads < 0) throw Error("--step-threads must not be negative (0: LibTorch's thread count)");
+}
+
+void Finetune(const FinetuneOptions& o) {
+  const StageTimer timer;
+  const Workspace ws(o.workspace);
+  CheckWorkspaceUsable(ws);
+  const StageRecord infer = RequireStage(ws, "infer", "finetune");
+  const std::string base = InferWeights(infer);
+  TrainingScene all = WorkspaceScene(ws, infer.params.value("resolution", 504));
+  TrainingScene scene;
+  scene.name = all.name;
+  scene.kind = all.kind;
+  for (TrainingView& v : all.views)
+    if (v.split == "train") scene.views.push_back(std::move(v));  // held-out photos are never trained on
+  if (scene.views.size() < 2)
+    throw Error(Msg() << ws.CamerasPath().string() << ": has " << scene.views.size()
+                      << " usable source view; finetune needs at least 2 (each view is the target of the others)");
+  // Each view is the target of the others: with three views or fewer a step fuses fewer sources than
+  // render's three, and adapting view fusion or density to that fusion lowered the held-out views
+  // (by up to 4 dB on beer), where the colour head alone did not (docs/experiments.md, "Fine-tuning
+  // on three views"). So on such scenes only the colour head learns unless --learn says otherwise.
+  const bool few = scene.views.size() <= 3;
+  const std::string learn = o.learn == "all" ? "" : !o.learn.empty() ? o.learn : few ? kColourHead : "";
+  if (few)
+    std::fprintf(stderr,
+                 "finetune: notice: with %zu views each target is drawn from the other %zu, render draws from 3; %s "
+                 "(docs/experiments.md, \"Fine-tuning on three views\")\n",
+                 scene.views.size(), scene.views.size() - 1,
+                 learn == kColourHead ? "only the colour head learns (--learn all: every module, which lowered held-out views here)"
+                                      : "fine-tunes of more than the colour head lowered held-out views here");
+  if (!learn.empty()) {  // a misspelt module is refused before an earlier run is replaced
+    Network probe(LoadCheckpoint(base).config);
+    LearnOnly(probe, learn);
+  }
+  // A run with other settings or other base weights is not continued but replaced.
+  const fs::path dir = ws.FinetuneDir();
+  json settings = {{"base_digest", DigestFile(base)}, {"lr", o.lr}, {"batch_rays", o.batch_rays}, {"seed", o.seed},
+                   {"views", scene.views.size()}};
+  json params = {{"steps", o.steps}, {"lr", o.lr}, {"batch_rays", o.batch_rays}, {"seed", o.seed}, {"base", base}};
+  if (o.freeze_features) settings["freeze_features"] = params["freeze_features"] = true;  // absent: a run from before the option
+  if (o.adam_from_base) settings["adam_from_base"] = params["adam_from_base"] = true;
+  if (!learn.empty()) settings["learn"] = params["learn"] = learn;
+  // The sources are encoded as infer and render encode them (absent at 1: runs from before the option).
+  const double feature_scale = infer.params.value("feature_scale", 1.0);
+  if (feature_scale != 1) settings["feature_scale"] = params["feature_scale"] = feature_scale;
+  const fs::path settings_path = finetune_layout::Settings(dir);
+  if (fs::exists(settings_path) && json::parse(ReadFile(settings_path), nullptr, false) != settings) {
+    std::printf("finetune: settings or base weights changed; starting over\n");
+    fs::remove_all(dir);
+  }
+  fs::create_directories(dir);
+  WriteFileAtomic(settings_path, settings.dump(2) + "\n");
+
+  TrainOptions t;
+  t.out = dir.string();
+  t.steps = o.steps;
+  t.resume = fs::exists(ws.FinetunedWeightsPath());
+  t.batch_rays = o.batch_rays;
+  t.lr = o.lr;
+  t.lr_end = o.lr / 10;
+  t.lr_decay_steps = o.steps;
+  t.min_views = t.max_views = std::min<int>(4, static_cast<int>(scene.views.size()) - 1);
+  t.max_image_size = infer.params.value("resolution", 504);
+  t.log_every = 10;
+  t.checkpoint_every = o.checkpoint_every;
+  t.validate_every = 1 << 30;
+  t.seed = o.seed;
+  t.init_checkpoint = base;
+  t.freeze_features = o.freeze_features;
+  t.init_adam = o.adam_from_base;
+  t.learn = learn;
+  t.feature_scale = feature_scale;
+  t.step_threads = o.step_threads;
+  const TrainSummary summary = TrainOnScenes(t, {scene}, {});
+  if (summary.last_step < o.steps)
+    throw Error(Msg() << "finetune stopped at step " << summary.last_step << " of " << o.steps << "; rerun it to continue");
+  ws.WriteStage("finetune", DoneRecord(ws, params,
+                                       {{base, settings["base_digest"]}}, {ws.FinetunedWeightsPath()}, timer));
+  std::printf("finetune: %d steps on %zu views (last logged PSNR %.2f dB) -> %s\n", summary.last_step, scene.views.size(), summary.last_psnr,
+              ws.Relative(ws.FinetunedWeightsPath()).c_str());
+}
+
+}  // namespace sparsenvs

@@ -1,0 +1,29 @@
+#pragma once
+// The finetune stage (optional, resumable): the infer stage's weights trained on the workspace's
+// source views.
+#include <string>
+
+namespace sparsenvs {
+
+constexpr char kColourHead[] = "color_in,color_mlp";  // the modules of the colour head (FinetuneOptions::learn)
+
+struct FinetuneOptions {
+  std::string workspace;
+  int steps = 1000;  // total steps; rerun with more to continue
+  int batch_rays = 512;
+  double lr = 1e-4;
+  bool freeze_features = false;  // train only the per-ray network (view fusion, ray attention, density and colour heads)
+  bool adam_from_base = false;   // Adam starts from the base weights' moments (where their checkpoint has them), not afresh
+  // TrainOptions::learn: only these modules learn; "all": every module; empty: every module, or
+  // only the colour head (kColourHead) on a scene of three views or fewer.
+  std::string learn = "";
+  int checkpoint_every = 50;
+  int seed = 0;
+  int step_threads = 0;  // TrainOptions::step_threads (0: LibTorch's thread count); not a setting of the run
+  void Check() const;
+};
+// Fine-tunes the infer stage's weights on the workspace's source views (each in turn the target,
+// the others its sources) into ws/model/finetune/latest.ckpt; a killed run continues on rerun.
+void Finetune(const FinetuneOptions& options);
+
+}  // namespace sparsenvs

@@ -1,0 +1,20 @@
+#pragma once
+// The infer stage: the weights chosen and checked, each source view's feature map computed once.
+#include <string>
+#include "pipeline/eval/protocol.h"
+
+namespace sparsenvs {
+
+struct InferOptions {
+  std::string workspace;
+  std::string checkpoint = kDefaultCheckpoint;
+  int resolution = 504;  // longest image side the network works at
+  double feature_scale = kDefaultFeatureScale;  // sources encoded at this multiple of the working resolution (EncodeView)
+  std::string feature_source = "working";  // above scale 1: "working" images enlarged, or "photos" read again at that size
+  void Check() const;
+};
+// Writes ws/model/features.ckpt (each source view's feature map, tied to the weights' digest);
+// render encodes and rays sample the sources at infer's resolution and feature scale.
+void Infer(const InferOptions& options);
+
+}  // namespace sparsenvs

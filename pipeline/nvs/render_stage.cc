@@ -1,0 +1,229 @@
+#include "pipeline/nvs/render_stage.h"
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <map>
+#include <optional>
+#include <opencv2/imgproc.hpp>
+
+#include "io/atomic_file.h"
+#include "io/check.h"
+#include "io/gif.h"
+#include "io/image_io.h"
+#include "pipeline/common/colmap_runner.h"
+#include "pipeline/common/stage.h"
+#include "pipeline/eval/protocol.h"
+#include "pipeline/nvs/camera_path.h"
+#include "pipeline/nvs/stage_inputs.h"
+#include "pipeline/render/checkpoint.h"
+#include "pipeline/render/render_image.h"
+
+namespace sparsenvs {
+namespace fs = std::filesystem;
+using nlohmann::json;
+
+void CheckVideoFormat(const std::string& video) {
+  if (video != "auto" && video != "mp4" && video != "gif") throw Error(Msg() << "--video must be auto, mp4 or gif, not '" << video << "'");
+}
+
+void RenderStageOptions::Check() const {
+  if (workspace.empty()) throw Error("missing --workspace");
+  if (!(render_scale > 0 && render_scale <= 1)) throw Error("--render-scale must be in (0, 1]");
+  if (termination < 0 || termination >= 1) throw Error("--termination must be in [0, 1)");
+  if (path_frames < 0 || path_size < 16 || chunk_rays < 1) throw Error("--path-frames >= 0, --path-size >= 16 and --chunk-rays >= 1");
+  CheckVideoFormat(video);
+}
+
+json RenderParams(const RenderStageOptions& o, const std::string& weights_digest) {
+  json p = {{"weights_digest", weights_digest}, {"render_scale", o.render_scale}, {"termination", o.termination},
+            {"coarse_samples", o.coarse_samples}, {"fine_samples", o.fine_samples}, {"path_frames", o.path_frames},
+            {"path_size", o.path_size}, {"video", o.video}};
+  if (o.mirror_average) p["mirror_average"] = true;
+  return p;
+}
+
+namespace {
+
+// What every still and frame of one render stage shares: the workspace's scene, the weights, the
+// sources' feature maps and how rays are cast.
+struct RenderSetup {
+  Weights weights;
+  Checkpoint checkpoint;
+  Network network{nullptr};
+  TrainingScene scene, mirror;  // mirror: the scene with its sources reflected (--mirror-average)
+  std::vector<int> train, test;
+  double feature_scale = 1;
+  std::string feature_source;
+  FeatureCache cache;
+  ProtocolConfig config;
+};
+
+// The sources encoded as infer encoded them: its feature maps, or (other weights since, e.g.
+// fine-tuned ones, or a removed file) the same encoding again; for --mirror-average also the
+// mirror's sources, encoded from the same images (photos or working ones) reflected.
+void EncodeSources(const Workspace& ws, const RenderStageOptions& o, RenderSetup* r) {
+  std::map<int, torch::Tensor> maps;
+  if (fs::exists(ws.FeaturesPath())) {
+    const Checkpoint features = LoadCheckpoint(ws.FeaturesPath());
+    if (features.meta.value("weights_digest", "") == r->weights.digest && features.meta.value("feature_scale", 1.0) == r->feature_scale &&
+        features.meta.value("feature_source", "working") == r->feature_source)
+      for (int i : r->train)
+        if (auto it = features.tensors.find("features/" + r->scene.views[i].name); it != features.tensors.end()) maps[i] = it->second;
+  }
+  if (maps.size() != r->train.size()) maps = EncodeWorkspaceSources(r->network, ws, r->scene, r->train, r->feature_scale, r->feature_source);
+  for (const auto& [i, map] : maps) r->cache.Put(i, r->feature_scale, map);
+  if (!o.mirror_average) return;
+  for (const auto& [i, map] : EncodeWorkspaceSources(r->network, ws, r->scene, r->train, r->feature_scale, r->feature_source, true))
+    r->cache.Put(i, r->feature_scale, map, true);
+  r->mirror = r->scene;
+  for (int i : r->train) r->mirror.views[i] = MirroredView(r->scene.views[i]);
+}
+
+RenderSetup Setup(const Workspace& ws, const RenderStageOptions& o) {
+  RenderSetup r;
+  r.weights = ActiveWeights(ws, "render");
+  const StageRecord infer = *ws.ReadStage("infer");
+  r.checkpoint = LoadCheckpoint(r.weights.path);
+  r.network = NetworkFromCheckpoint(r.checkpoint, r.weights.path);
+  r.network->eval();
+  r.scene = WorkspaceScene(ws, infer.params.value("resolution", 504));
+  r.train = ViewsOfSplit(r.scene, "train"), r.test = ViewsOfSplit(r.scene, "test");
+  if (r.train.size() < 2) throw Error(Msg() << ws.CamerasPath().string() << ": render needs at least 2 source views");
+  r.feature_scale = infer.params.value("feature_scale", 1.0);
+  r.feature_source = infer.params.value("feature_source", "working");
+  EncodeSources(ws, o, &r);
+  ProtocolConfig& config = r.config;
+  config.render.coarse_samples = o.coarse_samples > 0 ? o.coarse_samples : r.checkpoint.config.coarse_samples;
+  config.render.fine_samples = o.fine_samples >= 0 ? o.fine_samples : r.checkpoint.config.fine_samples;
+  config.render.inverse_depth = r.scene.kind == SceneKind::kForwardFacing;
+  SetRenderBackgrounds(r.checkpoint.config, r.scene.background, &config.render);  // the camera path's frames
+  config.render.termination = o.termination;
+  config.render_scale = o.render_scale;
+  config.feature_scale = r.feature_scale;
+  config.chunk_rays = o.chunk_rays;
+  config.mirror_average = o.mirror_average;
+  return r;
+}
+
+// The target views (held-out photos from their 3 nearest sources, or each source from the others)
+// with their depth into `staged`; returns stills.json's "views".
+json RenderStills(const RenderStageOptions& o, RenderSetup& r, const fs::path& staged) {
+  fs::create_directories(renders_layout::Views(staged));
+  const bool holdout = !r.test.empty();
+  json stills = json::array();
+  for (int t : holdout ? r.test : r.train) {
+    std::vector<int> candidates;
+    for (int i : r.train)
+      if (i != t) candidates.push_back(i);
+    const std::vector<int> sources = NearestViews(r.scene, t, candidates, 3);
+    r.config.progress = Progress("render: " + r.scene.views[t].name);
+    const ViewResult v = RenderTarget(r.network, r.scene, t, sources, r.config, &r.cache);
+    SaveImageRgb(renders_layout::Still(staged, Stem(v.name)), v.rgb);
+    SaveImageRgb(renders_layout::Depth(staged, Stem(v.name)), ColouriseDepth(v.depth, v.near, v.far));
+    json names = json::array();
+    for (int i : sources) names.push_back(r.scene.views[i].name);
+    const double rays = std::round(r.scene.width() * o.render_scale) * std::round(r.scene.height() * o.render_scale);
+    stills.push_back({{"view", v.name}, {"target", holdout ? "holdout" : "leave-one-out"}, {"sources", names}, {"seconds", v.seconds},
+                      {"rays_per_second", rays / v.seconds}, {"samples_per_ray", v.samples_per_ray}, {"near", v.near}, {"far", v.far}});
+    std::printf("render: %s from %zu sources, %.1f s (%.0f rays/s, %.1f samples/ray)\n", v.name.c_str(), sources.size(), v.seconds,
+                rays / v.seconds, v.samples_per_ray);
+    std::fflush(stdout);
+  }
+  return stills;
+}
+
+// The frames as a video in `staged`: MP4 through ffmpeg, or GIF (our own encoder) when asked for or
+// when ffmpeg is missing or fails. Returns the video's file name.
+std::string EncodeVideo(const std::string& format, const std::vector<cv::Mat>& frames, const fs::path& staged) {
+  if (format != "gif") {
+    try {
+      const ProcessResult result = RunProcess({"ffmpeg", "-y", "-loglevel", "error", "-framerate", "15", "-i",
+                                               renders_layout::Frame(staged, "%03d.png").string(), "-c:v", "libx264", "-pix_fmt", "yuv420p",
+                                               renders_layout::Video(staged, "path.mp4").string()},
+                                              renders_layout::FfmpegLog(staged));
+      if (result.exit_status == 0) return "path.mp4";
+      std::printf("render: ffmpeg failed (see renders/ffmpeg.log); writing a GIF instead\n");
+    } catch (const Error& e) {
+      std::printf("render: no ffmpeg (%s); writing a GIF instead\n", e.what());
+    }
+    if (format == "mp4") throw Error("render: --video mp4 needs a working ffmpeg (scripts/setup.sh installs it); use --video auto or gif without it");
+  }
+  WriteAnimatedGif(renders_layout::Video(staged, "path.gif"), frames, 7);  // 7 cs: the MP4's 15 frames per second
+  return "path.gif";
+}
+
+// The camera path's frames (rays at render_scale of the frame size, upsampled, as for the stills)
+// into `staged`, and their video; returns the video's file name.
+std::string RenderCameraPath(const RenderStageOptions& o, RenderSetup& r, const fs::path& staged) {
+  fs::create_directories(renders_layout::Frames(staged));
+  const std::vector<Rigid3> path = CameraPath(r.scene, r.train, o.path_frames);
+  const TrainingView& first = r.scene.views[r.train.front()];
+  const double scale = static_cast<double>(o.path_size) / std::max(r.scene.width(), r.scene.height());
+  const int width = std::max(2, 2 * static_cast<int>(std::lround(r.scene.width() * scale / 2)));  // even sizes for H.264
+  const int height = std::max(2, 2 * static_cast<int>(std::lround(r.scene.height() * scale / 2)));
+  const int rw = std::max(2, static_cast<int>(std::lround(width * o.render_scale)));
+  const int rh = std::max(2, static_cast<int>(std::lround(height * o.render_scale)));
+  const Camera camera = first.camera.Scaled(rw, rh);
+  const SourceViews sources = r.cache.Sources(r.network, r.scene, r.train, r.feature_scale);
+  const std::optional<SourceViews> mirrored =
+      o.mirror_average ? std::optional<SourceViews>(r.cache.Sources(r.network, r.mirror, r.train, r.feature_scale, true)) : std::nullopt;
+  double near = 1e300, far = 0;
+  for (int i : r.train) near = std::min(near, RayRange(r.scene.views[i]).first), far = std::max(far, RayRange(r.scene.views[i]).second);
+  const RenderOptions& render = r.config.render;
+  const auto progress = Progress("render: camera path");
+  std::vector<cv::Mat> frames;
+  for (size_t f = 0; f < path.size(); ++f) {
+    RenderedImage image = RenderImage(r.network, sources, ToTensors(camera, path[f]), rw, rh, near, far, render, o.chunk_rays);
+    if (mirrored)
+      AverageWithMirrored(&image, RenderImage(r.network, *mirrored, ToTensors(MirroredCamera(camera), MirroredPose(path[f])), rw, rh, near,
+                                              far, render, o.chunk_rays));
+    cv::Mat frame = image.rgb;
+    if (rw != width || rh != height) cv::resize(image.rgb, frame, cv::Size(width, height), 0, 0, cv::INTER_LINEAR);
+    char name[32];
+    std::snprintf(name, sizeof(name), "%03zu.png", f);
+    SaveImageRgb(renders_layout::Frame(staged, name), frame);
+    frames.push_back(frame);
+    progress(static_cast<double>(f + 1) / path.size());
+  }
+  return EncodeVideo(o.video, frames, staged);
+}
+
+}  // namespace
+
+void RenderStage(const RenderStageOptions& o) {
+  const StageTimer timer;
+  const Workspace ws(o.workspace);
+  CheckWorkspaceUsable(ws);
+  RenderSetup r = Setup(ws, o);
+  const fs::path staged = MakeStagingDirectory(ws.RendersDir());
+  try {
+    const json stills = RenderStills(o, r, staged);
+    const std::string video = o.path_frames > 0 ? RenderCameraPath(o, r, staged) : "";
+    WriteFileAtomic(renders_layout::Stills(staged), json{{"views", stills},
+                                                        {"weights", r.weights.path},
+                                                        {"finetuned", r.weights.finetuned},
+                                                        {"finetune_steps", r.weights.finetune_steps},
+                                                        {"resolution", {r.scene.width(), r.scene.height()}},
+                                                        {"render_scale", o.render_scale},
+                                                        {"feature_scale", r.feature_scale},
+                                                        {"feature_source", r.feature_source},
+                                                        {"coarse_samples", r.config.render.coarse_samples},
+                                                        {"fine_samples", r.config.render.fine_samples},
+                                                        {"termination", o.termination},
+                                                        {"mirror_average", o.mirror_average},
+                                                        {"video", video},
+                                                        {"path_frames", o.path_frames}}
+                                                           .dump(2) +
+                                                       "\n");
+  } catch (...) {
+    std::error_code ec;
+    fs::remove_all(staged, ec);
+    throw;
+  }
+  ReplaceDirectory(staged, ws.RendersDir());
+  ws.WriteStage("render", DoneRecord(ws, RenderParams(o, r.weights.digest), {{r.weights.path, r.weights.digest}}, {ws.RendersDir()}, timer));
+  std::printf("render: wrote %s\n", ws.RendersDir().string().c_str());
+}
+
+}  // namespace sparsenvs

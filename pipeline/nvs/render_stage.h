@@ -1,0 +1,33 @@
+#pragma once
+// The render stage: stills of the target views with their depth, and a camera-path video.
+#include <nlohmann/json.hpp>
+#include <string>
+
+namespace sparsenvs {
+
+struct RenderStageOptions {
+  std::string workspace;
+  int coarse_samples = 0;    // 0: the weights'
+  int fine_samples = -1;     // -1: the weights'
+  double render_scale = 0.5; // rays cast at this fraction of the working resolution, upsampled (see bench)
+  double termination = 1e-4; // early ray termination threshold in the fine pass (0: off)
+  int path_frames = 30;      // camera-path video frames (0: no video)
+  int path_size = 256;       // longest side of the video frames
+  std::string video = "auto";  // auto: MP4 through ffmpeg, GIF without it; mp4; gif
+  int chunk_rays = 1024;
+  bool mirror_average = false;  // stills and path frames also rendered in the mirrored scene and averaged (ProtocolConfig)
+  void Check() const;
+};
+// Target views: the registered held-out photos, or, when there are none, each source view rendered
+// from the others (leave-one-out). Writes ws/renders/{views/*.png, stills.json, path/*.png, path.mp4 or path.gif}.
+void RenderStage(const RenderStageOptions& options);
+
+// What the render stage records in the manifest for these options and weights: an option that
+// changes the output reruns it. mirror_average is recorded only when set, so that renders from
+// before the option stay up to date.
+nlohmann::json RenderParams(const RenderStageOptions& options, const std::string& weights_digest);
+
+// Throws sparsenvs::Error unless `video` is auto, mp4 or gif.
+void CheckVideoFormat(const std::string& video);
+
+}  // namespace sparsenvs

@@ -1,0 +1,42 @@
+#pragma once
+// The eval stage's report: metrics/report.html (truth | render | error | depth per view, the
+// summary table, the camera path, the fine-tune curve and the bench plot when they are there),
+// and the error maps it shows.
+#include <opencv2/core.hpp>
+#include <optional>
+#include <string>
+#include <vector>
+
+namespace sparsenvs {
+
+// One scored view, as the eval stage writes it to metrics.json, per_view.csv and the report.
+struct ViewScore {
+  std::string name, target, sources;  // sources: space-separated names
+  double psnr = 0, ssim = 0;
+  std::optional<double> lpips;
+  double seconds = 0, rays_per_second = 0, samples_per_ray = 0;
+  std::optional<double> near, far;  // the depth map's colour range, where the render recorded it
+};
+
+struct ReportInputs {
+  std::string scene, weights;
+  bool finetuned = false;
+  int finetune_steps = 0;
+  int width = 0, height = 0;
+  double render_scale = 1;
+  bool mirror_average = false;
+  std::string video;             // "path.mp4", "path.gif" or empty, in renders/
+  bool finetune_curve = false;   // metrics/finetune_curve.png is there
+  bool bench_plot = false;       // bench/bench.png is there
+  std::string generated_at;      // UTC
+};
+
+// |render - truth| averaged over the channels, times 4, through the inferno colour map (RGB float).
+cv::Mat ErrorMap(const cv::Mat& render, const cv::Mat& truth);
+
+// The report's HTML. `views` must not be empty; the summary is their mean.
+std::string ReportHtml(const ReportInputs& inputs, const std::vector<ViewScore>& views);
+
+std::string HtmlEscape(const std::string& text);
+
+}  // namespace sparsenvs

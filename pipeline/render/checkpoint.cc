@@ -1,0 +1,199 @@
+#include "pipeline/render/checkpoint.h"
+
+#include <algorithm>
+#include <cmath>
+#include <cstring>
+
+#include "io/atomic_file.h"
+#include "io/check.h"
+
+namespace sparsenvs {
+namespace fs = std::filesystem;
+using nlohmann::json;
+namespace {
+
+constexpr char kMagic[8] = {'S', 'N', 'V', 'C', 'K', 'P', 'T', '1'};
+
+std::string DtypeName(torch::Dtype dtype) {
+  switch (dtype) {
+    case torch::kFloat32: return "float32";
+    case torch::kFloat64: return "float64";
+    case torch::kInt64: return "int64";
+    case torch::kUInt8: return "uint8";
+    default: throw Error(Msg() << "checkpoint: unsupported tensor dtype " << dtype);
+  }
+}
+
+torch::Dtype DtypeFromName(const std::string& name, const std::string& origin) {
+  if (name == "float32") return torch::kFloat32;
+  if (name == "float64") return torch::kFloat64;
+  if (name == "int64") return torch::kInt64;
+  if (name == "uint8") return torch::kUInt8;
+  throw Error(Msg() << origin << ": unknown tensor dtype '" << name << "'");
+}
+
+// Optimizer state is keyed by the parameter's TensorImpl: as a string in LibTorch 1.13, as a
+// pointer in later versions.
+template <typename Map>
+typename Map::key_type StateKey(const Map&, const torch::Tensor& parameter) {
+  if constexpr (std::is_same_v<typename Map::key_type, std::string>) {
+    return c10::guts::to_string(parameter.unsafeGetTensorImpl());
+  } else {
+    return parameter.unsafeGetTensorImpl();
+  }
+}
+
+}  // namespace
+
+json ConfigToJson(const NetworkConfig& config) {
+  json j;
+  NetworkConfig copy = config;
+  ForEachConfigField(copy, [&](const char* name, auto& value) { j[name] = value; });
+  return j;
+}
+
+NetworkConfig ConfigFromJson(const json& j, const std::string& origin) {
+  NetworkConfig config;
+  ForEachConfigField(config, [&](const char* name, auto& value) {
+    if (!j.contains(name)) {
+      if (ConfigFieldMayBeAbsent(name)) return;
+      throw Error(Msg() << origin << ": network config has no '" << name << "'");
+    }
+    try {
+      value = j.at(name).get<std::decay_t<decltype(value)>>();
+    } catch (const json::exception&) {
+      throw Error(Msg() << origin << ": network config field '" << name << "' has the wrong type");
+    }
+  });
+  try {
+    config.Check();
+  } catch (const std::invalid_argument& e) {
+    throw Error(Msg() << origin << ": " << e.what());
+  }
+  return config;
+}
+
+void SaveCheckpoint(const Checkpoint& checkpoint, const fs::path& path) {
+  json tensors = json::array();
+  std::string data;
+  for (const auto& [name, tensor] : checkpoint.tensors) {
+    const torch::Tensor t = tensor.detach().cpu().contiguous();
+    data.resize((data.size() + 63) / 64 * 64, '\0');
+    const size_t nbytes = t.numel() * t.element_size();
+    tensors.push_back({{"name", name}, {"dtype", DtypeName(t.scalar_type())}, {"shape", t.sizes().vec()}, {"offset", data.size()}, {"nbytes", nbytes}});
+    data.append(static_cast<const char*>(t.data_ptr()), nbytes);
+  }
+  const json header = {{"format", "sparsenvs-checkpoint"}, {"version", kCheckpointVersion}, {"config", ConfigToJson(checkpoint.config)},
+                       {"tensors", tensors}, {"meta", checkpoint.meta}};
+  const std::string header_text = header.dump();
+  std::string file(kMagic, 8);
+  const uint64_t length = header_text.size();
+  file.append(reinterpret_cast<const char*>(&length), 8);
+  file += header_text;
+  file.resize((file.size() + 63) / 64 * 64, ' ');
+  file += data;
+  WriteFileAtomic(path, file);
+}
+
+Checkpoint LoadCheckpoint(const fs::path& path) {
+  const std::string origin = path.string();
+  const std::string file = ReadFile(path);
+  if (file.size() < 16 || std::memcmp(file.data(), kMagic, 8) != 0)
+    throw Error(Msg() << origin << ": not a sparsenvs checkpoint (bad magic bytes)");
+  uint64_t length = 0;
+  std::memcpy(&length, file.data() + 8, 8);
+  if (length > file.size() - 16) throw Error(Msg() << origin << ": truncated checkpoint header");
+  json header;
+  try {
+    header = json::parse(file.substr(16, length));
+  } catch (const json::parse_error& e) {
+    throw Error(Msg() << origin << ": malformed checkpoint header (" << e.what() << ")");
+  }
+  if (header.value("format", "") != "sparsenvs-checkpoint") throw Error(Msg() << origin << ": not a sparsenvs checkpoint");
+  const int version = header.value("version", -1);
+  if (version != kCheckpointVersion)
+    throw Error(Msg() << origin << ": checkpoint version " << version << " is not supported by this build (expects " << kCheckpointVersion << ")");
+  const size_t data_start = (16 + length + 63) / 64 * 64;
+  Checkpoint checkpoint;
+  checkpoint.config = ConfigFromJson(header.value("config", json::object()), origin);
+  checkpoint.meta = header.value("meta", json::object());
+  try {
+    for (const json& t : header.at("tensors")) {
+      const std::string name = t.at("name");
+      const auto shape = t.at("shape").get<std::vector<int64_t>>();
+      const size_t offset = t.at("offset"), nbytes = t.at("nbytes");
+      const torch::Dtype dtype = DtypeFromName(t.at("dtype"), origin);
+      torch::Tensor tensor = torch::empty(shape, torch::TensorOptions().dtype(dtype));
+      if (static_cast<size_t>(tensor.numel() * tensor.element_size()) != nbytes)
+        throw Error(Msg() << origin << ": tensor '" << name << "' shape and size disagree");
+      if (data_start + offset + nbytes > file.size() || data_start + offset < data_start)
+        throw Error(Msg() << origin << ": truncated checkpoint (tensor '" << name << "' runs past the end)");
+      std::memcpy(tensor.data_ptr(), file.data() + data_start + offset, nbytes);
+      checkpoint.tensors[name] = tensor;
+    }
+  } catch (const json::exception& e) {
+    throw Error(Msg() << origin << ": malformed tensor table (" << e.what() << ")");
+  }
+  return checkpoint;
+}
+
+void PutWeights(Network& network, Checkpoint* checkpoint) {
+  checkpoint->config = network->config;
+  for (const auto& p : network->named_parameters()) checkpoint->tensors["model/" + p.key()] = p.value();
+  for (const auto& b : network->named_buffers()) checkpoint->tensors["model/" + b.key()] = b.value();
+}
+
+void GetWeights(const Checkpoint& checkpoint, Network& network, const std::string& origin) {
+  torch::NoGradGuard no_grad;
+  auto copy = [&](const std::string& name, torch::Tensor& target) {
+    const auto it = checkpoint.tensors.find("model/" + name);
+    if (it == checkpoint.tensors.end()) throw Error(Msg() << origin << ": checkpoint has no weights for '" << name << "'");
+    if (it->second.sizes() != target.sizes())
+      throw Error(Msg() << origin << ": weights '" << name << "' have shape " << it->second.sizes() << ", the network expects " << target.sizes());
+    target.copy_(it->second);
+  };
+  for (auto& p : network->named_parameters()) copy(p.key(), p.value());
+  for (auto& b : network->named_buffers()) copy(b.key(), b.value());
+}
+
+Network NetworkFromCheckpoint(const Checkpoint& checkpoint, const std::string& origin) {
+  Network network(checkpoint.config);
+  GetWeights(checkpoint, network, origin);
+  return network;
+}
+
+std::string WeightsProvenance(const Checkpoint& checkpoint) {
+  const json& meta = checkpoint.meta;
+  if (meta.contains("averaged_from")) return Msg() << "the mean of " << meta["averaged_from"].size() << " checkpoints";
+  return Msg() << "step " << meta.value("step", 0);
+}
+
+void PutAdamState(Network& network, torch::optim::Adam& adam, Checkpoint* checkpoint) {
+  for (const auto& p : network->named_parameters()) {
+    const auto it = adam.state().find(StateKey(adam.state(), p.value()));
+    if (it == adam.state().end()) continue;
+    const auto& state = static_cast<const torch::optim::AdamParamState&>(*it->second);
+    checkpoint->tensors["adam/" + p.key() + "/exp_avg"] = state.exp_avg();
+    checkpoint->tensors["adam/" + p.key() + "/exp_avg_sq"] = state.exp_avg_sq();
+    checkpoint->tensors["adam/" + p.key() + "/step"] = torch::full({1}, static_cast<int64_t>(state.step()), torch::kInt64);
+  }
+}
+
+bool HasAdamState(const Checkpoint& checkpoint) {
+  return std::any_of(checkpoint.tensors.begin(), checkpoint.tensors.end(), [](const auto& t) { return t.first.rfind("adam/", 0) == 0; });
+}
+
+void GetAdamState(const Checkpoint& checkpoint, Network& network, torch::optim::Adam& adam) {
+  for (const auto& p : network->named_parameters()) {
+    const std::string prefix = "adam/" + p.key() + "/";
+    const auto avg = checkpoint.tensors.find(prefix + "exp_avg");
+    if (avg == checkpoint.tensors.end() || !p.value().requires_grad()) continue;  // not trained now, or not then
+    auto state = std::make_unique<torch::optim::AdamParamState>();
+    state->exp_avg(avg->second.clone());
+    state->exp_avg_sq(checkpoint.tensors.at(prefix + "exp_avg_sq").clone());
+    state->step(checkpoint.tensors.at(prefix + "step").item<int64_t>());
+    adam.state()[StateKey(adam.state(), p.value())] = std::move(state);
+  }
+}
+
+}  // namespace sparsenvs

@@ -1,0 +1,39 @@
+#pragma once
+// Whole images from the network, in chunks of rays (source features computed once by the caller).
+#include <functional>
+#include <opencv2/core.hpp>
+
+#include "model/renderer.h"
+#include "pipeline/render/tensor_bridge.h"
+
+namespace sparsenvs {
+
+struct RenderedImage {
+  cv::Mat rgb;      // CV_32FC3 RGB
+  cv::Mat depth;    // CV_32F expected depth
+  cv::Mat opacity;  // CV_32F
+  double samples_per_ray = 0;  // samples the network fused per ray, averaged over the image
+};
+
+// Rays are rendered in tiles of `chunk_rays`, fewer when the tile would not fit in half of the
+// free memory (a notice says so), halved again when an allocation fails anyway.
+RenderedImage RenderImage(Network& network, const SourceViews& sources, const CameraTensors& camera, int width, int height, double near,
+                          double far, const RenderOptions& options, int chunk_rays,
+                          const std::function<void(double)>& progress = {});
+
+// `straight` becomes the mean of itself and `mirrored`, the same view rendered in the mirrored scene
+// (MirroredView), flipped back: column j of the mirror's render is column width - 1 - j.
+void AverageWithMirrored(RenderedImage* straight, const RenderedImage& mirrored);
+
+constexpr int kMinChunkRays = 16;
+// MemAvailable from /proc/meminfo in bytes (-1 where unknown).
+int64_t AvailableMemoryBytes();
+// Peak bytes one ray of a render chunk holds (an upper estimate from measurement).
+int64_t RenderBytesPerRay(const RenderOptions& options, int source_views);
+// The chunk to use: `requested`, or fewer so that the chunk fits in half of `available_bytes`.
+int ChunkForMemory(int requested, int64_t bytes_per_ray, int64_t available_bytes);
+
+// Depth as a colour image (turbo map of inverse depth between near and far), CV_32FC3 RGB.
+cv::Mat ColouriseDepth(const cv::Mat& depth, double near, double far);
+
+}  // namespace sparsenvs

@@ -1,0 +1,136 @@
+#include "pipeline/sfm/import.h"
+
+#include <nlohmann/json.hpp>
+
+#include "io/atomic_file.h"
+#include "io/check.h"
+#include "io/digest.h"
+#include "io/image_io.h"
+#include "io/llff.h"
+#include "io/transforms_json.h"
+#include "pipeline/common/stage.h"
+
+namespace sparsenvs {
+namespace fs = std::filesystem;
+using nlohmann::json;
+namespace {
+
+enum class ImageCopy { kBytes, kDecodeToPng };
+
+json ViewsJson(const Scene& scene) {
+  json views = {{"train", json::array()}, {"val", json::array()}, {"test", json::array()}};
+  for (const SceneView& v : scene.views) views[v.split].push_back(v.name);
+  return views;
+}
+
+json IdentityNormalization(const std::string& why) {
+  return {{"format", "sparsenvs-normalization"}, {"version", 1},
+          {"scene_from_source", {{1, 0, 0, 0}, {0, 1, 0, 0}, {0, 0, 1, 0}, {0, 0, 0, 1}}},
+          {"scale", 1.0}, {"note", why}};
+}
+
+// Writes images/ and scene/ for an imported scene. Everything is staged in sibling folders first
+// and swapped in by renames, so a failure leaves the workspace as it was.
+void WriteImportedScene(const Workspace& ws, const Scene& scene, ImageCopy copy, const std::string& stage,
+                        const json& params, const std::map<std::string, std::string>& inputs, const StageTimer& timer) {
+  fs::create_directories(ws.root());
+  const fs::path images = MakeStagingDirectory(ws.ImagesDir());
+  const fs::path scene_dir = MakeStagingDirectory(ws.SceneDir());
+  try {
+    for (const SceneView& view : scene.views) {
+      if (copy == ImageCopy::kBytes) {
+        WriteFileAtomic(images / view.name, ReadFile(view.source_image));
+      } else {
+        const cv::Mat rgb = LoadImageRgb(view.source_image);
+        SaveImageRgb(images / view.name, ResizeArea(rgb, view.camera.width, view.camera.height));
+      }
+    }
+    WriteSceneJson(scene, scene_dir / ws.CamerasPath().filename());
+    std::string message;
+    try {
+      WritePosesBounds(PosesBoundsFromScene(scene), scene_dir / ws.PosesBoundsPath().filename());
+    } catch (const Error& e) {
+      message = std::string("no poses_bounds.npy: ") + e.what();
+    }
+    WriteFileAtomic(scene_dir / ws.ViewsPath().filename(), ViewsJson(scene).dump(1) + "\n");
+    WriteFileAtomic(scene_dir / ws.NormalizationPath().filename(),
+                    IdentityNormalization("imported with known cameras: the scene keeps the source's frame").dump(1) + "\n");
+    ReplaceDirectory(images, ws.ImagesDir());
+    ReplaceDirectory(scene_dir, ws.SceneDir());
+    StageRecord record = DoneRecord(ws, params, inputs, {ws.ImagesDir(), ws.SceneDir()}, timer);
+    record.message = message;
+    ws.WriteStage(stage, record);
+  } catch (...) {
+    std::error_code ec;
+    fs::remove_all(images, ec);
+    fs::remove_all(scene_dir, ec);
+    throw;
+  }
+}
+
+void CheckCommon(const std::string& input, const char* input_flag, const std::string& workspace) {
+  if (input.empty()) throw Error(Msg() << "missing " << input_flag);
+  if (workspace.empty()) throw Error("missing --workspace");
+}
+
+}  // namespace
+
+void ImportLlffOptions::Check() const {
+  CheckCommon(scene, "--scene", workspace);
+  if (factor < 1 || factor > 64) throw Error(Msg() << "--factor must be between 1 and 64, got " << factor);
+}
+
+void ImportBlenderOptions::Check() const {
+  CheckCommon(scene, "--scene", workspace);
+  if (resolution < 8 || resolution > 8192) throw Error(Msg() << "--resolution must be between 8 and 8192, got " << resolution);
+}
+
+void ImportTransformsOptions::Check() const {
+  CheckCommon(file, "--file", workspace);
+  if ((near != 0 || far != 0) && !(near > 0 && far > near))
+    throw Error(Msg() << "--near and --far must satisfy 0 < near < far, got " << near << " and " << far);
+}
+
+Scene ImportLlff(const ImportLlffOptions& options) {
+  const StageTimer timer;
+  const Workspace ws(options.workspace);
+  CheckWorkspaceUsable(ws);
+  const Scene scene = LoadLlffScene(options.scene, options.factor);
+  const fs::path images = scene.views.front().source_image.parent_path();
+  WriteImportedScene(ws, scene, ImageCopy::kBytes, "import",
+                     {{"format", "llff"}, {"scene", options.scene}, {"factor", options.factor}},
+                     {{(fs::path(options.scene) / "poses_bounds.npy").string(), DigestFile(fs::path(options.scene) / "poses_bounds.npy")},
+                      {images.string(), DigestDirectory(images)}},
+                     timer);
+  return scene;
+}
+
+Scene ImportBlender(const ImportBlenderOptions& options) {
+  const StageTimer timer;
+  const Workspace ws(options.workspace);
+  CheckWorkspaceUsable(ws);
+  const Scene scene = LoadBlenderScene(options.scene, options.resolution);
+  std::map<std::string, std::string> inputs;
+  for (const char* split : {"train", "val", "test"}) {
+    const fs::path file = fs::path(options.scene) / (std::string("transforms_") + split + ".json");
+    if (fs::exists(file)) inputs[file.string()] = DigestFile(file);
+  }
+  WriteImportedScene(ws, scene, ImageCopy::kDecodeToPng, "import",
+                     {{"format", "blender"}, {"scene", options.scene}, {"resolution", options.resolution}}, inputs, timer);
+  return scene;
+}
+
+Scene ImportTransforms(const ImportTransformsOptions& options) {
+  const StageTimer timer;
+  const Workspace ws(options.workspace);
+  CheckWorkspaceUsable(ws);
+  Scene scene = LoadTransformsScene(options.file);
+  if (options.near > 0)
+    for (SceneView& v : scene.views) v.near = options.near, v.far = options.far;
+  WriteImportedScene(ws, scene, ImageCopy::kBytes, "import",
+                     {{"format", "transforms"}, {"file", options.file}, {"near", options.near}, {"far", options.far}},
+                     {{options.file, DigestFile(options.file)}}, timer);
+  return scene;
+}
+
+}  // namespace sparsenvs

@@ -1,0 +1,20 @@
+#pragma once
+// The normalize stage: the COLMAP model in LLFF's conventions, recentred and rescaled.
+#include "io/scene.h"
+
+namespace sparsenvs {
+
+struct NormalizeOptions {
+  std::string workspace;
+  void Check() const;
+};
+
+// <ws>/colmap/sparse/0 -> <ws>/scene/{cameras.json, poses_bounds.npy, views.json,
+// normalization.json}: per-image near/far from the 0.1 / 99.9 percentile depths of the points it
+// sees (as LLFF's imgs2poses), then the poses recentred on their average camera and scaled so that
+// the smallest near bound is 1 / 0.75 (as LLFF's loader); the similarity is kept in normalization.json.
+// Photos added by `register` are test views and take no part in the recentring and rescaling; their
+// far bound is widened to the 99.9 percentile depth of the model's points inside their frustum.
+Scene Normalize(const NormalizeOptions& options);
+
+}  // namespace sparsenvs

@@ -1,0 +1,278 @@
+#include "pipeline/sfm/sfm.h"
+
+#include <Eigen/Geometry>
+#include <algorithm>
+#include <cmath>
+#include <nlohmann/json.hpp>
+#include <set>
+#include <thread>
+
+#include "io/atomic_file.h"
+#include "io/check.h"
+#include "io/colmap_model.h"
+#include "io/digest.h"
+#include "io/exif.h"
+#include "io/image_io.h"
+#include "pipeline/common/colmap_runner.h"
+#include "pipeline/sfm/few_view_sfm.h"
+#include "pipeline/common/photos.h"
+#include "pipeline/common/stage.h"
+
+namespace sparsenvs {
+namespace fs = std::filesystem;
+using nlohmann::json;
+namespace {
+
+std::string Number(double v) {
+  char buffer[32];
+  std::snprintf(buffer, sizeof(buffer), "%.10g", v);
+  return buffer;
+}
+
+}  // namespace
+
+void SfmOptions::Check() const {
+  if (images.empty()) throw Error("missing --images");
+  if (workspace.empty()) throw Error("missing --workspace");
+  if (ColmapModelId(camera_model) < 0) throw Error(Msg() << "unknown --camera-model '" << camera_model << "'");
+  if (focal_px < 0) throw Error("--focal-px must be positive (or 0 for the EXIF focal)");
+  if (max_image_size < 64) throw Error("--max-image-size must be at least 64");
+  if (mapper != "auto" && mapper != "colmap" && mapper != "own") throw Error(Msg() << "--mapper must be auto, colmap or own, not '" << mapper << "'");
+  if (max_num_features < 100) throw Error("--max-num-features must be at least 100");
+  if (init_min_tri_angle_deg <= 0 || init_min_num_inliers < 8) throw Error("need --init-min-tri-angle > 0 and --init-min-num-inliers >= 8");
+}
+
+namespace {
+
+// The photos' digests, once the folder is known to hold 2 or more distinct photos of one size and
+// the workspace no other run's scene: refused before anything is written.
+std::map<std::string, std::string> CheckPhotos(const SfmOptions& o, const Workspace& ws) {
+  const std::vector<fs::path> photos = ListImages(o.images);
+  if (photos.size() < 2) throw Error(Msg() << o.images << ": holds " << photos.size() << " photo; sfm needs at least 2");
+  std::map<std::string, fs::path> by_digest;
+  std::optional<cv::Size> size;
+  const std::map<std::string, std::string> inputs = PhotoDigests(photos);
+  for (const fs::path& p : photos) {
+    const std::string& digest = inputs.at(p.string());
+    if (by_digest.count(digest)) throw Error(Msg() << p.string() << ": is identical to " << by_digest[digest].string() << "; remove one of them");
+    by_digest[digest] = p;
+    const cv::Size s = ReadImageSize(p);
+    if (size && s != *size)
+      throw Error(Msg() << p.string() << ": is " << s.width << "x" << s.height << " but " << photos.front().string() << " is "
+                        << size->width << "x" << size->height << "; sfm shares one camera between photos of one size");
+    size = s;
+  }
+  if (const auto previous = ws.ReadStage("sfm"); previous && previous->inputs != inputs && !o.force)
+    throw Error(Msg() << o.workspace << ": holds an sfm run of other photos; use a new workspace or pass --force to replace it");
+  if (ws.ReadStage("import") && !o.force)
+    throw Error(Msg() << o.workspace << ": holds an imported scene; use a new workspace or pass --force to replace it");
+  return inputs;
+}
+
+// The focal prior: the user's, the EXIF one, or a guess of 1.2 x the longer side (and a notice).
+void FocalPrior(const SfmOptions& o, const fs::path& photo, const cv::Size& size, SfmSummary* summary) {
+  if (o.focal_px > 0) {
+    summary->focal_px = o.focal_px;
+    summary->focal_source = "user (--focal-px)";
+    return;
+  }
+  const FocalEstimate exif = FocalFromExif(ReadExif(photo), size.width, size.height);
+  if (exif.source != FocalSource::kNone) {
+    summary->focal_px = exif.focal_px;
+    summary->focal_source = std::string(ToString(exif.source)) + ": " + exif.explanation;
+    return;
+  }
+  summary->focal_px = 1.2 * std::max(size.width, size.height);
+  summary->focal_source = "guess 1.2 x longer side (" + exif.explanation + ")";
+  std::fprintf(stderr, "sfm: notice: %s has no usable EXIF focal; guessing %.1f px (1.2 x the longer side)\n", photo.c_str(),
+               summary->focal_px);
+}
+
+// COLMAP's --ImageReader.camera_params: the focal (twice for the models with fx and fy), the
+// image centre, distortion zero.
+std::string CameraParams(const std::string& camera_model, double focal_px, const cv::Size& size) {
+  const int model_id = ColmapModelId(camera_model);
+  std::vector<double> params = {focal_px};
+  if (model_id == 1 || model_id == 4) params.push_back(focal_px);  // fx, fy
+  params.push_back(0.5 * size.width);
+  params.push_back(0.5 * size.height);
+  params.resize(ColmapModelNumParams(model_id), 0.0);
+  std::string text;
+  for (double p : params) text += (text.empty() ? "" : ",") + Number(p);
+  return text;
+}
+
+// COLMAP into a staged colmap/ folder: the workspace's images and model change only when the whole
+// stage succeeds. A failed run's folder becomes colmap/ when there is no earlier model, else
+// colmap.failed/ (the earlier model stays), so that the logs it names can be read.
+class ColmapRun {
+ public:
+  ColmapRun(const Workspace& ws, const SfmOptions& o, const std::map<std::string, std::string>& inputs, const fs::path& staged_images,
+            const StageTimer& timer)
+      : ws_(ws),
+        o_(o),
+        inputs_(inputs),
+        staged_images_(staged_images),
+        timer_(timer),
+        staged_(MakeStagingDirectory(ws.ColmapDir())),
+        sparse_(colmap_layout::Sparse(staged_)),
+        db_(colmap_layout::Database(staged_).string()),
+        threads_(std::to_string(std::max(1u, std::thread::hardware_concurrency()))) {
+    fs::create_directories(sparse_.parent_path());
+    const auto previous = ws.ReadStage("sfm");
+    has_model_ = previous && previous->status == "done";
+  }
+
+  const fs::path& staged() const { return staged_; }
+  const fs::path& sparse() const { return sparse_; }
+  json& steps() { return steps_; }
+  json Params() const {
+    return {{"camera_model", o_.camera_model}, {"focal_px", o_.focal_px}, {"max_image_size", o_.max_image_size},
+            {"max_num_features", o_.max_num_features}, {"refine_focal", o_.refine_focal},
+            {"init_min_tri_angle_deg", o_.init_min_tri_angle_deg}, {"init_min_num_inliers", o_.init_min_num_inliers},
+            {"mapper", o_.mapper}};
+  }
+
+  // Keeps the failed run's logs where the message says, records the failure, and throws.
+  [[noreturn]] void Fail(std::string message) {
+    const fs::path failed_dir = has_model_ ? ws_.FailedColmapDir() : ws_.ColmapDir();
+    std::error_code ignored;
+    fs::remove_all(sparse_, ignored);
+    fs::remove_all(staged_images_, ignored);
+    ReplaceDirectory(staged_, failed_dir);
+    for (size_t at; (at = message.find(staged_.string())) != std::string::npos;) message.replace(at, staged_.string().size(), failed_dir.string());
+    if (!has_model_) {
+      StageRecord record = DoneRecord(ws_, Params(), inputs_, {}, timer_);
+      record.status = "failed";
+      record.message = message;
+      ws_.WriteStage("sfm", record);
+    }
+    throw Error(message);
+  }
+
+  void Run(const std::string& step, const std::vector<std::string>& flags) {
+    const ProcessResult r = RunColmap(step, flags, colmap_layout::Log(staged_, step));
+    steps_[step] = {{"exit_status", r.exit_status}, {"seconds", r.seconds}};
+  }
+
+  void Features(const std::string& camera_params) {
+    try {
+      Run("feature_extractor", {"--database_path", db_, "--image_path", staged_images_.string(), "--ImageReader.single_camera", "1",
+                                "--ImageReader.camera_model", o_.camera_model, "--ImageReader.camera_params", camera_params,
+                                "--SiftExtraction.use_gpu", "0", "--SiftExtraction.num_threads", threads_, "--SiftExtraction.max_image_size",
+                                std::to_string(o_.max_image_size), "--SiftExtraction.max_num_features", std::to_string(o_.max_num_features)});
+      Run("exhaustive_matcher", {"--database_path", db_, "--SiftMatching.use_gpu", "0", "--SiftMatching.num_threads", threads_,
+                                 "--SiftMatching.guided_matching", "1"});
+    } catch (const Error& e) {
+      Fail(e.what());
+    }
+  }
+
+  // COLMAP's mapper with few-view settings; returns what it did ("" when not run: --mapper own).
+  std::string Mapper(SfmSummary* summary) {
+    if (o_.mapper == "own") return "";
+    const std::string refine = o_.refine_focal ? "1" : "0";
+    std::string outcome;
+    try {
+      Run("mapper", {"--database_path", db_, "--image_path", staged_images_.string(), "--output_path", sparse_.parent_path().string(),
+                     "--Mapper.init_min_num_inliers", std::to_string(o_.init_min_num_inliers), "--Mapper.init_min_tri_angle",
+                     Number(o_.init_min_tri_angle_deg), "--Mapper.abs_pose_min_num_inliers", "15", "--Mapper.min_num_matches", "15",
+                     "--Mapper.ba_refine_focal_length", refine, "--Mapper.ba_refine_extra_params", refine, "--Mapper.ba_refine_principal_point",
+                     "0", "--Mapper.multiple_models", "0", "--Mapper.num_threads", threads_});
+      summary->registered = fs::exists(sparse_ / "cameras.bin") ? static_cast<int>(ReadColmapModel(sparse_).images.size()) : 0;
+      outcome = "colmap mapper registered " + std::to_string(summary->registered) + "/" + std::to_string(summary->images) + " photos";
+    } catch (const Error& e) {
+      if (o_.mapper == "colmap") Fail(e.what());
+      outcome = "colmap mapper failed";
+    }
+    if (summary->registered < summary->images && o_.mapper == "colmap")
+      Fail(outcome + "; see " + colmap_layout::Log(staged_, "mapper").string() + " (--mapper auto tries the few-view solver)");
+    return outcome;
+  }
+
+  // Our own few-view solver on COLMAP's matches, written as sparse/0 in COLMAP's format.
+  void FewViewSolver(const std::string& colmap_outcome, SfmSummary* summary) {
+    if (!colmap_outcome.empty()) std::fprintf(stderr, "sfm: %s; trying the few-view solver on its matches\n", colmap_outcome.c_str());
+    const StageTimer solve_timer;
+    FewViewSfmOptions few;
+    few.refine_focal = o_.refine_focal;
+    const FewViewSfmResult solved = SolveFewViews(ReadMatchDatabase(db_), few);
+    steps_["few_view_solver"] = {{"registered", solved.model.images.size()}, {"seconds", solve_timer.Seconds()}};
+    std::string unplaced;
+    for (const std::string& u : solved.unregistered) unplaced += (unplaced.empty() ? "" : "; ") + u;
+    if (solved.model.images.size() < static_cast<size_t>(summary->images))
+      Fail((colmap_outcome.empty() ? "" : colmap_outcome + " (see " + colmap_layout::Log(staged_, "mapper").string() + "); ") +
+           "the few-view solver placed " + std::to_string(solved.model.images.size()) + "/" + std::to_string(summary->images) +
+           " photos: " + unplaced);
+    std::error_code ignored;
+    fs::remove_all(sparse_, ignored);
+    fs::create_directories(sparse_);
+    WriteColmapModelBinary(solved.model, sparse_);
+    summary->mapper = "few-view solver";
+  }
+
+ private:
+  const Workspace& ws_;
+  const SfmOptions& o_;
+  const std::map<std::string, std::string>& inputs_;
+  const fs::path staged_images_;
+  const StageTimer& timer_;
+  const fs::path staged_, sparse_;
+  const std::string db_, threads_;
+  bool has_model_ = false;
+  json steps_ = json::object();
+};
+
+// The model's counts and means, as the summary and the manifest report them.
+void Summarize(const ColmapModel& model, SfmSummary* summary) {
+  summary->registered = static_cast<int>(model.images.size());
+  summary->points = static_cast<int>(model.points3d.size());
+  for (const auto& [id, p] : model.points3d) {
+    summary->mean_reprojection_error_px += p.error / model.points3d.size();
+    summary->mean_track_length += static_cast<double>(p.track.size()) / model.points3d.size();
+  }
+}
+
+}  // namespace
+
+SfmSummary RunSfm(const SfmOptions& o) {
+  const StageTimer timer;
+  const Workspace ws(o.workspace);
+  CheckWorkspaceUsable(ws);
+  const std::map<std::string, std::string> inputs = CheckPhotos(o, ws);
+
+  // The photos as used, downscaled with EXIF kept; staged, then swapped in.
+  fs::create_directories(ws.root());
+  const fs::path staged_images = MakeStagingDirectory(ws.ImagesDir());
+  DownscaleOptions downscale;
+  downscale.images = o.images;
+  downscale.out = staged_images.string();
+  downscale.max_size = o.max_image_size;
+  const std::vector<fs::path> used = DownscalePhotos(downscale);
+  const cv::Size used_size = ReadImageSize(used.front());
+  SfmSummary summary;
+  summary.images = static_cast<int>(inputs.size());
+  FocalPrior(o, used.front(), used_size, &summary);
+
+  ColmapRun colmap(ws, o, inputs, staged_images, timer);
+  colmap.Features(CameraParams(o.camera_model, summary.focal_px, used_size));
+  const std::string colmap_outcome = colmap.Mapper(&summary);
+  summary.mapper = "colmap";
+  if (summary.registered < summary.images) colmap.FewViewSolver(colmap_outcome, &summary);
+  Summarize(ReadColmapModel(colmap.sparse()), &summary);
+  ReplaceDirectory(staged_images, ws.ImagesDir());
+  ReplaceDirectory(colmap.staged(), ws.ColmapDir());
+  std::error_code ignored;
+  fs::remove_all(ws.FailedColmapDir(), ignored);
+  summary.seconds = timer.Seconds();
+  StageRecord record = DoneRecord(ws, colmap.Params(), inputs, {ws.ImagesDir(), ws.SparseDir()}, timer);
+  record.versions["colmap"] = ColmapVersion();
+  record.message = "focal prior " + Number(summary.focal_px) + " px from " + summary.focal_source + "; registered " +
+                   std::to_string(summary.registered) + "/" + std::to_string(summary.images) + " by the " + summary.mapper +
+                   (colmap_outcome.empty() || summary.mapper == "colmap" ? "" : " (" + colmap_outcome + ")") + "; steps " +
+                   colmap.steps().dump();
+  ws.WriteStage("sfm", record);
+  return summary;
+}
+
+}  // namespace sparsenvs

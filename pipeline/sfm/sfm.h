@@ -1,0 +1,39 @@
+#pragma once
+// The sfm stage (docs/design.md §3): COLMAP with few-view settings on 2-3 photos, our few-view solver where
+// its mapper places fewer than all of them.
+#include <string>
+#include <vector>
+
+#include "io/scene.h"
+
+namespace sparsenvs {
+
+struct SfmOptions {
+  std::string images;                     // folder of photos
+  std::string workspace;
+  std::string camera_model = "SIMPLE_RADIAL";
+  double focal_px = 0;                    // 0: from EXIF, else 1.2 x the longer side (and say so)
+  int max_image_size = 1600;              // photos are downscaled (EXIF kept) to this longest side
+  bool refine_focal = false;              // 2-3 views rarely constrain focal; the EXIF prior is kept
+  double init_min_tri_angle_deg = 4.0;    // COLMAP's default 16 rejects most 2-3 photo captures
+  int init_min_num_inliers = 30;          // COLMAP's default 100
+  int max_num_features = 4096;            // SIFT features per photo: half of COLMAP's 8192, 2x faster at 1600 px, as accurate (docs/benchmarks.md)
+  // auto: COLMAP's mapper, then our few-view solver on its matches when it places fewer than all
+  // photos; colmap: the mapper only; own: the few-view solver only.
+  std::string mapper = "auto";
+  bool force = false;                     // replace a workspace that holds a different run
+  void Check() const;                     // throws sparsenvs::Error
+};
+
+struct SfmSummary {
+  int images = 0, registered = 0, points = 0;
+  double mean_reprojection_error_px = 0, mean_track_length = 0, focal_px = 0, seconds = 0;
+  std::string focal_source;
+  std::string mapper;  // which one produced the model: "colmap" or "few-view solver"
+};
+
+// Writes <ws>/images, <ws>/colmap/{database.db, sparse/0, logs/<step>.log}. Throws when COLMAP
+// fails or registers fewer than all photos, naming the log to read.
+SfmSummary RunSfm(const SfmOptions& options);
+
+}  // namespace sparsenvs

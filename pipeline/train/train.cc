@@ -1,0 +1,491 @@
+#include "pipeline/train/train.h"
+
+#include <ATen/Parallel.h>
+#include <torch/csrc/autograd/autograd.h>
+
+#include <algorithm>
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <csignal>
+#include <cstdio>
+#include <fstream>
+#include <iostream>
+#include <map>
+#include <optional>
+#include <sstream>
+#include <tuple>
+
+#include "io/atomic_file.h"
+#include "io/check.h"
+#include "model/renderer.h"
+#include "pipeline/render/checkpoint.h"
+#include "pipeline/train/distributed.h"
+#include "pipeline/render/training_data.h"
+#include "pipeline/train/train_log.h"
+
+namespace sparsenvs {
+namespace fs = std::filesystem;
+using nlohmann::json;
+namespace {
+
+std::atomic<bool> g_stop_requested{false};
+extern "C" void RequestStop(int) { g_stop_requested = true; }
+
+int64_t RandomInt(at::Generator& generator, int64_t n) { return torch::randint(n, {1}, generator, torch::kLong).item<int64_t>(); }
+
+json OptionsToJson(const TrainOptions& o) {
+  json j = {{"data", o.data}, {"extra_scenes", o.extra_scenes}, {"validation_scenes", o.validation_scenes}, {"batch_rays", o.batch_rays},
+          {"lr", o.lr}, {"lr_end", o.lr_end}, {"lr_decay_steps", o.lr_decay_steps}, {"min_views", o.min_views},
+          {"max_views", o.max_views}, {"max_image_size", o.max_image_size}, {"seed", o.seed},
+          {"data_fraction", o.data_fraction}, {"mirror", o.mirror}, {"pool_factor_max", o.pool_factor_max},
+          {"min_samples", o.min_samples}, {"max_samples", o.max_samples}, {"init", o.init_checkpoint},
+          {"feature_scale", o.feature_scale},
+          {"freeze_features", o.freeze_features}, {"init_adam", o.init_adam},
+          {"composite_background", o.composite_background}};
+  if (!o.learn.empty()) j["learn"] = o.learn;  // absent: every module learns (runs before the option)
+  return j;
+}
+
+}  // namespace
+
+void LearnOnly(Network& network, const std::string& learn) {
+  std::vector<std::string> modules;
+  for (size_t begin = 0; begin <= learn.size();) {
+    const size_t end = std::min(learn.find(',', begin), learn.size());
+    modules.push_back(learn.substr(begin, end - begin));
+    begin = end + 1;
+  }
+  auto in = [](const std::string& name, const std::string& module) { return name.rfind(module + ".", 0) == 0 || name == module; };
+  const auto named = network->named_parameters();
+  for (const std::string& m : modules)
+    if (std::none_of(named.begin(), named.end(), [&](const auto& item) { return in(item.key(), m); })) {
+      std::string names, last;  // the first part of each parameter's name: the modules and the class token
+      for (const auto& item : named)
+        if (const std::string top = item.key().substr(0, item.key().find('.')); top != last) names += (names.empty() ? "" : ", ") + (last = top);
+      throw Error(Msg() << "--learn: the network has no module '" << m << "' (its modules: " << names << ")");
+    }
+  for (const auto& item : named)
+    if (std::none_of(modules.begin(), modules.end(), [&](const std::string& m) { return in(item.key(), m); }))
+      item.value().set_requires_grad(false);
+}
+
+std::string SnapshotName(int step) {
+  char name[32];
+  std::snprintf(name, sizeof name, "step_%06d.ckpt", step);
+  return name;
+}
+
+namespace {
+
+double LearningRate(const TrainOptions& o, int step) {
+  const double t = std::min(1.0, static_cast<double>(step) / o.lr_decay_steps);
+  return o.lr * std::pow(o.lr_end / o.lr, t);
+}
+
+// Renders fixed pixels of the validation views from their nearest sources: PSNR in dB.
+double Validate(Network& network, const TrainingScene& scene, const NetworkConfig& config, double feature_scale) {
+  torch::NoGradGuard no_grad;
+  at::Generator generator = at::detail::createCPUGenerator(1234);
+  std::vector<int> all(scene.views.size());
+  for (size_t i = 0; i < all.size(); ++i) all[i] = static_cast<int>(i);
+  double mse_sum = 0;
+  int count = 0;
+  for (int target : {0, static_cast<int>(scene.views.size()) / 2}) {
+    const std::vector<int> sources = NearestViews(scene, target, all, 3);
+    const SourceViews s = EncodeSources(network, scene, sources, feature_scale);
+    const TrainingView& view = scene.views[target];
+    const torch::Tensor pick = torch::randint(scene.width() * scene.height(), {1024}, generator, torch::kLong);
+    const PixelSample sample = SamplePixels(view, pick);
+    const auto [near, far] = RayRange(view);
+    const RayBatch rays = PixelRays(view.tensors, sample.pixels, near, far);
+    RenderOptions options;
+    options.coarse_samples = config.coarse_samples;
+    options.fine_samples = config.fine_samples;
+    options.inverse_depth = scene.kind == SceneKind::kForwardFacing;
+    options.background = RenderBackground(config, scene.background);
+    const RenderOutput out = RenderRays(network, s, rays, options);
+    mse_sum += torch::mse_loss(out.best().rgb, sample.colours).item<double>();
+    ++count;
+  }
+  return -10 * std::log10(mse_sum / count);
+}
+
+}  // namespace
+
+bool IsEvaluationScene(const std::string& folder_name) { return folder_name == "fern" || folder_name == "lego"; }
+
+void TrainOptions::Check() const {
+  if (data.empty() && extra_scenes.empty()) throw Error("no training data: give --data and/or --scene");
+  if (out.empty()) throw Error("missing --out");
+  if (steps < 1) throw Error("--steps must be at least 1");
+  if (batch_rays < 1) throw Error("--batch-rays must be at least 1");
+  if (!(lr > 0 && lr_end > 0)) throw Error("--lr and --lr-end must be positive");
+  if (lr_decay_steps < 1) throw Error("--lr-decay-steps must be at least 1");
+  if (min_views < 1 || max_views < min_views) throw Error("need 1 <= --min-views <= --max-views");
+  if (max_image_size < 32) throw Error("--max-image-size must be at least 32");
+  if (!(data_fraction >= 0 && data_fraction < 1)) throw Error("--data-fraction must be in [0, 1)");
+  if (!(mirror >= 0 && mirror <= 1)) throw Error("--mirror must be in [0, 1]");
+  if (!(feature_scale > 0 && feature_scale <= 4)) throw Error("--feature-scale must be in (0, 4]");
+  if (init_adam && init_checkpoint.empty()) throw Error("--init-adam needs --init");
+  if (frozen_maps_bytes < 0) throw Error("the budget for frozen feature maps must not be negative");
+  if (step_threads < 0) throw Error("--step-threads must not be negative (0: LibTorch's thread count)");
+  if (min_samples < 0 || max_samples < min_samples || (max_samples > 0 && min_samples < 2))
+    throw Error("--min-samples and --max-samples: both 0 (the network's counts), or 2 <= min <= max");
+  if (pool_factor_max < 2) throw Error("--pool-factor-max must be at least 2 (sources come from the 2·V nearest views or more)");
+  if (log_every < 1 || checkpoint_every < 1 || validate_every < 1) throw Error("--log-every, --checkpoint-every and --validate-every must be >= 1");
+  if (checkpoint_every % log_every != 0) throw Error("--checkpoint-every must be a multiple of --log-every (so a resumed log lines up)");
+  if (keep_every < 0) throw Error("--keep-every must be >= 0");
+  distributed.Check();
+  if (batch_rays % distributed.world_size != 0)
+    throw Error(Msg() << "--batch-rays " << batch_rays << " does not split evenly over " << distributed.world_size << " ranks");
+  try {
+    network.Check();
+  } catch (const std::invalid_argument& e) {
+    throw Error(e.what());
+  }
+}
+
+TrainSummary Train(const TrainOptions& options) {
+  const fs::path out = options.out;
+  const fs::path checkpoint_path = out / "latest.ckpt";
+  if (fs::exists(checkpoint_path) && !options.resume)
+    throw Error(Msg() << checkpoint_path.string() << ": a run already exists here; pass --resume to continue it or choose another --out");
+
+  // Scenes: every folder under --data plus --scene folders; the validation scenes are held back.
+  std::vector<fs::path> folders, data_folders;
+  if (!options.data.empty()) {
+    if (!fs::is_directory(options.data)) throw Error(Msg() << options.data << ": training data folder not found");
+    for (const auto& entry : fs::directory_iterator(options.data))
+      if (entry.is_directory()) data_folders.push_back(entry.path());
+  }
+  folders = data_folders;
+  for (const std::string& s : options.extra_scenes) folders.emplace_back(s);
+  std::sort(folders.begin(), folders.end());
+  std::vector<TrainingScene> scenes;
+  std::vector<TrainingScene> validation;
+  for (const fs::path& folder : folders) {
+    const std::string name = folder.filename().string();
+    if (IsEvaluationScene(name)) throw Error(Msg() << folder.string() << ": fern and lego are evaluation scenes and are never trained on");
+    const bool held_back =
+        std::find(options.validation_scenes.begin(), options.validation_scenes.end(), name) != options.validation_scenes.end();
+    TrainingScene scene = LoadTrainingScene(folder, options.max_image_size, options.lazy_images && !held_back);
+    scene.from_data = std::find(data_folders.begin(), data_folders.end(), folder) != data_folders.end();
+    std::cout << "train: scene " << name << ": " << scene.views.size() << " views " << scene.width() << "x" << scene.height() << " ("
+              << ToString(scene.kind) << ")" << (held_back ? ", held back for validation" : "") << "\n";
+    if (held_back) validation.push_back(std::move(scene));
+    else if (scene.views.size() >= 3) scenes.push_back(std::move(scene));
+  }
+  if (scenes.empty()) throw Error("no training scenes with at least 3 views");
+  return TrainOnScenes(options, scenes, validation);
+}
+
+namespace {
+
+// What one step draws, in the order it draws it from the run's generator (a resumed run draws the
+// same): a scene, a target view, its sources, the mirror, the pixels, the sample counts and jitter.
+struct StepDraw {
+  const TrainingScene* drawn = nullptr;  // the scene as loaded
+  TrainingScene reflected;               // with --mirror: the target as view 0, its sources after it
+  bool mirror = false;
+  int target = 0;
+  std::vector<int> sources, drawn_sources;  // indices into scene(), and into *drawn
+  PixelSample sample;
+  double near = 0, far = 0;
+  int coarse_samples = 0, fine_samples = 0;
+  torch::Tensor coarse_uniforms, fine_uniforms;
+  const TrainingScene& scene() const { return mirror ? reflected : *drawn; }
+};
+
+// The scenes, once they are known to be something to train on (before any checkpoint is read or
+// another rank is waited for).
+const std::vector<TrainingScene>& CheckedScenes(const std::vector<TrainingScene>& scenes, const TrainOptions& options) {
+  if (scenes.empty()) throw Error("no training scenes");
+  const bool data = std::any_of(scenes.begin(), scenes.end(), [](const TrainingScene& s) { return s.from_data; });
+  const bool other = std::any_of(scenes.begin(), scenes.end(), [](const TrainingScene& s) { return !s.from_data; });
+  if (options.data_fraction > 0 && !(data && other)) throw Error("--data-fraction needs training scenes from both --data and --scene");
+  return scenes;
+}
+
+// One training run: the network, its optimizer and generator, the logs, and the run folder.
+class TrainingRun {
+ public:
+  TrainingRun(const TrainOptions& options, const std::vector<TrainingScene>& scenes);
+  TrainSummary Loop(const std::vector<TrainingScene>& validation);
+
+ private:
+  void Resume();
+  StepDraw Draw();
+  SourceViews Sources(const StepDraw& d);
+  // Forward, backward and the optimizer's step; returns this rank's loss and colour error.
+  std::pair<double, double> Step(const StepDraw& d, double lr);
+  Checkpoint WeightsNow(double seconds);
+  void Save(double seconds);
+  double Elapsed() const;
+
+  const TrainOptions& options_;
+  const std::vector<TrainingScene>& scenes_;
+  std::vector<const TrainingScene*> from_data_, from_scenes_;  // with --data-fraction, the two lists a draw picks from
+  const fs::path out_, checkpoint_path_, log_path_;
+  NetworkConfig config_;
+  int step_ = 0;
+  std::optional<Checkpoint> resumed_, initial_;
+  Distributed dist_;
+  Network network_{nullptr};
+  std::vector<torch::Tensor> encoder_, trained_, per_ray_;  // per_ray: the trained parameters outside the feature net
+  bool features_frozen_ = false;  // by --freeze-features or left out of --learn: each source's map is then kept
+  std::optional<torch::optim::Adam> adam_;
+  int threads_ = 1;
+  at::Generator generator_;
+  std::vector<LogRow> log_;
+  std::vector<ValidationRow> validation_log_;
+  double seconds_before_ = 0;
+  std::chrono::steady_clock::time_point start_;
+  TrainSummary summary_;
+  // With a frozen feature net: the feature maps of the views seen so far, by scene, view and mirror.
+  using FrozenMapKey = std::tuple<const TrainingScene*, int, bool>;
+  std::map<FrozenMapKey, torch::Tensor> frozen_maps_;
+  int64_t frozen_bytes_ = 0;
+};
+
+// The run starts fresh, from --init weights, or where its checkpoint stopped; the seed is set
+// before the network is built, so that a fresh network's weights follow from it.
+TrainingRun::TrainingRun(const TrainOptions& options, const std::vector<TrainingScene>& scenes)
+    : options_(options),
+      scenes_(CheckedScenes(scenes, options)),
+      out_(options.out),
+      checkpoint_path_(out_ / "latest.ckpt"),
+      log_path_(out_ / "train_log.csv"),
+      config_(options.network),
+      resumed_(options.resume && fs::exists(checkpoint_path_) ? std::optional<Checkpoint>(LoadCheckpoint(checkpoint_path_)) : std::nullopt),
+      initial_(!resumed_ && !options.init_checkpoint.empty() ? std::optional<Checkpoint>(LoadCheckpoint(options.init_checkpoint))
+                                                             : std::nullopt),
+      dist_(options.distributed),
+      generator_(at::detail::createCPUGenerator(static_cast<uint64_t>(options.seed))) {
+  for (const TrainingScene& s : scenes) (s.from_data ? from_data_ : from_scenes_).push_back(&s);
+  if (resumed_) config_ = resumed_->config, step_ = resumed_->meta.value("step", 0);
+  if (initial_) config_ = initial_->config;
+  if (!resumed_ && options.composite_background) config_.composite_background = true;
+  torch::manual_seed(options.seed);
+  network_ = Network(config_);
+  if (initial_) GetWeights(*initial_, network_, options.init_checkpoint);
+  encoder_ = network_->feature_net->parameters();
+  if (options.freeze_features)
+    for (const torch::Tensor& p : encoder_) p.set_requires_grad(false);
+  if (!options.learn.empty()) LearnOnly(network_, options.learn);
+  features_frozen_ = std::none_of(encoder_.begin(), encoder_.end(), [](const torch::Tensor& p) { return p.requires_grad(); });
+  for (const torch::Tensor& p : network_->parameters())
+    if (p.requires_grad()) trained_.push_back(p);
+  adam_.emplace(trained_, torch::optim::AdamOptions(options.lr));
+  for (const torch::Tensor& p : trained_)
+    if (std::none_of(encoder_.begin(), encoder_.end(), [&](const torch::Tensor& e) { return e.is_same(p); })) per_ray_.push_back(p);
+  threads_ = options.step_threads > 0 ? options.step_threads : at::get_num_threads();
+  if (initial_ && options.init_adam) {
+    if (!HasAdamState(*initial_))
+      std::fprintf(stderr, "notice: %s holds no optimizer state (weights only, as `grow` and `average` write them); Adam starts afresh\n",
+                   options.init_checkpoint.c_str());
+    GetAdamState(*initial_, network_, *adam_);
+  }
+  if (resumed_) Resume();
+  fs::create_directories(out_);
+}
+
+void TrainingRun::Resume() {
+  GetWeights(*resumed_, network_, checkpoint_path_.string());
+  GetAdamState(*resumed_, network_, *adam_);
+  generator_.set_state(resumed_->tensors.at("rng/generator"));
+  seconds_before_ = resumed_->meta.value("seconds", 0.0);
+  for (const LogRow& r : ReadLog(log_path_))
+    if (r.step <= step_) log_.push_back(r);
+  for (const auto& v : resumed_->meta.value("validation", json::array())) validation_log_.push_back({v[0], v[1], v[2]});
+  std::cout << "train: resumed " << checkpoint_path_.string() << " at step " << step_ << "\n";
+}
+
+StepDraw TrainingRun::Draw() {
+  StepDraw d;
+  if (options_.data_fraction <= 0) {
+    d.drawn = &scenes_[RandomInt(generator_, scenes_.size())];
+  } else {
+    const bool data = torch::rand({1}, generator_).item<double>() < options_.data_fraction;
+    const std::vector<const TrainingScene*>& list = data ? from_data_ : from_scenes_;
+    d.drawn = list[RandomInt(generator_, list.size())];
+  }
+  const int n = static_cast<int>(d.drawn->views.size());
+  d.target = static_cast<int>(RandomInt(generator_, n));
+  const int v = std::min(n - 1, options_.min_views + static_cast<int>(RandomInt(generator_, options_.max_views - options_.min_views + 1)));
+  d.sources = DrawSources(*d.drawn, d.target, v, options_.pool_factor_max, generator_);
+  d.drawn_sources = d.sources;
+  // --mirror: the step sees the reflected scene. (No draw without the option, so runs without it
+  // draw as they always did.)
+  d.mirror = options_.mirror > 0 && torch::rand({1}, generator_).item<double>() < options_.mirror;
+  if (d.mirror) {
+    d.reflected.name = d.drawn->name;
+    d.reflected.kind = d.drawn->kind;
+    d.reflected.views.push_back(MirroredView(d.drawn->views[d.target]));
+    for (int& source : d.sources) {
+      d.reflected.views.push_back(MirroredView(d.drawn->views[source]));
+      source = static_cast<int>(d.reflected.views.size()) - 1;
+    }
+    d.target = 0;
+  }
+  const TrainingScene& scene = d.scene();
+  const TrainingView& view = scene.views[d.target];
+  const torch::Tensor pick = torch::randint(scene.width() * scene.height(), {options_.batch_rays}, generator_, torch::kLong);
+  d.sample = SamplePixels(view, pick);
+  std::tie(d.near, d.far) = RayRange(view);
+  // The batch's jitter is drawn here for every ray, so that each rank's share of the rays samples
+  // exactly as the whole batch would on one rank (the same draws, in the renderer's order).
+  // --min/max-samples: the step's sample counts (no draw without them, as before the option).
+  d.coarse_samples = config_.coarse_samples, d.fine_samples = config_.fine_samples;
+  if (options_.max_samples > 0) {
+    d.coarse_samples = options_.min_samples + static_cast<int>(RandomInt(generator_, options_.max_samples - options_.min_samples + 1));
+    d.fine_samples = static_cast<int>(std::lround(static_cast<double>(d.coarse_samples) * config_.fine_samples / config_.coarse_samples));
+  }
+  d.coarse_uniforms = torch::rand({options_.batch_rays, d.coarse_samples}, generator_);
+  d.fine_uniforms = d.fine_samples > 0 ? torch::rand({options_.batch_rays, d.fine_samples}, generator_) : torch::Tensor();
+  return d;
+}
+
+SourceViews TrainingRun::Sources(const StepDraw& d) {
+  if (!features_frozen_) {
+    summary_.feature_maps_encoded += static_cast<int64_t>(d.sources.size());
+    return EncodeSources(network_, d.scene(), d.sources, options_.feature_scale);
+  }
+  // A frozen feature net gives a view the same map at every step: each source is encoded on its
+  // own (so a kept map is the very tensor a new encoding would give) and kept while the budget lasts.
+  SourceViews s = StackSources(d.scene(), d.sources, {});
+  std::vector<torch::Tensor> maps;
+  for (size_t k = 0; k < d.sources.size(); ++k) {
+    const FrozenMapKey key{d.drawn, d.drawn_sources[k], d.mirror};
+    if (const auto kept = frozen_maps_.find(key); kept != frozen_maps_.end()) {
+      maps.push_back(kept->second);
+      continue;
+    }
+    torch::NoGradGuard no_grad;
+    torch::Tensor map = network_->feature_net(ResizeForEncoder(s.images.slice(0, k, k + 1), options_.feature_scale));
+    ++summary_.feature_maps_encoded;
+    const int64_t bytes = map.numel() * static_cast<int64_t>(map.element_size());
+    if (frozen_bytes_ + bytes <= options_.frozen_maps_bytes) {
+      frozen_maps_.emplace(key, map);
+      frozen_bytes_ += bytes;
+    }
+    maps.push_back(map);
+  }
+  s.features = torch::cat(maps);
+  return s;
+}
+
+std::pair<double, double> TrainingRun::Step(const StepDraw& d, double lr) {
+  for (auto& group : adam_->param_groups()) static_cast<torch::optim::AdamOptions&>(group.options()).lr(lr);
+  const auto [begin, end] = dist_.Share(options_.batch_rays);
+  auto share = [&, begin = begin, end = end](const torch::Tensor& x) { return x.defined() ? x.slice(0, begin, end) : x; };
+  const torch::Tensor colours = share(d.sample.colours);
+  const SourceViews s = Sources(d);
+  RenderOptions render;
+  render.coarse_samples = d.coarse_samples;
+  render.fine_samples = d.fine_samples;
+  render.inverse_depth = d.scene().kind == SceneKind::kForwardFacing;
+  render.background = RenderBackground(config_, d.scene().background);
+  render.generator = generator_;
+  RayBatch rays = PixelRays(d.scene().views[d.target].tensors, share(d.sample.pixels), d.near, d.far);
+  rays.coarse_uniforms = share(d.coarse_uniforms);
+  rays.fine_uniforms = share(d.fine_uniforms);
+  adam_->zero_grad();
+  torch::Tensor loss, best_rgb;
+  if (threads_ > 1) {
+    const StepOutput o = StepOnThreads(network_, s, rays, colours, render, per_ray_, threads_);
+    loss = o.loss;
+    best_rgb = o.rgb;
+  } else {
+    const RenderOutput result = RenderRays(network_, s, rays, render);
+    loss = RenderLoss(result, colours);
+    loss.backward();
+    best_rgb = result.best().rgb;
+  }
+  dist_.AverageGradients(trained_);
+  adam_->step();
+  return {loss.item<double>(), torch::mse_loss(best_rgb, colours).item<double>()};
+}
+
+// The weights at this step and what they came from: a kept snapshot; Save adds what resuming needs.
+Checkpoint TrainingRun::WeightsNow(double seconds) {
+  Checkpoint c;
+  PutWeights(network_, &c);
+  c.meta = {{"step", step_}, {"seconds", seconds}, {"options", OptionsToJson(options_)}, {"step_threads", threads_}};
+  return c;
+}
+
+void TrainingRun::Save(double seconds) {
+  Checkpoint c = WeightsNow(seconds);
+  PutAdamState(network_, *adam_, &c);
+  c.tensors["rng/generator"] = generator_.get_state();
+  json validation_json = json::array();
+  for (const auto& r : validation_log_) validation_json.push_back({r.step, r.scene, r.psnr});
+  c.meta["validation"] = validation_json;
+  SaveCheckpoint(c, checkpoint_path_);
+  WriteLog(log_path_, log_);
+  PlotLog(out_ / "training_curve.png", log_, validation_log_);
+}
+
+double TrainingRun::Elapsed() const {
+  return seconds_before_ + std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count();
+}
+
+TrainSummary TrainingRun::Loop(const std::vector<TrainingScene>& validation) {
+  g_stop_requested = false;
+  auto previous_int = std::signal(SIGINT, RequestStop);
+  auto previous_term = std::signal(SIGTERM, RequestStop);
+  start_ = std::chrono::steady_clock::now();
+  summary_.first_step = step_;
+  double loss_sum = 0, mse_sum = 0;
+  int in_window = 0;
+  bool stop = false;
+  while (step_ < options_.steps && !stop) {
+    const double lr = LearningRate(options_, step_);
+    const StepDraw d = Draw();
+    ++summary_.coarse_sample_counts[d.coarse_samples];
+    const auto [loss, mse] = Step(d, lr);
+    ++step_;
+    // Loss and error averaged over the ranks; a stop asked of any rank stops all at this step.
+    torch::Tensor stats = torch::tensor({loss, mse, g_stop_requested ? 1.0 : 0.0}, torch::kFloat64);
+    dist_.Sum(stats);
+    stop = stats[2].item<double>() > 0;
+    loss_sum += stats[0].item<double>() / dist_.world_size();
+    mse_sum += stats[1].item<double>() / dist_.world_size();
+    ++in_window;
+    if (step_ % options_.log_every == 0) {
+      const double psnr = -10 * std::log10(mse_sum / in_window);
+      log_.push_back({step_, loss_sum / in_window, psnr, lr, Elapsed()});
+      if (dist_.is_root()) std::printf("train: step %d loss %.5f psnr %.2f lr %.2e %.1f s\n", step_, loss_sum / in_window, psnr, lr, Elapsed());
+      std::fflush(stdout);
+      summary_.last_psnr = psnr;
+      loss_sum = mse_sum = 0;
+      in_window = 0;
+    }
+    if (step_ % options_.validate_every == 0 && dist_.is_root())
+      for (const TrainingScene& held_back : validation) {
+        validation_log_.push_back({step_, held_back.name, Validate(network_, held_back, config_, options_.feature_scale)});
+        std::printf("train: step %d validation (%s) psnr %.2f\n", step_, held_back.name.c_str(), validation_log_.back().psnr);
+      }
+    if (step_ % options_.checkpoint_every == 0 && dist_.is_root()) Save(Elapsed());
+    if (options_.keep_every > 0 && step_ % options_.keep_every == 0 && dist_.is_root())
+      SaveCheckpoint(WeightsNow(Elapsed()), out_ / SnapshotName(step_));
+  }
+  // A resumed run with no step left to take leaves its checkpoint, log and curve as they were.
+  if (dist_.is_root() && (step_ > summary_.first_step || !fs::exists(checkpoint_path_))) Save(Elapsed());
+  std::signal(SIGINT, previous_int);
+  std::signal(SIGTERM, previous_term);
+  summary_.last_step = step_;
+  summary_.seconds = Elapsed();
+  if (stop) std::cout << "train: stopped by signal at step " << step_ << "; checkpoint saved, rerun with --resume\n";
+  return summary_;
+}
+
+}  // namespace
+
+TrainSummary TrainOnScenes(const TrainOptions& options, const std::vector<TrainingScene>& scenes, const std::vector<TrainingScene>& validation) {
+  TrainingRun run(options, scenes);
+  return run.Loop(validation);
+}
+
+}  // namespace sparsenvs

@@ -1,0 +1,87 @@
+#include "pipeline/common/photos.h"
+
+#include <gtest/gtest.h>
+
+#include <exiv2/exiv2.hpp>
+#include <opencv2/imgcodecs.hpp>
+
+#include "io/check.h"
+#include "io/exif.h"
+#include "io/image_io.h"
+#include "tests/test_support.h"
+
+namespace sparsenvs {
+namespace {
+namespace fs = std::filesystem;
+
+void WritePhoto(const fs::path& path, int width, int height, int orientation) {
+  cv::Mat bgr(height, width, CV_8UC3);
+  cv::randu(bgr, 0, 255);
+  cv::imwrite(path.string(), bgr);
+  auto image = Exiv2::ImageFactory::open(path.string());
+  image->readMetadata();
+  Exiv2::ExifData& exif = image->exifData();
+  exif["Exif.Image.Orientation"] = uint16_t(orientation);
+  exif["Exif.Photo.FocalLength"] = Exiv2::Rational(17, 4);  // 4.25 mm
+  exif["Exif.Photo.FocalPlaneXResolution"] = Exiv2::Rational(2000, 1);
+  exif["Exif.Photo.FocalPlaneYResolution"] = Exiv2::Rational(1000, 1);
+  exif["Exif.Photo.FocalPlaneResolutionUnit"] = uint16_t(4);  // px per mm
+  exif["Exif.Photo.PixelXDimension"] = uint32_t(width);
+  exif["Exif.Photo.PixelYDimension"] = uint32_t(height);
+  image->writeMetadata();
+}
+
+TEST(DownscaleTest, KeepsTheFocalPriorAtTheNewSize) {
+  testing::TempDir dir;
+  fs::create_directories(dir / "in");
+  WritePhoto(dir / "in/a.jpg", 400, 200, 1);
+  WritePhoto(dir / "in/b rotated.jpg", 400, 200, 6);  // displayed as 200 x 400
+  DownscaleOptions options;
+  options.images = (dir / "in").string();
+  options.out = (dir / "out").string();
+  options.max_size = 100;
+  ASSERT_EQ(DownscalePhotos(options).size(), 2u);
+
+  const cv::Mat a = LoadImageRgb(dir / "out/a.jpg");
+  EXPECT_EQ(a.cols, 100);
+  EXPECT_EQ(a.rows, 50);
+  // Before: 4.25 mm x 2 px/um... = 4.25 x 2000 px/mm = 8500 px at 400 wide; after: a quarter.
+  const ExifInfo before = ReadExif(dir / "in/a.jpg");
+  const ExifInfo after = ReadExif(dir / "out/a.jpg");
+  EXPECT_NEAR(FocalFromExif(before, 400, 200).focal_px, 8500, 1e-6);
+  EXPECT_NEAR(FocalFromExif(after, 100, 50).focal_px, 8500.0 / 4, 1e-3);
+
+  // The rotated photo is written upright (orientation 1), its x axis was the stored y axis whose
+  // density is 1000 px/mm: focal 4.25 x 1000 x (50 / 200).
+  const cv::Mat b = LoadImageRgb(dir / "out/b rotated.jpg");
+  EXPECT_EQ(b.cols, 50);
+  EXPECT_EQ(b.rows, 100);
+  const ExifInfo rotated = ReadExif(dir / "out/b rotated.jpg");
+  EXPECT_EQ(rotated.orientation, 1);
+  EXPECT_NEAR(FocalFromExif(rotated, 50, 100).focal_px, 4.25 * 1000 * 50 / 200, 1e-3);
+  for (const auto& entry : fs::directory_iterator(dir / "out"))
+    EXPECT_EQ(entry.path().filename().string().find(".partial"), std::string::npos);
+}
+
+TEST(DownscaleTest, RefusesEmptyFoldersAndOverwritingTheOriginals) {
+  testing::TempDir dir;
+  fs::create_directories(dir / "empty");
+  testing::WriteBytes(dir / "empty/notes.txt", "x");
+  DownscaleOptions options;
+  options.images = (dir / "empty").string();
+  options.out = (dir / "out").string();
+  EXPECT_THROW(DownscalePhotos(options), Error);
+  options.out = options.images;
+  EXPECT_THROW(options.Check(), Error);
+  // A corrupt photo stops the run before anything is written.
+  fs::create_directories(dir / "mixed");
+  WritePhoto(dir / "mixed/a.jpg", 64, 64, 1);
+  testing::WriteBytes(dir / "mixed/b.jpg", "not a jpeg");
+  options.images = (dir / "mixed").string();
+  options.out = (dir / "out2").string();
+  EXPECT_THROW(DownscalePhotos(options), Error);
+  EXPECT_FALSE(fs::exists(dir / "out2"));
+}
+
+}  // namespace
+}  // namespace sparsenvs

@@ -1,0 +1,316 @@
+// The evaluation protocol on a generated LLFF scene: which views, which sources, what is written.
+#include "pipeline/eval/evaluate.h"
+
+#include <gtest/gtest.h>
+
+#include <Eigen/Core>
+#include <Eigen/Geometry>
+#include <algorithm>
+#include <sstream>
+#include <nlohmann/json.hpp>
+#include <opencv2/core.hpp>
+
+#include "io/atomic_file.h"
+#include "io/check.h"
+#include "pipeline/eval/bench.h"
+#include "pipeline/render/checkpoint.h"
+#include "pipeline/common/metrics.h"
+#include "pipeline/eval/protocol.h"
+#include "pipeline/render/render_image.h"
+#include "tests/model/network_fixtures.h"
+#include "tests/pipeline/tiny_weights.h"
+#include "tests/test_support.h"
+
+namespace sparsenvs {
+namespace {
+
+// proc(5): the "cpu" line of /proc/stat holds user, nice, system, idle, iowait, irq, softirq,
+// steal, guest and guest_nice, in ticks; guest time is already counted in user and nice.
+TEST(BenchTest, CpuStealIsTheStealTicksShareOfAllTicks) {
+  const CpuTimes a = ParseCpuLine("cpu  8219940 5341294 1537652 1470564 6033 0 3070 68881 0 0");
+  EXPECT_DOUBLE_EQ(a.total, 8219940.0 + 5341294 + 1537652 + 1470564 + 6033 + 0 + 3070 + 68881);
+  EXPECT_DOUBLE_EQ(a.steal, 68881);
+  const CpuTimes b = ParseCpuLine("cpu  8221109 5341294 1537674 1470918 6033 0 3076 69354 5 0");
+  // 10 s on 2 cores: 1169 user, 22 system, 354 idle, 6 softirq and 473 stolen ticks.
+  EXPECT_NEAR(StealShare(a, b), 473.0 / (1169 + 22 + 354 + 6 + 473), 1e-12);
+  EXPECT_EQ(ParseCpuLine("cpu0 1 2 3 4 5 6 7 8").total, 0);  // one core's line, not the sum
+  EXPECT_EQ(ParseCpuLine("cpu 1 2 3").total, 0);
+  EXPECT_EQ(StealShare(CpuTimes{}, b), -1);
+  EXPECT_EQ(StealShare(b, b), -1);
+  const CpuTimes now = ReadCpuTimes();  // Linux: readable, steal within the total
+  EXPECT_GT(now.total, 0);
+  EXPECT_LE(now.steal, now.total);
+}
+
+TEST(BenchTest, EveryConfigurationGetsARowAgainstTheBaseline) {
+  testing::TempDir dir;
+  testing::WriteSyntheticLlffScene(dir / "scene", 10, 256, 192, 8);  // images_8: 32 x 24
+  BenchOptions o;
+  o.scene = (dir / "scene").string();
+  o.checkpoint = testing::SaveTinyCheckpoint((dir / "tiny.ckpt").string());  // 6 coarse + 4 fine samples
+  o.out = (dir / "bench").string();
+  o.sweeps = {"coarse=3,12"};
+  o.configs = {"render_scale=0.5;fine=0"};
+  Bench(o);
+  std::istringstream csv(ReadFile(dir / "bench/bench.csv"));
+  std::string line;
+  std::getline(csv, line);
+  EXPECT_EQ(line, "config,psnr,ssim,seconds_per_view,rays_per_second,samples_per_ray,peak_memory_mb,speedup,psnr_change,pareto,cpu_steal");
+  std::vector<std::vector<std::string>> rows;
+  while (std::getline(csv, line)) {
+    std::vector<std::string> fields;
+    std::istringstream in(line);
+    for (std::string f; std::getline(in, f, ',');) fields.push_back(f);
+    rows.push_back(fields);
+  }
+  ASSERT_EQ(rows.size(), 4u);
+  EXPECT_EQ(rows[0][0], "\"baseline\"");
+  EXPECT_EQ(rows[1][0], "\"coarse=3\"");
+  EXPECT_EQ(rows[3][0], "\"render_scale=0.5;fine=0\"");
+  EXPECT_DOUBLE_EQ(std::stod(rows[0][7]), 1);  // the baseline's speed-up and PSNR change
+  EXPECT_DOUBLE_EQ(std::stod(rows[0][8]), 0);
+  // Samples per ray follow the sample counts (coarse + fine, less the few no source sees).
+  EXPECT_LE(std::stod(rows[0][5]), 10);
+  EXPECT_GT(std::stod(rows[0][5]), 7);
+  EXPECT_LE(std::stod(rows[1][5]), 7);
+  EXPECT_GT(std::stod(rows[2][5]), std::stod(rows[0][5]));
+  EXPECT_LE(std::stod(rows[3][5]), 6);
+  for (const auto& row : rows) {
+    ASSERT_EQ(row.size(), 11u);
+    EXPECT_NEAR(std::stod(row[8]), std::stod(row[1]) - std::stod(rows[0][1]), 1e-4);
+    EXPECT_NEAR(std::stod(row[7]), std::stod(rows[0][3]) / std::stod(row[3]), 1e-3 * std::stod(row[7]));
+    const double steal = std::stod(row[10]);
+    EXPECT_GE(steal, 0);
+    EXPECT_LE(steal, 1);
+  }
+  EXPECT_TRUE(std::filesystem::exists(dir / "bench/bench.png"));
+  EXPECT_NE(ReadFile(dir / "bench/profile.csv").find("view_fusion"), std::string::npos);
+}
+
+TEST(EvaluateTest, LlffProtocolRendersEveryEighthViewFromItsThreeNearest) {
+  testing::TempDir dir;
+  const auto rows = testing::WriteSyntheticLlffScene(dir / "scene", 10, 256, 192, 8);  // images_8: 32 x 24
+  NetworkConfig c;
+  c.enc_channels_1 = 8, c.enc_channels_2 = 8, c.enc_channels_3 = 8, c.enc_channels_4 = 16;
+  c.feature_transformer_layers = 1, c.feature_transformer_heads = 2, c.feature_dim = 8;
+  c.fusion_dim = 8, c.fusion_layers = 1, c.fusion_heads = 2, c.ray_heads = 2;
+  c.density_hidden = 8, c.color_hidden = 8, c.coarse_samples = 6, c.fine_samples = 4;
+  Network network(c);
+  Checkpoint checkpoint;
+  PutWeights(network, &checkpoint);
+  SaveCheckpoint(checkpoint, dir / "tiny.ckpt");
+
+  EvalOptions o;
+  o.scene = (dir / "scene").string();
+  o.protocol = "llff";
+  o.checkpoint = (dir / "tiny.ckpt").string();
+  o.out = (dir / "eval").string();
+  const EvalSummary s = Evaluate(o);
+  EXPECT_EQ(s.views, 2);  // img_000 and img_008
+  EXPECT_TRUE(std::isfinite(s.psnr));
+  const auto metrics = nlohmann::json::parse(ReadFile(dir / "eval/metrics.json"));
+  EXPECT_EQ(metrics["per_view"][0]["view"], "img_000.png");
+  EXPECT_EQ(metrics["per_view"][1]["view"], "img_008.png");
+  // Sources: the three non-test views (not 0, not 8) whose centres (row entries 3, 8, 13) are
+  // nearest to img_008's, nearest first.
+  auto centre = [&](int i) { return Eigen::Vector3d(rows[i][3], rows[i][8], rows[i][13]); };
+  std::vector<std::pair<double, int>> by_distance;
+  for (int i = 1; i < 10; ++i)
+    if (i != 8) by_distance.emplace_back((centre(i) - centre(8)).norm(), i);
+  std::sort(by_distance.begin(), by_distance.end());
+  char expected[64];
+  std::snprintf(expected, sizeof(expected), "img_%03d.png img_%03d.png img_%03d.png", by_distance[0].second, by_distance[1].second,
+                by_distance[2].second);
+  EXPECT_EQ(metrics["per_view"][1]["sources"], expected);
+  EXPECT_EQ(metrics["resolution"][0], 32);
+  EXPECT_TRUE(metrics["complete_protocol"].get<bool>());
+  for (const char* f : {"views/img_000_render.png", "views/img_000_truth.png", "views/img_008_depth.png", "per_view.csv"})
+    EXPECT_TRUE(std::filesystem::exists(dir / "eval" / f)) << f;
+
+  // Sources encoded at half their size: coarser feature maps, another render, the same images scored.
+  o.feature_scale = 0.5;
+  o.out = (dir / "half").string();
+  const EvalSummary half = Evaluate(o);
+  const auto half_metrics = nlohmann::json::parse(ReadFile(dir / "half/metrics.json"));
+  EXPECT_EQ(half_metrics["feature_scale"], 0.5);
+  EXPECT_EQ(half_metrics["resolution"][0], 32);
+  EXPECT_NE(half.psnr, s.psnr);
+  o.feature_scale = 0;
+  EXPECT_THROW(o.Check(), Error);
+  o.feature_scale = 2;  // enlarged (bilinear): finer feature maps than the image's own
+  EXPECT_NO_THROW(o.Check());
+  o.feature_scale = 5;
+  EXPECT_THROW(o.Check(), Error);
+}
+
+// Five cameras around a target at the origin looking down +z: two near it but turned away (20°,
+// 30°), two far from it looking almost its way (0°, 1°). The LLFF protocol ranks by centre
+// distance and the Blender one by angle, whatever kind the scene was classified as; other callers
+// rank by the kind.
+TEST(EvaluateTest, ProtocolSourcesFollowTheProtocolWhateverTheScenesKind) {
+  auto camera = [](const Eigen::Vector3d& centre, double yaw_deg) {
+    TrainingView v;
+    v.cam_from_world.rotation = Eigen::AngleAxisd(yaw_deg * M_PI / 180, Eigen::Vector3d::UnitY()).toRotationMatrix();
+    v.cam_from_world.centre = centre;
+    return v;
+  };
+  ProtocolScene p;
+  p.data.kind = SceneKind::kObject;
+  p.data.views = {camera({0, 0, 0}, 0), camera({0.1, 0, 0}, 20), camera({0, 0, 5}, 0), camera({0.2, 0, 0}, 30), camera({5, 0, 0}, 1)};
+  p.test = {0};
+  p.train = {1, 2, 3, 4};
+  p.llff = true;
+  EXPECT_EQ(p.SourcesFor(0, 2), (std::vector<int>{1, 3}));
+  p.llff = false;
+  EXPECT_EQ(p.SourcesFor(0, 2), (std::vector<int>{2, 4}));
+  EXPECT_EQ(NearestViews(p.data, 0, p.train, 2), (std::vector<int>{2, 4}));
+  p.data.kind = SceneKind::kForwardFacing;
+  EXPECT_EQ(NearestViews(p.data, 0, p.train, 2), (std::vector<int>{1, 3}));
+  EXPECT_EQ(p.SourcesFor(0, 2), (std::vector<int>{2, 4}));  // still Blender
+}
+
+// Sources encoded above their size: the feature maps grow with the enlarged input (H/4 of it).
+TEST(EvaluateTest, AFeatureScaleAboveOneGivesFinerFeatureMaps) {
+  testing::TempDir dir;
+  testing::WriteSyntheticLlffScene(dir / "scene", 10, 256, 192, 8);  // images_8: 32 x 24
+  const ProtocolScene p = LoadProtocolScene((dir / "scene").string(), "llff");
+  torch::manual_seed(0);
+  Network network(testing::TinyStageConfig());
+  network->eval();
+  FeatureCache cache;
+  const SourceViews one = cache.Sources(network, p.data, {1, 2}, 1);
+  const SourceViews two = cache.Sources(network, p.data, {1, 2}, 2);
+  ASSERT_EQ(one.features.dim(), 4);
+  EXPECT_EQ(one.features.size(2), 6);   // 24 / 4
+  EXPECT_EQ(one.features.size(3), 8);   // 32 / 4
+  EXPECT_EQ(two.features.size(2), 12);  // 48 / 4
+  EXPECT_EQ(two.features.size(3), 16);  // 64 / 4
+}
+
+// Averaging a render with the flipped render of the mirrored scene makes the result exactly
+// mirror-equivariant, whatever the weights: the average for the mirrored scene must be the mirror
+// image of the average for the scene, while the plain renders of a random network are not.
+TEST(EvaluateTest, MirrorAveragedRendersOfAMirroredSceneAreMirrorImages) {
+  testing::TempDir dir;
+  testing::WriteSyntheticLlffScene(dir / "scene", 10, 256, 192, 8);
+  const ProtocolScene p = LoadProtocolScene((dir / "scene").string(), "llff");
+  TrainingScene mirrored = p.data;
+  for (TrainingView& v : mirrored.views) v = MirroredView(v);
+  torch::manual_seed(0);
+  Network network(testing::TinyStageConfig());
+  network->eval();
+  const int target = p.test.back();
+  const std::vector<int> sources = p.SourcesFor(target);
+  ProtocolConfig config;
+  config.render.coarse_samples = 6;
+  config.render.fine_samples = 4;
+  config.render.inverse_depth = true;
+  // Max |a - flip(b)| over the image.
+  auto flipped_gap = [](const cv::Mat& a, const cv::Mat& b) {
+    cv::Mat f;
+    cv::flip(b, f, 1);
+    return cv::norm(a, f, cv::NORM_INF);
+  };
+  auto render = [&](const TrainingScene& scene, bool average) {
+    FeatureCache cache;
+    config.mirror_average = average;
+    return RenderTarget(network, scene, target, sources, config, &cache);
+  };
+  const ViewResult plain = render(p.data, false), plain_mirrored = render(mirrored, false);
+  const ViewResult average = render(p.data, true), average_mirrored = render(mirrored, true);
+  const double plain_gap = flipped_gap(plain.rgb, plain_mirrored.rgb);
+  EXPECT_GT(plain_gap, 3e-4);  // a random network is not symmetric
+  EXPECT_LT(flipped_gap(average.rgb, average_mirrored.rgb), plain_gap / 100);
+  EXPECT_LT(flipped_gap(average.depth, average_mirrored.depth), 1e-4 * p.data.views[target].far);
+  // The average is the mean of the plain render and the flipped plain render of the mirror.
+  cv::Mat flipped;
+  cv::flip(plain_mirrored.rgb, flipped, 1);
+  const cv::Mat expected = 0.5 * (plain.rgb + flipped);
+  EXPECT_LT(cv::norm(average.rgb, expected, cv::NORM_INF), 1e-5);
+  // The scores are of the averaged image against the unflipped truth.
+  EXPECT_NEAR(average.psnr, Psnr(average.rgb, average.truth), 1e-9);
+}
+
+TEST(EvaluateTest, ATargetIsCompositedOnlyWhereTheWeightsAndTheSceneBothHaveABackground) {
+  testing::TempDir dir;
+  testing::WriteSyntheticLlffScene(dir / "scene", 10, 128, 96, 8);
+  const ProtocolScene p = LoadProtocolScene((dir / "scene").string(), "llff");
+  torch::manual_seed(0);
+  Network network(testing::TinyStageConfig());
+  network->eval();
+  const int target = p.test.back();
+  ProtocolConfig config;
+  config.render.coarse_samples = 6;
+  config.render.fine_samples = 4;
+  auto render = [&](const TrainingScene& scene, bool composite) {
+    network->config.composite_background = composite;
+    FeatureCache cache;
+    return RenderTarget(network, scene, target, p.SourcesFor(target), config, &cache).rgb;
+  };
+  TrainingScene grey = p.data;
+  grey.background = std::array<float, 3>{0.5f, 0.5f, 0.5f};
+  const cv::Mat plain = render(p.data, false);
+  // Weights trained on black: only a ray that no source sees, black without a background, takes it.
+  const cv::Mat unseen = render(grey, false);
+  int taken = 0;
+  for (int y = 0; y < plain.rows; ++y)
+    for (int x = 0; x < plain.cols; ++x) {
+      const cv::Vec3f a = plain.at<cv::Vec3f>(y, x), b = unseen.at<cv::Vec3f>(y, x);
+      if (a == b) continue;
+      EXPECT_EQ(a, cv::Vec3f(0, 0, 0)) << x << "," << y;
+      EXPECT_EQ(b, cv::Vec3f(0.5f, 0.5f, 0.5f)) << x << "," << y;
+      ++taken;
+    }
+  EXPECT_LT(taken, plain.rows * plain.cols / 4);
+  EXPECT_EQ(cv::norm(plain, render(p.data, true), cv::NORM_INF), 0);     // a scene without a background
+  const cv::Mat composited = render(grey, true);
+  double lowest, highest;
+  const cv::Mat added = composited - plain;
+  cv::minMaxLoc(added.reshape(1), &lowest, &highest);
+  EXPECT_GE(lowest, -1e-6);   // the background only adds ...
+  EXPECT_GT(highest, 1e-3);   // ... where a ray is left partly transparent
+  EXPECT_LE(highest, 0.5 + 1e-6);
+}
+
+// RenderImage renders its tiles on every LibTorch thread at once. The reference is the same image
+// rendered as one batch of rays on one thread: a tile written to the wrong rows, or two threads
+// sharing state, would differ from it.
+TEST(RenderImageTest, TilesOnTwoThreadsGiveTheImageOfOneBatchOnOneThread) {
+  fixtures::Fixture f = fixtures::Build(3);
+  f.network->eval();
+  const int width = 20, height = 16;
+  CameraTensors camera;
+  camera.intrinsics = torch::tensor({{1.2 * width, 0.0, width / 2.0}, {0.0, 1.2 * width, height / 2.0}, {0.0, 0.0, 1.0}});
+  fixtures::LookAt(torch::tensor({0.3, 0.2, -4.0}), torch::zeros({3}), &camera.rotation, &camera.translation);
+  RenderOptions options;
+  options.coarse_samples = 8, options.fine_samples = 8, options.inverse_depth = false;
+  const double near = 2.5, far = 6.0;
+
+  RenderOutput whole;
+  {
+    const fixtures::ThreadCount one(1);
+    torch::NoGradGuard no_grad;
+    whole = RenderRays(f.network, f.sources, PixelRays(camera, AllPixels(width, height), near, far), options);
+  }
+  std::vector<double> progress;
+  RenderedImage tiled;
+  {
+    const fixtures::ThreadCount two(2);
+    tiled = RenderImage(f.network, f.sources, camera, width, height, near, far, options, 16, [&](double p) { progress.push_back(p); });
+  }
+
+  const cv::Mat rgb = TensorToImage(whole.best().rgb.clamp(0, 1).view({height, width, 3}));
+  torch::Tensor depth = whole.best().depth.contiguous();
+  const cv::Mat depth_image(height, width, CV_32F, depth.data_ptr<float>());
+  EXPECT_LT(cv::norm(tiled.rgb, rgb, cv::NORM_INF), 1e-5);
+  EXPECT_LT(cv::norm(tiled.depth, depth_image, cv::NORM_INF), 1e-4);
+  EXPECT_GT(whole.best().rgb.std().item<double>(), 1e-3) << "a constant image would not show misplaced tiles";
+  EXPECT_NEAR(tiled.samples_per_ray, whole.samples_per_ray, 1e-9);
+  // 320 rays in tiles of 16: one report per tile, rising to 1.
+  ASSERT_EQ(progress.size(), 20u);
+  EXPECT_TRUE(std::is_sorted(progress.begin(), progress.end()));
+  EXPECT_DOUBLE_EQ(progress.back(), 1.0);
+}
+
+}  // namespace
+}  // namespace sparsenvs

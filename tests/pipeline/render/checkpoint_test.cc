@@ -1,0 +1,79 @@
+// Checkpoint files: they round-trip, damaged ones are refused naming the file, and config fields
+// added later read as what older weights were trained with.
+#include "pipeline/render/checkpoint.h"
+
+#include <gtest/gtest.h>
+
+#include <string>
+
+#include "io/atomic_file.h"
+#include "io/check.h"
+#include "tests/model/network_fixtures.h"
+#include "tests/test_support.h"
+
+namespace sparsenvs {
+namespace {
+namespace fs = std::filesystem;
+
+TEST(CheckpointTest, RoundTripsAndRejectsDamage) {
+  testing::TempDir dir;
+  NetworkConfig config = fixtures::TinyConfig();
+  config.fusion = "mha";
+  config.use_class_token = false;
+  Network network(config);
+  Checkpoint c;
+  PutWeights(network, &c);
+  c.meta = {{"step", 7}};
+  c.tensors["extra/int"] = torch::arange(5, torch::kInt64);
+  SaveCheckpoint(c, dir / "a.ckpt");
+  const Checkpoint back = LoadCheckpoint(dir / "a.ckpt");
+  EXPECT_EQ(back.config.fusion, "mha");
+  EXPECT_FALSE(back.config.use_class_token);
+  EXPECT_EQ(back.meta["step"], 7);
+  EXPECT_TRUE(torch::equal(back.tensors.at("extra/int"), c.tensors.at("extra/int")));
+  Network loaded = NetworkFromCheckpoint(back, "a.ckpt");
+  for (const auto& p : network->named_parameters()) EXPECT_TRUE(torch::equal(p.value(), loaded->named_parameters()[p.key()]));
+
+  const std::string bytes = ReadFile(dir / "a.ckpt");
+  auto expect_rejected = [&](const std::string& damaged, const std::string& mention) {
+    testing::WriteBytes(dir / "bad.ckpt", damaged);
+    try {
+      LoadCheckpoint(dir / "bad.ckpt");
+      ADD_FAILURE() << "accepted: " << mention;
+    } catch (const Error& e) {
+      EXPECT_NE(std::string(e.what()).find(mention), std::string::npos) << e.what();
+      EXPECT_NE(std::string(e.what()).find("bad.ckpt"), std::string::npos) << e.what();
+    }
+  };
+  expect_rejected("", "bad magic");
+  expect_rejected("PK\x03\x04 zip archive from torch::save", "bad magic");
+  expect_rejected(bytes.substr(0, bytes.size() - 10), "truncated");
+  expect_rejected(bytes.substr(0, 40), "truncated");
+  std::string version = bytes;
+  const size_t at = version.find("\"version\":1");
+  ASSERT_NE(at, std::string::npos);
+  version.replace(at, 11, "\"version\":9");
+  expect_rejected(version, "version 9");
+  // Weights for a different architecture are refused with the parameter's name.
+  NetworkConfig other = config;
+  other.density_hidden = 12;
+  Network wrong(other);
+  EXPECT_THROW(GetWeights(back, wrong, "a.ckpt"), Error);
+}
+
+TEST(CheckpointTest, ConfigFieldsAddedLaterDefaultToWhatOlderWeightsWereTrainedWith) {
+  NetworkConfig config;
+  config.composite_background = true;
+  nlohmann::json j = ConfigToJson(config);
+  EXPECT_TRUE(ConfigFromJson(j, "c").composite_background);
+  j.erase("composite_background");
+  EXPECT_FALSE(ConfigFromJson(j, "c").composite_background);
+  j.erase("fusion_dim");  // a field every checkpoint has had
+  testing::ExpectError([&] { ConfigFromJson(j, "c.ckpt"); }, "c.ckpt: network config has no 'fusion_dim'");
+  // The shipped weights predate the field: they composite nothing, as they were trained.
+  const Checkpoint shipped = LoadCheckpoint(fs::path(SPARSENVS_SOURCE_DIR) / "examples/weights/default/latest.ckpt");
+  EXPECT_FALSE(shipped.config.composite_background);
+}
+
+}  // namespace
+}  // namespace sparsenvs

@@ -1,0 +1,189 @@
+// sfm + normalize on the shipped example photos against the LLFF release's poses for the same
+// photos, and the bad inputs that must be refused before anything is written.
+#include <gtest/gtest.h>
+
+#include <Eigen/Geometry>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include "io/atomic_file.h"
+#include "io/camera.h"
+#include "io/colmap_model.h"
+#include "io/image_io.h"
+#include "io/llff.h"
+#include "io/scene.h"
+#include "io/workspace.h"
+#include "pipeline/sfm/pose_error.h"
+#include "tests/test_support.h"
+
+namespace sparsenvs {
+namespace {
+namespace fs = std::filesystem;
+using testing::RunCli;
+
+TEST(SfmTest, ThreeExamplePhotosGiveTheReferencePoses) {
+  if (!testing::HaveProgram("colmap")) {
+    if (std::getenv("SPARSENVS_REQUIRE_DATA")) FAIL() << "colmap is not installed (bash scripts/setup.sh)";
+    GTEST_SKIP() << "colmap is not installed; run bash scripts/setup.sh";
+  }
+  testing::TempDir dir;
+  const fs::path example = fs::path(SPARSENVS_SOURCE_DIR) / "examples/fern3";
+  auto r = RunCli({"sfm", "--images", (example / "images").string(), "--workspace", (dir / "ws").string()});
+  ASSERT_EQ(r.status, 0) << r.err;
+  EXPECT_NE(r.out.find("registered 3/3"), std::string::npos) << r.out;
+  r = RunCli({"normalize", "--workspace", (dir / "ws").string()});
+  ASSERT_EQ(r.status, 0) << r.err;
+  for (const char* log : {"feature_extractor", "exhaustive_matcher", "mapper"})
+    EXPECT_TRUE(fs::exists(dir / "ws/colmap/logs" / (std::string(log) + ".log"))) << log;
+
+  const Scene estimated = ReadSceneJson(dir / "ws/scene/cameras.json");
+  const Scene reference = LoadLlffScene(example, 1);
+  ASSERT_EQ(estimated.views.size(), 3u);
+  ASSERT_EQ(estimated.views[0].name, reference.views[0].name);
+  for (const PoseError& e : ComparePoses(estimated, reference)) {
+    std::printf("%s: rotation error %.3f deg, centre error %.2f %% of extent, focal error %.3f %%\n", e.name.c_str(), e.rotation_deg,
+                e.centre_percent, e.focal_percent);
+    EXPECT_LT(e.rotation_deg, 2.0) << e.name;
+    EXPECT_LT(e.centre_percent, 5.0) << e.name;
+    EXPECT_LT(e.focal_percent, 2.0) << e.name;
+  }
+  // LLFF bounds in the normalized frame: the smallest near is 1 / 0.75.
+  double min_near = INFINITY;
+  for (const SceneView& v : estimated.views) min_near = std::min(min_near, v.near);
+  EXPECT_NEAR(min_near, 1 / 0.75, 1e-9);
+  EXPECT_EQ(ReadFile(dir / "ws/scene/poses_bounds.npy").size(), 80u + 3 * 17 * 8);
+
+  // The held-out photo registers into the fixed model: the sources do not move, and its pose
+  // matches the reference as well as theirs do.
+  const ColmapModel before = ReadColmapModel(dir / "ws/colmap/sparse/0");
+  r = RunCli({"register", "--workspace", (dir / "ws").string(), "--images", (example / "holdout/images").string()});
+  ASSERT_EQ(r.status, 0) << r.err;
+  const ColmapModel after = ReadColmapModel(dir / "ws/colmap/sparse/0");
+  ASSERT_EQ(after.images.size(), 4u);
+  for (const auto& [id, image] : before.images) {
+    EXPECT_EQ(after.images.at(id).qvec, image.qvec) << image.name;
+    EXPECT_EQ(after.images.at(id).tvec, image.tvec) << image.name;
+  }
+  ASSERT_EQ(RunCli({"normalize", "--workspace", (dir / "ws").string()}).status, 0);
+  const Scene with_holdout = ReadSceneJson(dir / "ws/scene/cameras.json");
+  ASSERT_EQ(with_holdout.Split("test").size(), 1u);
+  EXPECT_EQ(with_holdout.Split("test")[0]->name, "IMG_4032.JPG");
+  Scene all_reference = reference;
+  all_reference.views.push_back(LoadLlffScene(example / "holdout", 1).views[0]);
+  for (const PoseError& e : ComparePoses(with_holdout, all_reference)) {
+    std::printf("with holdout %s: rotation error %.3f deg, centre error %.2f %%\n", e.name.c_str(), e.rotation_deg, e.centre_percent);
+    EXPECT_LT(e.rotation_deg, 2.0) << e.name;
+    EXPECT_LT(e.centre_percent, 5.0) << e.name;
+  }
+}
+
+void ExpectPosesOf(const fs::path& ws, const Scene& truth, double max_rotation_deg, double max_centre_percent) {
+  ASSERT_EQ(RunCli({"normalize", "--workspace", ws.string()}).status, 0);
+  const Scene estimated = ReadSceneJson(ws / "scene/cameras.json");
+  ASSERT_EQ(estimated.views.size(), truth.views.size());
+  for (const PoseError& e : ComparePoses(estimated, truth)) {
+    std::printf("  %s: rotation %.3f deg (relative %.3f), centre %.3f %% of extent, focal %.3f %%\n", e.name.c_str(), e.rotation_deg,
+                e.relative_rotation_deg, e.centre_percent, e.focal_percent);
+    EXPECT_LT(e.rotation_deg, max_rotation_deg) << e.name;
+    EXPECT_LT(e.relative_rotation_deg, max_rotation_deg) << e.name;
+    if (truth.views.size() > 2) {  // a pair has no centre error to speak of: its baseline's direction is all there is
+      EXPECT_LT(e.centre_percent, max_centre_percent) << e.name;
+    }
+  }
+}
+
+bool HaveColmap() {
+  if (testing::HaveProgram("colmap")) return true;
+  if (std::getenv("SPARSENVS_REQUIRE_DATA")) ADD_FAILURE() << "colmap is not installed (bash scripts/setup.sh)";
+  return false;
+}
+
+// COLMAP's mapper and our few-view solver, each on its own, recover the known cameras of three
+// rendered photos; the solver also places a pair, where only rotations and the baseline's direction exist.
+TEST(SfmTest, ProceduralSceneGivesItsKnownCamerasWithEitherMapper) {
+  if (!HaveColmap()) GTEST_SKIP() << "colmap is not installed; run bash scripts/setup.sh";
+  testing::TempDir dir;
+  const Scene truth = testing::WriteRoomCornerPhotos(dir / "three", 3);
+  for (const std::string mapper : {"colmap", "own"}) {
+    SCOPED_TRACE(mapper);
+    const fs::path ws = dir / ("ws_" + mapper);
+    const auto r = RunCli({"sfm", "--images", (dir / "three").string(), "--workspace", ws.string(), "--focal-px", "560", "--mapper", mapper});
+    ASSERT_EQ(r.status, 0) << r.err;
+    EXPECT_NE(r.out.find("registered 3/3"), std::string::npos) << r.out;
+    std::printf("%s", r.out.c_str());
+    ExpectPosesOf(ws, truth, 0.2, 0.5);
+  }
+
+  // COLMAP's mapper made to give up (no initial pair can have that many inliers): with --mapper
+  // colmap that is an error that names the log and keeps the earlier model; auto falls back.
+  const fs::path ws = dir / "ws_colmap";
+  const auto images_before = testing::Snapshot(ws / "images");
+  const auto model_before = testing::Snapshot(ws / "colmap/sparse");
+  auto r = RunCli({"sfm", "--images", (dir / "three").string(), "--workspace", ws.string(), "--focal-px", "560", "--mapper", "colmap",
+                   "--init-min-num-inliers", "100000"});
+  EXPECT_EQ(r.status, 1);
+  EXPECT_NE(r.err.find("colmap.failed/logs/mapper.log"), std::string::npos) << r.err;
+  EXPECT_EQ(std::count(r.err.begin(), r.err.end(), '\n'), 1) << r.err;
+  EXPECT_TRUE(fs::exists(ws / "colmap.failed/logs/mapper.log"));
+  EXPECT_EQ(testing::Snapshot(ws / "images"), images_before);
+  EXPECT_EQ(testing::Snapshot(ws / "colmap/sparse"), model_before);
+  r = RunCli({"sfm", "--images", (dir / "three").string(), "--workspace", ws.string(), "--focal-px", "560", "--init-min-num-inliers", "100000"});
+  ASSERT_EQ(r.status, 0) << r.err;
+  EXPECT_NE(r.out.find("few-view solver registered 3/3"), std::string::npos) << r.out;
+  EXPECT_NE(r.err.find("colmap mapper"), std::string::npos) << "the fallback is announced: " << r.err;
+  EXPECT_FALSE(fs::exists(ws / "colmap.failed")) << "a successful run clears the failed one";
+  const std::string manifest = ReadFile(ws / "manifest.json");
+  EXPECT_NE(manifest.find("by the few-view solver (colmap mapper"), std::string::npos);
+  ExpectPosesOf(ws, truth, 0.2, 0.5);
+
+  const Scene pair = testing::WriteRoomCornerPhotos(dir / "two", 2);
+  r = RunCli({"sfm", "--images", (dir / "two").string(), "--workspace", (dir / "ws_pair").string(), "--focal-px", "560", "--mapper", "own"});
+  ASSERT_EQ(r.status, 0) << r.err;
+  std::printf("%s", r.out.c_str());
+  ExpectPosesOf(dir / "ws_pair", pair, 0.2, 0.5);
+}
+
+TEST(SfmTest, RefusesBadPhotoFoldersBeforeWritingAnything) {
+  testing::TempDir dir;
+  cv::Mat image(48, 64, CV_8UC3);
+  cv::randu(image, 0, 255);
+  const fs::path ws = dir / "ws";
+  auto expect_refused = [&](const fs::path& images, const std::string& mention) {
+    const auto r = RunCli({"sfm", "--images", images.string(), "--workspace", ws.string()});
+    EXPECT_EQ(r.status, 1) << r.err;
+    EXPECT_NE(r.err.find(mention), std::string::npos) << r.err;
+    EXPECT_EQ(std::count(r.err.begin(), r.err.end(), '\n'), 1) << r.err;
+    EXPECT_FALSE(fs::exists(ws)) << "nothing may be written for " << mention;
+  };
+  fs::create_directories(dir / "empty");
+  expect_refused(dir / "empty", "holds no images");
+  expect_refused(dir / "missing", "not a folder of photos");
+  fs::create_directories(dir / "one");
+  cv::imwrite((dir / "one/a.png").string(), image);
+  expect_refused(dir / "one", "needs at least 2");
+  fs::create_directories(dir / "same");
+  cv::imwrite((dir / "same/a.png").string(), image);
+  fs::copy_file(dir / "same/a.png", dir / "same/b.png");
+  expect_refused(dir / "same", "identical");
+  fs::create_directories(dir / "mixed");
+  cv::imwrite((dir / "mixed/a.png").string(), image);
+  cv::Mat other(40, 64, CV_8UC3, cv::Scalar(1, 2, 3));
+  cv::imwrite((dir / "mixed/b.png").string(), other);
+  expect_refused(dir / "mixed", "one camera");
+  fs::create_directories(dir / "broken");
+  cv::imwrite((dir / "broken/a.png").string(), image);
+  testing::WriteBytes(dir / "broken/b.jpg", "not a photo");
+  expect_refused(dir / "broken", "b.jpg");
+
+  // A workspace holding an imported scene is not overwritten by sfm.
+  testing::WriteSyntheticLlffScene(dir / "llff", 3, 64, 48, 1);
+  ASSERT_EQ(RunCli({"import-llff", "--scene", (dir / "llff").string(), "--workspace", ws.string(), "--factor", "1"}).status, 0);
+  const auto before = testing::Snapshot(ws);
+  const auto r = RunCli({"sfm", "--images", (dir / "llff/images").string(), "--workspace", ws.string()});
+  EXPECT_EQ(r.status, 1);
+  EXPECT_NE(r.err.find("holds an imported scene"), std::string::npos) << r.err;
+  EXPECT_EQ(testing::Snapshot(ws), before);
+}
+
+}  // namespace
+}  // namespace sparsenvs
