@@ -76,7 +76,7 @@ void Intersect(const Primitive& p, const Vector3d& o, const Vector3d& d, Hit* hi
     const Vector3d lo = p.world_from_local.transpose() * (o - p.centre), ld = p.world_from_local.transpose() * d;
     const double r = p.size.x(), h = p.size.z();
     double best = hit->t;
-    Vector3d n_local;
+    Vector3d n_local = Vector3d::Zero();  // set with best; read only where a hit set it
     const double a = ld.x() * ld.x() + ld.y() * ld.y();
     if (a > 1e-12) {
       const double b = lo.x() * ld.x() + lo.y() * ld.y(), c = lo.x() * lo.x() + lo.y() * lo.y() - r * r, disc = b * b - a * c;

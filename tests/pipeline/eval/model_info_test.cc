@@ -43,7 +43,7 @@ TEST(ModelInfoTest, WithoutACheckpointItDescribesTheDefaultWeights) {
   const std::string plain = ModelInfo(built_in);
   EXPECT_EQ(plain.rfind("built-in configuration, random weights\n", 0), 0u);
   EXPECT_NE(plain.find("48 coarse + 48 fine samples"), std::string::npos);
-  EXPECT_EQ(Figure(plain, "total"), 299650);  // the built-in network's size, as docs/design.md §4 gives it
+  EXPECT_EQ(Figure(plain, "total"), 299650);  // the built-in network's size, as earlier sessions measured it (docs/design.md §4)
 
   ModelInfoOptions missing;
   missing.checkpoint = "/nonexistent.ckpt";

@@ -24,11 +24,6 @@
 
 namespace sparsenvs {
 namespace {
-namespace fs = std::filesystem;
-using nlohmann::json;
-using fixtures::Fixture;
-using fixtures::ReferencePsnr;
-using fixtures::TinyFinetune;
 
 // A scene of cameras that all look down world +z with image "up" along world -y (OpenCV axes:
 // rotation = identity), spread over a small x-y grid, with the content at depth 5..10.

@@ -28,7 +28,6 @@ namespace fs = std::filesystem;
 using nlohmann::json;
 using fixtures::Fixture;
 using fixtures::ReferencePsnr;
-using fixtures::TinyFinetune;
 
 TEST(EvalStageTest, InferRenderEvalWriteEveryArtifact) {
   Fixture f;

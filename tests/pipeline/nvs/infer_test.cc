@@ -26,8 +26,6 @@ namespace {
 namespace fs = std::filesystem;
 using nlohmann::json;
 using fixtures::Fixture;
-using fixtures::ReferencePsnr;
-using fixtures::TinyFinetune;
 
 // infer --feature-scale 2: feature maps of the sources enlarged twice (H/4 of 48 x 64), and render
 // samples them: its stills equal those of a render that encodes the sources itself at that scale,

@@ -26,8 +26,6 @@ namespace {
 namespace fs = std::filesystem;
 using nlohmann::json;
 using fixtures::Fixture;
-using fixtures::ReferencePsnr;
-using fixtures::TinyFinetune;
 
 // render --mirror-average against a second workspace that holds the mirrored scene, built here by
 // hand (world x -> -x, images flipped, cx -> width - cx): each still is the mean of the plain

@@ -27,7 +27,6 @@ namespace {
 namespace fs = std::filesystem;
 using nlohmann::json;
 using fixtures::Fixture;
-using fixtures::ReferencePsnr;
 using fixtures::TinyFinetune;
 
 TEST(RunTest, RunSkipsWhatIsUpToDateAndRerunsWhatAnOptionChanged) {

@@ -42,7 +42,9 @@ TEST(DefaultWeightsTest, TheShippedAverageIsTheMeanOfTheCheckpointsItNames) {
   for (const nlohmann::json& input : from) {
     files.push_back(input.at("file"));
     EXPECT_DOUBLE_EQ(input.at("weight").get<double>(), 1.0 / from.size()) << "the command averages alike";
-    if (files.size() > 1) EXPECT_EQ(fs::path(files.back()).parent_path().parent_path(), kExperiments) << files.back();
+    if (files.size() > 1) {
+      EXPECT_EQ(fs::path(files.back()).parent_path().parent_path(), kExperiments) << files.back();
+    }
     std::optional<Checkpoint> input_file = LoadIfPresent(root / files.back());
     if (!input_file) continue;
     EXPECT_EQ(input_file->meta.value("step", 0), input.at("step").get<int>()) << files.back() << " has trained on since";
