@@ -16,10 +16,14 @@ root=$(pwd)
 jobs=$(nproc)
 build=${SPARSENVS_BUILD_DIR:-build}
 data=${SPARSENVS_DATA:-$(cd .. && pwd)/shared/data}
+phase() { echo "test.sh: $1 took $((SECONDS - phase_start)) s"; phase_start=$SECONDS; }
+phase_start=$SECONDS
 bash scripts/configure.sh "$build" -DCMAKE_BUILD_TYPE=Release -DSPARSENVS_BUILD_TESTS=ON -DSPARSENVS_DATA_DIR="$data" >/dev/null
 cmake --build "$build" -j "$jobs"
+phase "the build"
 cd "$build"
 SPARSENVS_DATA="$data" ctest --output-on-failure -j "$jobs" "$@"
+phase "the tests"
 [[ "${SPARSENVS_SKIP_SANITIZERS:-0}" == 1 ]] && exit 0
 cd "$root"
 # The sanitized tests, and the test binaries that hold them (tests/CMakeLists.txt: one per folder).
@@ -33,8 +37,10 @@ asan=${SPARSENVS_ASAN_BUILD_DIR:-build-asan}
 bash scripts/configure.sh "$asan" -DCMAKE_BUILD_TYPE=RelWithDebInfo -DCMAKE_CXX_FLAGS_RELWITHDEBINFO="-O1 -g1" -DSPARSENVS_SANITIZE=ON \
   -DSPARSENVS_BUILD_TESTS=ON -DSPARSENVS_DATA_DIR="$data" >/dev/null
 cmake --build "$asan" -j "$jobs" --target sparsenvs "${binaries[@]}"
+phase "the sanitized build"
 cd "$asan"
 pattern="^($(IFS='|'; echo "${sanitized[*]}"))\$"
 # Leak checking is off: LibTorch's process-lifetime allocations would drown real reports.
 ASAN_OPTIONS=detect_leaks=0:abort_on_error=1 UBSAN_OPTIONS=print_stacktrace=1 SPARSENVS_DATA="$data" \
   ctest --output-on-failure -j "$jobs" -R "$pattern"
+phase "the sanitized tests"

@@ -16,11 +16,12 @@ target_compile_definitions(sparsenvs_test_support PUBLIC
   SPARSENVS_BINARY="$<TARGET_FILE:sparsenvs>"
   SPARSENVS_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
 
-# sparsenvs_tests(BINARY LIBS lib... TESTS file labels [file labels]...)
+# sparsenvs_tests(BINARY [RUNS_BINARY] LIBS lib... TESTS file labels [file labels]...)
 # Builds BINARY from the files and adds one CTest test per file, `<file stem>`, with its labels
-# (";"-separated) and a --gtest_filter of the suites the file defines.
+# (","-separated) and a --gtest_filter of the suites the file defines. RUNS_BINARY: some of the
+# files run the `sparsenvs` binary, which is then built first.
 function(sparsenvs_tests binary)
-  cmake_parse_arguments(T "" "" "LIBS;TESTS" ${ARGN})
+  cmake_parse_arguments(T "RUNS_BINARY" "" "LIBS;TESTS" ${ARGN})
   set(files "")
   list(LENGTH T_TESTS count)
   math(EXPR last "${count} - 1")
@@ -53,8 +54,9 @@ function(sparsenvs_tests binary)
   add_executable(${binary} ${files})
   target_compile_options(${binary} PRIVATE ${SPARSENVS_WARNINGS})
   target_link_libraries(${binary} PRIVATE sparsenvs_test_support ${T_LIBS} GTest::gtest_main)
-  # Tests that run the binary build it first.
-  add_dependencies(${binary} sparsenvs)
+  if(T_RUNS_BINARY)
+    add_dependencies(${binary} sparsenvs)
+  endif()
 endfunction()
 
 sparsenvs_tests(io_tests TESTS
@@ -81,14 +83,14 @@ sparsenvs_tests(common_tests LIBS sparsenvs_common TESTS
   pipeline/common/metrics_test.cc unit,fast
   pipeline/common/plot_test.cc unit,fast)
 
-sparsenvs_tests(sfm_tests LIBS sparsenvs_sfm TESTS
+sparsenvs_tests(sfm_tests RUNS_BINARY LIBS sparsenvs_sfm TESTS
   pipeline/sfm/sfm_test.cc colmap
   pipeline/sfm/normalize_test.cc unit,fast
   pipeline/sfm/pose_error_test.cc unit,fast
   pipeline/sfm/import_export_data_test.cc data
   pipeline/sfm/colmap_crosscheck_test.cc colmap,data)
 
-sparsenvs_tests(datagen_tests LIBS sparsenvs_datagen sparsenvs_render PkgConfig::LIBZIP TESTS
+sparsenvs_tests(datagen_tests RUNS_BINARY LIBS sparsenvs_datagen sparsenvs_render PkgConfig::LIBZIP TESTS
   pipeline/datagen/synth_test.cc unit,fast
   pipeline/datagen/mesh_test.cc unit,fast
   pipeline/datagen/furniture_test.cc unit,fast)
@@ -98,7 +100,7 @@ sparsenvs_tests(render_tests LIBS sparsenvs_render TESTS
   pipeline/render/training_data_test.cc unit,fast
   pipeline/render/render_image_test.cc unit,fast)
 
-sparsenvs_tests(train_tests LIBS sparsenvs_train sparsenvs_eval sparsenvs_datagen TESTS
+sparsenvs_tests(train_tests RUNS_BINARY LIBS sparsenvs_train sparsenvs_eval sparsenvs_datagen TESTS
   pipeline/train/train_test.cc unit,fast
   pipeline/train/grow_test.cc unit,fast
   pipeline/train/average_test.cc unit,fast
@@ -117,7 +119,7 @@ sparsenvs_tests(nvs_tests LIBS sparsenvs_nvs TESTS
   pipeline/nvs/finetune_test.cc unit,fast
   pipeline/nvs/run_test.cc unit,fast)
 
-sparsenvs_tests(cli_tests LIBS sparsenvs_render sparsenvs_sfm TESTS
+sparsenvs_tests(cli_tests RUNS_BINARY LIBS sparsenvs_render sparsenvs_sfm TESTS
   pipeline/cli/cli_test.cc unit
   pipeline/cli/bad_input_corpus_test.cc unit
   pipeline/cli/kill_rerun_test.cc unit,colmap)
