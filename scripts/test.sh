@@ -6,8 +6,8 @@
 # (-O1, errors fatal) in build-asan/ and run again there: the io library's tests (images, EXIF,
 # .npy, COLMAP models, JSON formats, workspace files, GIF) and the pipeline's unit tests (the
 # furniture catalogue reader and the rasteriser among them), the CLI ones through a sanitized
-# binary. Left out there: the data/colmap/stability suites, the network's own test and the
-# several-minute corpus, kill and distributed tests, which run in the first pass.
+# binary. Left out there: the data/colmap/stability suites, the network, training and stage tests
+# and the several-minute corpus, kill and distributed tests, which run in the first pass.
 # SPARSENVS_SKIP_SANITIZERS=1 skips the second pass.
 #   bash scripts/test.sh [extra ctest arguments, e.g. -L unit]
 set -euo pipefail
@@ -26,13 +26,15 @@ SPARSENVS_DATA="$data" ctest --output-on-failure -j "$jobs" "$@"
 phase "the tests"
 [[ "${SPARSENVS_SKIP_SANITIZERS:-0}" == 1 ]] && exit 0
 cd "$root"
-# The sanitized tests, and the test binaries that hold them (tests/CMakeLists.txt: one per folder).
+# The sanitized tests, and the test binaries that hold them (tests/CMakeLists.txt: one per folder):
+# what reads files and user input (io's parsers, photos, COLMAP models, the furniture catalogues
+# and meshes, checkpoints and scenes as tensors) and the binary itself through cli_test. The
+# training and rendering numerics (model, train, eval, nvs) run in the first pass only: with their
+# sanitized builds and runs a clean-clone CI took over 20 minutes (docs/testing.md has the figures).
 sanitized=(camera_test npy_test colmap_model_test image_io_test scene_formats_test workspace_test gif_test
-           volume_rendering_test photos_test metrics_test plot_test pose_error_test normalize_test evaluate_test
-           model_info_test synth_test mesh_test furniture_test checkpoint_test training_data_test render_image_test
-           train_test grow_test average_test camera_path_test infer_test render_stage_test eval_stage_test finetune_test
-           run_test cli_test)
-binaries=(io_tests model_tests common_tests sfm_tests datagen_tests render_tests train_tests eval_tests nvs_tests cli_tests)
+           photos_test metrics_test plot_test pose_error_test normalize_test synth_test mesh_test furniture_test
+           checkpoint_test training_data_test render_image_test cli_test)
+binaries=(io_tests common_tests sfm_tests datagen_tests render_tests cli_tests)
 asan=${SPARSENVS_ASAN_BUILD_DIR:-build-asan}
 bash scripts/configure.sh "$asan" -DCMAKE_BUILD_TYPE=RelWithDebInfo -DCMAKE_CXX_FLAGS_RELWITHDEBINFO="-O1 -g1" -DSPARSENVS_SANITIZE=ON \
   -DSPARSENVS_BUILD_TESTS=ON -DSPARSENVS_DATA_DIR="$data" >/dev/null

@@ -123,3 +123,10 @@ sparsenvs_tests(cli_tests RUNS_BINARY LIBS sparsenvs_render sparsenvs_sfm TESTS
   pipeline/cli/cli_test.cc unit
   pipeline/cli/bad_input_corpus_test.cc unit
   pipeline/cli/kill_rerun_test.cc unit,colmap)
+
+# What each long test takes (seconds on 2 cores), so that a fresh build's `ctest -j` starts them
+# first and fills the other core with the short ones; ctest learns the costs itself after a run.
+set_tests_properties(bad_input_corpus_test PROPERTIES COST 260)
+set_tests_properties(sfm_test PROPERTIES COST 120)
+set_tests_properties(kill_rerun_test PROPERTIES COST 90)
+set_tests_properties(cli_test network_test PROPERTIES COST 40)

@@ -15,9 +15,9 @@
 
 #include "io/atomic_file.h"
 #include "io/check.h"
-#include "pipeline/render/checkpoint.h"
 #include "pipeline/common/plot.h"
 #include "pipeline/eval/protocol.h"
+#include "pipeline/render/checkpoint.h"
 
 namespace sparsenvs {
 namespace fs = std::filesystem;

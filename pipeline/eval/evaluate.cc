@@ -9,9 +9,9 @@
 #include "io/image_io.h"
 #include "io/llff.h"
 #include "io/transforms_json.h"
-#include "pipeline/render/checkpoint.h"
 #include "pipeline/common/metrics.h"
 #include "pipeline/eval/protocol.h"
+#include "pipeline/render/checkpoint.h"
 #include "pipeline/render/render_image.h"
 #include "pipeline/render/training_data.h"
 

@@ -1,6 +1,7 @@
 #pragma once
 // The camera path of the render stage's video.
 #include <vector>
+
 #include "io/camera.h"
 #include "pipeline/render/training_data.h"
 

@@ -1,6 +1,7 @@
 #pragma once
 // The infer stage: the weights chosen and checked, each source view's feature map computed once.
 #include <string>
+
 #include "pipeline/eval/protocol.h"
 
 namespace sparsenvs {

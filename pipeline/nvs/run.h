@@ -1,6 +1,7 @@
 #pragma once
 // `sparsenvs run`: every stage from photos to the report, each skipped when it is up to date.
 #include <string>
+
 #include "pipeline/eval/protocol.h"
 
 namespace sparsenvs {

@@ -5,6 +5,7 @@
 #include <map>
 #include <string>
 #include <vector>
+
 #include "io/workspace.h"
 #include "model/network.h"
 #include "pipeline/render/training_data.h"
@@ -25,8 +26,6 @@ struct Weights {
   int finetune_steps = 0;
 };
 
-// The weights infer encoded with: the absolute path it recorded (a record from before that field:
-// the path as given, which the default's may still be found from).
 // The weights infer encoded with: the absolute path it recorded (a record from before that field:
 // the path as given, which the default's may still be found from).
 std::string InferWeights(const StageRecord& infer);

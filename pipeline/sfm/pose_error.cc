@@ -6,8 +6,8 @@
 #include <cstdio>
 #include <sstream>
 
-#include "io/check.h"
 #include "io/atomic_file.h"
+#include "io/check.h"
 #include "io/llff.h"
 #include "io/workspace.h"
 #include "pipeline/common/photos.h"

@@ -14,9 +14,9 @@
 #include "io/exif.h"
 #include "io/image_io.h"
 #include "pipeline/common/colmap_runner.h"
-#include "pipeline/sfm/few_view_sfm.h"
 #include "pipeline/common/photos.h"
 #include "pipeline/common/stage.h"
+#include "pipeline/sfm/few_view_sfm.h"
 
 namespace sparsenvs {
 namespace fs = std::filesystem;

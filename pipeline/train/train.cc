@@ -20,8 +20,8 @@
 #include "io/check.h"
 #include "model/renderer.h"
 #include "pipeline/render/checkpoint.h"
-#include "pipeline/train/distributed.h"
 #include "pipeline/render/training_data.h"
+#include "pipeline/train/distributed.h"
 #include "pipeline/train/train_log.h"
 
 namespace sparsenvs {

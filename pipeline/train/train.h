@@ -8,9 +8,9 @@
 
 #include "model/network_config.h"
 #include "model/renderer.h"
+#include "pipeline/render/training_data.h"
 #include "pipeline/train/distributed.h"
 #include "pipeline/train/step_on_threads.h"
-#include "pipeline/render/training_data.h"
 
 namespace sparsenvs {
 

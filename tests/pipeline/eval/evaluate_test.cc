@@ -12,10 +12,10 @@
 
 #include "io/atomic_file.h"
 #include "io/check.h"
-#include "pipeline/eval/bench.h"
-#include "pipeline/render/checkpoint.h"
 #include "pipeline/common/metrics.h"
+#include "pipeline/eval/bench.h"
 #include "pipeline/eval/protocol.h"
+#include "pipeline/render/checkpoint.h"
 #include "pipeline/render/render_image.h"
 #include "tests/model/network_fixtures.h"
 #include "tests/pipeline/tiny_weights.h"

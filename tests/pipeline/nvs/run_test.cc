@@ -13,14 +13,14 @@
 #include "io/check.h"
 #include "io/scene.h"
 #include "io/workspace.h"
-#include "pipeline/render/checkpoint.h"
-#include "pipeline/sfm/import.h"
 #include "pipeline/eval/protocol.h"
-#include "pipeline/render/training_data.h"
+#include "pipeline/render/checkpoint.h"
 #include "pipeline/render/render_image.h"
+#include "pipeline/render/training_data.h"
+#include "pipeline/sfm/import.h"
+#include "tests/pipeline/nvs/workspace_fixture.h"
 #include "tests/pipeline/tiny_weights.h"
 #include "tests/test_support.h"
-#include "tests/pipeline/nvs/workspace_fixture.h"
 
 namespace sparsenvs {
 namespace {

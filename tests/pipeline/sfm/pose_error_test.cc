@@ -9,16 +9,16 @@
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 #include "io/atomic_file.h"
-#include "io/check.h"
 #include "io/camera.h"
+#include "io/check.h"
 #include "io/colmap_model.h"
 #include "io/image_io.h"
 #include "io/llff.h"
 #include "io/scene.h"
 #include "io/workspace.h"
+#include "pipeline/sfm/import.h"
 #include "pipeline/sfm/pose_error.h"
 #include "tests/test_support.h"
-#include "pipeline/sfm/import.h"
 
 namespace sparsenvs {
 namespace {

@@ -12,8 +12,8 @@
 #include <thread>
 
 #include "io/atomic_file.h"
-#include "pipeline/render/checkpoint.h"
 #include "pipeline/datagen/synth.h"
+#include "pipeline/render/checkpoint.h"
 #include "tests/test_support.h"
 
 namespace sparsenvs {
