@@ -4,10 +4,9 @@
 # SPARSENVS_REQUIRE_DATA=1 (as in CI) makes them fail instead.
 # Then the parser and pipeline tests are rebuilt with AddressSanitizer + UndefinedBehaviorSanitizer
 # (-O1, errors fatal) in build-asan/ and run again there: the io library's tests (images, EXIF,
-# .npy, COLMAP models, JSON formats, workspace files, GIF) and the pipeline's unit tests (the
-# furniture catalogue reader and the rasteriser among them), the CLI ones through a sanitized
-# binary. Left out there: the data/colmap/stability suites, the network, training and stage tests
-# and the several-minute corpus, kill and distributed tests, which run in the first pass.
+# .npy, COLMAP models, JSON formats, workspace files, GIF) and the pipeline's units that read files
+# (the furniture catalogue reader, the rasteriser, checkpoints). Left out there: the data, colmap,
+# stability, network, training, stage and CLI suites, which run in the first pass.
 # SPARSENVS_SKIP_SANITIZERS=1 skips the second pass.
 #   bash scripts/test.sh [extra ctest arguments, e.g. -L unit]
 set -euo pipefail
@@ -20,6 +19,7 @@ phase() { echo "test.sh: $1 took $((SECONDS - phase_start)) s"; phase_start=$SEC
 phase_start=$SECONDS
 bash scripts/configure.sh "$build" -DCMAKE_BUILD_TYPE=Release -DSPARSENVS_BUILD_TESTS=ON -DSPARSENVS_DATA_DIR="$data" >/dev/null
 cmake --build "$build" -j "$jobs"
+binary=$(cd "$build" && pwd)/pipeline/cli/sparsenvs
 phase "the build"
 cd "$build"
 SPARSENVS_DATA="$data" ctest --output-on-failure -j "$jobs" "$@"
@@ -28,17 +28,17 @@ phase "the tests"
 cd "$root"
 # The sanitized tests, and the test binaries that hold them (tests/CMakeLists.txt: one per folder):
 # what reads files and user input (io's parsers, photos, COLMAP models, the furniture catalogues
-# and meshes, checkpoints and scenes as tensors) and the binary itself through cli_test. The
-# training and rendering numerics (model, train, eval, nvs) run in the first pass only: with their
-# sanitized builds and runs a clean-clone CI took over 20 minutes (docs/testing.md has the figures).
+# and meshes, checkpoints and scenes as tensors). Tests that run the binary run the first pass's.
+# The network, training, stage and CLI tests run in the first pass only: with them sanitized too,
+# and the binary, a clean-clone CI took over 20 minutes (docs/testing.md has the figures).
 sanitized=(camera_test npy_test colmap_model_test image_io_test scene_formats_test workspace_test gif_test
            photos_test metrics_test plot_test pose_error_test normalize_test synth_test mesh_test furniture_test
-           checkpoint_test training_data_test render_image_test cli_test)
-binaries=(io_tests common_tests sfm_tests datagen_tests render_tests cli_tests)
+           checkpoint_test training_data_test render_image_test)
+binaries=(io_tests common_tests sfm_tests datagen_tests render_tests)
 asan=${SPARSENVS_ASAN_BUILD_DIR:-build-asan}
 bash scripts/configure.sh "$asan" -DCMAKE_BUILD_TYPE=RelWithDebInfo -DCMAKE_CXX_FLAGS_RELWITHDEBINFO="-O1 -g1" -DSPARSENVS_SANITIZE=ON \
-  -DSPARSENVS_BUILD_TESTS=ON -DSPARSENVS_DATA_DIR="$data" >/dev/null
-cmake --build "$asan" -j "$jobs" --target sparsenvs "${binaries[@]}"
+  -DSPARSENVS_BUILD_TESTS=ON -DSPARSENVS_DATA_DIR="$data" -DSPARSENVS_TEST_BINARY="$binary" >/dev/null
+cmake --build "$asan" -j "$jobs" --target "${binaries[@]}"
 phase "the sanitized build"
 cd "$asan"
 pattern="^($(IFS='|'; echo "${sanitized[*]}"))\$"

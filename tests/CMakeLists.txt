@@ -11,9 +11,17 @@ set(SPARSENVS_DATA_DIR "${CMAKE_SOURCE_DIR}/../shared/data" CACHE PATH "Root of 
 add_library(sparsenvs_test_support STATIC test_support.cc)
 target_link_libraries(sparsenvs_test_support PUBLIC sparsenvs_io GTest::gtest)
 target_include_directories(sparsenvs_test_support PUBLIC ${CMAKE_SOURCE_DIR})
+# The binary the tests run: this build's, unless SPARSENVS_TEST_BINARY names another (the sanitizer
+# pass of scripts/test.sh runs its test binaries against the first pass's sparsenvs).
+set(SPARSENVS_TEST_BINARY "" CACHE FILEPATH "sparsenvs binary for the tests to run (default: this build's)")
+if(SPARSENVS_TEST_BINARY)
+  set(binary_under_test "${SPARSENVS_TEST_BINARY}")
+else()
+  set(binary_under_test "$<TARGET_FILE:sparsenvs>")
+endif()
 target_compile_definitions(sparsenvs_test_support PUBLIC
   SPARSENVS_DATA_DIR="${SPARSENVS_DATA_DIR}"
-  SPARSENVS_BINARY="$<TARGET_FILE:sparsenvs>"
+  SPARSENVS_BINARY="${binary_under_test}"
   SPARSENVS_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
 
 # sparsenvs_tests(BINARY [RUNS_BINARY] LIBS lib... TESTS file labels [file labels]...)
@@ -54,7 +62,7 @@ function(sparsenvs_tests binary)
   add_executable(${binary} ${files})
   target_compile_options(${binary} PRIVATE ${SPARSENVS_WARNINGS})
   target_link_libraries(${binary} PRIVATE sparsenvs_test_support ${T_LIBS} GTest::gtest_main)
-  if(T_RUNS_BINARY)
+  if(T_RUNS_BINARY AND NOT SPARSENVS_TEST_BINARY)
     add_dependencies(${binary} sparsenvs)
   endif()
 endfunction()
