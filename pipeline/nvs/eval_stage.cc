@@ -87,23 +87,21 @@ std::string PerViewCsv(const std::vector<ViewScore>& views, bool lpips) {
 }
 
 // metrics.json: the means, how the stills were rendered (from stills.json), and every view.
-json MetricsJson(const std::vector<ViewScore>& views, const json& stills, bool lpips) {
+json MetricsJson(const std::vector<ViewScore>& views, const json& stills) {
   json per_view = json::array();
-  double psnr = 0, ssim = 0, lpips_sum = 0, seconds = 0, rays_per_second = 0;
   for (const ViewScore& v : views) {
     json row = {{"view", v.name}, {"target", v.target}, {"sources", v.sources}, {"psnr", v.psnr}, {"ssim", v.ssim},
                 {"seconds", v.seconds}, {"rays_per_second", v.rays_per_second}, {"samples_per_ray", v.samples_per_ray}};
-    if (lpips) row["lpips"] = *v.lpips, lpips_sum += *v.lpips;
+    if (v.lpips) row["lpips"] = *v.lpips;
     per_view.push_back(row);
-    psnr += v.psnr, ssim += v.ssim, seconds += v.seconds, rays_per_second += v.rays_per_second;
   }
-  const double n = static_cast<double>(views.size());
-  json metrics = {{"targets", views.front().target}, {"views", views.size()}, {"psnr", psnr / n}, {"ssim", ssim / n},
-                  {"seconds_per_view", seconds / n}, {"rays_per_second", rays_per_second / n}, {"weights", stills.value("weights", "")},
+  const ScoreMeans m = MeanScores(views);
+  json metrics = {{"targets", views.front().target}, {"views", views.size()}, {"psnr", m.psnr}, {"ssim", m.ssim},
+                  {"seconds_per_view", m.seconds}, {"rays_per_second", m.rays_per_second}, {"weights", stills.value("weights", "")},
                   {"finetuned", stills.value("finetuned", false)}, {"finetune_steps", stills.value("finetune_steps", 0)},
                   {"resolution", stills.value("resolution", json::array())}, {"render_scale", stills.value("render_scale", 1.0)},
                   {"mirror_average", stills.value("mirror_average", false)}, {"per_view", per_view}};
-  if (lpips) metrics["lpips"] = lpips_sum / n;
+  if (m.lpips) metrics["lpips"] = *m.lpips;
   return metrics;
 }
 
@@ -133,7 +131,7 @@ void EvalStage(const EvalStageOptions& o) {
     fs::create_directories(metrics_layout::Views(staged));
     for (const json& still : stills["views"]) views.push_back(ScoreView(ws, scene, still, staged, lpips ? &*lpips : nullptr));
     if (views.empty()) throw Error(Msg() << ws.StillsPath().string() << ": no rendered views to evaluate");
-    metrics = MetricsJson(views, stills, lpips.has_value());
+    metrics = MetricsJson(views, stills);
     WriteFileAtomic(metrics_layout::Json(staged), metrics.dump(2) + "\n");
     WriteFileAtomic(metrics_layout::PerView(staged), PerViewCsv(views, lpips.has_value()));
     ReportInputs report;

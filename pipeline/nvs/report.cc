@@ -33,6 +33,20 @@ std::string HtmlEscape(const std::string& text) {
   return out;
 }
 
+ScoreMeans MeanScores(const std::vector<ViewScore>& views) {
+  ScoreMeans m;
+  double lpips = 0;
+  const bool with_lpips = !views.empty() && views.front().lpips.has_value();
+  for (const ViewScore& v : views) {
+    m.psnr += v.psnr, m.ssim += v.ssim, m.seconds += v.seconds, m.rays_per_second += v.rays_per_second;
+    if (with_lpips) lpips += *v.lpips;
+  }
+  const double n = static_cast<double>(views.size());
+  m.psnr /= n, m.ssim /= n, m.seconds /= n, m.rays_per_second /= n;
+  if (with_lpips) m.lpips = lpips / n;
+  return m;
+}
+
 namespace {
 
 // A view's rows: its title, the four images, and its figures.
@@ -54,19 +68,13 @@ std::string ViewRows(const ViewScore& v) {
 
 // The table of the views' means.
 std::string SummaryTable(const std::vector<ViewScore>& views) {
-  double psnr = 0, ssim = 0, lpips = 0, seconds = 0, rays_per_second = 0;
-  const bool with_lpips = views.front().lpips.has_value();
-  for (const ViewScore& v : views) {
-    psnr += v.psnr, ssim += v.ssim, seconds += v.seconds, rays_per_second += v.rays_per_second;
-    if (with_lpips) lpips += *v.lpips;
-  }
-  const double n = static_cast<double>(views.size());
+  const ScoreMeans m = MeanScores(views);
   char summary[512];
   std::snprintf(summary, sizeof(summary),
                 "<table class=summary><tr><th>targets</th><th>views</th><th>PSNR (dB)</th><th>SSIM</th>%s<th>s / view</th><th>rays/s</th></tr>"
                 "<tr><td>%s</td><td>%zu</td><td>%.2f</td><td>%.3f</td>%s<td>%.1f</td><td>%.0f</td></tr></table>",
-                with_lpips ? "<th>LPIPS</th>" : "", HtmlEscape(views.front().target).c_str(), views.size(), psnr / n, ssim / n,
-                with_lpips ? ("<td>" + std::to_string(lpips / n) + "</td>").c_str() : "", seconds / n, rays_per_second / n);
+                m.lpips ? "<th>LPIPS</th>" : "", HtmlEscape(views.front().target).c_str(), views.size(), m.psnr, m.ssim,
+                m.lpips ? ("<td>" + std::to_string(*m.lpips) + "</td>").c_str() : "", m.seconds, m.rays_per_second);
   return summary;
 }
 

@@ -18,6 +18,13 @@ struct ViewScore {
   std::optional<double> near, far;  // the depth map's colour range, where the render recorded it
 };
 
+// The views' means, as metrics.json and the report's summary give them.
+struct ScoreMeans {
+  double psnr = 0, ssim = 0, seconds = 0, rays_per_second = 0;
+  std::optional<double> lpips;  // where every view has one
+};
+ScoreMeans MeanScores(const std::vector<ViewScore>& views);
+
 struct ReportInputs {
   std::string scene, weights;
   bool finetuned = false;
