@@ -90,6 +90,12 @@ bool HaveProgram(const std::string& name) {
   return std::system(("command -v " + Quote(name) + " >/dev/null 2>&1").c_str()) == 0;
 }
 
+bool HaveColmap() {
+  if (HaveProgram("colmap")) return true;
+  if (std::getenv("SPARSENVS_REQUIRE_DATA")) ADD_FAILURE() << "colmap is not installed (bash scripts/setup.sh)";
+  return false;
+}
+
 void ExpectError(const std::function<void()>& f, const std::string& must_mention) {
   try {
     f();
@@ -241,8 +247,13 @@ Scene WriteRoomCornerPhotos(const fs::path& dir, int count) {
   Camera camera;
   camera.width = 640, camera.height = 480;
   camera.fx = camera.fy = 560, camera.cx = 320, camera.cy = 240;
-  const std::vector<Eigen::Vector3d> centres = {{-0.7, 0, 0}, {0.6, 0.15, 0.2}, {0.1, -0.6, -0.3}};
-  const std::vector<Eigen::Vector3d> targets = {{0.3, 0.5, 6}, {-0.2, 0.4, 6.5}, {0, 0.9, 6}};
+  std::vector<Eigen::Vector3d> centres = {{-0.7, 0, 0}, {0.6, 0.15, 0.2}, {0.1, -0.6, -0.3}};
+  std::vector<Eigen::Vector3d> targets = {{0.3, 0.5, 6}, {-0.2, 0.4, 6.5}, {0, 0.9, 6}};
+  for (int i = 3; i < count; ++i) {  // more photos: on a ring around the first three
+    const double a = 2 * M_PI * i / count;
+    centres.emplace_back(0.8 * std::cos(a), 0.5 * std::sin(a), 0.15 * (i % 3 - 1));
+    targets.emplace_back(0.2 * std::sin(3.0 * i), 0.5 + 0.2 * std::cos(2.0 * i), 6);
+  }
   Scene scene;
   fs::create_directories(dir);
   for (int i = 0; i < count; ++i) {

@@ -58,6 +58,8 @@ CliResult RunShell(const std::string& command);
 // How many lines `text` holds (its newlines): a failed command prints exactly one.
 inline int LineCount(const std::string& text) { return static_cast<int>(std::count(text.begin(), text.end(), '\n')); }
 bool HaveProgram(const std::string& name);
+// Whether colmap is installed; under CI (SPARSENVS_REQUIRE_DATA set) its absence is also a failure.
+bool HaveColmap();
 
 // Runs f, which must throw sparsenvs::Error with a one-line message containing `must_mention`.
 void ExpectError(const std::function<void()>& f, const std::string& must_mention);
@@ -76,7 +78,7 @@ std::vector<std::vector<double>> WriteSyntheticLlffScene(const std::filesystem::
                                                          unsigned seed = 1);
 
 // Photos (640 x 480, PNG, focal 560 px) of a procedural room corner with a box in it, ray-cast from
-// `count` (2 or 3) known cameras; returns those cameras. Textured planes with multi-scale noise,
+// `count` known cameras (the first three fixed, any further ones on a ring around them); returns those cameras. Textured planes with multi-scale noise,
 // which gives SIFT distinctive corners (the training scenes' smooth sinusoids and checkers do not).
 Scene WriteRoomCornerPhotos(const std::filesystem::path& dir, int count);
 }  // namespace sparsenvs::testing

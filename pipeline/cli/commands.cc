@@ -25,6 +25,7 @@
 #include "pipeline/sfm/import.h"
 #include "pipeline/sfm/normalize.h"
 #include "pipeline/sfm/pose_error.h"
+#include "pipeline/sfm/prepare.h"
 #include "pipeline/sfm/register.h"
 #include "pipeline/sfm/sfm.h"
 #include "pipeline/train/average.h"
@@ -266,6 +267,37 @@ int SfmCommand(const std::vector<std::string>& args) {
         std::printf("sfm: %s registered %d/%d photos, %d points, reprojection error %.3f px, mean track %.2f, focal %.1f px (%s), %.1f s\n",
                     s.mapper.c_str(), s.registered, s.images, s.points, s.mean_reprojection_error_px, s.mean_track_length, s.focal_px,
                     s.focal_source.c_str(), s.seconds);
+      });
+}
+
+constexpr char kPrepareSummary[] =
+    "Make a capture of many photos (8 or more, one camera) into an LLFF scene folder for eval-llff, import-llff or "
+    "train --scene: COLMAP with its default mapper settings (focal and distortion refined from 10 photos on), "
+    "undistortion to a pinhole camera, poses_bounds.npy with per-photo bounds from the points. A capture with too few "
+    "photos registered or too large a reprojection error is refused, and nothing is written.";
+int PrepareCommand(const std::vector<std::string>& args) {
+  return RunCommand<PrepareOptions>(
+      "prepare", kPrepareSummary, args,
+      [](po::options_description& d, PrepareOptions* o) {
+        d.add_options()("images", po::value(&o->images)->required(), "folder of photos")(
+            "out", po::value(&o->out)->required(), "scene folder to write")(
+            "report", po::value(&o->report), "also write the report (prepared or refused) to this JSON file")(
+            "camera-model", po::value(&o->camera_model)->default_value(o->camera_model), "COLMAP camera model")(
+            "focal-px", po::value(&o->focal_px)->default_value(o->focal_px), "focal prior in pixels (0: EXIF)")(
+            "max-image-size", po::value(&o->max_image_size)->default_value(o->max_image_size), "longest side of the photos as used")(
+            "max-num-features", po::value(&o->max_num_features)->default_value(o->max_num_features), "SIFT features per photo")(
+            "min-registered", po::value(&o->min_registered)->default_value(o->min_registered), "refuse below this share of photos placed")(
+            "max-reprojection-error", po::value(&o->max_reprojection_error_px)->default_value(o->max_reprojection_error_px),
+            "refuse above this mean reprojection error (px)")(
+            "force", po::bool_switch(&o->force), "replace an existing scene folder")(
+            "keep-work", po::bool_switch(&o->keep_work), "keep a refused capture's COLMAP folder as <out>.refused/");
+      },
+      [](const PrepareOptions& o) {
+        const PrepareSummary s = Prepare(o);
+        std::printf("prepare: %s: registered %d/%d photos, %d points, reprojection error %.3f px, mean track %.2f, %.1f s\n",
+                    o.images.c_str(), s.registered, s.photos, s.points, s.mean_reprojection_error_px, s.mean_track_length, s.seconds);
+        if (!s.refused.empty()) throw Error(Msg() << o.images << ": refused: " << s.refused);
+        std::printf("prepare: wrote %s (%s, %dx%d, focal %.1f px)\n", o.out.c_str(), s.kind.c_str(), s.width, s.height, s.focal_px);
       });
 }
 
@@ -570,6 +602,7 @@ const std::vector<Command> kCommands = {
     {"version", "print the version", VersionCommand},
     {"sfm", "poses and intrinsics of 2-3 photos with COLMAP", SfmCommand},
     {"register", "register further photos into the fixed sfm model", RegisterCommand},
+    {"prepare", "a capture of many photos to an LLFF scene (evaluation or training data)", PrepareCommand},
     {"normalize", "COLMAP model to LLFF conventions, recentred and rescaled", NormalizeCommand},
     {"infer", "choose the weights and compute the source feature maps", InferCommand},
     {"finetune", "fine-tune the weights on the scene's own views (resumable)", FinetuneCommand},

@@ -44,14 +44,7 @@ void NormalizeOptions::Check() const {
   if (workspace.empty()) throw Error("missing --workspace");
 }
 
-namespace {
-
-// The model's images as views in COLMAP's frame, sorted by name, with near / far from the points
-// each one sees; photos added by `register` are test views.
-Scene ViewsOfModel(const ColmapModel& model, const Workspace& ws) {
-  std::set<std::string> registered;  // held-out photos, registered into the fixed model
-  if (const auto reg = ws.ReadStage("register"))
-    for (const std::string& name : reg->params.value("names", std::vector<std::string>{})) registered.insert(name);
+Scene ViewsOfModel(const ColmapModel& model, const std::set<std::string>& test_names, const std::string& origin) {
   Scene scene;
   for (const auto& [id, image] : model.images) {
     SceneView view;
@@ -61,10 +54,10 @@ Scene ViewsOfModel(const ColmapModel& model, const Workspace& ws) {
     std::vector<double> depths;
     for (uint64_t pid : image.point3d_ids)
       if (pid != kInvalidPoint3DId) depths.push_back((view.cam_from_world * model.points3d.at(pid).xyz).z());
-    if (depths.size() < 2) throw Error(Msg() << ws.SparseDir().string() << ": image " << image.name << " sees fewer than 2 points");
+    if (depths.size() < 2) throw Error(Msg() << origin << ": image " << image.name << " sees fewer than 2 points");
     view.near = Percentile(depths, 0.1);
     view.far = Percentile(depths, 99.9);
-    if (registered.count(image.name)) {
+    if (test_names.count(image.name)) {
       view.split = "test";
       // A registered photo observes only the points it matched, which can leave out the far ones
       // in its frustum: a far bound short of the background squeezes it onto the far plane. The
@@ -79,6 +72,8 @@ Scene ViewsOfModel(const ColmapModel& model, const Workspace& ws) {
   std::sort(scene.views.begin(), scene.views.end(), [](const SceneView& a, const SceneView& b) { return a.name < b.name; });
   return scene;
 }
+
+namespace {
 
 // Recentres the views on the average source camera and rescales them so that the smallest near
 // bound is 1 / 0.75, as LLFF's loader does (bd_factor 0.75); returns scene_from_colmap and the scale.
@@ -119,7 +114,10 @@ Scene Normalize(const NormalizeOptions& o) {
   if (!fs::exists(ws.SparseDir() / "cameras.bin") && !fs::exists(ws.SparseDir() / "cameras.txt"))
     throw Error(Msg() << o.workspace << ": no COLMAP model (colmap/sparse/0); run `sparsenvs sfm` first");
   const ColmapModel model = ReadColmapModel(ws.SparseDir());
-  Scene scene = ViewsOfModel(model, ws);
+  std::set<std::string> registered;  // held-out photos, registered into the fixed model
+  if (const auto reg = ws.ReadStage("register"))
+    for (const std::string& name : reg->params.value("names", std::vector<std::string>{})) registered.insert(name);
+  Scene scene = ViewsOfModel(model, registered, ws.SparseDir().string());
   const auto [scene_from_colmap, scale] = Recentre(&scene);
   scene.kind = ClassifySceneKind(scene.views);
   ValidateScene(scene, ws.SparseDir().string());

@@ -1,5 +1,9 @@
 #pragma once
 // The normalize stage: the COLMAP model in LLFF's conventions, recentred and rescaled.
+#include <set>
+#include <string>
+
+#include "io/colmap_model.h"
 #include "io/scene.h"
 
 namespace sparsenvs {
@@ -8,6 +12,12 @@ struct NormalizeOptions {
   std::string workspace;
   void Check() const;
 };
+
+// The model's images as views in COLMAP's frame, sorted by name, with near / far from the 0.1 / 99.9
+// percentile depths of the points each one observes (as LLFF's imgs2poses). `test_names` (photos
+// added by `register`) are test views; their far bound is widened to the 99.9 percentile depth of
+// the model's points inside their frustum. Throws naming `origin` for an image that sees < 2 points.
+Scene ViewsOfModel(const ColmapModel& model, const std::set<std::string>& test_names, const std::string& origin);
 
 // <ws>/colmap/sparse/0 -> <ws>/scene/{cameras.json, poses_bounds.npy, views.json,
 // normalization.json}: per-image near/far from the 0.1 / 99.9 percentile depths of the points it

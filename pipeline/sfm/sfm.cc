@@ -42,6 +42,27 @@ void SfmOptions::Check() const {
   if (init_min_tri_angle_deg <= 0 || init_min_num_inliers < 8) throw Error("need --init-min-tri-angle > 0 and --init-min-num-inliers >= 8");
 }
 
+FocalPriorEstimate EstimateFocalPrior(double user_focal_px, const fs::path& photo, const cv::Size& size, const char* stage) {
+  if (user_focal_px > 0) return {user_focal_px, "user (--focal-px)"};
+  const FocalEstimate exif = FocalFromExif(ReadExif(photo), size.width, size.height);
+  if (exif.source != FocalSource::kNone) return {exif.focal_px, std::string(ToString(exif.source)) + ": " + exif.explanation};
+  const double guess = 1.2 * std::max(size.width, size.height);
+  std::fprintf(stderr, "%s: notice: %s has no usable EXIF focal; guessing %.1f px (1.2 x the longer side)\n", stage, photo.c_str(), guess);
+  return {guess, "guess 1.2 x longer side (" + exif.explanation + ")"};
+}
+
+std::string ColmapCameraParams(const std::string& camera_model, double focal_px, const cv::Size& size) {
+  const int model_id = ColmapModelId(camera_model);
+  std::vector<double> params = {focal_px};
+  if (model_id == 1 || model_id == 4) params.push_back(focal_px);  // fx, fy
+  params.push_back(0.5 * size.width);
+  params.push_back(0.5 * size.height);
+  params.resize(ColmapModelNumParams(model_id), 0.0);
+  std::string text;
+  for (double p : params) text += (text.empty() ? "" : ",") + Number(p);
+  return text;
+}
+
 namespace {
 
 // The photos' digests, once the folder is known to hold 2 or more distinct photos of one size and
@@ -67,39 +88,6 @@ std::map<std::string, std::string> CheckPhotos(const SfmOptions& o, const Worksp
   if (ws.ReadStage("import") && !o.force)
     throw Error(Msg() << o.workspace << ": holds an imported scene; use a new workspace or pass --force to replace it");
   return inputs;
-}
-
-// The focal prior: the user's, the EXIF one, or a guess of 1.2 x the longer side (and a notice).
-void FocalPrior(const SfmOptions& o, const fs::path& photo, const cv::Size& size, SfmSummary* summary) {
-  if (o.focal_px > 0) {
-    summary->focal_px = o.focal_px;
-    summary->focal_source = "user (--focal-px)";
-    return;
-  }
-  const FocalEstimate exif = FocalFromExif(ReadExif(photo), size.width, size.height);
-  if (exif.source != FocalSource::kNone) {
-    summary->focal_px = exif.focal_px;
-    summary->focal_source = std::string(ToString(exif.source)) + ": " + exif.explanation;
-    return;
-  }
-  summary->focal_px = 1.2 * std::max(size.width, size.height);
-  summary->focal_source = "guess 1.2 x longer side (" + exif.explanation + ")";
-  std::fprintf(stderr, "sfm: notice: %s has no usable EXIF focal; guessing %.1f px (1.2 x the longer side)\n", photo.c_str(),
-               summary->focal_px);
-}
-
-// COLMAP's --ImageReader.camera_params: the focal (twice for the models with fx and fy), the
-// image centre, distortion zero.
-std::string CameraParams(const std::string& camera_model, double focal_px, const cv::Size& size) {
-  const int model_id = ColmapModelId(camera_model);
-  std::vector<double> params = {focal_px};
-  if (model_id == 1 || model_id == 4) params.push_back(focal_px);  // fx, fy
-  params.push_back(0.5 * size.width);
-  params.push_back(0.5 * size.height);
-  params.resize(ColmapModelNumParams(model_id), 0.0);
-  std::string text;
-  for (double p : params) text += (text.empty() ? "" : ",") + Number(p);
-  return text;
 }
 
 // COLMAP into a staged colmap/ folder: the workspace's images and model change only when the whole
@@ -252,10 +240,12 @@ SfmSummary RunSfm(const SfmOptions& o) {
   const cv::Size used_size = ReadImageSize(used.front());
   SfmSummary summary;
   summary.images = static_cast<int>(inputs.size());
-  FocalPrior(o, used.front(), used_size, &summary);
+  const FocalPriorEstimate prior = EstimateFocalPrior(o.focal_px, used.front(), used_size, "sfm");
+  summary.focal_px = prior.focal_px;
+  summary.focal_source = prior.source;
 
   ColmapRun colmap(ws, o, inputs, staged_images, timer);
-  colmap.Features(CameraParams(o.camera_model, summary.focal_px, used_size));
+  colmap.Features(ColmapCameraParams(o.camera_model, summary.focal_px, used_size));
   const std::string colmap_outcome = colmap.Mapper(&summary);
   summary.mapper = "colmap";
   if (summary.registered < summary.images) colmap.FewViewSolver(colmap_outcome, &summary);

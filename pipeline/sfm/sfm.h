@@ -1,6 +1,8 @@
 #pragma once
 // The sfm stage (docs/design.md §3): COLMAP with few-view settings on 2-3 photos, our few-view solver where
 // its mapper places fewer than all of them.
+#include <filesystem>
+#include <opencv2/core.hpp>
 #include <string>
 #include <vector>
 
@@ -31,6 +33,17 @@ struct SfmSummary {
   std::string focal_source;
   std::string mapper;  // which one produced the model: "colmap" or "few-view solver"
 };
+
+// The focal prior of photos of `size` whose first is `photo`: the user's (> 0), the EXIF one, or a
+// guess of 1.2 x the longer side, with a notice on stderr prefixed by `stage`.
+struct FocalPriorEstimate {
+  double focal_px = 0;
+  std::string source;  // where it came from, in words
+};
+FocalPriorEstimate EstimateFocalPrior(double user_focal_px, const std::filesystem::path& photo, const cv::Size& size, const char* stage);
+// COLMAP's --ImageReader.camera_params for `camera_model`: the focal (twice for the models with fx
+// and fy), the image centre, distortion zero.
+std::string ColmapCameraParams(const std::string& camera_model, double focal_px, const cv::Size& size);
 
 // Writes <ws>/images, <ws>/colmap/{database.db, sparse/0, logs/<step>.log}. Throws when COLMAP
 // fails or registers fewer than all photos, naming the log to read.

@@ -92,16 +92,10 @@ void ExpectPosesOf(const fs::path& ws, const Scene& truth, double max_rotation_d
   }
 }
 
-bool HaveColmap() {
-  if (testing::HaveProgram("colmap")) return true;
-  if (std::getenv("SPARSENVS_REQUIRE_DATA")) ADD_FAILURE() << "colmap is not installed (bash scripts/setup.sh)";
-  return false;
-}
-
 // COLMAP's mapper and our few-view solver, each on its own, recover the known cameras of three
 // rendered photos; the solver also places a pair, where only rotations and the baseline's direction exist.
 TEST(SfmTest, ProceduralSceneGivesItsKnownCamerasWithEitherMapper) {
-  if (!HaveColmap()) GTEST_SKIP() << "colmap is not installed; run bash scripts/setup.sh";
+  if (!testing::HaveColmap()) GTEST_SKIP() << "colmap is not installed; run bash scripts/setup.sh";
   testing::TempDir dir;
   const Scene truth = testing::WriteRoomCornerPhotos(dir / "three", 3);
   for (const std::string mapper : {"colmap", "own"}) {
