@@ -58,3 +58,16 @@ if(SPARSENVS_BUILD_TESTS)
   find_package(GTest REQUIRED)
   add_subdirectory(tests)
 endif()
+
+# `cpack` in the build folder makes a .deb: the installed files (bin/, share/sparsenvs/), depending
+# on the shared libraries' Debian packages (dpkg-shlibdeps) and on the programs it runs.
+set(CPACK_GENERATOR DEB)
+set(CPACK_PACKAGE_NAME sparsenvs)
+set(CPACK_PACKAGE_CONTACT "sparsenvs developers")
+set(CPACK_PACKAGE_DESCRIPTION_SUMMARY "novel views of a scene from 2-3 photos (COLMAP + a generalizable neural renderer)")
+set(CPACK_PACKAGING_INSTALL_PREFIX /usr)
+set(CPACK_DEBIAN_FILE_NAME DEB-DEFAULT)
+set(CPACK_DEBIAN_PACKAGE_SHLIBDEPS ON)
+# colmap and ffmpeg are run as programs; OpenBLAS is bound first at link time (model/CMakeLists.txt).
+set(CPACK_DEBIAN_PACKAGE_DEPENDS "colmap, ffmpeg, libopenblas0-pthread")
+include(CPack)

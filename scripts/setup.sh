@@ -18,7 +18,8 @@ packages=(
   # Mesh loading (OBJ/MTL) and zip archives for the furniture training scenes (pipeline/datagen/furniture.cc).
   libassimp-dev libzip-dev
   # LibTorch runs ~3x slower on the ATLAS BLAS that colmap pulls in; this one wins the alternative.
-  libopenblas0-pthread
+  # (libopenblas0 is the name the .deb's shared-library dependency gives it: CMakeLists.txt, CPack.)
+  libopenblas0-pthread libopenblas0
   googletest libgtest-dev libgmock-dev
   colmap
   ffmpeg

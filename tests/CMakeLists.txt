@@ -22,7 +22,8 @@ endif()
 target_compile_definitions(sparsenvs_test_support PUBLIC
   SPARSENVS_DATA_DIR="${SPARSENVS_DATA_DIR}"
   SPARSENVS_BINARY="${binary_under_test}"
-  SPARSENVS_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
+  SPARSENVS_SOURCE_DIR="${CMAKE_SOURCE_DIR}"
+  SPARSENVS_BUILD_DIR="${CMAKE_BINARY_DIR}")
 
 # sparsenvs_tests(BINARY [RUNS_BINARY] LIBS lib... TESTS file labels [file labels]...)
 # Builds BINARY from the files and adds one CTest test per file, `<file stem>`, with its labels
@@ -131,7 +132,8 @@ sparsenvs_tests(nvs_tests LIBS sparsenvs_nvs TESTS
 sparsenvs_tests(cli_tests RUNS_BINARY LIBS sparsenvs_render sparsenvs_sfm TESTS
   pipeline/cli/cli_test.cc unit
   pipeline/cli/bad_input_corpus_test.cc unit
-  pipeline/cli/kill_rerun_test.cc unit,colmap)
+  pipeline/cli/kill_rerun_test.cc unit,colmap
+  pipeline/cli/install_test.cc colmap)
 
 # What each long test takes (seconds on 2 cores), so that a fresh build's `ctest -j` starts them
 # first and fills the other core with the short ones; ctest learns the costs itself after a run.

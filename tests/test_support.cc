@@ -39,13 +39,11 @@ TempDir::~TempDir() {
   fs::remove_all(path_, ec);
 }
 
-namespace {
 std::string Quote(const std::string& s) {
   std::string q = "'";
   for (char c : s) q += c == '\'' ? std::string("'\\''") : std::string(1, c);
   return q + "'";
 }
-}  // namespace
 
 CliResult RunShell(const std::string& command) {
   TempDir capture;

@@ -53,6 +53,8 @@ CliResult RunCli(const std::vector<std::string>& args);
 // that the whole tree can be signalled. `log` exists (empty) on return. Returns its pid.
 pid_t SpawnCli(const std::vector<std::string>& args, const std::filesystem::path& log, const std::map<std::string, std::string>& env = {},
                bool own_process_group = false);
+// `s` in single quotes for a shell command line.
+std::string Quote(const std::string& s);
 // Runs a shell command line, capturing its stdout and stderr.
 CliResult RunShell(const std::string& command);
 // How many lines `text` holds (its newlines): a failed command prints exactly one.

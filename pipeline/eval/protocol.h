@@ -30,10 +30,14 @@ constexpr double kDefaultFeatureScale = 2;
 // (examples/weights/DEFAULT_COMMAND.sh; docs/training.md).
 constexpr char kDefaultCheckpoint[] = "examples/weights/default/pixels400_schedule.ckpt";
 
+// Where `cmake --install` puts the default weights, relative to the prefix (the binary is in bin/).
+constexpr char kInstalledWeightsDir[] = "share/sparsenvs/weights";
+
 // The weights file a command was given, as an absolute path, so that a workspace's stages can be
 // run from any directory. The default (kDefaultCheckpoint, relative) is looked for in the current
-// directory, then in the source tree the binary was built from. A path that is not found is
-// returned as given, for the caller's "not found" error.
+// directory, then beside an installed binary (<prefix>/bin/sparsenvs finds
+// <prefix>/share/sparsenvs/weights/<file>), then in the source tree the binary was built from. A path
+// that is not found is returned as given, for the caller's "not found" error.
 std::string LocateWeights(const std::string& path);
 
 // What a configuration may change besides the weights.
