@@ -2,7 +2,8 @@
 # Prepares every photo collection of <data>/photos (MANIFEST.tsv) into an LLFF scene with
 # `sparsenvs prepare`: runs/photo_scenes/<name>/ for the accepted ones, a report per collection in
 # runs/photo_scenes/reports/<name>.json (prepared, refused, or the error line for bad input), and
-# the table runs/photo_scenes/scenes.tsv. Resumable: a collection with a report is skipped (delete
+# the table runs/photo_scenes/scenes.tsv, and the validation split (validation.txt, training.txt:
+# the rule is below). Resumable: a collection with a report is skipped (delete
 # its report to redo it).
 #   bash scripts/make_photo_scenes.sh [data]        (default: ../shared/data)
 set -euo pipefail
@@ -29,7 +30,7 @@ tail -n +2 "$manifest" | cut -f 1 | while read -r name; do
   grep -v 'notice:' "$out/reports/$name.err" >&2 || true
   rm -f "$out/reports/$name.err"
 done
-python3 - "$out" <<'EOF'
+python3 - "$out" "$manifest" <<'EOF'
 import json, os, sys
 out = sys.argv[1]
 rows = []
@@ -43,6 +44,18 @@ with open(os.path.join(out, "scenes.tsv.tmp"), "w") as t:
     t.write("name\tstatus\tregistered\tphotos\treprojection_px\tpoints\tkind\tseconds\treason\n")
     for row in rows: t.write("\t".join(row) + "\n")
 os.replace(os.path.join(out, "scenes.tsv.tmp"), os.path.join(out, "scenes.tsv"))
+# The validation split, fixed by rule before any training on these scenes: of the prepared
+# collections in MANIFEST order (n of them), the ones at positions floor(k * n / 5), k = 0..4, are
+# validation scenes, never trained on; the others are training scenes.
+order = [line.split("\t")[0] for line in open(sys.argv[2]).read().splitlines()[1:]]
+status = {row[0]: row[1] for row in rows}
+prepared = [name for name in order if status.get(name) == "prepared"]
+validation = [prepared[k * len(prepared) // 5] for k in range(5)] if len(prepared) >= 5 else []
+for name, names in (("validation", validation), ("training", [n for n in prepared if n not in validation])):
+    with open(os.path.join(out, name + ".txt.tmp"), "w") as t:
+        t.write("".join(n + "\n" for n in names))
+    os.replace(os.path.join(out, name + ".txt.tmp"), os.path.join(out, name + ".txt"))
+print("make_photo_scenes: validation scenes (never trained on): " + " ".join(validation))
 print("make_photo_scenes: %d prepared, %d refused, %d errors; table %s/scenes.tsv" % (
     sum(r[1] == "prepared" for r in rows), sum(r[1] == "refused" for r in rows), sum(r[1] == "error" for r in rows), out))
 EOF

@@ -32,8 +32,11 @@ std::string LocateWeights(const std::string& path) {
 ProtocolScene LoadProtocolScene(const std::string& dir, const std::string& protocol) {
   ProtocolScene p;
   p.llff = protocol == "llff";
-  const Scene scene = p.llff ? LoadLlffScene(dir, 8) : LoadBlenderScene(dir, 400);
-  p.data = MakeTrainingScene(scene, fs::path(dir).filename().string(), p.llff ? 100000 : 400);
+  // LLFF's own scenes are scored on images_8/ as they are; an LLFF folder without it (one that
+  // `prepare` wrote) on its images brought to the network's working size.
+  const bool llff_release = fs::is_directory(fs::path(dir) / "images_8");
+  const Scene scene = !p.llff ? LoadBlenderScene(dir, 400) : LoadLlffScene(dir, llff_release ? 8 : DetectLlffFactor(dir));
+  p.data = MakeTrainingScene(scene, fs::path(dir).filename().string(), !p.llff ? 400 : llff_release ? 100000 : kProtocolMaxSize);
   for (size_t i = 0; i < p.data.views.size(); ++i) (p.data.views[i].split == "test" ? p.test : p.train).push_back(static_cast<int>(i));
   return p;
 }

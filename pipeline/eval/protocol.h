@@ -78,7 +78,11 @@ struct ProtocolScene {
     return NearestViews(data, target, train, count, llff ? Nearness::kCentreDistance : Nearness::kViewAngle);
   }
 };
-ProtocolScene LoadProtocolScene(const std::string& dir, const std::string& protocol);  // protocol: "llff" or "blender"
+// The longest side an LLFF folder without images_8/ is scored at: that of LLFF's images_8 (504x378).
+constexpr int kProtocolMaxSize = 504;
+// protocol: "llff" (images_8/ when the folder has it, else its images at most kProtocolMaxSize on
+// the longest side) or "blender" (400x400).
+ProtocolScene LoadProtocolScene(const std::string& dir, const std::string& protocol);
 
 // The feature map of a view's image encoded at `feature_scale` times its size (ResizeForEncoder). -> [d,h,w]
 torch::Tensor EncodeView(Network& network, const TrainingView& view, double feature_scale);

@@ -169,6 +169,21 @@ TEST(EvaluateTest, ProtocolSourcesFollowTheProtocolWhateverTheScenesKind) {
   EXPECT_EQ(p.SourcesFor(0, 2), (std::vector<int>{2, 4}));  // still Blender
 }
 
+// An LLFF folder with images_8/ is scored on it as it is; one with only images/ (as `prepare`
+// writes) on its images brought to the working size, the longest side kProtocolMaxSize.
+TEST(EvaluateTest, LlffFoldersWithoutImages8AreScoredAtTheWorkingSize) {
+  testing::TempDir dir;
+  testing::WriteSyntheticLlffScene(dir / "release", 9, 1024, 768, 8);  // images_8: 128 x 96
+  ProtocolScene p = LoadProtocolScene((dir / "release").string(), "llff");
+  EXPECT_EQ(p.data.width(), 128);
+  EXPECT_EQ(p.data.height(), 96);
+  testing::WriteSyntheticLlffScene(dir / "prepared", 9, 1008, 756, 1);  // images/: 1008 x 756
+  p = LoadProtocolScene((dir / "prepared").string(), "llff");
+  EXPECT_EQ(p.data.width(), kProtocolMaxSize);
+  EXPECT_EQ(p.data.height(), 378);
+  EXPECT_EQ(p.test, (std::vector<int>{0, 8}));
+}
+
 // Sources encoded above their size: the feature maps grow with the enlarged input (H/4 of it).
 TEST(EvaluateTest, AFeatureScaleAboveOneGivesFinerFeatureMaps) {
   testing::TempDir dir;
