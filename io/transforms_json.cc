@@ -173,4 +173,120 @@ json TransformsJsonFromScene(const Scene& scene, const std::string& image_prefix
           {"frames", frames}};
 }
 
+namespace {
+
+// A 4x4 given as 16 numbers row-major or as 4 rows of 4 (camera_path.json's camera_to_world).
+Eigen::Matrix4d FlatOrNestedMatrix(const json& entry, const char* key, const std::string& where) {
+  if (!entry.contains(key)) throw Error(Msg() << where << ": missing field '" << key << "'");
+  const json& m = entry.at(key);
+  if (m.is_array() && m.size() == 16) {
+    json nested = json::array();
+    for (int r = 0; r < 4; ++r) nested.push_back(json{m[4 * r], m[4 * r + 1], m[4 * r + 2], m[4 * r + 3]});
+    return Matrix4(json{{"transform_matrix", nested}}, where + ": " + key);
+  }
+  if (m.is_array() && m.size() == 4) return Matrix4(json{{"transform_matrix", m}}, where + ": " + key);
+  throw Error(Msg() << where << ": field '" << key << "' must be 16 numbers (row-major) or a 4x4 list");
+}
+
+int Side(double v, const char* key, int max_side, const std::string& where) {
+  if (!(v >= 1) || v != std::floor(v)) throw Error(Msg() << where << ": field '" << key << "' must be a positive whole number, got " << v);
+  if (v > max_side) throw Error(Msg() << where << ": field '" << key << "' is " << v << " pixels, above the limit of " << max_side);
+  return static_cast<int>(v);
+}
+
+std::string FrameName(size_t i) {
+  char name[16];
+  std::snprintf(name, sizeof(name), "%04zu", i);
+  return name;
+}
+
+std::vector<CameraFrame> TransformsFrames(const json& j, const std::string& origin, int max_side) {
+  const json& frames = Frames(j, origin);
+  std::vector<CameraFrame> out;
+  for (size_t i = 0; i < frames.size(); ++i) {
+    const json& frame = frames[i];
+    const std::string where = origin + ": frames[" + std::to_string(i) + "]";
+    if (!frame.is_object()) throw Error(Msg() << where << ": is not an object");
+    auto get = [&](const char* key, double fallback) { return NumberOr(frame, key, NumberOr(j, key, fallback, origin), where); };
+    CameraFrame f;
+    f.name = FrameName(i);
+    Camera& c = f.camera;
+    if (get("w", 0) == 0 || get("h", 0) == 0) throw Error(Msg() << where << ": missing field 'w' or 'h' (the image size to render)");
+    c.width = Side(get("w", 0), "w", max_side, where);
+    c.height = Side(get("h", 0), "h", max_side, where);
+    const double angle_x = get("camera_angle_x", 0);
+    if (angle_x < 0 || angle_x >= M_PI) throw Error(Msg() << where << ": field 'camera_angle_x' " << angle_x << " is not in (0, pi)");
+    c.fx = get("fl_x", angle_x > 0 ? 0.5 * c.width / std::tan(0.5 * angle_x) : 0);
+    if (!(c.fx > 0)) throw Error(Msg() << where << ": field 'fl_x' must be positive (or give camera_angle_x)");
+    const double angle_y = get("camera_angle_y", 0);
+    if (angle_y < 0 || angle_y >= M_PI) throw Error(Msg() << where << ": field 'camera_angle_y' " << angle_y << " is not in (0, pi)");
+    c.fy = get("fl_y", angle_y > 0 ? 0.5 * c.height / std::tan(0.5 * angle_y) : c.fx);
+    if (!(c.fy > 0)) throw Error(Msg() << where << ": field 'fl_y' must be positive");
+    c.cx = get("cx", 0.5 * c.width);
+    c.cy = get("cy", 0.5 * c.height);
+    c.distortion = {get("k1", 0), get("k2", 0), get("p1", 0), get("p2", 0)};
+    f.cam_from_world = RigidFromOpenGlCamToWorld(Matrix4(frame, where));
+    f.near = NumberOr(frame, "near", 0, where);
+    f.far = NumberOr(frame, "far", 0, where);
+    if (f.near != 0 || f.far != 0)
+      if (!(f.near > 0 && f.far > f.near)) throw Error(Msg() << where << ": fields 'near' and 'far' must satisfy 0 < near < far");
+    out.push_back(f);
+  }
+  return out;
+}
+
+std::vector<CameraFrame> CameraPathFrames(const json& j, const std::string& origin, int max_side) {
+  const json& path = j.at("camera_path");
+  if (!path.is_array() || path.empty()) throw Error(Msg() << origin << ": field 'camera_path' must be a non-empty list");
+  const int width = Side(Number(j, "render_width", origin), "render_width", max_side, origin);
+  const int height = Side(Number(j, "render_height", origin), "render_height", max_side, origin);
+  std::vector<CameraFrame> out;
+  for (size_t i = 0; i < path.size(); ++i) {
+    const json& entry = path[i];
+    const std::string where = origin + ": camera_path[" + std::to_string(i) + "]";
+    if (!entry.is_object()) throw Error(Msg() << where << ": is not an object");
+    const double fov = Number(entry, "fov", where);
+    if (!(fov > 0 && fov < 180)) throw Error(Msg() << where << ": field 'fov' " << fov << " must be in (0, 180) degrees");
+    const double aspect = NumberOr(entry, "aspect", static_cast<double>(width) / height, where);
+    if (!(aspect > 0) || std::abs(aspect * height / width - 1) > 0.01)
+      throw Error(Msg() << where << ": field 'aspect' " << aspect << " does not match render_width / render_height = "
+                        << static_cast<double>(width) / height);
+    CameraFrame f;
+    f.name = FrameName(i);
+    f.camera.width = width;
+    f.camera.height = height;
+    f.camera.fy = f.camera.fx = 0.5 * height / std::tan(0.5 * fov * M_PI / 180);
+    f.camera.cx = 0.5 * width;
+    f.camera.cy = 0.5 * height;
+    f.cam_from_world = RigidFromOpenGlCamToWorld(FlatOrNestedMatrix(entry, "camera_to_world", where));
+    out.push_back(f);
+  }
+  return out;
+}
+
+}  // namespace
+
+std::vector<CameraFrame> ReadCameraFile(const fs::path& file, int max_side) {
+  const json j = ReadJsonFile(file);
+  const std::string origin = file.string();
+  if (!j.is_object()) throw Error(Msg() << origin << ": is not a JSON object");
+  if (j.contains("camera_path")) return CameraPathFrames(j, origin, max_side);
+  if (j.contains("frames")) return TransformsFrames(j, origin, max_side);
+  if (j.value("format", "") == "sparsenvs-cameras") {
+    const Scene scene = ReadSceneJson(file);
+    std::vector<CameraFrame> out;
+    for (size_t i = 0; i < scene.views.size(); ++i) {
+      const SceneView& v = scene.views[i];
+      if (v.camera.width > max_side || v.camera.height > max_side)
+        throw Error(Msg() << origin << ": view " << v.name << " is " << v.camera.width << "x" << v.camera.height << ", above the limit of "
+                          << max_side << " pixels");
+      out.push_back({FrameName(i), v.camera, v.cam_from_world, v.near, v.far});
+    }
+    if (out.empty()) throw Error(Msg() << origin << ": has no views");
+    return out;
+  }
+  throw Error(Msg() << origin << ": not a camera file (no 'frames' as in transforms.json, no 'camera_path' as nerfstudio's camera "
+                                 "path, not a sparsenvs cameras.json)");
+}
+
 }  // namespace sparsenvs

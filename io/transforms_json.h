@@ -25,4 +25,21 @@ Scene LoadTransformsScene(const std::filesystem::path& file, ImageCheck check = 
 // as image_prefix + view name (relative to the JSON's folder).
 nlohmann::json TransformsJsonFromScene(const Scene& scene, const std::string& image_prefix);
 
+// One camera to render, from a camera file.
+struct CameraFrame {
+  std::string name;       // "0000", "0001", ... in the file's order
+  Camera camera;          // at the size the file gives
+  Rigid3 cam_from_world;  // OpenCV axes, in the frame of the file (for `render`: the workspace's)
+  double near = 0, far = 0;  // the file's bounds (transforms.json frames as `export` writes them); 0: none
+};
+
+// Cameras from (a) an instant-ngp / nerfstudio transforms.json ("frames" with transform_matrix;
+// intrinsics per frame or shared, as LoadTransformsScene, but w and h required, no images read),
+// (b) a nerfstudio camera_path.json ("camera_path" entries with camera_to_world as 16 numbers
+// row-major or 4x4, fov the vertical field of view in degrees; render_width and render_height; an
+// entry's aspect, where given, must match them), or (c) our own cameras.json (every view). Throws
+// sparsenvs::Error naming the file and the field for NaN, a matrix that is not a rotation, a focal or
+// fov that is not positive, a size above max_side pixels, a known field of the wrong type, or no frames.
+std::vector<CameraFrame> ReadCameraFile(const std::filesystem::path& file, int max_side = 16384);
+
 }  // namespace sparsenvs

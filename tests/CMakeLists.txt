@@ -125,6 +125,7 @@ sparsenvs_tests(nvs_tests LIBS sparsenvs_nvs TESTS
   pipeline/nvs/camera_path_test.cc unit,fast
   pipeline/nvs/infer_test.cc unit,fast
   pipeline/nvs/render_stage_test.cc unit,fast
+  pipeline/nvs/render_cameras_test.cc unit,fast
   pipeline/nvs/eval_stage_test.cc unit,fast
   pipeline/nvs/finetune_test.cc unit,fast
   pipeline/nvs/run_test.cc unit,fast)

@@ -464,6 +464,10 @@ int RenderStageCommand(const std::vector<std::string>& args) {
         d.add_options()("termination", po::value(&o->termination)->default_value(o->termination), "early ray termination threshold (0: off)");
         AddSamples(d, &o->coarse_samples, &o->fine_samples);
         AddCameraPath(d, &o->path_frames, &o->path_size, &o->video);
+        d.add_options()("cameras", po::value(&o->cameras),
+                        "render these cameras instead (transforms.json, nerfstudio camera_path.json or cameras.json; poses in the frame "
+                        "`export --format transforms` writes) into renders/<name>/")(
+            "name", po::value(&o->cameras_name), "folder name for --cameras (default: the file's stem)");
       },
       [](const RenderStageOptions& o) { RenderStage(o); });
 }

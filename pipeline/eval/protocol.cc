@@ -58,8 +58,8 @@ SourceViews FeatureCache::Sources(Network& network, const TrainingScene& scene, 
   return StackSources(scene, views, torch::stack(features));
 }
 
-ViewResult RenderTarget(Network& network, const TrainingScene& scene, int target, const std::vector<int>& sources,
-                        const ProtocolConfig& config, FeatureCache* cache, Profile* profile) {
+ViewResult RenderView(Network& network, const TrainingScene& scene, int target, const std::vector<int>& sources,
+                      const ProtocolConfig& config, FeatureCache* cache, Profile* profile) {
   if (config.threads > 0) at::set_num_threads(config.threads);
   const TrainingView& view = scene.views[target];
   ViewResult result;
@@ -71,7 +71,7 @@ ViewResult RenderTarget(Network& network, const TrainingScene& scene, int target
       scene.kind == SceneKind::kForwardFacing ? RayRange(view) : std::pair<double, double>{view.near, view.far};
 
   const auto start = std::chrono::steady_clock::now();
-  const int width = scene.width(), height = scene.height();
+  const int width = view.camera.width, height = view.camera.height;
   const int rw = std::max(1, static_cast<int>(std::lround(width * config.render_scale)));
   const int rh = std::max(1, static_cast<int>(std::lround(height * config.render_scale)));
   RenderOptions render = config.render;
@@ -105,7 +105,13 @@ ViewResult RenderTarget(Network& network, const TrainingScene& scene, int target
   }
   result.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   result.samples_per_ray = image.samples_per_ray;
-  result.truth = TensorToImage(ToFloatImage(ViewImage(view)));
+  return result;
+}
+
+ViewResult RenderTarget(Network& network, const TrainingScene& scene, int target, const std::vector<int>& sources,
+                        const ProtocolConfig& config, FeatureCache* cache, Profile* profile) {
+  ViewResult result = RenderView(network, scene, target, sources, config, cache, profile);
+  result.truth = TensorToImage(ToFloatImage(ViewImage(scene.views[target])));
   result.psnr = Psnr(result.rgb, result.truth);
   result.ssim = Ssim(result.rgb, result.truth);
   return result;

@@ -102,8 +102,11 @@ class FeatureCache {
   std::map<std::tuple<int, double, bool>, torch::Tensor> cache_;
 };
 
-// Renders scene.views[target] from `sources` and scores it against the view's image. profile, if
-// set, accumulates the seconds of each part of the network (see NetworkImpl::profile).
+// Renders scene.views[target] (at its camera's size) from `sources`; truth, psnr and ssim stay
+// empty. profile, if set, accumulates the seconds of each part of the network (see NetworkImpl::profile).
+ViewResult RenderView(Network& network, const TrainingScene& scene, int target, const std::vector<int>& sources,
+                      const ProtocolConfig& config, FeatureCache* cache, Profile* profile = nullptr);
+// RenderView, scored against the view's image.
 ViewResult RenderTarget(Network& network, const TrainingScene& scene, int target, const std::vector<int>& sources,
                         const ProtocolConfig& config, FeatureCache* cache, Profile* profile = nullptr);
 

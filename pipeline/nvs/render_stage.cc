@@ -11,6 +11,7 @@
 #include "io/check.h"
 #include "io/gif.h"
 #include "io/image_io.h"
+#include "io/transforms_json.h"
 #include "pipeline/common/colmap_runner.h"
 #include "pipeline/common/stage.h"
 #include "pipeline/eval/protocol.h"
@@ -33,6 +34,17 @@ void RenderStageOptions::Check() const {
   if (termination < 0 || termination >= 1) throw Error("--termination must be in [0, 1)");
   if (path_frames < 0 || path_size < 16 || chunk_rays < 1) throw Error("--path-frames >= 0, --path-size >= 16 and --chunk-rays >= 1");
   CheckVideoFormat(video);
+  if (!cameras.empty()) CamerasFolderName(*this);
+}
+
+std::string CamerasFolderName(const RenderStageOptions& o) {
+  const std::string name = o.cameras_name.empty() ? fs::path(o.cameras).stem().string() : o.cameras_name;
+  const bool plain = !name.empty() && name.find_first_not_of("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789_-.") ==
+                                          std::string::npos && name[0] != '.';
+  if (!plain) throw Error(Msg() << "--name '" << name << "' must be a plain folder name (letters, digits, _ - .)");
+  if (name == "views" || name == "path" || name == "stills")
+    throw Error(Msg() << "--name '" << name << "' is one of the render stage's own outputs; choose another");
+  return name;
 }
 
 json RenderParams(const RenderStageOptions& o, const std::string& weights_digest) {
@@ -133,24 +145,26 @@ json RenderStills(const RenderStageOptions& o, RenderSetup& r, const fs::path& s
   return stills;
 }
 
-// The frames as a video in `staged`: MP4 through ffmpeg, or GIF (our own encoder) when asked for or
-// when ffmpeg is missing or fails. Returns the video's file name.
-std::string EncodeVideo(const std::string& format, const std::vector<cv::Mat>& frames, const fs::path& staged) {
+// The frames (files `frame_pattern`, printf-style) as a video `<dir>/<stem>.mp4` through ffmpeg, or
+// `<dir>/<stem>.gif` (our own encoder) when asked for or when ffmpeg is missing or fails. Returns the
+// video's file name.
+std::string EncodeVideo(const std::string& format, const std::vector<cv::Mat>& frames, const fs::path& frame_pattern, const fs::path& dir,
+                        const std::string& stem) {
   if (format != "gif") {
     try {
-      const ProcessResult result = RunProcess({"ffmpeg", "-y", "-loglevel", "error", "-framerate", "15", "-i",
-                                               renders_layout::Frame(staged, "%03d.png").string(), "-c:v", "libx264", "-pix_fmt", "yuv420p",
-                                               renders_layout::Video(staged, "path.mp4").string()},
-                                              renders_layout::FfmpegLog(staged));
-      if (result.exit_status == 0) return "path.mp4";
-      std::printf("render: ffmpeg failed (see renders/ffmpeg.log); writing a GIF instead\n");
+      const ProcessResult result =
+          RunProcess({"ffmpeg", "-y", "-loglevel", "error", "-framerate", "15", "-i", frame_pattern.string(), "-c:v", "libx264", "-pix_fmt",
+                      "yuv420p", (dir / (stem + ".mp4")).string()},
+                     renders_layout::FfmpegLog(dir));
+      if (result.exit_status == 0) return stem + ".mp4";
+      std::printf("render: ffmpeg failed (see %s); writing a GIF instead\n", renders_layout::FfmpegLog(dir).filename().c_str());
     } catch (const Error& e) {
       std::printf("render: no ffmpeg (%s); writing a GIF instead\n", e.what());
     }
     if (format == "mp4") throw Error("render: --video mp4 needs a working ffmpeg (scripts/setup.sh installs it); use --video auto or gif without it");
   }
-  WriteAnimatedGif(renders_layout::Video(staged, "path.gif"), frames, 7);  // 7 cs: the MP4's 15 frames per second
-  return "path.gif";
+  WriteAnimatedGif(dir / (stem + ".gif"), frames, 7);  // 7 cs: the MP4's 15 frames per second
+  return stem + ".gif";
 }
 
 // The camera path's frames (rays at render_scale of the frame size, upsampled, as for the stills)
@@ -186,7 +200,69 @@ std::string RenderCameraPath(const RenderStageOptions& o, RenderSetup& r, const 
     frames.push_back(frame);
     progress(static_cast<double>(f + 1) / path.size());
   }
-  return EncodeVideo(o.video, frames, staged);
+  return EncodeVideo(o.video, frames, renders_layout::Frame(staged, "%03d.png"), staged, "path");
+}
+
+// The cameras of a camera file, each as a view of the scene at the working size (at most the
+// working resolution on its longer side, distortion left out as for the photos), rendered from its 3
+// nearest sources with the stills' settings into renders/<name>/; a video when there are 8 or more.
+void RenderCameras(const Workspace& ws, const RenderStageOptions& o, const std::vector<CameraFrame>& frames, RenderSetup& r) {
+  const std::string name = CamerasFolderName(o);
+  const int working = std::max(r.scene.width(), r.scene.height());
+  double near = 1e300, far = 0;  // for cameras the file gives no bounds: the sources' together
+  for (int i : r.train) near = std::min(near, r.scene.views[i].near), far = std::max(far, r.scene.views[i].far);
+  TrainingScene scene = r.scene;
+  bool dropped_distortion = false;
+  for (const CameraFrame& f : frames) {
+    TrainingView v;
+    v.name = f.name;
+    v.split = "camera";
+    Camera camera = f.camera;
+    dropped_distortion = dropped_distortion || camera.has_distortion();
+    camera.distortion = {0, 0, 0, 0};
+    const cv::Size size = WorkingSize(camera.width, camera.height, working);
+    v.camera = camera.Scaled(size.width, size.height);
+    v.cam_from_world = f.cam_from_world;
+    v.tensors = ToTensors(v.camera, v.cam_from_world);
+    v.near = f.near > 0 ? f.near : near;
+    v.far = f.far > 0 ? f.far : far;
+    scene.views.push_back(v);
+  }
+  if (dropped_distortion) std::printf("render: notice: %s: lens distortion left out; the views are rendered as pinhole cameras\n", o.cameras.c_str());
+  const fs::path target = renders_layout::Cameras(ws.RendersDir(), name);
+  fs::create_directories(ws.RendersDir());
+  const fs::path staged = MakeStagingDirectory(target);
+  try {
+    Scene rendered;
+    rendered.kind = scene.kind;
+    std::vector<cv::Mat> images;
+    for (size_t k = 0; k < frames.size(); ++k) {
+      const int t = static_cast<int>(r.scene.views.size() + k);
+      const std::vector<int> sources = NearestViews(scene, t, r.train, 3);
+      r.config.progress = Progress("render: " + o.cameras + " " + frames[k].name);
+      const ViewResult v = RenderView(r.network, scene, t, sources, r.config, &r.cache);
+      SaveImageRgb(staged / (v.name + ".png"), v.rgb);
+      SaveImageRgb(staged / (v.name + "_depth.png"), ColouriseDepth(v.depth, v.near, v.far));
+      images.push_back(v.rgb);
+      SceneView out;
+      out.name = v.name + ".png";
+      out.camera = out.source_camera = scene.views[t].camera;
+      out.cam_from_world = scene.views[t].cam_from_world;
+      out.near = scene.views[t].near, out.far = scene.views[t].far;
+      out.split = "test";
+      rendered.views.push_back(out);
+    }
+    WriteSceneJson(rendered, staged / "cameras.json");
+    std::string video;
+    if (frames.size() >= 8) video = EncodeVideo(o.video, images, staged / "%04d.png", staged, name);
+    ReplaceDirectory(staged, target);
+    std::printf("render: %zu views of %s into %s%s\n", frames.size(), o.cameras.c_str(), ws.Relative(target).c_str(),
+                video.empty() ? "" : (" (+ " + video + ")").c_str());
+  } catch (...) {
+    std::error_code ec;
+    fs::remove_all(staged, ec);
+    throw;
+  }
 }
 
 }  // namespace
@@ -195,6 +271,12 @@ void RenderStage(const RenderStageOptions& o) {
   const StageTimer timer;
   const Workspace ws(o.workspace);
   CheckWorkspaceUsable(ws);
+  if (!o.cameras.empty()) {
+    const std::vector<CameraFrame> frames = ReadCameraFile(o.cameras);  // refused before anything is loaded or written
+    RenderSetup r = Setup(ws, o);
+    RenderCameras(ws, o, frames, r);
+    return;
+  }
   RenderSetup r = Setup(ws, o);
   const fs::path staged = MakeStagingDirectory(ws.RendersDir());
   try {

@@ -16,11 +16,19 @@ struct RenderStageOptions {
   std::string video = "auto";  // auto: MP4 through ffmpeg, GIF without it; mp4; gif
   int chunk_rays = 1024;
   bool mirror_average = false;  // stills and path frames also rendered in the mirrored scene and averaged (ProtocolConfig)
+  // A camera file (ReadCameraFile: transforms.json, nerfstudio camera_path.json, cameras.json) to
+  // render instead of the stills and the path, into renders/<cameras_name>/ (default: the file's
+  // stem); the stills, the path and the render stage's record stay as they are.
+  std::string cameras, cameras_name;
   void Check() const;
 };
 // Target views: the registered held-out photos, or, when there are none, each source view rendered
 // from the others (leave-one-out). Writes ws/renders/{views/*.png, stills.json, path/*.png, path.mp4 or path.gif}.
 void RenderStage(const RenderStageOptions& options);
+
+// The folder name `render --cameras` writes into: cameras_name, or the file's stem; throws unless it
+// is a plain name that the render stage's own outputs do not use.
+std::string CamerasFolderName(const RenderStageOptions& options);
 
 // What the render stage records in the manifest for these options and weights: an option that
 // changes the output reruns it. mirror_average is recorded only when set, so that renders from

@@ -23,11 +23,6 @@ Scene ReadAnyScene(const fs::path& dir, ImageCheck check) {
 
 namespace {
 
-// The working size for an image of `file_width` x `file_height`: at most max_size on the longer side.
-cv::Size WorkingSize(int file_width, int file_height, int max_size) {
-  const double scale = std::min(1.0, static_cast<double>(max_size) / std::max(file_width, file_height));
-  return {static_cast<int>(std::lround(file_width * scale)), static_cast<int>(std::lround(file_height * scale))};
-}
 
 // Undistorts (when the camera has distortion) and resizes a decoded file to `size`.
 cv::Mat PrepareImage(cv::Mat rgb, const Camera& file_camera, const cv::Size& size) {
@@ -46,6 +41,11 @@ void CheckSceneImageSize(const fs::path& file, const cv::Size& size, const cv::S
 }
 
 }  // namespace
+
+cv::Size WorkingSize(int file_width, int file_height, int max_size) {
+  const double scale = std::min(1.0, static_cast<double>(max_size) / std::max(file_width, file_height));
+  return {static_cast<int>(std::lround(file_width * scale)), static_cast<int>(std::lround(file_height * scale))};
+}
 
 torch::Tensor ViewImage(const TrainingView& view) {
   if (view.image.defined()) return view.image;

@@ -1,6 +1,7 @@
 #pragma once
 // Scenes held in memory for training and evaluation: undistorted pinhole views at a working
 // resolution, as uint8 tensors, from any format the io layer reads.
+#include <opencv2/core.hpp>
 #include <torch/torch.h>
 
 #include <filesystem>
@@ -52,6 +53,9 @@ Scene ReadAnyScene(const std::filesystem::path& dir, ImageCheck check = ImageChe
 // every image, a lazy one its first, and a PNG damaged after its header is refused (naming the
 // file) by an eager load, or, when lazy, by the step that first uses it.
 TrainingScene LoadTrainingScene(const std::filesystem::path& dir, int max_size, bool lazy = false);
+// The working size for an image of `file_width` x `file_height`: at most max_size on the longer side
+// (never enlarged).
+cv::Size WorkingSize(int file_width, int file_height, int max_size);
 TrainingScene MakeTrainingScene(const Scene& scene, const std::string& name, int max_size, bool lazy = false);
 
 // The view in a mirror: the world reflected in its plane x = 0 and the image flipped left to right
