@@ -3,6 +3,7 @@ add_library(sparsenvs_io
   atomic_file.cc
   camera.cc
   colmap_model.cc
+  depth_io.cc
   digest.cc
   exif.cc
   gif.cc

@@ -74,6 +74,7 @@ sparsenvs_tests(io_tests TESTS
   io/colmap_model_test.cc unit,fast
   io/image_io_test.cc unit,fast
   io/gif_test.cc unit,fast
+  io/depth_io_test.cc unit,fast
   io/scene_formats_test.cc unit,fast
   io/workspace_test.cc unit,fast
   io/llff_data_test.cc data

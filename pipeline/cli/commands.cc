@@ -467,7 +467,12 @@ int RenderStageCommand(const std::vector<std::string>& args) {
         d.add_options()("cameras", po::value(&o->cameras),
                         "render these cameras instead (transforms.json, nerfstudio camera_path.json or cameras.json; poses in the frame "
                         "`export --format transforms` writes) into renders/<name>/")(
-            "name", po::value(&o->cameras_name), "folder name for --cameras (default: the file's stem)");
+            "name", po::value(&o->cameras_name), "folder name for --cameras (default: the file's stem)")(
+            "depth-format", po::value(&o->depth_format)->default_value(o->depth_format),
+            "depth as data beside each preview: none, png16, npy or pfm")(
+            "depth-units", po::value(&o->depth_units)->default_value(o->depth_units),
+            "workspace (its units) or photos (the sfm model's units, or an imported scene's own: scene/normalization.json)")(
+            "point-cloud", po::bool_switch(&o->point_cloud), "also a coloured point cloud <view>.ply from each render's depth");
       },
       [](const RenderStageOptions& o) { RenderStage(o); });
 }

@@ -99,9 +99,11 @@ ViewResult RenderView(Network& network, const TrainingScene& scene, int target, 
   network->profile = nullptr;
   result.rgb = image.rgb;
   result.depth = image.depth;
+  result.opacity = image.opacity;
   if (rw != width || rh != height) {
     cv::resize(image.rgb, result.rgb, cv::Size(width, height), 0, 0, cv::INTER_LINEAR);
     cv::resize(image.depth, result.depth, cv::Size(width, height), 0, 0, cv::INTER_LINEAR);
+    cv::resize(image.opacity, result.opacity, cv::Size(width, height), 0, 0, cv::INTER_LINEAR);
   }
   result.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   result.samples_per_ray = image.samples_per_ray;

@@ -59,6 +59,7 @@ struct ViewResult {
   std::string name;
   std::vector<int> sources;
   cv::Mat rgb, depth, truth;  // CV_32FC3 / CV_32F / CV_32FC3 at the scene's resolution
+  cv::Mat opacity;            // CV_32F: the rays' accumulated weight
   double near = 0, far = 0;
   double psnr = 0, ssim = 0;
   double seconds = 0;          // encoding the sources + rendering

@@ -10,7 +10,9 @@
 #include "io/atomic_file.h"
 #include "io/check.h"
 #include "io/gif.h"
+#include "io/depth_io.h"
 #include "io/image_io.h"
+#include "io/json_file.h"
 #include "io/transforms_json.h"
 #include "pipeline/common/colmap_runner.h"
 #include "pipeline/common/stage.h"
@@ -35,6 +37,10 @@ void RenderStageOptions::Check() const {
   if (path_frames < 0 || path_size < 16 || chunk_rays < 1) throw Error("--path-frames >= 0, --path-size >= 16 and --chunk-rays >= 1");
   CheckVideoFormat(video);
   if (!cameras.empty()) CamerasFolderName(*this);
+  if (depth_format != "none" && depth_format != "png16" && depth_format != "npy" && depth_format != "pfm")
+    throw Error(Msg() << "--depth-format must be none, png16, npy or pfm, not '" << depth_format << "'");
+  if (depth_units != "workspace" && depth_units != "photos")
+    throw Error(Msg() << "--depth-units must be workspace or photos, not '" << depth_units << "'");
 }
 
 std::string CamerasFolderName(const RenderStageOptions& o) {
@@ -52,6 +58,9 @@ json RenderParams(const RenderStageOptions& o, const std::string& weights_digest
             {"coarse_samples", o.coarse_samples}, {"fine_samples", o.fine_samples}, {"path_frames", o.path_frames},
             {"path_size", o.path_size}, {"video", o.video}};
   if (o.mirror_average) p["mirror_average"] = true;
+  if (o.depth_format != "none") p["depth_format"] = o.depth_format;
+  if (o.depth_format != "none" || o.point_cloud) p["depth_units"] = o.depth_units;
+  if (o.point_cloud) p["point_cloud"] = true;
   return p;
 }
 
@@ -69,7 +78,76 @@ struct RenderSetup {
   std::string feature_source;
   FeatureCache cache;
   ProtocolConfig config;
+  // --depth-units photos: x_photos = photos_from_scene * x_scene, depths divided by `scale`.
+  Eigen::Matrix4d photos_from_scene = Eigen::Matrix4d::Identity();
+  double scale = 1;
 };
+
+// For --depth-units photos: the similarity from the photos' frame (the sfm model's, or an imported
+// scene's own) to the workspace's, as normalize or import recorded it; read before anything is written.
+void ReadNormalization(const Workspace& ws, const RenderStageOptions& o, RenderSetup* r) {
+  if (o.depth_units != "photos" || (o.depth_format == "none" && !o.point_cloud)) return;
+  const fs::path path = ws.NormalizationPath();
+  if (!fs::exists(path)) throw Error(Msg() << path.string() << ": missing; run normalize (or import) again to write it");
+  const json j = ReadJsonFile(path);
+  const char* key = j.contains("scene_from_colmap") ? "scene_from_colmap" : "scene_from_source";
+  Eigen::Matrix4d m;
+  try {
+    for (int row = 0; row < 4; ++row)
+      for (int col = 0; col < 4; ++col) m(row, col) = j.at(key).at(row).at(col).get<double>();
+    r->scale = j.at("scale").get<double>();
+  } catch (const json::exception&) {
+    throw Error(Msg() << path.string() << ": no 4x4 'scene_from_colmap' (or 'scene_from_source') and 'scale'");
+  }
+  if (!m.allFinite() || !(r->scale > 0)) throw Error(Msg() << path.string() << ": '" << key << "' or 'scale' is not valid");
+  r->photos_from_scene = m.inverse();
+}
+
+// The depth file and point cloud of one render, beside `stem` (a path without extension); returns
+// what stills.json records of them.
+json WriteDepthData(const RenderStageOptions& o, const RenderSetup& r, const TrainingView& view, const ViewResult& v, const fs::path& stem) {
+  json record = json::object();
+  if (o.depth_format == "none" && !o.point_cloud) return record;
+  const bool photos = o.depth_units == "photos";
+  const cv::Mat depth = photos ? cv::Mat(v.depth / r.scale) : v.depth;
+  record["depth_units"] = o.depth_units;
+  if (o.depth_format != "none") {
+    const fs::path file = stem.string() + (o.depth_format == "png16" ? std::string("_depth16.png") : "_depth." + o.depth_format);
+    if (o.depth_format == "png16") {
+      const double units_per_count = 1.1 * v.far / (photos ? r.scale : 1) / 65535;
+      WriteDepthPng16(file, depth, units_per_count);
+      record["depth_units_per_count"] = units_per_count;
+    } else if (o.depth_format == "npy") {
+      WriteDepthNpy(file, depth);
+    } else {
+      WriteDepthPfm(file, depth);
+    }
+    record["depth_file"] = file.filename().string();
+  }
+  if (o.point_cloud) {
+    const Camera& c = view.camera;
+    const Eigen::Matrix3d world_from_cam = view.cam_from_world.rotation.transpose();
+    PointCloud cloud;
+    for (int row = 0; row < v.depth.rows; ++row)
+      for (int col = 0; col < v.depth.cols; ++col) {
+        const double d = v.depth.at<float>(row, col);
+        if (!(v.opacity.at<float>(row, col) >= 0.5f && d > 0)) continue;
+        const Eigen::Vector3d in_cam(d * (col + 0.5 - c.cx) / c.fx, d * (row + 0.5 - c.cy) / c.fy, d);
+        Eigen::Vector3d x = world_from_cam * in_cam + view.cam_from_world.centre;
+        if (photos) x = (r.photos_from_scene * x.homogeneous()).head<3>();
+        const cv::Vec3f rgb = v.rgb.at<cv::Vec3f>(row, col);
+        cloud.points.push_back(x.cast<float>());
+        Eigen::Matrix<uint8_t, 3, 1> colour;
+        for (int k = 0; k < 3; ++k) colour[k] = static_cast<uint8_t>(std::lround(255 * std::clamp(rgb[k], 0.0f, 1.0f)));
+        cloud.colours.push_back(colour);
+      }
+    const fs::path file = stem.string() + ".ply";
+    WritePly(file, cloud);
+    record["point_cloud"] = file.filename().string();
+    record["points"] = cloud.points.size();
+  }
+  return record;
+}
 
 // The sources encoded as infer encoded them: its feature maps, or (other weights since, e.g.
 // fine-tuned ones, or a removed file) the same encoding again; for --mirror-average also the
@@ -104,6 +182,7 @@ RenderSetup Setup(const Workspace& ws, const RenderStageOptions& o) {
   if (r.train.size() < 2) throw Error(Msg() << ws.CamerasPath().string() << ": render needs at least 2 source views");
   r.feature_scale = infer.params.value("feature_scale", 1.0);
   r.feature_source = infer.params.value("feature_source", "working");
+  ReadNormalization(ws, o, &r);
   EncodeSources(ws, o, &r);
   ProtocolConfig& config = r.config;
   config.render.coarse_samples = o.coarse_samples > 0 ? o.coarse_samples : r.checkpoint.config.coarse_samples;
@@ -133,11 +212,13 @@ json RenderStills(const RenderStageOptions& o, RenderSetup& r, const fs::path& s
     const ViewResult v = RenderTarget(r.network, r.scene, t, sources, r.config, &r.cache);
     SaveImageRgb(renders_layout::Still(staged, Stem(v.name)), v.rgb);
     SaveImageRgb(renders_layout::Depth(staged, Stem(v.name)), ColouriseDepth(v.depth, v.near, v.far));
+    const json depth = WriteDepthData(o, r, r.scene.views[t], v, renders_layout::Views(staged) / Stem(v.name));
     json names = json::array();
     for (int i : sources) names.push_back(r.scene.views[i].name);
     const double rays = std::round(r.scene.width() * o.render_scale) * std::round(r.scene.height() * o.render_scale);
     stills.push_back({{"view", v.name}, {"target", holdout ? "holdout" : "leave-one-out"}, {"sources", names}, {"seconds", v.seconds},
                       {"rays_per_second", rays / v.seconds}, {"samples_per_ray", v.samples_per_ray}, {"near", v.near}, {"far", v.far}});
+    stills.back().update(depth);
     std::printf("render: %s from %zu sources, %.1f s (%.0f rays/s, %.1f samples/ray)\n", v.name.c_str(), sources.size(), v.seconds,
                 rays / v.seconds, v.samples_per_ray);
     std::fflush(stdout);
@@ -235,6 +316,7 @@ void RenderCameras(const Workspace& ws, const RenderStageOptions& o, const std::
   try {
     Scene rendered;
     rendered.kind = scene.kind;
+    json depth_files = json::object();
     std::vector<cv::Mat> images;
     for (size_t k = 0; k < frames.size(); ++k) {
       const int t = static_cast<int>(r.scene.views.size() + k);
@@ -243,6 +325,7 @@ void RenderCameras(const Workspace& ws, const RenderStageOptions& o, const std::
       const ViewResult v = RenderView(r.network, scene, t, sources, r.config, &r.cache);
       SaveImageRgb(staged / (v.name + ".png"), v.rgb);
       SaveImageRgb(staged / (v.name + "_depth.png"), ColouriseDepth(v.depth, v.near, v.far));
+      depth_files[v.name] = WriteDepthData(o, r, scene.views[t], v, staged / v.name);
       images.push_back(v.rgb);
       SceneView out;
       out.name = v.name + ".png";
@@ -253,6 +336,7 @@ void RenderCameras(const Workspace& ws, const RenderStageOptions& o, const std::
       rendered.views.push_back(out);
     }
     WriteSceneJson(rendered, staged / "cameras.json");
+    if (!depth_files.empty() && !depth_files.begin()->empty()) WriteFileAtomic(staged / "depth.json", depth_files.dump(1) + "\n");
     std::string video;
     if (frames.size() >= 8) video = EncodeVideo(o.video, images, staged / "%04d.png", staged, name);
     ReplaceDirectory(staged, target);

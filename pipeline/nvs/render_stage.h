@@ -20,6 +20,12 @@ struct RenderStageOptions {
   // render instead of the stills and the path, into renders/<cameras_name>/ (default: the file's
   // stem); the stills, the path and the render stage's record stay as they are.
   std::string cameras, cameras_name;
+  // Depth as data beside each colour-mapped preview: none, png16 (round(depth / units_per_count),
+  // the unit per count in stills.json / cameras.json), npy or pfm (float32): the expected camera
+  // z-depth, in the workspace's units or the photos' (through scene/normalization.json: the sfm
+  // model's units, or an imported scene's own).
+  std::string depth_format = "none", depth_units = "workspace";
+  bool point_cloud = false;  // also <view>.ply: each pixel of opacity >= 0.5 at its depth, coloured, in the same units' frame
   void Check() const;
 };
 // Target views: the registered held-out photos, or, when there are none, each source view rendered
@@ -31,8 +37,8 @@ void RenderStage(const RenderStageOptions& options);
 std::string CamerasFolderName(const RenderStageOptions& options);
 
 // What the render stage records in the manifest for these options and weights: an option that
-// changes the output reruns it. mirror_average is recorded only when set, so that renders from
-// before the option stay up to date.
+// changes the output reruns it. mirror_average and the depth outputs are recorded only when set, so
+// that renders from before the options stay up to date.
 nlohmann::json RenderParams(const RenderStageOptions& options, const std::string& weights_digest);
 
 // Throws sparsenvs::Error unless `video` is auto, mp4 or gif.

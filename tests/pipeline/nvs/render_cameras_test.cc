@@ -3,10 +3,12 @@
 // the field, with nothing written.
 #include <gtest/gtest.h>
 
+#include <Eigen/Geometry>
 #include <cmath>
 #include <nlohmann/json.hpp>
 
 #include "io/atomic_file.h"
+#include "io/depth_io.h"
 #include "io/scene.h"
 #include "io/transforms_json.h"
 #include "io/workspace.h"
@@ -147,6 +149,86 @@ TEST(RenderCamerasTest, BadCameraFilesAreRefusedNamingTheFieldWithNothingWritten
   testing::ExpectError([&] { r.Check(); }, "render stage's own outputs");
   r.cameras_name = "../elsewhere";
   testing::ExpectError([&] { r.Check(); }, "plain folder name");
+}
+
+}  // namespace
+}  // namespace sparsenvs
+
+namespace sparsenvs {
+namespace {
+
+// Depth as data: npy and pfm hold the same float render, png16 the same to half its stated unit,
+// the photos' units are the workspace's divided by normalize's scale, and each point of the point cloud lies on
+// its pixel's ray at its pixel's depth (in the photos' frame too, through the recorded similarity).
+TEST(RenderDepthTest, DepthFilesAndPointCloudsHoldTheRenderedDepth) {
+  Fixture f;
+  Infer({f.ws, f.ckpt, 32});
+  const Workspace ws(f.ws);
+  RenderStageOptions r;
+  r.workspace = f.ws;
+  r.path_frames = 0;
+  r.depth_units = "photos";
+  r.point_cloud = true;
+  fs::remove(ws.NormalizationPath());
+  testing::ExpectError([&] { RenderStage(r); }, "normalization.json: missing");
+  EXPECT_FALSE(fs::exists(ws.RendersDir()));
+  // A similarity as normalize records it: x_scene = s * R * (x_sfm - c).
+  const double s = 2.5;
+  const Eigen::Matrix3d rot = Eigen::AngleAxisd(0.3, Eigen::Vector3d(1, 2, 3).normalized()).toRotationMatrix();
+  const Eigen::Vector3d c(0.4, -1.0, 2.0);
+  Eigen::Matrix4d scene_from_sfm = Eigen::Matrix4d::Identity();
+  scene_from_sfm.topLeftCorner<3, 3>() = s * rot;
+  scene_from_sfm.topRightCorner<3, 1>() = -s * rot * c;
+  json matrix = json::array();
+  for (int i = 0; i < 4; ++i) matrix.push_back({scene_from_sfm(i, 0), scene_from_sfm(i, 1), scene_from_sfm(i, 2), scene_from_sfm(i, 3)});
+  WriteFileAtomic(ws.NormalizationPath(), json{{"scene_from_colmap", matrix}, {"scale", s}}.dump());
+
+  const auto render = [&](const std::string& format, const std::string& units) {
+    r.depth_format = format;
+    r.depth_units = units;
+    RenderStage(r);
+    return json::parse(ReadFile(renders_layout::Stills(ws.RendersDir())))["views"][0];
+  };
+  const json npy = render("npy", "workspace");
+  const std::string stem = fs::path(npy["view"].get<std::string>()).stem().string();
+  const fs::path views = renders_layout::Views(ws.RendersDir());
+  const cv::Mat depth = ReadDepthFile(views / (stem + "_depth.npy"));
+  const PointCloud cloud = ReadPly(views / (stem + ".ply"));
+  EXPECT_EQ(render("pfm", "workspace")["depth_file"], stem + "_depth.pfm");
+  EXPECT_EQ(cv::norm(ReadDepthFile(views / (stem + "_depth.pfm")), depth, cv::NORM_INF), 0);
+  const json png16 = render("png16", "workspace");
+  const double unit = png16["depth_units_per_count"];
+  EXPECT_LE(cv::norm(ReadDepthFile(views / (stem + "_depth16.png"), unit), depth, cv::NORM_INF), 0.5 * unit * 1.0001);
+  render("npy", "photos");
+  const cv::Mat sfm_depth = ReadDepthFile(views / (stem + "_depth.npy"));
+  EXPECT_LE(cv::norm(sfm_depth * s - depth, cv::NORM_INF), 1e-6 * cv::norm(depth, cv::NORM_INF));
+  const PointCloud sfm_cloud = ReadPly(views / (stem + ".ply"));
+
+  // Each point back on its pixel: the render's camera is the view's at the depth map's size.
+  const Scene scene = ReadSceneJson(ws.CamerasPath());
+  const SceneView* view = nullptr;
+  for (const SceneView& v : scene.views)
+    if (fs::path(v.name).stem() == stem) view = &v;
+  ASSERT_NE(view, nullptr);
+  Camera camera = view->camera.Scaled(depth.cols, depth.rows);
+  ASSERT_GT(cloud.points.size(), 0u);
+  ASSERT_EQ(sfm_cloud.points.size(), cloud.points.size());
+  size_t matched = 0;
+  for (size_t i = 0; i < cloud.points.size(); ++i) {
+    const Eigen::Vector3d from_scene = cloud.points[i].cast<double>();
+    const Eigen::Vector3d from_sfm = (scene_from_sfm * sfm_cloud.points[i].cast<double>().homogeneous()).head<3>();
+    for (const Eigen::Vector3d& x : {from_scene, from_sfm}) {
+      const Eigen::Vector3d in_cam = view->cam_from_world * x;
+      const Eigen::Vector2d pixel(camera.fx * in_cam.x() / in_cam.z() + camera.cx, camera.fy * in_cam.y() / in_cam.z() + camera.cy);
+      const int col = static_cast<int>(std::floor(pixel.x())), row = static_cast<int>(std::floor(pixel.y()));
+      ASSERT_TRUE(col >= 0 && col < depth.cols && row >= 0 && row < depth.rows) << pixel.transpose();
+      EXPECT_NEAR(pixel.x(), col + 0.5, 1e-3);
+      EXPECT_NEAR(pixel.y(), row + 0.5, 1e-3);
+      EXPECT_NEAR(in_cam.z(), depth.at<float>(row, col), 1e-5 * depth.at<float>(row, col));
+    }
+    ++matched;
+  }
+  EXPECT_EQ(matched, cloud.points.size());
 }
 
 }  // namespace
