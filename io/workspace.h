@@ -45,6 +45,7 @@ inline std::filesystem::path Frame(const std::filesystem::path& renders, const s
 inline std::filesystem::path Video(const std::filesystem::path& renders, const std::string& name) { return renders / name; }  // path.mp4, path.gif
 inline std::filesystem::path FfmpegLog(const std::filesystem::path& renders) { return renders / "ffmpeg.log"; }
 inline std::filesystem::path Stills(const std::filesystem::path& renders) { return renders / "stills.json"; }
+inline std::filesystem::path PathJson(const std::filesystem::path& renders) { return renders / "path.json"; }  // nerfstudio camera path
 // `render --cameras FILE --name NAME`: renders/NAME/{NNNN.png, NNNN_depth.png, cameras.json, NAME.mp4}.
 inline std::filesystem::path Cameras(const std::filesystem::path& renders, const std::string& name) { return renders / name; }
 }  // namespace renders_layout

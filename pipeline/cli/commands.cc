@@ -463,7 +463,7 @@ int RenderStageCommand(const std::vector<std::string>& args) {
         AddRays(d, &o->render_scale, &o->mirror_average, &o->chunk_rays);
         d.add_options()("termination", po::value(&o->termination)->default_value(o->termination), "early ray termination threshold (0: off)");
         AddSamples(d, &o->coarse_samples, &o->fine_samples);
-        AddCameraPath(d, &o->path_frames, &o->path_size, &o->video);
+        AddCameraPath(d, &o->path_frames, &o->path_size, &o->video, &o->path, &o->orbit_radius);
         d.add_options()("cameras", po::value(&o->cameras),
                         "render these cameras instead (transforms.json, nerfstudio camera_path.json or cameras.json; poses in the frame "
                         "`export --format transforms` writes) into renders/<name>/")(
@@ -507,7 +507,7 @@ int RunPipelineCommand(const std::vector<std::string>& args) {
         AddCheckpoint(d, &o->checkpoint);
         AddEncoding(d, &o->resolution, &o->feature_scale, &o->feature_source);
         AddRays(d, &o->render_scale, &o->mirror_average, nullptr);
-        AddCameraPath(d, &o->path_frames, &o->path_size, &o->video);
+        AddCameraPath(d, &o->path_frames, &o->path_size, &o->video, &o->path, &o->orbit_radius);
       },
       [](const RunOptions& o) { RunPipeline(o); });
 }

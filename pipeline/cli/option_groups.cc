@@ -40,9 +40,12 @@ void AddRays(po::options_description& d, double* render_scale, bool* mirror_aver
   if (chunk_rays) d.add_options()("chunk-rays", po::value(chunk_rays)->default_value(*chunk_rays), "rays rendered at once");
 }
 
-void AddCameraPath(po::options_description& d, int* frames, int* size, std::string* video) {
+void AddCameraPath(po::options_description& d, int* frames, int* size, std::string* video, std::string* kind, double* orbit_radius) {
   d.add_options()("path-frames", po::value(frames)->default_value(*frames), "camera-path frames (0: no video)")(
       "path-size", po::value(size)->default_value(*size), "longest side of the video frames")(
+      "path", po::value(kind)->default_value(*kind),
+      "auto (spiral for forward-facing scenes, orbit for objects), spiral, orbit or through-sources (spline through the sources)")(
+      "orbit-radius", po::value(orbit_radius)->default_value(*orbit_radius), "orbit radius in the workspace's units (0: the cameras' mean)")(
       "video", po::value(video)->default_value(*video), "auto (MP4 through ffmpeg, GIF without it), mp4 or gif");
 }
 

@@ -24,7 +24,7 @@ void AddSamples(po::options_description& d, int* coarse, int* fine);
 // --render-scale, --mirror-average, --chunk-rays: how rays are cast (nullptr leaves one out).
 void AddRays(po::options_description& d, double* render_scale, bool* mirror_average, int* chunk_rays);
 // --path-frames, --path-size, --video: the camera-path video.
-void AddCameraPath(po::options_description& d, int* frames, int* size, std::string* video);
+void AddCameraPath(po::options_description& d, int* frames, int* size, std::string* video, std::string* kind, double* orbit_radius);
 // --step-threads: threads a training or fine-tune step's rays are spread over.
 void AddStepThreads(po::options_description& d, int* step_threads);
 // --flag and its other spelling --alias, both setting `value` (program_options keeps one per name).

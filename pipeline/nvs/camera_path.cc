@@ -1,14 +1,62 @@
 #include "pipeline/nvs/camera_path.h"
 
+#include <Eigen/Eigenvalues>
 #include <Eigen/Geometry>
 #include <algorithm>
 #include <cmath>
+
+#include "io/check.h"
 
 namespace sparsenvs {
 namespace fs = std::filesystem;
 using nlohmann::json;
 
-std::vector<Rigid3> CameraPath(const TrainingScene& scene, const std::vector<int>& views, int frames) {
+void CheckPathKind(const std::string& kind) {
+  if (kind != "auto" && kind != "spiral" && kind != "orbit" && kind != "through-sources")
+    throw Error(Msg() << "--path must be auto, spiral, orbit or through-sources, not '" << kind << "'");
+}
+
+namespace {
+
+// From view to view along the direction their centres spread most: Catmull-Rom through the centres
+// (end points repeated), slerp between consecutive rotations.
+std::vector<Rigid3> ThroughViews(const TrainingScene& scene, std::vector<int> views, int frames) {
+  Eigen::Vector3d mean = Eigen::Vector3d::Zero();
+  for (int i : views) mean += scene.views[i].cam_from_world.centre / views.size();
+  Eigen::Matrix3d spread = Eigen::Matrix3d::Zero();
+  for (int i : views) {
+    const Eigen::Vector3d d = scene.views[i].cam_from_world.centre - mean;
+    spread += d * d.transpose();
+  }
+  const Eigen::Vector3d axis = Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d>(spread).eigenvectors().col(2);
+  std::stable_sort(views.begin(), views.end(), [&](int a, int b) {
+    return scene.views[a].cam_from_world.centre.dot(axis) < scene.views[b].cam_from_world.centre.dot(axis);
+  });
+  const int n = static_cast<int>(views.size());
+  auto centre = [&](int k) { return scene.views[views[std::clamp(k, 0, n - 1)]].cam_from_world.centre; };
+  std::vector<Rigid3> path;
+  for (int f = 0; f < frames; ++f) {
+    const double u = frames > 1 ? static_cast<double>(f) * (n - 1) / (frames - 1) : 0;
+    const int k = std::min(static_cast<int>(std::floor(u)), n - 2);
+    const double t = u - k;
+    const Eigen::Vector3d p0 = centre(k - 1), p1 = centre(k), p2 = centre(k + 1), p3 = centre(k + 2);
+    const double t2 = t * t, t3 = t2 * t;
+    Rigid3 pose;
+    pose.centre = 0.5 * (2 * p1 + (p2 - p0) * t + (2 * p0 - 5 * p1 + 4 * p2 - p3) * t2 + (3 * p1 - p0 - 3 * p2 + p3) * t3);
+    const Eigen::Quaterniond q1(scene.views[views[k]].cam_from_world.rotation), q2(scene.views[views[k + 1]].cam_from_world.rotation);
+    pose.rotation = q1.slerp(t, q2).normalized().toRotationMatrix();
+    path.push_back(pose);
+  }
+  return path;
+}
+
+}  // namespace
+
+std::vector<Rigid3> CameraPath(const TrainingScene& scene, const std::vector<int>& views, int frames, const std::string& kind,
+                               double orbit_radius) {
+  CheckPathKind(kind);
+  if (kind == "through-sources" && views.size() >= 2) return ThroughViews(scene, views, frames);
+  const bool spiral = kind == "spiral" || (kind == "auto" && scene.kind == SceneKind::kForwardFacing);
   Eigen::Vector3d mean = Eigen::Vector3d::Zero(), forward = Eigen::Vector3d::Zero(), up = Eigen::Vector3d::Zero();
   double near = 1e300, far = 0;
   for (int i : views) {
@@ -20,7 +68,7 @@ std::vector<Rigid3> CameraPath(const TrainingScene& scene, const std::vector<int
     far = std::max(far, v.far);
   }
   std::vector<Rigid3> path;
-  if (scene.kind == SceneKind::kForwardFacing) {
+  if (spiral) {
     forward.normalize();
     up = (up - up.dot(forward) * forward).normalized();
     const Rigid3 average = LookAt(mean, mean + forward, up);
@@ -57,6 +105,7 @@ std::vector<Rigid3> CameraPath(const TrainingScene& scene, const std::vector<int
       height += offset.dot(up) / views.size();
       radius += (offset - offset.dot(up) * up).norm() / views.size();
     }
+    if (orbit_radius > 0) radius = orbit_radius;
     const Eigen::Vector3d start = ((mean - centre) - (mean - centre).dot(up) * up).normalized();
     const Eigen::Vector3d side = up.cross(start);
     for (int f = 0; f < frames; ++f) {

@@ -37,6 +37,8 @@ void RenderStageOptions::Check() const {
   if (path_frames < 0 || path_size < 16 || chunk_rays < 1) throw Error("--path-frames >= 0, --path-size >= 16 and --chunk-rays >= 1");
   CheckVideoFormat(video);
   if (!cameras.empty()) CamerasFolderName(*this);
+  CheckPathKind(path);
+  if (!(orbit_radius >= 0)) throw Error("--orbit-radius must be >= 0 (0: the cameras' mean distance)");
   if (depth_format != "none" && depth_format != "png16" && depth_format != "npy" && depth_format != "pfm")
     throw Error(Msg() << "--depth-format must be none, png16, npy or pfm, not '" << depth_format << "'");
   if (depth_units != "workspace" && depth_units != "photos")
@@ -44,7 +46,9 @@ void RenderStageOptions::Check() const {
 }
 
 std::string CamerasFolderName(const RenderStageOptions& o) {
-  const std::string name = o.cameras_name.empty() ? fs::path(o.cameras).stem().string() : o.cameras_name;
+  std::string name = o.cameras_name.empty() ? fs::path(o.cameras).stem().string() : o.cameras_name;
+  // renders/path.json rendered again goes to renders/path_cameras/, beside the path it came from.
+  if (o.cameras_name.empty() && (name == "views" || name == "path" || name == "stills")) name += "_cameras";
   const bool plain = !name.empty() && name.find_first_not_of("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789_-.") ==
                                           std::string::npos && name[0] != '.';
   if (!plain) throw Error(Msg() << "--name '" << name << "' must be a plain folder name (letters, digits, _ - .)");
@@ -61,6 +65,8 @@ json RenderParams(const RenderStageOptions& o, const std::string& weights_digest
   if (o.depth_format != "none") p["depth_format"] = o.depth_format;
   if (o.depth_format != "none" || o.point_cloud) p["depth_units"] = o.depth_units;
   if (o.point_cloud) p["point_cloud"] = true;
+  if (o.path != "auto") p["path"] = o.path;
+  if (o.orbit_radius > 0) p["orbit_radius"] = o.orbit_radius;
   return p;
 }
 
@@ -252,7 +258,7 @@ std::string EncodeVideo(const std::string& format, const std::vector<cv::Mat>& f
 // into `staged`, and their video; returns the video's file name.
 std::string RenderCameraPath(const RenderStageOptions& o, RenderSetup& r, const fs::path& staged) {
   fs::create_directories(renders_layout::Frames(staged));
-  const std::vector<Rigid3> path = CameraPath(r.scene, r.train, o.path_frames);
+  const std::vector<Rigid3> path = CameraPath(r.scene, r.train, o.path_frames, o.path, o.orbit_radius);
   const TrainingView& first = r.scene.views[r.train.front()];
   const double scale = static_cast<double>(o.path_size) / std::max(r.scene.width(), r.scene.height());
   const int width = std::max(2, 2 * static_cast<int>(std::lround(r.scene.width() * scale / 2)));  // even sizes for H.264
@@ -260,6 +266,24 @@ std::string RenderCameraPath(const RenderStageOptions& o, RenderSetup& r, const 
   const int rw = std::max(2, static_cast<int>(std::lround(width * o.render_scale)));
   const int rh = std::max(2, static_cast<int>(std::lround(height * o.render_scale)));
   const Camera camera = first.camera.Scaled(rw, rh);
+  // The path as nerfstudio's camera_path.json, at the frames' size, for editing and rendering again.
+  {
+    const Camera frame_camera = first.camera.Scaled(width, height);
+    json entries = json::array();
+    for (const Rigid3& pose : path) {
+      const Eigen::Matrix4d m = OpenGlCamToWorld(pose);
+      json flat = json::array();
+      for (int row = 0; row < 4; ++row)
+        for (int col = 0; col < 4; ++col) flat.push_back(m(row, col));
+      entries.push_back({{"camera_to_world", flat}, {"fov", 2 * std::atan(0.5 * height / frame_camera.fy) * 180 / M_PI},
+                         {"aspect", static_cast<double>(width) / height}});
+    }
+    WriteFileAtomic(renders_layout::PathJson(staged),
+                    json{{"camera_type", "perspective"}, {"render_width", width}, {"render_height", height}, {"fps", 15},
+                         {"seconds", path.size() / 15.0}, {"camera_path", entries},
+                         {"note", "sparsenvs render: camera_to_world in the workspace's frame (the frame of export --format transforms)"}}
+                            .dump(1) + "\n");
+  }
   const SourceViews sources = r.cache.Sources(r.network, r.scene, r.train, r.feature_scale);
   const std::optional<SourceViews> mirrored =
       o.mirror_average ? std::optional<SourceViews>(r.cache.Sources(r.network, r.mirror, r.train, r.feature_scale, true)) : std::nullopt;

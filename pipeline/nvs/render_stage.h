@@ -13,6 +13,8 @@ struct RenderStageOptions {
   double termination = 1e-4; // early ray termination threshold in the fine pass (0: off)
   int path_frames = 30;      // camera-path video frames (0: no video)
   int path_size = 256;       // longest side of the video frames
+  std::string path = "auto"; // the path's kind (CameraPath: auto, spiral, orbit, through-sources)
+  double orbit_radius = 0;   // orbit: distance from the centre's vertical axis (0: the cameras' mean)
   std::string video = "auto";  // auto: MP4 through ffmpeg, GIF without it; mp4; gif
   int chunk_rays = 1024;
   bool mirror_average = false;  // stills and path frames also rendered in the mirrored scene and averaged (ProtocolConfig)
@@ -29,11 +31,14 @@ struct RenderStageOptions {
   void Check() const;
 };
 // Target views: the registered held-out photos, or, when there are none, each source view rendered
-// from the others (leave-one-out). Writes ws/renders/{views/*.png, stills.json, path/*.png, path.mp4 or path.gif}.
+// from the others (leave-one-out). Writes ws/renders/{views/*.png, stills.json, path/*.png, path.mp4 or
+// path.gif, path.json}; path.json is the path in nerfstudio's camera_path.json format (camera_to_world
+// in the workspace's frame, OpenGL axes; fov vertical in degrees), for `render --cameras` again.
 void RenderStage(const RenderStageOptions& options);
 
-// The folder name `render --cameras` writes into: cameras_name, or the file's stem; throws unless it
-// is a plain name that the render stage's own outputs do not use.
+// The folder name `render --cameras` writes into: cameras_name, or the file's stem (+ "_cameras"
+// where the stem is one of the render stage's own outputs: path.json renders into path_cameras/);
+// throws unless it is a plain name that the render stage's own outputs do not use.
 std::string CamerasFolderName(const RenderStageOptions& options);
 
 // What the render stage records in the manifest for these options and weights: an option that

@@ -1,5 +1,7 @@
 #include "pipeline/nvs/run.h"
 
+#include "pipeline/nvs/camera_path.h"
+
 #include <cstdio>
 #include <functional>
 #include <map>
@@ -28,6 +30,8 @@ void RunOptions::Check() const {
   if (focal_px < 0) throw Error("--focal-px must be positive (or 0 for the EXIF focal)");
   InferOptions{workspace, kDefaultCheckpoint, resolution, feature_scale, feature_source}.Check();
   CheckVideoFormat(video);
+  CheckPathKind(path);
+  if (!(orbit_radius >= 0)) throw Error("--orbit-radius must be >= 0 (0: the cameras' mean distance)");
   static const std::set<std::string> stages = {"sfm", "register", "normalize", "infer", "finetune", "render", "eval"};
   for (const std::string* s : {&from, &only})
     if (!s->empty() && !stages.count(*s)) throw Error(Msg() << "unknown stage '" << *s << "' (sfm, register, normalize, infer, finetune, render, eval)");
@@ -97,6 +101,8 @@ void RunPipeline(const RunOptions& o) {
   r.render_scale = o.render_scale;
   r.path_frames = o.path_frames;
   r.path_size = o.path_size;
+  r.path = o.path;
+  r.orbit_radius = o.orbit_radius;
   r.video = o.video;
   r.mirror_average = o.mirror_average;
   const std::string active = ws.ReadStage("infer") ? ActiveWeights(ws, "render").digest : "";

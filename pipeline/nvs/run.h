@@ -19,6 +19,8 @@ struct RunOptions {
   double render_scale = 0.5;
   int path_frames = 30;
   int path_size = 256;
+  std::string path = "auto";  // RenderStageOptions::path
+  double orbit_radius = 0;
   std::string video = "auto";
   bool mirror_average = false;
   void Check() const;

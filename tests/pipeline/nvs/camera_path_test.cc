@@ -82,6 +82,47 @@ TEST(CameraPathTest, TheOrbitCirclesThePointTheCamerasLookAt) {
     EXPECT_GT(c.ViewDirection().dot(-c.centre.normalized()), 1 - 1e-9);             // looking at the origin
     EXPECT_GT(c.rotation.row(1).y(), 0.9);                                           // upright
   }
+  // A radius of one's own; the orbit of a forward-facing scene when asked for.
+  for (const Rigid3& c : CameraPath(scene, {0, 1, 2, 3, 4, 5, 6, 7}, 10, "orbit", 2.5))
+    EXPECT_NEAR((c.centre - Eigen::Vector3d(0, c.centre.y(), 0)).norm(), 2.5, 1e-6);
+  scene.kind = SceneKind::kForwardFacing;
+  for (const Rigid3& c : CameraPath(scene, {0, 1, 2, 3, 4, 5, 6, 7}, 10, "orbit"))
+    EXPECT_NEAR((c.centre - Eigen::Vector3d(0, c.centre.y(), 0)).norm(), 4, 1e-6);
+  testing::ExpectError([&] { CameraPath(scene, {0, 1}, 4, "zigzag"); }, "--path must be");
+}
+
+// Through the sources: the first and last frames are the end sources, a frame at a source's place
+// in the spline is that source exactly, and between them the path is a rigid camera moving smoothly,
+// its rotation between its neighbours'.
+TEST(CameraPathTest, ThroughSourcesPassesEverySourceInOrderAlongTheirSpread) {
+  TrainingScene scene;
+  scene.kind = SceneKind::kForwardFacing;
+  const std::vector<double> xs = {0.6, 0.0, 0.3};  // given out of order: the path sorts them along x
+  for (size_t i = 0; i < xs.size(); ++i) {
+    TrainingView v;
+    v.name = "v" + std::to_string(i);
+    v.cam_from_world.rotation = Eigen::AngleAxisd(0.2 * xs[i], Eigen::Vector3d::UnitY()).toRotationMatrix();
+    v.cam_from_world.centre = Eigen::Vector3d(xs[i], 0.05 * i, 0);
+    v.near = 1, v.far = 5;
+    scene.views.push_back(v);
+  }
+  const std::vector<Rigid3> path = CameraPath(scene, {0, 1, 2}, 9, "through-sources");
+  ASSERT_EQ(path.size(), 9u);
+  const bool forward = path.front().centre.x() < path.back().centre.x();
+  const std::vector<int> order = forward ? std::vector<int>{1, 2, 0} : std::vector<int>{0, 2, 1};
+  for (int k = 0; k < 3; ++k) {  // frames 0, 4 and 8 sit at the three sources
+    const Rigid3& at = path[4 * k];
+    const Rigid3& source = scene.views[order[k]].cam_from_world;
+    EXPECT_LT((at.centre - source.centre).norm(), 1e-12) << k;
+    EXPECT_LT((at.rotation - source.rotation).cwiseAbs().maxCoeff(), 1e-12) << k;
+  }
+  for (size_t f = 0; f < path.size(); ++f) {
+    EXPECT_LT(path[f].OrthonormalityError(), 1e-12);
+    if (f > 0) EXPECT_LT((path[f].centre - path[f - 1].centre).norm(), 0.2) << "no jumps";
+  }
+  // Halfway between two sources the rotation is halfway between theirs (slerp about one axis).
+  const double angle = Eigen::AngleAxisd(path[2].rotation).angle();
+  EXPECT_NEAR(angle, 0.5 * 0.2 * (scene.views[order[0]].cam_from_world.centre.x() + scene.views[order[1]].cam_from_world.centre.x()), 1e-9);
 }
 
 }  // namespace

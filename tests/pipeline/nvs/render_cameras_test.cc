@@ -12,6 +12,8 @@
 #include "io/scene.h"
 #include "io/transforms_json.h"
 #include "io/workspace.h"
+#include "pipeline/nvs/camera_path.h"
+#include "pipeline/nvs/stage_inputs.h"
 #include "pipeline/sfm/export.h"
 #include "tests/pipeline/nvs/workspace_fixture.h"
 #include "tests/test_support.h"
@@ -105,6 +107,32 @@ TEST(RenderCamerasTest, NerfstudioCameraPathReadsBackToTheSamePoses) {
     if (v.split == "train") near = std::min(near, v.near), far = std::max(far, v.far);
   EXPECT_DOUBLE_EQ(rendered.views[0].near, near);
   EXPECT_DOUBLE_EQ(rendered.views[0].far, far);
+}
+
+// The stage's camera path comes out as nerfstudio's camera_path.json, which reads back to the
+// path's own poses and renders again with --cameras.
+TEST(RenderCamerasTest, ThePathJsonIsTheRenderedPathAndRendersAgain) {
+  Fixture f;
+  Infer({f.ws, f.ckpt, 32});
+  RenderStageOptions r;
+  r.workspace = f.ws;
+  r.path_frames = 4;
+  r.path_size = 32;
+  r.path = "through-sources";
+  RenderStage(r);
+  const Workspace ws(f.ws);
+  const std::vector<CameraFrame> frames = ReadCameraFile(renders_layout::PathJson(ws.RendersDir()));
+  const TrainingScene scene = WorkspaceScene(ws, 32);
+  const std::vector<Rigid3> path = CameraPath(scene, ViewsOfSplit(scene, "train"), 4, "through-sources");
+  ASSERT_EQ(frames.size(), path.size());
+  for (size_t i = 0; i < path.size(); ++i) EXPECT_LT(PoseDifference(frames[i].cam_from_world, path[i]), 1e-9) << i;
+  EXPECT_EQ(frames[0].camera.width, 32);
+  EXPECT_NEAR(frames[0].camera.fy, scene.views[0].camera.fy, 1e-9 * scene.views[0].camera.fy);
+  r.cameras = renders_layout::PathJson(ws.RendersDir()).string();
+  RenderStage(r);
+  EXPECT_TRUE(fs::exists(ws.RendersDir() / "path_cameras/0003.png"));
+  EXPECT_TRUE(fs::exists(ws.RendersDir() / "path/003.png")) << "the path's own frames stay";
+  EXPECT_TRUE(fs::exists(renders_layout::PathJson(ws.RendersDir())));
 }
 
 TEST(RenderCamerasTest, BadCameraFilesAreRefusedNamingTheFieldWithNothingWritten) {
