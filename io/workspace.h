@@ -90,7 +90,8 @@ class Workspace {
   std::filesystem::path ReportPath() const { return metrics_layout::Report(MetricsDir()); }
   // A `bench --out <ws>/bench` plot, which the report shows when it is there.
   std::filesystem::path BenchPlotPath() const { return root_ / "bench" / "bench.png"; }
-  std::filesystem::path ExportDir(const std::string& format) const { return root_ / "export" / format; }
+  std::filesystem::path ExportsDir() const { return root_ / "export"; }
+  std::filesystem::path ExportDir(const std::string& format) const { return ExportsDir() / format; }
 
   bool HasScene() const;
   // Throws sparsenvs::Error saying which command creates the scene when there is none.

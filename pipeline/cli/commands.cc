@@ -5,6 +5,9 @@
 #include <iostream>
 #include <optional>
 #include <type_traits>
+#include <unistd.h>
+
+#include "io/atomic_file.h"
 
 #include "io/check.h"
 #include "model/blas.h"
@@ -85,6 +88,35 @@ int RunCommand(const char* name, const char* summary, const std::vector<std::str
   }
   return 0;
 }
+
+// --json: while the command runs, what it prints goes to stderr; then metrics.json alone to stdout,
+// for scripts. Restores stdout however the command ends.
+class JsonOutput {
+ public:
+  explicit JsonOutput(bool enabled) {
+    if (!enabled) return;
+    std::fflush(stdout);
+    saved_ = ::dup(STDOUT_FILENO);
+    if (saved_ >= 0) ::dup2(STDERR_FILENO, STDOUT_FILENO);
+  }
+  ~JsonOutput() { Restore(); }
+  void Print(const std::filesystem::path& metrics) {
+    if (saved_ < 0) return;
+    Restore();
+    std::fputs(ReadFile(metrics).c_str(), stdout);
+    std::fflush(stdout);
+  }
+
+ private:
+  void Restore() {
+    if (saved_ < 0) return;
+    std::fflush(stdout);
+    ::dup2(saved_, STDOUT_FILENO);
+    ::close(saved_);
+    saved_ = -1;
+  }
+  int saved_ = -1;
+};
 
 // ---- one entry per command: its flags (bound to the options struct) and what it does.
 
@@ -485,9 +517,14 @@ int EvalStageCommand(const std::vector<std::string>& args) {
       args,
       [](po::options_description& d, EvalStageOptions* o) {
         AddWorkspace(d, &o->workspace, "workspace after render");
-        d.add_options()("lpips", po::value(&o->lpips), "TorchScript LPIPS module: forward(a, b) on [1,3,H,W] in [-1,1]");
+        d.add_options()("lpips", po::value(&o->lpips), "TorchScript LPIPS module: forward(a, b) on [1,3,H,W] in [-1,1]")(
+            "json", po::bool_switch(&o->json), "print metrics.json to stdout (the progress lines go to stderr)");
       },
-      [](const EvalStageOptions& o) { EvalStage(o); });
+      [](const EvalStageOptions& o) {
+        JsonOutput json(o.json);
+        EvalStage(o);
+        json.Print(metrics_layout::Json(Workspace(o.workspace).MetricsDir()));
+      });
 }
 
 int RunPipelineCommand(const std::vector<std::string>& args) {
@@ -503,13 +540,18 @@ int RunPipelineCommand(const std::vector<std::string>& args) {
             "finetune", po::value(&o->finetune)->default_value(o->finetune), "fine-tuning steps (0: none)")(
             "focal-px", po::value(&o->focal_px)->default_value(o->focal_px), "sfm's focal prior in pixels (0: EXIF)")(
             "from", po::value(&o->from), "rerun from this stage on")("only", po::value(&o->only), "run only this stage")(
-            "force", po::bool_switch(&o->force), "rerun every stage (and replace another run's photos)");
+            "force", po::bool_switch(&o->force), "rerun every stage (and replace another run's photos)")(
+            "json", po::bool_switch(&o->json), "print metrics.json to stdout at the end (the stages' lines go to stderr)");
         AddCheckpoint(d, &o->checkpoint);
         AddEncoding(d, &o->resolution, &o->feature_scale, &o->feature_source);
         AddRays(d, &o->render_scale, &o->mirror_average, nullptr);
         AddCameraPath(d, &o->path_frames, &o->path_size, &o->video, &o->path, &o->orbit_radius);
       },
-      [](const RunOptions& o) { RunPipeline(o); });
+      [](const RunOptions& o) {
+        JsonOutput json(o.json);
+        RunPipeline(o);
+        json.Print(metrics_layout::Json(Workspace(o.workspace).MetricsDir()));
+      });
 }
 
 constexpr char kBenchSummary[] =

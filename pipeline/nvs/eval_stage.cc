@@ -147,6 +147,15 @@ void EvalStage(const EvalStageOptions& o) {
     if (report.finetune_curve) fs::copy_file(finetune_layout::Curve(ws.FinetuneDir()), metrics_layout::FinetuneCurve(staged));
     report.bench_plot = fs::exists(ws.BenchPlotPath());
     report.generated_at = UtcNow();
+    for (int i : ViewsOfSplit(scene, "train")) report.source_photos.push_back("../" + ws.Relative(ws.ImagePath(scene.views[i].name)));
+    for (const fs::path& dir : {ws.RendersDir(), ws.ExportsDir()}) {
+      if (!fs::is_directory(dir)) continue;
+      std::vector<std::string> files;
+      for (const auto& e : fs::recursive_directory_iterator(dir))
+        if (e.is_regular_file() && e.path().string().find(".tmp-") == std::string::npos) files.push_back("../" + ws.Relative(e.path()));
+      std::sort(files.begin(), files.end());
+      report.outputs.insert(report.outputs.end(), files.begin(), files.end());
+    }
     WriteFileAtomic(metrics_layout::Report(staged), ReportHtml(report, views));
   } catch (...) {
     std::error_code ec;

@@ -8,6 +8,7 @@ namespace sparsenvs {
 struct EvalStageOptions {
   std::string workspace;
   std::string lpips;  // TorchScript LPIPS module (optional): forward(a, b) on [1,3,H,W] in [-1,1] -> distance
+  bool json = false;  // the command line's --json: metrics.json on stdout, every other line on stderr
   void Check() const;
 };
 // Writes ws/metrics/{metrics.json, per_view.csv, report.html, views/*_error.png}.

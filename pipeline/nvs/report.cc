@@ -88,6 +88,22 @@ std::string ReportHtml(const ReportInputs& in, const std::vector<ViewScore>& vie
   else if (!in.video.empty()) path = "<h2>Camera path</h2><video src=\"../renders/" + in.video + "\" controls loop autoplay muted></video>";
   const std::string curve = in.finetune_curve ? "<h2>Fine-tuning</h2><img class=wide src=\"finetune_curve.png\">" : "";
   const std::string speed = in.bench_plot ? "<h2>Speed against error</h2><img class=wide src=\"../bench/bench.png\">" : "";
+  std::string sources;
+  if (!in.source_photos.empty()) {
+    sources = "<h2>Source photos</h2>\n<table><tr>";
+    for (const std::string& p : in.source_photos)
+      sources += "<td><img src=\"" + HtmlEscape(p) + "\"><br>" + HtmlEscape(std::filesystem::path(p).filename().string()) + "</td>";
+    sources += "</tr></table>\n";
+  }
+  std::string outputs;
+  if (!in.outputs.empty()) {
+    outputs = "<h2>Files</h2>\n<ul class=files>\n";
+    for (const std::string& p : in.outputs) {
+      const std::string shown = p.rfind("../", 0) == 0 ? p.substr(3) : p;
+      outputs += "<li><a href=\"" + HtmlEscape(p) + "\">" + HtmlEscape(shown) + "</a></li>\n";
+    }
+    outputs += "</ul>\n";
+  }
   std::ostringstream html;
   html << "<!doctype html>\n<html><head><meta charset=utf-8><title>sparsenvs report: " << HtmlEscape(in.scene) << "</title>\n<style>"
        << "body{font-family:sans-serif;margin:2em;color:#222}table{border-collapse:collapse}td,th{padding:4px 8px;text-align:center}"
@@ -96,7 +112,8 @@ std::string ReportHtml(const ReportInputs& in, const std::vector<ViewScore>& vie
        << (in.finetuned ? " (fine-tuned " + std::to_string(in.finetune_steps) + " steps)" : " (no fine-tuning)") << ", " << in.width
        << "&times;" << in.height << ", rays at scale " << in.render_scale
        << (in.mirror_average ? ", averaged with the mirrored scene's renders" : "") << ", generated " << in.generated_at << ".</p>\n"
-       << SummaryTable(views) << "\n<h2>Views</h2>\n<table>\n" << rows << "</table>\n" << path << curve << speed << "\n</body></html>\n";
+       << SummaryTable(views) << "\n" << sources << "<h2>Views</h2>\n<table>\n" << rows << "</table>\n" << path << curve << speed << outputs
+       << "\n</body></html>\n";
   return html.str();
 }
 

@@ -36,6 +36,8 @@ struct ReportInputs {
   bool finetune_curve = false;   // metrics/finetune_curve.png is there
   bool bench_plot = false;       // bench/bench.png is there
   std::string generated_at;      // UTC
+  std::vector<std::string> source_photos;  // the source views' images, relative to metrics/
+  std::vector<std::string> outputs;        // every file under renders/ and export/, relative to metrics/
 };
 
 // |render - truth| averaged over the channels, times 4, through the inferno colour map (RGB float).

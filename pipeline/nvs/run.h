@@ -23,6 +23,7 @@ struct RunOptions {
   double orbit_radius = 0;
   std::string video = "auto";
   bool mirror_average = false;
+  bool json = false;  // the command line's --json: metrics.json on stdout, every other line on stderr
   void Check() const;
 };
 void RunPipeline(const RunOptions& options);

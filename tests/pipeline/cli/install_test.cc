@@ -29,8 +29,11 @@ TEST(InstallTest, InstalledBinaryRunsTheInstalledExampleWithTheInstalledWeights)
   r = testing::RunShell("cd " + testing::Quote((dir / "elsewhere").string()) + " && " + testing::Quote(binary.string()) +
                         " run --images " + testing::Quote((example / "images").string()) + " --holdout " +
                         testing::Quote((example / "holdout/images").string()) +
-                        " --workspace ws --resolution 252 --render-scale 0.5 --path-frames 0");
+                        " --workspace ws --resolution 252 --render-scale 0.5 --path-frames 0 --json");
   ASSERT_EQ(r.status, 0) << r.err;
+  // --json: stdout is the metrics record alone (the stages' lines went to stderr).
+  EXPECT_EQ(json::parse(r.out), json::parse(ReadFile(dir / "elsewhere/ws/metrics/metrics.json")));
+  EXPECT_NE(r.err.find("run: eval"), std::string::npos) << r.err;
   const json manifest = json::parse(ReadFile(dir / "elsewhere/ws/manifest.json"));
   const std::string weights = manifest["stages"]["infer"]["params"]["weights_path"];
   EXPECT_EQ(weights.rfind((prefix / "share/sparsenvs/weights").string(), 0), 0u) << weights;

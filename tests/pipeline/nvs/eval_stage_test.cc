@@ -65,6 +65,15 @@ TEST(EvalStageTest, InferRenderEvalWriteEveryArtifact) {
   char caption[128];
   std::snprintf(caption, sizeof(caption), "depth: red at %.3g, blue at %.3g", view["near"].get<double>(), view["far"].get<double>());
   EXPECT_NE(html.find(caption), std::string::npos) << caption;
+  // The report names the source photos and links every file the render wrote.
+  EXPECT_NE(html.find("<h2>Source photos</h2>"), std::string::npos);
+  EXPECT_NE(html.find("src=\"../images/img_001.png\""), std::string::npos);
+  EXPECT_EQ(html.find("src=\"../images/img_000.png\""), std::string::npos) << "a held-out photo is not a source";
+  for (const auto& e : fs::recursive_directory_iterator(ws.RendersDir()))
+    if (e.is_regular_file()) {
+      const std::string link = "<a href=\"../" + ws.Relative(e.path()) + "\">";
+      EXPECT_NE(html.find(link), std::string::npos) << link;
+    }
 }
 
 // LPIPS itself needs weights we cannot download; what the project owns is the plumbing: a
