@@ -34,7 +34,8 @@ torch::Tensor Positions(Network& network, const RayBatch& rays, const torch::Ten
 
 RayBatch SelectRays(const RayBatch& rays, const torch::Tensor& index) {
   auto pick = [&](const torch::Tensor& x) { return x.defined() ? x.index_select(0, index) : x; };
-  return {pick(rays.origins), pick(rays.directions), pick(rays.near), pick(rays.far), pick(rays.coarse_uniforms), pick(rays.fine_uniforms)};
+  return {pick(rays.origins),         pick(rays.directions),    pick(rays.near),        pick(rays.far),
+          pick(rays.coarse_uniforms), pick(rays.fine_uniforms), pick(rays.surface_near), pick(rays.surface_far)};
 }
 
 // Gathers along dim 1 of x [R,N,...] by index [R,N].
@@ -46,7 +47,7 @@ torch::Tensor GatherSamples(const torch::Tensor& x, const torch::Tensor& index) 
 // The fine pass for rays with coarse depths z_coarse, coarse samples `coarse` and coarse weights.
 CompositeOutput FinePass(Network& network, const SourceViews& sources, const RayBatch& rays, const torch::Tensor& z_coarse,
                          const RaySamples& coarse, const torch::Tensor& coarse_weights, const torch::Tensor& coarse_sigma,
-                         const RenderOptions& options, double* samples) {
+                         const RenderOptions& options, double* samples, torch::Tensor* depths) {
   const int64_t n = z_coarse.size(1);
   // Each coarse sample owns the interval between the midpoints to its neighbours.
   const torch::Tensor mids = 0.5 * (z_coarse.narrow(1, 1, n - 1) + z_coarse.narrow(1, 0, n - 1));
@@ -76,20 +77,50 @@ CompositeOutput FinePass(Network& network, const SourceViews& sources, const Ray
     all = Fuse(network, sources, rays, z_all, options.skip_unseen, active_all, samples);
   }
   const torch::Tensor sigma = network->Density(all.fused, all.count, Positions(network, rays, z_all, options));
+  *depths = z_all;
   return Composite(sigma, all.rgb, z_all);
 }
 
-}  // namespace
+// The depths below which `share` / 2 and above which `share` / 2 of each ray's weight lies, from
+// weights [R,N] at sorted depths z [R,N]; a ray without weight gets its whole sampled range.
+std::pair<torch::Tensor, torch::Tensor> WeightInterval(const torch::Tensor& weights, const torch::Tensor& z, double share) {
+  const torch::Tensor w = weights.detach();
+  const torch::Tensor total = w.sum(1, true);
+  const torch::Tensor cdf = torch::cumsum(w, 1) / total.clamp_min(1e-12);
+  const int64_t n = z.size(1);
+  auto first_at = [&](double level) {
+    const torch::Tensor index = (cdf < level).sum(1, true).clamp_max(n - 1);
+    return z.gather(1, index).squeeze(1);
+  };
+  const torch::Tensor empty = total.squeeze(1) <= 1e-12;
+  return {torch::where(empty, z.select(1, 0), first_at(0.5 * share)), torch::where(empty, z.select(1, n - 1), first_at(1 - 0.5 * share))};
+}
 
-RenderOutput RenderRays(Network& network, const SourceViews& sources, const RayBatch& rays, const RenderOptions& options) {
+// Sampling where the surface is: surface_samples samples inside each ray's surface interval.
+RenderOutput SurfacePass(Network& network, const SourceViews& sources, const RayBatch& rays, const RenderOptions& options, RaySamples* fused,
+                         double* samples) {
+  // Spaced as the coarse samples are (inverse depth for forward-facing scenes), at the bins' middles.
+  const torch::Tensor z = StratifiedDepths(rays.surface_near, rays.surface_far, options.surface_samples, options.inverse_depth, c10::nullopt, {});
+  *fused = Fuse(network, sources, rays, z, options.skip_unseen, {}, samples);
+  const torch::Tensor sigma = network->Density(fused->fused, fused->count, Positions(network, rays, z, options));
+  RenderOutput out;
+  out.coarse = Composite(sigma, fused->rgb, z);
+  if (options.interval_mass > 0) std::tie(out.interval_near, out.interval_far) = WeightInterval(out.coarse.weights, z, options.interval_mass);
+  return out;
+}
+
+// The coarse pass over [near, far] and the fine pass by importance; *coarse gets the coarse samples.
+RenderOutput CoarseFinePass(Network& network, const SourceViews& sources, const RayBatch& rays, const RenderOptions& options,
+                            RaySamples* coarse_out, double* samples) {
   RenderOutput out;
   const int64_t r = rays.origins.size(0);
   const torch::Tensor z_coarse = StratifiedDepths(rays.near, rays.far, options.coarse_samples, options.inverse_depth, options.generator,
                                                     rays.coarse_uniforms);
-  double samples = 0;
-  const RaySamples coarse = Fuse(network, sources, rays, z_coarse, options.skip_unseen, {}, &samples);
+  RaySamples& coarse = *coarse_out;
+  coarse = Fuse(network, sources, rays, z_coarse, options.skip_unseen, {}, samples);
   const torch::Tensor coarse_sigma = network->Density(coarse.fused, coarse.count, Positions(network, rays, z_coarse, options));
   out.coarse = Composite(coarse_sigma, coarse.rgb, z_coarse);
+  torch::Tensor z_fine;  // the fine pass's depths, where every ray had one
   if (options.fine_samples > 0) {
     torch::Tensor index;  // the rays that get a fine pass; undefined: all
     if (options.empty_ray_opacity > 0) {
@@ -97,18 +128,35 @@ RenderOutput RenderRays(Network& network, const SourceViews& sources, const RayB
       if (needed.sum().item<int64_t>() < r) index = needed.nonzero().squeeze(1);
     }
     if (!index.defined()) {
-      out.fine = FinePass(network, sources, rays, z_coarse, coarse, out.coarse.weights, coarse_sigma, options, &samples);
+      out.fine = FinePass(network, sources, rays, z_coarse, coarse, out.coarse.weights, coarse_sigma, options, samples, &z_fine);
     } else {
       auto pick = [&](const torch::Tensor& x) { return x.index_select(0, index); };
       const RaySamples picked{pick(coarse.fused), pick(coarse.rgb), pick(coarse.count)};
+      torch::Tensor part_depths;
       const CompositeOutput part = FinePass(network, sources, SelectRays(rays, index), pick(z_coarse), picked, pick(out.coarse.weights),
-                                            pick(coarse_sigma), options, &samples);
+                                            pick(coarse_sigma), options, samples, &part_depths);
       out.fine.rgb = out.coarse.rgb.index_copy(0, index, part.rgb);
       out.fine.depth = out.coarse.depth.index_copy(0, index, part.depth);
       out.fine.opacity = out.coarse.opacity.index_copy(0, index, part.opacity);
       out.fine.weights = torch::zeros({r, part.weights.size(1)}, part.weights.options()).index_copy(0, index, part.weights);
     }
   }
+  if (options.interval_mass > 0) {
+    // From the fine pass where every ray had one, else from the coarse weights.
+    std::tie(out.interval_near, out.interval_far) = z_fine.defined() ? WeightInterval(out.fine.weights, z_fine, options.interval_mass)
+                                                                     : WeightInterval(out.coarse.weights, z_coarse, options.interval_mass);
+  }
+  return out;
+}
+
+}  // namespace
+
+RenderOutput RenderRays(Network& network, const SourceViews& sources, const RayBatch& rays, const RenderOptions& options) {
+  const int64_t r = rays.origins.size(0);
+  double samples = 0;
+  RaySamples coarse;
+  RenderOutput out = options.surface_samples > 0 && rays.surface_near.defined() ? SurfacePass(network, sources, rays, options, &coarse, &samples)
+                                                                               : CoarseFinePass(network, sources, rays, options, &coarse, &samples);
   // What a ray leaves transparent takes the background: on every ray, or (unseen_background) only
   // on the rays none of whose coarse samples any source sees.
   const bool every_ray = options.background.defined();

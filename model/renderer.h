@@ -18,6 +18,9 @@ struct RayBatch {
   // inverse-transform draws [R,fine]; where defined they replace draws from the generator, so that
   // a batch split into shards (distributed training) samples exactly as the whole batch would.
   torch::Tensor coarse_uniforms, fine_uniforms;
+  // Optional [R]: the depth interval that holds the visible surface (from a cheaper pass, see
+  // RenderOptions::surface_samples); where defined the ray is sampled only inside it.
+  torch::Tensor surface_near, surface_far;
 };
 
 struct RenderOptions {
@@ -32,6 +35,12 @@ struct RenderOptions {
   double empty_ray_opacity = 0;  // a ray whose coarse opacity is below this keeps its coarse result (no fine pass)
   double termination = 0;        // the fine pass leaves out samples past the point where the coarse
                                  // transmittance falls below this (early ray termination)
+  // Sampling where the surface is: for rays with a surface interval (RayBatch::surface_near/_far),
+  // this many samples evenly inside it, fused and composited in one pass (no coarse pass); 0: off.
+  int surface_samples = 0;
+  // > 0: RenderOutput::interval_near/_far get each ray's depth interval holding all but this share
+  // of its weight (half of it below, half above).
+  double interval_mass = 0;
   // [3]: the colour a ray's remaining transmittance takes (rgb + (1 - opacity) * background), as
   // NeRF renders its white-background synthetic scenes; undefined: black (nothing added).
   torch::Tensor background;
@@ -55,6 +64,7 @@ struct RenderOutput {
   // Samples the network fused per ray (coarse + fine, after the savings above), averaged.
   double samples_per_ray = 0;
   CompositeOutput fine;  // undefined tensors when fine_samples == 0
+  torch::Tensor interval_near, interval_far;  // [R], with RenderOptions::interval_mass
   // The result to show: fine when there is a fine pass, else coarse.
   const CompositeOutput& best() const { return fine.rgb.defined() ? fine : coarse; }
 };

@@ -84,7 +84,7 @@ ViewResult RenderView(Network& network, const TrainingScene& scene, int target, 
     const CameraTensors camera = rw == width && rh == height ? v.tensors : ToTensors(v.camera.Scaled(rw, rh), v.cam_from_world);
     std::function<void(double)> progress;
     if (config.progress) progress = [&](double f) { config.progress(progress_from + progress_share * f); };
-    return RenderImage(network, s, camera, rw, rh, result.near, result.far, render, config.chunk_rays, progress);
+    return RenderImage(network, s, camera, rw, rh, result.near, result.far, render, config.chunk_rays, progress, config.guide);
   };
   network->profile = profile;
   RenderedImage image = render_in(scene, false, 0, config.mirror_average ? 0.5 : 1);

@@ -10,6 +10,7 @@
 #include <opencv2/core.hpp>
 
 #include "model/renderer.h"
+#include "pipeline/render/render_image.h"
 #include "pipeline/render/training_data.h"
 
 namespace sparsenvs {
@@ -51,6 +52,7 @@ struct ProtocolConfig {
   bool mirror_average = false;
   int threads = 0;           // LibTorch intra-op threads; 0 leaves the setting alone
   int chunk_rays = 1024;  // larger chunks are no faster here and hold gigabytes of temporaries
+  SurfaceGuide guide;     // with render.surface_samples > 0: how the surface intervals are found
   // Called after each chunk of rays with the fraction of the image done (progress display).
   std::function<void(double)> progress;
 };

@@ -7,6 +7,7 @@
 #include <cstdio>
 #include <cstring>
 #include <fstream>
+#include <limits>
 #include <mutex>
 #include <opencv2/imgproc.hpp>
 
@@ -59,16 +60,24 @@ int ChunkForMemory(int requested, int64_t bytes_per_ray, int64_t available_bytes
   return static_cast<int>(std::clamp<int64_t>(fits, kMinChunkRays, requested));
 }
 
-RenderedImage RenderImage(Network& network, const SourceViews& sources, const CameraTensors& camera, int width, int height, double near,
-                          double far, const RenderOptions& options, int chunk_rays, const std::function<void(double)>& progress) {
-  torch::NoGradGuard no_grad;
-  // Every tile looks up the same maps: read them channels-last (model/bilinear.h).
-  SourceViews views = sources;
-  views.features = ChannelsLastForLookup(sources.features);
-  views.images = ChannelsLastForLookup(sources.images);
-  const torch::Tensor pixels = AllPixels(width, height);
+namespace {
+
+// Rays through `pixels` [P,2] (with their surface intervals [P] where defined), rendered in tiles.
+struct PixelResults {
+  torch::Tensor rgb, depth, opacity;     // [P,3], [P], [P]
+  torch::Tensor interval_near, interval_far;  // [P], with RenderOptions::interval_mass
+  double samples_per_ray = 0;
+};
+
+PixelResults RenderPixels(Network& network, const SourceViews& views, const CameraTensors& camera, const torch::Tensor& pixels,
+                          const torch::Tensor& surface_near, const torch::Tensor& surface_far, double near, double far,
+                          const RenderOptions& options, int chunk_rays, const std::function<void(double)>& progress) {
   const int64_t total = pixels.size(0);
+  PixelResults result;
   torch::Tensor rgb = torch::empty({total, 3}), depth = torch::empty({total}), opacity = torch::empty({total});
+  const bool intervals = options.interval_mass > 0;
+  torch::Tensor interval_near = intervals ? torch::empty({total}) : torch::Tensor(), interval_far = intervals ? torch::empty({total}) : torch::Tensor();
+  if (total == 0) return {rgb, depth, opacity, interval_near, interval_far, 0};
   // Tiles are rendered one per thread, each tile's operations on that thread alone: the network's
   // operations are small (D = 32) and a second thread inside one tile adds about 1.15x, where two
   // tiles at once keep both cores busy (docs/benchmarks.md). A shared generator (jittered samples)
@@ -87,11 +96,14 @@ RenderedImage RenderImage(Network& network, const SourceViews& sources, const Ca
   std::mutex progress_mutex;
   int64_t rendered = 0;
   auto render_tile = [&](int64_t start, int64_t n) {
-    const RenderOutput out = RenderRays(network, views, PixelRays(camera, pixels.narrow(0, start, n), near, far), options);
+    RayBatch rays = PixelRays(camera, pixels.narrow(0, start, n), near, far);
+    if (surface_near.defined()) rays.surface_near = surface_near.narrow(0, start, n), rays.surface_far = surface_far.narrow(0, start, n);
+    const RenderOutput out = RenderRays(network, views, rays, options);
     const CompositeOutput& best = out.best();
     rgb.narrow(0, start, n).copy_(best.rgb.clamp(0, 1));
     depth.narrow(0, start, n).copy_(best.depth);
     opacity.narrow(0, start, n).copy_(best.opacity);
+    if (intervals) interval_near.narrow(0, start, n).copy_(out.interval_near), interval_far.narrow(0, start, n).copy_(out.interval_far);
     if (progress) {
       const std::lock_guard<std::mutex> lock(progress_mutex);
       rendered += n;
@@ -138,13 +150,110 @@ RenderedImage RenderImage(Network& network, const SourceViews& sources, const Ca
       }
     }
   }
+  return {rgb, depth, opacity, interval_near, interval_far, samples / static_cast<double>(total)};
+}
+
+cv::Mat FloatImage(const torch::Tensor& values, int width, int height) {
+  cv::Mat m(height, width, CV_32F);
+  std::memcpy(m.data, values.contiguous().data_ptr<float>(), static_cast<size_t>(width) * height * sizeof(float));
+  return m;
+}
+
+// The camera's intrinsics for an image scaled from width x height to w x h (pixel centres at +0.5:
+// continuous coordinates scale as they are).
+CameraTensors ScaledCamera(const CameraTensors& camera, int width, int height, int w, int h) {
+  CameraTensors scaled = camera;
+  scaled.intrinsics = camera.intrinsics.clone();
+  scaled.intrinsics[0] *= static_cast<double>(w) / width;
+  scaled.intrinsics[1] *= static_cast<double>(h) / height;
+  scaled.intrinsics[2][2] = 1;
+  return scaled;
+}
+
+// Sampling where the surface is (RenderOptions::surface_samples): the whole coarse-to-fine render on a
+// grid `surface_scale` of the size gives each low-resolution ray the interval holding its weight;
+// a pixel takes the union of its 2 x 2 nearest low-resolution rays' intervals (wide where they
+// disagree: edges), widened by a margin, and is rendered with surface_samples samples inside it. A
+// pixel whose four neighbours are all (nearly) empty takes their interpolated result instead.
+RenderedImage RenderGuided(Network& network, const SourceViews& views, const CameraTensors& camera, int width, int height, double near,
+                           double far, const RenderOptions& options, const SurfaceGuide& guide, int chunk_rays,
+                           const std::function<void(double)>& progress) {
+  const int lw = std::max(2, static_cast<int>(std::lround(width * guide.scale)));
+  const int lh = std::max(2, static_cast<int>(std::lround(height * guide.scale)));
+  RenderOptions low_options = options;
+  low_options.surface_samples = 0;
+  low_options.interval_mass = guide.mass;
+  const double low_share = static_cast<double>(lw) * lh / (static_cast<double>(lw) * lh + static_cast<double>(width) * height);
+  std::function<void(double)> low_progress, full_progress;
+  if (progress) {
+    low_progress = [&](double f) { progress(low_share * f); };
+    full_progress = [&](double f) { progress(low_share + (1 - low_share) * f); };
+  }
+  const PixelResults low = RenderPixels(network, views, ScaledCamera(camera, width, height, lw, lh), AllPixels(lw, lh), {}, {}, near, far,
+                                        low_options, chunk_rays, low_progress);
+  // Each pixel's 2 x 2 low-resolution neighbours (bilinear footprint, clamped at the borders).
+  const torch::Tensor u = ((torch::arange(width, torch::kFloat) + 0.5) * (static_cast<double>(lw) / width) - 0.5).clamp(0, lw - 1);
+  const torch::Tensor v = ((torch::arange(height, torch::kFloat) + 0.5) * (static_cast<double>(lh) / height) - 0.5).clamp(0, lh - 1);
+  const torch::Tensor u0 = u.floor().to(torch::kLong), v0 = v.floor().to(torch::kLong);
+  const torch::Tensor u1 = (u0 + 1).clamp_max(lw - 1), v1 = (v0 + 1).clamp_max(lh - 1);
+  const torch::Tensor low_opacity = low.opacity.view({lh, lw}), low_near = low.interval_near.view({lh, lw}),
+                      low_far = low.interval_far.view({lh, lw});
+  auto gather = [&](const torch::Tensor& map, const torch::Tensor& rows, const torch::Tensor& cols) {
+    return map.index({rows.unsqueeze(1), cols.unsqueeze(0)});  // [H,W]
+  };
+  torch::Tensor any_surface = torch::zeros({height, width}, torch::kBool);
+  torch::Tensor lo = torch::full({height, width}, std::numeric_limits<float>::infinity());
+  torch::Tensor hi = torch::full({height, width}, -std::numeric_limits<float>::infinity());
+  for (const auto& rows : {v0, v1})
+    for (const auto& cols : {u0, u1}) {
+      const torch::Tensor seen = gather(low_opacity, rows, cols) >= guide.empty_opacity;
+      any_surface = any_surface | seen;
+      lo = torch::where(seen, torch::minimum(lo, gather(low_near, rows, cols)), lo);
+      hi = torch::where(seen, torch::maximum(hi, gather(low_far, rows, cols)), hi);
+    }
+  const torch::Tensor margin = guide.margin * (hi - lo) + guide.margin * 0.01 * (far - near);
+  lo = (lo - margin).clamp(near, far), hi = (hi + margin).clamp(near, far);
+  // The low-resolution result, interpolated, for every pixel; the surface pixels rendered over it.
   RenderedImage image;
-  image.samples_per_ray = samples / static_cast<double>(total);
-  image.rgb = TensorToImage(rgb.view({height, width, 3}));
-  image.depth = cv::Mat(height, width, CV_32F);
-  image.opacity = cv::Mat(height, width, CV_32F);
-  std::memcpy(image.depth.data, depth.contiguous().data_ptr<float>(), total * sizeof(float));
-  std::memcpy(image.opacity.data, opacity.contiguous().data_ptr<float>(), total * sizeof(float));
+  cv::Mat low_rgb = TensorToImage(low.rgb.view({lh, lw, 3}));
+  cv::resize(low_rgb, image.rgb, cv::Size(width, height), 0, 0, cv::INTER_LINEAR);
+  cv::resize(FloatImage(low.depth, lw, lh), image.depth, cv::Size(width, height), 0, 0, cv::INTER_LINEAR);
+  cv::resize(FloatImage(low.opacity, lw, lh), image.opacity, cv::Size(width, height), 0, 0, cv::INTER_LINEAR);
+  const torch::Tensor index = any_surface.view({-1}).nonzero().squeeze(1);
+  const PixelResults full = RenderPixels(network, views, camera, AllPixels(width, height).index_select(0, index), lo.view({-1}).index_select(0, index),
+                                         hi.view({-1}).index_select(0, index), near, far, options, chunk_rays, full_progress);
+  const int64_t* at = index.data_ptr<int64_t>();
+  const auto rgb = full.rgb.accessor<float, 2>();
+  const auto depth = full.depth.accessor<float, 1>(), opacity = full.opacity.accessor<float, 1>();
+  for (int64_t k = 0; k < index.size(0); ++k) {
+    const int row = static_cast<int>(at[k] / width), col = static_cast<int>(at[k] % width);
+    image.rgb.at<cv::Vec3f>(row, col) = cv::Vec3f(rgb[k][0], rgb[k][1], rgb[k][2]);
+    image.depth.at<float>(row, col) = depth[k];
+    image.opacity.at<float>(row, col) = opacity[k];
+  }
+  const double pixels = static_cast<double>(width) * height;
+  image.samples_per_ray = (low.samples_per_ray * lw * lh + full.samples_per_ray * static_cast<double>(index.size(0))) / pixels;
+  image.guided_share = static_cast<double>(index.size(0)) / pixels;
+  return image;
+}
+
+}  // namespace
+
+RenderedImage RenderImage(Network& network, const SourceViews& sources, const CameraTensors& camera, int width, int height, double near,
+                          double far, const RenderOptions& options, int chunk_rays, const std::function<void(double)>& progress,
+                          const SurfaceGuide& guide) {
+  torch::NoGradGuard no_grad;
+  // Every tile looks up the same maps: read them channels-last (model/bilinear.h).
+  SourceViews views = sources;
+  views.features = ChannelsLastForLookup(sources.features);
+  views.images = ChannelsLastForLookup(sources.images);
+  if (options.surface_samples > 0) return RenderGuided(network, views, camera, width, height, near, far, options, guide, chunk_rays, progress);
+  const PixelResults r = RenderPixels(network, views, camera, AllPixels(width, height), {}, {}, near, far, options, chunk_rays, progress);
+  RenderedImage image;
+  image.samples_per_ray = r.samples_per_ray;
+  image.rgb = TensorToImage(r.rgb.view({height, width, 3}));
+  image.depth = FloatImage(r.depth, width, height);
+  image.opacity = FloatImage(r.opacity, width, height);
   return image;
 }
 

@@ -13,13 +13,24 @@ struct RenderedImage {
   cv::Mat depth;    // CV_32F expected depth
   cv::Mat opacity;  // CV_32F
   double samples_per_ray = 0;  // samples the network fused per ray, averaged over the image
+  double guided_share = 0;     // with a surface guide: the share of pixels rendered inside their interval
+};
+
+// How RenderOptions::surface_samples finds each pixel's surface interval (RenderImage).
+struct SurfaceGuide {
+  double scale = 0.25;         // the coarse-to-fine pass runs on a grid of this fraction of the size
+  double mass = 0.02;          // its interval leaves out this share of each ray's weight
+  double margin = 0.1;         // widened by this share of its width (+ margin x 1 % of far - near) on each side
+  double empty_opacity = 0.05; // low-resolution rays below this opacity hold no surface
 };
 
 // Rays are rendered in tiles of `chunk_rays`, fewer when the tile would not fit in half of the
 // free memory (a notice says so), halved again when an allocation fails anyway.
+// With options.surface_samples > 0, pixels are sampled only where `guide`'s low-resolution pass puts
+// the surface (RenderGuided in render_image.cc).
 RenderedImage RenderImage(Network& network, const SourceViews& sources, const CameraTensors& camera, int width, int height, double near,
                           double far, const RenderOptions& options, int chunk_rays,
-                          const std::function<void(double)>& progress = {});
+                          const std::function<void(double)>& progress = {}, const SurfaceGuide& guide = {});
 
 // `straight` becomes the mean of itself and `mirrored`, the same view rendered in the mirrored scene
 // (MirroredView), flipped back: column j of the mirror's render is column width - 1 - j.

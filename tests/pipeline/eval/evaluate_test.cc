@@ -16,6 +16,7 @@
 #include "pipeline/eval/bench.h"
 #include "pipeline/eval/protocol.h"
 #include "pipeline/render/checkpoint.h"
+#include "model/sampling.h"
 #include "pipeline/render/render_image.h"
 #include "tests/model/network_fixtures.h"
 #include "tests/pipeline/tiny_weights.h"
@@ -325,6 +326,73 @@ TEST(RenderImageTest, TilesOnTwoThreadsGiveTheImageOfOneBatchOnOneThread) {
   ASSERT_EQ(progress.size(), 20u);
   EXPECT_TRUE(std::is_sorted(progress.begin(), progress.end()));
   EXPECT_DOUBLE_EQ(progress.back(), 1.0);
+}
+
+}  // namespace
+}  // namespace sparsenvs
+
+namespace sparsenvs {
+namespace {
+
+// Sampling where the surface is, against renders it must reproduce exactly: an interval of the whole
+// [near, far] with K samples is the coarse-only render with K samples; the interval of a ray's
+// weight is where its cumulative weight crosses the given shares, recomputed here in fp64; and a
+// guided image whose intervals all widen to [near, far] is the plain coarse-only image.
+TEST(SurfaceSamplingTest, IntervalsAndGuidedRendersReproduceThePlainRenders) {
+  fixtures::Fixture f = fixtures::Build(3);
+  f.network->eval();
+  torch::NoGradGuard no_grad;
+  const int width = 12, height = 10;
+  CameraTensors camera;
+  camera.intrinsics = torch::tensor({{1.2 * width, 0.0, width / 2.0}, {0.0, 1.2 * width, height / 2.0}, {0.0, 0.0, 1.0}});
+  fixtures::LookAt(torch::tensor({0.3, 0.2, -4.0}), torch::zeros({3}), &camera.rotation, &camera.translation);
+  const double near = 2.5, far = 6.0;
+  for (const bool inverse : {false, true}) {
+    SCOPED_TRACE(inverse ? "inverse depth" : "depth");
+    RenderOptions coarse_only;
+    coarse_only.coarse_samples = 10, coarse_only.fine_samples = 0, coarse_only.inverse_depth = inverse;
+    coarse_only.interval_mass = 0.2;
+    RayBatch rays = PixelRays(camera, AllPixels(width, height), near, far);
+    const RenderOutput plain = RenderRays(f.network, f.sources, rays, coarse_only);
+
+    // The interval: the depth of the first sample where the cumulative weight reaches 0.1, and 0.9.
+    const torch::Tensor z = StratifiedDepths(rays.near, rays.far, 10, inverse, c10::nullopt, {}).to(torch::kDouble);
+    const torch::Tensor w = plain.coarse.weights.to(torch::kDouble);
+    for (int64_t r = 0; r < w.size(0); ++r) {
+      double total = 0, cumulative = 0;
+      for (int64_t n = 0; n < 10; ++n) total += w[r][n].item<double>();
+      double lo = -1, hi = -1;
+      for (int64_t n = 0; n < 10; ++n) {
+        cumulative += w[r][n].item<double>();
+        if (lo < 0 && cumulative / total >= 0.1) lo = z[r][n].item<double>();
+        if (hi < 0 && cumulative / total >= 0.9) hi = z[r][n].item<double>();
+      }
+      if (hi < 0) hi = z[r][9].item<double>();
+      EXPECT_NEAR(plain.interval_near[r].item<double>(), lo, 1e-5) << r;
+      EXPECT_NEAR(plain.interval_far[r].item<double>(), hi, 1e-5) << r;
+    }
+
+    RenderOptions surface = coarse_only;
+    surface.surface_samples = 10;
+    surface.interval_mass = 0;
+    rays.surface_near = rays.near, rays.surface_far = rays.far;
+    const RenderOutput inside = RenderRays(f.network, f.sources, rays, surface);
+    EXPECT_LT((inside.best().rgb - plain.best().rgb).abs().max().item<double>(), 1e-6);
+    EXPECT_LT((inside.best().depth - plain.best().depth).abs().max().item<double>(), 1e-5);
+    EXPECT_DOUBLE_EQ(inside.samples_per_ray, plain.samples_per_ray);
+
+    // Guided: a margin wide enough to reach near and far, every low-resolution ray counted as holding a surface.
+    SurfaceGuide guide;
+    guide.scale = 0.5, guide.margin = 1e6, guide.empty_opacity = 0;
+    const RenderedImage guided = RenderImage(f.network, f.sources, camera, width, height, near, far, surface, 16, {}, guide);
+    RenderOptions no_intervals = coarse_only;
+    no_intervals.interval_mass = 0;
+    const RenderedImage reference = RenderImage(f.network, f.sources, camera, width, height, near, far, no_intervals, 16);
+    EXPECT_LT(cv::norm(guided.rgb, reference.rgb, cv::NORM_INF), 1e-6);
+    EXPECT_LT(cv::norm(guided.depth, reference.depth, cv::NORM_INF), 1e-5);
+    EXPECT_DOUBLE_EQ(guided.guided_share, 1.0);
+    EXPECT_GT(reference.rgb.at<cv::Vec3f>(5, 6)[0], 0) << "not an empty image";
+  }
 }
 
 }  // namespace
