@@ -99,8 +99,13 @@ std::pair<torch::Tensor, torch::Tensor> WeightInterval(const torch::Tensor& weig
 // Sampling where the surface is: surface_samples samples inside each ray's surface interval.
 RenderOutput SurfacePass(Network& network, const SourceViews& sources, const RayBatch& rays, const RenderOptions& options, RaySamples* fused,
                          double* samples) {
-  // Spaced as the coarse samples are (inverse depth for forward-facing scenes), at the bins' middles.
-  const torch::Tensor z = StratifiedDepths(rays.surface_near, rays.surface_far, options.surface_samples, options.inverse_depth, c10::nullopt, {});
+  // Evenly in depth, at the bins' middles: inside a surface interval, spacing in inverse depth (as the
+  // coarse samples of a forward-facing scene) crowds the near end and scored lower (fern: 21.27 dB
+  // against 21.40 for its first test view, docs/benchmarks.md).
+  torch::Tensor z = StratifiedDepths(rays.surface_near, rays.surface_far, options.surface_samples, false, c10::nullopt, {});
+  if (options.surface_context > 0)
+    z = std::get<0>(torch::sort(
+        torch::cat({StratifiedDepths(rays.near, rays.far, options.surface_context, options.inverse_depth, c10::nullopt, {}), z}, 1), 1));
   *fused = Fuse(network, sources, rays, z, options.skip_unseen, {}, samples);
   const torch::Tensor sigma = network->Density(fused->fused, fused->count, Positions(network, rays, z, options));
   RenderOutput out;

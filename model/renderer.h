@@ -38,6 +38,7 @@ struct RenderOptions {
   // Sampling where the surface is: for rays with a surface interval (RayBatch::surface_near/_far),
   // this many samples evenly inside it, fused and composited in one pass (no coarse pass); 0: off.
   int surface_samples = 0;
+  int surface_context = 0;  // and this many more over the whole [near, far] (coarse-like), sorted in with them
   // > 0: RenderOutput::interval_near/_far get each ray's depth interval holding all but this share
   // of its weight (half of it below, half above).
   double interval_mass = 0;

@@ -335,7 +335,7 @@ namespace sparsenvs {
 namespace {
 
 // Sampling where the surface is, against renders it must reproduce exactly: an interval of the whole
-// [near, far] with K samples is the coarse-only render with K samples; the interval of a ray's
+// [near, far] with K samples is the coarse-only render with K samples (spaced in depth); the interval of a ray's
 // weight is where its cumulative weight crosses the given shares, recomputed here in fp64; and a
 // guided image whose intervals all widen to [near, far] is the plain coarse-only image.
 TEST(SurfaceSamplingTest, IntervalsAndGuidedRendersReproduceThePlainRenders) {
@@ -372,6 +372,7 @@ TEST(SurfaceSamplingTest, IntervalsAndGuidedRendersReproduceThePlainRenders) {
       EXPECT_NEAR(plain.interval_far[r].item<double>(), hi, 1e-5) << r;
     }
 
+    if (inverse) continue;  // surface samples are spaced evenly in depth: the same as coarse ones only without inverse depth
     RenderOptions surface = coarse_only;
     surface.surface_samples = 10;
     surface.interval_mass = 0;
