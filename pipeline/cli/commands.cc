@@ -418,6 +418,7 @@ void BindEval(po::options_description& d, EvalOptions* o) {
       "max-views", po::value(&o->max_views)->default_value(o->max_views), "render only the first N test views (0: all, the protocol)");
   AddCheckpoint(d, &o->checkpoint);
   AddSamples(d, &o->coarse_samples, &o->fine_samples);
+  AddSurfaceSampling(d, &o->surface_samples, &o->surface_context, &o->surface_scale);
   AddFeatureScale(d, &o->feature_scale);
   AddRays(d, &o->render_scale, &o->mirror_average, &o->chunk_rays);
 }
@@ -495,6 +496,7 @@ int RenderStageCommand(const std::vector<std::string>& args) {
         AddRays(d, &o->render_scale, &o->mirror_average, &o->chunk_rays);
         d.add_options()("termination", po::value(&o->termination)->default_value(o->termination), "early ray termination threshold (0: off)");
         AddSamples(d, &o->coarse_samples, &o->fine_samples);
+        AddSurfaceSampling(d, &o->surface_samples, &o->surface_context, &o->surface_scale);
         AddCameraPath(d, &o->path_frames, &o->path_size, &o->video, &o->path, &o->orbit_radius);
         d.add_options()("cameras", po::value(&o->cameras),
                         "render these cameras instead (transforms.json, nerfstudio camera_path.json or cameras.json; poses in the frame "

@@ -30,6 +30,13 @@ void AddSamples(po::options_description& d, int* coarse, int* fine) {
       "fine-samples", po::value(fine)->default_value(*fine), "fine samples per ray (-1: the weights')");
 }
 
+void AddSurfaceSampling(po::options_description& d, int* samples, int* context, double* scale) {
+  d.add_options()("surface-samples", po::value(samples)->default_value(*samples),
+                  "sample each pixel only inside the surface interval a low-resolution pass finds, this many samples (0: off)")(
+      "surface-context", po::value(context)->default_value(*context), "and this many more over the whole ray")(
+      "surface-scale", po::value(scale)->default_value(*scale), "the low-resolution pass's fraction of the size");
+}
+
 void AddRays(po::options_description& d, double* render_scale, bool* mirror_average, int* chunk_rays) {
   if (render_scale)
     d.add_options()("render-scale", po::value(render_scale)->default_value(*render_scale),

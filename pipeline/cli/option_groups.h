@@ -21,6 +21,8 @@ void AddEncoding(po::options_description& d, int* resolution, double* feature_sc
 void AddFeatureScale(po::options_description& d, double* feature_scale);
 // --coarse-samples, --fine-samples: 0 / -1 mean the weights' own counts.
 void AddSamples(po::options_description& d, int* coarse, int* fine);
+// --surface-samples, --surface-context, --surface-scale: sampling where the surface is (0 samples: off).
+void AddSurfaceSampling(po::options_description& d, int* samples, int* context, double* scale);
 // --render-scale, --mirror-average, --chunk-rays: how rays are cast (nullptr leaves one out).
 void AddRays(po::options_description& d, double* render_scale, bool* mirror_average, int* chunk_rays);
 // --path-frames, --path-size, --video: the camera-path video.

@@ -25,7 +25,7 @@ namespace {
 
 const char* const kKeys[] = {"coarse", "fine", "views", "feature_scale", "render_scale", "skip_unseen",
                              "reuse_coarse", "empty_ray", "termination", "threads", "chunk", "mirror",
-                             "surface", "surface_scale", "surface_mass", "surface_margin"};
+                             "surface", "surface_context", "surface_scale", "surface_mass", "surface_margin"};
 
 std::vector<std::string> SplitOn(const std::string& text, char separator) {
   std::vector<std::string> parts;
@@ -60,6 +60,7 @@ void Apply(const std::string& key, const std::string& value, ProtocolConfig* c) 
   else if (key == "threads" && v >= 1) c->threads = static_cast<int>(v);
   else if (key == "chunk" && v >= 1) c->chunk_rays = static_cast<int>(v);
   else if (key == "surface" && v >= 0) c->render.surface_samples = static_cast<int>(v);
+  else if (key == "surface_context" && v >= 0) c->render.surface_context = static_cast<int>(v);
   else if (key == "surface_scale" && v > 0 && v < 1) c->guide.scale = v;
   else if (key == "surface_mass" && v > 0 && v < 1) c->guide.mass = v;
   else if (key == "surface_margin" && v >= 0) c->guide.margin = v;

@@ -26,6 +26,7 @@ void EvalOptions::Check() const {
   if (max_views < 0 || chunk_rays < 1) throw Error("--max-views must be >= 0 and --chunk-rays >= 1");
   if (!(render_scale > 0 && render_scale <= 1)) throw Error("--render-scale must be in (0, 1]");
   if (!(feature_scale > 0 && feature_scale <= 4)) throw Error("--feature-scale must be in (0, 4]");
+  CheckSurfaceSampling(surface_samples, surface_context, surface_scale);
 }
 
 EvalSummary Evaluate(const EvalOptions& o) {
@@ -49,6 +50,9 @@ EvalSummary Evaluate(const EvalOptions& o) {
   config.render_scale = o.render_scale;
   config.feature_scale = o.feature_scale;
   config.mirror_average = o.mirror_average;
+  config.render.surface_samples = o.surface_samples;
+  config.render.surface_context = o.surface_context;
+  config.guide.scale = o.surface_scale;
   const RenderOptions& render = config.render;
   std::ostringstream csv;
   csv << "view,sources,psnr,ssim,seconds,rays_per_second,samples_per_ray\n";
@@ -91,6 +95,9 @@ EvalSummary Evaluate(const EvalOptions& o) {
                         {"resolution", {data.width(), data.height()}},
                         {"coarse_samples", render.coarse_samples},
                         {"fine_samples", render.fine_samples},
+                        {"surface_samples", render.surface_samples},
+                        {"surface_context", render.surface_context},
+                        {"surface_scale", o.surface_scale},
                         {"render_scale", o.render_scale},
                         {"feature_scale", o.feature_scale},
                         {"mirror_average", o.mirror_average},

@@ -38,6 +38,7 @@ void RenderStageOptions::Check() const {
   CheckVideoFormat(video);
   if (!cameras.empty()) CamerasFolderName(*this);
   CheckPathKind(path);
+  CheckSurfaceSampling(surface_samples, surface_context, surface_scale);
   if (!(orbit_radius >= 0)) throw Error("--orbit-radius must be >= 0 (0: the cameras' mean distance)");
   if (depth_format != "none" && depth_format != "png16" && depth_format != "npy" && depth_format != "pfm")
     throw Error(Msg() << "--depth-format must be none, png16, npy or pfm, not '" << depth_format << "'");
@@ -67,6 +68,8 @@ json RenderParams(const RenderStageOptions& o, const std::string& weights_digest
   if (o.point_cloud) p["point_cloud"] = true;
   if (o.path != "auto") p["path"] = o.path;
   if (o.orbit_radius > 0) p["orbit_radius"] = o.orbit_radius;
+  if (o.surface_samples > 0)
+    p["surface_sampling"] = {{"samples", o.surface_samples}, {"context", o.surface_context}, {"scale", o.surface_scale}};
   return p;
 }
 
@@ -196,6 +199,9 @@ RenderSetup Setup(const Workspace& ws, const RenderStageOptions& o) {
   config.render.inverse_depth = r.scene.kind == SceneKind::kForwardFacing;
   SetRenderBackgrounds(r.checkpoint.config, r.scene.background, &config.render);  // the camera path's frames
   config.render.termination = o.termination;
+  config.render.surface_samples = o.surface_samples;
+  config.render.surface_context = o.surface_context;
+  config.guide.scale = o.surface_scale;
   config.render_scale = o.render_scale;
   config.feature_scale = r.feature_scale;
   config.chunk_rays = o.chunk_rays;
@@ -293,10 +299,10 @@ std::string RenderCameraPath(const RenderStageOptions& o, RenderSetup& r, const 
   const auto progress = Progress("render: camera path");
   std::vector<cv::Mat> frames;
   for (size_t f = 0; f < path.size(); ++f) {
-    RenderedImage image = RenderImage(r.network, sources, ToTensors(camera, path[f]), rw, rh, near, far, render, o.chunk_rays);
+    RenderedImage image = RenderImage(r.network, sources, ToTensors(camera, path[f]), rw, rh, near, far, render, o.chunk_rays, {}, r.config.guide);
     if (mirrored)
       AverageWithMirrored(&image, RenderImage(r.network, *mirrored, ToTensors(MirroredCamera(camera), MirroredPose(path[f])), rw, rh, near,
-                                              far, render, o.chunk_rays));
+                                              far, render, o.chunk_rays, {}, r.config.guide));
     cv::Mat frame = image.rgb;
     if (rw != width || rh != height) cv::resize(image.rgb, frame, cv::Size(width, height), 0, 0, cv::INTER_LINEAR);
     char name[32];
@@ -401,6 +407,8 @@ void RenderStage(const RenderStageOptions& o) {
                                                         {"coarse_samples", r.config.render.coarse_samples},
                                                         {"fine_samples", r.config.render.fine_samples},
                                                         {"termination", o.termination},
+                                                        {"surface_samples", o.surface_samples},
+                                                        {"surface_context", o.surface_context},
                                                         {"mirror_average", o.mirror_average},
                                                         {"video", video},
                                                         {"path_frames", o.path_frames}}

@@ -9,6 +9,8 @@ struct RenderStageOptions {
   std::string workspace;
   int coarse_samples = 0;    // 0: the weights'
   int fine_samples = -1;     // -1: the weights'
+  int surface_samples = 0, surface_context = 0;  // > 0: sampling where the surface is (RenderImage)
+  double surface_scale = 0.25;                   // SurfaceGuide::scale
   double render_scale = 0.5; // rays cast at this fraction of the working resolution, upsampled (see bench)
   double termination = 1e-4; // early ray termination threshold in the fine pass (0: off)
   int path_frames = 30;      // camera-path video frames (0: no video)

@@ -11,6 +11,7 @@
 #include <mutex>
 #include <opencv2/imgproc.hpp>
 
+#include "io/check.h"
 #include "model/bilinear.h"
 
 namespace sparsenvs {
@@ -35,6 +36,12 @@ void AverageWithMirrored(RenderedImage* straight, const RenderedImage& mirrored)
   average(straight->depth, mirrored.depth);
   average(straight->opacity, mirrored.opacity);
   straight->samples_per_ray = 0.5 * (straight->samples_per_ray + mirrored.samples_per_ray);
+}
+
+void CheckSurfaceSampling(int samples, int context, double scale) {
+  if (samples < 0 || context < 0) throw Error("--surface-samples and --surface-context must be >= 0");
+  if (samples == 0 && context > 0) throw Error("--surface-context needs --surface-samples > 0");
+  if (!(scale > 0 && scale < 1)) throw Error("--surface-scale must be in (0, 1)");
 }
 
 int64_t AvailableMemoryBytes() {

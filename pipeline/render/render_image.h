@@ -26,6 +26,9 @@ struct SurfaceGuide {
 
 // Rays are rendered in tiles of `chunk_rays`, fewer when the tile would not fit in half of the
 // free memory (a notice says so), halved again when an allocation fails anyway.
+// Throws sparsenvs::Error for negative counts, context without surface samples, or a scale outside (0, 1).
+void CheckSurfaceSampling(int samples, int context, double scale);
+
 // With options.surface_samples > 0, pixels are sampled only where `guide`'s low-resolution pass puts
 // the surface (RenderGuided in render_image.cc).
 RenderedImage RenderImage(Network& network, const SourceViews& sources, const CameraTensors& camera, int width, int height, double near,

@@ -394,6 +394,10 @@ TEST(SurfaceSamplingTest, IntervalsAndGuidedRendersReproduceThePlainRenders) {
     EXPECT_DOUBLE_EQ(guided.guided_share, 1.0);
     EXPECT_GT(reference.rgb.at<cv::Vec3f>(5, 6)[0], 0) << "not an empty image";
   }
+  testing::ExpectError([] { CheckSurfaceSampling(-1, 0, 0.25); }, "--surface-samples");
+  testing::ExpectError([] { CheckSurfaceSampling(0, 8, 0.25); }, "--surface-context needs");
+  testing::ExpectError([] { CheckSurfaceSampling(16, 0, 1); }, "--surface-scale");
+  CheckSurfaceSampling(24, 8, 0.25);
 }
 
 }  // namespace
