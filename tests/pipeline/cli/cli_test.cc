@@ -32,7 +32,7 @@ NetworkConfig SmallConfig() {
 TEST(CliTest, HelpListsEveryCommandAndEachHasItsOwnHelp) {
   const auto help = RunCli({"help"});
   EXPECT_EQ(help.status, 0);
-  for (const char* command : {"import-llff", "import-blender", "import-transforms", "export", "downscale", "train", "model-info", "grow", "average"}) {
+  for (const char* command : {"import-llff", "import-blender", "import-transforms", "export", "prepare", "downscale", "train", "model-info", "grow", "average"}) {
     EXPECT_NE(help.out.find(command), std::string::npos) << command;
     const auto own = RunCli({command, "--help"});
     EXPECT_EQ(own.status, 0) << command;
