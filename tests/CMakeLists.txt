@@ -142,4 +142,6 @@ sparsenvs_tests(cli_tests RUNS_BINARY LIBS sparsenvs_render sparsenvs_sfm TESTS
 set_tests_properties(bad_input_corpus_test PROPERTIES COST 260)
 set_tests_properties(sfm_test PROPERTIES COST 120)
 set_tests_properties(kill_rerun_test PROPERTIES COST 90)
+set_tests_properties(install_test PROPERTIES COST 70)
+set_tests_properties(prepare_test PROPERTIES COST 50)
 set_tests_properties(cli_test network_test PROPERTIES COST 40)
