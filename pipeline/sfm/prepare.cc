@@ -24,10 +24,7 @@ using nlohmann::json;
 void PrepareOptions::Check() const {
   if (images.empty()) throw Error("missing --images");
   if (out.empty()) throw Error("missing --out");
-  if (ColmapModelId(camera_model) < 0) throw Error(Msg() << "unknown --camera-model '" << camera_model << "'");
-  if (focal_px < 0) throw Error("--focal-px must be positive (or 0 for the EXIF focal)");
-  if (max_image_size < 64) throw Error("--max-image-size must be at least 64");
-  if (max_num_features < 100) throw Error("--max-num-features must be at least 100");
+  CheckColmapPhotoOptions(camera_model, focal_px, max_image_size, max_num_features);
   if (min_photos < 3) throw Error("--min-photos must be at least 3");
   if (!(min_registered > 0 && min_registered <= 1)) throw Error("--min-registered must be in (0, 1]");
   if (!(max_reprojection_error_px > 0)) throw Error("--max-reprojection-error must be positive");

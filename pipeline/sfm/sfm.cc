@@ -31,14 +31,18 @@ std::string Number(double v) {
 
 }  // namespace
 
-void SfmOptions::Check() const {
-  if (images.empty()) throw Error("missing --images");
-  if (workspace.empty()) throw Error("missing --workspace");
+void CheckColmapPhotoOptions(const std::string& camera_model, double focal_px, int max_image_size, int max_num_features) {
   if (ColmapModelId(camera_model) < 0) throw Error(Msg() << "unknown --camera-model '" << camera_model << "'");
   if (focal_px < 0) throw Error("--focal-px must be positive (or 0 for the EXIF focal)");
   if (max_image_size < 64) throw Error("--max-image-size must be at least 64");
-  if (mapper != "auto" && mapper != "colmap" && mapper != "own") throw Error(Msg() << "--mapper must be auto, colmap or own, not '" << mapper << "'");
   if (max_num_features < 100) throw Error("--max-num-features must be at least 100");
+}
+
+void SfmOptions::Check() const {
+  if (images.empty()) throw Error("missing --images");
+  if (workspace.empty()) throw Error("missing --workspace");
+  CheckColmapPhotoOptions(camera_model, focal_px, max_image_size, max_num_features);
+  if (mapper != "auto" && mapper != "colmap" && mapper != "own") throw Error(Msg() << "--mapper must be auto, colmap or own, not '" << mapper << "'");
   if (init_min_tri_angle_deg <= 0 || init_min_num_inliers < 8) throw Error("need --init-min-tri-angle > 0 and --init-min-num-inliers >= 8");
 }
 

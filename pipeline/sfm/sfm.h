@@ -34,6 +34,10 @@ struct SfmSummary {
   std::string mapper;  // which one produced the model: "colmap" or "few-view solver"
 };
 
+// Throws sparsenvs::Error for an unknown COLMAP camera model, a negative focal, photos smaller than
+// 64 px or fewer than 100 SIFT features (the options sfm and prepare share).
+void CheckColmapPhotoOptions(const std::string& camera_model, double focal_px, int max_image_size, int max_num_features);
+
 // The focal prior of photos of `size` whose first is `photo`: the user's (> 0), the EXIF one, or a
 // guess of 1.2 x the longer side, with a notice on stderr prefixed by `stage`.
 struct FocalPriorEstimate {
