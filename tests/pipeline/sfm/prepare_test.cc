@@ -100,7 +100,9 @@ TEST(PrepareTest, RefusesCapturesItCannotMakeAScene) {
     EXPECT_EQ(testing::Snapshot(runs), runs_before) << "nothing in runs/ touched";
     EXPECT_EQ(Entries(runs), std::vector<std::string>{"earlier"});
     EXPECT_EQ(fs::exists(report), with_report);
-    if (with_report) EXPECT_EQ(json::parse(ReadFile(report))["status"], "refused");
+    if (with_report) {
+      EXPECT_EQ(json::parse(ReadFile(report))["status"], "refused");
+    }
   };
 
   // Bad input, refused before COLMAP runs.
