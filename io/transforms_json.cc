@@ -195,9 +195,8 @@ int Side(double v, const char* key, int max_side, const std::string& where) {
 }
 
 std::string FrameName(size_t i) {
-  char name[16];
-  std::snprintf(name, sizeof(name), "%04zu", i);
-  return name;
+  std::string name = std::to_string(i);
+  return std::string(name.size() < 4 ? 4 - name.size() : 0, '0') + name;
 }
 
 std::vector<CameraFrame> TransformsFrames(const json& j, const std::string& origin, int max_side) {

@@ -470,7 +470,7 @@ TEST(NetworkTest, OverfitsASmallSceneBeyondThirtyDecibels) {
     // A random quarter of the target's rays per step.
     const torch::Tensor pick = torch::randperm(width * height, generator, torch::kLong).narrow(0, 0, width * height / 4);
     const RayBatch batch{target_rays.origins.index_select(0, pick), target_rays.directions.index_select(0, pick),
-                         target_rays.near.index_select(0, pick), target_rays.far.index_select(0, pick), {}, {}};
+                         target_rays.near.index_select(0, pick), target_rays.far.index_select(0, pick), {}, {}, {}, {}};
     const RenderOutput out = RenderRays(network, sources, batch, options);
     const torch::Tensor loss = RenderLoss(out, target.index_select(0, pick));
     adam.zero_grad();
