@@ -81,13 +81,11 @@ std::string MapperReason(const fs::path& log) {
 }
 
 void Summarize(const ColmapModel& model, const std::vector<fs::path>& photos, PrepareSummary* s) {
-  s->registered = static_cast<int>(model.images.size());
-  s->points = static_cast<int>(model.points3d.size());
-  s->mean_reprojection_error_px = s->mean_track_length = 0;
-  for (const auto& [id, p] : model.points3d) {
-    s->mean_reprojection_error_px += p.error / model.points3d.size();
-    s->mean_track_length += static_cast<double>(p.track.size()) / model.points3d.size();
-  }
+  const ModelStatistics statistics = SummarizeModel(model);
+  s->registered = statistics.registered;
+  s->points = statistics.points;
+  s->mean_reprojection_error_px = statistics.mean_reprojection_error_px;
+  s->mean_track_length = statistics.mean_track_length;
   std::set<std::string> placed;
   for (const auto& [id, image] : model.images) placed.insert(image.name);
   for (const fs::path& p : photos)
@@ -163,14 +161,14 @@ PrepareSummary Prepare(const PrepareOptions& o) {
   }
   // The mapper may build several models (sparse/0, 1, ...); the scene is the one with most photos.
   fs::path best;
-  size_t best_images = 0;
+  ColmapModel best_model;
   for (const auto& entry : fs::directory_iterator(models)) {
     if (!fs::exists(entry.path() / "cameras.bin")) continue;
-    const size_t n = ReadColmapModel(entry.path()).images.size();
-    if (n > best_images) best = entry.path(), best_images = n;
+    ColmapModel model = ReadColmapModel(entry.path());
+    if (model.images.size() > best_model.images.size()) best = entry.path(), best_model = std::move(model);
   }
   if (best.empty()) return refuse("COLMAP's mapper registered no photos");
-  Summarize(ReadColmapModel(best), photos, &summary);
+  Summarize(best_model, photos, &summary);
   if (summary.registered < o.min_registered * summary.photos) {
     std::string names;
     for (size_t i = 0; i < summary.unregistered.size() && i < 5; ++i) names += (i ? ", " : "") + summary.unregistered[i];

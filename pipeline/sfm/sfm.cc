@@ -215,17 +215,18 @@ class ColmapRun {
   json steps_ = json::object();
 };
 
-// The model's counts and means, as the summary and the manifest report them.
-void Summarize(const ColmapModel& model, SfmSummary* summary) {
-  summary->registered = static_cast<int>(model.images.size());
-  summary->points = static_cast<int>(model.points3d.size());
-  for (const auto& [id, p] : model.points3d) {
-    summary->mean_reprojection_error_px += p.error / model.points3d.size();
-    summary->mean_track_length += static_cast<double>(p.track.size()) / model.points3d.size();
-  }
-}
-
 }  // namespace
+
+ModelStatistics SummarizeModel(const ColmapModel& model) {
+  ModelStatistics s;
+  s.registered = static_cast<int>(model.images.size());
+  s.points = static_cast<int>(model.points3d.size());
+  for (const auto& [id, p] : model.points3d) {
+    s.mean_reprojection_error_px += p.error / model.points3d.size();
+    s.mean_track_length += static_cast<double>(p.track.size()) / model.points3d.size();
+  }
+  return s;
+}
 
 SfmSummary RunSfm(const SfmOptions& o) {
   const StageTimer timer;
@@ -253,7 +254,11 @@ SfmSummary RunSfm(const SfmOptions& o) {
   const std::string colmap_outcome = colmap.Mapper(&summary);
   summary.mapper = "colmap";
   if (summary.registered < summary.images) colmap.FewViewSolver(colmap_outcome, &summary);
-  Summarize(ReadColmapModel(colmap.sparse()), &summary);
+  const ModelStatistics statistics = SummarizeModel(ReadColmapModel(colmap.sparse()));
+  summary.registered = statistics.registered;
+  summary.points = statistics.points;
+  summary.mean_reprojection_error_px = statistics.mean_reprojection_error_px;
+  summary.mean_track_length = statistics.mean_track_length;
   ReplaceDirectory(staged_images, ws.ImagesDir());
   ReplaceDirectory(colmap.staged(), ws.ColmapDir());
   std::error_code ignored;

@@ -6,6 +6,7 @@
 #include <string>
 #include <vector>
 
+#include "io/colmap_model.h"
 #include "io/scene.h"
 
 namespace sparsenvs {
@@ -33,6 +34,13 @@ struct SfmSummary {
   std::string focal_source;
   std::string mapper;  // which one produced the model: "colmap" or "few-view solver"
 };
+
+// A COLMAP model's counts and means, as sfm and prepare report them.
+struct ModelStatistics {
+  int registered = 0, points = 0;
+  double mean_reprojection_error_px = 0, mean_track_length = 0;
+};
+ModelStatistics SummarizeModel(const ColmapModel& model);
 
 // Throws sparsenvs::Error for an unknown COLMAP camera model, a negative focal, photos smaller than
 // 64 px or fewer than 100 SIFT features (the options sfm and prepare share).
