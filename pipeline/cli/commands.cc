@@ -479,6 +479,17 @@ int FinetuneCommand(const std::vector<std::string>& args) {
             "learn", po::value(&o->learn),
             "only these modules learn, comma-separated (color_in,color_mlp: the colour head), or all; without feature_net its maps "
             "are kept as with --freeze-features (default: all, but only the colour head with three views or fewer)")(
+            "hold-out", po::value(&o->hold_out)->default_value(o->hold_out),
+            "side of the patch of each view held out of the loss (a fraction of its width and height); the fine-tuned weights are "
+            "kept only if they render those patches no worse than the base weights (0: no patch, no check)")(
+            "depth-rays", po::value(&o->depth_rays)->default_value(o->depth_rays), "rays per step through the sfm model's points")(
+            "depth-weight", po::value(&o->depth_weight)->default_value(o->depth_weight),
+            "weight of their depth error beside the colour loss (0: no depth from points)")(
+            "unseen-rays", po::value(&o->unseen_rays)->default_value(o->unseen_rays),
+            "rays per step (4x4 patches) from poses between and around the sources, rendered from the views nearest them")(
+            "anchor-weight", po::value(&o->anchor_weight)->default_value(o->anchor_weight),
+            "weight of holding their colours to what the base weights render there")(
+            "smooth-weight", po::value(&o->smooth_weight)->default_value(o->smooth_weight), "weight of their depth smoothness in a patch")(
             "checkpoint-every", po::value(&o->checkpoint_every)->default_value(o->checkpoint_every), "steps between checkpoints")(
             "seed", po::value(&o->seed)->default_value(o->seed), "random seed");
       },

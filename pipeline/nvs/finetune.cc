@@ -7,6 +7,7 @@
 #include "io/check.h"
 #include "io/digest.h"
 #include "pipeline/common/stage.h"
+#include "pipeline/nvs/finetune_data.h"
 #include "pipeline/nvs/stage_inputs.h"
 #include "pipeline/render/checkpoint.h"
 #include "pipeline/train/train.h"
@@ -21,6 +22,7 @@ void FinetuneOptions::Check() const {
   if (batch_rays < 1 || !(lr > 0)) throw Error("--batch-rays and --lr must be positive");
   if (checkpoint_every < 10 || checkpoint_every % 10) throw Error("--checkpoint-every must be a positive multiple of 10");
   if (step_threads < 0) throw Error("--step-threads must not be negative (0: LibTorch's thread count)");
+  if (!(hold_out >= 0 && hold_out <= 0.5)) throw Error("--hold-out must be in [0, 0.5] (a fraction of the width and height; 0: none)");
 }
 
 void Finetune(const FinetuneOptions& o) {
@@ -35,6 +37,13 @@ void Finetune(const FinetuneOptions& o) {
   scene.kind = all.kind;
   for (TrainingView& v : all.views)
     if (v.split == "train") scene.views.push_back(std::move(v));  // held-out photos are never trained on
+  if (o.hold_out > 0) HoldOutPatches(&scene, o.hold_out);
+  const SfmPoints points = o.depth_rays > 0 && o.depth_weight > 0 ? AttachSfmPoints(ws, &scene) : SfmPoints{0, 0, "off (--depth-weight 0)"};
+  if (points.fallback.empty())
+    std::printf("finetune: depth from %d sfm points (%lld observations in %zu views)\n", points.points,
+                static_cast<long long>(points.observations), scene.views.size());
+  else
+    std::fprintf(stderr, "finetune: notice: %s\n", points.fallback.c_str());
   if (scene.views.size() < 2)
     throw Error(Msg() << ws.CamerasPath().string() << ": has " << scene.views.size()
                       << " usable source view; finetune needs at least 2 (each view is the target of the others)");
@@ -63,6 +72,9 @@ void Finetune(const FinetuneOptions& o) {
   if (o.freeze_features) settings["freeze_features"] = params["freeze_features"] = true;  // absent: a run from before the option
   if (o.adam_from_base) settings["adam_from_base"] = params["adam_from_base"] = true;
   if (!learn.empty()) settings["learn"] = params["learn"] = learn;
+  settings["hold_out"] = params["hold_out"] = o.hold_out;
+  settings["depth"] = params["depth"] = json{{"rays", points.fallback.empty() ? o.depth_rays : 0}, {"weight", o.depth_weight}};
+  settings["unseen"] = params["unseen"] = json{{"rays", o.unseen_rays}, {"anchor_weight", o.anchor_weight}, {"smooth_weight", o.smooth_weight}};
   // The sources are encoded as infer and render encode them (absent at 1: runs from before the option).
   const double feature_scale = infer.params.value("feature_scale", 1.0);
   if (feature_scale != 1) settings["feature_scale"] = params["feature_scale"] = feature_scale;
@@ -94,13 +106,45 @@ void Finetune(const FinetuneOptions& o) {
   t.learn = learn;
   t.feature_scale = feature_scale;
   t.step_threads = o.step_threads;
+  if (points.fallback.empty()) t.depth_rays = o.depth_rays, t.depth_weight = o.depth_weight;
+  if (o.unseen_rays > 0 && (o.anchor_weight > 0 || o.smooth_weight > 0)) {
+    t.unseen_rays = o.unseen_rays, t.anchor_weight = o.anchor_weight, t.smooth_weight = o.smooth_weight;
+    t.anchor_checkpoint = base;
+  }
   const TrainSummary summary = TrainOnScenes(t, {scene}, {});
   if (summary.last_step < o.steps)
     throw Error(Msg() << "finetune stopped at step " << summary.last_step << " of " << o.steps << "; rerun it to continue");
-  ws.WriteStage("finetune", DoneRecord(ws, params,
-                                       {{base, settings["base_digest"]}}, {ws.FinetunedWeightsPath()}, timer));
-  std::printf("finetune: %d steps on %zu views (last logged PSNR %.2f dB) -> %s\n", summary.last_step, scene.views.size(), summary.last_psnr,
-              ws.Relative(ws.FinetunedWeightsPath()).c_str());
+  const double seconds_per_1k = 1000 * summary.seconds / std::max(1, summary.last_step);
+  params["seconds_per_1k_steps"] = seconds_per_1k;
+  std::printf("finetune: %d steps on %zu views (last logged PSNR %.2f dB, %.0f s per 1k steps) -> %s\n", summary.last_step,
+              scene.views.size(), summary.last_psnr, seconds_per_1k, ws.Relative(ws.FinetunedWeightsPath()).c_str());
+  // The held-out check: fine-tuned weights that render the held-out patches worse are not handed on.
+  std::string kept = "finetuned", why = "no held-out check (--hold-out 0)";
+  if (o.hold_out > 0) {
+    Network before(LoadCheckpoint(base).config), after(LoadCheckpoint(ws.FinetunedWeightsPath().string()).config);
+    GetWeights(LoadCheckpoint(base), before, base);
+    GetWeights(LoadCheckpoint(ws.FinetunedWeightsPath().string()), after, ws.FinetunedWeightsPath().string());
+    before->eval(), after->eval();
+    const std::vector<HeldOutScore> scores = ScoreHeldOutPatches(scene, o.hold_out, before, after, feature_scale);
+    json table = json::array();
+    for (const HeldOutScore& s : scores) {
+      table.push_back({{"view", s.view}, {"pixels", s.pixels}, {"base_psnr", s.base_psnr}, {"finetuned_psnr", s.tuned_psnr}});
+      std::printf("finetune: held-out patch %-16s %6d px  base %6.2f dB  fine-tuned %6.2f dB\n", s.view.c_str(), s.pixels, s.base_psnr,
+                  s.tuned_psnr);
+    }
+    params["held_out_check"] = table;
+    const HeldOutScore& mean = scores.back();
+    if (mean.tuned_psnr < mean.base_psnr) kept = "base";
+    char line[96];
+    std::snprintf(line, sizeof line, "held-out patches: fine-tuned %.2f dB, base %.2f dB", mean.tuned_psnr, mean.base_psnr);
+    why = line;
+  }
+  params["kept"] = kept;
+  StageRecord record = DoneRecord(ws, params, {{base, settings["base_digest"]}}, {ws.FinetunedWeightsPath()}, timer);
+  record.message = Msg() << "kept the " << (kept == "base" ? "base weights (the fine-tuned ones scored lower)" : "fine-tuned weights") << "; "
+                         << why;
+  ws.WriteStage("finetune", record);
+  std::printf("finetune: %s\n", record.message.c_str());
 }
 
 }  // namespace sparsenvs

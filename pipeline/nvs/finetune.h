@@ -17,13 +17,25 @@ struct FinetuneOptions {
   // TrainOptions::learn: only these modules learn; "all": every module; empty: every module, or
   // only the colour head (kColourHead) on a scene of three views or fewer.
   std::string learn = "";
+  // Each view's HeldOutPatch of this side (a fraction of its width and height) stays out of the loss;
+  // at the end the base and the fine-tuned weights render those patches from the other views, and
+  // the fine-tuned weights are kept only where they score no lower (0: no patch, no check).
+  double hold_out = 0.25;
+  // Depth from the sfm points (TrainOptions::depth_rays / depth_weight; imported scenes have none).
+  int depth_rays = 64;
+  double depth_weight = 0.1;
+  // Views between and around the sources (TrainOptions::unseen_rays, anchor_weight, smooth_weight;
+  // the anchor is the base weights).
+  int unseen_rays = 64;
+  double anchor_weight = 1, smooth_weight = 0.1;
   int checkpoint_every = 50;
   int seed = 0;
   int step_threads = 0;  // TrainOptions::step_threads (0: LibTorch's thread count); not a setting of the run
   void Check() const;
 };
 // Fine-tunes the infer stage's weights on the workspace's source views (each in turn the target,
-// the others its sources) into ws/model/finetune/latest.ckpt; a killed run continues on rerun.
+// the others its sources) into ws/model/finetune/latest.ckpt; a killed run continues on rerun. The
+// record says which weights later stages use ("kept": "finetuned" or "base", by the held-out check).
 void Finetune(const FinetuneOptions& options);
 
 }  // namespace sparsenvs

@@ -94,22 +94,11 @@ struct RenderSetup {
 
 // For --depth-units photos: the similarity from the photos' frame (the sfm model's, or an imported
 // scene's own) to the workspace's, as normalize or import recorded it; read before anything is written.
-void ReadNormalization(const Workspace& ws, const RenderStageOptions& o, RenderSetup* r) {
+void ReadPhotosFrame(const Workspace& ws, const RenderStageOptions& o, RenderSetup* r) {
   if (o.depth_units != "photos" || (o.depth_format == "none" && !o.point_cloud)) return;
-  const fs::path path = ws.NormalizationPath();
-  if (!fs::exists(path)) throw Error(Msg() << path.string() << ": missing; run normalize (or import) again to write it");
-  const json j = ReadJsonFile(path);
-  const char* key = j.contains("scene_from_colmap") ? "scene_from_colmap" : "scene_from_source";
-  Eigen::Matrix4d m;
-  try {
-    for (int row = 0; row < 4; ++row)
-      for (int col = 0; col < 4; ++col) m(row, col) = j.at(key).at(row).at(col).get<double>();
-    r->scale = j.at("scale").get<double>();
-  } catch (const json::exception&) {
-    throw Error(Msg() << path.string() << ": no 4x4 'scene_from_colmap' (or 'scene_from_source') and 'scale'");
-  }
-  if (!m.allFinite() || !(r->scale > 0)) throw Error(Msg() << path.string() << ": '" << key << "' or 'scale' is not valid");
-  r->photos_from_scene = m.inverse();
+  const Normalization n = ReadNormalization(ws);
+  r->scale = n.scale;
+  r->photos_from_scene = n.scene_from_photos.inverse();
 }
 
 // The depth file and point cloud of one render, beside `stem` (a path without extension); returns
@@ -191,7 +180,7 @@ RenderSetup Setup(const Workspace& ws, const RenderStageOptions& o) {
   if (r.train.size() < 2) throw Error(Msg() << ws.CamerasPath().string() << ": render needs at least 2 source views");
   r.feature_scale = infer.params.value("feature_scale", 1.0);
   r.feature_source = infer.params.value("feature_source", "working");
-  ReadNormalization(ws, o, &r);
+  ReadPhotosFrame(ws, o, &r);
   EncodeSources(ws, o, &r);
   ProtocolConfig& config = r.config;
   config.render.coarse_samples = o.coarse_samples > 0 ? o.coarse_samples : r.checkpoint.config.coarse_samples;

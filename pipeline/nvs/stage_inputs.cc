@@ -10,6 +10,7 @@
 
 #include "io/check.h"
 #include "io/digest.h"
+#include "io/json_file.h"
 #include "io/scene.h"
 #include "pipeline/common/stage.h"
 #include "pipeline/eval/protocol.h"
@@ -52,7 +53,8 @@ Weights ActiveWeights(const Workspace& ws, const std::string& needed_by) {
   Weights w;
   const std::optional<StageRecord> finetune = ws.ReadStage("finetune");
   const fs::path tuned = ws.FinetunedWeightsPath();
-  if (finetune && finetune->status == "done" && fs::exists(tuned)) {
+  // A fine-tune whose held-out check kept the base weights hands on the base weights.
+  if (finetune && finetune->status == "done" && fs::exists(tuned) && finetune->params.value("kept", "finetuned") != "base") {
     w.path = tuned.string();
     w.finetuned = true;
     w.finetune_steps = finetune->params.value("steps", 0);
@@ -82,6 +84,23 @@ std::map<int, torch::Tensor> EncodeWorkspaceSources(Network& network, const Work
     out[i] = encode(v, std::lround(scene.views[i].camera.width * feature_scale) / static_cast<double>(v.camera.width));
   }
   return out;
+}
+
+Normalization ReadNormalization(const Workspace& ws) {
+  const fs::path path = ws.NormalizationPath();
+  if (!fs::exists(path)) throw Error(Msg() << path.string() << ": missing; run normalize (or import) again to write it");
+  const nlohmann::json j = ReadJsonFile(path);
+  const char* key = j.contains("scene_from_colmap") ? "scene_from_colmap" : "scene_from_source";
+  Normalization n;
+  try {
+    for (int row = 0; row < 4; ++row)
+      for (int col = 0; col < 4; ++col) n.scene_from_photos(row, col) = j.at(key).at(row).at(col).get<double>();
+    n.scale = j.at("scale").get<double>();
+  } catch (const nlohmann::json::exception&) {
+    throw Error(Msg() << path.string() << ": no 4x4 'scene_from_colmap' (or 'scene_from_source') and 'scale'");
+  }
+  if (!n.scene_from_photos.allFinite() || !(n.scale > 0)) throw Error(Msg() << path.string() << ": '" << key << "' or 'scale' is not valid");
+  return n;
 }
 
 std::string Stem(const std::string& name) { return fs::path(name).stem().string(); }

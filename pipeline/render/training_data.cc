@@ -104,6 +104,7 @@ TrainingView MirroredView(const TrainingView& view) {
   m.camera = MirroredCamera(view.camera);
   m.cam_from_world = MirroredPose(view.cam_from_world);
   m.tensors = ToTensors(m.camera, m.cam_from_world);
+  m.supervision = {};
   return m;
 }
 

@@ -14,6 +14,14 @@
 
 namespace sparsenvs {
 
+// What fine-tuning adds to a view's supervision (undefined tensors: nothing; loaders never set it).
+struct ViewSupervision {
+  torch::Tensor trainable;      // long [n]: the flat pixel indices a step may draw (the others are held out)
+  torch::Tensor point_pixels;   // long [P]: flat pixel indices where sfm points were observed
+  torch::Tensor point_depths;   // float [P]: those points' camera depths, in the scene's units
+  torch::Tensor point_weights;  // float [P]: their confidence, in (0, 1]
+};
+
 struct TrainingView {
   std::string name;
   std::string split;
@@ -25,6 +33,7 @@ struct TrainingView {
   // A lazy view: the file, and its camera at the file's size (before undistortion and resizing).
   std::filesystem::path source_image;
   Camera file_camera;
+  ViewSupervision supervision;
 };
 
 // The view's image: `image`, or for a lazy view the file decoded, undistorted and resized as an
@@ -59,7 +68,7 @@ cv::Size WorkingSize(int file_width, int file_height, int max_size);
 TrainingScene MakeTrainingScene(const Scene& scene, const std::string& name, int max_size, bool lazy = false);
 
 // The view in a mirror: the world reflected in its plane x = 0 and the image flipped left to right
-// (principal point cx -> width - cx). The reflected views of a scene are the views of the reflected
+// (principal point cx -> width - cx), without the view's supervision. The reflected views of a scene are the views of the reflected
 // scene: a world point X seen at (u, v) is seen at (width - u, v) as (-X.x, X.y, X.z). The image is
 // held in memory (a lazy view is decoded).
 TrainingView MirroredView(const TrainingView& view);

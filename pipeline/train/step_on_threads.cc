@@ -19,7 +19,7 @@ torch::Tensor SumOverThreads(const std::vector<std::vector<torch::Tensor>>& grad
 
 }  // namespace
 
-StepOutput StepOnThreads(Network& network, SourceViews s, const RayBatch& rays, const torch::Tensor& colours, const RenderOptions& render,
+StepOutput StepOnThreads(Network& network, SourceViews s, const RayBatch& rays, const RayLoss& ray_loss, const RenderOptions& render,
                          const std::vector<torch::Tensor>& per_ray, int threads) {
   TORCH_CHECK(rays.coarse_uniforms.defined(), "StepOnThreads: the rays' jitter must be drawn beforehand");
   const int64_t r = rays.origins.size(0);
@@ -41,20 +41,29 @@ StepOutput StepOnThreads(Network& network, SourceViews s, const RayBatch& rays, 
       const RayBatch share{part(rays.origins),         part(rays.directions),    part(rays.near),         part(rays.far),
                            part(rays.coarse_uniforms), part(rays.fine_uniforms), part(rays.surface_near), part(rays.surface_far)};
       const RenderOutput out = RenderRays(network, s, share, options);
-      const torch::Tensor loss = RenderLoss(out, part(colours)) * (static_cast<double>(to - from) / r);
+      const torch::Tensor loss = ray_loss(out, from, to) * (static_cast<double>(to - from) / r);
       grads[k] = torch::autograd::grad({loss}, inputs, {}, false, false, /*allow_unused=*/true);
       losses[k] = loss.detach();
       rgbs[k] = out.best().rgb.detach();
     }
   });
   for (size_t i = 0; i < per_ray.size(); ++i)
-    if (torch::Tensor sum = SumOverThreads(grads, i); sum.defined()) const_cast<torch::Tensor&>(per_ray[i]).mutable_grad() = sum;
+    if (torch::Tensor sum = SumOverThreads(grads, i); sum.defined()) {
+      torch::Tensor& grad = const_cast<torch::Tensor&>(per_ray[i]).mutable_grad();
+      grad = grad.defined() ? grad + sum : sum;
+    }
   if (encode)
     if (const torch::Tensor maps_grad = SumOverThreads(grads, per_ray.size()); maps_grad.defined())
       torch::autograd::backward({maps}, {maps_grad});
   StepOutput result{losses[0], torch::cat(rgbs)};
   for (int k = 1; k < parts; ++k) result.loss = result.loss + losses[k];
   return result;
+}
+
+StepOutput StepOnThreads(Network& network, SourceViews s, const RayBatch& rays, const torch::Tensor& colours, const RenderOptions& render,
+                         const std::vector<torch::Tensor>& per_ray, int threads) {
+  const RayLoss loss = [&](const RenderOutput& out, int64_t from, int64_t to) { return RenderLoss(out, colours.slice(0, from, to)); };
+  return StepOnThreads(network, std::move(s), rays, loss, render, per_ray, threads);
 }
 
 }  // namespace sparsenvs

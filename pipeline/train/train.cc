@@ -22,6 +22,7 @@
 #include "pipeline/render/checkpoint.h"
 #include "pipeline/render/training_data.h"
 #include "pipeline/train/distributed.h"
+#include "pipeline/train/few_view_losses.h"
 #include "pipeline/train/train_log.h"
 
 namespace sparsenvs {
@@ -44,6 +45,10 @@ json OptionsToJson(const TrainOptions& o) {
           {"freeze_features", o.freeze_features}, {"init_adam", o.init_adam},
           {"composite_background", o.composite_background}};
   if (!o.learn.empty()) j["learn"] = o.learn;  // absent: every module learns (runs before the option)
+  if (o.depth_rays > 0) j["depth_rays"] = o.depth_rays, j["depth_weight"] = o.depth_weight;  // absent: off (runs before the options)
+  if (o.unseen_rays > 0)
+    j["unseen_rays"] = o.unseen_rays, j["anchor_weight"] = o.anchor_weight, j["smooth_weight"] = o.smooth_weight,
+    j["anchor"] = o.anchor_checkpoint;
   return j;
 }
 
@@ -136,6 +141,12 @@ void TrainOptions::Check() const {
   if (log_every < 1 || checkpoint_every < 1 || validate_every < 1) throw Error("--log-every, --checkpoint-every and --validate-every must be >= 1");
   if (checkpoint_every % log_every != 0) throw Error("--checkpoint-every must be a multiple of --log-every (so a resumed log lines up)");
   if (keep_every < 0) throw Error("--keep-every must be >= 0");
+  if (depth_rays < 0 || !(depth_weight >= 0)) throw Error("--depth-rays and --depth-weight must not be negative");
+  if (unseen_rays < 0 || unseen_rays % (kUnseenPatch * kUnseenPatch))
+    throw Error(Msg() << "--unseen-rays must be a multiple of " << kUnseenPatch * kUnseenPatch << " (patches of " << kUnseenPatch << "x"
+                      << kUnseenPatch << ")");
+  if (!(anchor_weight >= 0 && smooth_weight >= 0)) throw Error("--anchor-weight and --smooth-weight must not be negative");
+  if (unseen_rays > 0 && anchor_weight > 0 && anchor_checkpoint.empty()) throw Error("--anchor-weight needs the anchor's weights");
   distributed.Check();
   if (batch_rays % distributed.world_size != 0)
     throw Error(Msg() << "--batch-rays " << batch_rays << " does not split evenly over " << distributed.world_size << " ranks");
@@ -194,7 +205,17 @@ struct StepDraw {
   double near = 0, far = 0;
   int coarse_samples = 0, fine_samples = 0;
   torch::Tensor coarse_uniforms, fine_uniforms;
+  // With depth_rays: the last rays of the batch pass through sfm points; per ray of the batch the
+  // point's depth and confidence (0 on the others).
+  int64_t point_rays = 0;
+  torch::Tensor point_depths, point_weights;
+  // With unseen_rays: a pose between two views, its sources, patch pixels and jitter.
+  Rigid3 unseen_pose;
+  std::vector<int> unseen_sources;
+  torch::Tensor unseen_pixels, unseen_coarse_uniforms, unseen_fine_uniforms;
+  double unseen_near = 0, unseen_far = 0;
   const TrainingScene& scene() const { return mirror ? reflected : *drawn; }
+  int64_t rays() const { return sample.pixels.size(0); }
 };
 
 // The scenes, once they are known to be something to train on (before any checkpoint is read or
@@ -217,6 +238,11 @@ class TrainingRun {
   void Resume();
   StepDraw Draw();
   SourceViews Sources(const StepDraw& d);
+  SourceViews SourcesOf(const TrainingScene& scene, const TrainingScene* drawn, const std::vector<int>& views,
+                        const std::vector<int>& drawn_views, bool mirror);
+  void DrawUnseen(StepDraw* d);
+  // The unseen-view pass of a step (TrainOptions::unseen_rays): adds its gradients; returns its loss.
+  double UnseenStep(const StepDraw& d, const RenderOptions& render);
   // Forward, backward and the optimizer's step; returns this rank's loss and colour error.
   std::pair<double, double> Step(const StepDraw& d, double lr);
   Checkpoint WeightsNow(double seconds);
@@ -246,6 +272,9 @@ class TrainingRun {
   using FrozenMapKey = std::tuple<const TrainingScene*, int, bool>;
   std::map<FrozenMapKey, torch::Tensor> frozen_maps_;
   int64_t frozen_bytes_ = 0;
+  // With anchor_weight: the weights unseen views are held to, and the feature maps they gave.
+  Network anchor_{nullptr};
+  std::map<std::pair<const TrainingScene*, int>, torch::Tensor> anchor_maps_;
 };
 
 // The run starts fresh, from --init weights, or where its checkpoint stopped; the seed is set
@@ -285,6 +314,13 @@ TrainingRun::TrainingRun(const TrainOptions& options, const std::vector<Training
       std::fprintf(stderr, "notice: %s holds no optimizer state (weights only, as `grow` and `average` write them); Adam starts afresh\n",
                    options.init_checkpoint.c_str());
     GetAdamState(*initial_, network_, *adam_);
+  }
+  if (options.unseen_rays > 0 && options.anchor_weight > 0) {
+    const Checkpoint anchor = LoadCheckpoint(options.anchor_checkpoint);
+    anchor_ = Network(anchor.config);
+    GetWeights(anchor, anchor_, options.anchor_checkpoint);
+    anchor_->eval();
+    for (const torch::Tensor& p : anchor_->parameters()) p.set_requires_grad(false);
   }
   if (resumed_) Resume();
   fs::create_directories(out_);
@@ -330,7 +366,17 @@ StepDraw TrainingRun::Draw() {
   }
   const TrainingScene& scene = d.scene();
   const TrainingView& view = scene.views[d.target];
-  const torch::Tensor pick = torch::randint(scene.width() * scene.height(), {options_.batch_rays}, generator_, torch::kLong);
+  const ViewSupervision& extra = view.supervision;
+  torch::Tensor pick = extra.trainable.defined()
+                           ? extra.trainable.index_select(0, torch::randint(extra.trainable.size(0), {options_.batch_rays}, generator_, torch::kLong))
+                           : torch::randint(scene.width() * scene.height(), {options_.batch_rays}, generator_, torch::kLong);
+  if (options_.depth_rays > 0 && extra.point_pixels.defined() && extra.point_pixels.size(0) > 0) {
+    const torch::Tensor points = torch::randint(extra.point_pixels.size(0), {options_.depth_rays}, generator_, torch::kLong);
+    pick = torch::cat({pick, extra.point_pixels.index_select(0, points)});
+    d.point_rays = options_.depth_rays;
+    d.point_depths = torch::cat({torch::zeros({options_.batch_rays}), extra.point_depths.index_select(0, points)});
+    d.point_weights = torch::cat({torch::zeros({options_.batch_rays}), extra.point_weights.index_select(0, points)});
+  }
   d.sample = SamplePixels(view, pick);
   std::tie(d.near, d.far) = RayRange(view);
   // The batch's jitter is drawn here for every ray, so that each rank's share of the rays samples
@@ -341,22 +387,47 @@ StepDraw TrainingRun::Draw() {
     d.coarse_samples = options_.min_samples + static_cast<int>(RandomInt(generator_, options_.max_samples - options_.min_samples + 1));
     d.fine_samples = static_cast<int>(std::lround(static_cast<double>(d.coarse_samples) * config_.fine_samples / config_.coarse_samples));
   }
-  d.coarse_uniforms = torch::rand({options_.batch_rays, d.coarse_samples}, generator_);
-  d.fine_uniforms = d.fine_samples > 0 ? torch::rand({options_.batch_rays, d.fine_samples}, generator_) : torch::Tensor();
+  d.coarse_uniforms = torch::rand({d.rays(), d.coarse_samples}, generator_);
+  d.fine_uniforms = d.fine_samples > 0 ? torch::rand({d.rays(), d.fine_samples}, generator_) : torch::Tensor();
+  if (options_.unseen_rays > 0) DrawUnseen(&d);
   return d;
 }
 
-SourceViews TrainingRun::Sources(const StepDraw& d) {
+// A pose on the way between two views of the scene, a fifth of the way past either end at most.
+void TrainingRun::DrawUnseen(StepDraw* d) {
+  const TrainingScene& scene = *d->drawn;
+  const int n = static_cast<int>(scene.views.size());
+  const int a = static_cast<int>(RandomInt(generator_, n));
+  const int b = (a + 1 + static_cast<int>(RandomInt(generator_, n - 1))) % n;
+  const double t = -0.2 + 1.4 * torch::rand({1}, generator_).item<double>();
+  const TrainingView& va = scene.views[a];
+  d->unseen_pose = PoseBetween(va.cam_from_world, scene.views[b].cam_from_world, t);
+  d->unseen_sources = ViewsNearestPose(scene, d->unseen_pose, std::min(3, n));
+  const int side = kUnseenPatch;
+  d->unseen_pixels = PatchPixels(scene.width(), scene.height(), options_.unseen_rays / (side * side), side, generator_);
+  const auto [near_a, far_a] = RayRange(va);
+  const auto [near_b, far_b] = RayRange(scene.views[b]);
+  d->unseen_near = std::min(near_a, near_b), d->unseen_far = std::max(far_a, far_b);
+  d->unseen_coarse_uniforms = torch::rand({options_.unseen_rays, d->coarse_samples}, generator_);
+  d->unseen_fine_uniforms = d->fine_samples > 0 ? torch::rand({options_.unseen_rays, d->fine_samples}, generator_) : torch::Tensor();
+}
+
+SourceViews TrainingRun::Sources(const StepDraw& d) { return SourcesOf(d.scene(), d.drawn, d.sources, d.drawn_sources, d.mirror); }
+
+// views: indices into `scene` (*drawn, or its reflection with `mirror`); drawn_views: the same
+// views' indices in *drawn, which name their kept maps.
+SourceViews TrainingRun::SourcesOf(const TrainingScene& scene, const TrainingScene* drawn, const std::vector<int>& views,
+                                   const std::vector<int>& drawn_views, bool mirror) {
   if (!features_frozen_) {
-    summary_.feature_maps_encoded += static_cast<int64_t>(d.sources.size());
-    return EncodeSources(network_, d.scene(), d.sources, options_.feature_scale);
+    summary_.feature_maps_encoded += static_cast<int64_t>(views.size());
+    return EncodeSources(network_, scene, views, options_.feature_scale);
   }
   // A frozen feature net gives a view the same map at every step: each source is encoded on its
   // own (so a kept map is the very tensor a new encoding would give) and kept while the budget lasts.
-  SourceViews s = StackSources(d.scene(), d.sources, {});
+  SourceViews s = StackSources(scene, views, {});
   std::vector<torch::Tensor> maps;
-  for (size_t k = 0; k < d.sources.size(); ++k) {
-    const FrozenMapKey key{d.drawn, d.drawn_sources[k], d.mirror};
+  for (size_t k = 0; k < views.size(); ++k) {
+    const FrozenMapKey key{drawn, drawn_views[k], mirror};
     if (const auto kept = frozen_maps_.find(key); kept != frozen_maps_.end()) {
       maps.push_back(kept->second);
       continue;
@@ -377,7 +448,7 @@ SourceViews TrainingRun::Sources(const StepDraw& d) {
 
 std::pair<double, double> TrainingRun::Step(const StepDraw& d, double lr) {
   for (auto& group : adam_->param_groups()) static_cast<torch::optim::AdamOptions&>(group.options()).lr(lr);
-  const auto [begin, end] = dist_.Share(options_.batch_rays);
+  const auto [begin, end] = dist_.Share(d.rays());
   auto share = [&, begin = begin, end = end](const torch::Tensor& x) { return x.defined() ? x.slice(0, begin, end) : x; };
   const torch::Tensor colours = share(d.sample.colours);
   const SourceViews s = Sources(d);
@@ -390,21 +461,74 @@ std::pair<double, double> TrainingRun::Step(const StepDraw& d, double lr) {
   RayBatch rays = PixelRays(d.scene().views[d.target].tensors, share(d.sample.pixels), d.near, d.far);
   rays.coarse_uniforms = share(d.coarse_uniforms);
   rays.fine_uniforms = share(d.fine_uniforms);
+  // eq. (10), plus with point rays depth_weight times their mean weighted depth error (coarse + fine).
+  const torch::Tensor point_depths = share(d.point_depths), point_weights = share(d.point_weights);
+  const double per_point = d.point_rays > 0 ? options_.depth_weight * static_cast<double>(d.rays()) / d.point_rays : 0;
+  const RayLoss ray_loss = [&](const RenderOutput& out, int64_t from, int64_t to) {
+    torch::Tensor loss = RenderLoss(out, colours.slice(0, from, to));
+    if (per_point > 0) {
+      const torch::Tensor target = point_depths.slice(0, from, to), weight = point_weights.slice(0, from, to);
+      torch::Tensor error = PointDepthError(out.coarse.depth, target, weight, d.near, d.far, render.inverse_depth);
+      if (out.fine.depth.defined()) error = error + PointDepthError(out.fine.depth, target, weight, d.near, d.far, render.inverse_depth);
+      loss = loss + per_point * error.mean();
+    }
+    return loss;
+  };
   adam_->zero_grad();
   torch::Tensor loss, best_rgb;
   if (threads_ > 1) {
-    const StepOutput o = StepOnThreads(network_, s, rays, colours, render, per_ray_, threads_);
+    const StepOutput o = StepOnThreads(network_, s, rays, ray_loss, render, per_ray_, threads_);
     loss = o.loss;
     best_rgb = o.rgb;
   } else {
     const RenderOutput result = RenderRays(network_, s, rays, render);
-    loss = RenderLoss(result, colours);
+    loss = ray_loss(result, 0, colours.size(0));
     loss.backward();
     best_rgb = result.best().rgb;
   }
+  double total = loss.item<double>();
+  if (options_.unseen_rays > 0) total += UnseenStep(d, render);
   dist_.AverageGradients(trained_);
   adam_->step();
-  return {loss.item<double>(), torch::mse_loss(best_rgb, colours).item<double>()};
+  return {total, torch::mse_loss(best_rgb, colours).item<double>()};
+}
+
+// Rays from d.unseen_pose, rendered from its nearest views: their colours held to the anchor
+// weights' and their depth smooth within each patch. One graph (a few patches; no photo to split).
+double TrainingRun::UnseenStep(const StepDraw& d, const RenderOptions& step_render) {
+  const TrainingScene& scene = *d.drawn;
+  const TrainingView& like = scene.views[d.unseen_sources.front()];  // the intrinsics of the nearest view
+  RayBatch rays = PixelRays(ToTensors(like.camera, d.unseen_pose), d.unseen_pixels, d.unseen_near, d.unseen_far);
+  rays.coarse_uniforms = d.unseen_coarse_uniforms;
+  rays.fine_uniforms = d.unseen_fine_uniforms;
+  RenderOptions render = step_render;
+  render.generator = c10::nullopt;  // the jitter is the uniforms'
+  RenderOutput anchored;
+  if (anchor_) {
+    torch::NoGradGuard no_grad;
+    SourceViews a = StackSources(scene, d.unseen_sources, {});
+    std::vector<torch::Tensor> maps;
+    for (size_t k = 0; k < d.unseen_sources.size(); ++k) {
+      torch::Tensor& map = anchor_maps_[{&scene, d.unseen_sources[k]}];  // fixed weights: one encoding per view
+      if (!map.defined()) map = anchor_->feature_net(ResizeForEncoder(a.images.slice(0, k, k + 1), options_.feature_scale));
+      maps.push_back(map);
+    }
+    a.features = torch::cat(maps);
+    anchored = RenderRays(anchor_, a, rays, render);
+  }
+  const SourceViews s = SourcesOf(scene, &scene, d.unseen_sources, d.unseen_sources, false);
+  const RenderOutput out = RenderRays(network_, s, rays, render);
+  torch::Tensor loss = torch::zeros({});
+  if (anchor_) {
+    loss = loss + options_.anchor_weight * torch::mse_loss(out.coarse.rgb, anchored.coarse.rgb);
+    if (out.fine.rgb.defined()) loss = loss + options_.anchor_weight * torch::mse_loss(out.fine.rgb, anchored.fine.rgb);
+  }
+  if (options_.smooth_weight > 0)
+    loss = loss + options_.smooth_weight *
+                      PatchRoughness(DepthCoordinate(out.best().depth, d.unseen_near, d.unseen_far, render.inverse_depth), kUnseenPatch).mean();
+  if (!loss.requires_grad()) return 0;  // neither term set
+  loss.backward();
+  return loss.item<double>();
 }
 
 // The weights at this step and what they came from: a kept snapshot; Save adds what resuming needs.

@@ -56,8 +56,21 @@ struct TrainOptions {
   // the step runs as one autograd graph, as runs before the option did; a run resumes bit for bit
   // with the same count (other counts change the gradients by float rounding only).
   int step_threads = 0;
+  // Fine-tuning's extra terms (few_view_losses.h; all off at 0, and then nothing of theirs is drawn):
+  // depth_rays rays a step through the target's sfm points (ViewSupervision), their depth error
+  // weighted by depth_weight beside the colour loss;
+  int depth_rays = 0;
+  double depth_weight = 0;
+  // unseen_rays rays a step, in 4x4 patches, from a pose between two views of the scene (or a little
+  // past them) rendered from the views nearest it: their colours held to what anchor_checkpoint's
+  // weights render there (anchor_weight) and their depth kept smooth within a patch (smooth_weight).
+  int unseen_rays = 0;
+  double anchor_weight = 0, smooth_weight = 0;
+  std::string anchor_checkpoint;
   void Check() const;                          // throws sparsenvs::Error
 };
+
+constexpr int kUnseenPatch = 4;  // side of TrainOptions::unseen_rays' patches
 
 struct TrainSummary {
   int first_step = 0, last_step = 0;
