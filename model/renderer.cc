@@ -144,6 +144,7 @@ RenderOutput CoarseFinePass(Network& network, const SourceViews& sources, const 
       out.fine.depth = out.coarse.depth.index_copy(0, index, part.depth);
       out.fine.opacity = out.coarse.opacity.index_copy(0, index, part.opacity);
       out.fine.weights = torch::zeros({r, part.weights.size(1)}, part.weights.options()).index_copy(0, index, part.weights);
+      out.fine.z = out.fine.weights.index_copy(0, index, part.z);  // the rays left out: zero weight at depth 0
     }
   }
   if (options.interval_mass > 0) {

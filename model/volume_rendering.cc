@@ -16,6 +16,7 @@ CompositeOutput Composite(const torch::Tensor& sigma, const torch::Tensor& rgb, 
   out.rgb = (out.weights.unsqueeze(-1) * rgb).sum(1);
   out.opacity = out.weights.sum(1);
   out.depth = (out.weights * z).sum(1) / out.opacity.clamp_min(1e-10);
+  out.z = z;
   return out;
 }
 

@@ -9,6 +9,7 @@ struct CompositeOutput {
   torch::Tensor depth;    // [R]   expected depth sum_n w_n z_n, divided by the opacity
   torch::Tensor opacity;  // [R]   sum_n w_n = 1 - T_{N+1}
   torch::Tensor weights;  // [R,N] w_n = T_n alpha_n
+  torch::Tensor z;        // [R,N] the samples' depths
 };
 
 // alpha_n = 1 - exp(-sigma_n); T_n = exp(-sum_{j<n} sigma_j), an exclusive cumulative sum in log

@@ -113,6 +113,7 @@ sparsenvs_tests(render_tests LIBS sparsenvs_render TESTS
 
 sparsenvs_tests(train_tests RUNS_BINARY LIBS sparsenvs_train sparsenvs_eval sparsenvs_datagen TESTS
   pipeline/train/train_test.cc unit,fast
+  pipeline/train/few_view_losses_test.cc unit,fast
   pipeline/train/grow_test.cc unit,fast
   pipeline/train/average_test.cc unit,fast
   pipeline/train/default_weights_test.cc unit,fast
@@ -129,6 +130,7 @@ sparsenvs_tests(nvs_tests LIBS sparsenvs_nvs TESTS
   pipeline/nvs/render_cameras_test.cc unit,fast
   pipeline/nvs/eval_stage_test.cc unit,fast
   pipeline/nvs/finetune_test.cc unit,fast
+  pipeline/nvs/finetune_data_test.cc unit,fast
   pipeline/nvs/run_test.cc unit,fast)
 
 sparsenvs_tests(cli_tests RUNS_BINARY LIBS sparsenvs_render sparsenvs_sfm TESTS

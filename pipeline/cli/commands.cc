@@ -482,6 +482,8 @@ int FinetuneCommand(const std::vector<std::string>& args) {
             "hold-out", po::value(&o->hold_out)->default_value(o->hold_out),
             "side of the patch of each view held out of the loss (a fraction of its width and height); the fine-tuned weights are "
             "kept only if they render those patches no worse than the base weights (0: no patch, no check)")(
+            "keep", po::value(&o->keep)->default_value(o->keep),
+            "which weights later stages use: auto (as the held-out check says), finetuned or base")(
             "depth-rays", po::value(&o->depth_rays)->default_value(o->depth_rays), "rays per step through the sfm model's points")(
             "depth-weight", po::value(&o->depth_weight)->default_value(o->depth_weight),
             "weight of their depth error beside the colour loss (0: no depth from points)")(

@@ -145,6 +145,17 @@ void EvalStage(const EvalStageOptions& o) {
     report.video = stills.value("video", "");
     report.finetune_curve = fs::exists(finetune_layout::Curve(ws.FinetuneDir()));
     if (report.finetune_curve) fs::copy_file(finetune_layout::Curve(ws.FinetuneDir()), metrics_layout::FinetuneCurve(staged));
+    if (const auto finetune = ws.ReadStage("finetune"); finetune && finetune->status == "done") {
+      report.finetune_message = finetune->message;
+      for (const json& row : finetune->params.value("held_out_check", json::array())) {
+        auto db = [&](const char* key) {
+          char text[16] = "n/a";  // NaN is written as null
+          if (row.value(key, json()).is_number()) std::snprintf(text, sizeof text, "%.2f", row[key].get<double>());
+          return std::string(text);
+        };
+        report.finetune_check.push_back({row.value("view", ""), std::to_string(row.value("pixels", 0)), db("base_psnr"), db("finetuned_psnr")});
+      }
+    }
     report.bench_plot = fs::exists(ws.BenchPlotPath());
     report.generated_at = UtcNow();
     for (int i : ViewsOfSplit(scene, "train")) report.source_photos.push_back("../" + ws.Relative(ws.ImagePath(scene.views[i].name)));

@@ -23,6 +23,7 @@ void FinetuneOptions::Check() const {
   if (checkpoint_every < 10 || checkpoint_every % 10) throw Error("--checkpoint-every must be a positive multiple of 10");
   if (step_threads < 0) throw Error("--step-threads must not be negative (0: LibTorch's thread count)");
   if (!(hold_out >= 0 && hold_out <= 0.5)) throw Error("--hold-out must be in [0, 0.5] (a fraction of the width and height; 0: none)");
+  if (keep != "auto" && keep != "finetuned" && keep != "base") throw Error(Msg() << "--keep must be auto, finetuned or base, not '" << keep << "'");
 }
 
 void Finetune(const FinetuneOptions& o) {
@@ -116,8 +117,11 @@ void Finetune(const FinetuneOptions& o) {
     throw Error(Msg() << "finetune stopped at step " << summary.last_step << " of " << o.steps << "; rerun it to continue");
   const double seconds_per_1k = 1000 * summary.seconds / std::max(1, summary.last_step);
   params["seconds_per_1k_steps"] = seconds_per_1k;
-  std::printf("finetune: %d steps on %zu views (last logged PSNR %.2f dB, %.0f s per 1k steps) -> %s\n", summary.last_step,
-              scene.views.size(), summary.last_psnr, seconds_per_1k, ws.Relative(ws.FinetunedWeightsPath()).c_str());
+  if (summary.last_step > summary.first_step)
+    std::printf("finetune: %d steps on %zu views (last logged PSNR %.2f dB, %.0f s per 1k steps) -> %s\n", summary.last_step,
+                scene.views.size(), summary.last_psnr, seconds_per_1k, ws.Relative(ws.FinetunedWeightsPath()).c_str());
+  else
+    std::printf("finetune: %s already holds %d steps\n", ws.Relative(ws.FinetunedWeightsPath()).c_str(), summary.last_step);
   // The held-out check: fine-tuned weights that render the held-out patches worse are not handed on.
   std::string kept = "finetuned", why = "no held-out check (--hold-out 0)";
   if (o.hold_out > 0) {
@@ -134,14 +138,18 @@ void Finetune(const FinetuneOptions& o) {
     }
     params["held_out_check"] = table;
     const HeldOutScore& mean = scores.back();
-    if (mean.tuned_psnr < mean.base_psnr) kept = "base";
+    if (!(mean.tuned_psnr >= mean.base_psnr)) kept = "base";  // NaN weights too
     char line[96];
     std::snprintf(line, sizeof line, "held-out patches: fine-tuned %.2f dB, base %.2f dB", mean.tuned_psnr, mean.base_psnr);
     why = line;
   }
+  if (o.keep != "auto") {
+    why += kept == o.keep ? "" : "; --keep " + o.keep + " overrides it";
+    kept = o.keep;
+  }
   params["kept"] = kept;
   StageRecord record = DoneRecord(ws, params, {{base, settings["base_digest"]}}, {ws.FinetunedWeightsPath()}, timer);
-  record.message = Msg() << "kept the " << (kept == "base" ? "base weights (the fine-tuned ones scored lower)" : "fine-tuned weights") << "; "
+  record.message = Msg() << "kept the " << (kept == "base" ? "base weights" : "fine-tuned weights") << "; "
                          << why;
   ws.WriteStage("finetune", record);
   std::printf("finetune: %s\n", record.message.c_str());

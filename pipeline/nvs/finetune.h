@@ -21,6 +21,7 @@ struct FinetuneOptions {
   // at the end the base and the fine-tuned weights render those patches from the other views, and
   // the fine-tuned weights are kept only where they score no lower (0: no patch, no check).
   double hold_out = 0.25;
+  std::string keep = "auto";  // auto: as the check says; finetuned / base: these, whatever it says
   // Depth from the sfm points (TrainOptions::depth_rays / depth_weight; imported scenes have none).
   int depth_rays = 64;
   double depth_weight = 0.1;

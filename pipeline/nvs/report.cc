@@ -86,7 +86,19 @@ std::string ReportHtml(const ReportInputs& in, const std::vector<ViewScore>& vie
   std::string path;
   if (in.video.size() > 4 && in.video.substr(in.video.size() - 4) == ".gif") path = "<h2>Camera path</h2><img src=\"../renders/" + in.video + "\">";
   else if (!in.video.empty()) path = "<h2>Camera path</h2><video src=\"../renders/" + in.video + "\" controls loop autoplay muted></video>";
-  const std::string curve = in.finetune_curve ? "<h2>Fine-tuning</h2><img class=wide src=\"finetune_curve.png\">" : "";
+  std::string curve;
+  if (in.finetune_curve || !in.finetune_check.empty()) {
+    curve = "<h2>Fine-tuning</h2>\n";
+    if (!in.finetune_message.empty()) curve += "<p>" + HtmlEscape(in.finetune_message) + "</p>\n";
+    if (!in.finetune_check.empty()) {
+      curve += "<table class=summary><tr><th>held-out patch of</th><th>pixels</th><th>base (dB)</th><th>fine-tuned (dB)</th></tr>\n";
+      for (const auto& row : in.finetune_check)
+        curve += "<tr><td>" + HtmlEscape(row[0]) + "</td><td>" + HtmlEscape(row[1]) + "</td><td>" + HtmlEscape(row[2]) + "</td><td>" +
+                 HtmlEscape(row[3]) + "</td></tr>\n";
+      curve += "</table>\n";
+    }
+    if (in.finetune_curve) curve += "<img class=wide src=\"finetune_curve.png\">";
+  }
   const std::string speed = in.bench_plot ? "<h2>Speed against error</h2><img class=wide src=\"../bench/bench.png\">" : "";
   std::string sources;
   if (!in.source_photos.empty()) {

@@ -4,6 +4,7 @@
 // and the error maps it shows.
 #include <opencv2/core.hpp>
 #include <optional>
+#include <array>
 #include <string>
 #include <vector>
 
@@ -34,6 +35,10 @@ struct ReportInputs {
   bool mirror_average = false;
   std::string video;             // "path.mp4", "path.gif" or empty, in renders/
   bool finetune_curve = false;   // metrics/finetune_curve.png is there
+  // The finetune stage's held-out check (its record's "held_out_check": view, pixels, base_psnr,
+  // finetuned_psnr) and its message; empty: none.
+  std::vector<std::array<std::string, 4>> finetune_check;
+  std::string finetune_message;
   bool bench_plot = false;       // bench/bench.png is there
   std::string generated_at;      // UTC
   std::vector<std::string> source_photos;  // the source views' images, relative to metrics/

@@ -13,9 +13,18 @@ torch::Tensor DepthCoordinate(const torch::Tensor& depth, double near, double fa
 
 torch::Tensor PointDepthError(const torch::Tensor& depth, const torch::Tensor& target, const torch::Tensor& weight, double near,
                               double far, bool inverse_depth, double delta) {
-  const torch::Tensor e = (DepthCoordinate(depth, near, far, inverse_depth) - DepthCoordinate(target, near, far, inverse_depth)).abs();
+  const torch::Tensor e =
+      (DepthCoordinate(depth.clamp(near, far), near, far, inverse_depth) - DepthCoordinate(target, near, far, inverse_depth)).abs();
   const torch::Tensor robust = torch::where(e < delta, 0.5 * e * e / delta, e - 0.5 * delta);
   return weight * robust;
+}
+
+torch::Tensor PointMassError(const torch::Tensor& weights, const torch::Tensor& z, const torch::Tensor& target, const torch::Tensor& weight,
+                             double near, double far, bool inverse_depth, double width) {
+  const torch::Tensor s = DepthCoordinate(z.clamp(near, far), near, far, inverse_depth);
+  const torch::Tensor at = DepthCoordinate(target, near, far, inverse_depth).unsqueeze(1);
+  const torch::Tensor near_point = (weights * torch::exp(-0.5 * ((s - at) / width).pow(2))).sum(1);
+  return weight * (1 - near_point);
 }
 
 torch::Tensor PatchRoughness(const torch::Tensor& values, int side) {

@@ -16,9 +16,17 @@ torch::Tensor DepthCoordinate(const torch::Tensor& depth, double near, double fa
 
 // Per ray [R]: confidence-weighted robust error between a rendered depth and an sfm point's depth,
 // both as DepthCoordinate, smooth L1 with its quadratic part below `delta` (a ray of weight 0
-// adds nothing).
+// adds nothing). The rendered depth is first clamped to [near, far]: on a ray with almost no
+// opacity the expected depth is ill-defined (near 0), and its inverse would dwarf every other term.
 torch::Tensor PointDepthError(const torch::Tensor& depth, const torch::Tensor& target, const torch::Tensor& weight, double near,
                               double far, bool inverse_depth, double delta = 0.02);
+
+// Per ray [R]: the confidence-weighted share of a ray's weight [R,N] at sample depths z [R,N] that
+// lies away from the point's depth: 1 - sum_n w_n exp(-(s_n - s)^2 / (2 width^2)) in DepthCoordinate
+// s; 0 when all of it is at the point, 1 when none is (bounded, and it moves weight towards the
+// point even on a ray that has none yet, where the expected depth says nothing).
+torch::Tensor PointMassError(const torch::Tensor& weights, const torch::Tensor& z, const torch::Tensor& target, const torch::Tensor& weight,
+                             double near, double far, bool inverse_depth, double width = 0.02);
 
 // Per patch [P]: the mean squared difference between neighbouring pixels (right and down) of a
 // value given for P square patches of side `side`, pixel rows in order ([P * side * side]).

@@ -461,15 +461,21 @@ std::pair<double, double> TrainingRun::Step(const StepDraw& d, double lr) {
   RayBatch rays = PixelRays(d.scene().views[d.target].tensors, share(d.sample.pixels), d.near, d.far);
   rays.coarse_uniforms = share(d.coarse_uniforms);
   rays.fine_uniforms = share(d.fine_uniforms);
-  // eq. (10), plus with point rays depth_weight times their mean weighted depth error (coarse + fine).
+  // eq. (10), plus with point rays depth_weight times their mean weighted depth and weight-mass
+  // errors (coarse + fine).
   const torch::Tensor point_depths = share(d.point_depths), point_weights = share(d.point_weights);
   const double per_point = d.point_rays > 0 ? options_.depth_weight * static_cast<double>(d.rays()) / d.point_rays : 0;
   const RayLoss ray_loss = [&](const RenderOutput& out, int64_t from, int64_t to) {
     torch::Tensor loss = RenderLoss(out, colours.slice(0, from, to));
     if (per_point > 0) {
       const torch::Tensor target = point_depths.slice(0, from, to), weight = point_weights.slice(0, from, to);
-      torch::Tensor error = PointDepthError(out.coarse.depth, target, weight, d.near, d.far, render.inverse_depth);
-      if (out.fine.depth.defined()) error = error + PointDepthError(out.fine.depth, target, weight, d.near, d.far, render.inverse_depth);
+      torch::Tensor error;
+      for (const CompositeOutput* c : {&out.coarse, &out.fine}) {
+        if (!c->depth.defined()) continue;
+        const torch::Tensor e = PointDepthError(c->depth, target, weight, d.near, d.far, render.inverse_depth) +
+                                PointMassError(c->weights, c->z, target, weight, d.near, d.far, render.inverse_depth);
+        error = error.defined() ? error + e : e;
+      }
       loss = loss + per_point * error.mean();
     }
     return loss;

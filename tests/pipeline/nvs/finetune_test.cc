@@ -1,5 +1,6 @@
-// The finetune stage: it needs two views, continues where it stopped, and on three views or fewer
-// trains only the colour head unless told.
+// The finetune stage: it needs two views, continues where it stopped, on three views or fewer
+// trains only the colour head unless told, and hands on the fine-tuned weights only when they
+// render the held-out patches no worse than the base weights.
 #include "pipeline/nvs/finetune.h"
 
 #include <gtest/gtest.h>
@@ -14,6 +15,7 @@
 #include "io/scene.h"
 #include "io/workspace.h"
 #include "pipeline/eval/protocol.h"
+#include "pipeline/nvs/stage_inputs.h"
 #include "pipeline/render/checkpoint.h"
 #include "pipeline/render/render_image.h"
 #include "pipeline/render/training_data.h"
@@ -80,6 +82,72 @@ TEST(FinetuneTest, FinetuneOnThreeViewsLearnsOnlyTheColourHeadUnlessTold) {
   o.learn = "colour_mlp";
   testing::ExpectError([&] { Finetune(o); }, "no module 'colour_mlp'");
   EXPECT_EQ(testing::Snapshot(f.ws), before);
+}
+
+// Weights spoilt by a far too large learning rate render the held-out patches worse, and weights
+// gone NaN render nothing: either way the record keeps the base weights and later stages use them;
+// --keep finetuned overrides the check.
+TEST(FinetuneTest, AFineTuneThatScoresLowerOnTheHeldOutPatchesHandsOnTheBaseWeights) {
+  for (const double lr : {0.1, 10.0}) {
+    Fixture f;
+    Infer({f.ws, f.ckpt, 32});
+    const Workspace ws(f.ws);
+    FinetuneOptions o = TinyFinetune(f.ws, 20);
+    o.learn = "all";
+    o.lr = lr;
+    Finetune(o);
+    const StageRecord record = *ws.ReadStage("finetune");
+    const json table = record.params.at("held_out_check");
+    ASSERT_EQ(table.size(), 9u);  // the 8 source views and "all"
+    EXPECT_EQ(table.back()["view"], "all");
+    const json& tuned = table.back()["finetuned_psnr"];  // null where NaN
+    EXPECT_TRUE(tuned.is_null() || tuned.get<double>() < table.back()["base_psnr"].get<double>()) << table.back().dump();
+    EXPECT_EQ(record.params.at("kept"), "base") << lr;
+    EXPECT_NE(record.message.find("kept the base weights"), std::string::npos) << record.message;
+    const Weights used = ActiveWeights(ws, "render");
+    EXPECT_FALSE(used.finetuned);
+    EXPECT_EQ(fs::canonical(used.path), fs::canonical(f.ckpt));
+    if (lr < 1) {  // the report shows the check: the message and a row per view
+      RenderStageOptions r;
+      r.workspace = f.ws;
+      r.path_frames = 0;
+      RenderStage(r);
+      EvalStage({f.ws, ""});
+      const std::string html = ReadFile(ws.ReportPath());
+      EXPECT_NE(html.find("kept the base weights"), std::string::npos);
+      EXPECT_NE(html.find("<td>all</td>"), std::string::npos);
+      EXPECT_NE(html.find("<td>" + table[0]["view"].get<std::string>() + "</td>"), std::string::npos);
+    }
+    o.keep = "finetuned";  // the same run (no step left to take), its weights handed on
+    Finetune(o);
+    EXPECT_EQ(ws.ReadStage("finetune")->params.at("kept"), "finetuned");
+    EXPECT_TRUE(ActiveWeights(ws, "render").finetuned);
+    EXPECT_EQ(LoadCheckpoint(ws.FinetunedWeightsPath()).meta["step"], 20);
+  }
+}
+
+// An imported scene has no sfm points: the fine-tune says so and trains without them; with a
+// patch side of 0 nothing is held out and there is no check.
+TEST(FinetuneTest, WithoutPointsOrPatchTheFineTuneFallsBackAndSaysSo) {
+  Fixture f;
+  Infer({f.ws, f.ckpt, 32});
+  const Workspace ws(f.ws);
+  FinetuneOptions o = TinyFinetune(f.ws, 10);
+  o.hold_out = 0;
+  ::testing::internal::CaptureStderr();
+  Finetune(o);
+  const std::string err = ::testing::internal::GetCapturedStderr();
+  EXPECT_NE(err.find("no sfm model"), std::string::npos) << err;
+  const StageRecord record = *ws.ReadStage("finetune");
+  EXPECT_EQ(record.params.at("depth").at("rays"), 0);
+  EXPECT_EQ(record.params.count("held_out_check"), 0u);
+  EXPECT_EQ(record.params.at("kept"), "finetuned");
+  EXPECT_TRUE(ActiveWeights(ws, "render").finetuned);
+  o.hold_out = 0.7;
+  testing::ExpectError([&] { o.Check(); }, "--hold-out");
+  o.hold_out = 0.25;
+  o.keep = "latest";
+  testing::ExpectError([&] { o.Check(); }, "--keep");
 }
 
 }  // namespace
