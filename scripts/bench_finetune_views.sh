@@ -27,6 +27,7 @@ start=$(date +%s)
 end=$(date +%s)
 kept=$(grep -o '^finetune: kept the [a-z-]*' "$tmp/finetune.log" | awk '{print $4}' || true)
 patch=$(grep '^finetune: held-out patch all' "$tmp/finetune.log" | awk '{print $8 "," $11}' || true)
+[ -n "$patch" ] || patch=","
 per1k=$(grep -o '[0-9]* s per 1k steps' "$tmp/finetune.log" | awk '{print $1}' || true)
 steps=$(grep -o '^finetune: [0-9]* steps' "$tmp/finetune.log" | awk '{print $2}' || true)
 "$bin" finetune --workspace "$tmp/ws" "$@" --keep finetuned > /dev/null 2>&1

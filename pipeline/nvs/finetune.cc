@@ -39,12 +39,6 @@ void Finetune(const FinetuneOptions& o) {
   for (TrainingView& v : all.views)
     if (v.split == "train") scene.views.push_back(std::move(v));  // held-out photos are never trained on
   if (o.hold_out > 0) HoldOutPatches(&scene, o.hold_out);
-  const SfmPoints points = o.depth_rays > 0 && o.depth_weight > 0 ? AttachSfmPoints(ws, &scene) : SfmPoints{0, 0, "off (--depth-weight 0)"};
-  if (points.fallback.empty())
-    std::printf("finetune: depth from %d sfm points (%lld observations in %zu views)\n", points.points,
-                static_cast<long long>(points.observations), scene.views.size());
-  else
-    std::fprintf(stderr, "finetune: notice: %s\n", points.fallback.c_str());
   if (scene.views.size() < 2)
     throw Error(Msg() << ws.CamerasPath().string() << ": has " << scene.views.size()
                       << " usable source view; finetune needs at least 2 (each view is the target of the others)");
@@ -65,6 +59,17 @@ void Finetune(const FinetuneOptions& o) {
     Network probe(LoadCheckpoint(base).config);
     LearnOnly(probe, learn);
   }
+  // Depth depends on the density alone: with only the colour head learning, points would cost rays
+  // and teach nothing.
+  const bool geometry_learns = learn != kColourHead && learn != "color_mlp,color_in" && learn != "color_in" && learn != "color_mlp";
+  const SfmPoints points = !(o.depth_rays > 0 && o.depth_weight > 0) ? SfmPoints{0, 0, "no depth from points (--depth-weight 0)"}
+                           : !geometry_learns ? SfmPoints{0, 0, "no depth from points: only the colour head learns, and depth does not depend on it"}
+                                              : AttachSfmPoints(ws, &scene);
+  if (points.fallback.empty())
+    std::printf("finetune: depth from %d sfm points (%lld observations in %zu views)\n", points.points,
+                static_cast<long long>(points.observations), scene.views.size());
+  else
+    std::fprintf(stderr, "finetune: notice: %s\n", points.fallback.c_str());
   // A run with other settings or other base weights is not continued but replaced.
   const fs::path dir = ws.FinetuneDir();
   json settings = {{"base_digest", DigestFile(base)}, {"lr", o.lr}, {"batch_rays", o.batch_rays}, {"seed", o.seed},

@@ -118,7 +118,9 @@ TEST(CameraPathTest, ThroughSourcesPassesEverySourceInOrderAlongTheirSpread) {
   }
   for (size_t f = 0; f < path.size(); ++f) {
     EXPECT_LT(path[f].OrthonormalityError(), 1e-12);
-    if (f > 0) EXPECT_LT((path[f].centre - path[f - 1].centre).norm(), 0.2) << "no jumps";
+    if (f > 0) {
+      EXPECT_LT((path[f].centre - path[f - 1].centre).norm(), 0.2) << "no jumps";
+    }
   }
   // Halfway between two sources the rotation is halfway between theirs (slerp about one axis).
   const double angle = Eigen::AngleAxisd(path[2].rotation).angle();

@@ -56,7 +56,7 @@ TEST(RenderCamerasTest, ExportedCamerasRenderExactlyTheStills) {
     if (scene.views[i].split != "test") continue;
     // A held-out view's still and the same camera from the file: the same pixels, byte for byte.
     const std::string stem = fs::path(scene.views[i].name).stem().string();
-    char frame[16];
+    char frame[24];
     std::snprintf(frame, sizeof(frame), "%04zu", i);
     EXPECT_EQ(ReadFile(out / (std::string(frame) + ".png")), ReadFile(renders_layout::Still(ws.RendersDir(), stem))) << stem;
     EXPECT_EQ(ReadFile(out / (std::string(frame) + "_depth.png")), ReadFile(renders_layout::Depth(ws.RendersDir(), stem))) << stem;

@@ -86,7 +86,9 @@ class InDirectory {
 TEST(RunTest, StagesAskedForBeforeTheirInputsSayWhatToRunFirst) {
   Fixture f;
   const auto before = testing::Snapshot(f.ws);
-  testing::ExpectError([&] { RenderStage({f.ws}); }, "sparsenvs infer");
+  RenderStageOptions r;
+  r.workspace = f.ws;
+  testing::ExpectError([&] { RenderStage(r); }, "sparsenvs infer");
   testing::ExpectError([&] { EvalStage({f.ws, ""}); }, "sparsenvs render");
   testing::ExpectError([&] { Finetune({f.ws}); }, "sparsenvs infer");
   EXPECT_EQ(testing::Snapshot(f.ws), before);
