@@ -45,7 +45,9 @@ void Finetune(const FinetuneOptions& o) {
   // Each view is the target of the others: with three views or fewer a step fuses fewer sources than
   // render's three, and adapting view fusion or density to that fusion lowered the held-out views
   // (by up to 4 dB on beer), where the colour head alone did not (docs/experiments.md, "Fine-tuning
-  // on three views"). So on such scenes only the colour head learns unless --learn says otherwise.
+  // on three views"). So on such scenes only the colour head learns unless --learn says otherwise; with
+  // the points and the anchor, more of the network still gained nothing on beer ("Fine-tuning that
+  // pays with three photos").
   const bool few = scene.views.size() <= 3;
   const std::string learn = o.learn == "all" ? "" : !o.learn.empty() ? o.learn : few ? kColourHead : "";
   if (few)
