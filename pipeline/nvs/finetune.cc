@@ -57,13 +57,17 @@ void Finetune(const FinetuneOptions& o) {
                  scene.views.size(), scene.views.size() - 1,
                  learn == kColourHead ? "only the colour head learns (--learn all: every module, which lowered held-out views here)"
                                       : "fine-tunes of more than the colour head lowered held-out views here");
+  // Depth depends on the density alone: with only the colour head learning, points would cost rays
+  // and teach nothing.
+  bool geometry_learns = true;
   if (!learn.empty()) {  // a misspelt module is refused before an earlier run is replaced
     Network probe(LoadCheckpoint(base).config);
     LearnOnly(probe, learn);
+    const auto named = probe->named_parameters();
+    geometry_learns = std::any_of(named.begin(), named.end(), [](const auto& p) {
+      return p.value().requires_grad() && p.key().rfind("color_in", 0) != 0 && p.key().rfind("color_mlp", 0) != 0;
+    });
   }
-  // Depth depends on the density alone: with only the colour head learning, points would cost rays
-  // and teach nothing.
-  const bool geometry_learns = learn != kColourHead && learn != "color_mlp,color_in" && learn != "color_in" && learn != "color_mlp";
   const SfmPoints points = !(o.depth_rays > 0 && o.depth_weight > 0) ? SfmPoints{0, 0, "no depth from points (--depth-weight 0)"}
                            : !geometry_learns ? SfmPoints{0, 0, "no depth from points: only the colour head learns, and depth does not depend on it"}
                                               : AttachSfmPoints(ws, &scene);
@@ -132,9 +136,8 @@ void Finetune(const FinetuneOptions& o) {
   // The held-out check: fine-tuned weights that render the held-out patches worse are not handed on.
   std::string kept = "finetuned", why = "no held-out check (--hold-out 0)";
   if (o.hold_out > 0) {
-    Network before(LoadCheckpoint(base).config), after(LoadCheckpoint(ws.FinetunedWeightsPath().string()).config);
-    GetWeights(LoadCheckpoint(base), before, base);
-    GetWeights(LoadCheckpoint(ws.FinetunedWeightsPath().string()), after, ws.FinetunedWeightsPath().string());
+    const std::string tuned = ws.FinetunedWeightsPath().string();
+    Network before = NetworkFromCheckpoint(LoadCheckpoint(base), base), after = NetworkFromCheckpoint(LoadCheckpoint(tuned), tuned);
     before->eval(), after->eval();
     const std::vector<HeldOutScore> scores = ScoreHeldOutPatches(scene, o.hold_out, before, after, feature_scale);
     json table = json::array();

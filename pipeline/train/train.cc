@@ -316,9 +316,7 @@ TrainingRun::TrainingRun(const TrainOptions& options, const std::vector<Training
     GetAdamState(*initial_, network_, *adam_);
   }
   if (options.unseen_rays > 0 && options.anchor_weight > 0) {
-    const Checkpoint anchor = LoadCheckpoint(options.anchor_checkpoint);
-    anchor_ = Network(anchor.config);
-    GetWeights(anchor, anchor_, options.anchor_checkpoint);
+    anchor_ = NetworkFromCheckpoint(LoadCheckpoint(options.anchor_checkpoint), options.anchor_checkpoint);
     anchor_->eval();
     for (const torch::Tensor& p : anchor_->parameters()) p.set_requires_grad(false);
   }

@@ -206,8 +206,7 @@ TEST(FinetuneDataTest, DepthFromPointsMovesTheRenderedDepthTowardsThem) {
   auto depth_error = [&](const std::string& weights) {
     torch::NoGradGuard no_grad;
     const Checkpoint c = LoadCheckpoint(weights);
-    Network network(c.config);
-    GetWeights(c, network, weights);
+    Network network = NetworkFromCheckpoint(c, weights);
     network->eval();
     const SourceViews s = EncodeSources(network, m.scene, NearestViews(m.scene, 0, all, 3));
     const auto [near, far] = RayRange(a);
