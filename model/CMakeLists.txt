@@ -6,6 +6,7 @@ add_library(sparsenvs_model
   cost.cc
   feature_net.cc
   network.cc
+  precision.cc
   renderer.cc
   sampling.cc
   small_attention.cc

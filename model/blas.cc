@@ -2,7 +2,10 @@
 
 #include <dlfcn.h>
 
+#include <chrono>
 #include <filesystem>
+
+#include <torch/torch.h>
 
 namespace sparsenvs {
 
@@ -63,6 +66,23 @@ std::string DescribeBlas(const BlasBinding& blas) {
   const std::string file = std::filesystem::path(blas.library).filename().string();
   if (blas.openblas_config.empty()) return file + " (not OpenBLAS: matrix products run ~2x slower than with libopenblas0-pthread)";
   return blas.openblas_config + " (" + file + "), " + std::to_string(blas.threads) + (blas.threads == 1 ? " thread" : " threads");
+}
+
+double MatmulGflops(double seconds) {
+  constexpr int64_t n = 1024;
+  torch::NoGradGuard no_grad;
+  const torch::Tensor a = torch::rand({n, n}), b = torch::rand({n, n});
+  torch::Tensor c = torch::mm(a, b);
+  using Clock = std::chrono::steady_clock;
+  const Clock::time_point start = Clock::now();
+  int64_t products = 0;
+  double elapsed = 0;
+  do {
+    c = torch::mm(a, b);
+    ++products;
+    elapsed = std::chrono::duration<double>(Clock::now() - start).count();
+  } while (elapsed < seconds);
+  return 2.0 * n * n * n * static_cast<double>(products) / elapsed / 1e9;
 }
 
 }  // namespace sparsenvs

@@ -23,4 +23,9 @@ bool SetBlasThreads(int threads);
 // One line for logs: "OpenBLAS 0.3.21 ... (libopenblas.so.0), 1 thread" or the library's file name.
 std::string DescribeBlas(const BlasBinding& blas);
 
+// The machine's float matrix-product rate, the calibration figure beside every timing: LibTorch's
+// 1024 x 1024 x 1024 product on the process's threads, repeated for about `seconds` after one
+// warm-up product. -> GFLOP/s (2 n^3 flops a product).
+double MatmulGflops(double seconds = 0.5);
+
 }  // namespace sparsenvs

@@ -1,5 +1,6 @@
 #include "model/renderer.h"
 
+#include "model/precision.h"
 #include "model/sampling.h"
 
 #include <limits>
@@ -36,6 +37,11 @@ RayBatch SelectRays(const RayBatch& rays, const torch::Tensor& index) {
   auto pick = [&](const torch::Tensor& x) { return x.defined() ? x.index_select(0, index) : x; };
   return {pick(rays.origins),         pick(rays.directions),    pick(rays.near),        pick(rays.far),
           pick(rays.coarse_uniforms), pick(rays.fine_uniforms), pick(rays.surface_near), pick(rays.surface_far)};
+}
+
+// Compositing in float whatever precision the network's outputs have (RenderOptions::bf16).
+CompositeOutput CompositeInFloat(const torch::Tensor& sigma, const torch::Tensor& rgb, const torch::Tensor& z) {
+  return Composite(sigma.to(torch::kFloat), rgb.to(torch::kFloat), z);
 }
 
 // Gathers along dim 1 of x [R,N,...] by index [R,N].
@@ -78,7 +84,7 @@ CompositeOutput FinePass(Network& network, const SourceViews& sources, const Ray
   }
   const torch::Tensor sigma = network->Density(all.fused, all.count, Positions(network, rays, z_all, options));
   *depths = z_all;
-  return Composite(sigma, all.rgb, z_all);
+  return CompositeInFloat(sigma, all.rgb, z_all);
 }
 
 // The depths below which `share` / 2 and above which `share` / 2 of each ray's weight lies, from
@@ -109,7 +115,7 @@ RenderOutput SurfacePass(Network& network, const SourceViews& sources, const Ray
   *fused = Fuse(network, sources, rays, z, options.skip_unseen, {}, samples);
   const torch::Tensor sigma = network->Density(fused->fused, fused->count, Positions(network, rays, z, options));
   RenderOutput out;
-  out.coarse = Composite(sigma, fused->rgb, z);
+  out.coarse = CompositeInFloat(sigma, fused->rgb, z);
   if (options.interval_mass > 0) std::tie(out.interval_near, out.interval_far) = WeightInterval(out.coarse.weights, z, options.interval_mass);
   return out;
 }
@@ -123,8 +129,9 @@ RenderOutput CoarseFinePass(Network& network, const SourceViews& sources, const 
                                                     rays.coarse_uniforms);
   RaySamples& coarse = *coarse_out;
   coarse = Fuse(network, sources, rays, z_coarse, options.skip_unseen, {}, samples);
-  const torch::Tensor coarse_sigma = network->Density(coarse.fused, coarse.count, Positions(network, rays, z_coarse, options));
-  out.coarse = Composite(coarse_sigma, coarse.rgb, z_coarse);
+  const torch::Tensor coarse_sigma =
+      network->Density(coarse.fused, coarse.count, Positions(network, rays, z_coarse, options)).to(torch::kFloat);
+  out.coarse = CompositeInFloat(coarse_sigma, coarse.rgb, z_coarse);
   torch::Tensor z_fine;  // the fine pass's depths, where every ray had one
   if (options.fine_samples > 0) {
     torch::Tensor index;  // the rays that get a fine pass; undefined: all
@@ -161,6 +168,7 @@ RenderOutput RenderRays(Network& network, const SourceViews& sources, const RayB
   const int64_t r = rays.origins.size(0);
   double samples = 0;
   RaySamples coarse;
+  const Bf16Products bf16(options.bf16 && !torch::GradMode::is_enabled() && CpuHasBf16Products());
   RenderOutput out = options.surface_samples > 0 && rays.surface_near.defined() ? SurfacePass(network, sources, rays, options, &coarse, &samples)
                                                                                : CoarseFinePass(network, sources, rays, options, &coarse, &samples);
   // What a ray leaves transparent takes the background: on every ray, or (unseen_background) only

@@ -42,6 +42,9 @@ struct RenderOptions {
   // > 0: RenderOutput::interval_near/_far get each ray's depth interval holding all but this share
   // of its weight (half of it below, half above).
   double interval_mass = 0;
+  // The network's matrix products in bf16 (model/precision.h; inference only, where the CPU has
+  // AVX-512 BF16, else float); compositing stays in float.
+  bool bf16 = false;
   // [3]: the colour a ray's remaining transmittance takes (rgb + (1 - opacity) * background), as
   // NeRF renders its white-background synthetic scenes; undefined: black (nothing added).
   torch::Tensor background;

@@ -142,6 +142,9 @@ struct SmallAttentionFunction : torch::autograd::Function<SmallAttentionFunction
 }  // namespace
 
 torch::Tensor SmallAttention(const torch::Tensor& q, const torch::Tensor& k, const torch::Tensor& v, const torch::Tensor& ignore) {
+  // Projections made in bf16 (model/precision.h): the scores and their softmax are computed in float.
+  if (q.scalar_type() == torch::kBFloat16 || k.scalar_type() == torch::kBFloat16 || v.scalar_type() == torch::kBFloat16)
+    return SmallAttention(q.to(torch::kFloat), k.to(torch::kFloat), v.to(torch::kFloat), ignore);
   // Autograd inputs must be defined tensors: "no mask" is an all-false mask.
   const torch::Tensor mask = ignore.defined() ? ignore : torch::zeros({q.size(0), q.size(1)}, torch::TensorOptions().dtype(torch::kBool));
   // autograd::Function runs forward in no-grad mode, so whether a backward pass can follow is

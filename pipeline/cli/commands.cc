@@ -455,7 +455,7 @@ int InferCommand(const std::vector<std::string>& args) {
       [](po::options_description& d, InferOptions* o) {
         AddWorkspace(d, &o->workspace, "workspace with a scene (after normalize or import)");
         AddCheckpoint(d, &o->checkpoint);
-        AddEncoding(d, &o->resolution, &o->feature_scale, &o->feature_source);
+        AddEncoding(d, &o->resolution, &o->resolution_given, &o->feature_scale, &o->feature_source);
       },
       [](const InferOptions& o) { Infer(o); });
 }
@@ -558,7 +558,7 @@ int RunPipelineCommand(const std::vector<std::string>& args) {
             "force", po::bool_switch(&o->force), "rerun every stage (and replace another run's photos)")(
             "json", po::bool_switch(&o->json), "print metrics.json to stdout at the end (the stages' lines go to stderr)");
         AddCheckpoint(d, &o->checkpoint);
-        AddEncoding(d, &o->resolution, &o->feature_scale, &o->feature_source);
+        AddEncoding(d, &o->resolution, &o->resolution_given, &o->feature_scale, &o->feature_source);
         AddRays(d, &o->render_scale, &o->mirror_average, nullptr);
         AddCameraPath(d, &o->path_frames, &o->path_size, &o->video, &o->path, &o->orbit_radius);
       },
@@ -572,8 +572,10 @@ int RunPipelineCommand(const std::vector<std::string>& args) {
 constexpr char kBenchSummary[] =
     "Speed against error: the evaluation protocol's first --views test views under the baseline (the checkpoint's "
     "samples, exact savings on, approximations off) and under each --sweep / --config, in one process. Keys: coarse, "
-    "fine, views, feature_scale, render_scale, skip_unseen, reuse_coarse, empty_ray, termination, threads, chunk, mirror. Writes "
-    "bench.csv (with speed-up and PSNR change against the baseline), bench.png and profile.csv.";
+    "fine, views, feature_scale, render_scale, skip_unseen, reuse_coarse, empty_ray, termination, threads, chunk, mirror, surface, "
+    "surface_context, surface_scale, surface_mass, surface_margin, bf16. Writes bench.csv (with speed-up and PSNR change against the "
+    "baseline, and the matmul GFLOP/s measured before each configuration, with its seconds scaled to a 100 GFLOP/s machine), "
+    "bench.png and profile.csv.";
 int BenchCommand(const std::vector<std::string>& args) {
   return RunCommand<BenchOptions>(
       "bench", kBenchSummary, args,

@@ -17,8 +17,14 @@ void AddFeatureScale(po::options_description& d, double* feature_scale) {
                   "sources encoded at this multiple of the working resolution (above 1: enlarged, finer feature maps)");
 }
 
-void AddEncoding(po::options_description& d, int* resolution, double* feature_scale, std::string* feature_source) {
-  d.add_options()("resolution", po::value(resolution)->default_value(*resolution), "longest image side the network works at");
+void AddEncoding(po::options_description& d, int* resolution, bool* resolution_given, double* feature_scale, std::string* feature_source) {
+  // No default_value: the notifier runs only for a value on the command line.
+  const std::string help = "longest image side the network works at (default " + std::to_string(*resolution) +
+                           ", or the photos' own size where smaller; a value above the photos' size is refused)";
+  d.add_options()("resolution", po::value<int>()->value_name("N")->notifier([resolution, resolution_given](int v) {
+    *resolution = v;
+    *resolution_given = true;
+  }), help.c_str());
   AddFeatureScale(d, feature_scale);
   d.add_options()("feature-source", po::value(feature_source)->default_value(*feature_source),
                   "above scale 1, encode the working images enlarged (working) or the photos read again at that size (photos: their "

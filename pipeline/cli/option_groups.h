@@ -16,7 +16,9 @@ void AddWorkspace(po::options_description& d, std::string* workspace, const char
 // --checkpoint, shown with its default (the default weights).
 void AddCheckpoint(po::options_description& d, std::string* checkpoint);
 // --resolution, --feature-scale, --feature-source: how the sources are encoded (infer, run).
-void AddEncoding(po::options_description& d, int* resolution, double* feature_scale, std::string* feature_source);
+// *resolution_given is set when --resolution is on the command line (the default is a limit, a given
+// value must fit the photos).
+void AddEncoding(po::options_description& d, int* resolution, bool* resolution_given, double* feature_scale, std::string* feature_source);
 // --feature-scale alone (the evaluation protocol, where the resolution is the protocol's).
 void AddFeatureScale(po::options_description& d, double* feature_scale);
 // --coarse-samples, --fine-samples: 0 / -1 mean the weights' own counts.

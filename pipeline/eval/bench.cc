@@ -15,6 +15,7 @@
 
 #include "io/atomic_file.h"
 #include "io/check.h"
+#include "model/blas.h"
 #include "pipeline/common/plot.h"
 #include "pipeline/eval/protocol.h"
 #include "pipeline/render/checkpoint.h"
@@ -25,7 +26,7 @@ namespace {
 
 const char* const kKeys[] = {"coarse", "fine", "views", "feature_scale", "render_scale", "skip_unseen",
                              "reuse_coarse", "empty_ray", "termination", "threads", "chunk", "mirror",
-                             "surface", "surface_context", "surface_scale", "surface_mass", "surface_margin"};
+                             "surface", "surface_context", "surface_scale", "surface_mass", "surface_margin", "bf16"};
 
 std::vector<std::string> SplitOn(const std::string& text, char separator) {
   std::vector<std::string> parts;
@@ -64,6 +65,7 @@ void Apply(const std::string& key, const std::string& value, ProtocolConfig* c) 
   else if (key == "surface_scale" && v > 0 && v < 1) c->guide.scale = v;
   else if (key == "surface_mass" && v > 0 && v < 1) c->guide.mass = v;
   else if (key == "surface_margin" && v >= 0) c->guide.margin = v;
+  else if (key == "bf16" && (v == 0 || v == 1)) c->render.bf16 = v == 1;
   else throw Error(Msg() << "bench: " << key << "=" << value << " is not a valid setting");
 }
 
@@ -71,7 +73,7 @@ struct Point {
   Point(std::string label_, const ProtocolConfig& config_) : label(std::move(label_)), config(config_) {}
   std::string label;
   ProtocolConfig config;
-  double psnr = 0, ssim = 0, seconds = 0, samples = 0, peak_mb = 0, steal = -1;
+  double psnr = 0, ssim = 0, seconds = 0, samples = 0, peak_mb = 0, steal = -1, matmul_gflops = 0;
   Profile profile;
 };
 
@@ -178,6 +180,8 @@ std::vector<Point> Points(const BenchOptions& o, const ProtocolConfig& baseline)
 void Measure(Network& network, const ProtocolScene& scene, int threads, Point* p) {
   // Encoding is part of each point's time; the cache only shares it between the views of one point.
   FeatureCache cache;
+  // The calibration figure, measured right before the point on the same threads.
+  p->matmul_gflops = MatmulGflops();
   PeakMemorySampler memory;
   const CpuTimes cpu_before = ReadCpuTimes();
   for (int t : scene.test) {
@@ -190,8 +194,8 @@ void Measure(Network& network, const ProtocolScene& scene, int threads, Point* p
   p->peak_mb = memory.Stop();
   p->steal = StealShare(cpu_before, ReadCpuTimes());
   at::set_num_threads(threads);
-  std::printf("bench: %-28s psnr %6.2f ssim %.3f %7.1f s/view %5.1f samples/ray, CPU steal %s\n", p->label.c_str(), p->psnr, p->ssim,
-              p->seconds, p->samples, p->steal < 0 ? "unknown" : (std::to_string(static_cast<int>(std::lround(100 * p->steal))) + " %").c_str());
+  std::printf("bench: %-28s psnr %6.2f ssim %.3f %7.1f s/view %5.1f samples/ray, matmul %.0f GFLOP/s, CPU steal %s\n", p->label.c_str(),
+              p->psnr, p->ssim, p->seconds, p->samples, p->matmul_gflops, p->steal < 0 ? "unknown" : (std::to_string(static_cast<int>(std::lround(100 * p->steal))) + " %").c_str());
   std::fflush(stdout);
 }
 
@@ -201,7 +205,7 @@ void WriteResults(const std::vector<Point>& points, const ProtocolScene& scene, 
   const Point& base = points.front();
   const double rays = static_cast<double>(scene.data.width()) * scene.data.height();
   std::ostringstream csv, profile;
-  csv << "config,psnr,ssim,seconds_per_view,rays_per_second,samples_per_ray,peak_memory_mb,speedup,psnr_change,pareto,cpu_steal\n";
+  csv << "config,psnr,ssim,seconds_per_view,rays_per_second,samples_per_ray,peak_memory_mb,speedup,psnr_change,pareto,cpu_steal,matmul_gflops,seconds_per_view_at_100_gflops\n";
   profile << "config,part,seconds_per_view\n";
   PlotSeries all{"configurations", {}, {}, true}, front{"Pareto front", {}, {}, false};
   std::vector<std::pair<double, double>> front_points;
@@ -212,7 +216,7 @@ void WriteResults(const std::vector<Point>& points, const ProtocolScene& scene, 
     csv << '"' << p.label << "\"," << p.psnr << "," << p.ssim << "," << p.seconds << "," << rays / p.seconds << "," << p.samples << ","
         << p.peak_mb << "," << base.seconds / p.seconds << "," << p.psnr - base.psnr << "," << (dominated ? 0 : 1) << ",";
     if (p.steal >= 0) csv << p.steal;
-    csv << "\n";
+    csv << "," << p.matmul_gflops << "," << p.seconds * p.matmul_gflops / 100 << "\n";
     for (const auto& [part, seconds] : p.profile) profile << '"' << p.label << "\"," << part << "," << seconds / scene.test.size() << "\n";
     all.x.push_back(p.seconds);
     all.y.push_back(p.psnr);

@@ -1,5 +1,6 @@
 #include "pipeline/nvs/infer.h"
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 
@@ -22,6 +23,12 @@ void InferOptions::Check() const {
     throw Error(Msg() << "--feature-source must be photos or working, not '" << feature_source << "'");
 }
 
+void CheckResolutionWithin(int resolution, int longest_side, const fs::path& image) {
+  if (resolution > longest_side)
+    throw Error(Msg() << image.string() << ": --resolution " << resolution << " is above the photos' own size (longest side " << longest_side
+                      << " px); give at most " << longest_side << " (the network cannot add detail the photos do not have)");
+}
+
 void Infer(const InferOptions& o) {
   const StageTimer timer;
   const Workspace ws(o.workspace);
@@ -32,6 +39,8 @@ void Infer(const InferOptions& o) {
   Network network = NetworkFromCheckpoint(checkpoint, weights);
   network->eval();
   const TrainingScene scene = WorkspaceScene(ws, o.resolution);
+  if (o.resolution_given && !scene.views.empty())
+    CheckResolutionWithin(o.resolution, std::max(scene.width(), scene.height()), ws.ImagePath(scene.views.front().name));
   const std::vector<int> sources = ViewsOfSplit(scene, "train");
   if (sources.size() < 2)
     throw Error(Msg() << ws.CamerasPath().string() << ": has " << sources.size() << " source view; infer needs at least 2");

@@ -9,6 +9,7 @@
 
 #include "io/check.h"
 #include "io/digest.h"
+#include "io/image_io.h"
 #include "pipeline/common/photos.h"
 #include "pipeline/common/stage.h"
 #include "pipeline/nvs/eval_stage.h"
@@ -28,7 +29,7 @@ void RunOptions::Check() const {
   if (workspace.empty()) throw Error("missing --workspace");
   if (finetune < 0) throw Error("--finetune must be >= 0");
   if (focal_px < 0) throw Error("--focal-px must be positive (or 0 for the EXIF focal)");
-  InferOptions{workspace, kDefaultCheckpoint, resolution, feature_scale, feature_source}.Check();
+  InferOptions{workspace, kDefaultCheckpoint, resolution, feature_scale, feature_source, resolution_given}.Check();
   CheckVideoFormat(video);
   CheckPathKind(path);
   if (!(orbit_radius >= 0)) throw Error("--orbit-radius must be >= 0 (0: the cameras' mean distance)");
@@ -62,8 +63,16 @@ void RunPipeline(const RunOptions& o) {
 
   if (o.images.empty() && !ws.ReadStage("sfm") && !ws.HasScene()) throw Error("missing --images (the workspace has no sfm run or scene yet)");
   if (!o.images.empty()) {
-    const auto photos = PhotoDigests(ListImages(o.images));
+    const std::vector<fs::path> listed = ListImages(o.images);
     SfmOptions sfm;
+    // A resolution the photos cannot give is refused before any stage writes (sfm keeps at most
+    // max_image_size of each photo).
+    if (o.resolution_given)
+      for (const fs::path& p : listed) {
+        const cv::Size size = ReadImageSize(p, ImageCheck::kHeader);
+        CheckResolutionWithin(o.resolution, std::min(sfm.max_image_size, std::max(size.width, size.height)), p);
+      }
+    const auto photos = PhotoDigests(listed);
     sfm.images = o.images;
     sfm.workspace = o.workspace;
     sfm.force = o.force;
@@ -87,7 +96,7 @@ void RunPipeline(const RunOptions& o) {
   const std::map<std::string, std::string> weights = {{o.checkpoint, DigestFile(located)}};
   stage("infer",
         {{"checkpoint", o.checkpoint}, {"resolution", o.resolution}, {"feature_scale", o.feature_scale}, {"feature_source", o.feature_source}},
-        &weights, [&] { Infer({o.workspace, o.checkpoint, o.resolution, o.feature_scale, o.feature_source}); });
+        &weights, [&] { Infer({o.workspace, o.checkpoint, o.resolution, o.feature_scale, o.feature_source, o.resolution_given}); });
   if (o.finetune > 0) {
     FinetuneOptions f;
     f.workspace = o.workspace;

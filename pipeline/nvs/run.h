@@ -14,6 +14,7 @@ struct RunOptions {
   std::string from, only;                  // rerun from this stage on / only this stage
   bool force = false;                      // rerun every stage
   int resolution = 504;
+  bool resolution_given = false;  // InferOptions::resolution_given
   double feature_scale = kDefaultFeatureScale;
   std::string feature_source = "working";
   double render_scale = 0.5;

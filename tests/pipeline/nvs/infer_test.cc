@@ -1,4 +1,5 @@
-// The infer stage: its feature scale reaches the feature maps and the render.
+// The infer stage: its feature scale reaches the feature maps and the render; a resolution the
+// photos cannot give is refused, the default one is a limit.
 #include "pipeline/nvs/infer.h"
 
 #include <gtest/gtest.h>
@@ -76,6 +77,26 @@ TEST(InferTest, InfersFeatureScaleReachesTheFeatureMapsAndTheRender) {
     const bool same = torch::allclose(map, own, 1e-5, 1e-6);
     EXPECT_EQ(same, std::string(source) == "photos") << source;
   }
+}
+
+// The fixture's photos are 32 x 24. The default resolution (504) works at their size; a resolution
+// the user gave above it is one error naming a photo, and the workspace keeps what it had.
+TEST(InferTest, RefusesAGivenResolutionAboveThePhotosSize) {
+  Fixture f;
+  const Workspace ws(f.ws);
+  Infer({f.ws, f.ckpt});
+  EXPECT_EQ(LoadCheckpoint(ws.FeaturesPath()).meta["size"], json::array({32, 24}));
+  const std::string manifest = ReadFile(ws.ManifestPath());
+  const std::string features = ReadFile(ws.FeaturesPath());
+  InferOptions bigger{f.ws, f.ckpt, 33};
+  bigger.resolution_given = true;
+  testing::ExpectError([&] { Infer(bigger); }, "img_000.png: --resolution 33 is above the photos' own size (longest side 32 px)");
+  EXPECT_EQ(ReadFile(ws.ManifestPath()), manifest);
+  EXPECT_EQ(ReadFile(ws.FeaturesPath()), features);
+  InferOptions exact{f.ws, f.ckpt, 32};
+  exact.resolution_given = true;
+  Infer(exact);
+  EXPECT_EQ(LoadCheckpoint(ws.FeaturesPath()).meta["size"], json::array({32, 24}));
 }
 
 }  // namespace
