@@ -2,7 +2,11 @@
 
 #include <dlfcn.h>
 
+#include <ATen/Parallel.h>
+
+#include <algorithm>
 #include <chrono>
+#include <vector>
 #include <filesystem>
 
 #include <torch/torch.h>
@@ -69,20 +73,30 @@ std::string DescribeBlas(const BlasBinding& blas) {
 }
 
 double MatmulGflops(double seconds) {
+  // One product per thread at a time, as the renderer runs one tile per thread: the BLAS itself
+  // runs on one thread (SetBlasThreads), so a single product would measure one core. The rate is
+  // the products of all threads over the wall time of the whole, so threads that did not run at
+  // once are not counted as if they had.
   constexpr int64_t n = 1024;
-  torch::NoGradGuard no_grad;
-  const torch::Tensor a = torch::rand({n, n}), b = torch::rand({n, n});
-  torch::Tensor c = torch::mm(a, b);
+  const int threads = std::max(1, at::get_num_threads());
+  std::vector<int64_t> products(threads, 0);
   using Clock = std::chrono::steady_clock;
   const Clock::time_point start = Clock::now();
-  int64_t products = 0;
-  double elapsed = 0;
-  do {
-    c = torch::mm(a, b);
-    ++products;
-    elapsed = std::chrono::duration<double>(Clock::now() - start).count();
-  } while (elapsed < seconds);
-  return 2.0 * n * n * n * static_cast<double>(products) / elapsed / 1e9;
+  at::parallel_for(0, threads, 1, [&](int64_t begin, int64_t end) {
+    for (int64_t t = begin; t < end; ++t) {
+      torch::NoGradGuard no_grad;
+      const torch::Tensor a = torch::rand({n, n}), b = torch::rand({n, n});
+      const Clock::time_point mine = Clock::now();
+      do {
+        torch::mm(a, b);
+        ++products[t];
+      } while (std::chrono::duration<double>(Clock::now() - mine).count() < seconds);
+    }
+  });
+  const double elapsed = std::chrono::duration<double>(Clock::now() - start).count();
+  int64_t total = 0;
+  for (int64_t p : products) total += p;
+  return 2.0 * n * n * n * static_cast<double>(total) / elapsed / 1e9;
 }
 
 }  // namespace sparsenvs

@@ -24,8 +24,8 @@ bool SetBlasThreads(int threads);
 std::string DescribeBlas(const BlasBinding& blas);
 
 // The machine's float matrix-product rate, the calibration figure beside every timing: LibTorch's
-// 1024 x 1024 x 1024 product on the process's threads, repeated for about `seconds` after one
-// warm-up product. -> GFLOP/s (2 n^3 flops a product).
+// 1024 x 1024 x 1024 product repeated on each of the process's threads at once for about
+// `seconds`. -> GFLOP/s of all threads together (2 n^3 flops a product).
 double MatmulGflops(double seconds = 0.5);
 
 }  // namespace sparsenvs

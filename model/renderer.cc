@@ -39,9 +39,12 @@ RayBatch SelectRays(const RayBatch& rays, const torch::Tensor& index) {
           pick(rays.coarse_uniforms), pick(rays.fine_uniforms), pick(rays.surface_near), pick(rays.surface_far)};
 }
 
-// Compositing in float whatever precision the network's outputs have (RenderOptions::bf16).
+// The network's bf16 outputs (RenderOptions::bf16) in float; float and double as they are.
+torch::Tensor Widened(const torch::Tensor& x) { return x.scalar_type() == torch::kBFloat16 ? x.to(torch::kFloat) : x; }
+
+// Compositing in float or double whatever precision the network's products had.
 CompositeOutput CompositeInFloat(const torch::Tensor& sigma, const torch::Tensor& rgb, const torch::Tensor& z) {
-  return Composite(sigma.to(torch::kFloat), rgb.to(torch::kFloat), z);
+  return Composite(Widened(sigma), Widened(rgb), z);
 }
 
 // Gathers along dim 1 of x [R,N,...] by index [R,N].
@@ -129,8 +132,7 @@ RenderOutput CoarseFinePass(Network& network, const SourceViews& sources, const 
                                                     rays.coarse_uniforms);
   RaySamples& coarse = *coarse_out;
   coarse = Fuse(network, sources, rays, z_coarse, options.skip_unseen, {}, samples);
-  const torch::Tensor coarse_sigma =
-      network->Density(coarse.fused, coarse.count, Positions(network, rays, z_coarse, options)).to(torch::kFloat);
+  const torch::Tensor coarse_sigma = Widened(network->Density(coarse.fused, coarse.count, Positions(network, rays, z_coarse, options)));
   out.coarse = CompositeInFloat(coarse_sigma, coarse.rgb, z_coarse);
   torch::Tensor z_fine;  // the fine pass's depths, where every ray had one
   if (options.fine_samples > 0) {

@@ -131,8 +131,9 @@ int ImportLlffCommand(const std::vector<std::string>& args) {
   return RunCommand<ImportLlffOptions>(
       "import-llff", kImportLlffSummary, args,
       [](po::options_description& d, ImportLlffOptions* o) {
-        d.add_options()("scene", po::value(&o->scene)->required(), "LLFF scene folder")(
-            "factor", po::value(&o->factor)->default_value(o->factor), "read images_<factor>/ (1: images/)");
+        Flags(d)
+            .Required("scene", &o->scene, "LLFF scene folder")
+            .Value("factor", &o->factor, "read images_<factor>/ (1: images/)");
         AddWorkspace(d, &o->workspace, "workspace folder (created if missing)");
       },
       [](const ImportLlffOptions& o) { PrintImported(ImportLlff(o), o.workspace); });
@@ -145,8 +146,9 @@ int ImportBlenderCommand(const std::vector<std::string>& args) {
   return RunCommand<ImportBlenderOptions>(
       "import-blender", kImportBlenderSummary, args,
       [](po::options_description& d, ImportBlenderOptions* o) {
-        d.add_options()("scene", po::value(&o->scene)->required(), "Blender scene folder")(
-            "resolution", po::value(&o->resolution)->default_value(o->resolution), "output image width in pixels");
+        Flags(d)
+            .Required("scene", &o->scene, "Blender scene folder")
+            .Value("resolution", &o->resolution, "output image width in pixels");
         AddWorkspace(d, &o->workspace, "workspace folder (created if missing)");
       },
       [](const ImportBlenderOptions& o) { PrintImported(ImportBlender(o), o.workspace); });
@@ -159,9 +161,10 @@ int ImportTransformsCommand(const std::vector<std::string>& args) {
   return RunCommand<ImportTransformsOptions>(
       "import-transforms", kImportTransformsSummary, args,
       [](po::options_description& d, ImportTransformsOptions* o) {
-        d.add_options()("file", po::value(&o->file)->required(), "transforms.json")(
-            "near", po::value(&o->near)->default_value(o->near), "near bound (0: derived)")(
-            "far", po::value(&o->far)->default_value(o->far), "far bound (0: derived)");
+        Flags(d)
+            .Required("file", &o->file, "transforms.json")
+            .Value("near", &o->near, "near bound (0: derived)")
+            .Value("far", &o->far, "far bound (0: derived)");
         AddWorkspace(d, &o->workspace, "workspace folder (created if missing)");
       },
       [](const ImportTransformsOptions& o) { PrintImported(ImportTransforms(o), o.workspace); });
@@ -175,8 +178,9 @@ int ExportCommand(const std::vector<std::string>& args) {
       "export", kExportSummary, args,
       [](po::options_description& d, ExportOptions* o) {
         AddWorkspace(d, &o->workspace, "workspace folder");
-        d.add_options()("format", po::value(&o->format)->required(), "colmap-txt | colmap-bin | llff | transforms")(
-            "out", po::value(&o->out), "output folder (default: <workspace>/export/<format>)");
+        Flags(d)
+            .Required("format", &o->format, "colmap-txt | colmap-bin | llff | transforms")
+            .Optional("out", &o->out, "output folder (default: <workspace>/export/<format>)");
       },
       [](const ExportOptions& o) { std::cout << "wrote " << Export(o) << "\n"; });
 }
@@ -188,10 +192,11 @@ int DownscaleCommand(const std::vector<std::string>& args) {
   return RunCommand<DownscaleOptions>(
       "downscale", kDownscaleSummary, args,
       [](po::options_description& d, DownscaleOptions* o) {
-        d.add_options()("images", po::value(&o->images)->required(), "folder of photos")(
-            "out", po::value(&o->out)->required(), "output folder")(
-            "max-size", po::value(&o->max_size)->default_value(o->max_size), "longest side in pixels")(
-            "jpeg-quality", po::value(&o->jpeg_quality)->default_value(o->jpeg_quality), "JPEG quality 1..100");
+        Flags(d)
+            .Required("images", &o->images, "folder of photos")
+            .Required("out", &o->out, "output folder")
+            .Value("max-size", &o->max_size, "longest side in pixels")
+            .Value("jpeg-quality", &o->jpeg_quality, "JPEG quality 1..100");
       },
       [](const DownscaleOptions& o) { std::cout << "wrote " << DownscalePhotos(o).size() << " photos to " << o.out << "\n"; });
 }
@@ -211,49 +216,50 @@ int TrainCommand(const std::vector<std::string>& args) {
   return RunCommand<TrainOptions>(
       "train", kTrainSummary, args,
       [](po::options_description& d, TrainOptions* o) {
-        d.add_options()("data", po::value(&o->data)->default_value(o->data), "folder of training scenes ('' for none)")(
-            "scene", po::value(&o->extra_scenes)->multitoken(), "extra scene folders (repeatable)")(
-            "validation-scene", po::value(&o->validation_scenes)->multitoken()->default_value(o->validation_scenes, "beer"),
-            "scene folder names held back for validation (repeatable)")(
-            "out", po::value(&o->out)->default_value(o->out), "run folder: latest.ckpt, train_log.csv, training_curve.png")(
-            "steps", po::value(&o->steps)->default_value(o->steps), "train until this step")(
-            "resume", po::bool_switch(&o->resume), "continue the run in --out")(
-            "batch-rays", po::value(&o->batch_rays)->default_value(o->batch_rays), "rays per step")(
-            "lr", po::value(&o->lr)->default_value(o->lr), "initial learning rate")(
-            "lr-end", po::value(&o->lr_end)->default_value(o->lr_end), "learning rate at --lr-decay-steps")(
-            "lr-decay-steps", po::value(&o->lr_decay_steps)->default_value(o->lr_decay_steps), "steps of exponential decay")(
-            "min-views", po::value(&o->min_views)->default_value(o->min_views), "fewest source views per step")(
-            "max-views", po::value(&o->max_views)->default_value(o->max_views), "most source views per step")(
-            "max-image-size", po::value(&o->max_image_size)->default_value(o->max_image_size), "longest image side while training")(
-            "data-fraction", po::value(&o->data_fraction)->default_value(o->data_fraction),
-            "share of the steps that draw a --data scene, the rest drawing a --scene one (0: all scenes alike)")(
-            "mirror", po::value(&o->mirror)->default_value(o->mirror),
-            "share of the steps that see their scene in a mirror (world reflected, images flipped left to right)")(
-            "min-samples", po::value(&o->min_samples)->default_value(o->min_samples),
-            "with --max-samples: each step draws its coarse sample count from [min, max], fine in the network's ratio (0: its own counts)")(
-            "max-samples", po::value(&o->max_samples)->default_value(o->max_samples), "see --min-samples")(
-            "pool-factor-max", po::value(&o->pool_factor_max)->default_value(o->pool_factor_max),
-            "sources among the k·V nearest views, k drawn from 2..this per step (wider baselines; 2: always the 2·V nearest)")(
-            "lazy-images", po::bool_switch(&o->lazy_images),
-            "decode each training image when a step uses it instead of holding all in memory (for large --scene sets)")(
-            "log-every", po::value(&o->log_every)->default_value(o->log_every), "steps per log row")(
-            "checkpoint-every", po::value(&o->checkpoint_every)->default_value(o->checkpoint_every), "steps per checkpoint")(
-            "keep-every", po::value(&o->keep_every)->default_value(o->keep_every),
-            "also keep the weights every this many steps as step_<step>.ckpt, without Adam's moments, to render or `average` "
-            "(0: only latest.ckpt)")(
-            "validate-every", po::value(&o->validate_every)->default_value(o->validate_every), "steps per validation")(
-            "seed", po::value(&o->seed)->default_value(o->seed), "random seed")(
-            "init", po::value(&o->init_checkpoint), "a fresh run starts from these weights and their configuration (see `grow`)")(
-            "init-adam", po::bool_switch(&o->init_adam), "and from the Adam moments saved with them, where the --init file has them")(
-            "composite-background", po::bool_switch(&o->composite_background),
-            "a fresh run (with --init too) renders what a ray leaves transparent in its scene's background colour (Blender scenes: "
-            "white) instead of black, and its weights record it")(
-            "world-size", po::value(&o->distributed.world_size)->default_value(1), "ranks of a data-parallel run (or WORLD_SIZE)")(
-            "rank", po::value(&o->distributed.rank)->default_value(0), "this process's rank (or RANK)")(
-            "master-addr", po::value(&o->distributed.master_addr)->default_value(o->distributed.master_addr), "rank 0's address (or MASTER_ADDR)")(
-            "master-port", po::value(&o->distributed.master_port)->default_value(o->distributed.master_port), "rank 0's TCP port (or MASTER_PORT)")(
-            "dist-timeout", po::value(&o->distributed.timeout_s)->default_value(o->distributed.timeout_s),
-            "seconds a rank waits for the others before the run ends with an error");
+        Flags(d)
+            .Value("data", &o->data, "folder of training scenes ('' for none)")
+            .Many("scene", &o->extra_scenes, "extra scene folders (repeatable)")
+            .Add("validation-scene", po::value(&o->validation_scenes)->multitoken()->default_value(o->validation_scenes, "beer"),
+                 "scene folder names held back for validation (repeatable)")
+            .Value("out", &o->out, "run folder: latest.ckpt, train_log.csv, training_curve.png")
+            .Value("steps", &o->steps, "train until this step")
+            .Switch("resume", &o->resume, "continue the run in --out")
+            .Value("batch-rays", &o->batch_rays, "rays per step")
+            .Value("lr", &o->lr, "initial learning rate")
+            .Value("lr-end", &o->lr_end, "learning rate at --lr-decay-steps")
+            .Value("lr-decay-steps", &o->lr_decay_steps, "steps of exponential decay")
+            .Value("min-views", &o->min_views, "fewest source views per step")
+            .Value("max-views", &o->max_views, "most source views per step")
+            .Value("max-image-size", &o->max_image_size, "longest image side while training")
+            .Value("data-fraction", &o->data_fraction,
+                "share of the steps that draw a --data scene, the rest drawing a --scene one (0: all scenes alike)")
+            .Value("mirror", &o->mirror,
+                "share of the steps that see their scene in a mirror (world reflected, images flipped left to right)")
+            .Value("min-samples", &o->min_samples,
+                "with --max-samples: each step draws its coarse sample count from [min, max], fine in the network's ratio (0: its own "
+                "counts)")
+            .Value("max-samples", &o->max_samples, "see --min-samples")
+            .Value("pool-factor-max", &o->pool_factor_max,
+                "sources among the k·V nearest views, k drawn from 2..this per step (wider baselines; 2: always the 2·V nearest)")
+            .Switch("lazy-images", &o->lazy_images,
+                "decode each training image when a step uses it instead of holding all in memory (for large --scene sets)")
+            .Value("log-every", &o->log_every, "steps per log row")
+            .Value("checkpoint-every", &o->checkpoint_every, "steps per checkpoint")
+            .Value("keep-every", &o->keep_every,
+                "also keep the weights every this many steps as step_<step>.ckpt, without Adam's moments, to render or `average` "
+                "(0: only latest.ckpt)")
+            .Value("validate-every", &o->validate_every, "steps per validation")
+            .Value("seed", &o->seed, "random seed")
+            .Optional("init", &o->init_checkpoint, "a fresh run starts from these weights and their configuration (see `grow`)")
+            .Switch("init-adam", &o->init_adam, "and from the Adam moments saved with them, where the --init file has them")
+            .Switch("composite-background", &o->composite_background,
+                "a fresh run (with --init too) renders what a ray leaves transparent in its scene's background colour (Blender scenes: "
+                "white) instead of black, and its weights record it")
+            .Add("world-size", po::value(&o->distributed.world_size)->default_value(1), "ranks of a data-parallel run (or WORLD_SIZE)")
+            .Add("rank", po::value(&o->distributed.rank)->default_value(0), "this process's rank (or RANK)")
+            .Value("master-addr", &o->distributed.master_addr, "rank 0's address (or MASTER_ADDR)")
+            .Value("master-port", &o->distributed.master_port, "rank 0's TCP port (or MASTER_PORT)")
+            .Value("dist-timeout", &o->distributed.timeout_s, "seconds a rank waits for the others before the run ends with an error");
         AddFeatureScale(d, &o->feature_scale);
         AddStepThreads(d, &o->step_threads);
         BindNetworkConfig(d, &o->network);
@@ -281,17 +287,18 @@ int SfmCommand(const std::vector<std::string>& args) {
   return RunCommand<SfmOptions>(
       "sfm", kSfmSummary, args,
       [](po::options_description& d, SfmOptions* o) {
-        d.add_options()("images", po::value(&o->images)->required(), "folder of photos")(
-            "camera-model", po::value(&o->camera_model)->default_value(o->camera_model), "COLMAP camera model")(
-            "focal-px", po::value(&o->focal_px)->default_value(o->focal_px), "focal prior in pixels (0: EXIF)")(
-            "max-image-size", po::value(&o->max_image_size)->default_value(o->max_image_size), "longest side of the photos as used")(
-            "refine-focal", po::bool_switch(&o->refine_focal), "let bundle adjustment refine focal and distortion")(
-            "init-min-tri-angle", po::value(&o->init_min_tri_angle_deg)->default_value(o->init_min_tri_angle_deg), "degrees")(
-            "init-min-num-inliers", po::value(&o->init_min_num_inliers)->default_value(o->init_min_num_inliers), "initial pair inliers")(
-            "max-num-features", po::value(&o->max_num_features)->default_value(o->max_num_features), "SIFT features per photo")(
-            "mapper", po::value(&o->mapper)->default_value(o->mapper),
-            "auto (COLMAP's mapper, then the few-view solver if it places fewer than all photos), colmap or own")(
-            "force", po::bool_switch(&o->force), "replace a workspace that holds another run");
+        Flags(d)
+            .Required("images", &o->images, "folder of photos")
+            .Value("camera-model", &o->camera_model, "COLMAP camera model")
+            .Value("focal-px", &o->focal_px, "focal prior in pixels (0: EXIF)")
+            .Value("max-image-size", &o->max_image_size, "longest side of the photos as used")
+            .Switch("refine-focal", &o->refine_focal, "let bundle adjustment refine focal and distortion")
+            .Value("init-min-tri-angle", &o->init_min_tri_angle_deg, "degrees")
+            .Value("init-min-num-inliers", &o->init_min_num_inliers, "initial pair inliers")
+            .Value("max-num-features", &o->max_num_features, "SIFT features per photo")
+            .Value("mapper", &o->mapper,
+                "auto (COLMAP's mapper, then the few-view solver if it places fewer than all photos), colmap or own")
+            .Switch("force", &o->force, "replace a workspace that holds another run");
         AddWorkspace(d, &o->workspace, "workspace folder (created if missing)");
       },
       [](const SfmOptions& o) {
@@ -311,18 +318,18 @@ int PrepareCommand(const std::vector<std::string>& args) {
   return RunCommand<PrepareOptions>(
       "prepare", kPrepareSummary, args,
       [](po::options_description& d, PrepareOptions* o) {
-        d.add_options()("images", po::value(&o->images)->required(), "folder of photos")(
-            "out", po::value(&o->out)->required(), "scene folder to write")(
-            "report", po::value(&o->report), "also write the report (prepared or refused) to this JSON file")(
-            "camera-model", po::value(&o->camera_model)->default_value(o->camera_model), "COLMAP camera model")(
-            "focal-px", po::value(&o->focal_px)->default_value(o->focal_px), "focal prior in pixels (0: EXIF)")(
-            "max-image-size", po::value(&o->max_image_size)->default_value(o->max_image_size), "longest side of the photos as used")(
-            "max-num-features", po::value(&o->max_num_features)->default_value(o->max_num_features), "SIFT features per photo")(
-            "min-registered", po::value(&o->min_registered)->default_value(o->min_registered), "refuse below this share of photos placed")(
-            "max-reprojection-error", po::value(&o->max_reprojection_error_px)->default_value(o->max_reprojection_error_px),
-            "refuse above this mean reprojection error (px)")(
-            "force", po::bool_switch(&o->force), "replace an existing scene folder")(
-            "keep-work", po::bool_switch(&o->keep_work), "keep a refused capture's COLMAP folder as <out>.refused/");
+        Flags(d)
+            .Required("images", &o->images, "folder of photos")
+            .Required("out", &o->out, "scene folder to write")
+            .Optional("report", &o->report, "also write the report (prepared or refused) to this JSON file")
+            .Value("camera-model", &o->camera_model, "COLMAP camera model")
+            .Value("focal-px", &o->focal_px, "focal prior in pixels (0: EXIF)")
+            .Value("max-image-size", &o->max_image_size, "longest side of the photos as used")
+            .Value("max-num-features", &o->max_num_features, "SIFT features per photo")
+            .Value("min-registered", &o->min_registered, "refuse below this share of photos placed")
+            .Value("max-reprojection-error", &o->max_reprojection_error_px, "refuse above this mean reprojection error (px)")
+            .Switch("force", &o->force, "replace an existing scene folder")
+            .Switch("keep-work", &o->keep_work, "keep a refused capture's COLMAP folder as <out>.refused/");
       },
       [](const PrepareOptions& o) {
         const PrepareSummary s = Prepare(o);
@@ -341,7 +348,7 @@ int RegisterCommand(const std::vector<std::string>& args) {
       args,
       [](po::options_description& d, RegisterOptions* o) {
         AddWorkspace(d, &o->workspace, "workspace with an sfm model");
-        d.add_options()("images", po::value(&o->images)->required(), "folder of further photos");
+        Flags(d).Required("images", &o->images, "folder of further photos");
       },
       [](const RegisterOptions& o) {
         const std::vector<std::string> names = RegisterPhotos(o);
@@ -367,9 +374,10 @@ int PoseErrorCommand(const std::vector<std::string>& args) {
       args,
       [](po::options_description& d, PoseErrorOptions* o) {
         AddWorkspace(d, &o->workspace, "workspace with scene/cameras.json");
-        d.add_options()("reference", po::value(&o->reference)->required(), "reference poses_bounds.npy")(
-            "names", po::value(&o->names), "file naming the reference rows, one per line (default: the images in "
-                                             "images/ beside the reference, sorted)");
+        Flags(d)
+            .Required("reference", &o->reference, "reference poses_bounds.npy")
+            .Optional("names", &o->names, "file naming the reference rows, one per line (default: the images in "
+                "images/ beside the reference, sorted)");
       },
       [](const PoseErrorOptions& o) { std::cout << PoseErrorCsv(o); });
 }
@@ -384,21 +392,24 @@ int SynthCommand(const std::vector<std::string>& args) {
   return RunCommand<SynthOptions>(
       "synth", kSynthSummary, args,
       [](po::options_description& d, SynthOptions* o) {
-        d.add_options()("source", po::value(&o->source)->default_value(o->source), "procedural | furniture")(
-            "seed", po::value(&o->seed)->default_value(o->seed), "random seed")(
-            "kind", po::value(&o->kind), "forward | object | assembly (procedural: thin parts, cylinders, glossy paints, Blender format); default: forward for procedural, object for furniture")(
-            "out", po::value(&o->out)->required(), "scene folder (procedural) or folder of scenes (furniture) to write")(
-            "views", po::value(&o->views)->default_value(o->views), "views (0: procedural 20 forward / 40 object; furniture 30 / 50)")(
-            "width", po::value(&o->width)->default_value(o->width), "image width (0: procedural 252 / 200; furniture 400 / 400)")(
-            "height", po::value(&o->height)->default_value(o->height), "image height (0: procedural 189 / 200; furniture 300 / 400)")(
-            "baseline", po::value(&o->baseline)->default_value(o->baseline), "procedural forward: camera spacing scale (1: LLFF-like)")(
-            "shadows", po::bool_switch(&o->shadows), "procedural: parts cast shadows from the light (off: the shading of earlier versions)")(
-            "count", po::value(&o->count)->default_value(o->count), "furniture: number of scenes")(
-            "first", po::value(&o->first)->default_value(o->first),
-            "furniture: number of the first scene (scenes first .. first + count - 1, as a run from 0 numbers and draws them)")(
-            "catalogues", po::value(&o->catalogues)->default_value(o->catalogues), "furniture: folder of .sh3f catalogues (or one file)")(
-            "background", po::value(&o->background)->default_value(o->background), "furniture object scenes: white (alpha kept) | random")(
-            "jobs", po::value(&o->jobs)->default_value(o->jobs), "furniture: scenes rendered at once (0: the core count)");
+        Flags(d)
+            .Value("source", &o->source, "procedural | furniture")
+            .Value("seed", &o->seed, "random seed")
+            .Optional("kind", &o->kind,
+                "forward | object | assembly (procedural: thin parts, cylinders, glossy paints, Blender format); default: forward for "
+                "procedural, object for furniture")
+            .Required("out", &o->out, "scene folder (procedural) or folder of scenes (furniture) to write")
+            .Value("views", &o->views, "views (0: procedural 20 forward / 40 object; furniture 30 / 50)")
+            .Value("width", &o->width, "image width (0: procedural 252 / 200; furniture 400 / 400)")
+            .Value("height", &o->height, "image height (0: procedural 189 / 200; furniture 300 / 400)")
+            .Value("baseline", &o->baseline, "procedural forward: camera spacing scale (1: LLFF-like)")
+            .Switch("shadows", &o->shadows, "procedural: parts cast shadows from the light (off: the shading of earlier versions)")
+            .Value("count", &o->count, "furniture: number of scenes")
+            .Value("first", &o->first,
+                "furniture: number of the first scene (scenes first .. first + count - 1, as a run from 0 numbers and draws them)")
+            .Value("catalogues", &o->catalogues, "furniture: folder of .sh3f catalogues (or one file)")
+            .Value("background", &o->background, "furniture object scenes: white (alpha kept) | random")
+            .Value("jobs", &o->jobs, "furniture: scenes rendered at once (0: the core count)");
       },
       [](const SynthOptions& o) {
         if (o.source == "procedural") {
@@ -413,9 +424,10 @@ int SynthCommand(const std::vector<std::string>& args) {
 }
 
 void BindEval(po::options_description& d, EvalOptions* o) {
-  d.add_options()("scene", po::value(&o->scene)->required(), "scene folder")(
-      "out", po::value(&o->out), "output folder (default eval/<protocol>_<scene>)")(
-      "max-views", po::value(&o->max_views)->default_value(o->max_views), "render only the first N test views (0: all, the protocol)");
+  Flags(d)
+      .Required("scene", &o->scene, "scene folder")
+      .Optional("out", &o->out, "output folder (default eval/<protocol>_<scene>)")
+      .Value("max-views", &o->max_views, "render only the first N test views (0: all, the protocol)");
   AddCheckpoint(d, &o->checkpoint);
   AddSamples(d, &o->coarse_samples, &o->fine_samples);
   AddSurfaceSampling(d, &o->surface_samples, &o->surface_context, &o->surface_scale);
@@ -469,31 +481,29 @@ int FinetuneCommand(const std::vector<std::string>& args) {
       [](po::options_description& d, FinetuneOptions* o) {
         AddWorkspace(d, &o->workspace, "workspace after infer");
         AddStepThreads(d, &o->step_threads);
-        d.add_options()("steps", po::value(&o->steps)->default_value(o->steps), "total steps (e.g. 1000, 10000, 30000)")(
-            "batch-rays", po::value(&o->batch_rays)->default_value(o->batch_rays), "rays per step")(
-            "lr", po::value(&o->lr)->default_value(o->lr), "learning rate (decays to a tenth at the last step)")(
-            "freeze-features", po::bool_switch(&o->freeze_features),
-            "keep the feature net's weights; train only view fusion, ray attention and the density and colour heads")(
-            "adam-from-base", po::bool_switch(&o->adam_from_base),
-            "start Adam from the moments saved with the base weights (a training checkpoint) instead of afresh")(
-            "learn", po::value(&o->learn),
-            "only these modules learn, comma-separated (color_in,color_mlp: the colour head), or all; without feature_net its maps "
-            "are kept as with --freeze-features (default: all, but only the colour head with three views or fewer)")(
-            "hold-out", po::value(&o->hold_out)->default_value(o->hold_out),
-            "side of the patch of each view held out of the loss (a fraction of its width and height); the fine-tuned weights are "
-            "kept only if they render those patches no worse than the base weights (0: no patch, no check)")(
-            "keep", po::value(&o->keep)->default_value(o->keep),
-            "which weights later stages use: auto (as the held-out check says), finetuned or base")(
-            "depth-rays", po::value(&o->depth_rays)->default_value(o->depth_rays), "rays per step through the sfm model's points")(
-            "depth-weight", po::value(&o->depth_weight)->default_value(o->depth_weight),
-            "weight of their depth error beside the colour loss (0: no depth from points)")(
-            "unseen-rays", po::value(&o->unseen_rays)->default_value(o->unseen_rays),
-            "rays per step (4x4 patches) from poses between and around the sources, rendered from the views nearest them")(
-            "anchor-weight", po::value(&o->anchor_weight)->default_value(o->anchor_weight),
-            "weight of holding their colours to what the base weights render there")(
-            "smooth-weight", po::value(&o->smooth_weight)->default_value(o->smooth_weight), "weight of their depth smoothness in a patch")(
-            "checkpoint-every", po::value(&o->checkpoint_every)->default_value(o->checkpoint_every), "steps between checkpoints")(
-            "seed", po::value(&o->seed)->default_value(o->seed), "random seed");
+        Flags(d)
+            .Value("steps", &o->steps, "total steps (e.g. 1000, 10000, 30000)")
+            .Value("batch-rays", &o->batch_rays, "rays per step")
+            .Value("lr", &o->lr, "learning rate (decays to a tenth at the last step)")
+            .Switch("freeze-features", &o->freeze_features,
+                "keep the feature net's weights; train only view fusion, ray attention and the density and colour heads")
+            .Switch("adam-from-base", &o->adam_from_base,
+                "start Adam from the moments saved with the base weights (a training checkpoint) instead of afresh")
+            .Optional("learn", &o->learn,
+                "only these modules learn, comma-separated (color_in,color_mlp: the colour head), or all; without feature_net its maps "
+                "are kept as with --freeze-features (default: all, but only the colour head with three views or fewer)")
+            .Value("hold-out", &o->hold_out,
+                "side of the patch of each view held out of the loss (a fraction of its width and height); the fine-tuned weights are "
+                "kept only if they render those patches no worse than the base weights (0: no patch, no check)")
+            .Value("keep", &o->keep, "which weights later stages use: auto (as the held-out check says), finetuned or base")
+            .Value("depth-rays", &o->depth_rays, "rays per step through the sfm model's points")
+            .Value("depth-weight", &o->depth_weight, "weight of their depth error beside the colour loss (0: no depth from points)")
+            .Value("unseen-rays", &o->unseen_rays,
+                "rays per step (4x4 patches) from poses between and around the sources, rendered from the views nearest them")
+            .Value("anchor-weight", &o->anchor_weight, "weight of holding their colours to what the base weights render there")
+            .Value("smooth-weight", &o->smooth_weight, "weight of their depth smoothness in a patch")
+            .Value("checkpoint-every", &o->checkpoint_every, "steps between checkpoints")
+            .Value("seed", &o->seed, "random seed");
       },
       [](const FinetuneOptions& o) { Finetune(o); });
 }
@@ -507,19 +517,19 @@ int RenderStageCommand(const std::vector<std::string>& args) {
       [](po::options_description& d, RenderStageOptions* o) {
         AddWorkspace(d, &o->workspace, "workspace after infer");
         AddRays(d, &o->render_scale, &o->mirror_average, &o->chunk_rays);
-        d.add_options()("termination", po::value(&o->termination)->default_value(o->termination), "early ray termination threshold (0: off)");
+        Flags(d).Value("termination", &o->termination, "early ray termination threshold (0: off)");
         AddSamples(d, &o->coarse_samples, &o->fine_samples);
         AddSurfaceSampling(d, &o->surface_samples, &o->surface_context, &o->surface_scale);
         AddCameraPath(d, &o->path_frames, &o->path_size, &o->video, &o->path, &o->orbit_radius);
-        d.add_options()("cameras", po::value(&o->cameras),
-                        "render these cameras instead (transforms.json, nerfstudio camera_path.json or cameras.json; poses in the frame "
-                        "`export --format transforms` writes) into renders/<name>/")(
-            "name", po::value(&o->cameras_name), "folder name for --cameras (default: the file's stem)")(
-            "depth-format", po::value(&o->depth_format)->default_value(o->depth_format),
-            "depth as data beside each preview: none, png16, npy or pfm")(
-            "depth-units", po::value(&o->depth_units)->default_value(o->depth_units),
-            "workspace (its units) or photos (the sfm model's units, or an imported scene's own: scene/normalization.json)")(
-            "point-cloud", po::bool_switch(&o->point_cloud), "also a coloured point cloud <view>.ply from each render's depth");
+        Flags(d)
+            .Optional("cameras", &o->cameras,
+                "render these cameras instead (transforms.json, nerfstudio camera_path.json or cameras.json; poses in the frame "
+                "`export --format transforms` writes) into renders/<name>/")
+            .Optional("name", &o->cameras_name, "folder name for --cameras (default: the file's stem)")
+            .Value("depth-format", &o->depth_format, "depth as data beside each preview: none, png16, npy or pfm")
+            .Value("depth-units", &o->depth_units,
+                "workspace (its units) or photos (the sfm model's units, or an imported scene's own: scene/normalization.json)")
+            .Switch("point-cloud", &o->point_cloud, "also a coloured point cloud <view>.ply from each render's depth");
       },
       [](const RenderStageOptions& o) { RenderStage(o); });
 }
@@ -532,8 +542,9 @@ int EvalStageCommand(const std::vector<std::string>& args) {
       args,
       [](po::options_description& d, EvalStageOptions* o) {
         AddWorkspace(d, &o->workspace, "workspace after render");
-        d.add_options()("lpips", po::value(&o->lpips), "TorchScript LPIPS module: forward(a, b) on [1,3,H,W] in [-1,1]")(
-            "json", po::bool_switch(&o->json), "print metrics.json to stdout (the progress lines go to stderr)");
+        Flags(d)
+            .Optional("lpips", &o->lpips, "TorchScript LPIPS module: forward(a, b) on [1,3,H,W] in [-1,1]")
+            .Switch("json", &o->json, "print metrics.json to stdout (the progress lines go to stderr)");
       },
       [](const EvalStageOptions& o) {
         JsonOutput json(o.json);
@@ -550,13 +561,15 @@ int RunPipelineCommand(const std::vector<std::string>& args) {
       args,
       [](po::options_description& d, RunOptions* o) {
         AddWorkspace(d, &o->workspace, "workspace folder (created if missing)");
-        d.add_options()("images", po::value(&o->images), "folder of 2-3 photos")(
-            "holdout", po::value(&o->holdout), "folder of further photos to register and evaluate against")(
-            "finetune", po::value(&o->finetune)->default_value(o->finetune), "fine-tuning steps (0: none)")(
-            "focal-px", po::value(&o->focal_px)->default_value(o->focal_px), "sfm's focal prior in pixels (0: EXIF)")(
-            "from", po::value(&o->from), "rerun from this stage on")("only", po::value(&o->only), "run only this stage")(
-            "force", po::bool_switch(&o->force), "rerun every stage (and replace another run's photos)")(
-            "json", po::bool_switch(&o->json), "print metrics.json to stdout at the end (the stages' lines go to stderr)");
+        Flags(d)
+            .Optional("images", &o->images, "folder of 2-3 photos")
+            .Optional("holdout", &o->holdout, "folder of further photos to register and evaluate against")
+            .Value("finetune", &o->finetune, "fine-tuning steps (0: none)")
+            .Value("focal-px", &o->focal_px, "sfm's focal prior in pixels (0: EXIF)")
+            .Optional("from", &o->from, "rerun from this stage on")
+            .Optional("only", &o->only, "run only this stage")
+            .Switch("force", &o->force, "rerun every stage (and replace another run's photos)")
+            .Switch("json", &o->json, "print metrics.json to stdout at the end (the stages' lines go to stderr)");
         AddCheckpoint(d, &o->checkpoint);
         AddEncoding(d, &o->resolution, &o->resolution_given, &o->feature_scale, &o->feature_source);
         AddRays(d, &o->render_scale, &o->mirror_average, nullptr);
@@ -580,12 +593,13 @@ int BenchCommand(const std::vector<std::string>& args) {
   return RunCommand<BenchOptions>(
       "bench", kBenchSummary, args,
       [](po::options_description& d, BenchOptions* o) {
-        d.add_options()("scene", po::value(&o->scene)->required(), "LLFF or Blender evaluation scene folder")(
-            "protocol", po::value(&o->protocol), "llff | blender (default: llff when the folder has poses_bounds.npy)")(
-            "out", po::value(&o->out), "output folder (default bench/<scene>)")(
-            "views", po::value(&o->views)->default_value(o->views), "test views per configuration")(
-            "sweep", po::value(&o->sweeps)->composing(), "key=v1,v2,...: one configuration per value (repeatable)")(
-            "config", po::value(&o->configs)->composing(), "\"key=v;key=v\": one configuration (repeatable)");
+        Flags(d)
+            .Required("scene", &o->scene, "LLFF or Blender evaluation scene folder")
+            .Optional("protocol", &o->protocol, "llff | blender (default: llff when the folder has poses_bounds.npy)")
+            .Optional("out", &o->out, "output folder (default bench/<scene>)")
+            .Value("views", &o->views, "test views per configuration")
+            .Repeated("sweep", &o->sweeps, "key=v1,v2,...: one configuration per value (repeatable)")
+            .Repeated("config", &o->configs, "\"key=v;key=v\": one configuration (repeatable)");
         AddCheckpoint(d, &o->checkpoint);
       },
       [](const BenchOptions& o) { std::cout << "bench: wrote " << Bench(o) << "/bench.csv\n"; });
@@ -599,10 +613,11 @@ int ModelInfoCommand(const std::vector<std::string>& args) {
       "model-info", kModelInfoSummary, args,
       [](po::options_description& d, ModelInfoOptions* o) {
         AddCheckpoint(d, &o->checkpoint);
-        d.add_options()("built-in", po::bool_switch(&o->built_in), "describe the built-in configuration (random weights) instead")(
-            "views", po::value(&o->views)->default_value(o->views), "source views")(
-            "width", po::value(&o->width)->default_value(o->width), "source image width")(
-            "height", po::value(&o->height)->default_value(o->height), "source image height");
+        Flags(d)
+            .Switch("built-in", &o->built_in, "describe the built-in configuration (random weights) instead")
+            .Value("views", &o->views, "source views")
+            .Value("width", &o->width, "source image width")
+            .Value("height", &o->height, "source image height");
       },
       [](const ModelInfoOptions& o) { std::cout << ModelInfo(o); });
 }
@@ -617,15 +632,16 @@ int GrowCommand(const std::vector<std::string>& args) {
   return RunCommand<GrowOptions>(
       "grow", kGrowSummary, args,
       [](po::options_description& d, GrowOptions* o) {
-        d.add_options()("checkpoint", po::value(&o->checkpoint)->required(), "trained weights")(
-            "out", po::value(&o->out)->required(), "the grown checkpoint file")(
-            "density-hidden", po::value(&o->growth.density_hidden)->default_value(0), "density MLP width (0: keep)")(
-            "fusion-layers", po::value(&o->growth.fusion_layers)->default_value(0), "view-fusion layers (0: keep)")(
-            "enc-channels-1", po::value(&o->growth.enc_channels_1)->default_value(0), "feature-net channels at H/2 (0: keep)")(
-            "enc-channels-2", po::value(&o->growth.enc_channels_2)->default_value(0), "feature-net channels at H/4 (0: keep)")(
-            "enc-channels-3", po::value(&o->growth.enc_channels_3)->default_value(0), "feature-net channels at H/8 (0: keep)")(
-            "ray-position-frequencies", po::value(&o->growth.ray_position_frequencies)->default_value(0),
-            "the ray attention also reads each sample's position on its ray, coded at this many frequencies (zero weights; 0: keep)");
+        Flags(d)
+            .Required("checkpoint", &o->checkpoint, "trained weights")
+            .Required("out", &o->out, "the grown checkpoint file")
+            .Value("density-hidden", &o->growth.density_hidden, "density MLP width (0: keep)")
+            .Value("fusion-layers", &o->growth.fusion_layers, "view-fusion layers (0: keep)")
+            .Value("enc-channels-1", &o->growth.enc_channels_1, "feature-net channels at H/2 (0: keep)")
+            .Value("enc-channels-2", &o->growth.enc_channels_2, "feature-net channels at H/4 (0: keep)")
+            .Value("enc-channels-3", &o->growth.enc_channels_3, "feature-net channels at H/8 (0: keep)")
+            .Value("ray-position-frequencies", &o->growth.ray_position_frequencies,
+                "the ray attention also reads each sample's position on its ray, coded at this many frequencies (zero weights; 0: keep)");
         // Flags spell "color" as the network's fields and modules do (color_hidden, color_mlp); the
         // "colour" spellings they had before stay as aliases.
         AddIntWithAlias(d, "color-hidden", "colour-hidden", &o->growth.color_hidden, "colour MLP width (0: keep)");
@@ -643,9 +659,10 @@ int AverageCommand(const std::vector<std::string>& args) {
   return RunCommand<AverageOptions>(
       "average", kAverageSummary, args,
       [](po::options_description& d, AverageOptions* o) {
-        d.add_options()("checkpoint", po::value(&o->checkpoints)->multitoken()->required(), "the checkpoints to average")(
-            "weights", po::value(&o->weights)->multitoken(), "one weight per checkpoint (default: equal)")(
-            "out", po::value(&o->out)->required(), "the averaged checkpoint file");
+        Flags(d)
+            .RequiredMany("checkpoint", &o->checkpoints, "the checkpoints to average")
+            .Many("weights", &o->weights, "one weight per checkpoint (default: equal)")
+            .Required("out", &o->out, "the averaged checkpoint file");
       },
       [](const AverageOptions& o) {
         const Checkpoint mean = AverageFiles(o);

@@ -5,16 +5,17 @@
 namespace sparsenvs::cli {
 
 void AddWorkspace(po::options_description& d, std::string* workspace, const char* what) {
-  d.add_options()("workspace", po::value(workspace)->required(), what);
+  Flags(d).Required("workspace", workspace, what);
 }
 
 void AddCheckpoint(po::options_description& d, std::string* checkpoint) {
-  d.add_options()("checkpoint", po::value(checkpoint)->default_value(*checkpoint), "weights");
+  Flags(d).Value("checkpoint", checkpoint, "weights");
 }
 
 void AddFeatureScale(po::options_description& d, double* feature_scale) {
-  d.add_options()("feature-scale", po::value(feature_scale)->default_value(*feature_scale),
-                  "sources encoded at this multiple of the working resolution (above 1: enlarged, finer feature maps)");
+  Flags(d)
+      .Value("feature-scale", feature_scale,
+          "sources encoded at this multiple of the working resolution (above 1: enlarged, finer feature maps)");
 }
 
 void AddEncoding(po::options_description& d, int* resolution, bool* resolution_given, double* feature_scale, std::string* feature_source) {
@@ -26,45 +27,49 @@ void AddEncoding(po::options_description& d, int* resolution, bool* resolution_g
     *resolution_given = true;
   }), help.c_str());
   AddFeatureScale(d, feature_scale);
-  d.add_options()("feature-source", po::value(feature_source)->default_value(*feature_source),
-                  "above scale 1, encode the working images enlarged (working) or the photos read again at that size (photos: their "
-                  "own detail)");
+  Flags(d)
+      .Value("feature-source", feature_source,
+          "above scale 1, encode the working images enlarged (working) or the photos read again at that size (photos: their "
+          "own detail)");
 }
 
 void AddSamples(po::options_description& d, int* coarse, int* fine) {
-  d.add_options()("coarse-samples", po::value(coarse)->default_value(*coarse), "coarse samples per ray (0: the weights')")(
-      "fine-samples", po::value(fine)->default_value(*fine), "fine samples per ray (-1: the weights')");
+  Flags(d)
+      .Value("coarse-samples", coarse, "coarse samples per ray (0: the weights')")
+      .Value("fine-samples", fine, "fine samples per ray (-1: the weights')");
 }
 
 void AddSurfaceSampling(po::options_description& d, int* samples, int* context, double* scale) {
-  d.add_options()("surface-samples", po::value(samples)->default_value(*samples),
-                  "sample each pixel only inside the surface interval a low-resolution pass finds, this many samples (0: off)")(
-      "surface-context", po::value(context)->default_value(*context), "and this many more over the whole ray")(
-      "surface-scale", po::value(scale)->default_value(*scale), "the low-resolution pass's fraction of the size");
+  Flags(d)
+      .Value("surface-samples", samples,
+          "sample each pixel only inside the surface interval a low-resolution pass finds, this many samples (0: off)")
+      .Value("surface-context", context, "and this many more over the whole ray")
+      .Value("surface-scale", scale, "the low-resolution pass's fraction of the size");
 }
 
 void AddRays(po::options_description& d, double* render_scale, bool* mirror_average, int* chunk_rays) {
   if (render_scale)
-    d.add_options()("render-scale", po::value(render_scale)->default_value(*render_scale),
-                    "rays at this fraction of the resolution, upsampled");
+    Flags(d).Value("render-scale", render_scale, "rays at this fraction of the resolution, upsampled");
   if (mirror_average)
-    d.add_options()("mirror-average", po::bool_switch(mirror_average),
-                    "also render in the mirrored scene, flip it back and average the two (twice the time)");
-  if (chunk_rays) d.add_options()("chunk-rays", po::value(chunk_rays)->default_value(*chunk_rays), "rays rendered at once");
+    Flags(d)
+        .Switch("mirror-average", mirror_average, "also render in the mirrored scene, flip it back and average the two (twice the time)");
+  if (chunk_rays) Flags(d).Value("chunk-rays", chunk_rays, "rays rendered at once");
 }
 
 void AddCameraPath(po::options_description& d, int* frames, int* size, std::string* video, std::string* kind, double* orbit_radius) {
-  d.add_options()("path-frames", po::value(frames)->default_value(*frames), "camera-path frames (0: no video)")(
-      "path-size", po::value(size)->default_value(*size), "longest side of the video frames")(
-      "path", po::value(kind)->default_value(*kind),
-      "auto (spiral for forward-facing scenes, orbit for objects), spiral, orbit or through-sources (spline through the sources)")(
-      "orbit-radius", po::value(orbit_radius)->default_value(*orbit_radius), "orbit radius in the workspace's units (0: the cameras' mean)")(
-      "video", po::value(video)->default_value(*video), "auto (MP4 through ffmpeg, GIF without it), mp4 or gif");
+  Flags(d)
+      .Value("path-frames", frames, "camera-path frames (0: no video)")
+      .Value("path-size", size, "longest side of the video frames")
+      .Value("path", kind,
+          "auto (spiral for forward-facing scenes, orbit for objects), spiral, orbit or through-sources (spline through the sources)")
+      .Value("orbit-radius", orbit_radius, "orbit radius in the workspace's units (0: the cameras' mean)")
+      .Value("video", video, "auto (MP4 through ffmpeg, GIF without it), mp4 or gif");
 }
 
 void AddStepThreads(po::options_description& d, int* step_threads) {
-  d.add_options()("step-threads", po::value(step_threads)->default_value(*step_threads),
-                  "threads a step's rays are spread over (0: LibTorch's thread count; 1: one graph, as runs before the option)");
+  Flags(d)
+      .Value("step-threads", step_threads,
+          "threads a step's rays are spread over (0: LibTorch's thread count; 1: one graph, as runs before the option)");
 }
 
 void AddSwitchWithAlias(po::options_description& d, const char* flag, const char* alias, bool* value, const char* help) {

@@ -6,10 +6,62 @@
 // --render-scale).
 #include <boost/program_options.hpp>
 #include <string>
+#include <vector>
 
 namespace sparsenvs::cli {
 
 namespace po = boost::program_options;
+
+// A command's flags as a table, one row per flag bound to its options field:
+//   Flags(d).Required("images", &o->images, "folder of photos").Value("steps", &o->steps, "total steps");
+// Value shows the field's initial value as the default; Optional leaves an unset field as it is;
+// Many takes several values after one flag, Repeated one value per repetition of the flag.
+class Flags {
+ public:
+  explicit Flags(po::options_description& d) : d_(d) {}
+  template <typename T>
+  Flags& Value(const char* flag, T* field, const char* help) {
+    d_.add_options()(flag, po::value(field)->default_value(*field), help);
+    return *this;
+  }
+  template <typename T>
+  Flags& Optional(const char* flag, T* field, const char* help) {
+    d_.add_options()(flag, po::value(field), help);
+    return *this;
+  }
+  template <typename T>
+  Flags& Required(const char* flag, T* field, const char* help) {
+    d_.add_options()(flag, po::value(field)->required(), help);
+    return *this;
+  }
+  Flags& Switch(const char* flag, bool* field, const char* help) {
+    d_.add_options()(flag, po::bool_switch(field), help);
+    return *this;
+  }
+  template <typename T>
+  Flags& Many(const char* flag, std::vector<T>* field, const char* help) {
+    d_.add_options()(flag, po::value(field)->multitoken(), help);
+    return *this;
+  }
+  template <typename T>
+  Flags& RequiredMany(const char* flag, std::vector<T>* field, const char* help) {
+    d_.add_options()(flag, po::value(field)->multitoken()->required(), help);
+    return *this;
+  }
+  template <typename T>
+  Flags& Repeated(const char* flag, std::vector<T>* field, const char* help) {
+    d_.add_options()(flag, po::value(field)->composing(), help);
+    return *this;
+  }
+  // Any other program_options semantic.
+  Flags& Add(const char* flag, const po::value_semantic* semantic, const char* help) {
+    d_.add_options()(flag, semantic, help);
+    return *this;
+  }
+
+ private:
+  po::options_description& d_;
+};
 
 // --workspace (required); `what` says which state the command expects it in.
 void AddWorkspace(po::options_description& d, std::string* workspace, const char* what);

@@ -26,6 +26,14 @@ void FinetuneOptions::Check() const {
   if (keep != "auto" && keep != "finetuned" && keep != "base") throw Error(Msg() << "--keep must be auto, finetuned or base, not '" << keep << "'");
 }
 
+json FinetuneParams(const FinetuneOptions& o) {
+  json p = {{"steps", o.steps}, {"lr", o.lr}, {"batch_rays", o.batch_rays}, {"seed", o.seed}, {"hold_out", o.hold_out},
+            {"unseen", {{"rays", o.unseen_rays}, {"anchor_weight", o.anchor_weight}, {"smooth_weight", o.smooth_weight}}}};
+  if (o.freeze_features) p["freeze_features"] = true;  // absent: a run from before the option
+  if (o.adam_from_base) p["adam_from_base"] = true;
+  return p;
+}
+
 void Finetune(const FinetuneOptions& o) {
   const StageTimer timer;
   const Workspace ws(o.workspace);
@@ -80,13 +88,12 @@ void Finetune(const FinetuneOptions& o) {
   const fs::path dir = ws.FinetuneDir();
   json settings = {{"base_digest", DigestFile(base)}, {"lr", o.lr}, {"batch_rays", o.batch_rays}, {"seed", o.seed},
                    {"views", scene.views.size()}};
-  json params = {{"steps", o.steps}, {"lr", o.lr}, {"batch_rays", o.batch_rays}, {"seed", o.seed}, {"base", base}};
-  if (o.freeze_features) settings["freeze_features"] = params["freeze_features"] = true;  // absent: a run from before the option
-  if (o.adam_from_base) settings["adam_from_base"] = params["adam_from_base"] = true;
+  json params = FinetuneParams(o);
+  params["base"] = base;
+  for (const char* key : {"freeze_features", "adam_from_base", "hold_out", "unseen"})
+    if (params.contains(key)) settings[key] = params[key];
   if (!learn.empty()) settings["learn"] = params["learn"] = learn;
-  settings["hold_out"] = params["hold_out"] = o.hold_out;
   settings["depth"] = params["depth"] = json{{"rays", points.fallback.empty() ? o.depth_rays : 0}, {"weight", o.depth_weight}};
-  settings["unseen"] = params["unseen"] = json{{"rays", o.unseen_rays}, {"anchor_weight", o.anchor_weight}, {"smooth_weight", o.smooth_weight}};
   // The sources are encoded as infer and render encode them (absent at 1: runs from before the option).
   const double feature_scale = infer.params.value("feature_scale", 1.0);
   if (feature_scale != 1) settings["feature_scale"] = params["feature_scale"] = feature_scale;

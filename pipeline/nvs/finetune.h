@@ -1,6 +1,7 @@
 #pragma once
 // The finetune stage (optional, resumable): the infer stage's weights trained on the workspace's
 // source views.
+#include <nlohmann/json.hpp>
 #include <string>
 
 namespace sparsenvs {
@@ -38,5 +39,9 @@ struct FinetuneOptions {
 // the others its sources) into ws/model/finetune/latest.ckpt; a killed run continues on rerun. The
 // record says which weights later stages use ("kept": "finetuned" or "base", by the held-out check).
 void Finetune(const FinetuneOptions& options);
+// The options that decide what a fine-tune computes, as its record's params name them (what `run`
+// compares to decide whether the stage is up to date). The record adds what the run resolved: the
+// modules that learnt, the depth rays the points allowed, the base weights and the check's outcome.
+nlohmann::json FinetuneParams(const FinetuneOptions& options);
 
 }  // namespace sparsenvs

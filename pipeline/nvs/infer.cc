@@ -29,6 +29,10 @@ void CheckResolutionWithin(int resolution, int longest_side, const fs::path& ima
                       << " px); give at most " << longest_side << " (the network cannot add detail the photos do not have)");
 }
 
+json InferParams(const InferOptions& o) {
+  return {{"checkpoint", o.checkpoint}, {"resolution", o.resolution}, {"feature_scale", o.feature_scale}, {"feature_source", o.feature_source}};
+}
+
 void Infer(const InferOptions& o) {
   const StageTimer timer;
   const Workspace ws(o.workspace);
@@ -49,8 +53,7 @@ void Infer(const InferOptions& o) {
   features.config = checkpoint.config;
   for (const auto& [i, map] : EncodeWorkspaceSources(network, ws, scene, sources, o.feature_scale, o.feature_source))
     features.tensors["features/" + scene.views[i].name] = map;
-  const json params = {{"checkpoint", o.checkpoint}, {"resolution", o.resolution}, {"feature_scale", o.feature_scale},
-                       {"feature_source", o.feature_source}};
+  const json params = InferParams(o);
   features.meta = params;
   features.meta["weights_digest"] = digest;
   features.meta["size"] = {scene.width(), scene.height()};

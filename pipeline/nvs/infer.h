@@ -1,5 +1,7 @@
 #pragma once
 // The infer stage: the weights chosen and checked, each source view's feature map computed once.
+#include <filesystem>
+#include <nlohmann/json.hpp>
 #include <string>
 
 #include "pipeline/eval/protocol.h"
@@ -18,6 +20,9 @@ struct InferOptions {
 // Writes ws/model/features.ckpt (each source view's feature map, tied to the weights' digest);
 // render encodes and rays sample the sources at infer's resolution and feature scale.
 void Infer(const InferOptions& options);
+// The options as the infer record's params name them (what `run` compares to decide whether the
+// stage is up to date).
+nlohmann::json InferParams(const InferOptions& options);
 // A resolution the user gave must not exceed the longest side of the images it is for: refused
 // naming `image` (the default resolution is a limit and never refused).
 void CheckResolutionWithin(int resolution, int longest_side, const std::filesystem::path& image);

@@ -57,12 +57,15 @@ std::string ViewRows(const ViewScore& v) {
   char cells[512];
   std::snprintf(cells, sizeof(cells), "<td colspan=4>PSNR %.2f dB &middot; SSIM %.3f &middot; %.1f s</td>", v.psnr, v.ssim, v.seconds);
   const std::string stem = HtmlEscape(std::filesystem::path(v.name).stem().string());
+  // Each image is shown scaled to the column and links to the file at its full resolution.
+  auto cell = [](const std::string& src, const std::string& caption) {
+    return "<td><a href=\"" + src + "\"><img src=\"" + src + "\"></a><br>" + caption + "</td>";
+  };
   std::ostringstream rows;
   rows << "<tr><th colspan=4>" << HtmlEscape(v.name) << " (" << HtmlEscape(v.target) << ", sources " << HtmlEscape(v.sources)
-       << ")</th></tr>\n<tr><td><img src=\"views/" << stem << "_truth.png\"><br>ground truth</td>"
-       << "<td><img src=\"../renders/views/" << stem << ".png\"><br>render</td><td><img src=\"views/" << stem
-       << "_error.png\"><br>|error| &times; 4</td><td><img src=\"../renders/views/" << stem << "_depth.png\"><br>" << depth_caption
-       << "</td></tr>\n<tr>" << cells << "</tr>\n";
+       << ")</th></tr>\n<tr>" << cell("views/" + stem + "_truth.png", "ground truth") << cell("../renders/views/" + stem + ".png", "render")
+       << cell("views/" + stem + "_error.png", "|error| &times; 4") << cell("../renders/views/" + stem + "_depth.png", depth_caption)
+       << "</tr>\n<tr>" << cells << "</tr>\n";
   return rows.str();
 }
 

@@ -94,14 +94,13 @@ void RunPipeline(const RunOptions& o) {
   const std::string located = LocateWeights(o.checkpoint);
   if (!fs::exists(located)) throw Error(Msg() << o.checkpoint << ": weights not found (give --checkpoint)");
   const std::map<std::string, std::string> weights = {{o.checkpoint, DigestFile(located)}};
-  stage("infer",
-        {{"checkpoint", o.checkpoint}, {"resolution", o.resolution}, {"feature_scale", o.feature_scale}, {"feature_source", o.feature_source}},
-        &weights, [&] { Infer({o.workspace, o.checkpoint, o.resolution, o.feature_scale, o.feature_source, o.resolution_given}); });
+  const InferOptions infer{o.workspace, o.checkpoint, o.resolution, o.feature_scale, o.feature_source, o.resolution_given};
+  stage("infer", InferParams(infer), &weights, [&] { Infer(infer); });
   if (o.finetune > 0) {
     FinetuneOptions f;
     f.workspace = o.workspace;
     f.steps = o.finetune;
-    stage("finetune", {{"steps", f.steps}, {"lr", f.lr}, {"batch_rays", f.batch_rays}, {"seed", f.seed}}, nullptr, [&] { Finetune(f); });
+    stage("finetune", FinetuneParams(f), nullptr, [&] { Finetune(f); });
   } else if (const auto f = ws.ReadStage("finetune"); f && f->status == "done") {
     std::printf("run: the workspace holds weights fine-tuned for %d steps; render and eval use them\n", f->params.value("steps", 0));
   }

@@ -56,7 +56,7 @@ TEST(BenchTest, EveryConfigurationGetsARowAgainstTheBaseline) {
   std::istringstream csv(ReadFile(dir / "bench/bench.csv"));
   std::string line;
   std::getline(csv, line);
-  EXPECT_EQ(line, "config,psnr,ssim,seconds_per_view,rays_per_second,samples_per_ray,peak_memory_mb,speedup,psnr_change,pareto,cpu_steal");
+  EXPECT_EQ(line, "config,psnr,ssim,seconds_per_view,rays_per_second,samples_per_ray,peak_memory_mb,speedup,psnr_change,pareto,cpu_steal,matmul_gflops,seconds_per_view_at_100_gflops");
   std::vector<std::vector<std::string>> rows;
   while (std::getline(csv, line)) {
     std::vector<std::string> fields;
@@ -77,12 +77,16 @@ TEST(BenchTest, EveryConfigurationGetsARowAgainstTheBaseline) {
   EXPECT_GT(std::stod(rows[2][5]), std::stod(rows[0][5]));
   EXPECT_LE(std::stod(rows[3][5]), 6);
   for (const auto& row : rows) {
-    ASSERT_EQ(row.size(), 11u);
+    ASSERT_EQ(row.size(), 13u);
     EXPECT_NEAR(std::stod(row[8]), std::stod(row[1]) - std::stod(rows[0][1]), 1e-4);
     EXPECT_NEAR(std::stod(row[7]), std::stod(rows[0][3]) / std::stod(row[3]), 1e-3 * std::stod(row[7]));
     const double steal = std::stod(row[10]);
     EXPECT_GE(steal, 0);
     EXPECT_LE(steal, 1);
+    // The calibration: a positive product rate, and the seconds scaled by it to 100 GFLOP/s.
+    const double gflops = std::stod(row[11]);
+    EXPECT_GT(gflops, 0);
+    EXPECT_NEAR(std::stod(row[12]), std::stod(row[3]) * gflops / 100, 1e-3 * std::stod(row[12]));
   }
   EXPECT_TRUE(std::filesystem::exists(dir / "bench/bench.png"));
   EXPECT_NE(ReadFile(dir / "bench/profile.csv").find("view_fusion"), std::string::npos);

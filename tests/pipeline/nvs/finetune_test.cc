@@ -14,6 +14,7 @@
 #include "io/check.h"
 #include "io/scene.h"
 #include "io/workspace.h"
+#include "pipeline/common/stage.h"
 #include "pipeline/eval/protocol.h"
 #include "pipeline/nvs/stage_inputs.h"
 #include "pipeline/render/checkpoint.h"
@@ -41,6 +42,14 @@ TEST(FinetuneTest, FinetuneNeedsTwoViewsAndContinuesWhereItStopped) {
   o.steps = 30;  // more steps continue the same run
   Finetune(o);
   EXPECT_EQ(LoadCheckpoint(tuned).meta["step"], 30);
+  // What `run` compares is what the stage recorded, under the same names.
+  const json recorded = Workspace(f.ws).ReadStage("finetune")->params;
+  const json compared = FinetuneParams(o);
+  for (const auto& [key, value] : compared.items()) EXPECT_EQ(recorded.at(key), value) << key;
+  EXPECT_TRUE(StageUpToDate(Workspace(f.ws), "finetune", FinetuneParams(o), nullptr));
+  o.hold_out = 0.2;
+  EXPECT_FALSE(StageUpToDate(Workspace(f.ws), "finetune", FinetuneParams(o), nullptr));
+  o.hold_out = FinetuneOptions().hold_out;
   const std::string log = ReadFile(fs::path(f.ws) / "model/finetune/train_log.csv");
   EXPECT_NE(log.find("\n30,"), std::string::npos);
   EXPECT_NE(log.find("\n10,"), std::string::npos);

@@ -84,8 +84,13 @@ TEST(InferTest, InfersFeatureScaleReachesTheFeatureMapsAndTheRender) {
 TEST(InferTest, RefusesAGivenResolutionAboveThePhotosSize) {
   Fixture f;
   const Workspace ws(f.ws);
-  Infer({f.ws, f.ckpt});
+  const InferOptions defaults{f.ws, f.ckpt};
+  Infer(defaults);
   EXPECT_EQ(LoadCheckpoint(ws.FeaturesPath()).meta["size"], json::array({32, 24}));
+  // What `run` compares is what the stage recorded, under the same names.
+  const json recorded = ws.ReadStage("infer")->params;
+  const json compared = InferParams(defaults);
+  for (const auto& [key, value] : compared.items()) EXPECT_EQ(recorded.at(key), value) << key;
   const std::string manifest = ReadFile(ws.ManifestPath());
   const std::string features = ReadFile(ws.FeaturesPath());
   InferOptions bigger{f.ws, f.ckpt, 33};
