@@ -5,8 +5,9 @@
 # its TRAIN_COMMAND.sh and training log). The branches that grew the network cannot be averaged with
 # it (grown_20001, features_20001). Two of the five were trained with --composite-background; the
 # mean renders as the first checkpoint does, what a ray leaves transparent black.
-# The branches' checkpoints left the tree when their experiments ended; docs/experiments.md says how
-# to get them back from git (or rerun each branch's TRAIN_COMMAND.sh).
+# The branches' checkpoints left the tree when their experiments ended, and its input and output
+# under examples/weights/default/ later; docs/training.md and docs/experiments.md say how to get
+# them back from git (or rerun each branch's TRAIN_COMMAND.sh).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 e=examples/weights/experiments

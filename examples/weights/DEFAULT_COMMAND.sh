@@ -15,8 +15,8 @@
 # 6000 steps from assembly.ckpt over the assemblies at 200x200 (its own TRAIN_COMMAND.sh); it is not
 # a leg of this one. The copies are the checkpoints as they are (3.5 MB with Adam's state, so that a
 # branch can be trained on from them).
-# The legs' own checkpoints left the tree (docs/experiments.md says how to get them back from git);
-# without them each leg trains again from the copy before it. It trains each leg to its step,
+# The legs' own checkpoints left the tree, and so did the copies but the last (docs/training.md
+# says how to get them back from git); without them each leg trains again from the copy before it. It trains each leg to its step,
 # resuming where it stopped, and refuses if one has trained beyond
 # its step. (The header of a copy made this way records the --steps of the leg's last run, as the
 # shipped ones do; on 2 cores the weights are the same, a step being deterministic for a given

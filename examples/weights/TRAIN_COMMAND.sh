@@ -1,6 +1,8 @@
 #!/usr/bin/env bash
-# The exact command that trains the shipped default weights (examples/weights/default/latest.ckpt).
-# Run from anywhere; rerunning it resumes the run where its checkpoint stopped.
+# The exact command that trained the first run of the default's lineage (its step-20001 weights,
+# examples/weights/default/latest.ckpt until they left the tree: docs/training.md says how to get
+# them back from git). Run from anywhere; rerunning it resumes the run where that checkpoint
+# stopped (without it, it trains afresh).
 #   steps 0-452:  the 12 real training scenes only (beer held back for validation)
 #   steps 452-:   plus 40 procedural scenes from scripts/make_synth_data.sh (synth_forward_000 and
 #                 synth_object_000 held back for validation)

@@ -204,7 +204,7 @@ int DownscaleCommand(const std::vector<std::string>& args) {
 // --net.<field> for every NetworkConfig field.
 void BindNetworkConfig(po::options_description& d, NetworkConfig* config) {
   ForEachConfigField(*config, [&](const char* name, auto& value) {
-    d.add_options()((std::string("net.") + name).c_str(), po::value(&value)->default_value(value), "network config (fresh runs only)");
+    Flags(d).Value((std::string("net.") + name).c_str(), &value, "network config (fresh runs only)");
   });
 }
 

@@ -5,7 +5,10 @@
 // The flags are named as the options' fields and the manifest's params are (render_scale ->
 // --render-scale).
 #include <boost/program_options.hpp>
+#include <iomanip>
+#include <sstream>
 #include <string>
+#include <type_traits>
 #include <vector>
 
 namespace sparsenvs::cli {
@@ -21,7 +24,14 @@ class Flags {
   explicit Flags(po::options_description& d) : d_(d) {}
   template <typename T>
   Flags& Value(const char* flag, T* field, const char* help) {
-    d_.add_options()(flag, po::value(field)->default_value(*field), help);
+    if constexpr (std::is_floating_point_v<T>) {
+      // As written, not to 17 digits: (=0.0005), not (=0.00050000000000000001).
+      std::ostringstream shown;
+      shown << std::setprecision(6) << *field;
+      d_.add_options()(flag, po::value(field)->default_value(*field, shown.str()), help);
+    } else {
+      d_.add_options()(flag, po::value(field)->default_value(*field), help);
+    }
     return *this;
   }
   template <typename T>

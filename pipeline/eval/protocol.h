@@ -25,10 +25,10 @@ constexpr double kDefaultFeatureScale = 2;
 // The shipped weights every command renders with unless told otherwise (relative to the repository):
 // the mean of the shipped run's step-20001 weights and of its five branches with the same network
 // (examples/weights/AVERAGE_COMMAND.sh; docs/experiments.md, "Averaged weights"), grown with a position code for
-// the ray attention and trained on 16000 steps (examples/weights/default/ray_position.ckpt; docs/experiments.md,
-// "Positions on the ray"), then 6000 steps more with 60 procedural assemblies among the scenes
-// (examples/weights/default/assembly.ckpt) and 6000 more with 200 of them rendered at 400x400
-// (examples/weights/DEFAULT_COMMAND.sh; docs/training.md).
+// the ray attention and trained on 16000 steps (docs/experiments.md, "Positions on the ray"), then
+// 6000 steps more with 60 procedural assemblies among the scenes and 6000 more with 200 of them
+// rendered at 400x400 (examples/weights/DEFAULT_COMMAND.sh; docs/training.md, whose lineage says
+// where git keeps the intermediate copies).
 constexpr char kDefaultCheckpoint[] = "examples/weights/default/pixels400_schedule.ckpt";
 
 // Where `cmake --install` puts the default weights, relative to the prefix (the binary is in bin/).

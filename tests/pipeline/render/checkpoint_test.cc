@@ -70,9 +70,14 @@ TEST(CheckpointTest, ConfigFieldsAddedLaterDefaultToWhatOlderWeightsWereTrainedW
   EXPECT_FALSE(ConfigFromJson(j, "c").composite_background);
   j.erase("fusion_dim");  // a field every checkpoint has had
   testing::ExpectError([&] { ConfigFromJson(j, "c.ckpt"); }, "c.ckpt: network config has no 'fusion_dim'");
-  // The shipped weights predate the field: they composite nothing, as they were trained.
-  const Checkpoint shipped = LoadCheckpoint(fs::path(SPARSENVS_SOURCE_DIR) / "examples/weights/default/latest.ckpt");
-  EXPECT_FALSE(shipped.config.composite_background);
+  // The committed default weights were trained to composite nothing, and say so.
+  int shipped = 0;
+  for (const auto& entry : fs::directory_iterator(fs::path(SPARSENVS_SOURCE_DIR) / "examples/weights/default"))
+    if (entry.path().extension() == ".ckpt") {
+      EXPECT_FALSE(LoadCheckpoint(entry.path()).config.composite_background) << entry.path().filename();
+      ++shipped;
+    }
+  EXPECT_EQ(shipped, 1) << "examples/weights/default holds the default checkpoint alone";
 }
 
 }  // namespace

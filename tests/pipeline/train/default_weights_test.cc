@@ -5,8 +5,10 @@
 #include <algorithm>
 #include <fstream>
 #include <optional>
+#include <sstream>
 #include <string>
 
+#include "io/atomic_file.h"
 #include "pipeline/eval/protocol.h"
 #include "pipeline/render/checkpoint.h"
 #include "pipeline/train/average.h"
@@ -17,21 +19,22 @@ namespace sparsenvs {
 namespace {
 namespace fs = std::filesystem;
 
-// The experiment checkpoints the default's lineage passed through left the tree (docs/experiments.md
-// says where git keeps them). Where one is back in its folder, the checks below also compare it
-// tensor for tensor; without it they check what the shipped files' headers record.
+// The experiment checkpoints the default's lineage passed through left the tree, and so did its
+// intermediate copies under examples/weights/default/ (the step-20001 run, its average,
+// ray_position.ckpt, assembly.ckpt; docs/training.md says where git keeps them). Where one is back
+// in its folder, the checks below also compare it tensor for tensor; without it they check what the
+// default's header, the command chain and the committed logs record.
 const fs::path kExperiments = "examples/weights/experiments";
+const fs::path kDefaultDir = "examples/weights/default";
 
 std::optional<Checkpoint> LoadIfPresent(const fs::path& path) {
   if (!fs::exists(path)) return std::nullopt;
   return LoadCheckpoint(path);
 }
 
-TEST(DefaultWeightsTest, TheShippedAverageIsTheMeanOfTheCheckpointsItNames) {
-  // examples/weights/AVERAGE_COMMAND.sh wrote it from the step-20001 run and five branches of it.
+// examples/weights/AVERAGE_COMMAND.sh wrote averaged.ckpt from the step-20001 run and five branches of it.
+void ExpectTheMeanOfTheCheckpointsItNames(const Checkpoint& shipped, const Checkpoint& start) {
   const fs::path root(SPARSENVS_SOURCE_DIR);
-  const Checkpoint shipped = LoadCheckpoint(root / "examples/weights/default/averaged.ckpt");
-  const Checkpoint start = LoadCheckpoint(root / "examples/weights/default/latest.ckpt");
   const nlohmann::json& from = shipped.meta.at("averaged_from");
   ASSERT_GE(from.size(), 2u);
   EXPECT_EQ(from[0].at("file"), "examples/weights/default/latest.ckpt");
@@ -85,36 +88,69 @@ void ExpectCopyOfBranch(const Checkpoint& copy, const std::string& branch, int s
   for (const auto& [name, tensor] : from->tensors) EXPECT_TRUE(torch::equal(tensor, copy.tensors.at(name))) << name;
 }
 
-TEST(DefaultWeightsTest, TheRayPositionWeightsAreTheirBranchOfTheAverageAtItsStep) {
-  // examples/weights/DEFAULT_COMMAND.sh: the averaged weights grown with a 6-frequency position code,
-  // trained 6005 steps by one branch, on to 16000 by a copy of it, and copied.
-  const fs::path root(SPARSENVS_SOURCE_DIR);
-  const Checkpoint ray_position = LoadCheckpoint(root / "examples/weights/default/ray_position.ckpt");
-  const Checkpoint averaged = LoadCheckpoint(root / "examples/weights/default/averaged.ckpt");
-  Growth growth;
-  growth.ray_position_frequencies = 6;
-  EXPECT_EQ(ConfigToJson(ray_position.config), ConfigToJson(GrownConfig(averaged.config, growth, "averaged.ckpt")));
-  ExpectCopyOfBranch(ray_position, "ray_position_long", 16000);
-}
-
-// Whether `copy` is `branch`'s checkpoint at `step`, trained from `init` with its network unchanged.
-void ExpectLegOfDefaultCommand(const fs::path& copy, const std::string& init, const std::string& branch, int step) {
-  const fs::path root(SPARSENVS_SOURCE_DIR);
-  const Checkpoint shipped = LoadCheckpoint(root / copy);
-  EXPECT_EQ(ConfigToJson(shipped.config), ConfigToJson(LoadCheckpoint(root / init).config));
-  EXPECT_EQ(shipped.meta.at("options").at("init"), init);
-  ExpectCopyOfBranch(shipped, branch, step);
-}
-
-TEST(DefaultWeightsTest, TheAssemblyWeightsAreTheirBranchOfTheRayPositionWeightsAtTheEndOfItsSchedule) {
-  // DEFAULT_COMMAND.sh's third leg: 6000 steps from ray_position.ckpt with 60 assemblies.
-  ExpectLegOfDefaultCommand("examples/weights/default/assembly.ckpt", "examples/weights/default/ray_position.ckpt",
-                            "assembly", 6000);
+// Whether `copy` is `branch`'s checkpoint at `step`, trained from `init` (where that copy is in the
+// tree: with its network unchanged).
+void ExpectLegOfDefaultCommand(const Checkpoint& copy, const std::string& init, const std::string& branch, int step) {
+  EXPECT_EQ(copy.meta.at("options").at("init"), init);
+  if (const std::optional<Checkpoint> start = LoadIfPresent(fs::path(SPARSENVS_SOURCE_DIR) / init))
+    EXPECT_EQ(ConfigToJson(copy.config), ConfigToJson(start->config));
+  ExpectCopyOfBranch(copy, branch, step);
 }
 
 TEST(DefaultWeightsTest, TheDefaultWeightsAreThePixels400ScheduleBranchOfTheAssemblyWeightsAtTheEndOfItsSchedule) {
   // DEFAULT_COMMAND.sh's last leg: 6000 steps from assembly.ckpt with 200 assemblies at 400x400.
-  ExpectLegOfDefaultCommand(kDefaultCheckpoint, "examples/weights/default/assembly.ckpt", "pixels400_schedule", 6000);
+  ExpectLegOfDefaultCommand(LoadCheckpoint(LocateWeights(kDefaultCheckpoint)), (kDefaultDir / "assembly.ckpt").string(),
+                            "pixels400_schedule", 6000);
+}
+
+// The legs of examples/weights/DEFAULT_COMMAND.sh, in order: `leg DIR STEP [COPY]`.
+struct Leg {
+  std::string dir, copy;
+  int step = 0;
+};
+std::vector<Leg> DefaultCommandLegs() {
+  std::ifstream in(fs::path(SPARSENVS_SOURCE_DIR) / "examples/weights/DEFAULT_COMMAND.sh");
+  std::vector<Leg> legs;
+  for (std::string line; std::getline(in, line);) {
+    if (line.rfind("leg ", 0) != 0) continue;
+    std::istringstream words(line.substr(4));
+    Leg leg;
+    words >> leg.dir >> leg.step >> leg.copy;
+    legs.push_back(leg);
+  }
+  return legs;
+}
+
+TEST(DefaultWeightsTest, EachLegOfTheDefaultCommandTrainsOnFromTheCopyTheLegBeforeMade) {
+  const fs::path root(SPARSENVS_SOURCE_DIR);
+  const std::vector<Leg> legs = DefaultCommandLegs();
+  ASSERT_EQ(legs.size(), 4u);
+  EXPECT_EQ(fs::path(legs.back().dir).filename(), "pixels400_schedule");
+  EXPECT_EQ(kDefaultDir / legs.back().copy, fs::path(kDefaultCheckpoint)) << "the last leg's copy is the default";
+  std::string previous_copy;
+  for (const Leg& leg : legs) {
+    const std::string command = ReadFile(root / leg.dir / "TRAIN_COMMAND.sh");
+    if (!previous_copy.empty()) {
+      const std::string init = (kDefaultDir / previous_copy).string();
+      EXPECT_NE(command.find(init), std::string::npos) << leg.dir << "/TRAIN_COMMAND.sh does not train on from " << init;
+    }
+    if (leg.copy.empty()) continue;
+    previous_copy = leg.copy;
+    // Where the copy is in the tree, it is the leg's checkpoint at its step.
+    if (const std::optional<Checkpoint> copy = LoadIfPresent(root / kDefaultDir / leg.copy))
+      ExpectCopyOfBranch(*copy, fs::path(leg.dir).filename().string(), leg.step);
+  }
+  // The first leg grows the average with a 6-frequency position code; with the average and the
+  // copy back in the tree, their networks say so, and the average is the mean of what it names.
+  const std::optional<Checkpoint> averaged = LoadIfPresent(root / kDefaultDir / "averaged.ckpt");
+  const std::optional<Checkpoint> ray_position = LoadIfPresent(root / kDefaultDir / "ray_position.ckpt");
+  if (averaged && ray_position) {
+    Growth growth;
+    growth.ray_position_frequencies = 6;
+    EXPECT_EQ(ConfigToJson(ray_position->config), ConfigToJson(GrownConfig(averaged->config, growth, "averaged.ckpt")));
+  }
+  if (const std::optional<Checkpoint> start = LoadIfPresent(root / kDefaultDir / "latest.ckpt"); averaged && start)
+    ExpectTheMeanOfTheCheckpointsItNames(*averaged, *start);
 }
 
 }  // namespace
