@@ -586,7 +586,7 @@ constexpr char kBenchSummary[] =
     "Speed against error: the evaluation protocol's first --views test views under the baseline (the checkpoint's "
     "samples, exact savings on, approximations off) and under each --sweep / --config, in one process. Keys: coarse, "
     "fine, views, feature_scale, render_scale, skip_unseen, reuse_coarse, empty_ray, termination, threads, chunk, mirror, surface, "
-    "surface_context, surface_scale, surface_mass, surface_margin, bf16. Writes bench.csv (with speed-up and PSNR change against the "
+    "surface_context, surface_scale, surface_mass, surface_margin, surface_empty, bf16. Writes bench.csv (with speed-up and PSNR change against the "
     "baseline, and the matmul GFLOP/s measured before each configuration, with its seconds scaled to a 100 GFLOP/s machine), "
     "bench.png and profile.csv.";
 int BenchCommand(const std::vector<std::string>& args) {

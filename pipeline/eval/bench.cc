@@ -26,7 +26,7 @@ namespace {
 
 const char* const kKeys[] = {"coarse", "fine", "views", "feature_scale", "render_scale", "skip_unseen",
                              "reuse_coarse", "empty_ray", "termination", "threads", "chunk", "mirror",
-                             "surface", "surface_context", "surface_scale", "surface_mass", "surface_margin", "bf16"};
+                             "surface", "surface_context", "surface_scale", "surface_mass", "surface_margin", "surface_empty", "bf16"};
 
 std::vector<std::string> SplitOn(const std::string& text, char separator) {
   std::vector<std::string> parts;
@@ -65,6 +65,7 @@ void Apply(const std::string& key, const std::string& value, ProtocolConfig* c) 
   else if (key == "surface_scale" && v > 0 && v < 1) c->guide.scale = v;
   else if (key == "surface_mass" && v > 0 && v < 1) c->guide.mass = v;
   else if (key == "surface_margin" && v >= 0) c->guide.margin = v;
+  else if (key == "surface_empty" && (v == 0 || v == 1)) c->guide.render_empty = v == 1;
   else if (key == "bf16" && (v == 0 || v == 1)) c->render.bf16 = v == 1;
   else throw Error(Msg() << "bench: " << key << "=" << value << " is not a valid setting");
 }

@@ -27,6 +27,7 @@ void EvalOptions::Check() const {
   if (!(render_scale > 0 && render_scale <= 1)) throw Error("--render-scale must be in (0, 1]");
   if (!(feature_scale > 0 && feature_scale <= 4)) throw Error("--feature-scale must be in (0, 4]");
   CheckSurfaceSampling(surface_samples, surface_context, surface_scale);
+  CheckSampleCounts(coarse_samples, fine_samples);
 }
 
 EvalSummary Evaluate(const EvalOptions& o) {

@@ -39,6 +39,7 @@ void RenderStageOptions::Check() const {
   if (!cameras.empty()) CamerasFolderName(*this);
   CheckPathKind(path);
   CheckSurfaceSampling(surface_samples, surface_context, surface_scale);
+  CheckSampleCounts(coarse_samples, fine_samples);
   if (!(orbit_radius >= 0)) throw Error("--orbit-radius must be >= 0 (0: the cameras' mean distance)");
   if (depth_format != "none" && depth_format != "png16" && depth_format != "npy" && depth_format != "pfm")
     throw Error(Msg() << "--depth-format must be none, png16, npy or pfm, not '" << depth_format << "'");

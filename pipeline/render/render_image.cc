@@ -38,6 +38,11 @@ void AverageWithMirrored(RenderedImage* straight, const RenderedImage& mirrored)
   straight->samples_per_ray = 0.5 * (straight->samples_per_ray + mirrored.samples_per_ray);
 }
 
+void CheckSampleCounts(int coarse, int fine) {
+  if (coarse < 0 || coarse == 1) throw Error(Msg() << "--coarse-samples must be 0 (the weights') or at least 2, got " << coarse);
+  if (fine < -1) throw Error(Msg() << "--fine-samples must be -1 (the weights'), 0 (no fine pass) or more, got " << fine);
+}
+
 void CheckSurfaceSampling(int samples, int context, double scale) {
   if (samples < 0 || context < 0) throw Error("--surface-samples and --surface-context must be >= 0");
   if (samples == 0 && context > 0) throw Error("--surface-context needs --surface-samples > 0");
@@ -229,17 +234,32 @@ RenderedImage RenderGuided(Network& network, const SourceViews& views, const Cam
   const torch::Tensor index = any_surface.view({-1}).nonzero().squeeze(1);
   const PixelResults full = RenderPixels(network, views, camera, AllPixels(width, height).index_select(0, index), lo.view({-1}).index_select(0, index),
                                          hi.view({-1}).index_select(0, index), near, far, options, chunk_rays, full_progress);
-  const int64_t* at = index.data_ptr<int64_t>();
-  const auto rgb = full.rgb.accessor<float, 2>();
-  const auto depth = full.depth.accessor<float, 1>(), opacity = full.opacity.accessor<float, 1>();
-  for (int64_t k = 0; k < index.size(0); ++k) {
-    const int row = static_cast<int>(at[k] / width), col = static_cast<int>(at[k] % width);
-    image.rgb.at<cv::Vec3f>(row, col) = cv::Vec3f(rgb[k][0], rgb[k][1], rgb[k][2]);
-    image.depth.at<float>(row, col) = depth[k];
-    image.opacity.at<float>(row, col) = opacity[k];
-  }
+  auto paste = [&](const torch::Tensor& where, const PixelResults& r) {
+    const int64_t* at = where.data_ptr<int64_t>();
+    const auto rgb = r.rgb.accessor<float, 2>();
+    const auto depth = r.depth.accessor<float, 1>(), opacity = r.opacity.accessor<float, 1>();
+    for (int64_t k = 0; k < where.size(0); ++k) {
+      const int row = static_cast<int>(at[k] / width), col = static_cast<int>(at[k] % width);
+      image.rgb.at<cv::Vec3f>(row, col) = cv::Vec3f(rgb[k][0], rgb[k][1], rgb[k][2]);
+      image.depth.at<float>(row, col) = depth[k];
+      image.opacity.at<float>(row, col) = opacity[k];
+    }
+  };
+  paste(index, full);
   const double pixels = static_cast<double>(width) * height;
-  image.samples_per_ray = (low.samples_per_ray * lw * lh + full.samples_per_ray * static_cast<double>(index.size(0))) / pixels;
+  double samples = low.samples_per_ray * lw * lh + full.samples_per_ray * static_cast<double>(index.size(0));
+  if (guide.render_empty && options.surface_context > 0) {
+    const torch::Tensor empty = any_surface.logical_not().view({-1}).nonzero().squeeze(1);
+    RenderOptions context = options;
+    context.surface_samples = 0;
+    context.coarse_samples = options.surface_context;
+    context.fine_samples = 0;
+    const PixelResults r = RenderPixels(network, views, camera, AllPixels(width, height).index_select(0, empty), {}, {}, near, far, context,
+                                        chunk_rays, {});
+    paste(empty, r);
+    samples += r.samples_per_ray * static_cast<double>(empty.size(0));
+  }
+  image.samples_per_ray = samples / pixels;
   image.guided_share = static_cast<double>(index.size(0)) / pixels;
   return image;
 }

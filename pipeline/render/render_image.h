@@ -22,12 +22,18 @@ struct SurfaceGuide {
   double mass = 0.02;          // its interval leaves out this share of each ray's weight
   double margin = 0.1;         // widened by this share of its width (+ margin x 1 % of far - near) on each side
   double empty_opacity = 0.05; // low-resolution rays below this opacity hold no surface
+  // A pixel whose four low-resolution neighbours are all empty: false, their interpolated result;
+  // true, rendered with the surface_context samples over its whole ray (no fine pass), so that
+  // parts thinner than the grid's spacing that no low-resolution ray hit are not lost.
+  bool render_empty = false;
 };
 
 // Rays are rendered in tiles of `chunk_rays`, fewer when the tile would not fit in half of the
 // free memory (a notice says so), halved again when an allocation fails anyway.
 // Throws sparsenvs::Error for negative counts, context without surface samples, or a scale outside (0, 1).
 void CheckSurfaceSampling(int samples, int context, double scale);
+// Throws sparsenvs::Error for a coarse count other than 0 (the weights') or >= 2, or a fine count below -1 (the weights').
+void CheckSampleCounts(int coarse, int fine);
 
 // With options.surface_samples > 0, pixels are sampled only where `guide`'s low-resolution pass puts
 // the surface (RenderGuided in render_image.cc).

@@ -397,11 +397,30 @@ TEST(SurfaceSamplingTest, IntervalsAndGuidedRendersReproduceThePlainRenders) {
     EXPECT_LT(cv::norm(guided.depth, reference.depth, cv::NORM_INF), 1e-5);
     EXPECT_DOUBLE_EQ(guided.guided_share, 1.0);
     EXPECT_GT(reference.rgb.at<cv::Vec3f>(5, 6)[0], 0) << "not an empty image";
+
+    // No low-resolution ray holds a surface: each pixel takes the grid's interpolated result, or
+    // with render_empty its own render from the context samples alone, the coarse-only render.
+    SurfaceGuide none = guide;
+    none.empty_opacity = 2;
+    RenderOptions context = surface;
+    context.surface_context = 10;
+    const RenderedImage interpolated = RenderImage(f.network, f.sources, camera, width, height, near, far, context, 16, {}, none);
+    EXPECT_DOUBLE_EQ(interpolated.guided_share, 0.0);
+    EXPECT_GT(cv::norm(interpolated.rgb, reference.rgb, cv::NORM_INF), 1e-3) << "the grid's interpolation is not the full render";
+    none.render_empty = true;
+    const RenderedImage rendered = RenderImage(f.network, f.sources, camera, width, height, near, far, context, 16, {}, none);
+    EXPECT_LT(cv::norm(rendered.rgb, reference.rgb, cv::NORM_INF), 1e-6);
+    EXPECT_LT(cv::norm(rendered.depth, reference.depth, cv::NORM_INF), 1e-5);
   }
   testing::ExpectError([] { CheckSurfaceSampling(-1, 0, 0.25); }, "--surface-samples");
   testing::ExpectError([] { CheckSurfaceSampling(0, 8, 0.25); }, "--surface-context needs");
   testing::ExpectError([] { CheckSurfaceSampling(16, 0, 1); }, "--surface-scale");
   CheckSurfaceSampling(24, 8, 0.25);
+  testing::ExpectError([] { CheckSampleCounts(1, -1); }, "--coarse-samples must be 0 (the weights') or at least 2, got 1");
+  testing::ExpectError([] { CheckSampleCounts(-3, -1); }, "--coarse-samples");
+  testing::ExpectError([] { CheckSampleCounts(0, -2); }, "--fine-samples must be -1");
+  CheckSampleCounts(0, -1);
+  CheckSampleCounts(16, 0);
 }
 
 }  // namespace

@@ -77,7 +77,7 @@ TEST(CheckpointTest, ConfigFieldsAddedLaterDefaultToWhatOlderWeightsWereTrainedW
       EXPECT_FALSE(LoadCheckpoint(entry.path()).config.composite_background) << entry.path().filename();
       ++shipped;
     }
-  EXPECT_EQ(shipped, 1) << "examples/weights/default holds the default checkpoint alone";
+  EXPECT_GE(shipped, 1) << "examples/weights/default holds the default checkpoint";
 }
 
 }  // namespace

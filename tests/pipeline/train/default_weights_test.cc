@@ -92,8 +92,9 @@ void ExpectCopyOfBranch(const Checkpoint& copy, const std::string& branch, int s
 // tree: with its network unchanged).
 void ExpectLegOfDefaultCommand(const Checkpoint& copy, const std::string& init, const std::string& branch, int step) {
   EXPECT_EQ(copy.meta.at("options").at("init"), init);
-  if (const std::optional<Checkpoint> start = LoadIfPresent(fs::path(SPARSENVS_SOURCE_DIR) / init))
+  if (const std::optional<Checkpoint> start = LoadIfPresent(fs::path(SPARSENVS_SOURCE_DIR) / init)) {
     EXPECT_EQ(ConfigToJson(copy.config), ConfigToJson(start->config));
+  }
   ExpectCopyOfBranch(copy, branch, step);
 }
 
@@ -137,8 +138,9 @@ TEST(DefaultWeightsTest, EachLegOfTheDefaultCommandTrainsOnFromTheCopyTheLegBefo
     if (leg.copy.empty()) continue;
     previous_copy = leg.copy;
     // Where the copy is in the tree, it is the leg's checkpoint at its step.
-    if (const std::optional<Checkpoint> copy = LoadIfPresent(root / kDefaultDir / leg.copy))
+    if (const std::optional<Checkpoint> copy = LoadIfPresent(root / kDefaultDir / leg.copy)) {
       ExpectCopyOfBranch(*copy, fs::path(leg.dir).filename().string(), leg.step);
+    }
   }
   // The first leg grows the average with a 6-frequency position code; with the average and the
   // copy back in the tree, their networks say so, and the average is the mean of what it names.
@@ -149,8 +151,9 @@ TEST(DefaultWeightsTest, EachLegOfTheDefaultCommandTrainsOnFromTheCopyTheLegBefo
     growth.ray_position_frequencies = 6;
     EXPECT_EQ(ConfigToJson(ray_position->config), ConfigToJson(GrownConfig(averaged->config, growth, "averaged.ckpt")));
   }
-  if (const std::optional<Checkpoint> start = LoadIfPresent(root / kDefaultDir / "latest.ckpt"); averaged && start)
+  if (const std::optional<Checkpoint> start = LoadIfPresent(root / kDefaultDir / "latest.ckpt"); averaged && start) {
     ExpectTheMeanOfTheCheckpointsItNames(*averaged, *start);
+  }
 }
 
 }  // namespace
