@@ -521,6 +521,7 @@ int RenderStageCommand(const std::vector<std::string>& args) {
         AddSamples(d, &o->coarse_samples, &o->fine_samples);
         AddSurfaceSampling(d, &o->surface_samples, &o->surface_context, &o->surface_scale);
         AddCameraPath(d, &o->path_frames, &o->path_size, &o->video, &o->path, &o->orbit_radius);
+        Flags(d).Value("path-render-scale", &o->path_render_scale, "the camera path's rays at this fraction of the frame size, upsampled");
         Flags(d)
             .Optional("cameras", &o->cameras,
                 "render these cameras instead (transforms.json, nerfstudio camera_path.json or cameras.json; poses in the frame "
@@ -574,6 +575,7 @@ int RunPipelineCommand(const std::vector<std::string>& args) {
         AddEncoding(d, &o->resolution, &o->resolution_given, &o->feature_scale, &o->feature_source);
         AddRays(d, &o->render_scale, &o->mirror_average, nullptr);
         AddCameraPath(d, &o->path_frames, &o->path_size, &o->video, &o->path, &o->orbit_radius);
+        Flags(d).Value("path-render-scale", &o->path_render_scale, "the camera path's rays at this fraction of the frame size, upsampled");
       },
       [](const RunOptions& o) {
         JsonOutput json(o.json);

@@ -15,7 +15,9 @@ struct EvalOptions {
   int max_views = 0;       // 0: every test view of the protocol; N: the first N (a quick look, not the protocol)
   int coarse_samples = 0;  // 0: the checkpoint's
   int fine_samples = -1;   // -1: the checkpoint's
-  int surface_samples = 0, surface_context = 0;  // > 0: sampling where the surface is (RenderOptions, RenderImage)
+  // Sampling where the surface is (RenderOptions, RenderImage), as `render` samples; 0: off, the
+  // checkpoint's coarse + fine samples.
+  int surface_samples = 24, surface_context = 16;
   double surface_scale = 0.25;                   // SurfaceGuide::scale
   double render_scale = 1;  // rays at this fraction of the resolution, upsampled before scoring (not the protocol when < 1)
   double feature_scale = kDefaultFeatureScale;  // sources encoded at this multiple of their size (the images scored stay the protocol's)

@@ -33,6 +33,7 @@ void CheckVideoFormat(const std::string& video) {
 void RenderStageOptions::Check() const {
   if (workspace.empty()) throw Error("missing --workspace");
   if (!(render_scale > 0 && render_scale <= 1)) throw Error("--render-scale must be in (0, 1]");
+  if (!(path_render_scale > 0 && path_render_scale <= 1)) throw Error("--path-render-scale must be in (0, 1]");
   if (termination < 0 || termination >= 1) throw Error("--termination must be in [0, 1)");
   if (path_frames < 0 || path_size < 16 || chunk_rays < 1) throw Error("--path-frames >= 0, --path-size >= 16 and --chunk-rays >= 1");
   CheckVideoFormat(video);
@@ -62,7 +63,7 @@ std::string CamerasFolderName(const RenderStageOptions& o) {
 json RenderParams(const RenderStageOptions& o, const std::string& weights_digest) {
   json p = {{"weights_digest", weights_digest}, {"render_scale", o.render_scale}, {"termination", o.termination},
             {"coarse_samples", o.coarse_samples}, {"fine_samples", o.fine_samples}, {"path_frames", o.path_frames},
-            {"path_size", o.path_size}, {"video", o.video}};
+            {"path_size", o.path_size}, {"path_render_scale", o.path_render_scale}, {"video", o.video}};
   if (o.mirror_average) p["mirror_average"] = true;
   if (o.depth_format != "none") p["depth_format"] = o.depth_format;
   if (o.depth_format != "none" || o.point_cloud) p["depth_units"] = o.depth_units;
@@ -250,7 +251,7 @@ std::string EncodeVideo(const std::string& format, const std::vector<cv::Mat>& f
   return stem + ".gif";
 }
 
-// The camera path's frames (rays at render_scale of the frame size, upsampled, as for the stills)
+// The camera path's frames (rays at path_render_scale of the frame size, upsampled)
 // into `staged`, and their video; returns the video's file name.
 std::string RenderCameraPath(const RenderStageOptions& o, RenderSetup& r, const fs::path& staged) {
   fs::create_directories(renders_layout::Frames(staged));
@@ -259,8 +260,8 @@ std::string RenderCameraPath(const RenderStageOptions& o, RenderSetup& r, const 
   const double scale = static_cast<double>(o.path_size) / std::max(r.scene.width(), r.scene.height());
   const int width = std::max(2, 2 * static_cast<int>(std::lround(r.scene.width() * scale / 2)));  // even sizes for H.264
   const int height = std::max(2, 2 * static_cast<int>(std::lround(r.scene.height() * scale / 2)));
-  const int rw = std::max(2, static_cast<int>(std::lround(width * o.render_scale)));
-  const int rh = std::max(2, static_cast<int>(std::lround(height * o.render_scale)));
+  const int rw = std::max(2, static_cast<int>(std::lround(width * o.path_render_scale)));
+  const int rh = std::max(2, static_cast<int>(std::lround(height * o.path_render_scale)));
   const Camera camera = first.camera.Scaled(rw, rh);
   // The path as nerfstudio's camera_path.json, at the frames' size, for editing and rendering again.
   {

@@ -9,9 +9,13 @@ struct RenderStageOptions {
   std::string workspace;
   int coarse_samples = 0;    // 0: the weights'
   int fine_samples = -1;     // -1: the weights'
-  int surface_samples = 0, surface_context = 0;  // > 0: sampling where the surface is (RenderImage)
+  // Sampling where the surface is (RenderImage; 0: off, the weights' coarse + fine samples): 24 in
+  // each pixel's interval and 16 over its ray, within 0.1 dB of full sampling on the validation
+  // scenes and on fern and lego at 1.7-1.8x the speed (docs/benchmarks.md).
+  int surface_samples = 24, surface_context = 16;
   double surface_scale = 0.25;                   // SurfaceGuide::scale
-  double render_scale = 0.5; // rays cast at this fraction of the working resolution, upsampled (see bench)
+  double render_scale = 1;   // rays cast at this fraction of the working resolution, upsampled (see bench)
+  double path_render_scale = 0.5;  // the camera path's rays, a fraction of the frame size (small frames in motion)
   double termination = 1e-4; // early ray termination threshold in the fine pass (0: off)
   int path_frames = 30;      // camera-path video frames (0: no video)
   int path_size = 256;       // longest side of the video frames

@@ -107,6 +107,7 @@ void RunPipeline(const RunOptions& o) {
   RenderStageOptions r;
   r.workspace = o.workspace;
   r.render_scale = o.render_scale;
+  r.path_render_scale = o.path_render_scale;
   r.path_frames = o.path_frames;
   r.path_size = o.path_size;
   r.path = o.path;

@@ -17,7 +17,8 @@ struct RunOptions {
   bool resolution_given = false;  // InferOptions::resolution_given
   double feature_scale = kDefaultFeatureScale;
   std::string feature_source = "working";
-  double render_scale = 0.5;
+  double render_scale = 1;
+  double path_render_scale = 0.5;
   int path_frames = 30;
   int path_size = 256;
   std::string path = "auto";  // RenderStageOptions::path

@@ -61,6 +61,8 @@ TEST(RenderStageTest, MirrorAverageMeansThePlainAndTheMirroredWorkspacesRenders)
 
   RenderStageOptions r;
   r.render_scale = 1;
+  r.path_render_scale = 1;
+  r.surface_samples = r.surface_context = 0;  // the weights' samples, as the frames are rendered by hand below
   r.path_frames = 2;
   r.path_size = 32;
   auto render = [&](const std::string& workspace, bool mirror_average) {
