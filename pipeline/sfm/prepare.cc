@@ -92,6 +92,42 @@ void Summarize(const ColmapModel& model, const std::vector<fs::path>& photos, Pr
     if (!placed.count(p.filename().string())) s->unregistered.push_back(p.filename().string());
 }
 
+// The photos COLMAP reads: the given folder when every photo is upright and small enough, else
+// upright copies downscaled to max_image_size into `copies` (EXIF kept, so that the focal prior holds).
+struct ColmapInput {
+  fs::path folder;
+  std::vector<fs::path> photos;
+  bool as_they_are = true;
+};
+ColmapInput PhotosForColmap(const PrepareOptions& o, const std::vector<fs::path>& photos, const fs::path& copies) {
+  ColmapInput in{o.images, photos, true};
+  in.as_they_are = std::all_of(photos.begin(), photos.end(), [&](const fs::path& p) {
+    const cv::Size s = ReadImageSize(p, ImageCheck::kHeader);
+    return std::max(s.width, s.height) <= o.max_image_size && ReadExif(p).orientation == 1;
+  });
+  if (!in.as_they_are) {
+    in.folder = copies;
+    DownscaleOptions downscale;
+    downscale.images = o.images;
+    downscale.out = copies.string();
+    downscale.max_size = o.max_image_size;
+    in.photos = DownscalePhotos(downscale);
+  }
+  return in;
+}
+
+// The mapper may build several models (sparse/0, 1, ...); the scene is the one with most photos
+// (*model gets it). Empty when there is none.
+fs::path LargestModel(const fs::path& models, ColmapModel* model) {
+  fs::path best;
+  for (const auto& entry : fs::directory_iterator(models)) {
+    if (!fs::exists(entry.path() / "cameras.bin")) continue;
+    ColmapModel m = ReadColmapModel(entry.path());
+    if (m.images.size() > model->images.size()) best = entry.path(), *model = std::move(m);
+  }
+  return best;
+}
+
 }  // namespace
 
 PrepareSummary Prepare(const PrepareOptions& o) {
@@ -108,22 +144,10 @@ PrepareSummary Prepare(const PrepareOptions& o) {
   fs::create_directories(out.parent_path());
   StagedFolder staged{MakeStagingDirectory(out)};
   const fs::path colmap = staged.path / "colmap", models = colmap / "sparse";
-  // COLMAP reads the photos as they are when they are upright and small enough; otherwise upright
-  // copies downscaled to max_image_size (EXIF kept, so that the focal prior holds).
-  fs::path input = o.images;
-  std::vector<fs::path> used = photos;
-  const bool as_they_are = std::all_of(photos.begin(), photos.end(), [&](const fs::path& p) {
-    const cv::Size s = ReadImageSize(p, ImageCheck::kHeader);
-    return std::max(s.width, s.height) <= o.max_image_size && ReadExif(p).orientation == 1;
-  });
-  if (!as_they_are) {
-    input = staged.path / "input";
-    DownscaleOptions downscale;
-    downscale.images = o.images;
-    downscale.out = input.string();
-    downscale.max_size = o.max_image_size;
-    used = DownscalePhotos(downscale);
-  }
+  const ColmapInput colmap_input = PhotosForColmap(o, photos, staged.path / "input");
+  const fs::path& input = colmap_input.folder;
+  const std::vector<fs::path>& used = colmap_input.photos;
+  const bool as_they_are = colmap_input.as_they_are;
   const cv::Size used_size = ReadImageSize(used.front(), ImageCheck::kHeader);
   const FocalPriorEstimate prior = EstimateFocalPrior(o.focal_px, used.front(), used_size, "prepare");
   summary.focal_source = prior.source;
@@ -159,14 +183,8 @@ PrepareSummary Prepare(const PrepareOptions& o) {
     const std::string reason = MapperReason(colmap_layout::Log(colmap, "mapper"));
     return refuse("COLMAP's mapper registered no photos" + (reason.empty() ? "" : " (" + reason + ")"));
   }
-  // The mapper may build several models (sparse/0, 1, ...); the scene is the one with most photos.
-  fs::path best;
   ColmapModel best_model;
-  for (const auto& entry : fs::directory_iterator(models)) {
-    if (!fs::exists(entry.path() / "cameras.bin")) continue;
-    ColmapModel model = ReadColmapModel(entry.path());
-    if (model.images.size() > best_model.images.size()) best = entry.path(), best_model = std::move(model);
-  }
+  const fs::path best = LargestModel(models, &best_model);
   if (best.empty()) return refuse("COLMAP's mapper registered no photos");
   Summarize(best_model, photos, &summary);
   if (summary.registered < o.min_registered * summary.photos) {
