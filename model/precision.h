@@ -2,7 +2,9 @@
 // Matrix products in bfloat16 (CPU autocast) for inference. On CPUs with AVX-512 BF16, LibTorch's
 // bf16 products run on oneDNN at several times the float rate for the network's small (D = 32)
 // layers; everything that is not a listed product (softmax, sums, the volume rendering) stays in
-// the precision of its inputs, and the renderer composites in float.
+// the precision of its inputs, and the renderer composites in float. Measured here, the casts and
+// the bf16 layer norms cost more than the products save, and colours move (docs/benchmarks.md,
+// "bf16 matrix products"): a switch of `bench`, off.
 #include <torch/torch.h>
 
 namespace sparsenvs {

@@ -7,8 +7,9 @@
 
 namespace sparsenvs {
 
-// q, k, v: [B,T,H,dh] (float or double, CPU; bf16 is computed in float and returned as float); ignore: [B,T] bool (true: key not attended to) or
-// undefined; every item must keep at least one key. -> [B,T,H,dh]. Differentiable in q, k, v.
+// q, k, v: [B,T,H,dh] (float or double, CPU; bf16 is computed in float and returned as float);
+// ignore: [B,T] bool (true: key not attended to) or undefined; every item must keep at least one
+// key. -> [B,T,H,dh]. Differentiable in q, k, v.
 torch::Tensor SmallAttention(const torch::Tensor& q, const torch::Tensor& k, const torch::Tensor& v, const torch::Tensor& ignore);
 
 }  // namespace sparsenvs
