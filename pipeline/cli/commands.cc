@@ -51,7 +51,7 @@ struct HasWorkspace<T, std::void_t<decltype(std::declval<T>().workspace)>> : std
 // Parses `args` into `options` through `bind`, handles --help, runs options.Check(), then `run`.
 // User errors become one line on stderr and exit status 1; bad usage exits with 2.
 template <typename Options, typename Bind, typename Run>
-int RunCommand(const char* name, const char* summary, const std::vector<std::string>& args, Bind bind, Run run) {
+int RunCommand(const char* name, const std::string& summary, const std::vector<std::string>& args, Bind bind, Run run) {
   Options options;
   po::options_description desc("Options");
   desc.add_options()("help,h", "show this help");
@@ -584,16 +584,16 @@ int RunPipelineCommand(const std::vector<std::string>& args) {
       });
 }
 
-constexpr char kBenchSummary[] =
-    "Speed against error: the evaluation protocol's first --views test views under the baseline (the checkpoint's "
-    "samples, exact savings on, approximations off) and under each --sweep / --config, in one process. Keys: coarse, "
-    "fine, views, feature_scale, render_scale, skip_unseen, reuse_coarse, empty_ray, termination, threads, chunk, mirror, surface, "
-    "surface_context, surface_scale, surface_mass, surface_margin, surface_empty, bf16. Writes bench.csv (with speed-up and PSNR change against the "
-    "baseline, and the matmul GFLOP/s measured before each configuration, with its seconds scaled to a 100 GFLOP/s machine), "
-    "bench.png and profile.csv.";
+std::string BenchSummary() {
+  return "Speed against error: the evaluation protocol's first --views test views under the baseline (the checkpoint's "
+         "samples, exact savings on, approximations off) and under each --sweep / --config, in one process. Writes "
+         "bench.csv (with speed-up and PSNR change against the baseline, and the matmul GFLOP/s measured before each "
+         "configuration, with its seconds scaled to a 100 GFLOP/s machine), bench.png and profile.csv. Keys:" +
+         BenchKeysHelp();
+}
 int BenchCommand(const std::vector<std::string>& args) {
   return RunCommand<BenchOptions>(
-      "bench", kBenchSummary, args,
+      "bench", BenchSummary(), args,
       [](po::options_description& d, BenchOptions* o) {
         Flags(d)
             .Required("scene", &o->scene, "LLFF or Blender evaluation scene folder")

@@ -24,9 +24,43 @@ namespace sparsenvs {
 namespace fs = std::filesystem;
 namespace {
 
-const char* const kKeys[] = {"coarse", "fine", "views", "feature_scale", "render_scale", "skip_unseen",
-                             "reuse_coarse", "empty_ray", "termination", "threads", "chunk", "mirror",
-                             "surface", "surface_context", "surface_scale", "surface_mass", "surface_margin", "surface_empty", "bf16"};
+// One setting of a configuration: its range, what it changes, and how.
+struct Key {
+  const char* name;
+  const char* meaning;                            // for --help: range and what it changes
+  bool (*apply)(double value, ProtocolConfig*);  // false: value out of range
+};
+
+bool IsSwitch(double v) { return v == 0 || v == 1; }
+
+// The settings a --sweep or --config may change; --help and the parser read this one list.
+const Key kKeys[] = {
+    {"coarse", ">= 2: coarse samples per ray", [](double v, ProtocolConfig* c) { return v >= 2 && (c->render.coarse_samples = static_cast<int>(v), true); }},
+    {"fine", ">= 0: fine samples per ray", [](double v, ProtocolConfig* c) { return v >= 0 && (c->render.fine_samples = static_cast<int>(v), true); }},
+    {"views", ">= 1: source views", [](double v, ProtocolConfig* c) { return v >= 1 && (c->source_views = static_cast<int>(v), true); }},
+    {"feature_scale", "(0, 4]: sources encoded at this multiple of their size", [](double v, ProtocolConfig* c) { return v > 0 && v <= 4 && (c->feature_scale = v, true); }},
+    {"render_scale", "(0, 1]: rays at this fraction of the view's size, upsampled", [](double v, ProtocolConfig* c) { return v > 0 && v <= 1 && (c->render_scale = v, true); }},
+    {"skip_unseen", "0/1: only samples some source sees are fused", [](double v, ProtocolConfig* c) { return IsSwitch(v) && (c->render.skip_unseen = v == 1, true); }},
+    {"reuse_coarse", "0/1: the fine pass reuses the coarse samples' tokens and colours", [](double v, ProtocolConfig* c) { return IsSwitch(v) && (c->render.reuse_coarse = v == 1, true); }},
+    {"empty_ray", "[0, 1): a ray whose coarse opacity is below this keeps its coarse result", [](double v, ProtocolConfig* c) { return v >= 0 && v < 1 && (c->render.empty_ray_opacity = v, true); }},
+    {"termination", "[0, 1): the fine pass stops where the coarse transmittance falls below this", [](double v, ProtocolConfig* c) { return v >= 0 && v < 1 && (c->render.termination = v, true); }},
+    {"threads", ">= 1: LibTorch threads", [](double v, ProtocolConfig* c) { return v >= 1 && (c->threads = static_cast<int>(v), true); }},
+    {"chunk", ">= 1: rays per network call", [](double v, ProtocolConfig* c) { return v >= 1 && (c->chunk_rays = static_cast<int>(v), true); }},
+    {"mirror", "0/1: also render the mirrored scene and average (twice the cost)", [](double v, ProtocolConfig* c) { return IsSwitch(v) && (c->mirror_average = v == 1, true); }},
+    {"surface", ">= 0: samples in each pixel's surface interval (0: the weights' own sampling)", [](double v, ProtocolConfig* c) { return v >= 0 && (c->render.surface_samples = static_cast<int>(v), true); }},
+    {"surface_context", ">= 0: more samples over the whole [near, far], sorted in", [](double v, ProtocolConfig* c) { return v >= 0 && (c->render.surface_context = static_cast<int>(v), true); }},
+    {"surface_scale", "(0, 1): the coarse-to-fine guide pass on a grid of this fraction of the size", [](double v, ProtocolConfig* c) { return v > 0 && v < 1 && (c->guide.scale = v, true); }},
+    {"surface_mass", "(0, 1): share of each ray's weight the interval may leave out", [](double v, ProtocolConfig* c) { return v > 0 && v < 1 && (c->guide.mass = v, true); }},
+    {"surface_margin", ">= 0: the interval widened by this share of its width on each side", [](double v, ProtocolConfig* c) { return v >= 0 && (c->guide.margin = v, true); }},
+    {"surface_empty", "0/1: pixels with no surface neighbour rendered from the context samples", [](double v, ProtocolConfig* c) { return IsSwitch(v) && (c->guide.render_empty = v == 1, true); }},
+    {"bf16", "0/1: bf16 matrix products where the CPU has them", [](double v, ProtocolConfig* c) { return IsSwitch(v) && (c->render.bf16 = v == 1, true); }},
+};
+
+const Key& FindKey(const std::string& name) {
+  for (const Key& k : kKeys)
+    if (name == k.name) return k;
+  throw Error(Msg() << "bench: unknown key '" << name << "'");
+}
 
 std::vector<std::string> SplitOn(const std::string& text, char separator) {
   std::vector<std::string> parts;
@@ -47,27 +81,7 @@ double ParseNumber(const std::string& key, const std::string& value) {
 }
 
 void Apply(const std::string& key, const std::string& value, ProtocolConfig* c) {
-  const double v = ParseNumber(key, value);
-  if (key == "coarse" && v >= 2) c->render.coarse_samples = static_cast<int>(v);
-  else if (key == "fine" && v >= 0) c->render.fine_samples = static_cast<int>(v);
-  else if (key == "views" && v >= 1) c->source_views = static_cast<int>(v);
-  else if (key == "feature_scale" && v > 0 && v <= 4) c->feature_scale = v;
-  else if (key == "render_scale" && v > 0 && v <= 1) c->render_scale = v;
-  else if (key == "mirror" && (v == 0 || v == 1)) c->mirror_average = v == 1;
-  else if (key == "skip_unseen" && (v == 0 || v == 1)) c->render.skip_unseen = v == 1;
-  else if (key == "reuse_coarse" && (v == 0 || v == 1)) c->render.reuse_coarse = v == 1;
-  else if (key == "empty_ray" && v >= 0 && v < 1) c->render.empty_ray_opacity = v;
-  else if (key == "termination" && v >= 0 && v < 1) c->render.termination = v;
-  else if (key == "threads" && v >= 1) c->threads = static_cast<int>(v);
-  else if (key == "chunk" && v >= 1) c->chunk_rays = static_cast<int>(v);
-  else if (key == "surface" && v >= 0) c->render.surface_samples = static_cast<int>(v);
-  else if (key == "surface_context" && v >= 0) c->render.surface_context = static_cast<int>(v);
-  else if (key == "surface_scale" && v > 0 && v < 1) c->guide.scale = v;
-  else if (key == "surface_mass" && v > 0 && v < 1) c->guide.mass = v;
-  else if (key == "surface_margin" && v >= 0) c->guide.margin = v;
-  else if (key == "surface_empty" && (v == 0 || v == 1)) c->guide.render_empty = v == 1;
-  else if (key == "bf16" && (v == 0 || v == 1)) c->render.bf16 = v == 1;
-  else throw Error(Msg() << "bench: " << key << "=" << value << " is not a valid setting");
+  if (!FindKey(key).apply(ParseNumber(key, value), c)) throw Error(Msg() << "bench: " << key << "=" << value << " is not a valid setting");
 }
 
 struct Point {
@@ -107,7 +121,38 @@ class PeakMemorySampler {
   std::thread thread_;
 };
 
+// The baseline first, then one point per --sweep value and per --config, in the order given.
+std::vector<Point> Points(const BenchOptions& o, const ProtocolConfig& baseline) {
+  std::vector<Point> points{Point("baseline", baseline)};
+  for (const std::string& sweep : o.sweeps) {
+    const size_t eq = sweep.find('=');
+    const std::string key = sweep.substr(0, eq);
+    FindKey(key);
+    for (const std::string& value : SplitOn(sweep.substr(eq + 1), ',')) {
+      Point p(key + "=" + value, baseline);
+      Apply(key, value, &p.config);
+      points.push_back(p);
+    }
+  }
+  for (const std::string& config : o.configs) {
+    Point p(config, baseline);
+    for (const std::string& setting : SplitOn(config, ';')) {
+      const size_t eq = setting.find('=');
+      if (eq == std::string::npos) throw Error(Msg() << "--config '" << config << "': '" << setting << "' is not key=value");
+      Apply(setting.substr(0, eq), setting.substr(eq + 1), &p.config);
+    }
+    points.push_back(p);
+  }
+  return points;
+}
+
 }  // namespace
+
+std::string BenchKeysHelp() {
+  std::ostringstream help;
+  for (const Key& k : kKeys) help << "\n  " << k.name << " " << k.meaning;
+  return help.str();
+}
 
 void BenchOptions::Check() const {
   if (scene.empty()) throw Error("missing --scene");
@@ -117,6 +162,7 @@ void BenchOptions::Check() const {
     const size_t eq = sweep.find('=');
     if (eq == std::string::npos) throw Error(Msg() << "--sweep '" << sweep << "' is not key=v1,v2,...");
   }
+  Points(*this, ProtocolConfig{});  // every key and value parsed: a bad one fails before anything loads
 }
 
 CpuTimes ParseCpuLine(const std::string& line) {
@@ -145,37 +191,6 @@ double StealShare(const CpuTimes& before, const CpuTimes& after) {
 }
 
 namespace {
-
-// The baseline first, then one point per --sweep value and per --config, in the order given.
-std::vector<Point> Points(const BenchOptions& o, const ProtocolConfig& baseline) {
-  std::vector<Point> points{Point("baseline", baseline)};
-  auto valid_key = [](const std::string& key) {
-    for (const char* k : kKeys)
-      if (key == k) return true;
-    throw Error(Msg() << "bench: unknown key '" << key << "'");
-  };
-  for (const std::string& sweep : o.sweeps) {
-    const size_t eq = sweep.find('=');
-    const std::string key = sweep.substr(0, eq);
-    valid_key(key);
-    for (const std::string& value : SplitOn(sweep.substr(eq + 1), ',')) {
-      Point p(key + "=" + value, baseline);
-      Apply(key, value, &p.config);
-      points.push_back(p);
-    }
-  }
-  for (const std::string& config : o.configs) {
-    Point p(config, baseline);
-    for (const std::string& setting : SplitOn(config, ';')) {
-      const size_t eq = setting.find('=');
-      if (eq == std::string::npos) throw Error(Msg() << "--config '" << config << "': '" << setting << "' is not key=value");
-      valid_key(setting.substr(0, eq));
-      Apply(setting.substr(0, eq), setting.substr(eq + 1), &p.config);
-    }
-    points.push_back(p);
-  }
-  return points;
-}
 
 // Renders the scene's test views under the point's configuration: its means, memory and steal.
 void Measure(Network& network, const ProtocolScene& scene, int threads, Point* p) {

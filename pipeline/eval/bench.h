@@ -32,9 +32,11 @@ CpuTimes ParseCpuLine(const std::string& line);  // "cpu  u n s i w q sq st g gn
 CpuTimes ReadCpuTimes();                         // from /proc/stat; zeros where unreadable
 double StealShare(const CpuTimes& before, const CpuTimes& after);  // -1 when unknown
 
-// Keys: coarse, fine, views, feature_scale, render_scale, skip_unseen, reuse_coarse, empty_ray,
-// termination, threads, chunk, mirror (0/1: ProtocolConfig::mirror_average). Writes bench.csv, bench.png (PSNR against seconds per view, Pareto front)
-// and profile.csv (seconds per network part for each configuration). Returns the output folder.
+// The keys a --sweep or --config may set, one per line with its range and meaning (for --help).
+std::string BenchKeysHelp();
+
+// Writes bench.csv, bench.png (PSNR against seconds per view, Pareto front) and profile.csv
+// (seconds per network part for each configuration). Returns the output folder.
 std::string Bench(const BenchOptions& options);
 
 }  // namespace sparsenvs
