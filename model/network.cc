@@ -144,110 +144,136 @@ SampleFeatures NetworkImpl::FuseSamples(const SourceViews& s, const torch::Tenso
   return FuseProjected(s, points, directions, projection);
 }
 
-SampleFeatures NetworkImpl::FuseProjected(const SourceViews& s, const torch::Tensor& points, const torch::Tensor& directions,
-                                          const Projection& projection) {
-  const int64_t m = points.size(0), d = config.feature_dim, dd = config.fusion_dim;
+// What the views say about M samples, before any learned layer: each view's feature and colour and
+// their statistics over the views that see the sample.
+struct NetworkImpl::ViewStatistics {
+  torch::Tensor f_rows;        // [M*V,d] each view's feature
+  torch::Tensor colours;       // [M,V,3] each view's colour
+  torch::Tensor mean_var;      // [M,2d]  eq. (2) over the valid views
+  torch::Tensor colour_rows;   // [M*V,3] pixel_colours: each view's colour less the mean (0 where unseen)
+  torch::Tensor colour_stats;  // [M,6]   pixel_colours: the colours' mean and spread
+  torch::Tensor ignore_views;  // [M,V]   true where the view does not see the sample
+  torch::Tensor seen;          // [M,1]   some view sees the sample
+  torch::Tensor count;         // [M]     views that see it
+  int64_t m = 0, v = 0;
+};
+
+NetworkImpl::ViewStatistics NetworkImpl::Statistics(const SourceViews& s, const Projection& projection) {
   const double width = static_cast<double>(s.images.size(3)), height = static_cast<double>(s.images.size(2));
-  torch::Tensor f, colours;
+  ViewStatistics st;
+  torch::Tensor f;
   {
     ProfileScope scope(profile, "lookup");
-    f = BilinearLookup(s.features, projection.pixels, projection.valid, width, height);       // [M,V,d]
-    colours = BilinearLookup(s.images, projection.pixels, projection.valid, width, height);  // [M,V,3]
+    f = BilinearLookup(s.features, projection.pixels, projection.valid, width, height);          // [M,V,d]
+    st.colours = BilinearLookup(s.images, projection.pixels, projection.valid, width, height);  // [M,V,3]
   }
+  st.m = f.size(0), st.v = f.size(1);
   const torch::Tensor valid = projection.valid.transpose(0, 1);  // [M,V]
   const torch::Tensor mask = valid.unsqueeze(-1).to(f.dtype());
   const torch::Tensor count = mask.sum(1);  // [M,1]
-  const torch::Tensor seen = count > 0;     // [M,1]
-  const torch::Tensor seen_scale = seen.to(f.dtype());
-  SampleFeatures out;
-  out.count = count.squeeze(-1);
+  st.seen = count > 0;
+  st.count = count.squeeze(-1);
+  st.ignore_views = ~valid;
+  st.f_rows = f.reshape({st.m * st.v, config.feature_dim});
 
   // eq. (2): mean and variance over the valid views only.
   const torch::Tensor denominator = count.clamp_min(1);
   const torch::Tensor mean = (f * mask).sum(1) / denominator;  // [M,d]
   const torch::Tensor var = ((f - mean.unsqueeze(1)).pow(2) * mask).sum(1) / denominator;
-  const torch::Tensor mean_var = torch::cat({mean, var}, -1);  // [M,2d]
-  // pixel_colours: each view's colour less the mean over the views [M*V,3] (0 for a view that does
-  // not see the sample), and the mean and the standard deviation over the views [M,6]. Deviations
-  // are a few hundredths to a few tenths: scaled by kColourSpread, so that their zero-started weights
-  // change what a token gets at a pace like the features' (Adam moves each weight by about the rate).
-  torch::Tensor colour_rows, colour_stats;
+  st.mean_var = torch::cat({mean, var}, -1);
+  // Colour deviations are a few hundredths to a few tenths: scaled by kColourSpread, so that their
+  // zero-started weights change what a token gets at a pace like the features' (Adam moves each
+  // weight by about the rate).
   if (config.pixel_colours) {
     constexpr double kColourSpread = 4;
-    const torch::Tensor colour_mean = (colours * mask).sum(1) / denominator;                    // [M,3]
-    const torch::Tensor deviation = (colours - colour_mean.unsqueeze(1)) * mask;                // [M,V,3]
-    const torch::Tensor spread = (deviation.pow(2).sum(1) / denominator).sqrt();                // [M,3]
-    colour_rows = (kColourSpread * deviation).reshape({m * colours.size(1), 3});
-    colour_stats = torch::cat({colour_mean, kColourSpread * spread}, -1);
+    const torch::Tensor colour_mean = (st.colours * mask).sum(1) / denominator;      // [M,3]
+    const torch::Tensor deviation = (st.colours - colour_mean.unsqueeze(1)) * mask;  // [M,V,3]
+    const torch::Tensor spread = (deviation.pow(2).sum(1) / denominator).sqrt();     // [M,3]
+    st.colour_rows = (kColourSpread * deviation).reshape({st.m * st.v, 3});
+    st.colour_stats = torch::cat({colour_mean, kColourSpread * spread}, -1);
   }
+  return st;
+}
 
+torch::Tensor NetworkImpl::FuseViews(const ViewStatistics& st, const SourceViews& s, const torch::Tensor& points,
+                                     const torch::Tensor& directions) {
+  ProfileScope scope(profile, "view_fusion");
+  const int64_t m = st.m, v = st.v, d = config.feature_dim, dd = config.fusion_dim;
   // eq. (3): Linear([f || mean || var]) = W_f f + (W_mv [mean || var] + b); the second term is
-  // computed once per sample instead of once per view (docs/design.md §6).
-  // Per-view products are formed on [M*V, .] matrices: at::matmul would run a 3-D non-contiguous
-  // operand as M tiny batched products.
-  const int64_t v = f.size(1);
-  const torch::Tensor f_rows = f.reshape({m * v, d});
-  const torch::Tensor ignore_views = ~valid;
-  {
-    ProfileScope scope(profile, "view_fusion");
-    const torch::Tensor w_in = fusion_in->weight;
-    torch::Tensor per_view_in = F::linear(f_rows, w_in.narrow(1, 0, d));
-    torch::Tensor per_sample_in = F::linear(mean_var, w_in.narrow(1, d, 2 * d), fusion_in->bias);
-    if (config.pixel_colours) {
-      per_view_in = per_view_in + F::linear(colour_rows, w_in.narrow(1, 3 * d, 3));
-      per_sample_in = per_sample_in + F::linear(colour_stats, w_in.narrow(1, 3 * d + 3, 6));
-    }
-    torch::Tensor tokens = per_view_in.view({m, v, dd}) + per_sample_in.unsqueeze(1);  // [M,V,D]
-    const int64_t layers = static_cast<int64_t>(fusion_layers->size());
-    auto run_layer = [&](int64_t i, const torch::Tensor& x, const torch::Tensor& ignore) {
-      const auto& layer = (*fusion_layers)[i];
-      if (auto t = layer->as<TransformerLayer>()) return t->forward(x, ignore);
-      return x + layer->as<SelfAttention>()->forward(x, ignore);
-    };
-    if (config.use_class_token) {
-      tokens = torch::cat({class_token.expand({m, 1, dd}), tokens}, 1);  // [M,1+V,D]
-      const torch::Tensor ignore = torch::cat({torch::zeros({m, 1}, valid.options()), ignore_views}, 1);
-      if (layers == 0) {
-        out.fused = tokens.select(1, 0);
-      } else {
-        for (int64_t i = 0; i + 1 < layers; ++i) tokens = run_layer(i, tokens, ignore);
-        // Only the class token's row of the last layer is used: compute that row alone.
-        const auto& last = (*fusion_layers)[layers - 1];
-        if (auto t = last->as<TransformerLayer>()) out.fused = t->forward_first(tokens, ignore);
-        else out.fused = tokens.select(1, 0) + last->as<SelfAttention>()->forward_first(tokens, ignore);
-      }
-    } else {
-      // Ablation: no class token; the token of the valid view whose direction to the sample is
-      // closest to the target ray's is the fused one. A sample no view sees keeps ignore rows
-      // all-true, which softmax cannot take: let those attend to everything (zeroed below).
-      const torch::Tensor ignore = ignore_views & seen;
-      for (int64_t i = 0; i < layers; ++i) tokens = run_layer(i, tokens, ignore);
-      const torch::Tensor to_sample = UnitRows(points.unsqueeze(0) - s.centres.unsqueeze(1));  // [V,M,3]
-      torch::Tensor cosine = (to_sample.transpose(0, 1) * UnitRows(directions).unsqueeze(1)).sum(-1);  // [M,V]
-      cosine = cosine.masked_fill(ignore_views, -2);
-      const torch::Tensor nearest = cosine.argmax(1);
-      out.fused = tokens.gather(1, nearest.view({m, 1, 1}).expand({m, 1, dd})).squeeze(1);
-    }
-    out.fused = out.fused * seen_scale;
+  // computed once per sample instead of once per view (docs/design.md §6). Per-view products are
+  // formed on [M*V, .] matrices: at::matmul would run a 3-D non-contiguous operand as M tiny
+  // batched products.
+  const torch::Tensor w_in = fusion_in->weight;
+  torch::Tensor per_view_in = F::linear(st.f_rows, w_in.narrow(1, 0, d));
+  torch::Tensor per_sample_in = F::linear(st.mean_var, w_in.narrow(1, d, 2 * d), fusion_in->bias);
+  if (config.pixel_colours) {
+    per_view_in = per_view_in + F::linear(st.colour_rows, w_in.narrow(1, 3 * d, 3));
+    per_sample_in = per_sample_in + F::linear(st.colour_stats, w_in.narrow(1, 3 * d + 3, 6));
   }
+  torch::Tensor tokens = per_view_in.view({m, v, dd}) + per_sample_in.unsqueeze(1);  // [M,V,D]
+  const int64_t layers = static_cast<int64_t>(fusion_layers->size());
+  auto run_layer = [&](int64_t i, const torch::Tensor& x, const torch::Tensor& ignore) {
+    const auto& layer = (*fusion_layers)[i];
+    if (auto t = layer->as<TransformerLayer>()) return t->forward(x, ignore);
+    return x + layer->as<SelfAttention>()->forward(x, ignore);
+  };
+  torch::Tensor fused;
+  if (config.use_class_token) {
+    tokens = torch::cat({class_token.expand({m, 1, dd}), tokens}, 1);  // [M,1+V,D]
+    const torch::Tensor ignore = torch::cat({torch::zeros({m, 1}, st.ignore_views.options()), st.ignore_views}, 1);
+    if (layers == 0) {
+      fused = tokens.select(1, 0);
+    } else {
+      for (int64_t i = 0; i + 1 < layers; ++i) tokens = run_layer(i, tokens, ignore);
+      // Only the class token's row of the last layer is used: compute that row alone.
+      const auto& last = (*fusion_layers)[layers - 1];
+      if (auto t = last->as<TransformerLayer>()) fused = t->forward_first(tokens, ignore);
+      else fused = tokens.select(1, 0) + last->as<SelfAttention>()->forward_first(tokens, ignore);
+    }
+  } else {
+    // Ablation: no class token; the token of the valid view whose direction to the sample is
+    // closest to the target ray's is the fused one. A sample no view sees keeps ignore rows
+    // all-true, which softmax cannot take: let those attend to everything (zeroed below).
+    const torch::Tensor ignore = st.ignore_views & st.seen;
+    for (int64_t i = 0; i < layers; ++i) tokens = run_layer(i, tokens, ignore);
+    const torch::Tensor to_sample = UnitRows(points.unsqueeze(0) - s.centres.unsqueeze(1));  // [V,M,3]
+    torch::Tensor cosine = (to_sample.transpose(0, 1) * UnitRows(directions).unsqueeze(1)).sum(-1);  // [M,V]
+    cosine = cosine.masked_fill(st.ignore_views, -2);
+    const torch::Tensor nearest = cosine.argmax(1);
+    fused = tokens.gather(1, nearest.view({m, 1, 1}).expand({m, 1, dd})).squeeze(1);
+  }
+  return fused * st.seen.to(fused.dtype());
+}
 
+torch::Tensor NetworkImpl::BlendColours(const ViewStatistics& st, const SourceViews& s, const torch::Tensor& points,
+                                        const torch::Tensor& directions) {
   // eqs. (6-7): blend weights from [fea || delta_d], softmax over the valid views.
   ProfileScope scope(profile, "colour_head");
-  const torch::Tensor target = UnitRows(directions).unsqueeze(1);         // [M,1,3]
+  const int64_t m = st.m, v = st.v, d = config.feature_dim;
+  const torch::Tensor target = UnitRows(directions).unsqueeze(1);                       // [M,1,3]
   const torch::Tensor source = UnitRows(points.unsqueeze(1) - s.centres.unsqueeze(0));  // [M,V,3]
   const torch::Tensor delta = torch::cat({target - source, (target * source).sum(-1, true)}, -1);  // [M,V,4]
   const torch::Tensor w_c = color_in->weight;
-  torch::Tensor per_view = F::linear(f_rows, w_c.narrow(1, 0, d)) + F::linear(delta.reshape({m * v, 4}), w_c.narrow(1, 3 * d, 4));
-  torch::Tensor per_sample = F::linear(mean_var, w_c.narrow(1, d, 2 * d), color_in->bias);
+  torch::Tensor per_view = F::linear(st.f_rows, w_c.narrow(1, 0, d)) + F::linear(delta.reshape({m * v, 4}), w_c.narrow(1, 3 * d, 4));
+  torch::Tensor per_sample = F::linear(st.mean_var, w_c.narrow(1, d, 2 * d), color_in->bias);
   if (config.pixel_colours) {
-    per_view = per_view + F::linear(colour_rows, w_c.narrow(1, 3 * d + 4, 3));
-    per_sample = per_sample + F::linear(colour_stats, w_c.narrow(1, 3 * d + 7, 6));
+    per_view = per_view + F::linear(st.colour_rows, w_c.narrow(1, 3 * d + 4, 3));
+    per_sample = per_sample + F::linear(st.colour_stats, w_c.narrow(1, 3 * d + 7, 6));
   }
   const torch::Tensor hidden = per_view.view({m, v, config.color_hidden}) + per_sample.unsqueeze(1);  // [M,V,hidden]
   torch::Tensor logits = color_mlp->forward(hidden).squeeze(-1);                                        // [M,V]
-  logits = torch::where(ignore_views & seen, NegativeInfinity(logits), logits);
-  const torch::Tensor blend = torch::softmax(logits, 1) * seen_scale;
-  out.rgb = (blend.unsqueeze(-1) * colours).sum(1);
+  logits = torch::where(st.ignore_views & st.seen, NegativeInfinity(logits), logits);
+  const torch::Tensor blend = torch::softmax(logits, 1) * st.seen.to(logits.dtype());
+  return (blend.unsqueeze(-1) * st.colours).sum(1);
+}
+
+SampleFeatures NetworkImpl::FuseProjected(const SourceViews& s, const torch::Tensor& points, const torch::Tensor& directions,
+                                          const Projection& projection) {
+  const ViewStatistics st = Statistics(s, projection);
+  SampleFeatures out;
+  out.count = st.count;
+  out.fused = FuseViews(st, s, points, directions);
+  out.rgb = BlendColours(st, s, points, directions);
   return out;
 }
 

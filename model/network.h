@@ -78,6 +78,13 @@ struct NetworkImpl : torch::nn::Module {
  private:
   SampleFeatures FuseProjected(const SourceViews& sources, const torch::Tensor& points, const torch::Tensor& directions,
                                const Projection& projection);
+  // FuseProjected's steps: what the views see, the fused token (eq. 3 and the ViT), the colour (eqs. 6-7).
+  struct ViewStatistics;
+  ViewStatistics Statistics(const SourceViews& sources, const Projection& projection);
+  torch::Tensor FuseViews(const ViewStatistics& st, const SourceViews& sources, const torch::Tensor& points,
+                          const torch::Tensor& directions);
+  torch::Tensor BlendColours(const ViewStatistics& st, const SourceViews& sources, const torch::Tensor& points,
+                             const torch::Tensor& directions);
 
  public:
 

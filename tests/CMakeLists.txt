@@ -84,6 +84,10 @@ sparsenvs_tests(io_tests TESTS
 sparsenvs_tests(model_tests LIBS sparsenvs_model sparsenvs_sfm TESTS
   model/volume_rendering_test.cc unit,fast
   model/network_test.cc unit
+  model/attention_test.cc unit,fast
+  model/small_attention_test.cc unit,fast
+  model/bilinear_test.cc unit,fast
+  model/sampling_test.cc unit,fast
   model/stability_test.cc stability
   model/precision_test.cc unit,fast
   # Links Ceres (through the sfm library) as the binary does, to check which BLAS LibTorch binds.
@@ -92,12 +96,14 @@ sparsenvs_tests(model_tests LIBS sparsenvs_model sparsenvs_sfm TESTS
 sparsenvs_tests(common_tests LIBS sparsenvs_common TESTS
   pipeline/common/photos_test.cc unit,fast
   pipeline/common/metrics_test.cc unit,fast
-  pipeline/common/plot_test.cc unit,fast)
+  pipeline/common/plot_test.cc unit,fast
+  pipeline/common/stage_test.cc unit,fast)
 
 sparsenvs_tests(sfm_tests RUNS_BINARY LIBS sparsenvs_sfm TESTS
   pipeline/sfm/sfm_test.cc colmap
   pipeline/sfm/normalize_test.cc unit,fast
   pipeline/sfm/pose_error_test.cc unit,fast
+  pipeline/sfm/few_view_sfm_test.cc unit,fast
   pipeline/sfm/prepare_test.cc colmap
   pipeline/sfm/import_export_data_test.cc data
   pipeline/sfm/colmap_crosscheck_test.cc colmap,data)
@@ -109,6 +115,7 @@ sparsenvs_tests(datagen_tests RUNS_BINARY LIBS sparsenvs_datagen sparsenvs_rende
 
 sparsenvs_tests(render_tests LIBS sparsenvs_render TESTS
   pipeline/render/checkpoint_test.cc unit,fast
+  pipeline/render/tensor_bridge_test.cc unit,fast
   pipeline/render/training_data_test.cc unit,fast
   pipeline/render/render_image_test.cc unit,fast)
 

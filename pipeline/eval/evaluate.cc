@@ -30,19 +30,10 @@ void EvalOptions::Check() const {
   CheckSampleCounts(coarse_samples, fine_samples);
 }
 
-EvalSummary Evaluate(const EvalOptions& o) {
-  const std::string weights = LocateWeights(o.checkpoint);
-  const Checkpoint checkpoint = LoadCheckpoint(weights);
-  Network network = NetworkFromCheckpoint(checkpoint, weights);
-  network->eval();
-  ProtocolScene protocol = LoadProtocolScene(o.scene, o.protocol);
-  const bool llff = protocol.llff;
-  const TrainingScene& data = protocol.data;
-  std::vector<int>& test = protocol.test;
-  if (o.max_views > 0 && static_cast<int>(test.size()) > o.max_views) test.resize(o.max_views);
-  const fs::path out = o.out.empty() ? fs::path("eval") / (o.protocol + "_" + data.name) : fs::path(o.out);
-  fs::create_directories(out / "views");
+namespace {
 
+// The protocol configuration the options ask for; sample counts 0 / -1 are the checkpoint's own.
+ProtocolConfig ConfigOf(const EvalOptions& o, const Checkpoint& checkpoint, bool llff) {
   ProtocolConfig config;
   config.render.coarse_samples = o.coarse_samples > 0 ? o.coarse_samples : checkpoint.config.coarse_samples;
   config.render.fine_samples = o.fine_samples >= 0 ? o.fine_samples : checkpoint.config.fine_samples;
@@ -54,7 +45,57 @@ EvalSummary Evaluate(const EvalOptions& o) {
   config.render.surface_samples = o.surface_samples;
   config.render.surface_context = o.surface_context;
   config.guide.scale = o.surface_scale;
-  const RenderOptions& render = config.render;
+  return config;
+}
+
+// views/<stem>_render.png, _truth.png and _depth.png.
+void SaveViewImages(const fs::path& out, const ViewResult& r) {
+  const std::string stem = fs::path(r.name).stem().string();
+  SaveImageRgb(out / "views" / (stem + "_render.png"), r.rgb);
+  SaveImageRgb(out / "views" / (stem + "_truth.png"), r.truth);
+  SaveImageRgb(out / "views" / (stem + "_depth.png"), ColouriseDepth(r.depth, r.near, r.far));
+}
+
+json MetricsJson(const EvalOptions& o, const Checkpoint& checkpoint, const TrainingScene& data, const RenderOptions& render,
+                 const EvalSummary& summary, const json& per_view) {
+  return {{"protocol", o.protocol},
+          {"scene", o.scene},
+          {"checkpoint", o.checkpoint},
+          {"checkpoint_step", checkpoint.meta.value("step", 0)},
+          {"checkpoint_weights", WeightsProvenance(checkpoint)},
+          {"complete_protocol", o.max_views == 0},
+          {"resolution", {data.width(), data.height()}},
+          {"coarse_samples", render.coarse_samples},
+          {"fine_samples", render.fine_samples},
+          {"surface_samples", render.surface_samples},
+          {"surface_context", render.surface_context},
+          {"surface_scale", o.surface_scale},
+          {"render_scale", o.render_scale},
+          {"feature_scale", o.feature_scale},
+          {"mirror_average", o.mirror_average},
+          {"views", summary.views},
+          {"psnr", summary.psnr},
+          {"ssim", summary.ssim},
+          {"seconds_per_view", summary.seconds_per_view},
+          {"rays_per_second", summary.rays_per_second},
+          {"per_view", per_view}};
+}
+
+}  // namespace
+
+EvalSummary Evaluate(const EvalOptions& o) {
+  const std::string weights = LocateWeights(o.checkpoint);
+  const Checkpoint checkpoint = LoadCheckpoint(weights);
+  Network network = NetworkFromCheckpoint(checkpoint, weights);
+  network->eval();
+  ProtocolScene protocol = LoadProtocolScene(o.scene, o.protocol);
+  const TrainingScene& data = protocol.data;
+  std::vector<int>& test = protocol.test;
+  if (o.max_views > 0 && static_cast<int>(test.size()) > o.max_views) test.resize(o.max_views);
+  const fs::path out = o.out.empty() ? fs::path("eval") / (o.protocol + "_" + data.name) : fs::path(o.out);
+  fs::create_directories(out / "views");
+
+  const ProtocolConfig config = ConfigOf(o, checkpoint, protocol.llff);
   std::ostringstream csv;
   csv << "view,sources,psnr,ssim,seconds,rays_per_second,samples_per_ray\n";
   EvalSummary summary;
@@ -63,10 +104,7 @@ EvalSummary Evaluate(const EvalOptions& o) {
   FeatureCache cache;
   for (int t : test) {
     const ViewResult r = RenderTarget(network, data, t, protocol.SourcesFor(t), config, &cache);
-    const std::string stem = fs::path(r.name).stem().string();
-    SaveImageRgb(out / "views" / (stem + "_render.png"), r.rgb);
-    SaveImageRgb(out / "views" / (stem + "_truth.png"), r.truth);
-    SaveImageRgb(out / "views" / (stem + "_depth.png"), ColouriseDepth(r.depth, r.near, r.far));
+    SaveViewImages(out, r);
     std::string names;
     for (int i : r.sources) names += (names.empty() ? "" : " ") + data.views[i].name;
     const double rays_per_second = data.width() * data.height() / r.seconds;
@@ -87,29 +125,8 @@ EvalSummary Evaluate(const EvalOptions& o) {
   summary.seconds_per_view = seconds_total / summary.views;
   summary.rays_per_second = data.width() * data.height() / summary.seconds_per_view;
   summary.out = out.string();
-  const json metrics = {{"protocol", o.protocol},
-                        {"scene", o.scene},
-                        {"checkpoint", o.checkpoint},
-                        {"checkpoint_step", checkpoint.meta.value("step", 0)},
-                        {"checkpoint_weights", WeightsProvenance(checkpoint)},
-                        {"complete_protocol", o.max_views == 0},
-                        {"resolution", {data.width(), data.height()}},
-                        {"coarse_samples", render.coarse_samples},
-                        {"fine_samples", render.fine_samples},
-                        {"surface_samples", render.surface_samples},
-                        {"surface_context", render.surface_context},
-                        {"surface_scale", o.surface_scale},
-                        {"render_scale", o.render_scale},
-                        {"feature_scale", o.feature_scale},
-                        {"mirror_average", o.mirror_average},
-                        {"views", summary.views},
-                        {"psnr", summary.psnr},
-                        {"ssim", summary.ssim},
-                        {"seconds_per_view", summary.seconds_per_view},
-                        {"rays_per_second", summary.rays_per_second},
-                        {"per_view", per_view}};
   WriteFileAtomic(out / "per_view.csv", csv.str());
-  WriteFileAtomic(out / "metrics.json", metrics.dump(2) + "\n");
+  WriteFileAtomic(out / "metrics.json", MetricsJson(o, checkpoint, data, config.render, summary, per_view).dump(2) + "\n");
   return summary;
 }
 

@@ -81,69 +81,106 @@ struct PixelResults {
   double samples_per_ray = 0;
 };
 
-PixelResults RenderPixels(Network& network, const SourceViews& views, const CameraTensors& camera, const torch::Tensor& pixels,
-                          const torch::Tensor& surface_near, const torch::Tensor& surface_far, double near, double far,
-                          const RenderOptions& options, int chunk_rays, const std::function<void(double)>& progress) {
-  const int64_t total = pixels.size(0);
-  PixelResults result;
-  torch::Tensor rgb = torch::empty({total, 3}), depth = torch::empty({total}), opacity = torch::empty({total});
-  const bool intervals = options.interval_mass > 0;
-  torch::Tensor interval_near = intervals ? torch::empty({total}) : torch::Tensor(), interval_far = intervals ? torch::empty({total}) : torch::Tensor();
-  if (total == 0) return {rgb, depth, opacity, interval_near, interval_far, 0};
-  // Tiles are rendered one per thread, each tile's operations on that thread alone: the network's
-  // operations are small (D = 32) and a second thread inside one tile adds about 1.15x, where two
-  // tiles at once keep both cores busy (docs/benchmarks.md). A shared generator (jittered samples)
-  // would make the result depend on the order of the tiles: one thread then.
-  const int workers = options.generator ? 1 : std::max(1, at::get_num_threads());
-  // Smaller tiles instead of failing: tiles that would not fit in half the free memory (one per
-  // thread) are shrunk up front, and the tiles left when an allocation fails anyway are rendered
-  // below on this thread alone, halving the tile until it fits.
-  const int64_t bytes_per_ray = RenderBytesPerRay(options, static_cast<int>(views.num_views())) * workers;
-  int chunk = ChunkForMemory(chunk_rays, bytes_per_ray, AvailableMemoryBytes());
+// Tiles are rendered one per thread, each tile's operations on that thread alone: the network's
+// operations are small (D = 32) and a second thread inside one tile adds about 1.15x, where two
+// tiles at once keep both cores busy (docs/benchmarks.md). A shared generator (jittered samples)
+// would make the result depend on the order of the tiles: one thread then.
+int TileWorkers(const RenderOptions& options) { return options.generator ? 1 : std::max(1, at::get_num_threads()); }
+
+// chunk_rays, unless tiles that large (one per worker) would not fit in half the free memory:
+// smaller tiles up front instead of failing.
+int TileSize(const RenderOptions& options, int64_t source_views, int workers, int chunk_rays) {
+  const int64_t bytes_per_ray = RenderBytesPerRay(options, static_cast<int>(source_views)) * workers;
+  const int chunk = ChunkForMemory(chunk_rays, bytes_per_ray, AvailableMemoryBytes());
   if (chunk < chunk_rays)
     std::fprintf(stderr, "render: notice: %d-ray tiles on %d threads would need %.1f GB; rendering %d rays per tile\n", chunk_rays,
                  workers, chunk_rays * static_cast<double>(bytes_per_ray) / 1e9, chunk);
-  const int64_t tiles = (total + chunk - 1) / chunk;
-  std::vector<double> tile_samples(tiles, -1);  // samples per ray of each tile; -1: not rendered
-  std::mutex progress_mutex;
-  int64_t rendered = 0;
-  auto render_tile = [&](int64_t start, int64_t n) {
-    RayBatch rays = PixelRays(camera, pixels.narrow(0, start, n), near, far);
-    if (surface_near.defined()) rays.surface_near = surface_near.narrow(0, start, n), rays.surface_far = surface_far.narrow(0, start, n);
-    const RenderOutput out = RenderRays(network, views, rays, options);
+  return chunk;
+}
+
+// The rays through `pixels`, rendered a range at a time into one PixelResults.
+class PixelTiles {
+ public:
+  PixelTiles(Network& network, const SourceViews& views, const CameraTensors& camera, const torch::Tensor& pixels,
+             const torch::Tensor& surface_near, const torch::Tensor& surface_far, double near, double far, const RenderOptions& options,
+             const std::function<void(double)>& progress)
+      : network_(network), views_(views), camera_(camera), pixels_(pixels), surface_near_(surface_near), surface_far_(surface_far),
+        near_(near), far_(far), options_(options), progress_(progress), total_(pixels.size(0)) {
+    result_.rgb = torch::empty({total_, 3}), result_.depth = torch::empty({total_}), result_.opacity = torch::empty({total_});
+    if (options.interval_mass > 0) result_.interval_near = torch::empty({total_}), result_.interval_far = torch::empty({total_});
+  }
+  int64_t total() const { return total_; }
+
+  // Renders rays [start, start + n); returns their samples per ray. Safe on several threads at once
+  // (disjoint ranges).
+  double Render(int64_t start, int64_t n) {
+    RayBatch rays = PixelRays(camera_, pixels_.narrow(0, start, n), near_, far_);
+    if (surface_near_.defined()) rays.surface_near = surface_near_.narrow(0, start, n), rays.surface_far = surface_far_.narrow(0, start, n);
+    const RenderOutput out = RenderRays(network_, views_, rays, options_);
     const CompositeOutput& best = out.best();
-    rgb.narrow(0, start, n).copy_(best.rgb.clamp(0, 1));
-    depth.narrow(0, start, n).copy_(best.depth);
-    opacity.narrow(0, start, n).copy_(best.opacity);
-    if (intervals) interval_near.narrow(0, start, n).copy_(out.interval_near), interval_far.narrow(0, start, n).copy_(out.interval_far);
-    if (progress) {
-      const std::lock_guard<std::mutex> lock(progress_mutex);
-      rendered += n;
-      progress(static_cast<double>(rendered) / static_cast<double>(total));
+    result_.rgb.narrow(0, start, n).copy_(best.rgb.clamp(0, 1));
+    result_.depth.narrow(0, start, n).copy_(best.depth);
+    result_.opacity.narrow(0, start, n).copy_(best.opacity);
+    if (result_.interval_near.defined())
+      result_.interval_near.narrow(0, start, n).copy_(out.interval_near), result_.interval_far.narrow(0, start, n).copy_(out.interval_far);
+    if (progress_) {
+      const std::lock_guard<std::mutex> lock(progress_mutex_);
+      rendered_ += n;
+      progress_(static_cast<double>(rendered_) / static_cast<double>(total_));
     }
     return out.samples_per_ray;
-  };
+  }
+
+  PixelResults Done(double samples_per_ray) {
+    result_.samples_per_ray = samples_per_ray;
+    return result_;
+  }
+
+ private:
+  Network& network_;
+  const SourceViews& views_;
+  const CameraTensors& camera_;
+  const torch::Tensor &pixels_, &surface_near_, &surface_far_;
+  const double near_, far_;
+  const RenderOptions& options_;
+  const std::function<void(double)>& progress_;
+  const int64_t total_;
+  PixelResults result_;
+  std::mutex progress_mutex_;
+  int64_t rendered_ = 0;
+};
+
+// Each of `workers` threads takes the next tile until none is left (inside at::parallel_for,
+// LibTorch runs the tile's own operations on the calling thread). After an allocation fails no
+// thread takes a further tile. Returns each tile's samples per ray, -1 for a tile not rendered.
+std::vector<double> RenderTilesInParallel(PixelTiles& tiles, int64_t chunk, int workers) {
+  const int64_t count = (tiles.total() + chunk - 1) / chunk;
+  std::vector<double> samples(count, -1);
   std::atomic<int64_t> next{0};
-  std::atomic<bool> stop{false};  // an allocation failed or a tile threw: take no further tiles
-  // Each worker takes the next tile until none is left. Inside at::parallel_for, LibTorch runs the
-  // tile's own operations on the calling thread.
+  std::atomic<bool> stop{false};
   at::parallel_for(0, workers, 1, [&](int64_t, int64_t) {
     torch::NoGradGuard worker_no_grad;  // grad mode is per thread
-    for (int64_t t; !stop && (t = next++) < tiles;) {
+    for (int64_t t; !stop && (t = next++) < count;) {
       const int64_t start = t * chunk;
       try {
-        tile_samples[t] = render_tile(start, std::min<int64_t>(chunk, total - start));
+        samples[t] = tiles.Render(start, std::min<int64_t>(chunk, tiles.total() - start));
       } catch (const std::exception& e) {
         stop = true;
         if (!IsOutOfMemory(e)) throw;
       }
     }
   });
+  return samples;
+}
+
+// The tiles left when an allocation failed, on this thread alone, halving the tile until it fits.
+// Returns the samples of all rays (rendered before or here).
+double RenderLeftOverTiles(PixelTiles& tiles, const std::vector<double>& tile_samples, int64_t chunk) {
   double samples = 0;
   int64_t part = chunk;
   bool noticed = false;
-  for (int64_t t = 0; t < tiles; ++t) {
-    const int64_t tile_start = t * chunk, tile_end = std::min<int64_t>(tile_start + chunk, total);
+  for (int64_t t = 0; t < static_cast<int64_t>(tile_samples.size()); ++t) {
+    const int64_t tile_start = t * chunk, tile_end = std::min<int64_t>(tile_start + chunk, tiles.total());
     if (tile_samples[t] >= 0) {
       samples += tile_samples[t] * static_cast<double>(tile_end - tile_start);
       continue;
@@ -153,7 +190,7 @@ PixelResults RenderPixels(Network& network, const SourceViews& views, const Came
     for (int64_t start = tile_start; start < tile_end;) {
       const int64_t n = std::min<int64_t>(part, tile_end - start);
       try {
-        samples += render_tile(start, n) * static_cast<double>(n);
+        samples += tiles.Render(start, n) * static_cast<double>(n);
         start += n;
       } catch (const std::exception& e) {
         if (!IsOutOfMemory(e) || part <= kMinChunkRays) throw;
@@ -162,7 +199,18 @@ PixelResults RenderPixels(Network& network, const SourceViews& views, const Came
       }
     }
   }
-  return {rgb, depth, opacity, interval_near, interval_far, samples / static_cast<double>(total)};
+  return samples;
+}
+
+PixelResults RenderPixels(Network& network, const SourceViews& views, const CameraTensors& camera, const torch::Tensor& pixels,
+                          const torch::Tensor& surface_near, const torch::Tensor& surface_far, double near, double far,
+                          const RenderOptions& options, int chunk_rays, const std::function<void(double)>& progress) {
+  PixelTiles tiles(network, views, camera, pixels, surface_near, surface_far, near, far, options, progress);
+  if (tiles.total() == 0) return tiles.Done(0);
+  const int workers = TileWorkers(options);
+  const int64_t chunk = TileSize(options, views.num_views(), workers, chunk_rays);
+  const std::vector<double> tile_samples = RenderTilesInParallel(tiles, chunk, workers);
+  return tiles.Done(RenderLeftOverTiles(tiles, tile_samples, chunk) / static_cast<double>(tiles.total()));
 }
 
 cv::Mat FloatImage(const torch::Tensor& values, int width, int height) {

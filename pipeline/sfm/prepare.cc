@@ -128,6 +128,79 @@ fs::path LargestModel(const fs::path& models, ColmapModel* model) {
   return best;
 }
 
+// COLMAP's features, exhaustive matches and mapper on `in`, into `colmap` (models under sparse/).
+// Returns why the mapper built nothing, or "" when it ran.
+std::string RunColmapSteps(const PrepareOptions& o, const ColmapInput& in, int photos, const fs::path& colmap, std::string* focal_source) {
+  const cv::Size size = ReadImageSize(in.photos.front(), ImageCheck::kHeader);
+  const FocalPriorEstimate prior = EstimateFocalPrior(o.focal_px, in.photos.front(), size, "prepare");
+  *focal_source = prior.source;
+  const std::string db = colmap_layout::Database(colmap).string(), models = (colmap / "sparse").string();
+  const std::string threads = std::to_string(std::max(1u, std::thread::hardware_concurrency()));
+  const std::string refine = photos >= o.refine_from ? "1" : "0";
+  const auto run = [&](const std::string& step, const std::vector<std::string>& flags) {
+    RunColmap(step, flags, colmap_layout::Log(colmap, step));
+  };
+  fs::create_directories(models);
+  run("feature_extractor", {"--database_path", db, "--image_path", in.folder.string(), "--ImageReader.single_camera", "1",
+                            "--ImageReader.camera_model", o.camera_model, "--ImageReader.camera_params",
+                            ColmapCameraParams(o.camera_model, prior.focal_px, size), "--SiftExtraction.use_gpu", "0",
+                            "--SiftExtraction.num_threads", threads, "--SiftExtraction.max_image_size", std::to_string(o.max_image_size),
+                            "--SiftExtraction.max_num_features", std::to_string(o.max_num_features)});
+  run("exhaustive_matcher", {"--database_path", db, "--SiftMatching.use_gpu", "0", "--SiftMatching.num_threads", threads});
+  try {
+    run("mapper", {"--database_path", db, "--image_path", in.folder.string(), "--output_path", models,
+                   "--Mapper.ba_refine_focal_length", refine, "--Mapper.ba_refine_extra_params", refine,
+                   "--Mapper.ba_refine_principal_point", "0", "--Mapper.num_threads", threads});
+  } catch (const Error&) {
+    const std::string reason = MapperReason(colmap_layout::Log(colmap, "mapper"));
+    return "COLMAP's mapper registered no photos" + (reason.empty() ? "" : " (" + reason + ")");
+  }
+  return "";
+}
+
+// Why the model is not good enough to be a scene: too few photos registered or too large a
+// reprojection error ("" when it is).
+std::string QualityRefusal(const PrepareOptions& o, const PrepareSummary& s) {
+  if (s.registered < o.min_registered * s.photos) {
+    std::string names;
+    for (size_t i = 0; i < s.unregistered.size() && i < 5; ++i) names += (i ? ", " : "") + s.unregistered[i];
+    if (s.unregistered.size() > 5) names += ", ...";
+    return Msg() << "registered " << s.registered << "/" << s.photos << " photos, below " << static_cast<int>(100 * o.min_registered + 0.5)
+                 << "% (not placed: " << names << ")";
+  }
+  if (s.mean_reprojection_error_px > o.max_reprojection_error_px)
+    return Msg() << "mean reprojection error " << s.mean_reprojection_error_px << " px is above " << o.max_reprojection_error_px << " px";
+  return "";
+}
+
+// The model undistorted to a pinhole camera with a centred principal point (COLMAP crops to keep
+// it so) and laid out as a scene in `folder`: images/ (only the registered photos, so that rows and
+// files pair up), sparse/0, poses_bounds.npy. Returns why the camera cannot be a scene, or "".
+std::string LayOutScene(const fs::path& input, const fs::path& model, const fs::path& folder, PrepareSummary* s) {
+  const fs::path dense = folder / "dense";
+  RunColmap("image_undistorter", {"--image_path", input.string(), "--input_path", model.string(), "--output_path", dense.string(),
+                                  "--output_type", "COLMAP"},
+            colmap_layout::Log(folder / "colmap", "image_undistorter"));
+  const ColmapModel pinhole = ReadColmapModel(dense / "sparse");
+  const Scene scene = ViewsOfModel(pinhole, {}, (dense / "sparse").string());
+  std::vector<LlffRow> rows;
+  try {
+    rows = PosesBoundsFromScene(scene);
+  } catch (const Error& e) {
+    return Msg() << "the undistorted camera does not fit poses_bounds.npy: " << e.what();
+  }
+  s->kind = ToString(ClassifySceneKind(scene.views));
+  s->focal_px = scene.views.front().source_camera.fx;
+  s->width = scene.views.front().source_camera.width;
+  s->height = scene.views.front().source_camera.height;
+  fs::rename(dense / "images", folder / "images");
+  fs::create_directories(folder / "sparse");
+  fs::rename(dense / "sparse", folder / "sparse" / "0");
+  WritePosesBounds(rows, folder / "poses_bounds.npy");
+  fs::remove_all(dense);
+  return "";
+}
+
 }  // namespace
 
 PrepareSummary Prepare(const PrepareOptions& o) {
@@ -143,28 +216,9 @@ PrepareSummary Prepare(const PrepareOptions& o) {
 
   fs::create_directories(out.parent_path());
   StagedFolder staged{MakeStagingDirectory(out)};
-  const fs::path colmap = staged.path / "colmap", models = colmap / "sparse";
-  const ColmapInput colmap_input = PhotosForColmap(o, photos, staged.path / "input");
-  const fs::path& input = colmap_input.folder;
-  const std::vector<fs::path>& used = colmap_input.photos;
-  const bool as_they_are = colmap_input.as_they_are;
-  const cv::Size used_size = ReadImageSize(used.front(), ImageCheck::kHeader);
-  const FocalPriorEstimate prior = EstimateFocalPrior(o.focal_px, used.front(), used_size, "prepare");
-  summary.focal_source = prior.source;
-
-  const std::string db = colmap_layout::Database(colmap).string();
-  const std::string threads = std::to_string(std::max(1u, std::thread::hardware_concurrency()));
-  const std::string refine = summary.photos >= o.refine_from ? "1" : "0";
-  const auto run = [&](const std::string& step, const std::vector<std::string>& flags) {
-    RunColmap(step, flags, colmap_layout::Log(colmap, step));
-  };
-  fs::create_directories(models);
-  run("feature_extractor", {"--database_path", db, "--image_path", input.string(), "--ImageReader.single_camera", "1",
-                            "--ImageReader.camera_model", o.camera_model, "--ImageReader.camera_params",
-                            ColmapCameraParams(o.camera_model, prior.focal_px, used_size), "--SiftExtraction.use_gpu", "0",
-                            "--SiftExtraction.num_threads", threads, "--SiftExtraction.max_image_size", std::to_string(o.max_image_size),
-                            "--SiftExtraction.max_num_features", std::to_string(o.max_num_features)});
-  run("exhaustive_matcher", {"--database_path", db, "--SiftMatching.use_gpu", "0", "--SiftMatching.num_threads", threads});
+  const fs::path colmap = staged.path / "colmap";
+  const ColmapInput input = PhotosForColmap(o, photos, staged.path / "input");
+  // A refusal records why (the report, and the work folder with --keep-work) and writes no scene.
   const auto refuse = [&](const std::string& why) {
     summary.refused = why;
     summary.seconds = timer.Seconds();
@@ -175,55 +229,17 @@ PrepareSummary Prepare(const PrepareOptions& o) {
     if (!o.report.empty()) WriteFileAtomic(o.report, summary.Json());
     return summary;
   };
-  try {
-    run("mapper", {"--database_path", db, "--image_path", input.string(), "--output_path", models.string(),
-                   "--Mapper.ba_refine_focal_length", refine, "--Mapper.ba_refine_extra_params", refine,
-                   "--Mapper.ba_refine_principal_point", "0", "--Mapper.num_threads", threads});
-  } catch (const Error&) {
-    const std::string reason = MapperReason(colmap_layout::Log(colmap, "mapper"));
-    return refuse("COLMAP's mapper registered no photos" + (reason.empty() ? "" : " (" + reason + ")"));
-  }
+  if (std::string why = RunColmapSteps(o, input, summary.photos, colmap, &summary.focal_source); !why.empty()) return refuse(why);
   ColmapModel best_model;
-  const fs::path best = LargestModel(models, &best_model);
+  const fs::path best = LargestModel(colmap / "sparse", &best_model);
   if (best.empty()) return refuse("COLMAP's mapper registered no photos");
   Summarize(best_model, photos, &summary);
-  if (summary.registered < o.min_registered * summary.photos) {
-    std::string names;
-    for (size_t i = 0; i < summary.unregistered.size() && i < 5; ++i) names += (i ? ", " : "") + summary.unregistered[i];
-    if (summary.unregistered.size() > 5) names += ", ...";
-    return refuse(Msg() << "registered " << summary.registered << "/" << summary.photos << " photos, below "
-                        << static_cast<int>(100 * o.min_registered + 0.5) << "% (not placed: " << names << ")");
-  }
-  if (summary.mean_reprojection_error_px > o.max_reprojection_error_px)
-    return refuse(Msg() << "mean reprojection error " << summary.mean_reprojection_error_px << " px is above "
-                        << o.max_reprojection_error_px << " px");
+  if (std::string why = QualityRefusal(o, summary); !why.empty()) return refuse(why);
+  if (std::string why = LayOutScene(input.folder, best, staged.path, &summary); !why.empty()) return refuse(why);
 
-  // Undistorted to a pinhole camera with a centred principal point (COLMAP crops to keep it so).
-  const fs::path dense = staged.path / "dense";
-  run("image_undistorter", {"--image_path", input.string(), "--input_path", best.string(), "--output_path", dense.string(),
-                            "--output_type", "COLMAP"});
-  const ColmapModel pinhole = ReadColmapModel(dense / "sparse");
-  const Scene scene = ViewsOfModel(pinhole, {}, (dense / "sparse").string());
-  std::vector<LlffRow> rows;
-  try {
-    rows = PosesBoundsFromScene(scene);
-  } catch (const Error& e) {
-    return refuse(Msg() << "the undistorted camera does not fit poses_bounds.npy: " << e.what());
-  }
-  summary.kind = ToString(ClassifySceneKind(scene.views));
-  summary.focal_px = scene.views.front().source_camera.fx;
-  summary.width = scene.views.front().source_camera.width;
-  summary.height = scene.views.front().source_camera.height;
-
-  // The scene folder: images/ holds only the registered photos, so that rows and files pair up.
-  fs::rename(dense / "images", staged.path / "images");
-  fs::create_directories(staged.path / "sparse");
-  fs::rename(dense / "sparse", staged.path / "sparse" / "0");
-  WritePosesBounds(rows, staged.path / "poses_bounds.npy");
-  fs::remove_all(dense);
-  if (!as_they_are) fs::remove_all(input);
-  fs::remove(db);
-  fs::remove_all(models);
+  if (!input.as_they_are) fs::remove_all(input.folder);
+  fs::remove(colmap_layout::Database(colmap));
+  fs::remove_all(colmap / "sparse");
   summary.seconds = timer.Seconds();
   WriteFileAtomic(staged.path / "prepare.json", summary.Json());
   ReplaceDirectory(staged.path, out);

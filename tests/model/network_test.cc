@@ -7,10 +7,7 @@
 
 #include <cmath>
 
-#include "model/bilinear.h"
 #include "model/renderer.h"
-#include "model/sampling.h"
-#include "model/small_attention.h"
 #include "tests/model/network_fixtures.h"
 
 namespace sparsenvs {
@@ -33,28 +30,6 @@ TEST(NetworkTest, ShapesForAnyViewAndRayCount) {
       EXPECT_EQ(out.fine.depth.sizes(), (std::vector<int64_t>{r}));
       EXPECT_TRUE(AllFinite(out.fine.rgb));
     }
-  }
-}
-
-TEST(NetworkTest, FirstRowOfAttentionAndTransformerLayerEqualsTheFullComputation) {
-  torch::manual_seed(3);
-  SelfAttention attention(16, 4);
-  TransformerLayer layer(16, 4, 32);
-  attention->to(torch::kFloat64);
-  layer->to(torch::kFloat64);
-  const torch::Tensor x = torch::randn({50, 5, 16}, torch::kFloat64).requires_grad_();
-  torch::Tensor ignore = torch::rand({50, 5}) < 0.4;
-  ignore.select(1, 0).fill_(false);  // every row keeps a key
-  for (bool masked : {false, true}) {
-    const torch::Tensor mask = masked ? ignore : torch::Tensor();
-    const torch::Tensor full_a = attention(x, mask).select(1, 0), first_a = attention->forward_first(x, mask);
-    const torch::Tensor full_t = layer(x, mask).select(1, 0), first_t = layer->forward_first(x, mask);
-    EXPECT_LT((full_a - first_a).abs().max().item<double>(), 1e-12);
-    EXPECT_LT((full_t - first_t).abs().max().item<double>(), 1e-12);
-    const torch::Tensor w = torch::randn({50, 16}, torch::kFloat64);
-    const torch::Tensor g_full = torch::autograd::grad({(full_t * w).sum()}, {x})[0];
-    const torch::Tensor g_first = torch::autograd::grad({(first_t * w).sum()}, {x})[0];
-    EXPECT_LT((g_full - g_first).abs().max().item<double>(), 1e-12);
   }
 }
 
@@ -486,133 +461,6 @@ TEST(NetworkTest, OverfitsASmallSceneBeyondThirtyDecibels) {
     }
   }
   EXPECT_GT(psnr, 30);
-}
-
-// The lookup every sample makes into every source's feature map and image: our kernel against
-// bilinear interpolation of a function it must reproduce exactly, and against grid_sample.
-TEST(BilinearLookupTest, ReproducesALinearFunctionAndAgreesWithGridSampleInEitherLayout) {
-  torch::manual_seed(11);
-  const int64_t views = 2, channels = 3, h = 6, w = 8, m = 500;
-  const double width = 16, height = 12;  // the maps at half the image's resolution
-  const auto f64 = torch::TensorOptions().dtype(torch::kFloat64);
-  // Map value at map pixel (x, y) of channel c: (c + 1)(x + 10 y) + c + 100 v.
-  const torch::Tensor x = torch::arange(w, f64).view({1, 1, 1, w}), y = torch::arange(h, f64).view({1, 1, h, 1});
-  const torch::Tensor c = torch::arange(channels, f64).view({1, channels, 1, 1}), v = torch::arange(views, f64).view({views, 1, 1, 1});
-  const torch::Tensor linear = ((c + 1) * (x + 10 * y) + c + 100 * v).contiguous();
-  // Pixels whose map position lies between map pixel centres: x = u w / width - 0.5 in [0, w - 1].
-  const torch::Tensor u_in = 1 + torch::rand({views, m}, f64) * (width - 2), v_in = 1 + torch::rand({views, m}, f64) * (height - 2);
-  const torch::Tensor inside = torch::stack({u_in, v_in}, -1);
-  const torch::Tensor valid = torch::rand({views, m}) < 0.8;
-  torch::NoGradGuard no_grad;
-  for (const torch::Tensor& maps : {linear, ChannelsLastForLookup(linear)}) {
-    const torch::Tensor got = BilinearLookup(maps, inside, valid, width, height);  // [M,V,C]
-    ASSERT_EQ(got.sizes(), (std::vector<int64_t>{m, views, channels}));
-    const torch::Tensor mx = (u_in * (w / width) - 0.5).t().unsqueeze(-1), my = (v_in * (h / height) - 0.5).t().unsqueeze(-1);
-    const torch::Tensor cc = torch::arange(channels, f64).view({1, 1, channels}), vv = torch::arange(views, f64).view({1, views, 1});
-    const torch::Tensor expected = ((cc + 1) * (mx + 10 * my) + cc + 100 * vv) * valid.t().unsqueeze(-1).to(torch::kFloat64);
-    EXPECT_LT((got - expected).abs().max().item<double>(), 1e-12);
-  }
-  // Random maps and pixels reaching past the edges (zero padding there), against grid_sample.
-  const torch::Tensor maps = torch::randn({views, channels, h, w}, f64);
-  const torch::Tensor pixels = torch::stack({torch::rand({views, m}, f64) * (width + 4) - 2, torch::rand({views, m}, f64) * (height + 4) - 2}, -1);
-  torch::Tensor grid = torch::stack({pixels.select(2, 0) * (2 / width) - 1, pixels.select(2, 1) * (2 / height) - 1}, -1).unsqueeze(1);
-  namespace F = torch::nn::functional;
-  const torch::Tensor reference =
-      F::grid_sample(maps, grid, F::GridSampleFuncOptions().mode(torch::kBilinear).padding_mode(torch::kZeros).align_corners(false))
-          .squeeze(2)
-          .permute({2, 0, 1}) *
-      valid.t().unsqueeze(-1).to(torch::kFloat64);
-  for (const torch::Tensor& layout : {maps, ChannelsLastForLookup(maps)}) {
-    EXPECT_LT((BilinearLookup(layout, pixels, valid, width, height) - reference).abs().max().item<double>(), 1e-12);
-    const torch::Tensor single = BilinearLookup(layout.to(torch::kFloat32), pixels.to(torch::kFloat32), valid, width, height);
-    EXPECT_LT((single.to(torch::kFloat64) - reference).abs().max().item<double>(), 1e-5);
-  }
-}
-
-TEST(BilinearLookupTest, MapsThatLearnGetTheirGradient) {
-  torch::manual_seed(12);
-  const torch::Tensor maps = torch::randn({2, 4, 5, 6}, torch::kFloat64).requires_grad_();
-  const torch::Tensor pixels = torch::rand({2, 40, 2}, torch::kFloat64) * 10;
-  const torch::Tensor valid = torch::ones({2, 40}, torch::kBool);
-  const torch::Tensor weights = torch::randn({40, 2, 4}, torch::kFloat64);
-  const torch::Tensor grad = torch::autograd::grad({(BilinearLookup(maps, pixels, valid, 12, 10) * weights).sum()}, {maps})[0];
-  // The lookup is linear in the maps: its gradient, applied to the maps, gives back the loss.
-  torch::NoGradGuard no_grad;
-  EXPECT_NEAR((grad * maps).sum().item<double>(), (BilinearLookup(maps, pixels, valid, 12, 10) * weights).sum().item<double>(), 1e-10);
-  EXPECT_GT(grad.abs().sum().item<double>(), 0);
-}
-
-TEST(SmallAttentionTest, MatchesTheTextbookFormulaAndItsGradients) {
-  for (int64_t t : {1, 4, 33}) {
-    torch::manual_seed(t);
-    const auto f64 = torch::TensorOptions().dtype(torch::kFloat64);
-    const int64_t b = 7, h = 2, dh = 3;
-    const torch::Tensor q = torch::randn({b, t, h, dh}, f64).requires_grad_(true);
-    const torch::Tensor k = torch::randn({b, t, h, dh}, f64).requires_grad_(true);
-    const torch::Tensor v = torch::randn({b, t, h, dh}, f64).requires_grad_(true);
-    torch::Tensor ignore = torch::rand({b, t}) < 0.3;
-    ignore.select(1, 0).fill_(false);  // every item keeps a key
-    const torch::Tensor weights = torch::randn({b, t, h, dh}, f64);
-    // Reference: softmax(Q K^T / sqrt(dh) masked) V per item and head, with matmuls.
-    torch::Tensor scores = torch::matmul(q.transpose(1, 2), k.transpose(1, 2).transpose(-2, -1)) / std::sqrt(3.0);  // [B,H,T,T]
-    scores = scores.masked_fill(ignore.view({b, 1, 1, t}), -INFINITY);
-    const torch::Tensor reference = torch::matmul(torch::softmax(scores, -1), v.transpose(1, 2)).transpose(1, 2);
-    const auto reference_grads = torch::autograd::grad({(reference * weights).sum()}, {q, k, v});
-    const torch::Tensor fused = SmallAttention(q, k, v, ignore);
-    const auto fused_grads = torch::autograd::grad({(fused * weights).sum()}, {q, k, v});
-    EXPECT_LT((fused - reference).abs().max().item<double>(), 1e-12) << t;
-    for (int i = 0; i < 3; ++i) EXPECT_LT((fused_grads[i] - reference_grads[i]).abs().max().item<double>(), 1e-12) << t << " grad " << i;
-    // A masked key gets no gradient.
-    EXPECT_EQ(fused_grads[1].masked_select(ignore.view({b, t, 1, 1}).expand({b, t, h, dh})).abs().sum().item<double>(), 0);
-  }
-}
-
-TEST(SamplingTest, ImportanceSamplesFollowAPiecewiseConstantPdf) {
-  const torch::Tensor bins = torch::tensor({{0.0, 1.0, 2.0, 3.0, 5.0}}, torch::kFloat64);
-  const torch::Tensor weights = torch::tensor({{0.1, 0.4, 0.0, 0.5}}, torch::kFloat64);
-  at::Generator generator = at::detail::createCPUGenerator(42);
-  const torch::Tensor samples = SamplePdf(bins, weights, 200000, generator);
-  const double expected[4] = {0.1, 0.4, 0.0, 0.5};
-  for (int k = 0; k < 4; ++k) {
-    const double fraction = ((samples >= bins[0][k]) & (samples < bins[0][k + 1])).to(torch::kFloat64).mean().item<double>();
-    EXPECT_NEAR(fraction, expected[k], 0.005) << "bin " << k;
-  }
-  // Uniform within a bin: the last bin [3, 5) has its mean at 4.
-  const torch::Tensor last = samples.masked_select(samples >= 3);
-  EXPECT_NEAR(last.mean().item<double>(), 4.0, 0.01);
-  // Deterministic quantiles: 10 samples, the first in bin 0 and five in the last bin.
-  const torch::Tensor q = SamplePdf(bins, weights, 10);
-  EXPECT_LT(q[0][0].item<double>(), 1.0);
-  EXPECT_EQ((q >= 3).sum().item<int64_t>(), 5);
-  EXPECT_TRUE((q.narrow(1, 1, 9) >= q.narrow(1, 0, 9)).all().item<bool>());
-}
-
-TEST(SamplingTest, StratifiedDepthsAreLinearInDepthOrDisparity) {
-  const torch::Tensor near = torch::tensor({1.0}, torch::kFloat64), far = torch::tensor({4.0}, torch::kFloat64);
-  const torch::Tensor linear = StratifiedDepths(near, far, 3, false);
-  EXPECT_NEAR(linear[0][0].item<double>(), 1.5, 1e-12);  // bin midpoints of [1,4] in thirds
-  EXPECT_NEAR(linear[0][2].item<double>(), 3.5, 1e-12);
-  const torch::Tensor inverse = StratifiedDepths(near, far, 3, true);
-  EXPECT_NEAR(1 / inverse[0][1].item<double>(), 0.5 * (1.0 + 0.25), 1e-12);  // disparity midpoint
-  at::Generator generator = at::detail::createCPUGenerator(1);
-  const torch::Tensor jittered = StratifiedDepths(near.expand({1000}), far.expand({1000}), 3, false, generator);
-  EXPECT_TRUE(((jittered.select(1, 0) >= 1) & (jittered.select(1, 0) < 2)).all().item<bool>());
-}
-
-TEST(SamplingTest, SamplePositionsPutStratifiedSamplesAtTheirBinsFractions) {
-  // Jittered samples of bin i with offset u lie at (i + u) / N in either coordinate, whatever the
-  // scene's scale; the ends are 0 and 1, and a depth past them is clamped.
-  for (bool inverse : {false, true}) {
-    for (double scale : {1e-3, 1.0, 1e3}) {
-      const torch::Tensor near = torch::tensor({1.0, 2.0}, torch::kFloat64) * scale, far = torch::tensor({4.0, 100.0}, torch::kFloat64) * scale;
-      const torch::Tensor u = torch::tensor({{0.0, 0.25, 0.5, 0.9}, {0.5, 0.1, 0.7, 0.3}}, torch::kFloat64);
-      const torch::Tensor z = StratifiedDepths(near, far, 4, inverse, c10::nullopt, u);
-      const torch::Tensor expected = (torch::arange(4, torch::kFloat64).unsqueeze(0) + u) / 4.0;
-      EXPECT_LT((SamplePositions(z, near, far, inverse) - expected).abs().max().item<double>(), 1e-12) << inverse << " " << scale;
-      const torch::Tensor ends = torch::stack({near, far, far * 2}, 1);
-      EXPECT_TRUE(torch::allclose(SamplePositions(ends, near, far, inverse), torch::tensor({{0.0, 1.0, 1.0}, {0.0, 1.0, 1.0}}, torch::kFloat64)));
-    }
-  }
 }
 
 }  // namespace
