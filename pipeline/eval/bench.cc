@@ -52,6 +52,7 @@ const Key kKeys[] = {
     {"surface_scale", "(0, 1): the coarse-to-fine guide pass on a grid of this fraction of the size", [](double v, ProtocolConfig* c) { return v > 0 && v < 1 && (c->guide.scale = v, true); }},
     {"surface_mass", "(0, 1): share of each ray's weight the interval may leave out", [](double v, ProtocolConfig* c) { return v > 0 && v < 1 && (c->guide.mass = v, true); }},
     {"surface_margin", ">= 0: the interval widened by this share of its width on each side", [](double v, ProtocolConfig* c) { return v >= 0 && (c->guide.margin = v, true); }},
+    {"surface_smooth", ">= 0: pixels whose surface neighbours agree within this colour range keep their interpolation (0: off)", [](double v, ProtocolConfig* c) { return v >= 0 && (c->guide.smooth_colour = v, true); }},
     {"surface_empty", "0/1: pixels with no surface neighbour rendered from the context samples", [](double v, ProtocolConfig* c) { return IsSwitch(v) && (c->guide.render_empty = v == 1, true); }},
     {"bf16", "0/1: bf16 matrix products where the CPU has them", [](double v, ProtocolConfig* c) { return IsSwitch(v) && (c->render.bf16 = v == 1, true); }},
 };

@@ -261,16 +261,32 @@ RenderedImage RenderGuided(Network& network, const SourceViews& views, const Cam
   auto gather = [&](const torch::Tensor& map, const torch::Tensor& rows, const torch::Tensor& cols) {
     return map.index({rows.unsqueeze(1), cols.unsqueeze(0)});  // [H,W]
   };
-  torch::Tensor any_surface = torch::zeros({height, width}, torch::kBool);
+  torch::Tensor any_surface = torch::zeros({height, width}, torch::kBool), all_surface = torch::ones({height, width}, torch::kBool);
   torch::Tensor lo = torch::full({height, width}, std::numeric_limits<float>::infinity());
   torch::Tensor hi = torch::full({height, width}, -std::numeric_limits<float>::infinity());
+  // The neighbours' colour and depth ranges, for smooth_colour.
+  const torch::Tensor low_rgb_map = low.rgb.view({lh, lw, 3}), low_depth = low.depth.view({lh, lw});
+  torch::Tensor rgb_min = torch::full({height, width, 3}, std::numeric_limits<float>::infinity()), rgb_max = -rgb_min;
+  torch::Tensor depth_min = torch::full({height, width}, std::numeric_limits<float>::infinity()), depth_max = -depth_min;
   for (const auto& rows : {v0, v1})
     for (const auto& cols : {u0, u1}) {
       const torch::Tensor seen = gather(low_opacity, rows, cols) >= guide.empty_opacity;
       any_surface = any_surface | seen;
+      all_surface = all_surface & seen;
       lo = torch::where(seen, torch::minimum(lo, gather(low_near, rows, cols)), lo);
       hi = torch::where(seen, torch::maximum(hi, gather(low_far, rows, cols)), hi);
+      if (guide.smooth_colour > 0) {
+        const torch::Tensor rgb = low_rgb_map.index({rows.unsqueeze(1), cols.unsqueeze(0)}), depth = gather(low_depth, rows, cols);
+        rgb_min = torch::minimum(rgb_min, rgb), rgb_max = torch::maximum(rgb_max, rgb);
+        depth_min = torch::minimum(depth_min, depth), depth_max = torch::maximum(depth_max, depth);
+      }
     }
+  torch::Tensor render_here = any_surface;
+  if (guide.smooth_colour > 0) {
+    const torch::Tensor smooth = all_surface & ((rgb_max - rgb_min).amax(-1) <= guide.smooth_colour) &
+                                 (depth_max - depth_min <= guide.smooth_depth * 0.5 * (depth_max + depth_min));
+    render_here = any_surface & smooth.logical_not();
+  }
   const torch::Tensor margin = guide.margin * (hi - lo) + guide.margin * 0.01 * (far - near);
   lo = (lo - margin).clamp(near, far), hi = (hi + margin).clamp(near, far);
   // The low-resolution result, interpolated, for every pixel; the surface pixels rendered over it.
@@ -279,7 +295,7 @@ RenderedImage RenderGuided(Network& network, const SourceViews& views, const Cam
   cv::resize(low_rgb, image.rgb, cv::Size(width, height), 0, 0, cv::INTER_LINEAR);
   cv::resize(FloatImage(low.depth, lw, lh), image.depth, cv::Size(width, height), 0, 0, cv::INTER_LINEAR);
   cv::resize(FloatImage(low.opacity, lw, lh), image.opacity, cv::Size(width, height), 0, 0, cv::INTER_LINEAR);
-  const torch::Tensor index = any_surface.view({-1}).nonzero().squeeze(1);
+  const torch::Tensor index = render_here.view({-1}).nonzero().squeeze(1);
   const PixelResults full = RenderPixels(network, views, camera, AllPixels(width, height).index_select(0, index), lo.view({-1}).index_select(0, index),
                                          hi.view({-1}).index_select(0, index), near, far, options, chunk_rays, full_progress);
   auto paste = [&](const torch::Tensor& where, const PixelResults& r) {

@@ -26,6 +26,12 @@ struct SurfaceGuide {
   // true, rendered with the surface_context samples over its whole ray (no fine pass), so that
   // parts thinner than the grid's spacing that no low-resolution ray hit are not lost.
   bool render_empty = false;
+  // > 0: a pixel whose four low-resolution neighbours all hold a surface, their colours within
+  // this range of each other (every channel, colours in [0, 1]) and their depths within
+  // smooth_depth of their mean, keeps their interpolated result instead of its own rays: flat,
+  // evenly coloured parts of the view are not rendered twice. 0: every surface pixel is rendered.
+  double smooth_colour = 0;
+  double smooth_depth = 0.02;
 };
 
 // Rays are rendered in tiles of `chunk_rays`, fewer when the tile would not fit in half of the

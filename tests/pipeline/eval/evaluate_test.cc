@@ -431,6 +431,37 @@ TEST(SurfaceSamplingTest, IntervalsAndGuidedRendersReproduceThePlainRenders) {
     EXPECT_DOUBLE_EQ(guided.guided_share, 1.0);
     EXPECT_GT(reference.rgb.at<cv::Vec3f>(5, 6)[0], 0) << "not an empty image";
 
+    // Smooth neighbourhoods keep the grid's interpolation: a colour range above any there leaves
+    // every pixel interpolated (the image of a guide that finds no surface, exactly); between, each
+    // pixel is either its interpolation or its own render, and a wider range renders fewer.
+    SurfaceGuide nothing_found = guide;
+    nothing_found.empty_opacity = 2;
+    const RenderedImage grid = RenderImage(f.network, f.sources, camera, width, height, near, far, surface, 16, {}, nothing_found);
+    SurfaceGuide smooth = guide;
+    smooth.smooth_colour = 2, smooth.smooth_depth = 1e9;
+    const RenderedImage all_smooth = RenderImage(f.network, f.sources, camera, width, height, near, far, surface, 16, {}, smooth);
+    EXPECT_DOUBLE_EQ(all_smooth.guided_share, 0.0);
+    EXPECT_EQ(cv::norm(all_smooth.rgb, grid.rgb, cv::NORM_INF), 0);
+    double previous_share = 1;
+    bool some_mixed = false;
+    for (const double range : {0.002, 0.01, 0.03, 0.1, 0.3}) {
+      smooth.smooth_colour = range;
+      const RenderedImage r = RenderImage(f.network, f.sources, camera, width, height, near, far, surface, 16, {}, smooth);
+      EXPECT_LE(r.guided_share, previous_share) << range;
+      previous_share = r.guided_share;
+      some_mixed = some_mixed || (r.guided_share > 0 && r.guided_share < 1);
+      int own = 0;
+      for (int y = 0; y < height; ++y)
+        for (int x = 0; x < width; ++x) {
+          const cv::Vec3f p = r.rgb.at<cv::Vec3f>(y, x), g = grid.rgb.at<cv::Vec3f>(y, x), full = guided.rgb.at<cv::Vec3f>(y, x);
+          const bool interpolated_here = cv::norm(p - g, cv::NORM_INF) == 0, rendered_here = cv::norm(p - full, cv::NORM_INF) < 1e-6;
+          EXPECT_TRUE(interpolated_here || rendered_here) << range << " at " << x << "," << y;
+          own += rendered_here && !interpolated_here;
+        }
+      EXPECT_LE(own, std::lround(r.guided_share * width * height)) << range;
+    }
+    EXPECT_TRUE(some_mixed) << "no colour range split the pixels";
+
     // No low-resolution ray holds a surface: each pixel takes the grid's interpolated result, or
     // with render_empty its own render from the context samples alone, the coarse-only render.
     SurfaceGuide none = guide;
