@@ -43,7 +43,7 @@ void AddSurfaceSampling(po::options_description& d, int* samples, int* context, 
   Flags(d)
       .Value("surface-samples", samples,
           "sample each pixel only inside the surface interval a low-resolution pass finds, this many samples (0: off)")
-      .Value("surface-context", context, "and this many more over the whole ray")
+      .Value("surface-context", context, "and this many more over the whole ray (unused with --surface-samples 0)")
       .Value("surface-scale", scale, "the low-resolution pass's fraction of the size");
 }
 

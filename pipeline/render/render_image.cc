@@ -45,7 +45,6 @@ void CheckSampleCounts(int coarse, int fine) {
 
 void CheckSurfaceSampling(int samples, int context, double scale) {
   if (samples < 0 || context < 0) throw Error("--surface-samples and --surface-context must be >= 0");
-  if (samples == 0 && context > 0) throw Error("--surface-context needs --surface-samples > 0");
   if (!(scale > 0 && scale < 1)) throw Error("--surface-scale must be in (0, 1)");
 }
 

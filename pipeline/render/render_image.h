@@ -36,7 +36,8 @@ struct SurfaceGuide {
 
 // Rays are rendered in tiles of `chunk_rays`, fewer when the tile would not fit in half of the
 // free memory (a notice says so), halved again when an allocation fails anyway.
-// Throws sparsenvs::Error for negative counts, context without surface samples, or a scale outside (0, 1).
+// Throws sparsenvs::Error for negative counts or a scale outside (0, 1). With samples 0 (the weights'
+// own sampling) the context count is not used, so that `--surface-samples 0` alone turns it off.
 void CheckSurfaceSampling(int samples, int context, double scale);
 // Throws sparsenvs::Error for a coarse count other than 0 (the weights') or >= 2, or a fine count below -1 (the weights').
 void CheckSampleCounts(int coarse, int fine);

@@ -66,6 +66,13 @@ TEST(CliTest, UsageErrorsExitWithTwoAndOneLine) {
     EXPECT_EQ(r.status, 2) << args[0] << " " << r.err;
     EXPECT_EQ(testing::LineCount(r.err), 1) << r.err;
   }
+  // --surface-samples 0 alone gives the weights' own samples: the options pass, and what fails is
+  // the missing scene (exit 1, a runtime error), not the default --surface-context.
+  for (const char* command : {"eval-llff", "eval-blender"}) {
+    const auto r = RunCli({command, "--scene", "/nonexistent-scene", "--surface-samples", "0"});
+    EXPECT_EQ(r.status, 1) << command << " " << r.err;
+    EXPECT_EQ(r.err.find("surface"), std::string::npos) << r.err;
+  }
 }
 
 TEST(CliTest, GrowWritesTheWiderNetworkAndRefusesToShrinkOne) {

@@ -477,7 +477,7 @@ TEST(SurfaceSamplingTest, IntervalsAndGuidedRendersReproduceThePlainRenders) {
     EXPECT_LT(cv::norm(rendered.depth, reference.depth, cv::NORM_INF), 1e-5);
   }
   testing::ExpectError([] { CheckSurfaceSampling(-1, 0, 0.25); }, "--surface-samples");
-  testing::ExpectError([] { CheckSurfaceSampling(0, 8, 0.25); }, "--surface-context needs");
+  CheckSurfaceSampling(0, 16, 0.25);  // --surface-samples 0 alone turns surface sampling off (the default context is unused)
   testing::ExpectError([] { CheckSurfaceSampling(16, 0, 1); }, "--surface-scale");
   CheckSurfaceSampling(24, 8, 0.25);
   testing::ExpectError([] { CheckSampleCounts(1, -1); }, "--coarse-samples must be 0 (the weights') or at least 2, got 1");
