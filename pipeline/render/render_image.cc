@@ -284,7 +284,13 @@ RenderedImage RenderGuided(Network& network, const SourceViews& views, const Cam
   if (guide.smooth_colour > 0) {
     const torch::Tensor smooth = all_surface & ((rgb_max - rgb_min).amax(-1) <= guide.smooth_colour) &
                                  (depth_max - depth_min <= guide.smooth_depth * 0.5 * (depth_max + depth_min));
-    render_here = any_surface & smooth.logical_not();
+    // Widened by one grid spacing: a part thinner than the spacing may lie between four agreeing
+    // neighbours, so a pixel is interpolated only when every pixel within a spacing of it is.
+    const int64_t radius = static_cast<int64_t>(std::ceil(1 / guide.scale));
+    const torch::Tensor rough = torch::max_pool2d(smooth.logical_not().to(torch::kFloat).view({1, 1, height, width}), {2 * radius + 1, 2 * radius + 1},
+                                                  {1, 1}, {radius, radius})
+                                    .view({height, width}) > 0;
+    render_here = any_surface & rough;
   }
   const torch::Tensor margin = guide.margin * (hi - lo) + guide.margin * 0.01 * (far - near);
   lo = (lo - margin).clamp(near, far), hi = (hi + margin).clamp(near, far);

@@ -28,8 +28,9 @@ struct SurfaceGuide {
   bool render_empty = false;
   // > 0: a pixel whose four low-resolution neighbours all hold a surface, their colours within
   // this range of each other (every channel, colours in [0, 1]) and their depths within
-  // smooth_depth of their mean, keeps their interpolated result instead of its own rays: flat,
-  // evenly coloured parts of the view are not rendered twice. 0: every surface pixel is rendered.
+  // smooth_depth of their mean, and so every pixel within one grid spacing of it, keeps their
+  // interpolated result instead of its own rays: flat, evenly coloured parts of the view are not
+  // rendered twice. 0: every surface pixel is rendered.
   double smooth_colour = 0;
   double smooth_depth = 0.02;
 };
