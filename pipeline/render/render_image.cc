@@ -275,7 +275,7 @@ RenderedImage RenderGuided(Network& network, const SourceViews& views, const Cam
       lo = torch::where(seen, torch::minimum(lo, gather(low_near, rows, cols)), lo);
       hi = torch::where(seen, torch::maximum(hi, gather(low_far, rows, cols)), hi);
       if (guide.smooth_colour > 0) {
-        const torch::Tensor rgb = low_rgb_map.index({rows.unsqueeze(1), cols.unsqueeze(0)}), depth = gather(low_depth, rows, cols);
+        const torch::Tensor rgb = gather(low_rgb_map, rows, cols), depth = gather(low_depth, rows, cols);  // [H,W,3], [H,W]
         rgb_min = torch::minimum(rgb_min, rgb), rgb_max = torch::maximum(rgb_max, rgb);
         depth_min = torch::minimum(depth_min, depth), depth_max = torch::maximum(depth_max, depth);
       }

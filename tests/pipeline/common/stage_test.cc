@@ -14,29 +14,19 @@ namespace sparsenvs {
 namespace {
 namespace fs = std::filesystem;
 
-std::string Refusal(const std::function<void()>& f) {
-  try {
-    f();
-  } catch (const Error& e) {
-    return e.what();
-  }
-  return "";
-}
-
 TEST(StageTest, OnlyNewEmptyOrSparsenvsFoldersBecomeWorkspaces) {
   testing::TempDir dir;
-  EXPECT_EQ(Refusal([&] { CheckWorkspaceUsable(Workspace(dir / "new")); }), "");
+  EXPECT_NO_THROW(CheckWorkspaceUsable(Workspace(dir / "new")));
   fs::create_directories(dir / "empty");
-  EXPECT_EQ(Refusal([&] { CheckWorkspaceUsable(Workspace(dir / "empty")); }), "");
+  EXPECT_NO_THROW(CheckWorkspaceUsable(Workspace(dir / "empty")));
   WriteFileAtomic(dir / "photos/IMG_1.jpg", "user data");
-  EXPECT_NE(Refusal([&] { CheckWorkspaceUsable(Workspace(dir / "photos")); }).find("photos: folder is not empty and is not a sparsenvs workspace"),
-            std::string::npos);
+  testing::ExpectError([&] { CheckWorkspaceUsable(Workspace(dir / "photos")); }, "photos: folder is not empty and is not a sparsenvs workspace");
   WriteFileAtomic(dir / "file", "x");
-  EXPECT_NE(Refusal([&] { CheckWorkspaceUsable(Workspace(dir / "file")); }).find("exists and is not a folder"), std::string::npos);
+  testing::ExpectError([&] { CheckWorkspaceUsable(Workspace(dir / "file")); }, "exists and is not a folder");
   // What a killed first run leaves (the lock, a staging folder) is still a new workspace.
   fs::create_directories(dir / "killed/colmap.tmp-1234");
   WriteFileAtomic(dir / "killed" / kLockFileName, "999999\n");
-  EXPECT_EQ(Refusal([&] { CheckWorkspaceUsable(Workspace(dir / "killed")); }), "");
+  EXPECT_NO_THROW(CheckWorkspaceUsable(Workspace(dir / "killed")));
 }
 
 TEST(StageTest, TheLockAdmitsOneLiveWriterAndClearsAKilledRunsLeftovers) {
@@ -46,15 +36,16 @@ TEST(StageTest, TheLockAdmitsOneLiveWriterAndClearsAKilledRunsLeftovers) {
     const WorkspaceLock lock(ws);
     EXPECT_TRUE(fs::exists(ws.root() / kLockFileName));
     // A second writer while this process (alive) holds it.
-    const std::string busy = Refusal([&] { WorkspaceLock second(ws); });
-    EXPECT_NE(busy.find("is busy: sparsenvs (pid " + std::to_string(::getpid()) + ")"), std::string::npos) << busy;
+    testing::ExpectError([&] { WorkspaceLock second(ws); }, "is busy: sparsenvs (pid " + std::to_string(::getpid()) + ")");
   }
   // The folder made only for the lock goes again with it.
   EXPECT_FALSE(fs::exists(ws.root()));
 
   // A killed run: a stale lock (no such pid), a staged folder, and a folder a swap moved aside
   // ("renders.old.tmp-*" without "renders"), which is put back.
-  ws.WriteStage("sfm", StageRecord{"done"});
+  StageRecord done;
+  done.status = "done";
+  ws.WriteStage("sfm", done);
   WriteFileAtomic(ws.root() / kLockFileName, "2147483646\n");
   WriteFileAtomic(ws.root() / "colmap.tmp-77/partial.bin", "half");
   WriteFileAtomic(ws.root() / "renders.old.tmp-77/view.png", "the old render");
@@ -103,8 +94,7 @@ TEST(StageTest, AStageIsUpToDateWhileItsParamsInputsAndOutputsAreUnchanged) {
   failed.status = "failed";
   ws.WriteStage("sfm", failed);
   EXPECT_FALSE(StageUpToDate(ws, "sfm", nlohmann::json::object(), nullptr));
-  const std::string needed = Refusal([&] { RequireStage(ws, "sfm", "normalize"); });
-  EXPECT_NE(needed.find("normalize needs the sfm stage; run `sparsenvs sfm --workspace"), std::string::npos) << needed;
+  testing::ExpectError([&] { RequireStage(ws, "sfm", "normalize"); }, "normalize needs the sfm stage; run `sparsenvs sfm --workspace");
   EXPECT_EQ(RequireStage(ws, "infer", "render").params, params);
 }
 

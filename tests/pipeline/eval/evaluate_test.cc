@@ -95,30 +95,19 @@ TEST(BenchTest, EveryConfigurationGetsARowAgainstTheBaseline) {
 TEST(BenchTest, KeysAndValuesAreCheckedBeforeAnythingLoads) {
   BenchOptions o;
   o.scene = "no-such-scene";  // Check reads no files: only the settings are parsed
-  auto refusal = [&] {
-    try {
-      o.Check();
-    } catch (const Error& e) {
-      return std::string(e.what());
-    }
-    return std::string();
-  };
   o.sweeps = {"coarse=2,64"};
   o.configs = {"surface=24;surface_context=16;bf16=1"};
-  EXPECT_EQ(refusal(), "");
-  o.sweeps = {"coarsee=3"};
-  EXPECT_NE(refusal().find("unknown key 'coarsee'"), std::string::npos);
-  o.sweeps = {"coarse=1"};  // one coarse sample cannot be composited
-  EXPECT_NE(refusal().find("coarse=1 is not a valid setting"), std::string::npos);
-  o.sweeps = {"render_scale=1.5"};
-  EXPECT_NE(refusal().find("render_scale=1.5"), std::string::npos);
-  o.sweeps = {};
-  o.configs = {"surface=24;bf16=2"};
-  EXPECT_NE(refusal().find("bf16=2"), std::string::npos);
-  o.configs = {"surface=x"};
-  EXPECT_NE(refusal().find("'x' is not a number"), std::string::npos);
-  o.configs = {"surface"};
-  EXPECT_NE(refusal().find("is not key=value"), std::string::npos);
+  EXPECT_NO_THROW(o.Check());
+  auto refused = [&](std::vector<std::string> sweeps, std::vector<std::string> configs, const std::string& must_mention) {
+    o.sweeps = std::move(sweeps), o.configs = std::move(configs);
+    testing::ExpectError([&] { o.Check(); }, must_mention);
+  };
+  refused({"coarsee=3"}, {}, "unknown key 'coarsee'");
+  refused({"coarse=1"}, {}, "coarse=1 is not a valid setting");  // one coarse sample cannot be composited
+  refused({"render_scale=1.5"}, {}, "render_scale=1.5");
+  refused({}, {"surface=24;bf16=2"}, "bf16=2");
+  refused({}, {"surface=x"}, "'x' is not a number");
+  refused({}, {"surface"}, "is not key=value");
   // The help lists every key the parser takes, each with its range.
   const std::string help = BenchKeysHelp();
   for (const char* key : {"coarse", "fine", "views", "surface", "surface_context", "surface_empty", "bf16", "mirror"})

@@ -144,19 +144,9 @@ TEST(FewViewSfmTest, TwoPhotosWithoutEnoughMatchesPlaceNothing) {
 
 TEST(FewViewSfmTest, AMissingOrForeignDatabaseIsRefusedNamingIt) {
   testing::TempDir dir;
-  auto refusal = [](const std::filesystem::path& path) {
-    try {
-      ReadMatchDatabase(path);
-    } catch (const Error& e) {
-      return std::string(e.what());
-    }
-    return std::string();
-  };
-  const std::string missing = refusal(dir / "database.db");
-  EXPECT_NE(missing.find("database.db: no COLMAP database here"), std::string::npos) << missing;
+  testing::ExpectError([&] { ReadMatchDatabase(dir / "database.db"); }, "database.db: no COLMAP database here");
   WriteFileAtomic(dir / "text.db", "not an SQLite file, only text\n");
-  const std::string foreign = refusal(dir / "text.db");
-  EXPECT_NE(foreign.find("text.db: not a COLMAP database"), std::string::npos) << foreign;
+  testing::ExpectError([&] { ReadMatchDatabase(dir / "text.db"); }, "text.db: not a COLMAP database");
 }
 
 }  // namespace
