@@ -26,9 +26,17 @@ std::string Text(const Exiv2::ExifData& data, const char* key) {
   return s;
 }
 
+// Exiv2 prints a warning per malformed tag it skips (phones' thumbnails often are): noise beside
+// our own messages, for tags we never read. Its errors still print.
+void QuietExiv2Warnings() {
+  static const bool once = (Exiv2::LogMsg::setLevel(Exiv2::LogMsg::error), true);
+  (void)once;
+}
+
 }  // namespace
 
 ExifInfo ReadExif(const std::filesystem::path& path) {
+  QuietExiv2Warnings();
   ExifInfo info;
   Exiv2::ExifData data;
   try {
@@ -58,6 +66,7 @@ ExifInfo ReadExif(const std::filesystem::path& path) {
 }
 
 void CopyExifForResizedImage(const std::filesystem::path& from, const std::filesystem::path& to, int new_width, int new_height) {
+  QuietExiv2Warnings();
   try {
     auto source = Exiv2::ImageFactory::open(from.string());
     source->readMetadata();

@@ -3,7 +3,7 @@
 # `sparsenvs prepare`: runs/photo_scenes/<name>/ for the accepted ones, a report per collection in
 # runs/photo_scenes/reports/<name>.json (prepared, refused, or the error line for bad input), and
 # the table runs/photo_scenes/scenes.tsv, and the validation split (validation.txt, training.txt:
-# the rule is below). Resumable: a collection with a report is skipped (delete
+# fixed, see below). Resumable: a collection with a report is skipped (delete
 # its report to redo it).
 #   bash scripts/make_photo_scenes.sh [data]        (default: ../shared/data)
 set -euo pipefail
@@ -44,13 +44,14 @@ with open(os.path.join(out, "scenes.tsv.tmp"), "w") as t:
     t.write("name\tstatus\tregistered\tphotos\treprojection_px\tpoints\tkind\tseconds\treason\n")
     for row in rows: t.write("\t".join(row) + "\n")
 os.replace(os.path.join(out, "scenes.tsv.tmp"), os.path.join(out, "scenes.tsv"))
-# The validation split, fixed by rule before any training on these scenes: of the prepared
-# collections in MANIFEST order (n of them), the ones at positions floor(k * n / 5), k = 0..4, are
-# validation scenes, never trained on; the others are training scenes.
+# The validation split, never trained on. It was chosen by rule before any training on these
+# scenes: of the 17 collections prepare accepted then (COLMAP's defaults only), in MANIFEST order,
+# the ones at positions floor(k * 17 / 5), k = 0..4. It stays fixed: collections accepted later (a
+# second attempt's settings) are training scenes, so that no score moves between splits.
+validation = ["ethiopian_head", "stitch", "drone_city", "spaceship_toy", "tabletop_cards"]
 order = [line.split("\t")[0] for line in open(sys.argv[2]).read().splitlines()[1:]]
 status = {row[0]: row[1] for row in rows}
 prepared = [name for name in order if status.get(name) == "prepared"]
-validation = [prepared[k * len(prepared) // 5] for k in range(5)] if len(prepared) >= 5 else []
 for name, names in (("validation", validation), ("training", [n for n in prepared if n not in validation])):
     with open(os.path.join(out, name + ".txt.tmp"), "w") as t:
         t.write("".join(n + "\n" for n in names))

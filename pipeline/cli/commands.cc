@@ -311,8 +311,8 @@ int SfmCommand(const std::vector<std::string>& args) {
 
 constexpr char kPrepareSummary[] =
     "Make a capture of many photos (8 or more, one camera) into an LLFF scene folder for eval-llff, import-llff or "
-    "train --scene: COLMAP with its default mapper settings (focal and distortion refined from 10 photos on), "
-    "undistortion to a pinhole camera, poses_bounds.npy with per-photo bounds from the points. A capture with too few "
+    "train --scene: COLMAP with its default settings (focal and distortion refined from 10 photos on), and where "
+    "those build no acceptable model once more with denser features and a relaxed initial pair; undistortion to a pinhole camera, poses_bounds.npy with per-photo bounds from the points. A capture with too few "
     "photos registered or too large a reprojection error is refused, and nothing is written.";
 int PrepareCommand(const std::vector<std::string>& args) {
   return RunCommand<PrepareOptions>(
@@ -328,13 +328,15 @@ int PrepareCommand(const std::vector<std::string>& args) {
             .Value("max-num-features", &o->max_num_features, "SIFT features per photo")
             .Value("min-registered", &o->min_registered, "refuse below this share of photos placed")
             .Value("max-reprojection-error", &o->max_reprojection_error_px, "refuse above this mean reprojection error (px)")
+            .Value("attempts", &o->attempts, "COLMAP settings tried in turn: 1 = its defaults only, 2 = then denser features and a relaxed initial pair")
             .Switch("force", &o->force, "replace an existing scene folder")
             .Switch("keep-work", &o->keep_work, "keep a refused capture's COLMAP folder as <out>.refused/");
       },
       [](const PrepareOptions& o) {
         const PrepareSummary s = Prepare(o);
-        std::printf("prepare: %s: registered %d/%d photos, %d points, reprojection error %.3f px, mean track %.2f, %.1f s\n",
-                    o.images.c_str(), s.registered, s.photos, s.points, s.mean_reprojection_error_px, s.mean_track_length, s.seconds);
+        std::printf("prepare: %s: registered %d/%d photos, %d points, reprojection error %.3f px, mean track %.2f, %.1f s (%s)\n",
+                    o.images.c_str(), s.registered, s.photos, s.points, s.mean_reprojection_error_px, s.mean_track_length, s.seconds,
+                    s.settings.c_str());
         if (!s.refused.empty()) throw Error(Msg() << o.images << ": refused: " << s.refused);
         std::printf("prepare: wrote %s (%s, %dx%d, focal %.1f px)\n", o.out.c_str(), s.kind.c_str(), s.width, s.height, s.focal_px);
       });

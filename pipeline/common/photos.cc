@@ -37,6 +37,8 @@ void DownscaleOptions::Check() const {
   if (out.empty()) throw Error("missing --out");
   if (max_size < 16) throw Error(Msg() << "--max-size must be at least 16, got " << max_size);
   if (jpeg_quality < 1 || jpeg_quality > 100) throw Error(Msg() << "--jpeg-quality must be 1..100, got " << jpeg_quality);
+  if (crop_width < 0 || crop_height < 0 || (crop_width == 0) != (crop_height == 0))
+    throw Error(Msg() << "a crop needs both sides positive, got " << crop_width << "x" << crop_height);
   std::error_code ec;
   if (fs::equivalent(images, out, ec)) throw Error("--out must differ from --images: the originals are never overwritten");
 }
@@ -44,7 +46,15 @@ void DownscaleOptions::Check() const {
 std::vector<fs::path> DownscalePhotos(const DownscaleOptions& options) {
   const std::vector<fs::path> files = ListImages(options.images);
   std::vector<cv::Mat> photos;
-  for (const fs::path& file : files) photos.push_back(LoadImageRgb(file));
+  for (const fs::path& file : files) {
+    photos.push_back(LoadImageRgb(file));
+    const cv::Mat& rgb = photos.back();
+    if (rgb.cols < options.crop_width || rgb.rows < options.crop_height)
+      throw Error(Msg() << file.string() << ": is " << rgb.cols << "x" << rgb.rows << ", smaller than the crop " << options.crop_width << "x"
+                        << options.crop_height);
+    if (options.crop_width > 0)
+      photos.back() = rgb(cv::Rect((rgb.cols - options.crop_width) / 2, (rgb.rows - options.crop_height) / 2, options.crop_width, options.crop_height));
+  }
   fs::create_directories(options.out);
   std::vector<fs::path> written;
   for (size_t i = 0; i < files.size(); ++i) {

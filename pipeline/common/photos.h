@@ -20,10 +20,11 @@ struct DownscaleOptions {
   std::string out;      // output folder (created)
   int max_size = 1008;  // longest side in pixels; smaller photos are copied unchanged in size
   int jpeg_quality = 95;
+  int crop_width = 0, crop_height = 0;  // centre-crop every photo to this size before downscaling (0: no crop)
   void Check() const;   // throws sparsenvs::Error
 };
 
-// Writes every photo upright, area-downsampled so that its longest side is at most max_size, in
+// Writes every photo upright, centre-cropped to crop_width x crop_height when they are set, area-downsampled so that its longest side is at most max_size, in
 // its own format, with its EXIF adjusted by CopyExifForResizedImage. Every photo is decoded before
 // the first is written. Returns the files written.
 std::vector<std::filesystem::path> DownscalePhotos(const DownscaleOptions& options);

@@ -1,6 +1,8 @@
 #include "pipeline/sfm/prepare.h"
 
 #include <algorithm>
+#include <cstdio>
+#include <cstdlib>
 #include <nlohmann/json.hpp>
 #include <set>
 #include <thread>
@@ -28,6 +30,20 @@ void PrepareOptions::Check() const {
   if (min_photos < 3) throw Error("--min-photos must be at least 3");
   if (!(min_registered > 0 && min_registered <= 1)) throw Error("--min-registered must be in (0, 1]");
   if (!(max_reprojection_error_px > 0)) throw Error("--max-reprojection-error must be positive");
+  if (attempts < 1 || attempts > static_cast<int>(PrepareAttempts().size()))
+    throw Error(Msg() << "--attempts must be 1 to " << PrepareAttempts().size());
+}
+
+const std::vector<PrepareAttempt>& PrepareAttempts() {
+  static const std::vector<PrepareAttempt> attempts = {
+      {"COLMAP's defaults", {}, {}, {}},
+      {"denser features (peak threshold 0.001), guided matching, relaxed initial pair",
+       {"--SiftExtraction.peak_threshold", "0.001"},
+       {"--SiftMatching.guided_matching", "1"},
+       {"--Mapper.init_min_num_inliers", "30", "--Mapper.init_min_tri_angle", "4", "--Mapper.abs_pose_min_num_inliers", "12",
+        "--Mapper.min_num_matches", "12"}},
+  };
+  return attempts;
 }
 
 std::string PrepareSummary::Json() const {
@@ -36,26 +52,34 @@ std::string PrepareSummary::Json() const {
               {"registered", registered}, {"unregistered", unregistered}, {"points", points},
               {"mean_reprojection_error_px", mean_reprojection_error_px}, {"mean_track_length", mean_track_length},
               {"focal_px", focal_px}, {"focal_source", focal_source}, {"width", width}, {"height", height}, {"kind", kind},
-              {"seconds", seconds}}
+              {"settings", settings}, {"attempts", attempts}, {"seconds", seconds}}
              .dump(1) + "\n";
 }
 
 namespace {
 
-// The photos, once each decodes and all share one size (one camera per folder); throws naming the
-// first photo that does not.
-std::vector<fs::path> CheckPhotos(const PrepareOptions& o) {
+// The photos, once each decodes and all share one size (one camera per folder). Sizes within 2 %
+// of the first photo's on each side (one camera's photos, resized with rounding or trimmed by a few
+// pixels) count as one: *crop is then set to the smallest, and the photos are used centre-cropped to
+// it. Throws naming the first photo that does not decode or differs more.
+std::vector<fs::path> CheckPhotos(const PrepareOptions& o, cv::Size* crop) {
   const std::vector<fs::path> photos = ListImages(o.images);
   if (static_cast<int>(photos.size()) < o.min_photos)
     throw Error(Msg() << o.images << ": holds " << photos.size() << " photos; prepare reconstructs captures of at least " << o.min_photos
                       << " (for 2-3 photos use `sparsenvs run` or `sparsenvs sfm`)");
   const cv::Size first = ReadImageSize(photos.front());
+  const auto near = [](int a, int b) { return std::abs(a - b) <= 0.02 * std::min(a, b); };
+  cv::Size smallest = first;
   for (const fs::path& p : photos) {
     const cv::Size s = ReadImageSize(p);
-    if (s != first)
-      throw Error(Msg() << p.string() << ": is " << s.width << "x" << s.height << " but " << photos.front().string() << " is " << first.width
-                        << "x" << first.height << "; prepare gives one folder one camera, so its photos must share one size");
+    if (!near(s.width, first.width) || !near(s.height, first.height))
+      throw Error(Msg() << p.string() << ": is " << s.width << "x" << s.height << " but " << photos.front().string() << " is " << first.width << "x"
+                        << first.height << "; prepare gives one folder one camera, so its photos must share one size (within 2 % on each side)");
+    if (s != first) *crop = cv::Size(std::min(smallest.width, s.width), std::min(smallest.height, s.height)), smallest = *crop;
   }
+  if (!crop->empty())
+    std::fprintf(stderr, "notice: %s: the photos differ in size by up to 2 %%; using them centre-cropped to %dx%d\n", o.images.c_str(), crop->width,
+                 crop->height);
   return photos;
 }
 
@@ -92,16 +116,17 @@ void Summarize(const ColmapModel& model, const std::vector<fs::path>& photos, Pr
     if (!placed.count(p.filename().string())) s->unregistered.push_back(p.filename().string());
 }
 
-// The photos COLMAP reads: the given folder when every photo is upright and small enough, else
-// upright copies downscaled to max_image_size into `copies` (EXIF kept, so that the focal prior holds).
+// The photos COLMAP reads: the given folder when every photo is upright, small enough and of one
+// size, else upright copies cropped to `crop` (when set) and downscaled to max_image_size into
+// `copies` (EXIF kept, so that the focal prior holds).
 struct ColmapInput {
   fs::path folder;
   std::vector<fs::path> photos;
   bool as_they_are = true;
 };
-ColmapInput PhotosForColmap(const PrepareOptions& o, const std::vector<fs::path>& photos, const fs::path& copies) {
+ColmapInput PhotosForColmap(const PrepareOptions& o, const std::vector<fs::path>& photos, cv::Size crop, const fs::path& copies) {
   ColmapInput in{o.images, photos, true};
-  in.as_they_are = std::all_of(photos.begin(), photos.end(), [&](const fs::path& p) {
+  in.as_they_are = crop.empty() && std::all_of(photos.begin(), photos.end(), [&](const fs::path& p) {
     const cv::Size s = ReadImageSize(p, ImageCheck::kHeader);
     return std::max(s.width, s.height) <= o.max_image_size && ReadExif(p).orientation == 1;
   });
@@ -111,6 +136,8 @@ ColmapInput PhotosForColmap(const PrepareOptions& o, const std::vector<fs::path>
     downscale.images = o.images;
     downscale.out = copies.string();
     downscale.max_size = o.max_image_size;
+    downscale.crop_width = crop.width;
+    downscale.crop_height = crop.height;
     in.photos = DownscalePhotos(downscale);
   }
   return in;
@@ -128,31 +155,38 @@ fs::path LargestModel(const fs::path& models, ColmapModel* model) {
   return best;
 }
 
-// COLMAP's features, exhaustive matches and mapper on `in`, into `colmap` (models under sparse/).
-// Returns why the mapper built nothing, or "" when it ran.
-std::string RunColmapSteps(const PrepareOptions& o, const ColmapInput& in, int photos, const fs::path& colmap, std::string* focal_source) {
+// COLMAP's features, exhaustive matches and mapper on `in` with one attempt's settings, into
+// `colmap` (models under sparse/, logs named after the step and the attempt). Returns why the mapper
+// built nothing, or "" when it ran.
+std::string RunColmapSteps(const PrepareOptions& o, const ColmapInput& in, int photos, const PrepareAttempt& attempt, const std::string& log_suffix,
+                           const fs::path& colmap, std::string* focal_source) {
   const cv::Size size = ReadImageSize(in.photos.front(), ImageCheck::kHeader);
   const FocalPriorEstimate prior = EstimateFocalPrior(o.focal_px, in.photos.front(), size, "prepare");
   *focal_source = prior.source;
   const std::string db = colmap_layout::Database(colmap).string(), models = (colmap / "sparse").string();
   const std::string threads = std::to_string(std::max(1u, std::thread::hardware_concurrency()));
   const std::string refine = photos >= o.refine_from ? "1" : "0";
-  const auto run = [&](const std::string& step, const std::vector<std::string>& flags) {
-    RunColmap(step, flags, colmap_layout::Log(colmap, step));
+  const auto run = [&](const std::string& step, std::vector<std::string> flags, const std::vector<std::string>& extra) {
+    flags.insert(flags.end(), extra.begin(), extra.end());
+    RunColmap(step, flags, colmap_layout::Log(colmap, step + log_suffix));
   };
+  fs::remove(db);
+  fs::remove_all(models);
   fs::create_directories(models);
-  run("feature_extractor", {"--database_path", db, "--image_path", in.folder.string(), "--ImageReader.single_camera", "1",
-                            "--ImageReader.camera_model", o.camera_model, "--ImageReader.camera_params",
-                            ColmapCameraParams(o.camera_model, prior.focal_px, size), "--SiftExtraction.use_gpu", "0",
-                            "--SiftExtraction.num_threads", threads, "--SiftExtraction.max_image_size", std::to_string(o.max_image_size),
-                            "--SiftExtraction.max_num_features", std::to_string(o.max_num_features)});
-  run("exhaustive_matcher", {"--database_path", db, "--SiftMatching.use_gpu", "0", "--SiftMatching.num_threads", threads});
+  run("feature_extractor",
+      {"--database_path", db, "--image_path", in.folder.string(), "--ImageReader.single_camera", "1", "--ImageReader.camera_model",
+       o.camera_model, "--ImageReader.camera_params", ColmapCameraParams(o.camera_model, prior.focal_px, size), "--SiftExtraction.use_gpu",
+       "0", "--SiftExtraction.num_threads", threads, "--SiftExtraction.max_image_size", std::to_string(o.max_image_size),
+       "--SiftExtraction.max_num_features", std::to_string(o.max_num_features)},
+      attempt.extraction);
+  run("exhaustive_matcher", {"--database_path", db, "--SiftMatching.use_gpu", "0", "--SiftMatching.num_threads", threads}, attempt.matching);
   try {
-    run("mapper", {"--database_path", db, "--image_path", in.folder.string(), "--output_path", models,
-                   "--Mapper.ba_refine_focal_length", refine, "--Mapper.ba_refine_extra_params", refine,
-                   "--Mapper.ba_refine_principal_point", "0", "--Mapper.num_threads", threads});
+    run("mapper",
+        {"--database_path", db, "--image_path", in.folder.string(), "--output_path", models, "--Mapper.ba_refine_focal_length", refine,
+         "--Mapper.ba_refine_extra_params", refine, "--Mapper.ba_refine_principal_point", "0", "--Mapper.num_threads", threads},
+        attempt.mapping);
   } catch (const Error&) {
-    const std::string reason = MapperReason(colmap_layout::Log(colmap, "mapper"));
+    const std::string reason = MapperReason(colmap_layout::Log(colmap, "mapper" + log_suffix));
     return "COLMAP's mapper registered no photos" + (reason.empty() ? "" : " (" + reason + ")");
   }
   return "";
@@ -171,6 +205,24 @@ std::string QualityRefusal(const PrepareOptions& o, const PrepareSummary& s) {
   if (s.mean_reprojection_error_px > o.max_reprojection_error_px)
     return Msg() << "mean reprojection error " << s.mean_reprojection_error_px << " px is above " << o.max_reprojection_error_px << " px";
   return "";
+}
+
+// One attempt: COLMAP with the index-th settings, its largest model summarised into *s and held
+// to the bars. Returns why it is refused, or "" when the model (its folder in *model) may be a scene.
+std::string Attempt(const PrepareOptions& o, const ColmapInput& in, const std::vector<fs::path>& photos, int index, const fs::path& colmap,
+                    PrepareSummary* s, fs::path* model) {
+  const PrepareAttempt& attempt = PrepareAttempts()[index];
+  s->settings = attempt.name;
+  s->registered = s->points = 0;
+  s->mean_reprojection_error_px = s->mean_track_length = 0;
+  s->unregistered.clear();
+  const std::string log_suffix = index == 0 ? "" : "_attempt" + std::to_string(index + 1);
+  if (std::string why = RunColmapSteps(o, in, s->photos, attempt, log_suffix, colmap, &s->focal_source); !why.empty()) return why;
+  ColmapModel m;
+  *model = LargestModel(colmap / "sparse", &m);
+  if (model->empty()) return "COLMAP's mapper registered no photos";
+  Summarize(m, photos, s);
+  return QualityRefusal(o, *s);
 }
 
 // The model undistorted to a pinhole camera with a centred principal point (COLMAP crops to keep
@@ -208,7 +260,8 @@ PrepareSummary Prepare(const PrepareOptions& o) {
   const fs::path out = fs::absolute(o.out);
   if (fs::exists(out) && !(fs::is_directory(out) && fs::is_empty(out)) && !o.force)
     throw Error(Msg() << o.out << ": exists; prepare writes a new scene folder (pass --force to replace it)");
-  const std::vector<fs::path> photos = CheckPhotos(o);
+  cv::Size crop;
+  const std::vector<fs::path> photos = CheckPhotos(o, &crop);
   PrepareSummary summary;
   summary.images = o.images;
   summary.out = o.out;
@@ -217,7 +270,7 @@ PrepareSummary Prepare(const PrepareOptions& o) {
   fs::create_directories(out.parent_path());
   StagedFolder staged{MakeStagingDirectory(out)};
   const fs::path colmap = staged.path / "colmap";
-  const ColmapInput input = PhotosForColmap(o, photos, staged.path / "input");
+  const ColmapInput input = PhotosForColmap(o, photos, crop, staged.path / "input");
   // A refusal records why (the report, and the work folder with --keep-work) and writes no scene.
   const auto refuse = [&](const std::string& why) {
     summary.refused = why;
@@ -229,13 +282,20 @@ PrepareSummary Prepare(const PrepareOptions& o) {
     if (!o.report.empty()) WriteFileAtomic(o.report, summary.Json());
     return summary;
   };
-  if (std::string why = RunColmapSteps(o, input, summary.photos, colmap, &summary.focal_source); !why.empty()) return refuse(why);
-  ColmapModel best_model;
-  const fs::path best = LargestModel(colmap / "sparse", &best_model);
-  if (best.empty()) return refuse("COLMAP's mapper registered no photos");
-  Summarize(best_model, photos, &summary);
-  if (std::string why = QualityRefusal(o, summary); !why.empty()) return refuse(why);
-  if (std::string why = LayOutScene(input.folder, best, staged.path, &summary); !why.empty()) return refuse(why);
+  fs::path model;
+  std::string why;
+  for (int a = 0; a < o.attempts; ++a) {
+    why = Attempt(o, input, photos, a, colmap, &summary, &model);
+    summary.attempts.push_back(summary.settings + ": " +
+                               (why.empty() ? std::string(Msg() << "registered " << summary.registered << "/" << summary.photos
+                                                                << ", reprojection error " << summary.mean_reprojection_error_px << " px")
+                                            : "refused: " + why));
+    if (why.empty()) break;
+  }
+  if (!why.empty())
+    return refuse(o.attempts == 1 ? why : why + " (with each of the " + std::to_string(o.attempts) + " COLMAP settings tried; the report lists them)");
+  why = LayOutScene(input.folder, model, staged.path, &summary);
+  if (!why.empty()) return refuse(why);
 
   if (!input.as_they_are) fs::remove_all(input.folder);
   fs::remove(colmap_layout::Database(colmap));

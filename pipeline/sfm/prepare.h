@@ -1,7 +1,8 @@
 #pragma once
 // `sparsenvs prepare`: a folder of many photos (a capture of 8 or more) made into an LLFF scene
-// folder that `eval-llff`, `import-llff` and `train --scene` read: COLMAP with its default mapper
-// settings, undistortion to a pinhole camera, poses and per-photo bounds from the points.
+// folder that `eval-llff`, `import-llff` and `train --scene` read: COLMAP with its default settings
+// (and, where they build no acceptable model, once more with denser features and a relaxed initial
+// pair), undistortion to a pinhole camera, poses and per-photo bounds from the points.
 #include <string>
 #include <vector>
 
@@ -19,6 +20,7 @@ struct PrepareOptions {
   int refine_from = 10;                   // focal and distortion are refined from this many photos on
   double min_registered = 0.8;            // refuse when fewer than this share of the photos are placed
   double max_reprojection_error_px = 1.5; // refuse when the mean reprojection error is larger
+  int attempts = 2;                       // COLMAP settings tried in turn (PrepareAttempts) until one makes a scene
   bool force = false;                     // replace an existing scene folder
   bool keep_work = false;                 // a refused capture's COLMAP folder stays as <out>.refused/ (logs, database, models)
   void Check() const;                     // throws sparsenvs::Error
@@ -29,10 +31,23 @@ struct PrepareSummary {
   int photos = 0, registered = 0, points = 0, width = 0, height = 0;
   double mean_reprojection_error_px = 0, mean_track_length = 0, focal_px = 0, seconds = 0;
   std::string focal_source, kind;      // kind: "forward-facing" or "object" (ClassifySceneKind)
+  std::string settings;                // the COLMAP settings whose model this reports
+  std::vector<std::string> attempts;   // one line per settings tried: what it registered, or why it was refused
   std::vector<std::string> unregistered;
   std::string refused;                 // empty when prepared; else why, in one line
   std::string Json() const;            // the report
 };
+
+// COLMAP's settings for one attempt: flags added to its feature extraction, matching and mapping.
+struct PrepareAttempt {
+  std::string name;
+  std::vector<std::string> extraction, matching, mapping;
+};
+// The settings `prepare` tries in turn: COLMAP's defaults; then, for photos with few strong corners
+// (small photos of smooth objects: ~200 SIFT features at 400 px), a lower peak threshold (about 5x
+// the features), guided matching and an initial pair from fewer inliers at a smaller angle. Both
+// face the same refusal bars.
+const std::vector<PrepareAttempt>& PrepareAttempts();
 
 // Writes <out>/{images/ (undistorted, pinhole), poses_bounds.npy (row i: the i-th image by name, in
 // COLMAP's frame as imgs2poses writes it), sparse/0 (the undistorted model), colmap/logs/,

@@ -63,6 +63,33 @@ TEST(DownscaleTest, KeepsTheFocalPriorAtTheNewSize) {
     EXPECT_EQ(entry.path().filename().string().find(".partial"), std::string::npos);
 }
 
+// A crop keeps the centre: a pixel's colour names its column and row, so the cropped photo's
+// corner tells where it was cut. A crop larger than a photo is refused before anything is written.
+TEST(DownscaleTest, CropsAtTheCentreBeforeDownscaling) {
+  testing::TempDir dir;
+  fs::create_directories(dir / "in");
+  cv::Mat ramp(30, 40, CV_8UC3);
+  for (int y = 0; y < ramp.rows; ++y)
+    for (int x = 0; x < ramp.cols; ++x) ramp.at<cv::Vec3b>(y, x) = cv::Vec3b(0, static_cast<uchar>(5 * y), static_cast<uchar>(5 * x));
+  cv::imwrite((dir / "in/ramp.png").string(), ramp);
+  DownscaleOptions options;
+  options.images = (dir / "in").string();
+  options.out = (dir / "out").string();
+  options.crop_width = 36, options.crop_height = 24;
+  ASSERT_EQ(DownscalePhotos(options).size(), 1u);
+  const cv::Mat cropped = cv::imread((dir / "out/ramp.png").string());
+  ASSERT_EQ(cropped.size(), cv::Size(36, 24));
+  EXPECT_EQ(cropped.at<cv::Vec3b>(0, 0), cv::Vec3b(0, 15, 10)) << "cut 2 columns and 3 rows from the first sides";
+  EXPECT_EQ(cropped.at<cv::Vec3b>(23, 35), cv::Vec3b(0, 5 * 26, 5 * 37));
+
+  options.out = (dir / "out2").string();
+  options.crop_width = 41;
+  testing::ExpectError([&] { DownscalePhotos(options); }, "ramp.png: is 40x30, smaller than the crop 41x24");
+  EXPECT_FALSE(fs::exists(dir / "out2"));
+  options.crop_height = 0;
+  testing::ExpectError([&] { options.Check(); }, "a crop needs both sides positive");
+}
+
 TEST(DownscaleTest, RefusesEmptyFoldersAndOverwritingTheOriginals) {
   testing::TempDir dir;
   fs::create_directories(dir / "empty");

@@ -82,6 +82,73 @@ TEST(PrepareTest, RenderedCaptureBecomesAnLlffSceneWithItsKnownCameras) {
   EXPECT_EQ(testing::Snapshot(out), before);
 }
 
+// The room's photos at a sixth of their contrast. SIFT's peak threshold applies to the difference of
+// Gaussians, which scales with the contrast: COLMAP's default threshold (0.0067) then keeps the
+// features a threshold of 0.04 would keep at full contrast, too few to start a model, while the
+// second attempt's (0.001) keeps about those of the default. The scene it makes holds the known
+// cameras as the full-contrast one does.
+TEST(PrepareTest, FaintPhotosArePlacedByTheSecondAttempt) {
+  if (!testing::HaveColmap()) GTEST_SKIP() << "colmap is not installed; run bash scripts/setup.sh";
+  testing::TempDir dir;
+  const Scene truth = testing::WriteRoomCornerPhotos(dir / "faint", 10);
+  for (const SceneView& v : truth.views) {
+    const std::string path = (dir / "faint" / v.name).string();
+    cv::Mat image = cv::imread(path);
+    image.convertTo(image, -1, 1.0 / 6, 128 * (1 - 1.0 / 6));
+    cv::imwrite(path, image);
+  }
+  const std::vector<std::string> args = {"prepare", "--images", (dir / "faint").string(), "--focal-px", "560", "--max-image-size", "320"};
+  std::vector<std::string> once = args;
+  once.insert(once.end(), {"--out", (dir / "once").string(), "--attempts", "1"});
+  const auto r1 = RunCli(once);
+  EXPECT_EQ(r1.status, 1) << r1.out;
+  EXPECT_NE(r1.err.find("refused"), std::string::npos) << r1.err;
+  EXPECT_FALSE(fs::exists(dir / "once"));
+
+  std::vector<std::string> twice = args;
+  twice.insert(twice.end(), {"--out", (dir / "twice").string()});
+  const auto r2 = RunCli(twice);
+  ASSERT_EQ(r2.status, 0) << r2.err;
+  std::printf("%s", r2.out.c_str());
+  const json report = json::parse(ReadFile(dir / "twice/prepare.json"));
+  EXPECT_EQ(report["registered"], 10);
+  EXPECT_NE(report["settings"].get<std::string>().find("denser features"), std::string::npos) << report.dump();
+  ASSERT_EQ(report["attempts"].size(), 2u);
+  EXPECT_EQ(report["attempts"][0].get<std::string>().rfind("COLMAP's defaults: refused", 0), 0u) << report.dump();
+  EXPECT_TRUE(fs::exists(dir / "twice/colmap/logs/mapper.log"));
+  EXPECT_TRUE(fs::exists(dir / "twice/colmap/logs/mapper_attempt2.log"));
+  for (const PoseError& e : ComparePoses(LoadLlffScene(dir / "twice", 1), truth)) {
+    EXPECT_LT(e.rotation_deg, 0.3) << e.name;
+    EXPECT_LT(e.centre_percent, 1.0) << e.name;
+  }
+
+  const auto bad = RunCli({"prepare", "--images", (dir / "faint").string(), "--out", (dir / "bad").string(), "--attempts", "3"});
+  EXPECT_EQ(bad.status, 2) << "a usage error";
+  EXPECT_NE(bad.err.find("--attempts must be 1 to 2"), std::string::npos) << bad.err;
+}
+
+// Photos of one camera whose sizes differ by a few pixels (trimmed, or resized with rounding) are
+// one camera: all are used centre-cropped to the smallest, which keeps the principal point at the
+// centre, and the scene holds the known cameras.
+TEST(PrepareTest, PhotosAFewPixelsApartAreCroppedToOneSize) {
+  if (!testing::HaveColmap()) GTEST_SKIP() << "colmap is not installed; run bash scripts/setup.sh";
+  testing::TempDir dir;
+  const Scene truth = testing::WriteRoomCornerPhotos(dir / "photos", 10);
+  const std::string trimmed = (dir / "photos" / truth.views[4].name).string();
+  cv::imwrite(trimmed, cv::imread(trimmed)(cv::Rect(2, 3, 636, 474)).clone());
+  const auto r = RunCli({"prepare", "--images", (dir / "photos").string(), "--out", (dir / "scene").string(), "--focal-px", "560", "--max-image-size", "320"});
+  ASSERT_EQ(r.status, 0) << r.err;
+  EXPECT_NE(r.err.find("centre-cropped to 636x474"), std::string::npos) << r.err;
+  const json report = json::parse(ReadFile(dir / "scene/prepare.json"));
+  EXPECT_EQ(report["registered"], 10);
+  for (const PoseError& e : ComparePoses(LoadLlffScene(dir / "scene", 1), truth)) {
+    EXPECT_LT(e.rotation_deg, 0.2) << e.name;
+    EXPECT_LT(e.centre_percent, 0.5) << e.name;
+  }
+  for (const auto& entry : fs::directory_iterator(dir / "photos")) EXPECT_TRUE(entry.is_regular_file()) << "the photos are left as they were";
+  EXPECT_EQ(cv::imread(trimmed).cols, 636);
+}
+
 TEST(PrepareTest, RefusesCapturesItCannotMakeAScene) {
   if (!testing::HaveColmap()) GTEST_SKIP() << "colmap is not installed; run bash scripts/setup.sh";
   testing::TempDir dir;
