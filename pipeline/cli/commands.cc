@@ -328,7 +328,7 @@ int PrepareCommand(const std::vector<std::string>& args) {
             .Value("max-num-features", &o->max_num_features, "SIFT features per photo")
             .Value("min-registered", &o->min_registered, "refuse below this share of photos placed")
             .Value("max-reprojection-error", &o->max_reprojection_error_px, "refuse above this mean reprojection error (px)")
-            .Value("attempts", &o->attempts, "COLMAP settings tried in turn: 1 = its defaults only, 2 = then denser features and a relaxed initial pair")
+            .Value("settings", &o->settings, "COLMAP settings: default, dense (denser features, relaxed initial pair), or auto: default, then dense where it is refused")
             .Switch("force", &o->force, "replace an existing scene folder")
             .Switch("keep-work", &o->keep_work, "keep a refused capture's COLMAP folder as <out>.refused/");
       },

@@ -30,20 +30,26 @@ void PrepareOptions::Check() const {
   if (min_photos < 3) throw Error("--min-photos must be at least 3");
   if (!(min_registered > 0 && min_registered <= 1)) throw Error("--min-registered must be in (0, 1]");
   if (!(max_reprojection_error_px > 0)) throw Error("--max-reprojection-error must be positive");
-  if (attempts < 1 || attempts > static_cast<int>(PrepareAttempts().size()))
-    throw Error(Msg() << "--attempts must be 1 to " << PrepareAttempts().size());
+  PrepareAttemptsFor(settings);
 }
 
 const std::vector<PrepareAttempt>& PrepareAttempts() {
   static const std::vector<PrepareAttempt> attempts = {
-      {"COLMAP's defaults", {}, {}, {}},
-      {"denser features (peak threshold 0.001), guided matching, relaxed initial pair",
+      {"default", "COLMAP's defaults", {}, {}, {}},
+      {"dense", "denser features (peak threshold 0.001), guided matching, relaxed initial pair",
        {"--SiftExtraction.peak_threshold", "0.001"},
        {"--SiftMatching.guided_matching", "1"},
        {"--Mapper.init_min_num_inliers", "30", "--Mapper.init_min_tri_angle", "4", "--Mapper.abs_pose_min_num_inliers", "12",
         "--Mapper.min_num_matches", "12"}},
   };
   return attempts;
+}
+
+std::vector<PrepareAttempt> PrepareAttemptsFor(const std::string& settings) {
+  if (settings == "auto") return PrepareAttempts();
+  for (const PrepareAttempt& a : PrepareAttempts())
+    if (a.key == settings) return {a};
+  throw Error(Msg() << "--settings must be auto, default or dense, got '" << settings << "'");
 }
 
 std::string PrepareSummary::Json() const {
@@ -207,16 +213,15 @@ std::string QualityRefusal(const PrepareOptions& o, const PrepareSummary& s) {
   return "";
 }
 
-// One attempt: COLMAP with the index-th settings, its largest model summarised into *s and held
+// One attempt: COLMAP with its settings, its largest model summarised into *s and held
 // to the bars. Returns why it is refused, or "" when the model (its folder in *model) may be a scene.
-std::string Attempt(const PrepareOptions& o, const ColmapInput& in, const std::vector<fs::path>& photos, int index, const fs::path& colmap,
-                    PrepareSummary* s, fs::path* model) {
-  const PrepareAttempt& attempt = PrepareAttempts()[index];
+std::string Attempt(const PrepareOptions& o, const ColmapInput& in, const std::vector<fs::path>& photos, const PrepareAttempt& attempt,
+                    const fs::path& colmap, PrepareSummary* s, fs::path* model) {
   s->settings = attempt.name;
   s->registered = s->points = 0;
   s->mean_reprojection_error_px = s->mean_track_length = 0;
   s->unregistered.clear();
-  const std::string log_suffix = index == 0 ? "" : "_attempt" + std::to_string(index + 1);
+  const std::string log_suffix = attempt.key == "default" ? "" : "_" + attempt.key;
   if (std::string why = RunColmapSteps(o, in, s->photos, attempt, log_suffix, colmap, &s->focal_source); !why.empty()) return why;
   ColmapModel m;
   *model = LargestModel(colmap / "sparse", &m);
@@ -284,8 +289,9 @@ PrepareSummary Prepare(const PrepareOptions& o) {
   };
   fs::path model;
   std::string why;
-  for (int a = 0; a < o.attempts; ++a) {
-    why = Attempt(o, input, photos, a, colmap, &summary, &model);
+  const std::vector<PrepareAttempt> attempts = PrepareAttemptsFor(o.settings);
+  for (const PrepareAttempt& attempt : attempts) {
+    why = Attempt(o, input, photos, attempt, colmap, &summary, &model);
     summary.attempts.push_back(summary.settings + ": " +
                                (why.empty() ? std::string(Msg() << "registered " << summary.registered << "/" << summary.photos
                                                                 << ", reprojection error " << summary.mean_reprojection_error_px << " px")
@@ -293,7 +299,7 @@ PrepareSummary Prepare(const PrepareOptions& o) {
     if (why.empty()) break;
   }
   if (!why.empty())
-    return refuse(o.attempts == 1 ? why : why + " (with each of the " + std::to_string(o.attempts) + " COLMAP settings tried; the report lists them)");
+    return refuse(attempts.size() == 1 ? why : why + " (with each of the " + std::to_string(attempts.size()) + " COLMAP settings tried; the report lists them)");
   why = LayOutScene(input.folder, model, staged.path, &summary);
   if (!why.empty()) return refuse(why);
 

@@ -20,7 +20,7 @@ struct PrepareOptions {
   int refine_from = 10;                   // focal and distortion are refined from this many photos on
   double min_registered = 0.8;            // refuse when fewer than this share of the photos are placed
   double max_reprojection_error_px = 1.5; // refuse when the mean reprojection error is larger
-  int attempts = 2;                       // COLMAP settings tried in turn (PrepareAttempts) until one makes a scene
+  std::string settings = "auto";          // COLMAP's: "default", "dense" (PrepareAttempts), or "auto": each in turn until one makes a scene
   bool force = false;                     // replace an existing scene folder
   bool keep_work = false;                 // a refused capture's COLMAP folder stays as <out>.refused/ (logs, database, models)
   void Check() const;                     // throws sparsenvs::Error
@@ -40,7 +40,8 @@ struct PrepareSummary {
 
 // COLMAP's settings for one attempt: flags added to its feature extraction, matching and mapping.
 struct PrepareAttempt {
-  std::string name;
+  std::string key;   // as --settings names it
+  std::string name;  // as the report describes it
   std::vector<std::string> extraction, matching, mapping;
 };
 // The settings `prepare` tries in turn: COLMAP's defaults; then, for photos with few strong corners
@@ -48,6 +49,8 @@ struct PrepareAttempt {
 // the features), guided matching and an initial pair from fewer inliers at a smaller angle. Both
 // face the same refusal bars.
 const std::vector<PrepareAttempt>& PrepareAttempts();
+// The attempts --settings asks for, in the order they are tried.
+std::vector<PrepareAttempt> PrepareAttemptsFor(const std::string& settings);
 
 // Writes <out>/{images/ (undistorted, pinhole), poses_bounds.npy (row i: the i-th image by name, in
 // COLMAP's frame as imgs2poses writes it), sparse/0 (the undistorted model), colmap/logs/,

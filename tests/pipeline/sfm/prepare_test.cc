@@ -99,7 +99,7 @@ TEST(PrepareTest, FaintPhotosArePlacedByTheSecondAttempt) {
   }
   const std::vector<std::string> args = {"prepare", "--images", (dir / "faint").string(), "--focal-px", "560", "--max-image-size", "320"};
   std::vector<std::string> once = args;
-  once.insert(once.end(), {"--out", (dir / "once").string(), "--attempts", "1"});
+  once.insert(once.end(), {"--out", (dir / "once").string(), "--settings", "default"});
   const auto r1 = RunCli(once);
   EXPECT_EQ(r1.status, 1) << r1.out;
   EXPECT_NE(r1.err.find("refused"), std::string::npos) << r1.err;
@@ -116,15 +116,15 @@ TEST(PrepareTest, FaintPhotosArePlacedByTheSecondAttempt) {
   ASSERT_EQ(report["attempts"].size(), 2u);
   EXPECT_EQ(report["attempts"][0].get<std::string>().rfind("COLMAP's defaults: refused", 0), 0u) << report.dump();
   EXPECT_TRUE(fs::exists(dir / "twice/colmap/logs/mapper.log"));
-  EXPECT_TRUE(fs::exists(dir / "twice/colmap/logs/mapper_attempt2.log"));
+  EXPECT_TRUE(fs::exists(dir / "twice/colmap/logs/mapper_dense.log"));
   for (const PoseError& e : ComparePoses(LoadLlffScene(dir / "twice", 1), truth)) {
     EXPECT_LT(e.rotation_deg, 0.3) << e.name;
     EXPECT_LT(e.centre_percent, 1.0) << e.name;
   }
 
-  const auto bad = RunCli({"prepare", "--images", (dir / "faint").string(), "--out", (dir / "bad").string(), "--attempts", "3"});
+  const auto bad = RunCli({"prepare", "--images", (dir / "faint").string(), "--out", (dir / "bad").string(), "--settings", "denser"});
   EXPECT_EQ(bad.status, 2) << "a usage error";
-  EXPECT_NE(bad.err.find("--attempts must be 1 to 2"), std::string::npos) << bad.err;
+  EXPECT_NE(bad.err.find("--settings must be auto, default or dense, got 'denser'"), std::string::npos) << bad.err;
 }
 
 // Photos of one camera whose sizes differ by a few pixels (trimmed, or resized with rounding) are
