@@ -45,8 +45,8 @@ struct PrepareAttempt {
   std::vector<std::string> extraction, matching, mapping;
 };
 // The settings `prepare` tries in turn: COLMAP's defaults; then, for photos with few strong corners
-// (small photos of smooth objects: ~200 SIFT features at 400 px), a lower peak threshold (about 5x
-// the features), guided matching and an initial pair from fewer inliers at a smaller angle. Both
+// (small photos of smooth objects: ~200 SIFT features at 400 px), a lower peak threshold (3-4x the
+// features), guided matching and an initial pair from fewer inliers at a smaller angle. Both
 // face the same refusal bars.
 const std::vector<PrepareAttempt>& PrepareAttempts();
 // The attempts --settings asks for, in the order they are tried.
