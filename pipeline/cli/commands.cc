@@ -312,8 +312,9 @@ int SfmCommand(const std::vector<std::string>& args) {
 constexpr char kPrepareSummary[] =
     "Make a capture of many photos (8 or more, one camera) into an LLFF scene folder for eval-llff, import-llff or "
     "train --scene: COLMAP with its default settings (focal and distortion refined from 10 photos on), and where "
-    "those build no acceptable model once more with denser features and a relaxed initial pair; undistortion to a pinhole camera, poses_bounds.npy with per-photo bounds from the points. A capture with too few "
-    "photos registered or too large a reprojection error is refused, and nothing is written.";
+    "those build no acceptable model once more with denser features and a relaxed initial pair; undistortion to a "
+    "pinhole camera, poses_bounds.npy with per-photo bounds from the points. A capture with too few photos registered "
+    "or too large a reprojection error is refused, and nothing is written.";
 int PrepareCommand(const std::vector<std::string>& args) {
   return RunCommand<PrepareOptions>(
       "prepare", kPrepareSummary, args,
@@ -328,7 +329,8 @@ int PrepareCommand(const std::vector<std::string>& args) {
             .Value("max-num-features", &o->max_num_features, "SIFT features per photo")
             .Value("min-registered", &o->min_registered, "refuse below this share of photos placed")
             .Value("max-reprojection-error", &o->max_reprojection_error_px, "refuse above this mean reprojection error (px)")
-            .Value("settings", &o->settings, "COLMAP settings: default, dense (denser features, relaxed initial pair), or auto: default, then dense where it is refused")
+            .Value("settings", &o->settings,
+                   "COLMAP settings: default, dense (denser features, relaxed initial pair), or auto: default, then dense where it is refused")
             .Switch("force", &o->force, "replace an existing scene folder")
             .Switch("keep-work", &o->keep_work, "keep a refused capture's COLMAP folder as <out>.refused/");
       },

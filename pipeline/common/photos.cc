@@ -53,7 +53,8 @@ std::vector<fs::path> DownscalePhotos(const DownscaleOptions& options) {
       throw Error(Msg() << file.string() << ": is " << rgb.cols << "x" << rgb.rows << ", smaller than the crop " << options.crop_width << "x"
                         << options.crop_height);
     if (options.crop_width > 0)
-      photos.back() = rgb(cv::Rect((rgb.cols - options.crop_width) / 2, (rgb.rows - options.crop_height) / 2, options.crop_width, options.crop_height));
+      photos.back() = rgb(cv::Rect((rgb.cols - options.crop_width) / 2, (rgb.rows - options.crop_height) / 2, options.crop_width,
+                                   options.crop_height));
   }
   fs::create_directories(options.out);
   std::vector<fs::path> written;

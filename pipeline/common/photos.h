@@ -24,8 +24,9 @@ struct DownscaleOptions {
   void Check() const;   // throws sparsenvs::Error
 };
 
-// Writes every photo upright, centre-cropped to crop_width x crop_height when they are set, area-downsampled so that its longest side is at most max_size, in
-// its own format, with its EXIF adjusted by CopyExifForResizedImage. Every photo is decoded before
+// Writes every photo upright, centre-cropped to crop_width x crop_height when they are set,
+// area-downsampled so that its longest side is at most max_size, in its own format, with its EXIF
+// adjusted by CopyExifForResizedImage. Every photo is decoded before
 // the first is written. Returns the files written.
 std::vector<std::filesystem::path> DownscalePhotos(const DownscaleOptions& options);
 

@@ -298,8 +298,9 @@ PrepareSummary Prepare(const PrepareOptions& o) {
                                             : "refused: " + why));
     if (why.empty()) break;
   }
-  if (!why.empty())
-    return refuse(attempts.size() == 1 ? why : why + " (with each of the " + std::to_string(attempts.size()) + " COLMAP settings tried; the report lists them)");
+  if (!why.empty() && attempts.size() > 1)
+    why += " (with each of the " + std::to_string(attempts.size()) + " COLMAP settings tried; the report lists them)";
+  if (!why.empty()) return refuse(why);
   why = LayOutScene(input.folder, model, staged.path, &summary);
   if (!why.empty()) return refuse(why);
 

@@ -136,7 +136,8 @@ TEST(PrepareTest, PhotosAFewPixelsApartAreCroppedToOneSize) {
   const Scene truth = testing::WriteRoomCornerPhotos(dir / "photos", 10);
   const std::string trimmed = (dir / "photos" / truth.views[4].name).string();
   cv::imwrite(trimmed, cv::imread(trimmed)(cv::Rect(2, 3, 636, 474)).clone());
-  const auto r = RunCli({"prepare", "--images", (dir / "photos").string(), "--out", (dir / "scene").string(), "--focal-px", "560", "--max-image-size", "320"});
+  const auto r = RunCli(
+      {"prepare", "--images", (dir / "photos").string(), "--out", (dir / "scene").string(), "--focal-px", "560", "--max-image-size", "320"});
   ASSERT_EQ(r.status, 0) << r.err;
   EXPECT_NE(r.err.find("centre-cropped to 636x474"), std::string::npos) << r.err;
   const json report = json::parse(ReadFile(dir / "scene/prepare.json"));
