@@ -8,18 +8,19 @@
 # ../shared/data/train. The real scenes' share of the steps doubles with their number (0.23 for the
 # 12 real scenes in the default's legs, 0.46 for those 12 and the 12 photo scenes), so that each
 # real scene keeps its share. Rerunning it resumes where its checkpoint stopped; STEPS sets the step
-# to stop at (6000 unless set).
+# to stop at (6000 unless set). photo_scenes2/TRAIN_COMMAND.sh reruns it with OUT (the experiment's
+# folder), REAL (the folder of real-scene links) and SHARE (the real scenes' share) set.
 set -euo pipefail
 cd "$(dirname "$0")/../../../.."
 bin=${SPARSENVS:-build/pipeline/cli/sparsenvs}
 [[ -f runs/photo_scenes/training.txt ]] || SPARSENVS=$bin bash scripts/make_photo_scenes.sh
 bash scripts/make_synth_data.sh 200 runs/assembly200_400px assembly 0 --width 400 --height 400
 # One folder of the real scenes (links): the shared training scenes and the prepared photo scenes.
-real=runs/real_scenes
+real=${REAL:-runs/real_scenes}
 mkdir -p "$real"
 for d in ../shared/data/train/*/; do ln -sfn "$(realpath "$d")" "$real/$(basename "$d")"; done
 while read -r name; do ln -sfn "$(realpath "runs/photo_scenes/$name")" "$real/$name"; done < runs/photo_scenes/training.txt
-out=examples/weights/experiments/photo_scenes
+out=${OUT:-examples/weights/experiments/photo_scenes}
 resume=()
 [[ -f $out/latest.ckpt ]] && resume=(--resume)
 exec bash scripts/train_distributed.sh 1 \
@@ -33,6 +34,6 @@ exec bash scripts/train_distributed.sh 1 \
   --lr 1e-4 --lr-end 5e-5 --lr-decay-steps 6000 \
   --min-views 2 --max-views 4 \
   --max-image-size 400 \
-  --data-fraction 0.46 \
+  --data-fraction "${SHARE:-0.46}" \
   --log-every 10 --checkpoint-every 100 --validate-every 500 \
   --seed 1 "${resume[@]}"
