@@ -111,10 +111,10 @@ RenderOutput SurfacePass(Network& network, const SourceViews& sources, const Ray
   // Evenly in depth, at the bins' middles: inside a surface interval, spacing in inverse depth (as the
   // coarse samples of a forward-facing scene) crowds the near end and scored lower (fern: 21.27 dB
   // against 21.40 for its first test view, docs/benchmarks.md).
-  torch::Tensor z = StratifiedDepths(rays.surface_near, rays.surface_far, options.surface_samples, false, c10::nullopt, {});
+  torch::Tensor z = StratifiedDepths(rays.surface_near, rays.surface_far, options.surface_samples, false, options.generator, {});
   if (options.surface_context > 0)
     z = std::get<0>(torch::sort(
-        torch::cat({StratifiedDepths(rays.near, rays.far, options.surface_context, options.inverse_depth, c10::nullopt, {}), z}, 1), 1));
+        torch::cat({StratifiedDepths(rays.near, rays.far, options.surface_context, options.inverse_depth, options.generator, {}), z}, 1), 1));
   *fused = Fuse(network, sources, rays, z, options.skip_unseen, {}, samples);
   const torch::Tensor sigma = network->Density(fused->fused, fused->count, Positions(network, rays, z, options));
   RenderOutput out;
@@ -209,6 +209,21 @@ torch::Tensor UnseenRayBackground(const NetworkConfig& config, const std::option
 void SetRenderBackgrounds(const NetworkConfig& config, const std::optional<std::array<float, 3>>& scene_background, RenderOptions* options) {
   options->background = RenderBackground(config, scene_background);
   options->unseen_background = UnseenRayBackground(config, scene_background);
+}
+
+void SetOwnSurfaceIntervals(Network& network, const SourceViews& sources, RayBatch* rays, RenderOptions options, double mass, double margin,
+                            double empty_opacity) {
+  torch::NoGradGuard no_grad;
+  options.surface_samples = 0;
+  options.interval_mass = mass;
+  RayBatch whole = *rays;
+  whole.surface_near = whole.surface_far = torch::Tensor();
+  const RenderOutput out = RenderRays(network, sources, whole, options);
+  const torch::Tensor width = out.interval_far - out.interval_near;
+  const torch::Tensor pad = margin * width + margin * 0.01 * (rays->far - rays->near);
+  const torch::Tensor empty = out.best().opacity < empty_opacity;
+  rays->surface_near = torch::where(empty, rays->near, torch::maximum(out.interval_near - pad, rays->near));
+  rays->surface_far = torch::where(empty, rays->far, torch::minimum(out.interval_far + pad, rays->far));
 }
 
 torch::Tensor RenderLoss(const RenderOutput& output, const torch::Tensor& target) {

@@ -37,6 +37,7 @@ struct RenderOptions {
                                  // transmittance falls below this (early ray termination)
   // Sampling where the surface is: for rays with a surface interval (RayBatch::surface_near/_far),
   // this many samples evenly inside it, fused and composited in one pass (no coarse pass); 0: off.
+  // With `generator` (training) each sample is jittered inside its bin, else at the bin's middle.
   int surface_samples = 0;
   int surface_context = 0;  // and this many more over the whole [near, far] (coarse-like), sorted in with them
   // > 0: RenderOutput::interval_near/_far get each ray's depth interval holding all but this share
@@ -77,6 +78,14 @@ struct RenderOutput {
 // left out of the fine pass (empty_ray_opacity) `fine` holds its coarse colour, depth and opacity and
 // zero weights.
 RenderOutput RenderRays(Network& network, const SourceViews& sources, const RayBatch& rays, const RenderOptions& options);
+// Gives each ray of *rays its surface interval from its own render with `options`' coarse and fine
+// samples (no gradient): the depth range holding all but `mass` of its weight, widened by `margin`
+// of its width (+ margin x 1 % of far - near) on each side, as RenderImage widens the intervals it
+// takes from its low-resolution grid; a ray whose opacity is below `empty_opacity` gets its whole
+// [near, far]. What `train --surface-samples` trains the surface pass on.
+void SetOwnSurfaceIntervals(Network& network, const SourceViews& sources, RayBatch* rays, RenderOptions options, double mass, double margin,
+                            double empty_opacity);
+
 // eq. (10): MSE of the coarse plus MSE of the fine colours against target [R,3].
 torch::Tensor RenderLoss(const RenderOutput& output, const torch::Tensor& target);
 

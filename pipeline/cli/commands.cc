@@ -239,6 +239,11 @@ int TrainCommand(const std::vector<std::string>& args) {
                 "with --max-samples: each step draws its coarse sample count from [min, max], fine in the network's ratio (0: its own "
                 "counts)")
             .Value("max-samples", &o->max_samples, "see --min-samples")
+            .Value("surface-samples", &o->surface_samples,
+                "> 0: train the pass `render --surface-samples` uses: this many samples inside each ray's own surface interval "
+                "(from its render with the usual samples, no gradient), plus --surface-context over the whole ray (0: coarse to fine)")
+            .Value("surface-context", &o->surface_context, "samples over the whole ray beside --surface-samples")
+            .Value("surface-margin", &o->surface_margin, "the intervals widened by this share of their width on each side")
             .Value("pool-factor-max", &o->pool_factor_max,
                 "sources among the k·V nearest views, k drawn from 2..this per step (wider baselines; 2: always the 2·V nearest)")
             .Switch("lazy-images", &o->lazy_images,

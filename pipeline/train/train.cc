@@ -46,6 +46,8 @@ json OptionsToJson(const TrainOptions& o) {
           {"composite_background", o.composite_background}};
   if (!o.learn.empty()) j["learn"] = o.learn;  // absent: every module learns (runs before the option)
   if (o.depth_rays > 0) j["depth_rays"] = o.depth_rays, j["depth_weight"] = o.depth_weight;  // absent: off (runs before the options)
+  if (o.surface_samples > 0)  // absent: the coarse-to-fine pass (runs before the options)
+    j["surface_samples"] = o.surface_samples, j["surface_context"] = o.surface_context, j["surface_margin"] = o.surface_margin;
   if (o.unseen_rays > 0)
     j["unseen_rays"] = o.unseen_rays, j["anchor_weight"] = o.anchor_weight, j["smooth_weight"] = o.smooth_weight,
     j["anchor"] = o.anchor_checkpoint;
@@ -89,7 +91,19 @@ double LearningRate(const TrainOptions& o, int step) {
 }
 
 // Renders fixed pixels of the validation views from their nearest sources: PSNR in dB.
-double Validate(Network& network, const TrainingScene& scene, const NetworkConfig& config, double feature_scale) {
+// The surface intervals' share of weight left out and the opacity below which a ray holds no
+// surface, as RenderImage's SurfaceGuide has them.
+constexpr double kSurfaceMass = 0.02, kSurfaceEmptyOpacity = 0.05;
+
+// With o.surface_samples > 0, *rays get their own surface intervals and *render samples inside them.
+void UseSurfacePass(const TrainOptions& o, Network& network, const SourceViews& sources, RayBatch* rays, RenderOptions* render) {
+  if (o.surface_samples <= 0) return;
+  SetOwnSurfaceIntervals(network, sources, rays, *render, kSurfaceMass, o.surface_margin, kSurfaceEmptyOpacity);
+  render->surface_samples = o.surface_samples;
+  render->surface_context = o.surface_context;
+}
+
+double Validate(Network& network, const TrainingScene& scene, const NetworkConfig& config, const TrainOptions& o) {
   torch::NoGradGuard no_grad;
   at::Generator generator = at::detail::createCPUGenerator(1234);
   std::vector<int> all(scene.views.size());
@@ -98,17 +112,18 @@ double Validate(Network& network, const TrainingScene& scene, const NetworkConfi
   int count = 0;
   for (int target : {0, static_cast<int>(scene.views.size()) / 2}) {
     const std::vector<int> sources = NearestViews(scene, target, all, 3);
-    const SourceViews s = EncodeSources(network, scene, sources, feature_scale);
+    const SourceViews s = EncodeSources(network, scene, sources, o.feature_scale);
     const TrainingView& view = scene.views[target];
     const torch::Tensor pick = torch::randint(scene.width() * scene.height(), {1024}, generator, torch::kLong);
     const PixelSample sample = SamplePixels(view, pick);
     const auto [near, far] = RayRange(view);
-    const RayBatch rays = PixelRays(view.tensors, sample.pixels, near, far);
+    RayBatch rays = PixelRays(view.tensors, sample.pixels, near, far);
     RenderOptions options;
     options.coarse_samples = config.coarse_samples;
     options.fine_samples = config.fine_samples;
     options.inverse_depth = scene.kind == SceneKind::kForwardFacing;
     options.background = RenderBackground(config, scene.background);
+    UseSurfacePass(o, network, s, &rays, &options);
     const RenderOutput out = RenderRays(network, s, rays, options);
     mse_sum += torch::mse_loss(out.best().rgb, sample.colours).item<double>();
     ++count;
@@ -124,6 +139,9 @@ void TrainOptions::Check() const {
   if (data.empty() && extra_scenes.empty()) throw Error("no training data: give --data and/or --scene");
   if (out.empty()) throw Error("missing --out");
   if (steps < 1) throw Error("--steps must be at least 1");
+  if (surface_samples < 0 || surface_context < 0) throw Error("--surface-samples and --surface-context must be >= 0");
+  if (surface_samples == 0 && surface_context > 0) throw Error("--surface-context needs --surface-samples");
+  if (!(surface_margin >= 0)) throw Error("--surface-margin must be >= 0");
   if (batch_rays < 1) throw Error("--batch-rays must be at least 1");
   if (!(lr > 0 && lr_end > 0)) throw Error("--lr and --lr-end must be positive");
   if (lr_decay_steps < 1) throw Error("--lr-decay-steps must be at least 1");
@@ -459,6 +477,7 @@ std::pair<double, double> TrainingRun::Step(const StepDraw& d, double lr) {
   RayBatch rays = PixelRays(d.scene().views[d.target].tensors, share(d.sample.pixels), d.near, d.far);
   rays.coarse_uniforms = share(d.coarse_uniforms);
   rays.fine_uniforms = share(d.fine_uniforms);
+  UseSurfacePass(options_, network_, s, &rays, &render);
   // eq. (10), plus with point rays depth_weight times their mean weighted depth and weight-mass
   // errors (coarse + fine).
   const torch::Tensor point_depths = share(d.point_depths), point_weights = share(d.point_weights);
@@ -592,7 +611,7 @@ TrainSummary TrainingRun::Loop(const std::vector<TrainingScene>& validation) {
     }
     if (step_ % options_.validate_every == 0 && dist_.is_root())
       for (const TrainingScene& held_back : validation) {
-        validation_log_.push_back({step_, held_back.name, Validate(network_, held_back, config_, options_.feature_scale)});
+        validation_log_.push_back({step_, held_back.name, Validate(network_, held_back, config_, options_)});
         std::printf("train: step %d validation (%s) psnr %.2f\n", step_, held_back.name.c_str(), validation_log_.back().psnr);
       }
     if (step_ % options_.checkpoint_every == 0 && dist_.is_root()) Save(Elapsed());

@@ -35,6 +35,12 @@ struct TrainOptions {
   // takes k · fine/coarse fine samples (the network's ratio), so that weights learn to render with
   // counts other than their own (0: every step uses the network's counts, as runs before did).
   int min_samples = 0, max_samples = 0;
+  // > 0: steps train the surface pass that `render --surface-samples K --surface-context C` uses:
+  // each ray's interval from its own render with the step's samples (no gradient; widened by
+  // surface_margin, SetOwnSurfaceIntervals), then surface_samples inside it and surface_context over
+  // the whole ray, one pass, with gradient. Validation renders the same way. 0: the coarse-to-fine pass.
+  int surface_samples = 0, surface_context = 0;
+  double surface_margin = 0.1;
   bool freeze_features = false;                // the feature net keeps its weights; only the per-ray network learns
   // Non-empty: only these modules learn (names of NetworkImpl's modules, comma-separated, e.g.
   // "color_in,color_mlp"); without feature_net among them the feature net is frozen as above.

@@ -67,6 +67,55 @@ TEST(NetworkTest, ExactSavingsGiveTheSameRenderAndGradients) {
   EXPECT_LT(b.samples_per_ray, 12 + 8 - 0.5) << "the fast path should evaluate fewer samples than coarse + fine";
 }
 
+// `train --surface-samples`' intervals: each ray's own interval holds all but the given share of its
+// fine weight, the margin widens it by the stated amount inside [near, far], a ray under the empty
+// opacity gets its whole range, and the surface pass then puts its samples inside (jittered with a
+// generator) and learns through them.
+TEST(NetworkTest, OwnSurfaceIntervalsHoldTheRaysWeightAndTrainTheSurfacePass) {
+  Fixture f = Build(3);
+  const RayBatch rays = TargetRays(32, 1, torch::kFloat32);
+  RenderOptions options;
+  options.coarse_samples = 12;
+  options.fine_samples = 8;
+  const RenderOutput full = RenderRays(f.network, f.sources, rays, options);
+  const torch::Tensor w = full.fine.weights, z = full.fine.z;
+  const auto with = [&](double margin, double empty_opacity) {
+    RayBatch r = rays;
+    SetOwnSurfaceIntervals(f.network, f.sources, &r, options, 0.02, margin, empty_opacity);
+    return r;
+  };
+  const RayBatch tight = with(0, 0);
+  const torch::Tensor inside = ((z >= tight.surface_near.unsqueeze(1)) & (z <= tight.surface_far.unsqueeze(1))).to(torch::kFloat);
+  const torch::Tensor held = (w * inside).sum(1) / w.sum(1).clamp_min(1e-12);
+  EXPECT_GE(held.min().item<double>(), 0.98 - 1e-5) << "all but 2 % of each ray's weight";
+  EXPECT_TRUE((tight.surface_far > tight.surface_near).all().item<bool>());
+
+  const RayBatch wide = with(0.5, 0);
+  const torch::Tensor pad = 0.5 * (tight.surface_far - tight.surface_near) + 0.5 * 0.01 * (rays.far - rays.near);
+  EXPECT_LT((wide.surface_near - torch::maximum(tight.surface_near - pad, rays.near)).abs().max().item<double>(), 1e-5);
+  EXPECT_LT((wide.surface_far - torch::minimum(tight.surface_far + pad, rays.far)).abs().max().item<double>(), 1e-5);
+  EXPECT_TRUE((wide.surface_near >= rays.near).all().item<bool>() && (wide.surface_far <= rays.far).all().item<bool>());
+
+  const RayBatch whole = with(0, 2);  // no ray is that opaque
+  EXPECT_TRUE(torch::equal(whole.surface_near, rays.near) && torch::equal(whole.surface_far, rays.far));
+
+  RenderOptions surface = options;
+  surface.surface_samples = 8;
+  surface.surface_context = 4;
+  surface.generator = at::detail::createCPUGenerator(3);
+  const RenderOutput out = RenderRays(f.network, f.sources, wide, surface);
+  ASSERT_EQ(out.coarse.z.size(1), 12);
+  const torch::Tensor in_interval =
+      ((out.coarse.z >= wide.surface_near.unsqueeze(1)) & (out.coarse.z <= wide.surface_far.unsqueeze(1))).sum(1);
+  EXPECT_GE(in_interval.min().item<int64_t>(), 8) << "the surface samples lie in the interval";
+  f.network->zero_grad();
+  out.coarse.rgb.sum().backward();
+  double gradient = 0;
+  for (const auto& p : f.network->parameters())
+    if (p.grad().defined()) gradient += p.grad().abs().sum().item<double>();
+  EXPECT_GT(gradient, 0);
+}
+
 TEST(NetworkTest, RaysLeftOutOfTheFinePassKeepTheirCoarseResult) {
   Fixture f = Build(3);
   RayBatch rays = TargetRays(32, 1, torch::kFloat32);

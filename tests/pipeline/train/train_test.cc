@@ -392,6 +392,32 @@ TEST(TrainTest, StepsWithDrawnSampleCountsStayInTheirRangeAndResumeExactly) {
   EXPECT_THROW(o.Check(), Error);
 }
 
+// --surface-samples: the steps train the surface pass (samples inside each ray's own interval), the
+// run differs from a coarse-to-fine one, records its options and resumes exactly.
+TEST(TrainTest, SurfacePassStepsLearnRecordTheirOptionsAndResumeExactly) {
+  testing::TempDir dir;
+  TrainOptions o = TinyRunOnTwoScenes(dir.path(), 6);
+  o.surface_samples = 4;
+  o.surface_context = 3;
+  o.surface_margin = 0.2;
+  const Checkpoint a = TrainStraightAndResumed(o, dir.path());
+  EXPECT_EQ(a.meta["options"]["surface_samples"], 4);
+  EXPECT_EQ(a.meta["options"]["surface_context"], 3);
+  EXPECT_DOUBLE_EQ(a.meta["options"]["surface_margin"].get<double>(), 0.2);
+  TrainOptions plain = o;
+  plain.surface_samples = plain.surface_context = 0;
+  plain.out = (dir / "plain").string();
+  Train(plain);
+  const Checkpoint b = LoadCheckpoint(dir / "plain/latest.ckpt");
+  EXPECT_FALSE(b.meta["options"].contains("surface_samples"));
+  EXPECT_FALSE(torch::equal(a.tensors.at("model/density_mlp.6.weight"), b.tensors.at("model/density_mlp.6.weight")));
+  o.surface_samples = 0;
+  testing::ExpectError([&] { o.Check(); }, "--surface-context needs --surface-samples");
+  o.surface_samples = 4;
+  o.surface_margin = -1;
+  testing::ExpectError([&] { o.Check(); }, "--surface-margin must be >= 0");
+}
+
 // --feature-scale 2: the feature net sees the sources enlarged (maps of H/2 of the image), the
 // gradient reaches it through the resize, the run differs from one at scale 1 and resumes exactly.
 TEST(TrainTest, EnlargedSourcesGiveFinerFeatureMapsThatLearnAndResume) {
