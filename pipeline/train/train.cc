@@ -20,6 +20,7 @@
 #include "io/check.h"
 #include "model/renderer.h"
 #include "pipeline/render/checkpoint.h"
+#include "pipeline/render/render_image.h"
 #include "pipeline/render/training_data.h"
 #include "pipeline/train/distributed.h"
 #include "pipeline/train/few_view_losses.h"
@@ -90,19 +91,18 @@ double LearningRate(const TrainOptions& o, int step) {
   return o.lr * std::pow(o.lr_end / o.lr, t);
 }
 
-// Renders fixed pixels of the validation views from their nearest sources: PSNR in dB.
-// The surface intervals' share of weight left out and the opacity below which a ray holds no
-// surface, as RenderImage's SurfaceGuide has them.
-constexpr double kSurfaceMass = 0.02, kSurfaceEmptyOpacity = 0.05;
-
-// With o.surface_samples > 0, *rays get their own surface intervals and *render samples inside them.
+// With o.surface_samples > 0, *rays get their own surface intervals (the weight left out and the
+// opacity of an empty ray as render's SurfaceGuide has them) and *render samples inside them.
 void UseSurfacePass(const TrainOptions& o, Network& network, const SourceViews& sources, RayBatch* rays, RenderOptions* render) {
   if (o.surface_samples <= 0) return;
-  SetOwnSurfaceIntervals(network, sources, rays, *render, kSurfaceMass, o.surface_margin, kSurfaceEmptyOpacity);
+  const SurfaceGuide guide;
+  SetOwnSurfaceIntervals(network, sources, rays, *render, guide.mass, o.surface_margin, guide.empty_opacity);
   render->surface_samples = o.surface_samples;
   render->surface_context = o.surface_context;
 }
 
+// Renders fixed pixels of the validation views from their nearest sources (with o's surface pass
+// where it trains one): PSNR in dB.
 double Validate(Network& network, const TrainingScene& scene, const NetworkConfig& config, const TrainOptions& o) {
   torch::NoGradGuard no_grad;
   at::Generator generator = at::detail::createCPUGenerator(1234);
