@@ -219,11 +219,10 @@ void SetOwnSurfaceIntervals(Network& network, const SourceViews& sources, RayBat
   RayBatch whole = *rays;
   whole.surface_near = whole.surface_far = torch::Tensor();
   const RenderOutput out = RenderRays(network, sources, whole, options);
-  const torch::Tensor width = out.interval_far - out.interval_near;
-  const torch::Tensor pad = margin * width + margin * 0.01 * (rays->far - rays->near);
+  const auto [lo, hi] = WidenedInterval(out.interval_near, out.interval_far, rays->near, rays->far, margin);
   const torch::Tensor empty = out.best().opacity < empty_opacity;
-  rays->surface_near = torch::where(empty, rays->near, torch::maximum(out.interval_near - pad, rays->near));
-  rays->surface_far = torch::where(empty, rays->far, torch::minimum(out.interval_far + pad, rays->far));
+  rays->surface_near = torch::where(empty, rays->near, lo);
+  rays->surface_far = torch::where(empty, rays->far, hi);
 }
 
 torch::Tensor RenderLoss(const RenderOutput& output, const torch::Tensor& target) {

@@ -4,6 +4,7 @@
 
 #include <array>
 #include <optional>
+#include <utility>
 
 #include "model/network.h"
 #include "model/volume_rendering.h"
@@ -78,10 +79,19 @@ struct RenderOutput {
 // left out of the fine pass (empty_ray_opacity) `fine` holds its coarse colour, depth and opacity and
 // zero weights.
 RenderOutput RenderRays(Network& network, const SourceViews& sources, const RayBatch& rays, const RenderOptions& options);
+// A surface interval [lo, hi] widened by `margin` of its width (+ margin x 1 % of far - near) on each
+// side, inside [near, far] (numbers for one range, or a tensor per ray): how RenderImage widens the
+// intervals of its low-resolution grid and SetOwnSurfaceIntervals a ray's own.
+template <typename Bound>
+std::pair<torch::Tensor, torch::Tensor> WidenedInterval(const torch::Tensor& lo, const torch::Tensor& hi, const Bound& near, const Bound& far,
+                                                        double margin) {
+  const torch::Tensor pad = margin * (hi - lo) + margin * 0.01 * (far - near);
+  return {(lo - pad).clamp(near, far), (hi + pad).clamp(near, far)};
+}
+
 // Gives each ray of *rays its surface interval from its own render with `options`' coarse and fine
 // samples (no gradient): the depth range holding all but `mass` of its weight, widened by `margin`
-// of its width (+ margin x 1 % of far - near) on each side, as RenderImage widens the intervals it
-// takes from its low-resolution grid; a ray whose opacity is below `empty_opacity` gets its whole
+// (WidenedInterval); a ray whose opacity is below `empty_opacity` gets its whole
 // [near, far]. What `train --surface-samples` trains the surface pass on.
 void SetOwnSurfaceIntervals(Network& network, const SourceViews& sources, RayBatch* rays, RenderOptions options, double mass, double margin,
                             double empty_opacity);

@@ -9,6 +9,7 @@
 #include <fstream>
 #include <limits>
 #include <mutex>
+#include <tuple>
 #include <opencv2/imgproc.hpp>
 
 #include "io/check.h"
@@ -292,8 +293,7 @@ RenderedImage RenderGuided(Network& network, const SourceViews& views, const Cam
                                     .view({height, width}) > 0;
     render_here = any_surface & rough;
   }
-  const torch::Tensor margin = guide.margin * (hi - lo) + guide.margin * 0.01 * (far - near);
-  lo = (lo - margin).clamp(near, far), hi = (hi + margin).clamp(near, far);
+  std::tie(lo, hi) = WidenedInterval(lo, hi, near, far, guide.margin);
   // The low-resolution result, interpolated, for every pixel; the surface pixels rendered over it.
   RenderedImage image;
   cv::Mat low_rgb = TensorToImage(low.rgb.view({lh, lw, 3}));

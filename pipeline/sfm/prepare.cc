@@ -49,7 +49,9 @@ std::vector<PrepareAttempt> PrepareAttemptsFor(const std::string& settings) {
   if (settings == "auto") return PrepareAttempts();
   for (const PrepareAttempt& a : PrepareAttempts())
     if (a.key == settings) return {a};
-  throw Error(Msg() << "--settings must be auto, default or dense, got '" << settings << "'");
+  std::string names = "auto";
+  for (const PrepareAttempt& a : PrepareAttempts()) names += (&a == &PrepareAttempts().back() ? " or " : ", ") + a.key;
+  throw Error(Msg() << "--settings must be " << names << ", got '" << settings << "'");
 }
 
 std::string PrepareSummary::Json() const {
