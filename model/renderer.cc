@@ -36,7 +36,8 @@ torch::Tensor Positions(Network& network, const RayBatch& rays, const torch::Ten
 RayBatch SelectRays(const RayBatch& rays, const torch::Tensor& index) {
   auto pick = [&](const torch::Tensor& x) { return x.defined() ? x.index_select(0, index) : x; };
   return {pick(rays.origins),         pick(rays.directions),    pick(rays.near),        pick(rays.far),
-          pick(rays.coarse_uniforms), pick(rays.fine_uniforms), pick(rays.surface_near), pick(rays.surface_far)};
+          pick(rays.coarse_uniforms), pick(rays.fine_uniforms), pick(rays.surface_near), pick(rays.surface_far),
+          pick(rays.surface_uniforms)};
 }
 
 // The network's bf16 outputs (RenderOptions::bf16) in float; float and double as they are.
@@ -105,16 +106,31 @@ std::pair<torch::Tensor, torch::Tensor> WeightInterval(const torch::Tensor& weig
   return {torch::where(empty, z.select(1, 0), first_at(0.5 * share)), torch::where(empty, z.select(1, n - 1), first_at(1 - 0.5 * share))};
 }
 
+// Sets each ray's surface interval from what it rendered: out's interval (RenderOptions::
+// interval_mass) widened by `margin`, or its whole [near, far] where its opacity is below
+// `empty_opacity`; no gradient flows through it.
+void SetIntervalsFrom(const RenderOutput& out, double margin, double empty_opacity, RayBatch* rays) {
+  const auto [lo, hi] = WidenedInterval(out.interval_near.detach(), out.interval_far.detach(), rays->near, rays->far, margin);
+  const torch::Tensor empty = out.best().opacity.detach() < empty_opacity;
+  rays->surface_near = torch::where(empty, rays->near, lo);
+  rays->surface_far = torch::where(empty, rays->far, hi);
+}
+
 // Sampling where the surface is: surface_samples samples inside each ray's surface interval.
 RenderOutput SurfacePass(Network& network, const SourceViews& sources, const RayBatch& rays, const RenderOptions& options, RaySamples* fused,
                          double* samples) {
   // Evenly in depth, at the bins' middles: inside a surface interval, spacing in inverse depth (as the
   // coarse samples of a forward-facing scene) crowds the near end and scored lower (fern: 21.27 dB
   // against 21.40 for its first test view, docs/benchmarks.md).
-  torch::Tensor z = StratifiedDepths(rays.surface_near, rays.surface_far, options.surface_samples, false, options.generator, {});
-  if (options.surface_context > 0)
+  const int64_t k = options.surface_samples, c = options.surface_context;
+  const torch::Tensor& u = rays.surface_uniforms;
+  TORCH_CHECK(!u.defined() || u.size(1) == k + c, "SurfacePass: surface_uniforms need ", k + c, " columns");
+  torch::Tensor z = StratifiedDepths(rays.surface_near, rays.surface_far, k, false, options.generator, u.defined() ? u.narrow(1, 0, k) : u);
+  if (c > 0)
     z = std::get<0>(torch::sort(
-        torch::cat({StratifiedDepths(rays.near, rays.far, options.surface_context, options.inverse_depth, options.generator, {}), z}, 1), 1));
+        torch::cat({StratifiedDepths(rays.near, rays.far, c, options.inverse_depth, options.generator, u.defined() ? u.narrow(1, k, c) : u), z},
+                   1),
+        1));
   *fused = Fuse(network, sources, rays, z, options.skip_unseen, {}, samples);
   const torch::Tensor sigma = network->Density(fused->fused, fused->count, Positions(network, rays, z, options));
   RenderOutput out;
@@ -171,8 +187,18 @@ RenderOutput RenderRays(Network& network, const SourceViews& sources, const RayB
   double samples = 0;
   RaySamples coarse;
   const Bf16Products bf16(options.bf16 && !torch::GradMode::is_enabled() && CpuHasBf16Products());
-  RenderOutput out = options.surface_samples > 0 && rays.surface_near.defined() ? SurfacePass(network, sources, rays, options, &coarse, &samples)
-                                                                               : CoarseFinePass(network, sources, rays, options, &coarse, &samples);
+  const bool surface = options.surface_samples > 0 && rays.surface_near.defined();
+  const bool joint = options.surface_samples > 0 && !surface && options.joint_mass > 0;
+  RenderOptions first = options;
+  if (joint) first.interval_mass = options.joint_mass;
+  RenderOutput out = surface ? SurfacePass(network, sources, rays, options, &coarse, &samples)
+                             : CoarseFinePass(network, sources, rays, first, &coarse, &samples);
+  if (joint) {
+    RayBatch own = rays;
+    SetIntervalsFrom(out, options.joint_margin, options.joint_empty_opacity, &own);
+    RaySamples fused;
+    out.surface = SurfacePass(network, sources, own, options, &fused, &samples).coarse;
+  }
   // What a ray leaves transparent takes the background: on every ray, or (unseen_background) only
   // on the rays none of whose coarse samples any source sees.
   const bool every_ray = options.background.defined();
@@ -181,7 +207,7 @@ RenderOutput RenderRays(Network& network, const SourceViews& sources, const RayB
     const torch::Tensor background = colour.to(out.coarse.rgb.options()).view({1, 3});
     torch::Tensor unseen;
     if (!every_ray) unseen = (coarse.count.sum(1) == 0).unsqueeze(1).to(out.coarse.rgb.dtype());  // [R,1]
-    for (CompositeOutput* c : {&out.coarse, &out.fine}) {
+    for (CompositeOutput* c : {&out.coarse, &out.fine, &out.surface}) {
       if (!c->rgb.defined()) continue;
       torch::Tensor left = (1 - c->opacity).unsqueeze(1);
       if (!every_ray) left = unseen * left;
@@ -218,16 +244,13 @@ void SetOwnSurfaceIntervals(Network& network, const SourceViews& sources, RayBat
   options.interval_mass = mass;
   RayBatch whole = *rays;
   whole.surface_near = whole.surface_far = torch::Tensor();
-  const RenderOutput out = RenderRays(network, sources, whole, options);
-  const auto [lo, hi] = WidenedInterval(out.interval_near, out.interval_far, rays->near, rays->far, margin);
-  const torch::Tensor empty = out.best().opacity < empty_opacity;
-  rays->surface_near = torch::where(empty, rays->near, lo);
-  rays->surface_far = torch::where(empty, rays->far, hi);
+  SetIntervalsFrom(RenderRays(network, sources, whole, options), margin, empty_opacity, rays);
 }
 
 torch::Tensor RenderLoss(const RenderOutput& output, const torch::Tensor& target) {
   torch::Tensor loss = torch::mse_loss(output.coarse.rgb, target);
   if (output.fine.rgb.defined()) loss = loss + torch::mse_loss(output.fine.rgb, target);
+  if (output.surface.rgb.defined()) loss = loss + torch::mse_loss(output.surface.rgb, target);
   return loss;
 }
 

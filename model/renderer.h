@@ -22,6 +22,9 @@ struct RayBatch {
   // Optional [R]: the depth interval that holds the visible surface (from a cheaper pass, see
   // RenderOptions::surface_samples); where defined the ray is sampled only inside it.
   torch::Tensor surface_near, surface_far;
+  // Optional [R,surface_samples + surface_context]: the surface pass's jitter (as coarse_uniforms):
+  // first the samples inside the interval, then the context samples.
+  torch::Tensor surface_uniforms;
 };
 
 struct RenderOptions {
@@ -44,6 +47,13 @@ struct RenderOptions {
   // > 0: RenderOutput::interval_near/_far get each ray's depth interval holding all but this share
   // of its weight (half of it below, half above).
   double interval_mass = 0;
+  // Training the surface pass beside the coarse-to-fine one (`train --surface-joint`): > 0, with
+  // surface_samples > 0, a ray without a surface interval gets its own from its fine weights (all but
+  // this share of them, no gradient, widened by joint_margin as WidenedInterval does; a ray under
+  // joint_empty_opacity its whole [near, far]), and RenderOutput::surface the surface pass inside it.
+  double joint_mass = 0;
+  double joint_margin = 0.1;
+  double joint_empty_opacity = 0.05;
   // The network's matrix products in bf16 (model/precision.h; inference only, where the CPU has
   // AVX-512 BF16, else float); compositing stays in float.
   bool bf16 = false;
@@ -71,6 +81,7 @@ struct RenderOutput {
   double samples_per_ray = 0;
   CompositeOutput fine;  // undefined tensors when fine_samples == 0
   torch::Tensor interval_near, interval_far;  // [R], with RenderOptions::interval_mass
+  CompositeOutput surface;                    // with RenderOptions::joint_mass, else undefined tensors
   // The result to show: fine when there is a fine pass, else coarse.
   const CompositeOutput& best() const { return fine.rgb.defined() ? fine : coarse; }
 };
@@ -96,7 +107,8 @@ std::pair<torch::Tensor, torch::Tensor> WidenedInterval(const torch::Tensor& lo,
 void SetOwnSurfaceIntervals(Network& network, const SourceViews& sources, RayBatch* rays, RenderOptions options, double mass, double margin,
                             double empty_opacity);
 
-// eq. (10): MSE of the coarse plus MSE of the fine colours against target [R,3].
+// eq. (10): MSE of the coarse plus MSE of the fine colours against target [R,3], plus the surface
+// pass's MSE where it was rendered beside them (RenderOptions::joint_mass).
 torch::Tensor RenderLoss(const RenderOutput& output, const torch::Tensor& target);
 
 }  // namespace sparsenvs

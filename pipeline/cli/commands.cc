@@ -244,6 +244,8 @@ int TrainCommand(const std::vector<std::string>& args) {
                 "(from its render with the usual samples, no gradient), plus --surface-context over the whole ray (0: coarse to fine)")
             .Value("surface-context", &o->surface_context, "samples over the whole ray beside --surface-samples")
             .Value("surface-margin", &o->surface_margin, "the intervals widened by this share of their width on each side")
+            .Switch("surface-joint", &o->surface_joint,
+                "with --surface-samples: train the coarse-to-fine pass too, the surface intervals from its fine pass (one loss)")
             .Value("pool-factor-max", &o->pool_factor_max,
                 "sources among the k·V nearest views, k drawn from 2..this per step (wider baselines; 2: always the 2·V nearest)")
             .Switch("lazy-images", &o->lazy_images,

@@ -49,6 +49,7 @@ json OptionsToJson(const TrainOptions& o) {
   if (o.depth_rays > 0) j["depth_rays"] = o.depth_rays, j["depth_weight"] = o.depth_weight;  // absent: off (runs before the options)
   if (o.surface_samples > 0)  // absent: the coarse-to-fine pass (runs before the options)
     j["surface_samples"] = o.surface_samples, j["surface_context"] = o.surface_context, j["surface_margin"] = o.surface_margin;
+  if (o.surface_joint) j["surface_joint"] = true;  // absent: the surface pass alone (runs before the option)
   if (o.unseen_rays > 0)
     j["unseen_rays"] = o.unseen_rays, j["anchor_weight"] = o.anchor_weight, j["smooth_weight"] = o.smooth_weight,
     j["anchor"] = o.anchor_checkpoint;
@@ -92,11 +93,18 @@ double LearningRate(const TrainOptions& o, int step) {
 }
 
 // With o.surface_samples > 0, *rays get their own surface intervals (the weight left out and the
-// opacity of an empty ray as render's SurfaceGuide has them) and *render samples inside them.
-void UseSurfacePass(const TrainOptions& o, Network& network, const SourceViews& sources, RayBatch* rays, RenderOptions* render) {
+// opacity of an empty ray as render's SurfaceGuide has them) and *render samples inside them; with
+// `joint`, *render is set to find them from its own fine pass and render the surface pass beside it.
+void UseSurfacePass(const TrainOptions& o, bool joint, Network& network, const SourceViews& sources, RayBatch* rays, RenderOptions* render) {
   if (o.surface_samples <= 0) return;
   const SurfaceGuide guide;
-  SetOwnSurfaceIntervals(network, sources, rays, *render, guide.mass, o.surface_margin, guide.empty_opacity);
+  if (joint) {
+    render->joint_mass = guide.mass;
+    render->joint_margin = o.surface_margin;
+    render->joint_empty_opacity = guide.empty_opacity;
+  } else {
+    SetOwnSurfaceIntervals(network, sources, rays, *render, guide.mass, o.surface_margin, guide.empty_opacity);
+  }
   render->surface_samples = o.surface_samples;
   render->surface_context = o.surface_context;
 }
@@ -123,7 +131,7 @@ double Validate(Network& network, const TrainingScene& scene, const NetworkConfi
     options.fine_samples = config.fine_samples;
     options.inverse_depth = scene.kind == SceneKind::kForwardFacing;
     options.background = RenderBackground(config, scene.background);
-    UseSurfacePass(o, network, s, &rays, &options);
+    UseSurfacePass(o, false, network, s, &rays, &options);
     const RenderOutput out = RenderRays(network, s, rays, options);
     mse_sum += torch::mse_loss(out.best().rgb, sample.colours).item<double>();
     ++count;
@@ -142,6 +150,7 @@ void TrainOptions::Check() const {
   if (surface_samples < 0 || surface_context < 0) throw Error("--surface-samples and --surface-context must be >= 0");
   if (surface_samples == 0 && surface_context > 0) throw Error("--surface-context needs --surface-samples");
   if (!(surface_margin >= 0)) throw Error("--surface-margin must be >= 0");
+  if (surface_joint && surface_samples == 0) throw Error("--surface-joint needs --surface-samples");
   if (batch_rays < 1) throw Error("--batch-rays must be at least 1");
   if (!(lr > 0 && lr_end > 0)) throw Error("--lr and --lr-end must be positive");
   if (lr_decay_steps < 1) throw Error("--lr-decay-steps must be at least 1");
@@ -223,6 +232,7 @@ struct StepDraw {
   double near = 0, far = 0;
   int coarse_samples = 0, fine_samples = 0;
   torch::Tensor coarse_uniforms, fine_uniforms;
+  torch::Tensor surface_uniforms;  // with surface_samples
   // With depth_rays: the last rays of the batch pass through sfm points; per ray of the batch the
   // point's depth and confidence (0 on the others).
   int64_t point_rays = 0;
@@ -405,6 +415,8 @@ StepDraw TrainingRun::Draw() {
   }
   d.coarse_uniforms = torch::rand({d.rays(), d.coarse_samples}, generator_);
   d.fine_uniforms = d.fine_samples > 0 ? torch::rand({d.rays(), d.fine_samples}, generator_) : torch::Tensor();
+  if (options_.surface_samples > 0)
+    d.surface_uniforms = torch::rand({d.rays(), options_.surface_samples + options_.surface_context}, generator_);
   if (options_.unseen_rays > 0) DrawUnseen(&d);
   return d;
 }
@@ -477,7 +489,8 @@ std::pair<double, double> TrainingRun::Step(const StepDraw& d, double lr) {
   RayBatch rays = PixelRays(d.scene().views[d.target].tensors, share(d.sample.pixels), d.near, d.far);
   rays.coarse_uniforms = share(d.coarse_uniforms);
   rays.fine_uniforms = share(d.fine_uniforms);
-  UseSurfacePass(options_, network_, s, &rays, &render);
+  rays.surface_uniforms = share(d.surface_uniforms);
+  UseSurfacePass(options_, options_.surface_joint, network_, s, &rays, &render);
   // eq. (10), plus with point rays depth_weight times their mean weighted depth and weight-mass
   // errors (coarse + fine).
   const torch::Tensor point_depths = share(d.point_depths), point_weights = share(d.point_weights);

@@ -41,6 +41,10 @@ struct TrainOptions {
   // the whole ray, one pass, with gradient. Validation renders the same way. 0: the coarse-to-fine pass.
   int surface_samples = 0, surface_context = 0;
   double surface_margin = 0.1;
+  // With surface_samples: each step trains the coarse-to-fine pass as without them and, beside it,
+  // the surface pass inside each ray's interval from that fine pass (RenderOptions::joint_mass), one
+  // loss over the three; so that render's guide (the coarse-to-fine pass) keeps learning too.
+  bool surface_joint = false;
   bool freeze_features = false;                // the feature net keeps its weights; only the per-ray network learns
   // Non-empty: only these modules learn (names of NetworkImpl's modules, comma-separated, e.g.
   // "color_in,color_mlp"); without feature_net among them the feature net is frozen as above.

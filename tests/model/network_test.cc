@@ -116,6 +116,54 @@ TEST(NetworkTest, OwnSurfaceIntervalsHoldTheRaysWeightAndTrainTheSurfacePass) {
   EXPECT_GT(gradient, 0);
 }
 
+TEST(NetworkTest, AJointRenderAddsTheSurfacePassInsideTheFinePasssOwnIntervals) {
+  Fixture f = Build(3);
+  const RayBatch rays = TargetRays(32, 1, torch::kFloat32);
+  RenderOptions plain;
+  plain.coarse_samples = 12;
+  plain.fine_samples = 8;
+  RenderOptions surface = plain;
+  surface.surface_samples = 6;
+  surface.surface_context = 4;
+  RenderOptions joint = surface;
+  joint.joint_mass = 0.02, joint.joint_margin = 0.3, joint.joint_empty_opacity = 0.01;
+  const RenderOutput a = RenderRays(f.network, f.sources, rays, plain);
+  const RenderOutput b = RenderRays(f.network, f.sources, rays, joint);
+  // The coarse-to-fine pass is as without the surface pass, and the surface pass is the one a ray
+  // gets from its own intervals found by a separate render (SetOwnSurfaceIntervals).
+  EXPECT_TRUE(torch::allclose(a.fine.rgb, b.fine.rgb, 0, 1e-6));
+  EXPECT_TRUE(torch::allclose(a.coarse.rgb, b.coarse.rgb, 0, 1e-6));
+  RayBatch own = rays;
+  SetOwnSurfaceIntervals(f.network, f.sources, &own, plain, 0.02, 0.3, 0.01);
+  const RenderOutput c = RenderRays(f.network, f.sources, own, surface);
+  ASSERT_TRUE(b.surface.rgb.defined());
+  EXPECT_FALSE(a.surface.rgb.defined() || c.surface.rgb.defined());
+  EXPECT_LT((b.surface.rgb - c.coarse.rgb).abs().max().item<float>(), 1e-5);
+  EXPECT_LT((b.surface.z - c.coarse.z).abs().max().item<float>(), 1e-5);
+  const torch::Tensor target = torch::rand({32, 3}, torch::kFloat32);
+  const double expected = (RenderLoss(a, target) + torch::mse_loss(c.coarse.rgb, target)).item<double>();
+  EXPECT_NEAR(RenderLoss(b, target).item<double>(), expected, 1e-6);
+  f.network->zero_grad();
+  b.surface.rgb.sum().backward();
+  double gradient = 0;
+  for (const auto& p : f.network->parameters())
+    if (p.grad().defined()) gradient += p.grad().abs().sum().item<double>();
+  EXPECT_GT(gradient, 0) << "the surface pass learns";
+
+  // Jitter drawn beforehand: at 0.5 every sample is at its bin's middle (no jitter), at 0 at its
+  // bin's start, so the first surface sample is the interval's near end.
+  RayBatch middles = own, starts = own;
+  middles.surface_uniforms = torch::full({32, 10}, 0.5);
+  starts.surface_uniforms = torch::zeros({32, 10});
+  torch::NoGradGuard no_grad;
+  EXPECT_LT((RenderRays(f.network, f.sources, middles, surface).coarse.rgb - c.coarse.rgb).abs().max().item<float>(), 1e-6);
+  const torch::Tensor z = RenderRays(f.network, f.sources, starts, surface).coarse.z;
+  const torch::Tensor at_near = std::get<0>((z - own.surface_near.unsqueeze(1)).abs().min(1));
+  EXPECT_LT(at_near.max().item<float>(), 1e-5);
+  middles.surface_uniforms = torch::zeros({32, 9});
+  EXPECT_THROW(RenderRays(f.network, f.sources, middles, surface), c10::Error);  // a caller's mistake, not the user's
+}
+
 TEST(NetworkTest, RaysLeftOutOfTheFinePassKeepTheirCoarseResult) {
   Fixture f = Build(3);
   RayBatch rays = TargetRays(32, 1, torch::kFloat32);
@@ -494,7 +542,7 @@ TEST(NetworkTest, OverfitsASmallSceneBeyondThirtyDecibels) {
     // A random quarter of the target's rays per step.
     const torch::Tensor pick = torch::randperm(width * height, generator, torch::kLong).narrow(0, 0, width * height / 4);
     const RayBatch batch{target_rays.origins.index_select(0, pick), target_rays.directions.index_select(0, pick),
-                         target_rays.near.index_select(0, pick), target_rays.far.index_select(0, pick), {}, {}, {}, {}};
+                         target_rays.near.index_select(0, pick), target_rays.far.index_select(0, pick), {}, {}, {}, {}, {}};
     const RenderOutput out = RenderRays(network, sources, batch, options);
     const torch::Tensor loss = RenderLoss(out, target.index_select(0, pick));
     adam.zero_grad();

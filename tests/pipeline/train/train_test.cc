@@ -411,8 +411,20 @@ TEST(TrainTest, SurfacePassStepsLearnRecordTheirOptionsAndResumeExactly) {
   const Checkpoint b = LoadCheckpoint(dir / "plain/latest.ckpt");
   EXPECT_FALSE(b.meta["options"].contains("surface_samples"));
   EXPECT_FALSE(torch::equal(a.tensors.at("model/density_mlp.6.weight"), b.tensors.at("model/density_mlp.6.weight")));
+  EXPECT_FALSE(a.meta["options"].contains("surface_joint"));
+  // Both passes in each step: resumes exactly too, and learns other weights than either pass alone.
+  TrainOptions joint = o;
+  joint.surface_joint = true;
+  joint.out = (dir / "joint").string();
+  const Checkpoint c = TrainStraightAndResumed(joint, dir.path() / "joint_runs");
+  EXPECT_EQ(c.meta["options"]["surface_joint"], true);
+  for (const Checkpoint* other : {&a, &b})
+    EXPECT_FALSE(torch::equal(c.tensors.at("model/density_mlp.6.weight"), other->tensors.at("model/density_mlp.6.weight")));
   o.surface_samples = 0;
   testing::ExpectError([&] { o.Check(); }, "--surface-context needs --surface-samples");
+  o.surface_context = 0;
+  o.surface_joint = true;
+  testing::ExpectError([&] { o.Check(); }, "--surface-joint needs --surface-samples");
   o.surface_samples = 4;
   o.surface_margin = -1;
   testing::ExpectError([&] { o.Check(); }, "--surface-margin must be >= 0");
