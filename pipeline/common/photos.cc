@@ -48,6 +48,7 @@ std::vector<fs::path> DownscalePhotos(const DownscaleOptions& options) {
   std::vector<cv::Mat> photos;
   for (const fs::path& file : files) {
     photos.push_back(LoadImageRgb(file));
+    if (options.quarter_turn.count(file.filename().string())) cv::rotate(photos.back(), photos.back(), cv::ROTATE_90_CLOCKWISE);
     const cv::Mat& rgb = photos.back();
     if (rgb.cols < options.crop_width || rgb.rows < options.crop_height)
       throw Error(Msg() << file.string() << ": is " << rgb.cols << "x" << rgb.rows << ", smaller than the crop " << options.crop_width << "x"

@@ -3,6 +3,7 @@
 // EXIF focal prior still holds at the new size).
 #include <filesystem>
 #include <map>
+#include <set>
 #include <string>
 #include <vector>
 
@@ -21,10 +22,11 @@ struct DownscaleOptions {
   int max_size = 1008;  // longest side in pixels; smaller photos are copied unchanged in size
   int jpeg_quality = 95;
   int crop_width = 0, crop_height = 0;  // centre-crop every photo to this size before downscaling (0: no crop)
+  std::set<std::string> quarter_turn;   // file names of photos turned a quarter turn clockwise first (before the crop)
   void Check() const;   // throws sparsenvs::Error
 };
 
-// Writes every photo upright, centre-cropped to crop_width x crop_height when they are set,
+// Writes every photo upright, those in quarter_turn turned clockwise, centre-cropped to crop_width x crop_height when they are set,
 // area-downsampled so that its longest side is at most max_size, in its own format, with its EXIF
 // adjusted by CopyExifForResizedImage. Every photo is decoded before
 // the first is written. Returns the files written.

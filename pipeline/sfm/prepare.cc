@@ -60,35 +60,61 @@ std::string PrepareSummary::Json() const {
               {"registered", registered}, {"unregistered", unregistered}, {"points", points},
               {"mean_reprojection_error_px", mean_reprojection_error_px}, {"mean_track_length", mean_track_length},
               {"focal_px", focal_px}, {"focal_source", focal_source}, {"width", width}, {"height", height}, {"kind", kind},
-              {"settings", settings}, {"attempts", attempts}, {"seconds", seconds}}
+              {"settings", settings}, {"attempts", attempts}, {"turned", turned}, {"seconds", seconds}}
              .dump(1) + "\n";
 }
 
 namespace {
 
-// The photos, once each decodes and all share one size (one camera per folder). Sizes within 2 %
-// of the first photo's on each side (one camera's photos, resized with rounding or trimmed by a few
-// pixels) count as one: *crop is then set to the smallest, and the photos are used centre-cropped to
-// it. Throws naming the first photo that does not decode or differs more.
-std::vector<fs::path> CheckPhotos(const PrepareOptions& o, cv::Size* crop) {
-  const std::vector<fs::path> photos = ListImages(o.images);
+struct CheckedPhotos {
+  std::vector<fs::path> photos;
+  cv::Size crop;                 // empty: used uncropped
+  std::set<std::string> turned;  // file names of the photos used turned a quarter turn clockwise
+};
+
+// The photos, once each decodes and all share one size (one camera per folder). A photo in the
+// other orientation than most (portrait among landscape: the camera held upright) is used turned a
+// quarter turn clockwise, which makes it the same camera rolled by 90 degrees: a centred principal
+// point, square pixels and radial distortion do not change under the turn. Sizes within 2 % of the
+// reference photo's (the first in the usual orientation) on each side (one camera's photos, resized
+// with rounding or trimmed by a few pixels) count as one: the crop is then the smallest, and the
+// photos are used centre-cropped to it. Throws naming the first photo that does not decode or
+// differs more.
+CheckedPhotos CheckPhotos(const PrepareOptions& o) {
+  CheckedPhotos c;
+  c.photos = ListImages(o.images);
+  const std::vector<fs::path>& photos = c.photos;
   if (static_cast<int>(photos.size()) < o.min_photos)
     throw Error(Msg() << o.images << ": holds " << photos.size() << " photos; prepare reconstructs captures of at least " << o.min_photos
                       << " (for 2-3 photos use `sparsenvs run` or `sparsenvs sfm`)");
-  const cv::Size first = ReadImageSize(photos.front());
+  std::vector<cv::Size> sizes;
+  for (const fs::path& p : photos) sizes.push_back(ReadImageSize(p));
+  const auto portrait = [](const cv::Size& s) { return s.height > s.width; };
+  const bool upright = 2 * std::count_if(sizes.begin(), sizes.end(), portrait) > static_cast<std::ptrdiff_t>(sizes.size());
+  const size_t reference = std::find_if(sizes.begin(), sizes.end(), [&](const cv::Size& s) { return portrait(s) == upright; }) - sizes.begin();
+  const cv::Size first = sizes[reference];
   const auto near = [](int a, int b) { return std::abs(a - b) <= 0.02 * std::min(a, b); };
   cv::Size smallest = first;
-  for (const fs::path& p : photos) {
-    const cv::Size s = ReadImageSize(p);
+  for (size_t i = 0; i < photos.size(); ++i) {
+    cv::Size s = sizes[i];
+    if (portrait(s) != upright && s.width != s.height) {
+      s = cv::Size(s.height, s.width);
+      c.turned.insert(photos[i].filename().string());
+    }
     if (!near(s.width, first.width) || !near(s.height, first.height))
-      throw Error(Msg() << p.string() << ": is " << s.width << "x" << s.height << " but " << photos.front().string() << " is " << first.width << "x"
-                        << first.height << "; prepare gives one folder one camera, so its photos must share one size (within 2 % on each side)");
-    if (s != first) *crop = cv::Size(std::min(smallest.width, s.width), std::min(smallest.height, s.height)), smallest = *crop;
+      throw Error(Msg() << photos[i].string() << ": is " << sizes[i].width << "x" << sizes[i].height << " but " << photos[reference].string()
+                        << " is " << first.width << "x" << first.height
+                        << "; prepare gives one folder one camera, so its photos must share one size (within 2 % on each side, in "
+                           "either orientation)");
+    if (s != first) c.crop = cv::Size(std::min(smallest.width, s.width), std::min(smallest.height, s.height)), smallest = c.crop;
   }
-  if (!crop->empty())
-    std::fprintf(stderr, "notice: %s: the photos differ in size by up to 2 %%; using them centre-cropped to %dx%d\n", o.images.c_str(), crop->width,
-                 crop->height);
-  return photos;
+  if (!c.turned.empty())
+    std::fprintf(stderr, "notice: %s: %zu of %zu photos are %s among %s ones; using them turned a quarter turn clockwise (their cameras rolled by 90 degrees)\n",
+                 o.images.c_str(), c.turned.size(), photos.size(), upright ? "landscape" : "portrait", upright ? "portrait" : "landscape");
+  if (!c.crop.empty())
+    std::fprintf(stderr, "notice: %s: the photos differ in size by up to 2 %%; using them centre-cropped to %dx%d\n", o.images.c_str(),
+                 c.crop.width, c.crop.height);
+  return c;
 }
 
 // Removes the staged folder unless it was moved into place.
@@ -125,16 +151,18 @@ void Summarize(const ColmapModel& model, const std::vector<fs::path>& photos, Pr
 }
 
 // The photos COLMAP reads: the given folder when every photo is upright, small enough and of one
-// size, else upright copies cropped to `crop` (when set) and downscaled to max_image_size into
-// `copies` (EXIF kept, so that the focal prior holds).
+// size, else upright copies turned and cropped as `checked` says and downscaled to max_image_size
+// into `copies` (EXIF kept, so that the focal prior holds).
 struct ColmapInput {
   fs::path folder;
   std::vector<fs::path> photos;
   bool as_they_are = true;
 };
-ColmapInput PhotosForColmap(const PrepareOptions& o, const std::vector<fs::path>& photos, cv::Size crop, const fs::path& copies) {
+ColmapInput PhotosForColmap(const PrepareOptions& o, const CheckedPhotos& checked, const fs::path& copies) {
+  const std::vector<fs::path>& photos = checked.photos;
+  const cv::Size crop = checked.crop;
   ColmapInput in{o.images, photos, true};
-  in.as_they_are = crop.empty() && std::all_of(photos.begin(), photos.end(), [&](const fs::path& p) {
+  in.as_they_are = crop.empty() && checked.turned.empty() && std::all_of(photos.begin(), photos.end(), [&](const fs::path& p) {
     const cv::Size s = ReadImageSize(p, ImageCheck::kHeader);
     return std::max(s.width, s.height) <= o.max_image_size && ReadExif(p).orientation == 1;
   });
@@ -146,6 +174,7 @@ ColmapInput PhotosForColmap(const PrepareOptions& o, const std::vector<fs::path>
     downscale.max_size = o.max_image_size;
     downscale.crop_width = crop.width;
     downscale.crop_height = crop.height;
+    downscale.quarter_turn = checked.turned;
     in.photos = DownscalePhotos(downscale);
   }
   return in;
@@ -267,17 +296,18 @@ PrepareSummary Prepare(const PrepareOptions& o) {
   const fs::path out = fs::absolute(o.out);
   if (fs::exists(out) && !(fs::is_directory(out) && fs::is_empty(out)) && !o.force)
     throw Error(Msg() << o.out << ": exists; prepare writes a new scene folder (pass --force to replace it)");
-  cv::Size crop;
-  const std::vector<fs::path> photos = CheckPhotos(o, &crop);
+  const CheckedPhotos checked = CheckPhotos(o);
+  const std::vector<fs::path>& photos = checked.photos;
   PrepareSummary summary;
   summary.images = o.images;
   summary.out = o.out;
   summary.photos = static_cast<int>(photos.size());
+  summary.turned.assign(checked.turned.begin(), checked.turned.end());
 
   fs::create_directories(out.parent_path());
   StagedFolder staged{MakeStagingDirectory(out)};
   const fs::path colmap = staged.path / "colmap";
-  const ColmapInput input = PhotosForColmap(o, photos, crop, staged.path / "input");
+  const ColmapInput input = PhotosForColmap(o, checked, staged.path / "input");
   // A refusal records why (the report, and the work folder with --keep-work) and writes no scene.
   const auto refuse = [&](const std::string& why) {
     summary.refused = why;

@@ -34,6 +34,7 @@ struct PrepareSummary {
   std::string settings;                // the COLMAP settings whose model this reports
   std::vector<std::string> attempts;   // one line per settings tried: what it registered, or why it was refused
   std::vector<std::string> unregistered;
+  std::vector<std::string> turned;     // photos used turned a quarter turn clockwise (the other orientation than most)
   std::string refused;                 // empty when prepared; else why, in one line
   std::string Json() const;            // the report
 };

@@ -150,6 +150,47 @@ TEST(PrepareTest, PhotosAFewPixelsApartAreCroppedToOneSize) {
   EXPECT_EQ(cv::imread(trimmed).cols, 636);
 }
 
+// Portrait photos among landscape ones (one camera, held upright for some): each is used turned a
+// quarter turn clockwise, the same camera rolled by 90 degrees. Photos turned counter-clockwise from
+// the known cameras' are turned back exactly, so the scene holds the known cameras, every image
+// landscape.
+TEST(PrepareTest, PhotosInTheOtherOrientationAreTurnedToTheUsualOne) {
+  if (!testing::HaveColmap()) GTEST_SKIP() << "colmap is not installed; run bash scripts/setup.sh";
+  testing::TempDir dir;
+  const Scene truth = testing::WriteRoomCornerPhotos(dir / "photos", 10);
+  std::vector<std::string> upright;
+  for (int i : {2, 5, 8}) {
+    const std::string path = (dir / "photos" / truth.views[i].name).string();
+    cv::Mat turned;
+    cv::rotate(cv::imread(path), turned, cv::ROTATE_90_COUNTERCLOCKWISE);
+    cv::imwrite(path, turned);
+    upright.push_back(truth.views[i].name);
+  }
+  const auto r = RunCli(
+      {"prepare", "--images", (dir / "photos").string(), "--out", (dir / "scene").string(), "--focal-px", "560", "--max-image-size", "320"});
+  ASSERT_EQ(r.status, 0) << r.err;
+  EXPECT_NE(r.err.find("3 of 10 photos are portrait among landscape ones"), std::string::npos) << r.err;
+  const json report = json::parse(ReadFile(dir / "scene/prepare.json"));
+  EXPECT_EQ(report["registered"], 10);
+  std::sort(upright.begin(), upright.end());
+  EXPECT_EQ(report["turned"].get<std::vector<std::string>>(), upright);
+  const Scene scene = LoadLlffScene(dir / "scene", 1);
+  for (const SceneView& v : scene.views) EXPECT_GT(v.camera.width, v.camera.height) << v.name;
+  for (const PoseError& e : ComparePoses(scene, truth)) {
+    EXPECT_LT(e.rotation_deg, 0.2) << e.name;
+    EXPECT_LT(e.centre_percent, 0.5) << e.name;
+  }
+  EXPECT_EQ(cv::imread((dir / "photos" / upright[0]).string()).rows, 640) << "the photos are left as they were";
+
+  // A photo whose turned size is not the others' either is still refused, naming it.
+  testing::WriteRoomCornerPhotos(dir / "odd", 8);
+  cv::imwrite((dir / "odd/corner_7.png").string(), cv::Mat(400, 200, CV_8UC3, cv::Scalar(10, 20, 30)));
+  const auto odd = RunCli({"prepare", "--images", (dir / "odd").string(), "--out", (dir / "odd_scene").string()});
+  EXPECT_EQ(odd.status, 1);
+  EXPECT_NE(odd.err.find("corner_7.png: is 200x400"), std::string::npos) << odd.err;
+  EXPECT_FALSE(fs::exists(dir / "odd_scene"));
+}
+
 TEST(PrepareTest, RefusesCapturesItCannotMakeAScene) {
   if (!testing::HaveColmap()) GTEST_SKIP() << "colmap is not installed; run bash scripts/setup.sh";
   testing::TempDir dir;
