@@ -26,10 +26,10 @@ struct DownscaleOptions {
   void Check() const;   // throws sparsenvs::Error
 };
 
-// Writes every photo upright, those in quarter_turn turned clockwise, centre-cropped to crop_width x crop_height when they are set,
-// area-downsampled so that its longest side is at most max_size, in its own format, with its EXIF
-// adjusted by CopyExifForResizedImage. Every photo is decoded before
-// the first is written. Returns the files written.
+// Writes every photo upright, those in quarter_turn turned clockwise, centre-cropped to
+// crop_width x crop_height when they are set, area-downsampled so that its longest side is at most
+// max_size, in its own format, with its EXIF adjusted by CopyExifForResizedImage. Every photo is
+// decoded before the first is written. Returns the files written.
 std::vector<std::filesystem::path> DownscalePhotos(const DownscaleOptions& options);
 
 }  // namespace sparsenvs

@@ -109,7 +109,9 @@ CheckedPhotos CheckPhotos(const PrepareOptions& o) {
     if (s != first) c.crop = cv::Size(std::min(smallest.width, s.width), std::min(smallest.height, s.height)), smallest = c.crop;
   }
   if (!c.turned.empty())
-    std::fprintf(stderr, "notice: %s: %zu of %zu photos are %s among %s ones; using them turned a quarter turn clockwise (their cameras rolled by 90 degrees)\n",
+    std::fprintf(stderr,
+                 "notice: %s: %zu of %zu photos are %s among %s ones; using them turned a quarter turn clockwise (their cameras "
+                 "rolled by 90 degrees)\n",
                  o.images.c_str(), c.turned.size(), photos.size(), upright ? "landscape" : "portrait", upright ? "portrait" : "landscape");
   if (!c.crop.empty())
     std::fprintf(stderr, "notice: %s: the photos differ in size by up to 2 %%; using them centre-cropped to %dx%d\n", o.images.c_str(),
