@@ -90,6 +90,32 @@ TEST(DownscaleTest, CropsAtTheCentreBeforeDownscaling) {
   testing::ExpectError([&] { options.Check(); }, "a crop needs both sides positive");
 }
 
+// A photo named in quarter_turn is turned clockwise before the crop: its first column, read top
+// to bottom, becomes the first row read right to left, so the bottom-left pixel comes first.
+TEST(DownscaleTest, TurnsTheNamedPhotosClockwiseBeforeTheCrop) {
+  testing::TempDir dir;
+  fs::create_directories(dir / "in");
+  cv::Mat ramp(30, 40, CV_8UC3);
+  for (int y = 0; y < ramp.rows; ++y)
+    for (int x = 0; x < ramp.cols; ++x) ramp.at<cv::Vec3b>(y, x) = cv::Vec3b(0, static_cast<uchar>(5 * y), static_cast<uchar>(5 * x));
+  cv::imwrite((dir / "in/turned.png").string(), ramp);
+  cv::imwrite((dir / "in/kept.png").string(), ramp.t());  // 30 wide, 40 high
+  DownscaleOptions options;
+  options.images = (dir / "in").string();
+  options.out = (dir / "out").string();
+  options.quarter_turn = {"turned.png"};
+  options.crop_width = 30, options.crop_height = 38;
+  ASSERT_EQ(DownscalePhotos(options).size(), 2u);
+  const cv::Mat turned = cv::imread((dir / "out/turned.png").string()), kept = cv::imread((dir / "out/kept.png").string());
+  ASSERT_EQ(turned.size(), cv::Size(30, 38));
+  ASSERT_EQ(kept.size(), cv::Size(30, 38));
+  // Turned: output (x, y) shows input (y + 1, 29 - x) (one row of the 40 cut at each end).
+  EXPECT_EQ(turned.at<cv::Vec3b>(0, 0), cv::Vec3b(0, 5 * 29, 5 * 1));
+  EXPECT_EQ(turned.at<cv::Vec3b>(0, 29), cv::Vec3b(0, 0, 5 * 1));
+  EXPECT_EQ(turned.at<cv::Vec3b>(37, 0), cv::Vec3b(0, 5 * 29, 5 * 38));
+  EXPECT_EQ(kept.at<cv::Vec3b>(0, 0), cv::Vec3b(0, 0, 5 * 1)) << "the photo not named is only cropped";
+}
+
 TEST(DownscaleTest, RefusesEmptyFoldersAndOverwritingTheOriginals) {
   testing::TempDir dir;
   fs::create_directories(dir / "empty");
