@@ -63,14 +63,20 @@ TEST(DownscaleTest, KeepsTheFocalPriorAtTheNewSize) {
     EXPECT_EQ(entry.path().filename().string().find(".partial"), std::string::npos);
 }
 
+// 40x30, green 5 * row and red 5 * column: every pixel tells where it came from.
+cv::Mat ColourRamp() {
+  cv::Mat ramp(30, 40, CV_8UC3);
+  for (int y = 0; y < ramp.rows; ++y)
+    for (int x = 0; x < ramp.cols; ++x) ramp.at<cv::Vec3b>(y, x) = cv::Vec3b(0, static_cast<uchar>(5 * y), static_cast<uchar>(5 * x));
+  return ramp;
+}
+
 // A crop keeps the centre: a pixel's colour names its column and row, so the cropped photo's
 // corner tells where it was cut. A crop larger than a photo is refused before anything is written.
 TEST(DownscaleTest, CropsAtTheCentreBeforeDownscaling) {
   testing::TempDir dir;
   fs::create_directories(dir / "in");
-  cv::Mat ramp(30, 40, CV_8UC3);
-  for (int y = 0; y < ramp.rows; ++y)
-    for (int x = 0; x < ramp.cols; ++x) ramp.at<cv::Vec3b>(y, x) = cv::Vec3b(0, static_cast<uchar>(5 * y), static_cast<uchar>(5 * x));
+  const cv::Mat ramp = ColourRamp();
   cv::imwrite((dir / "in/ramp.png").string(), ramp);
   DownscaleOptions options;
   options.images = (dir / "in").string();
@@ -95,9 +101,7 @@ TEST(DownscaleTest, CropsAtTheCentreBeforeDownscaling) {
 TEST(DownscaleTest, TurnsTheNamedPhotosClockwiseBeforeTheCrop) {
   testing::TempDir dir;
   fs::create_directories(dir / "in");
-  cv::Mat ramp(30, 40, CV_8UC3);
-  for (int y = 0; y < ramp.rows; ++y)
-    for (int x = 0; x < ramp.cols; ++x) ramp.at<cv::Vec3b>(y, x) = cv::Vec3b(0, static_cast<uchar>(5 * y), static_cast<uchar>(5 * x));
+  const cv::Mat ramp = ColourRamp();
   cv::imwrite((dir / "in/turned.png").string(), ramp);
   cv::imwrite((dir / "in/kept.png").string(), ramp.t());  // 30 wide, 40 high
   DownscaleOptions options;
