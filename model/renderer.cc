@@ -34,10 +34,7 @@ torch::Tensor Positions(Network& network, const RayBatch& rays, const torch::Ten
 }
 
 RayBatch SelectRays(const RayBatch& rays, const torch::Tensor& index) {
-  auto pick = [&](const torch::Tensor& x) { return x.defined() ? x.index_select(0, index) : x; };
-  return {pick(rays.origins),         pick(rays.directions),    pick(rays.near),        pick(rays.far),
-          pick(rays.coarse_uniforms), pick(rays.fine_uniforms), pick(rays.surface_near), pick(rays.surface_far),
-          pick(rays.surface_uniforms)};
+  return MapRays(rays, [&](const torch::Tensor& x) { return x.index_select(0, index); });
 }
 
 // The network's bf16 outputs (RenderOptions::bf16) in float; float and double as they are.

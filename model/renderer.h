@@ -27,6 +27,16 @@ struct RayBatch {
   torch::Tensor surface_uniforms;
 };
 
+// The batch with f applied to each of its defined per-ray tensors (undefined ones stay so): one
+// place that names every field, for taking a subset or a slice of the rays.
+template <typename F>
+RayBatch MapRays(const RayBatch& rays, F f) {
+  auto g = [&](const torch::Tensor& x) { return x.defined() ? f(x) : x; };
+  return {g(rays.origins),         g(rays.directions),    g(rays.near),         g(rays.far),
+          g(rays.coarse_uniforms), g(rays.fine_uniforms), g(rays.surface_near), g(rays.surface_far),
+          g(rays.surface_uniforms)};
+}
+
 struct RenderOptions {
   int coarse_samples = 48;
   int fine_samples = 48;

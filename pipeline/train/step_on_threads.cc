@@ -37,10 +37,7 @@ StepOutput StepOnThreads(Network& network, SourceViews s, const RayBatch& rays, 
     torch::AutoGradMode grad(true);
     for (int64_t k = begin; k < end; ++k) {
       const int64_t from = r * k / parts, to = r * (k + 1) / parts;
-      auto part = [&](const torch::Tensor& x) { return x.defined() ? x.slice(0, from, to) : x; };
-      const RayBatch share{part(rays.origins),         part(rays.directions),    part(rays.near),         part(rays.far),
-                           part(rays.coarse_uniforms), part(rays.fine_uniforms), part(rays.surface_near), part(rays.surface_far),
-                           part(rays.surface_uniforms)};
+      const RayBatch share = MapRays(rays, [&](const torch::Tensor& x) { return x.slice(0, from, to); });
       const RenderOutput out = RenderRays(network, s, share, options);
       const torch::Tensor loss = ray_loss(out, from, to) * (static_cast<double>(to - from) / r);
       grads[k] = torch::autograd::grad({loss}, inputs, {}, false, false, /*allow_unused=*/true);
