@@ -1,11 +1,14 @@
 #include "model/network.h"
 
+#include <ATen/autocast_mode.h>
+
 #include <chrono>
 #include <limits>
 #include <mutex>
 #include <stdexcept>
 
 #include "model/bilinear.h"
+#include "model/fused_fusion.h"
 
 namespace sparsenvs {
 namespace F = torch::nn::functional;
@@ -199,6 +202,7 @@ torch::Tensor NetworkImpl::FuseViews(const ViewStatistics& st, const SourceViews
                                      const torch::Tensor& directions) {
   ProfileScope scope(profile, "view_fusion");
   const int64_t m = st.m, v = st.v, d = config.feature_dim, dd = config.fusion_dim;
+  if (FusedFusionApplies(st)) return FusedViewFusion(FusionWeightsForKernel(), {st.f_rows, st.mean_var, st.colour_rows, st.colour_stats, st.ignore_views});
   // eq. (3): Linear([f || mean || var]) = W_f f + (W_mv [mean || var] + b); the second term is
   // computed once per sample instead of once per view (docs/design.md §6). Per-view products are
   // formed on [M*V, .] matrices: at::matmul would run a 3-D non-contiguous operand as M tiny
@@ -243,6 +247,36 @@ torch::Tensor NetworkImpl::FuseViews(const ViewStatistics& st, const SourceViews
     fused = tokens.gather(1, nearest.view({m, 1, 1}).expand({m, 1, dd})).squeeze(1);
   }
   return fused * st.seen.to(fused.dtype());
+}
+
+bool NetworkImpl::FusedFusionApplies(const ViewStatistics& st) const {
+  const int64_t tokens = st.v + 1;
+  return FusedFusionEnabled() && !torch::GradMode::is_enabled() && !at::autocast::is_cpu_enabled() && config.fusion == "vit" &&
+         config.use_class_token && config.fusion_dim == kFusedFusionDim && !fusion_layers->is_empty() && st.f_rows.scalar_type() == torch::kFloat &&
+         st.f_rows.device().is_cpu() && st.v <= 15 && config.fusion_heads * tokens * tokens <= 2048;
+}
+
+FusionWeights NetworkImpl::FusionWeightsForKernel() const {
+  const int64_t d = config.feature_dim;
+  const torch::Tensor& w = fusion_in->weight;
+  FusionWeights out;
+  out.in_view = w.narrow(1, 0, d);
+  out.in_sample = w.narrow(1, d, 2 * d);
+  out.in_bias = fusion_in->bias;
+  if (config.pixel_colours) out.in_colour = w.narrow(1, 3 * d, 3), out.in_colour_stats = w.narrow(1, 3 * d + 3, 6);
+  out.class_token = class_token.reshape({-1});
+  out.heads = config.fusion_heads;
+  for (const auto& module : *fusion_layers) {
+    const auto* t = module->as<TransformerLayer>();
+    FusionLayerWeights l;
+    l.norm1_weight = t->norm1->weight, l.norm1_bias = t->norm1->bias, l.norm1_eps = t->norm1->options.eps();
+    l.norm2_weight = t->norm2->weight, l.norm2_bias = t->norm2->bias, l.norm2_eps = t->norm2->options.eps();
+    l.qkv_weight = t->attention->qkv->weight, l.qkv_bias = t->attention->qkv->bias;
+    l.out_weight = t->attention->out->weight, l.out_bias = t->attention->out->bias;
+    l.ffn1_weight = t->ffn1->weight, l.ffn1_bias = t->ffn1->bias, l.ffn2_weight = t->ffn2->weight, l.ffn2_bias = t->ffn2->bias;
+    out.layers.push_back(l);
+  }
+  return out;
 }
 
 torch::Tensor NetworkImpl::BlendColours(const ViewStatistics& st, const SourceViews& s, const torch::Tensor& points,

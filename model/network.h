@@ -12,6 +12,8 @@
 
 namespace sparsenvs {
 
+struct FusionWeights;  // model/fused_fusion.h
+
 // Undistorted pinhole source views, as tensors. All share one image size.
 struct SourceViews {
   torch::Tensor images;       // [V,3,H,W] in [0,1]
@@ -73,6 +75,10 @@ struct NetworkImpl : torch::nn::Module {
   // position: as for forward -> sigma [R,N], exactly 0 where count == 0.
   torch::Tensor Density(const torch::Tensor& fused, const torch::Tensor& count, const torch::Tensor& position = {});
 
+  // The view fusion's weights as the fused kernel (model/fused_fusion.h) takes them; views into the
+  // parameters, not copies. The network must use ViT layers with a class token.
+  FusionWeights FusionWeightsForKernel() const;
+
   Profile* profile = nullptr;
 
  private:
@@ -83,6 +89,8 @@ struct NetworkImpl : torch::nn::Module {
   ViewStatistics Statistics(const SourceViews& sources, const Projection& projection);
   torch::Tensor FuseViews(const ViewStatistics& st, const SourceViews& sources, const torch::Tensor& points,
                           const torch::Tensor& directions);
+  // Whether FuseViews runs in the fused kernel (model/fused_fusion.h) for these samples.
+  bool FusedFusionApplies(const ViewStatistics& st) const;
   torch::Tensor BlendColours(const ViewStatistics& st, const SourceViews& sources, const torch::Tensor& points,
                              const torch::Tensor& directions);
 

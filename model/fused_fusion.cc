@@ -1,0 +1,411 @@
+#include "model/fused_fusion.h"
+
+#include <ATen/Parallel.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstring>
+#include <memory>
+#include <stdexcept>
+
+// The kernel's 16-float vectors are passed between always-inlined helpers only; GCC's note that
+// such a vector would be passed differently across a real call with and without AVX-512 does not apply.
+#pragma GCC diagnostic ignored "-Wpsabi"
+
+namespace sparsenvs {
+namespace {
+
+constexpr int64_t kDim = kFusedFusionDim;
+constexpr int64_t kFfn = 2 * kDim;        // TransformerLayer's feed-forward width in the network
+constexpr int64_t kBlockSamples = 16;     // samples taken through the layers together
+constexpr int64_t kMaxViews = 15;         // tokens per sample: class token + views
+constexpr int64_t kMaxTokens = kMaxViews + 1;
+
+// 16 floats; loads and stores of it need no alignment.
+typedef float V16 __attribute__((vector_size(64), aligned(4), may_alias));
+typedef int I16 __attribute__((vector_size(64), aligned(4), may_alias));
+
+#define SPARSENVS_INLINE [[gnu::always_inline]] inline
+
+SPARSENVS_INLINE V16 Load(const float* p) { return *reinterpret_cast<const V16*>(p); }
+SPARSENVS_INLINE void Store(float* p, V16 v) { *reinterpret_cast<V16*>(p) = v; }
+SPARSENVS_INLINE V16 Splat(float x) { return V16{} + x; }
+
+SPARSENVS_INLINE float Sum(V16 v) {
+  float s = 0;
+  for (int i = 0; i < 16; ++i) s += v[i];
+  return s;
+}
+
+// e^x: the exponent's integer part scales a degree-6 polynomial of the remainder (Cephes' expf),
+// relative error ~1e-7; x below -87 gives ~1e-38, not 0.
+SPARSENVS_INLINE V16 Exp(V16 x) {
+  x = x < -87.0f ? Splat(-87.0f) : x;
+  x = x > 88.0f ? Splat(88.0f) : x;
+  const V16 fx = x * 1.44269504088896341f + 0.5f;
+  I16 n = __builtin_convertvector(fx, I16);  // truncates towards 0: make it the floor
+  V16 nf = __builtin_convertvector(n, V16);
+  const I16 above = nf > fx;                 // -1 where true
+  n = n + above;
+  nf = __builtin_convertvector(n, V16);
+  x = x - nf * 0.693359375f - nf * -2.12194440e-4f;
+  V16 y = Splat(1.9875691500e-4f);
+  y = y * x + 1.3981999507e-3f;
+  y = y * x + 8.3334519073e-3f;
+  y = y * x + 4.1665795894e-2f;
+  y = y * x + 1.6666665459e-1f;
+  y = y * x + 5.0000001201e-1f;
+  y = y * (x * x) + x + 1.0f;
+  const I16 scale = (n + 127) << 23;
+  return y * reinterpret_cast<const V16&>(scale);
+}
+
+// 0.5 x (1 + erf(x / sqrt 2)). erf from Abramowitz and Stegun 7.1.26 (|error| <= 1.5e-7):
+// 1 - erf(u) = p(t) e^{-u^2} with t = 1 / (1 + 0.3275911 u) for u >= 0; for u < 0, 1 + erf(u) is
+// that same small value, formed without cancellation.
+SPARSENVS_INLINE V16 Gelu(V16 x) {
+  const V16 u = x * 0.70710678118654752f;
+  const V16 a = u < 0.0f ? -u : u;
+  const V16 t = 1.0f / (1.0f + 0.3275911f * a);
+  V16 p = Splat(1.061405429f);
+  p = p * t - 1.453152027f;
+  p = p * t + 1.421413741f;
+  p = p * t - 0.284496736f;
+  p = p * t + 0.254829592f;
+  const V16 tail = p * t * Exp(-(a * a));  // 1 - erf(|u|)
+  const V16 one_plus_erf = u < 0.0f ? tail : 2.0f - tail;
+  return 0.5f * x * one_plus_erf;
+}
+
+// y[r, 0:OUT] (=, or += with add) x[r, 0:in] . wt[0:in, 0:OUT] (+ bias) for `rows` rows; x's rows are
+// ldx apart, wt's ldw, y's ldy. Four rows at a time keep 4 x OUT/16 accumulators in registers.
+template <int64_t OUT>
+SPARSENVS_INLINE void Product(const float* x, int64_t rows, int64_t in, int64_t ldx, const float* wt, int64_t ldw, const float* bias, float* y,
+                              int64_t ldy, bool add) {
+  static_assert(OUT % 16 == 0);
+  constexpr int64_t kVectors = OUT / 16;
+  int64_t r = 0;
+  for (; r + 4 <= rows; r += 4) {
+    V16 acc[4][kVectors];
+    for (int64_t k = 0; k < 4; ++k)
+      for (int64_t j = 0; j < kVectors; ++j) acc[k][j] = bias ? Load(bias + 16 * j) : V16{};
+    for (int64_t i = 0; i < in; ++i) {
+      V16 w[kVectors];
+      for (int64_t j = 0; j < kVectors; ++j) w[j] = Load(wt + i * ldw + 16 * j);
+      for (int64_t k = 0; k < 4; ++k) {
+        const float s = x[(r + k) * ldx + i];
+        for (int64_t j = 0; j < kVectors; ++j) acc[k][j] += s * w[j];
+      }
+    }
+    for (int64_t k = 0; k < 4; ++k)
+      for (int64_t j = 0; j < kVectors; ++j) {
+        float* out = y + (r + k) * ldy + 16 * j;
+        Store(out, add ? Load(out) + acc[k][j] : acc[k][j]);
+      }
+  }
+  for (; r < rows; ++r) {
+    V16 acc[kVectors];
+    for (int64_t j = 0; j < kVectors; ++j) acc[j] = bias ? Load(bias + 16 * j) : V16{};
+    for (int64_t i = 0; i < in; ++i) {
+      const float s = x[r * ldx + i];
+      for (int64_t j = 0; j < kVectors; ++j) acc[j] += s * Load(wt + i * ldw + 16 * j);
+    }
+    for (int64_t j = 0; j < kVectors; ++j) {
+      float* out = y + r * ldy + 16 * j;
+      Store(out, add ? Load(out) + acc[j] : acc[j]);
+    }
+  }
+}
+
+// LayerNorm over the D = 32 values of each of `rows` rows (x's ldx apart) into y (ldy apart).
+SPARSENVS_INLINE void Normalize(const float* x, int64_t rows, int64_t ldx, const float* gain, const float* bias, float eps, float* y,
+                                int64_t ldy) {
+  const V16 g0 = Load(gain), g1 = Load(gain + 16), b0 = Load(bias), b1 = Load(bias + 16);
+  for (int64_t r = 0; r < rows; ++r) {
+    const V16 a = Load(x + r * ldx), b = Load(x + r * ldx + 16);
+    const float mean = Sum(a + b) / kDim;
+    const V16 da = a - mean, db = b - mean;
+    const float var = Sum(da * da + db * db) / kDim;
+    const float inv = 1.0f / std::sqrt(var + eps);
+    Store(y + r * ldy, da * inv * g0 + b0);
+    Store(y + r * ldy + 16, db * inv * g1 + b1);
+  }
+}
+
+// The weights laid out for Product: every matrix [in, out], float.
+struct PackedLayer {
+  std::vector<float> norm1_w, norm1_b, qkv_t, qkv_b, out_t, out_b, norm2_w, norm2_b, ffn1_t, ffn1_b, ffn2_t, ffn2_b;
+  float eps1 = 1e-5f, eps2 = 1e-5f;
+};
+
+struct Packed {
+  int64_t d = 0, views = 0, heads = 0;
+  bool colours = false;
+  std::vector<float> in_view_t, in_sample_t, in_bias, in_colour_t, in_stats_t, class_token;
+  std::vector<PackedLayer> layers;
+};
+
+std::vector<float> Values(const torch::Tensor& t) {
+  const torch::Tensor c = t.detach().to(torch::kFloat).contiguous();
+  return std::vector<float>(c.data_ptr<float>(), c.data_ptr<float>() + c.numel());
+}
+std::vector<float> Transposed(const torch::Tensor& w) { return Values(w.detach().t()); }
+
+void CheckShape(const torch::Tensor& t, std::initializer_list<int64_t> shape, const char* name) {
+  if (!t.defined() || t.sizes() != c10::IntArrayRef(shape))
+    throw std::invalid_argument(std::string("FusedViewFusion: ") + name + " has the wrong shape");
+}
+
+Packed Pack(const FusionWeights& w, int64_t d, int64_t views) {
+  Packed p;
+  p.d = d, p.views = views, p.heads = w.heads;
+  p.colours = w.in_colour.defined();
+  CheckShape(w.in_view, {kDim, d}, "in_view");
+  CheckShape(w.in_sample, {kDim, 2 * d}, "in_sample");
+  CheckShape(w.in_bias, {kDim}, "in_bias");
+  CheckShape(w.class_token.reshape({-1}), {kDim}, "class_token");
+  p.in_view_t = Transposed(w.in_view), p.in_sample_t = Transposed(w.in_sample), p.in_bias = Values(w.in_bias);
+  p.class_token = Values(w.class_token);
+  if (p.colours) {
+    CheckShape(w.in_colour, {kDim, 3}, "in_colour");
+    CheckShape(w.in_colour_stats, {kDim, 6}, "in_colour_stats");
+    p.in_colour_t = Transposed(w.in_colour), p.in_stats_t = Transposed(w.in_colour_stats);
+  }
+  for (const FusionLayerWeights& l : w.layers) {
+    CheckShape(l.qkv_weight, {3 * kDim, kDim}, "qkv_weight");
+    CheckShape(l.out_weight, {kDim, kDim}, "out_weight");
+    CheckShape(l.ffn1_weight, {kFfn, kDim}, "ffn1_weight");
+    CheckShape(l.ffn2_weight, {kDim, kFfn}, "ffn2_weight");
+    PackedLayer q;
+    q.norm1_w = Values(l.norm1_weight), q.norm1_b = Values(l.norm1_bias), q.norm2_w = Values(l.norm2_weight), q.norm2_b = Values(l.norm2_bias);
+    q.qkv_t = Transposed(l.qkv_weight), q.qkv_b = Values(l.qkv_bias), q.out_t = Transposed(l.out_weight), q.out_b = Values(l.out_bias);
+    q.ffn1_t = Transposed(l.ffn1_weight), q.ffn1_b = Values(l.ffn1_bias), q.ffn2_t = Transposed(l.ffn2_weight), q.ffn2_b = Values(l.ffn2_bias);
+    q.eps1 = static_cast<float>(l.norm1_eps), q.eps2 = static_cast<float>(l.norm2_eps);
+    p.layers.push_back(std::move(q));
+  }
+  return p;
+}
+
+struct Pointers {
+  const float* f = nullptr;       // [M*V,d]
+  const float* mean_var = nullptr;
+  const float* colour = nullptr;  // [M*V,3]
+  const float* stats = nullptr;   // [M,6]
+  const bool* ignore = nullptr;   // [M,V]
+  float* out = nullptr;           // [M,D]
+  int64_t samples = 0;
+};
+
+// Per-thread work space for one block.
+struct Scratch {
+  float x[kBlockSamples * kMaxTokens * kDim];        // the tokens
+  float y[kBlockSamples * kMaxTokens * kDim];        // normalised tokens, then the attention's output
+  float qkv[kBlockSamples * kMaxTokens * 3 * kDim];  // queries, keys, values
+  float hidden[kBlockSamples * kMaxTokens * kFfn];   // the feed-forward layer's inner activations
+  float per_sample[kBlockSamples * kDim];
+  float scores[kMaxTokens * kMaxTokens * 8 + 16];     // one sample's [heads, queries, keys]
+};
+
+// Attention of `queries` query rows of one sample over its t tokens, for every head: q rows ldq
+// apart, keys and values rows ld apart (a token's keys at k + j ld), output rows ldo apart.
+// valid[j]: token j is attended to.
+SPARSENVS_INLINE void Attend(const float* q, int64_t ldq, const float* k, const float* v, int64_t ld, int64_t queries, int64_t t, const bool* valid,
+                             int64_t heads, float* out, int64_t ldo, float* scores) {
+  const int64_t dh = kDim / heads;
+  const float scale = 1.0f / std::sqrt(static_cast<float>(dh));
+  const int64_t n = heads * queries * t;
+  for (int64_t h = 0; h < heads; ++h)
+    for (int64_t i = 0; i < queries; ++i) {
+      float* s = scores + (h * queries + i) * t;
+      float top = -INFINITY;
+      for (int64_t j = 0; j < t; ++j) {
+        float dot = 0;
+        for (int64_t c = 0; c < dh; ++c) dot += q[i * ldq + h * dh + c] * k[j * ld + h * dh + c];
+        s[j] = dot * scale;
+        if (valid[j]) top = std::max(top, s[j]);
+      }
+      for (int64_t j = 0; j < t; ++j) s[j] = valid[j] ? s[j] - top : 0.0f;
+    }
+  for (int64_t i = 0; i < n; i += 16) Store(scores + i, Exp(Load(scores + i)));  // the buffer has room for the last partial vector
+  for (int64_t h = 0; h < heads; ++h)
+    for (int64_t i = 0; i < queries; ++i) {
+      float* s = scores + (h * queries + i) * t;
+      float total = 0;
+      for (int64_t j = 0; j < t; ++j) total += valid[j] ? s[j] : 0.0f;
+      float* o = out + i * ldo + h * dh;
+      for (int64_t c = 0; c < dh; ++c) o[c] = 0;
+      for (int64_t j = 0; j < t; ++j) {
+        if (!valid[j]) continue;
+        const float w = s[j] / total;
+        for (int64_t c = 0; c < dh; ++c) o[c] += w * v[j * ld + h * dh + c];
+      }
+    }
+}
+
+// The feed-forward half of a layer on `rows` rows of x (ld kDim): x += FFN(LN2(x)).
+SPARSENVS_INLINE void FeedForward(const PackedLayer& l, float* x, int64_t rows, Scratch& s) {
+  Normalize(x, rows, kDim, l.norm2_w.data(), l.norm2_b.data(), l.eps2, s.y, kDim);
+  Product<kFfn>(s.y, rows, kDim, kDim, l.ffn1_t.data(), kFfn, l.ffn1_b.data(), s.hidden, kFfn, false);
+  for (int64_t i = 0; i < rows * kFfn; i += 16) Store(s.hidden + i, Gelu(Load(s.hidden + i)));
+  Product<kDim>(s.hidden, rows, kFfn, kFfn, l.ffn2_t.data(), kDim, l.ffn2_b.data(), x, kDim, true);
+}
+
+// Samples [begin, end) of the block at `first`: every layer, the output written to p.out.
+SPARSENVS_INLINE void FuseBlock(const Packed& w, const Pointers& p, int64_t first, int64_t count, Scratch& s) {
+  const int64_t v = w.views, t = v + 1, d = w.d, rows = count * t;
+  float* x = s.x;
+  // eq. (3): each view's token W_f f + (W_mv [mean || var] + b) (+ the colour terms); the class token first.
+  Product<kDim>(p.mean_var + first * 2 * d, count, 2 * d, 2 * d, w.in_sample_t.data(), kDim, w.in_bias.data(), s.per_sample, kDim, false);
+  if (w.colours)
+    Product<kDim>(p.stats + first * 6, count, 6, 6, w.in_stats_t.data(), kDim, nullptr, s.per_sample, kDim, true);
+  for (int64_t m = 0; m < count; ++m) {
+    float* tokens = x + m * t * kDim;
+    std::memcpy(tokens, w.class_token.data(), kDim * sizeof(float));
+    Product<kDim>(p.f + (first + m) * v * d, v, d, d, w.in_view_t.data(), kDim, nullptr, tokens + kDim, kDim, false);
+    if (w.colours)
+      Product<kDim>(p.colour + (first + m) * v * 3, v, 3, 3, w.in_colour_t.data(), kDim, nullptr, tokens + kDim, kDim, true);
+    const V16 a = Load(s.per_sample + m * kDim), b = Load(s.per_sample + m * kDim + 16);
+    for (int64_t j = 1; j < t; ++j) {
+      Store(tokens + j * kDim, Load(tokens + j * kDim) + a);
+      Store(tokens + j * kDim + 16, Load(tokens + j * kDim + 16) + b);
+    }
+  }
+  bool valid[kBlockSamples][kMaxTokens];
+  bool seen[kBlockSamples];
+  for (int64_t m = 0; m < count; ++m) {
+    valid[m][0] = true;  // the class token
+    seen[m] = false;
+    for (int64_t j = 0; j < v; ++j) {
+      valid[m][j + 1] = !p.ignore[(first + m) * v + j];
+      seen[m] = seen[m] || valid[m][j + 1];
+    }
+  }
+  const int64_t layers = static_cast<int64_t>(w.layers.size());
+  for (int64_t li = 0; li + 1 < layers; ++li) {
+    const PackedLayer& l = w.layers[li];
+    Normalize(x, rows, kDim, l.norm1_w.data(), l.norm1_b.data(), l.eps1, s.y, kDim);
+    Product<3 * kDim>(s.y, rows, kDim, kDim, l.qkv_t.data(), 3 * kDim, l.qkv_b.data(), s.qkv, 3 * kDim, false);
+    for (int64_t m = 0; m < count; ++m) {
+      const float* qkv = s.qkv + m * t * 3 * kDim;
+      Attend(qkv, 3 * kDim, qkv + kDim, qkv + 2 * kDim, 3 * kDim, t, t, valid[m], w.heads, s.y + m * t * kDim, kDim, s.scores);
+    }
+    Product<kDim>(s.y, rows, kDim, kDim, l.out_t.data(), kDim, l.out_b.data(), x, kDim, true);
+    FeedForward(l, x, rows, s);
+  }
+  // The last layer: keys and values of every token, the class token's row alone through the rest.
+  const PackedLayer& l = w.layers[layers - 1];
+  Normalize(x, rows, kDim, l.norm1_w.data(), l.norm1_b.data(), l.eps1, s.y, kDim);
+  Product<2 * kDim>(s.y, rows, kDim, kDim, l.qkv_t.data() + kDim, 3 * kDim, l.qkv_b.data() + kDim, s.qkv + kDim, 3 * kDim, false);
+  Product<kDim>(s.y, count, kDim, t * kDim, l.qkv_t.data(), 3 * kDim, l.qkv_b.data(), s.qkv, t * 3 * kDim, false);
+  float* first_rows = s.per_sample;  // [count, D]: the class tokens
+  for (int64_t m = 0; m < count; ++m) {
+    const float* qkv = s.qkv + m * t * 3 * kDim;
+    Attend(qkv, 3 * kDim, qkv + kDim, qkv + 2 * kDim, 3 * kDim, 1, t, valid[m], w.heads, s.y + m * kDim, kDim, s.scores);
+    std::memcpy(first_rows + m * kDim, x + m * t * kDim, kDim * sizeof(float));
+  }
+  Product<kDim>(s.y, count, kDim, kDim, l.out_t.data(), kDim, l.out_b.data(), first_rows, kDim, true);
+  FeedForward(l, first_rows, count, s);
+  for (int64_t m = 0; m < count; ++m) {
+    float* out = p.out + (first + m) * kDim;
+    if (seen[m]) std::memcpy(out, first_rows + m * kDim, kDim * sizeof(float));
+    else std::memset(out, 0, kDim * sizeof(float));
+  }
+}
+
+SPARSENVS_INLINE void FuseBlocks(const Packed& w, const Pointers& p, int64_t block_begin, int64_t block_end) {
+  auto s = std::make_unique<Scratch>();
+  for (int64_t b = block_begin; b < block_end; ++b) {
+    const int64_t first = b * kBlockSamples;
+    FuseBlock(w, p, first, std::min(kBlockSamples, p.samples - first), *s);
+  }
+}
+
+SPARSENVS_INLINE void GeluValues(float* x, int64_t n) {
+  int64_t i = 0;
+  for (; i + 16 <= n; i += 16) Store(x + i, Gelu(Load(x + i)));
+  if (i < n) {
+    float tail[16] = {};
+    std::memcpy(tail, x + i, (n - i) * sizeof(float));
+    Store(tail, Gelu(Load(tail)));
+    std::memcpy(x + i, tail, (n - i) * sizeof(float));
+  }
+}
+
+// One copy of the kernel per instruction set: the helpers above are inlined into each.
+#define SPARSENVS_AVX512 __attribute__((target("avx512f,avx512dq,avx512vl,avx512bw,avx2,fma,bmi2")))
+#define SPARSENVS_AVX2 __attribute__((target("avx2,fma,bmi2")))
+SPARSENVS_AVX512 void FuseBlocksAvx512(const Packed& w, const Pointers& p, int64_t b, int64_t e) { FuseBlocks(w, p, b, e); }
+SPARSENVS_AVX2 void FuseBlocksAvx2(const Packed& w, const Pointers& p, int64_t b, int64_t e) { FuseBlocks(w, p, b, e); }
+void FuseBlocksBaseline(const Packed& w, const Pointers& p, int64_t b, int64_t e) { FuseBlocks(w, p, b, e); }
+SPARSENVS_AVX512 void GeluAvx512(float* x, int64_t n) { GeluValues(x, n); }
+SPARSENVS_AVX2 void GeluAvx2(float* x, int64_t n) { GeluValues(x, n); }
+void GeluBaseline(float* x, int64_t n) { GeluValues(x, n); }
+
+void CheckIsa(FusionIsa isa) {
+  if (!CpuRunsIsa(isa)) throw std::invalid_argument("FusedViewFusion: this CPU does not run the instruction set asked for");
+}
+
+thread_local bool fused_fusion_enabled = false;
+
+}  // namespace
+
+bool CpuRunsIsa(FusionIsa isa) {
+#if defined(__x86_64__) && defined(__GNUC__)
+  switch (isa) {
+    case FusionIsa::kBaseline: return true;
+    case FusionIsa::kAvx2: return __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma") && __builtin_cpu_supports("bmi2");
+    case FusionIsa::kAvx512:
+      return __builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512dq") && __builtin_cpu_supports("avx512vl") &&
+             __builtin_cpu_supports("avx512bw") && CpuRunsIsa(FusionIsa::kAvx2);
+  }
+#endif
+  return isa == FusionIsa::kBaseline;
+}
+
+FusionIsa BestFusionIsa() {
+  static const FusionIsa best = CpuRunsIsa(FusionIsa::kAvx512) ? FusionIsa::kAvx512 : CpuRunsIsa(FusionIsa::kAvx2) ? FusionIsa::kAvx2 : FusionIsa::kBaseline;
+  return best;
+}
+
+torch::Tensor FusedViewFusion(const FusionWeights& weights, const FusionInputs& in, FusionIsa isa) {
+  CheckIsa(isa);
+  if (weights.layers.empty()) throw std::invalid_argument("FusedViewFusion: no layers");
+  if (weights.heads <= 0 || kDim % weights.heads)
+    throw std::invalid_argument("FusedViewFusion: heads must divide the token width");
+  const int64_t m = in.ignore_views.size(0), v = in.ignore_views.size(1);
+  if (v < 1 || v > kMaxViews) throw std::invalid_argument("FusedViewFusion: 1 to 15 views");
+  const int64_t d = in.f_rows.size(1);
+  const Packed packed = Pack(weights, d, v);
+  if (static_cast<int64_t>(sizeof(Scratch::scores) / sizeof(float)) < packed.heads * (v + 1) * (v + 1) + 16)
+    throw std::invalid_argument("FusedViewFusion: too many heads for the views");
+  const torch::Tensor f = in.f_rows.to(torch::kFloat).contiguous(), mean_var = in.mean_var.to(torch::kFloat).contiguous();
+  const torch::Tensor ignore = in.ignore_views.to(torch::kBool).contiguous();
+  CheckShape(f, {m * v, d}, "f_rows");
+  CheckShape(mean_var, {m, 2 * d}, "mean_var");
+  torch::Tensor colour, stats;
+  if (packed.colours) {
+    colour = in.colour_rows.to(torch::kFloat).contiguous(), stats = in.colour_stats.to(torch::kFloat).contiguous();
+    CheckShape(colour, {m * v, 3}, "colour_rows");
+    CheckShape(stats, {m, 6}, "colour_stats");
+  }
+  torch::Tensor out = torch::empty({m, kDim}, torch::kFloat);
+  Pointers p;
+  p.f = f.data_ptr<float>(), p.mean_var = mean_var.data_ptr<float>(), p.ignore = ignore.data_ptr<bool>(), p.out = out.data_ptr<float>();
+  if (packed.colours) p.colour = colour.data_ptr<float>(), p.stats = stats.data_ptr<float>();
+  p.samples = m;
+  auto run = isa == FusionIsa::kAvx512 ? FuseBlocksAvx512 : isa == FusionIsa::kAvx2 ? FuseBlocksAvx2 : FuseBlocksBaseline;
+  const int64_t blocks = (m + kBlockSamples - 1) / kBlockSamples;
+  at::parallel_for(0, blocks, 16, [&](int64_t begin, int64_t end) { run(packed, p, begin, end); });
+  return out;
+}
+
+void KernelGelu(float* x, int64_t n, FusionIsa isa) {
+  CheckIsa(isa);
+  (isa == FusionIsa::kAvx512 ? GeluAvx512 : isa == FusionIsa::kAvx2 ? GeluAvx2 : GeluBaseline)(x, n);
+}
+
+FusedFusionScope::FusedFusionScope(bool on) : was_(fused_fusion_enabled) { fused_fusion_enabled = on; }
+FusedFusionScope::~FusedFusionScope() { fused_fusion_enabled = was_; }
+bool FusedFusionEnabled() { return fused_fusion_enabled; }
+
+}  // namespace sparsenvs
