@@ -8,7 +8,7 @@
 #include <stdexcept>
 
 #include "model/bilinear.h"
-#include "model/fused_fusion.h"
+#include "model/fused_kernels.h"
 
 namespace sparsenvs {
 namespace F = torch::nn::functional;
@@ -251,7 +251,7 @@ torch::Tensor NetworkImpl::FuseViews(const ViewStatistics& st, const SourceViews
 
 bool NetworkImpl::FusedFusionApplies(const ViewStatistics& st) const {
   const int64_t tokens = st.v + 1;
-  return FusedFusionEnabled() && !torch::GradMode::is_enabled() && !at::autocast::is_cpu_enabled() && config.fusion == "vit" &&
+  return FusedKernelsEnabled() && !torch::GradMode::is_enabled() && !at::autocast::is_cpu_enabled() && config.fusion == "vit" &&
          config.use_class_token && config.fusion_dim == kFusedFusionDim && !fusion_layers->is_empty() && st.f_rows.scalar_type() == torch::kFloat &&
          st.f_rows.device().is_cpu() && st.v <= 15 && config.fusion_heads * tokens * tokens <= 2048;
 }
@@ -275,6 +275,26 @@ FusionWeights NetworkImpl::FusionWeightsForKernel() const {
     l.out_weight = t->attention->out->weight, l.out_bias = t->attention->out->bias;
     l.ffn1_weight = t->ffn1->weight, l.ffn1_bias = t->ffn1->bias, l.ffn2_weight = t->ffn2->weight, l.ffn2_bias = t->ffn2->bias;
     out.layers.push_back(l);
+  }
+  return out;
+}
+
+bool NetworkImpl::FusedDensityApplies(const torch::Tensor& tokens) const {
+  return FusedKernelsEnabled() && !torch::GradMode::is_enabled() && !at::autocast::is_cpu_enabled() && config.fusion_dim == kFusedFusionDim &&
+         FusedDensityHiddenFits(config.density_hidden) && tokens.scalar_type() == torch::kFloat && tokens.device().is_cpu();
+}
+
+DensityWeights NetworkImpl::DensityWeightsForKernel() const {
+  DensityWeights out;
+  out.qkv_weight = ray_attention->qkv->weight, out.qkv_bias = ray_attention->qkv->bias;
+  out.out_weight = ray_attention->out->weight, out.out_bias = ray_attention->out->bias;
+  out.heads = ray_attention->heads;
+  out.norm_weight = ray_norm->weight, out.norm_bias = ray_norm->bias, out.norm_eps = ray_norm->options.eps();
+  for (const auto& module : density_mlp->children()) {
+    if (const auto* linear = module->as<torch::nn::LinearImpl>()) {
+      out.mlp_weights.push_back(linear->weight);
+      out.mlp_biases.push_back(linear->bias);
+    }
   }
   return out;
 }
@@ -329,6 +349,7 @@ torch::Tensor NetworkImpl::Density(const torch::Tensor& fused, const torch::Tens
     if (!position.defined()) throw std::invalid_argument("Density: this network reads the samples' positions on their rays; none given");
     tokens = fused + ray_position(RayPositionCode(position.to(fused.dtype()), config.ray_position_frequencies));
   }
+  if (FusedDensityApplies(tokens)) return FusedDensity(DensityWeightsForKernel(), tokens, seen);
   const torch::Tensor along_ray = ray_norm(tokens + ray_attention(tokens, ray_ignore));
   // eq. (5): density; a sample no source view sees has none.
   return F::softplus(density_mlp->forward(along_ray)).squeeze(-1) * seen.to(fused.dtype());

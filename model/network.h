@@ -12,7 +12,8 @@
 
 namespace sparsenvs {
 
-struct FusionWeights;  // model/fused_fusion.h
+struct FusionWeights;   // model/fused_kernels.h
+struct DensityWeights;  // model/fused_kernels.h
 
 // Undistorted pinhole source views, as tensors. All share one image size.
 struct SourceViews {
@@ -75,9 +76,11 @@ struct NetworkImpl : torch::nn::Module {
   // position: as for forward -> sigma [R,N], exactly 0 where count == 0.
   torch::Tensor Density(const torch::Tensor& fused, const torch::Tensor& count, const torch::Tensor& position = {});
 
-  // The view fusion's weights as the fused kernel (model/fused_fusion.h) takes them; views into the
+  // The view fusion's weights as the fused kernel (model/fused_kernels.h) takes them; views into the
   // parameters, not copies. The network must use ViT layers with a class token.
   FusionWeights FusionWeightsForKernel() const;
+  // The ray attention's, its norm's and the density MLP's, as the fused density kernel takes them.
+  DensityWeights DensityWeightsForKernel() const;
 
   Profile* profile = nullptr;
 
@@ -89,8 +92,9 @@ struct NetworkImpl : torch::nn::Module {
   ViewStatistics Statistics(const SourceViews& sources, const Projection& projection);
   torch::Tensor FuseViews(const ViewStatistics& st, const SourceViews& sources, const torch::Tensor& points,
                           const torch::Tensor& directions);
-  // Whether FuseViews runs in the fused kernel (model/fused_fusion.h) for these samples.
+  // Whether FuseViews and Density run in the fused kernels (model/fused_kernels.h) for these inputs.
   bool FusedFusionApplies(const ViewStatistics& st) const;
+  bool FusedDensityApplies(const torch::Tensor& tokens) const;
   torch::Tensor BlendColours(const ViewStatistics& st, const SourceViews& sources, const torch::Tensor& points,
                              const torch::Tensor& directions);
 

@@ -1,6 +1,6 @@
 #include "model/renderer.h"
 
-#include "model/fused_fusion.h"
+#include "model/fused_kernels.h"
 #include "model/precision.h"
 #include "model/sampling.h"
 
@@ -185,7 +185,7 @@ RenderOutput RenderRays(Network& network, const SourceViews& sources, const RayB
   double samples = 0;
   RaySamples coarse;
   const Bf16Products bf16(options.bf16 && !torch::GradMode::is_enabled() && CpuHasBf16Products());
-  const FusedFusionScope fused_fusion(options.fused_fusion);
+  const FusedKernelScope fused_kernels(options.fused_kernels);
   const bool surface = options.surface_samples > 0 && rays.surface_near.defined();
   const bool joint = options.surface_samples > 0 && !surface && options.joint_mass > 0;
   RenderOptions first = options;

@@ -55,7 +55,7 @@ const Key kKeys[] = {
     {"surface_smooth", ">= 0: pixels whose surface neighbours agree within this colour range keep their interpolation (0: off)", [](double v, ProtocolConfig* c) { return v >= 0 && (c->guide.smooth_colour = v, true); }},
     {"surface_empty", "0/1: pixels with no surface neighbour rendered from the context samples", [](double v, ProtocolConfig* c) { return IsSwitch(v) && (c->guide.render_empty = v == 1, true); }},
     {"bf16", "0/1: bf16 matrix products where the CPU has them", [](double v, ProtocolConfig* c) { return IsSwitch(v) && (c->render.bf16 = v == 1, true); }},
-    {"fused", "0/1: the view fusion in its fused CPU kernel (1, the default) or in LibTorch's operations", [](double v, ProtocolConfig* c) { return IsSwitch(v) && (c->render.fused_fusion = v == 1, true); }},
+    {"fused", "0/1: the view fusion in its fused CPU kernel (1, the default) or in LibTorch's operations", [](double v, ProtocolConfig* c) { return IsSwitch(v) && (c->render.fused_kernels = v == 1, true); }},
 };
 
 const Key& FindKey(const std::string& name) {

@@ -1,4 +1,4 @@
-#include "model/fused_fusion.h"
+#include "model/fused_kernels.h"
 
 #include <ATen/Parallel.h>
 
@@ -331,12 +331,134 @@ SPARSENVS_INLINE void GeluValues(float* x, int64_t n) {
   }
 }
 
+// The density's weights laid out for Product.
+struct PackedDensity {
+  int64_t heads = 0, hidden = 0;
+  std::vector<float> qkv_t, qkv_b, out_t, out_b, norm_w, norm_b;
+  float eps = 1e-5f;
+  std::vector<std::vector<float>> mlp_t, mlp_b;  // [in, hidden] each; the last one's [hidden] and [1]
+};
+
+// Per-thread work space for one ray of n samples (np: n rounded up to 16).
+struct RayScratch {
+  std::vector<float> qkv, attended, y, h1, h2, qt, scores, ot, top, total;
+  void Fit(int64_t n, int64_t np, int64_t hidden) {
+    auto fit = [](std::vector<float>& v, int64_t size) {
+      if (static_cast<int64_t>(v.size()) < size) v.resize(size);
+    };
+    fit(qkv, n * 3 * kDim), fit(attended, n * kDim), fit(y, n * kDim), fit(h1, n * hidden), fit(h2, n * hidden);
+    fit(qt, kDim * np), fit(scores, n * np), fit(ot, kDim * np), fit(top, np), fit(total, np);
+  }
+};
+
+// y[r, 0:hidden] = relu(x[r] . wt + b), for the widths FusedDensityHiddenFits names.
+SPARSENVS_INLINE void HiddenLayer(const float* x, int64_t rows, int64_t in, const float* wt, const float* bias, int64_t hidden, float* y) {
+  if (hidden == 64) Product<64>(x, rows, in, in, wt, 64, bias, y, 64, false);
+  else Product<32>(x, rows, in, in, wt, 32, bias, y, 32, false);
+  for (int64_t i = 0; i < rows * hidden; i += 16) {
+    const V16 v = Load(y + i);
+    Store(y + i, v < 0.0f ? V16{} : v);
+  }
+}
+
+// Attention of a ray's n tokens over its valid ones, every head, vectorised over the queries: for
+// head h, S[j][i] = q_i . k_j / sqrt(dh) for 16 queries i at a time, its softmax over j, and the
+// output's transpose O[c][i] = sum_j v_j[c] P[j][i].
+SPARSENVS_INLINE void AttendAlongRay(const float* qkv, int64_t n, const bool* valid, int64_t heads, float* out, RayScratch& s) {
+  const int64_t dh = kDim / heads, np = (n + 15) / 16 * 16, ld = 3 * kDim;
+  const float scale = 1.0f / std::sqrt(static_cast<float>(dh));
+  float *qt = s.qt.data(), *scores = s.scores.data(), *ot = s.ot.data(), *top = s.top.data(), *total = s.total.data();
+  for (int64_t h = 0; h < heads; ++h) {
+    const int64_t col = h * dh;
+    for (int64_t c = 0; c < dh; ++c)
+      for (int64_t i = 0; i < np; ++i) qt[c * np + i] = i < n ? qkv[i * ld + col + c] * scale : 0.0f;
+    for (int64_t b = 0; b < np; b += 16) Store(top + b, Splat(-INFINITY));
+    for (int64_t j = 0; j < n; ++j) {
+      if (!valid[j]) continue;
+      const float* k = qkv + j * ld + kDim + col;
+      for (int64_t b = 0; b < np; b += 16) {
+        V16 acc{};
+        for (int64_t c = 0; c < dh; ++c) acc += k[c] * Load(qt + c * np + b);
+        Store(scores + j * np + b, acc);
+        const V16 t = Load(top + b);
+        Store(top + b, acc > t ? acc : t);
+      }
+    }
+    for (int64_t i = 0; i < dh * np; i += 16) Store(ot + i, V16{});
+    for (int64_t b = 0; b < np; b += 16) Store(total + b, V16{});
+    for (int64_t j = 0; j < n; ++j) {
+      if (!valid[j]) continue;
+      const float* v = qkv + j * ld + 2 * kDim + col;
+      for (int64_t b = 0; b < np; b += 16) {
+        const V16 e = Exp(Load(scores + j * np + b) - Load(top + b));
+        Store(total + b, Load(total + b) + e);
+        for (int64_t c = 0; c < dh; ++c) Store(ot + c * np + b, Load(ot + c * np + b) + v[c] * e);
+      }
+    }
+    for (int64_t c = 0; c < dh; ++c)
+      for (int64_t i = 0; i < n; ++i) out[i * kDim + col + c] = ot[c * np + i] / total[i];
+  }
+}
+
+// eqs. (4-5) for one ray of n samples: tokens x [n, D] -> sigma [n].
+SPARSENVS_INLINE void DensityRay(const PackedDensity& w, const float* x, const bool* seen, int64_t n, float* sigma, RayScratch& s) {
+  if (n == 0) return;
+  const int64_t np = (n + 15) / 16 * 16, hidden = w.hidden;
+  s.Fit(n, np, hidden);
+  bool any = false;
+  for (int64_t j = 0; j < n; ++j) any = any || seen[j];
+  std::vector<char> valid_store;
+  bool local_valid[256];
+  bool* valid = local_valid;
+  if (n > 256) {
+    valid_store.resize(n);
+    valid = reinterpret_cast<bool*>(valid_store.data());
+  }
+  for (int64_t j = 0; j < n; ++j) valid[j] = !any || seen[j];  // a ray no view sees attends to all (zeroed below)
+  Product<3 * kDim>(x, n, kDim, kDim, w.qkv_t.data(), 3 * kDim, w.qkv_b.data(), s.qkv.data(), 3 * kDim, false);
+  AttendAlongRay(s.qkv.data(), n, valid, w.heads, s.attended.data(), s);
+  std::memcpy(s.y.data(), x, n * kDim * sizeof(float));
+  Product<kDim>(s.attended.data(), n, kDim, kDim, w.out_t.data(), kDim, w.out_b.data(), s.y.data(), kDim, true);
+  Normalize(s.y.data(), n, kDim, w.norm_w.data(), w.norm_b.data(), w.eps, s.attended.data(), kDim);
+  const int64_t layers = static_cast<int64_t>(w.mlp_t.size());
+  HiddenLayer(s.attended.data(), n, kDim, w.mlp_t[0].data(), w.mlp_b[0].data(), hidden, s.h1.data());
+  float *a = s.h1.data(), *b = s.h2.data();
+  for (int64_t l = 1; l + 1 < layers; ++l) {
+    HiddenLayer(a, n, hidden, w.mlp_t[l].data(), w.mlp_b[l].data(), hidden, b);
+    std::swap(a, b);
+  }
+  const float* last = w.mlp_t[layers - 1].data();
+  const float last_bias = w.mlp_b[layers - 1][0];
+  for (int64_t i = 0; i < n; ++i) {
+    V16 acc{};
+    for (int64_t c = 0; c < hidden; c += 16) acc += Load(a + i * hidden + c) * Load(last + c);
+    const float o = Sum(acc) + last_bias;
+    // softplus as torch computes it (beta 1, linear above 20)
+    sigma[i] = seen[i] ? (o > 20.0f ? o : std::log1p(std::exp(o))) : 0.0f;
+  }
+}
+
+SPARSENVS_INLINE void DensityRays(const PackedDensity& w, const float* tokens, const bool* seen, int64_t n, float* sigma, int64_t begin,
+                                  int64_t end) {
+  RayScratch s;
+  for (int64_t r = begin; r < end; ++r) DensityRay(w, tokens + r * n * kDim, seen + r * n, n, sigma + r * n, s);
+}
+
 // One copy of the kernel per instruction set: the helpers above are inlined into each.
 #define SPARSENVS_AVX512 __attribute__((target("avx512f,avx512dq,avx512vl,avx512bw,avx2,fma,bmi2")))
 #define SPARSENVS_AVX2 __attribute__((target("avx2,fma,bmi2")))
 SPARSENVS_AVX512 void FuseBlocksAvx512(const Packed& w, const Pointers& p, int64_t b, int64_t e) { FuseBlocks(w, p, b, e); }
 SPARSENVS_AVX2 void FuseBlocksAvx2(const Packed& w, const Pointers& p, int64_t b, int64_t e) { FuseBlocks(w, p, b, e); }
 void FuseBlocksBaseline(const Packed& w, const Pointers& p, int64_t b, int64_t e) { FuseBlocks(w, p, b, e); }
+SPARSENVS_AVX512 void DensityAvx512(const PackedDensity& w, const float* t, const bool* s, int64_t n, float* o, int64_t b, int64_t e) {
+  DensityRays(w, t, s, n, o, b, e);
+}
+SPARSENVS_AVX2 void DensityAvx2(const PackedDensity& w, const float* t, const bool* s, int64_t n, float* o, int64_t b, int64_t e) {
+  DensityRays(w, t, s, n, o, b, e);
+}
+void DensityBaseline(const PackedDensity& w, const float* t, const bool* s, int64_t n, float* o, int64_t b, int64_t e) {
+  DensityRays(w, t, s, n, o, b, e);
+}
 SPARSENVS_AVX512 void GeluAvx512(float* x, int64_t n) { GeluValues(x, n); }
 SPARSENVS_AVX2 void GeluAvx2(float* x, int64_t n) { GeluValues(x, n); }
 void GeluBaseline(float* x, int64_t n) { GeluValues(x, n); }
@@ -345,7 +467,7 @@ void CheckIsa(FusionIsa isa) {
   if (!CpuRunsIsa(isa)) throw std::invalid_argument("FusedViewFusion: this CPU does not run the instruction set asked for");
 }
 
-thread_local bool fused_fusion_enabled = false;
+thread_local bool fused_kernels_enabled = false;
 
 }  // namespace
 
@@ -399,13 +521,49 @@ torch::Tensor FusedViewFusion(const FusionWeights& weights, const FusionInputs& 
   return out;
 }
 
+bool FusedDensityHiddenFits(int64_t hidden) { return hidden == 32 || hidden == 64; }
+
+torch::Tensor FusedDensity(const DensityWeights& w, const torch::Tensor& tokens_in, const torch::Tensor& seen_in, FusionIsa isa) {
+  CheckIsa(isa);
+  if (tokens_in.dim() != 3 || tokens_in.size(2) != kDim) throw std::invalid_argument("FusedDensity: tokens must be [R,N,32]");
+  const int64_t r = tokens_in.size(0), n = tokens_in.size(1);
+  CheckShape(seen_in, {r, n}, "seen");
+  if (w.heads <= 0 || kDim % w.heads) throw std::invalid_argument("FusedDensity: heads must divide the token width");
+  if (w.mlp_weights.size() < 2 || w.mlp_weights.size() != w.mlp_biases.size())
+    throw std::invalid_argument("FusedDensity: the MLP needs at least two layers, each with a bias");
+  PackedDensity p;
+  p.heads = w.heads;
+  p.hidden = w.mlp_weights[0].size(0);
+  if (!FusedDensityHiddenFits(p.hidden)) throw std::invalid_argument("FusedDensity: the MLP's hidden width must be 32 or 64");
+  CheckShape(w.qkv_weight, {3 * kDim, kDim}, "qkv_weight");
+  CheckShape(w.out_weight, {kDim, kDim}, "out_weight");
+  p.qkv_t = Transposed(w.qkv_weight), p.qkv_b = Values(w.qkv_bias), p.out_t = Transposed(w.out_weight), p.out_b = Values(w.out_bias);
+  p.norm_w = Values(w.norm_weight), p.norm_b = Values(w.norm_bias), p.eps = static_cast<float>(w.norm_eps);
+  const size_t layers = w.mlp_weights.size();
+  for (size_t l = 0; l < layers; ++l) {
+    const int64_t in = l == 0 ? kDim : p.hidden, out = l + 1 == layers ? 1 : p.hidden;
+    CheckShape(w.mlp_weights[l], {out, in}, "mlp weight");
+    CheckShape(w.mlp_biases[l], {out}, "mlp bias");
+    p.mlp_t.push_back(l + 1 == layers ? Values(w.mlp_weights[l]) : Transposed(w.mlp_weights[l]));
+    p.mlp_b.push_back(Values(w.mlp_biases[l]));
+  }
+  const torch::Tensor tokens = tokens_in.to(torch::kFloat).contiguous(), seen = seen_in.to(torch::kBool).contiguous();
+  torch::Tensor sigma = torch::empty({r, n}, torch::kFloat);
+  auto run = isa == FusionIsa::kAvx512 ? DensityAvx512 : isa == FusionIsa::kAvx2 ? DensityAvx2 : DensityBaseline;
+  const float* t = tokens.data_ptr<float>();
+  const bool* sp = seen.data_ptr<bool>();
+  float* o = sigma.data_ptr<float>();
+  at::parallel_for(0, r, std::max<int64_t>(1, 4096 / std::max<int64_t>(n, 1)), [&](int64_t begin, int64_t end) { run(p, t, sp, n, o, begin, end); });
+  return sigma;
+}
+
 void KernelGelu(float* x, int64_t n, FusionIsa isa) {
   CheckIsa(isa);
   (isa == FusionIsa::kAvx512 ? GeluAvx512 : isa == FusionIsa::kAvx2 ? GeluAvx2 : GeluBaseline)(x, n);
 }
 
-FusedFusionScope::FusedFusionScope(bool on) : was_(fused_fusion_enabled) { fused_fusion_enabled = on; }
-FusedFusionScope::~FusedFusionScope() { fused_fusion_enabled = was_; }
-bool FusedFusionEnabled() { return fused_fusion_enabled; }
+FusedKernelScope::FusedKernelScope(bool on) : was_(fused_kernels_enabled) { fused_kernels_enabled = on; }
+FusedKernelScope::~FusedKernelScope() { fused_kernels_enabled = was_; }
+bool FusedKernelsEnabled() { return fused_kernels_enabled; }
 
 }  // namespace sparsenvs

@@ -1,7 +1,7 @@
-// The fused view-fusion kernel (model/fused_fusion.h) against LibTorch's operations on the same
+// The fused view-fusion kernel (model/fused_kernels.h) against LibTorch's operations on the same
 // network in double precision: the fused tokens, through every instruction set this CPU runs, and a
 // whole render; its GELU against erf; and where it must not run (gradients recorded).
-#include "model/fused_fusion.h"
+#include "model/fused_kernels.h"
 
 #include <gtest/gtest.h>
 
@@ -21,7 +21,7 @@ std::vector<FusionIsa> IsasThisCpuRuns() {
   return isas;
 }
 
-TEST(FusedFusionTest, GeluMatchesTheErfFormInDouble) {
+TEST(FusedKernelsTest, GeluMatchesTheErfFormInDouble) {
   std::vector<float> x;
   for (int i = 0; i <= 4000; ++i) x.push_back(-12.0f + 24.0f * static_cast<float>(i) / 4000);
   for (float special : {0.0f, -0.0f, 1e-6f, -1e-6f, 30.0f, -30.0f, 100.0f, -100.0f}) x.push_back(special);
@@ -40,20 +40,20 @@ TEST(FusedFusionTest, GeluMatchesTheErfFormInDouble) {
 
 NetworkConfig KernelConfig(int layers, bool pixel_colours) {
   NetworkConfig c = fixtures::TinyConfig();
-  c.fusion_dim = kFusedFusionDim, c.fusion_heads = 4, c.ray_heads = 4, c.fusion_layers = layers;
+  c.fusion_dim = kFusedFusionDim, c.fusion_heads = 4, c.ray_heads = 4, c.fusion_layers = layers, c.density_hidden = 64;
   c.pixel_colours = pixel_colours;
   return c;
 }
 
 // Both networks' weights moved by the same random amounts, so that the layer norms' gains and
 // biases and the class token are not their initial 1, 0 and ~0.
-void Perturb(fixtures::Fixture* a, fixtures::Fixture* b) {
+void Perturb(fixtures::Fixture* a, fixtures::Fixture* b, double amount = 0.3) {
   torch::NoGradGuard no_grad;
   const auto pa = a->network->named_parameters(), pb = b->network->named_parameters();
   int64_t seed = 100;
   for (const auto& item : pa) {
     torch::manual_seed(seed++);
-    const torch::Tensor noise = 0.3 * torch::randn(item.value().sizes());
+    const torch::Tensor noise = amount * torch::randn(item.value().sizes());
     item.value().add_(noise.to(item.value().dtype()));
     pb[item.key()].add_(noise.to(pb[item.key()].dtype()));
   }
@@ -81,11 +81,11 @@ Samples RaySamples(int rays, int per_ray, torch::Dtype dtype) {
 
 SampleFeatures Fuse(fixtures::Fixture& f, const Samples& s, bool fused) {
   torch::NoGradGuard no_grad;
-  const FusedFusionScope scope(fused);
+  const FusedKernelScope scope(fused);
   return f.network->FuseSamples(f.sources, s.points, s.directions, /*skip_unseen=*/false);
 }
 
-TEST(FusedFusionTest, TokensMatchLibTorchInDoubleForEveryLayerCountAndViewCount) {
+TEST(FusedKernelsTest, TokensMatchLibTorchInDoubleForEveryLayerCountAndViewCount) {
   for (int layers : {1, 2, 3})
     for (bool colours : {false, true})
       for (int views : {2, 3, 6}) {
@@ -114,7 +114,7 @@ TEST(FusedFusionTest, TokensMatchLibTorchInDoubleForEveryLayerCountAndViewCount)
       }
 }
 
-TEST(FusedFusionTest, EveryInstructionSetGivesTheSameTokens) {
+TEST(FusedKernelsTest, EveryInstructionSetGivesTheSameTokens) {
   fixtures::Fixture f = Build(3, torch::kFloat32, 1.0, KernelConfig(2, true));
   fixtures::Fixture unused = Build(1, torch::kFloat32, 1.0, KernelConfig(2, true));
   Perturb(&f, &unused);
@@ -137,28 +137,94 @@ TEST(FusedFusionTest, EveryInstructionSetGivesTheSameTokens) {
   EXPECT_TRUE(torch::all(best.index({unseen}) == 0).item<bool>());
 }
 
-TEST(FusedFusionTest, ARenderMatchesLibTorchsAndTrainingNeverUsesTheKernel) {
-  fixtures::Fixture f = Build(3, torch::kFloat32, 1.0, KernelConfig(2, true));
-  fixtures::Fixture unused = Build(1, torch::kFloat32, 1.0, KernelConfig(2, true));
+// Tokens for R rays of N samples and each sample's view count: some samples unseen, and the last
+// ray unseen throughout.
+struct RayTokens {
+  torch::Tensor tokens, count, position;
+};
+RayTokens RandomRayTokens(int64_t r, int64_t n, int64_t views) {
+  torch::manual_seed(21);
+  RayTokens t;
+  t.tokens = torch::randn({r, n, kFusedFusionDim});
+  t.count = torch::randint(0, views + 1, {r, n}).to(torch::kFloat);
+  t.count[r - 1] = 0;
+  t.position = std::get<0>(torch::rand({r, n}).sort(1));
+  return t;
+}
+
+TEST(FusedKernelsTest, DensityMatchesLibTorchInDoubleForEverySampleCount) {
+  for (int hidden : {32, 64})
+    for (int frequencies : {0, 4}) {
+      NetworkConfig c = KernelConfig(1, false);
+      c.density_hidden = hidden, c.ray_position_frequencies = frequencies;
+      fixtures::Fixture single = Build(3, torch::kFloat32, 1.0, c), exact = Build(3, torch::kFloat64, 1.0, c);
+      Perturb(&single, &exact);
+      for (int64_t n : {1, 5, 40, 64, 97}) {
+        SCOPED_TRACE(testing::Message() << "hidden " << hidden << ", position frequencies " << frequencies << ", " << n << " samples");
+        const RayTokens t = RandomRayTokens(9, n, 3);
+        torch::NoGradGuard no_grad;
+        const torch::Tensor reference =
+            exact.network->Density(t.tokens.to(torch::kDouble), t.count.to(torch::kDouble), t.position.to(torch::kDouble)).to(torch::kFloat);
+        torch::Tensor kernel, torch_float;
+        {
+          const FusedKernelScope on(true);
+          kernel = single.network->Density(t.tokens, t.count, t.position);
+        }
+        torch_float = single.network->Density(t.tokens, t.count, t.position);
+        ASSERT_TRUE(fixtures::AllFinite(kernel));
+        const double scale = reference.abs().max().item<double>();
+        ASSERT_GT(scale, 0.1);
+        const double kernel_error = (kernel - reference).abs().max().item<double>() / scale;
+        const double torch_error = (torch_float - reference).abs().max().item<double>() / scale;
+        EXPECT_LT(kernel_error, 3e-5);
+        EXPECT_LT(kernel_error, 2 * torch_error + 1e-6);
+        EXPECT_TRUE(torch::all(kernel.index({t.count == 0}) == 0).item<bool>()) << "an unseen sample has density";
+      }
+    }
+}
+
+TEST(FusedKernelsTest, EveryInstructionSetGivesTheSameDensity) {
+  fixtures::Fixture f = Build(3, torch::kFloat32, 1.0, KernelConfig(1, false));
+  fixtures::Fixture unused = Build(1, torch::kFloat32, 1.0, KernelConfig(1, false));
   Perturb(&f, &unused);
+  const RayTokens t = RandomRayTokens(33, 40, 3);
+  const DensityWeights w = f.network->DensityWeightsForKernel();
+  const torch::Tensor best = FusedDensity(w, t.tokens, t.count > 0);
+  for (FusionIsa isa : IsasThisCpuRuns()) {
+    const torch::Tensor other = FusedDensity(w, t.tokens, t.count > 0, isa);
+    EXPECT_LT((other - best).abs().max().item<double>(), 1e-5 * best.abs().max().item<double>()) << "instruction set " << static_cast<int>(isa);
+  }
+}
+
+TEST(FusedKernelsTest, ARenderIsAsCloseToDoubleAsLibTorchsAndTrainingNeverUsesTheKernels) {
+  fixtures::Fixture f = Build(3, torch::kFloat32, 1.0, KernelConfig(2, true));
+  fixtures::Fixture exact = Build(3, torch::kFloat64, 1.0, KernelConfig(2, true));
+  Perturb(&f, &exact, 0.05);
   const RayBatch rays = fixtures::TargetRays(128, 1, torch::kFloat32);
   RenderOptions options;
   options.coarse_samples = 16, options.fine_samples = 16;
-  RenderOutput kernel, plain;
+  RenderOutput kernel, plain, reference;
   {
     torch::NoGradGuard no_grad;
+    reference = RenderRays(exact.network, exact.sources, fixtures::TargetRays(128, 1, torch::kFloat64), options);
     kernel = RenderRays(f.network, f.sources, rays, options);
-    options.fused_fusion = false;
+    options.fused_kernels = false;
     plain = RenderRays(f.network, f.sources, rays, options);
   }
-  const double colour = (kernel.fine.rgb - plain.fine.rgb).abs().max().item<double>();
-  EXPECT_GT(colour, 0) << "the kernel did not run";
-  EXPECT_LT(colour, 1e-4);
-  EXPECT_LT((kernel.fine.depth - plain.fine.depth).abs().max().item<double>(), 1e-4 * (rays.far - rays.near).max().item<double>());
+  // Depth is compared on the rays that hold a surface (the depth of a nearly empty ray is not
+  // well defined); with these weights that is most of them.
+  const torch::Tensor solid = reference.fine.opacity > 0.5;
+  ASSERT_GT(solid.sum().item<int64_t>(), 64);
+  auto error = [&](const torch::Tensor& a, const torch::Tensor& b) { return (a.to(torch::kDouble) - b).index({solid}).abs().max().item<double>(); };
+  EXPECT_GT((kernel.fine.rgb - plain.fine.rgb).abs().max().item<double>(), 0) << "the kernels did not run";
+  EXPECT_LT(error(kernel.fine.rgb, reference.fine.rgb), 2 * error(plain.fine.rgb, reference.fine.rgb) + 1e-6);
+  EXPECT_LT(error(kernel.fine.opacity, reference.fine.opacity), 2 * error(plain.fine.opacity, reference.fine.opacity) + 1e-6);
+  EXPECT_LT(error(kernel.fine.depth, reference.fine.depth), 2 * error(plain.fine.depth, reference.fine.depth) + 1e-5);
+  EXPECT_LT(error(kernel.fine.rgb, reference.fine.rgb), 1e-4);
   // With gradients recorded the switch is ignored: the render is LibTorch's, bit for bit, and
   // the fusion's weights get gradients.
   const RenderOutput recorded = RenderRays(f.network, f.sources, rays, options);
-  options.fused_fusion = true;
+  options.fused_kernels = true;
   const RenderOutput training = RenderRays(f.network, f.sources, rays, options);
   EXPECT_TRUE(torch::equal(training.fine.rgb, recorded.fine.rgb));
   RenderLoss(training, torch::zeros_like(plain.fine.rgb)).backward();
@@ -167,7 +233,7 @@ TEST(FusedFusionTest, ARenderMatchesLibTorchsAndTrainingNeverUsesTheKernel) {
   EXPECT_GT(grad.abs().sum().item<double>(), 0);
 }
 
-TEST(FusedFusionTest, RefusesWhatItCannotTake) {
+TEST(FusedKernelsTest, RefusesWhatItCannotTake) {
   fixtures::Fixture f = Build(3, torch::kFloat32, 1.0, KernelConfig(1, false));
   const FusionWeights w = f.network->FusionWeightsForKernel();
   const int64_t d = f.network->config.feature_dim;
