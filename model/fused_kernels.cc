@@ -331,6 +331,113 @@ SPARSENVS_INLINE void GeluValues(float* x, int64_t n) {
   }
 }
 
+// y (= or +=) x . wt + b for an output width of 32 or 64 (the hidden widths the kernels take).
+SPARSENVS_INLINE void ProductOfWidth(int64_t width, const float* x, int64_t rows, int64_t in, int64_t ldx, const float* wt, const float* bias,
+                                     float* y, bool add) {
+  if (width == 64) Product<64>(x, rows, in, ldx, wt, 64, bias, y, 64, add);
+  else Product<32>(x, rows, in, ldx, wt, 32, bias, y, 32, add);
+}
+
+SPARSENVS_INLINE void Relu(float* y, int64_t n) {
+  for (int64_t i = 0; i < n; i += 16) {
+    const V16 v = Load(y + i);
+    Store(y + i, v < 0.0f ? V16{} : v);
+  }
+}
+
+// The colour head's weights laid out for Product.
+struct PackedColour {
+  int64_t d = 0, views = 0, hidden = 0;
+  bool colours = false;
+  std::vector<float> view_t, sample_t, bias, delta_t, colour_t, stats_t, mid_t, mid_b, out_w;
+  float out_b = 0;
+};
+
+struct ColourPointers {
+  const float* f = nullptr;        // [M*V,d]
+  const float* mean_var = nullptr; // [M,2d]
+  const float* colour_rows = nullptr, *stats = nullptr;
+  const bool* ignore = nullptr;    // [M,V]
+  const float* colours = nullptr;  // [M,V,3]
+  const float* points = nullptr, *directions = nullptr;  // [M,3]
+  const float* centres = nullptr;  // [V,3]
+  float* rgb = nullptr;            // [M,3]
+  int64_t samples = 0;
+};
+
+struct ColourScratch {
+  float hidden[kBlockSamples * kMaxViews * 64], hidden2[kBlockSamples * kMaxViews * 64];
+  float delta[kBlockSamples * kMaxViews * 4], logits[kBlockSamples * kMaxViews + 16], per_sample[kBlockSamples * 64];
+};
+
+// A 3-vector over its length, as torch's normalize (the length at least 1e-12).
+SPARSENVS_INLINE void Unit(const float* x, float* out) {
+  const float length = std::max(std::sqrt(x[0] * x[0] + x[1] * x[1] + x[2] * x[2]), 1e-12f);
+  for (int c = 0; c < 3; ++c) out[c] = x[c] / length;
+}
+
+SPARSENVS_INLINE void ColourBlock(const PackedColour& w, const ColourPointers& p, int64_t first, int64_t count, ColourScratch& s) {
+  const int64_t v = w.views, d = w.d, h = w.hidden, rows = count * v;
+  ProductOfWidth(h, p.mean_var + first * 2 * d, count, 2 * d, 2 * d, w.sample_t.data(), w.bias.data(), s.per_sample, false);
+  if (w.colours) ProductOfWidth(h, p.stats + first * 6, count, 6, 6, w.stats_t.data(), nullptr, s.per_sample, true);
+  // delta_d: the target ray's direction less the direction from each source to the sample, and their dot product.
+  for (int64_t m = 0; m < count; ++m) {
+    float target[3], to_sample[3], source[3];
+    Unit(p.directions + (first + m) * 3, target);
+    for (int64_t j = 0; j < v; ++j) {
+      for (int c = 0; c < 3; ++c) to_sample[c] = p.points[(first + m) * 3 + c] - p.centres[j * 3 + c];
+      Unit(to_sample, source);
+      float* delta = s.delta + (m * v + j) * 4;
+      for (int c = 0; c < 3; ++c) delta[c] = target[c] - source[c];
+      delta[3] = target[0] * source[0] + target[1] * source[1] + target[2] * source[2];
+    }
+  }
+  ProductOfWidth(h, p.f + first * v * d, rows, d, d, w.view_t.data(), nullptr, s.hidden, false);
+  ProductOfWidth(h, s.delta, rows, 4, 4, w.delta_t.data(), nullptr, s.hidden, true);
+  if (w.colours) ProductOfWidth(h, p.colour_rows + first * v * 3, rows, 3, 3, w.colour_t.data(), nullptr, s.hidden, true);
+  for (int64_t r = 0; r < rows; ++r)
+    for (int64_t c = 0; c < h; c += 16) Store(s.hidden + r * h + c, Load(s.hidden + r * h + c) + Load(s.per_sample + (r / v) * h + c));
+  Relu(s.hidden, rows * h);
+  ProductOfWidth(h, s.hidden, rows, h, h, w.mid_t.data(), w.mid_b.data(), s.hidden2, false);
+  Relu(s.hidden2, rows * h);
+  for (int64_t r = 0; r < rows; ++r) {
+    V16 acc{};
+    for (int64_t c = 0; c < h; c += 16) acc += Load(s.hidden2 + r * h + c) * Load(w.out_w.data() + c);
+    s.logits[r] = Sum(acc) + w.out_b;
+  }
+  // The softmax over the views that see the sample: shifted by their largest logit, exponentiated
+  // 16 at a time, the others left out.
+  for (int64_t m = 0; m < count; ++m) {
+    const bool* ignore = p.ignore + (first + m) * v;
+    float top = -INFINITY;
+    for (int64_t j = 0; j < v; ++j)
+      if (!ignore[j]) top = std::max(top, s.logits[m * v + j]);
+    for (int64_t j = 0; j < v; ++j) s.logits[m * v + j] = ignore[j] ? 0.0f : s.logits[m * v + j] - top;
+  }
+  for (int64_t i = 0; i < rows; i += 16) Store(s.logits + i, Exp(Load(s.logits + i)));
+  for (int64_t m = 0; m < count; ++m) {
+    const bool* ignore = p.ignore + (first + m) * v;
+    const float* colours = p.colours + (first + m) * v * 3;
+    float total = 0, rgb[3] = {0, 0, 0};
+    for (int64_t j = 0; j < v; ++j) {
+      if (ignore[j]) continue;
+      const float e = s.logits[m * v + j];
+      total += e;
+      for (int c = 0; c < 3; ++c) rgb[c] += e * colours[j * 3 + c];
+    }
+    float* out = p.rgb + (first + m) * 3;
+    for (int c = 0; c < 3; ++c) out[c] = total > 0 ? rgb[c] / total : 0.0f;  // no view sees it: 0
+  }
+}
+
+SPARSENVS_INLINE void ColourBlocks(const PackedColour& w, const ColourPointers& p, int64_t block_begin, int64_t block_end) {
+  auto s = std::make_unique<ColourScratch>();
+  for (int64_t b = block_begin; b < block_end; ++b) {
+    const int64_t first = b * kBlockSamples;
+    ColourBlock(w, p, first, std::min(kBlockSamples, p.samples - first), *s);
+  }
+}
+
 // The density's weights laid out for Product.
 struct PackedDensity {
   int64_t heads = 0, hidden = 0;
@@ -459,6 +566,9 @@ SPARSENVS_AVX2 void DensityAvx2(const PackedDensity& w, const float* t, const bo
 void DensityBaseline(const PackedDensity& w, const float* t, const bool* s, int64_t n, float* o, int64_t b, int64_t e) {
   DensityRays(w, t, s, n, o, b, e);
 }
+SPARSENVS_AVX512 void ColourAvx512(const PackedColour& w, const ColourPointers& p, int64_t b, int64_t e) { ColourBlocks(w, p, b, e); }
+SPARSENVS_AVX2 void ColourAvx2(const PackedColour& w, const ColourPointers& p, int64_t b, int64_t e) { ColourBlocks(w, p, b, e); }
+void ColourBaseline(const PackedColour& w, const ColourPointers& p, int64_t b, int64_t e) { ColourBlocks(w, p, b, e); }
 SPARSENVS_AVX512 void GeluAvx512(float* x, int64_t n) { GeluValues(x, n); }
 SPARSENVS_AVX2 void GeluAvx2(float* x, int64_t n) { GeluValues(x, n); }
 void GeluBaseline(float* x, int64_t n) { GeluValues(x, n); }
@@ -519,6 +629,57 @@ torch::Tensor FusedViewFusion(const FusionWeights& weights, const FusionInputs& 
   const int64_t blocks = (m + kBlockSamples - 1) / kBlockSamples;
   at::parallel_for(0, blocks, 16, [&](int64_t begin, int64_t end) { run(packed, p, begin, end); });
   return out;
+}
+
+bool FusedColourHiddenFits(int64_t hidden) { return hidden == 32 || hidden == 64; }
+
+torch::Tensor FusedColourBlend(const ColourWeights& w, const FusionInputs& in, const torch::Tensor& colours_in, const torch::Tensor& points_in,
+                               const torch::Tensor& directions_in, const torch::Tensor& centres_in, FusionIsa isa) {
+  CheckIsa(isa);
+  const int64_t m = in.ignore_views.size(0), v = in.ignore_views.size(1), d = in.f_rows.size(1);
+  if (v < 1 || v > kMaxViews) throw std::invalid_argument("FusedColourBlend: 1 to 15 views");
+  PackedColour p;
+  p.d = d, p.views = v, p.hidden = w.in_view.size(0), p.colours = w.in_colour.defined();
+  if (!FusedColourHiddenFits(p.hidden)) throw std::invalid_argument("FusedColourBlend: the hidden width must be 32 or 64");
+  const int64_t h = p.hidden;
+  CheckShape(w.in_view, {h, d}, "in_view");
+  CheckShape(w.in_sample, {h, 2 * d}, "in_sample");
+  CheckShape(w.in_bias, {h}, "in_bias");
+  CheckShape(w.in_delta, {h, 4}, "in_delta");
+  CheckShape(w.mid_weight, {h, h}, "mid_weight");
+  CheckShape(w.out_weight, {1, h}, "out_weight");
+  p.view_t = Transposed(w.in_view), p.sample_t = Transposed(w.in_sample), p.bias = Values(w.in_bias), p.delta_t = Transposed(w.in_delta);
+  p.mid_t = Transposed(w.mid_weight), p.mid_b = Values(w.mid_bias), p.out_w = Values(w.out_weight), p.out_b = Values(w.out_bias)[0];
+  if (p.colours) {
+    CheckShape(w.in_colour, {h, 3}, "in_colour");
+    CheckShape(w.in_colour_stats, {h, 6}, "in_colour_stats");
+    p.colour_t = Transposed(w.in_colour), p.stats_t = Transposed(w.in_colour_stats);
+  }
+  auto floats = [](const torch::Tensor& t) { return t.to(torch::kFloat).contiguous(); };
+  const torch::Tensor f = floats(in.f_rows), mean_var = floats(in.mean_var), ignore = in.ignore_views.to(torch::kBool).contiguous();
+  const torch::Tensor colours = floats(colours_in), points = floats(points_in), directions = floats(directions_in), centres = floats(centres_in);
+  CheckShape(f, {m * v, d}, "f_rows");
+  CheckShape(mean_var, {m, 2 * d}, "mean_var");
+  CheckShape(colours, {m, v, 3}, "colours");
+  CheckShape(points, {m, 3}, "points");
+  CheckShape(directions, {m, 3}, "directions");
+  CheckShape(centres, {v, 3}, "centres");
+  torch::Tensor colour_rows, stats;
+  if (p.colours) {
+    colour_rows = floats(in.colour_rows), stats = floats(in.colour_stats);
+    CheckShape(colour_rows, {m * v, 3}, "colour_rows");
+    CheckShape(stats, {m, 6}, "colour_stats");
+  }
+  torch::Tensor rgb = torch::empty({m, 3}, torch::kFloat);
+  ColourPointers ptr;
+  ptr.f = f.data_ptr<float>(), ptr.mean_var = mean_var.data_ptr<float>(), ptr.ignore = ignore.data_ptr<bool>();
+  ptr.colours = colours.data_ptr<float>(), ptr.points = points.data_ptr<float>(), ptr.directions = directions.data_ptr<float>();
+  ptr.centres = centres.data_ptr<float>(), ptr.rgb = rgb.data_ptr<float>(), ptr.samples = m;
+  if (p.colours) ptr.colour_rows = colour_rows.data_ptr<float>(), ptr.stats = stats.data_ptr<float>();
+  auto run = isa == FusionIsa::kAvx512 ? ColourAvx512 : isa == FusionIsa::kAvx2 ? ColourAvx2 : ColourBaseline;
+  const int64_t blocks = (m + kBlockSamples - 1) / kBlockSamples;
+  at::parallel_for(0, blocks, 16, [&](int64_t begin, int64_t end) { run(p, ptr, begin, end); });
+  return rgb;
 }
 
 bool FusedDensityHiddenFits(int64_t hidden) { return hidden == 32 || hidden == 64; }

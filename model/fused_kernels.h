@@ -1,7 +1,7 @@
 #pragma once
 // The network's per-sample work at inference as fused CPU kernels: the view fusion (eq. 3 and the
-// ViT over the views with a class token) and the density (eqs. 4-5: attention along the ray, its
-// layer norm and the density MLP). LibTorch runs each as a chain of [samples, 32]-shaped products,
+// ViT over the views with a class token), the colour head (eqs. 6-7) and the density (eqs. 4-5:
+// attention along the ray, its layer norm and the density MLP). LibTorch runs each as a chain of [samples, 32]-shaped products,
 // layer norms and elementwise operations, each a pass over memory; the kernels take a few samples
 // (a ray) at a time through every step while they stay in the cache, in products written for
 // 32-wide tokens. The same weights and the same arithmetic in float: they agree with the LibTorch
@@ -51,6 +51,21 @@ struct FusionInputs {
 // The fused class token of each sample after the last layer, [M,D]; 0 where no view sees the sample.
 torch::Tensor FusedViewFusion(const FusionWeights& weights, const FusionInputs& inputs, FusionIsa isa = BestFusionIsa());
 
+// eqs. (6-7), the colour head: each view's blend weight from MLP_c([f || mean || var || delta_d
+// (|| colour terms)]), a softmax over the views that see the sample, the blend of their colours.
+struct ColourWeights {
+  torch::Tensor in_view, in_sample, in_bias, in_delta;  // [H,d], [H,2d], [H], [H,4]: color_in's columns
+  torch::Tensor in_colour, in_colour_stats;             // [H,3], [H,6] with pixel colours, else undefined
+  torch::Tensor mid_weight, mid_bias, out_weight, out_bias;  // [H,H], [H], [1,H], [1]
+};
+// The colour head's hidden widths the kernel is written for (NetworkConfig::color_hidden).
+bool FusedColourHiddenFits(int64_t hidden);
+// inputs as for FusedViewFusion, colours [M,V,3] each view's colour at the sample, points and
+// directions [M,3] (the samples and their rays' directions), centres [V,3] -> rgb [M,3], 0 where
+// no view sees the sample.
+torch::Tensor FusedColourBlend(const ColourWeights& weights, const FusionInputs& inputs, const torch::Tensor& colours, const torch::Tensor& points,
+                               const torch::Tensor& directions, const torch::Tensor& centres, FusionIsa isa = BestFusionIsa());
+
 // The density MLP's hidden widths the kernel is written for (NetworkConfig::density_hidden).
 bool FusedDensityHiddenFits(int64_t hidden);
 
@@ -73,9 +88,9 @@ torch::Tensor FusedDensity(const DensityWeights& weights, const torch::Tensor& t
 // exponential, absolute error ~1e-7), in place on n values: for tests.
 void KernelGelu(float* x, int64_t n, FusionIsa isa);
 
-// While it lives, the calling thread's view fusion and density run in these kernels where they
-// apply (float, no gradient recorded, no autocast, D = 32; the fusion with a class token and ViT
-// layers). Per thread, as autocast is: each tile worker sets its own (RenderRays does, from
+// While it lives, the calling thread's view fusion, colour head and density run in these kernels
+// where they apply (float, no gradient recorded, no autocast, D = 32; the fusion with a class token
+// and ViT layers). Per thread, as autocast is: each tile worker sets its own (RenderRays does, from
 // RenderOptions::fused_kernels).
 class FusedKernelScope {
  public:

@@ -284,6 +284,25 @@ bool NetworkImpl::FusedDensityApplies(const torch::Tensor& tokens) const {
          FusedDensityHiddenFits(config.density_hidden) && tokens.scalar_type() == torch::kFloat && tokens.device().is_cpu();
 }
 
+bool NetworkImpl::FusedColourApplies(const ViewStatistics& st) const {
+  return FusedKernelsEnabled() && !torch::GradMode::is_enabled() && !at::autocast::is_cpu_enabled() && FusedColourHiddenFits(config.color_hidden) &&
+         st.f_rows.scalar_type() == torch::kFloat && st.f_rows.device().is_cpu() && st.v <= 15;
+}
+
+ColourWeights NetworkImpl::ColourWeightsForKernel() const {
+  const int64_t d = config.feature_dim;
+  const torch::Tensor& w = color_in->weight;
+  ColourWeights out;
+  out.in_view = w.narrow(1, 0, d), out.in_sample = w.narrow(1, d, 2 * d), out.in_delta = w.narrow(1, 3 * d, 4), out.in_bias = color_in->bias;
+  if (config.pixel_colours) out.in_colour = w.narrow(1, 3 * d + 4, 3), out.in_colour_stats = w.narrow(1, 3 * d + 7, 6);
+  std::vector<const torch::nn::LinearImpl*> linears;
+  for (const auto& module : color_mlp->children())
+    if (const auto* linear = module->as<torch::nn::LinearImpl>()) linears.push_back(linear);
+  out.mid_weight = linears.at(0)->weight, out.mid_bias = linears.at(0)->bias;
+  out.out_weight = linears.at(1)->weight, out.out_bias = linears.at(1)->bias;
+  return out;
+}
+
 DensityWeights NetworkImpl::DensityWeightsForKernel() const {
   DensityWeights out;
   out.qkv_weight = ray_attention->qkv->weight, out.qkv_bias = ray_attention->qkv->bias;
@@ -304,6 +323,9 @@ torch::Tensor NetworkImpl::BlendColours(const ViewStatistics& st, const SourceVi
   // eqs. (6-7): blend weights from [fea || delta_d], softmax over the valid views.
   ProfileScope scope(profile, "colour_head");
   const int64_t m = st.m, v = st.v, d = config.feature_dim;
+  if (FusedColourApplies(st))
+    return FusedColourBlend(ColourWeightsForKernel(), {st.f_rows, st.mean_var, st.colour_rows, st.colour_stats, st.ignore_views}, st.colours,
+                            points, directions, s.centres);
   const torch::Tensor target = UnitRows(directions).unsqueeze(1);                       // [M,1,3]
   const torch::Tensor source = UnitRows(points.unsqueeze(1) - s.centres.unsqueeze(0));  // [M,V,3]
   const torch::Tensor delta = torch::cat({target - source, (target * source).sum(-1, true)}, -1);  // [M,V,4]

@@ -14,6 +14,7 @@ namespace sparsenvs {
 
 struct FusionWeights;   // model/fused_kernels.h
 struct DensityWeights;  // model/fused_kernels.h
+struct ColourWeights;   // model/fused_kernels.h
 
 // Undistorted pinhole source views, as tensors. All share one image size.
 struct SourceViews {
@@ -81,6 +82,8 @@ struct NetworkImpl : torch::nn::Module {
   FusionWeights FusionWeightsForKernel() const;
   // The ray attention's, its norm's and the density MLP's, as the fused density kernel takes them.
   DensityWeights DensityWeightsForKernel() const;
+  // color_in's and the colour MLP's, as the fused colour kernel takes them.
+  ColourWeights ColourWeightsForKernel() const;
 
   Profile* profile = nullptr;
 
@@ -95,6 +98,7 @@ struct NetworkImpl : torch::nn::Module {
   // Whether FuseViews and Density run in the fused kernels (model/fused_kernels.h) for these inputs.
   bool FusedFusionApplies(const ViewStatistics& st) const;
   bool FusedDensityApplies(const torch::Tensor& tokens) const;
+  bool FusedColourApplies(const ViewStatistics& st) const;
   torch::Tensor BlendColours(const ViewStatistics& st, const SourceViews& sources, const torch::Tensor& points,
                              const torch::Tensor& directions);
 

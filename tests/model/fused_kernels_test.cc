@@ -41,6 +41,7 @@ TEST(FusedKernelsTest, GeluMatchesTheErfFormInDouble) {
 NetworkConfig KernelConfig(int layers, bool pixel_colours) {
   NetworkConfig c = fixtures::TinyConfig();
   c.fusion_dim = kFusedFusionDim, c.fusion_heads = 4, c.ray_heads = 4, c.fusion_layers = layers, c.density_hidden = 64;
+  c.color_hidden = 32;
   c.pixel_colours = pixel_colours;
   return c;
 }
@@ -85,7 +86,7 @@ SampleFeatures Fuse(fixtures::Fixture& f, const Samples& s, bool fused) {
   return f.network->FuseSamples(f.sources, s.points, s.directions, /*skip_unseen=*/false);
 }
 
-TEST(FusedKernelsTest, TokensMatchLibTorchInDoubleForEveryLayerCountAndViewCount) {
+TEST(FusedKernelsTest, TokensAndColoursMatchLibTorchInDoubleForEveryLayerCountAndViewCount) {
   for (int layers : {1, 2, 3})
     for (bool colours : {false, true})
       for (int views : {2, 3, 6}) {
@@ -111,10 +112,18 @@ TEST(FusedKernelsTest, TokensMatchLibTorchInDoubleForEveryLayerCountAndViewCount
         EXPECT_LT(kernel_error, 3e-5);
         EXPECT_LT(kernel_error, 2 * torch_error + 1e-6);
         EXPECT_TRUE(torch::all(kernel.fused.index({count == 0}) == 0).item<bool>()) << "a sample no view sees gets a token";
+        // The colour head, in its own kernel: colours in [0, 1]. The perturbed weights give large
+        // blend logits, whose softmax takes float's rounding to ~1e-4 in LibTorch's path too.
+        const torch::Tensor expected_rgb = reference.rgb.to(torch::kFloat);
+        const double rgb_error = (kernel.rgb - expected_rgb).abs().max().item<double>();
+        EXPECT_LT(rgb_error, 1e-3);
+        EXPECT_LT(rgb_error, 2 * (torch_float.rgb - expected_rgb).abs().max().item<double>() + 1e-6);
+        EXPECT_TRUE(torch::all(kernel.rgb.index({count == 0}) == 0).item<bool>()) << "a sample no view sees gets a colour";
+        EXPECT_GT((kernel.rgb - torch_float.rgb).abs().max().item<double>(), 0) << "the colour kernel did not run";
       }
 }
 
-TEST(FusedKernelsTest, EveryInstructionSetGivesTheSameTokens) {
+TEST(FusedKernelsTest, EveryInstructionSetGivesTheSameTokensAndColours) {
   fixtures::Fixture f = Build(3, torch::kFloat32, 1.0, KernelConfig(2, true));
   fixtures::Fixture unused = Build(1, torch::kFloat32, 1.0, KernelConfig(2, true));
   Perturb(&f, &unused);
@@ -135,6 +144,16 @@ TEST(FusedKernelsTest, EveryInstructionSetGivesTheSameTokens) {
   const torch::Tensor unseen = in.ignore_views.all(1);
   ASSERT_GT(unseen.sum().item<int64_t>(), 0);
   EXPECT_TRUE(torch::all(best.index({unseen}) == 0).item<bool>());
+  // The colour head too.
+  const torch::Tensor colours = torch::rand({m, v, 3}), points = torch::randn({m, 3}), directions = torch::randn({m, 3});
+  const torch::Tensor centres = f.sources.centres;
+  const ColourWeights cw = f.network->ColourWeightsForKernel();
+  const torch::Tensor best_rgb = FusedColourBlend(cw, in, colours, points, directions, centres);
+  for (FusionIsa isa : IsasThisCpuRuns()) {
+    const torch::Tensor other = FusedColourBlend(cw, in, colours, points, directions, centres, isa);
+    EXPECT_LT((other - best_rgb).abs().max().item<double>(), 1e-5) << "instruction set " << static_cast<int>(isa);
+  }
+  EXPECT_TRUE(torch::all(best_rgb.index({unseen}) == 0).item<bool>());
 }
 
 // Tokens for R rays of N samples and each sample's view count: some samples unseen, and the last
