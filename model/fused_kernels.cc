@@ -196,124 +196,184 @@ struct Pointers {
   int64_t samples = 0;
 };
 
-// Per-thread work space for one block.
-struct Scratch {
-  float x[kBlockSamples * kMaxTokens * kDim];        // the tokens
-  float y[kBlockSamples * kMaxTokens * kDim];        // normalised tokens, then the attention's output
-  float qkv[kBlockSamples * kMaxTokens * 3 * kDim];  // queries, keys, values
-  float hidden[kBlockSamples * kMaxTokens * kFfn];   // the feed-forward layer's inner activations
-  float per_sample[kBlockSamples * kDim];
-  float scores[kMaxTokens * kMaxTokens * 8 + 16];     // one sample's [heads, queries, keys]
-};
+// The view fusion keeps its 16 samples one per vector lane: element (token t, channel c) of the
+// block is the vector at (t * channels + c) * 16. Every step is then a vector operation across the
+// samples: the products broadcast a weight against 16 samples' inputs, and the layer norms and the
+// 4-token attention need no sums across lanes.
+constexpr int64_t kLanes = 16;
+static_assert(kLanes == kBlockSamples);
 
-// Attention of `queries` query rows of one sample over its t tokens, for every head: q rows ldq
-// apart, keys and values rows ld apart (a token's keys at k + j ld), output rows ldo apart.
-// valid[j]: token j is attended to.
-SPARSENVS_INLINE void Attend(const float* q, int64_t ldq, const float* k, const float* v, int64_t ld, int64_t queries, int64_t t, const bool* valid,
-                             int64_t heads, float* out, int64_t ldo, float* scores) {
+// y[t][o] (= or +=) b[o] + sum_i wt[i][o] x[t][i] for `tokens` tokens of `in` channels; out a multiple of 16.
+SPARSENVS_INLINE void LaneProduct(const float* x, int64_t tokens, int64_t in, const float* wt, int64_t ldw, const float* bias, int64_t out, float* y,
+                                  bool add) {
+  for (int64_t t = 0; t < tokens; ++t) {
+    const float* xt = x + t * in * kLanes;
+    float* yt = y + t * out * kLanes;
+    for (int64_t o = 0; o < out; o += 16) {
+      V16 acc[16];
+      for (int64_t k = 0; k < 16; ++k) acc[k] = bias ? Splat(bias[o + k]) : V16{};
+      for (int64_t i = 0; i < in; ++i) {
+        const V16 xv = Load(xt + i * kLanes);
+        const float* w = wt + i * ldw + o;
+        for (int64_t k = 0; k < 16; ++k) acc[k] += w[k] * xv;
+      }
+      for (int64_t k = 0; k < 16; ++k) {
+        float* dst = yt + (o + k) * kLanes;
+        Store(dst, add ? Load(dst) + acc[k] : acc[k]);
+      }
+    }
+  }
+}
+
+// 1 / sqrt(x) for x > 0: the classic bit-level estimate refined by three Newton steps (float precision).
+SPARSENVS_INLINE V16 InverseSqrt(V16 x) {
+  const I16 bits = 0x5f3759df - (reinterpret_cast<const I16&>(x) >> 1);
+  V16 y = reinterpret_cast<const V16&>(bits);
+  for (int i = 0; i < 3; ++i) y = y * (1.5f - 0.5f * x * y * y);
+  return y;
+}
+
+// LayerNorm over the D channels of each of `tokens` tokens.
+SPARSENVS_INLINE void LaneNormalize(const float* x, int64_t tokens, const float* gain, const float* bias, float eps, float* y) {
+  for (int64_t t = 0; t < tokens; ++t) {
+    const float* xt = x + t * kDim * kLanes;
+    float* yt = y + t * kDim * kLanes;
+    V16 sum{};
+    for (int64_t c = 0; c < kDim; ++c) sum += Load(xt + c * kLanes);
+    const V16 mean = sum * (1.0f / kDim);
+    V16 var{};
+    for (int64_t c = 0; c < kDim; ++c) {
+      const V16 d = Load(xt + c * kLanes) - mean;
+      var += d * d;
+    }
+    const V16 inv = InverseSqrt(var * (1.0f / kDim) + eps);
+    for (int64_t c = 0; c < kDim; ++c) Store(yt + c * kLanes, (Load(xt + c * kLanes) - mean) * inv * gain[c] + bias[c]);
+  }
+}
+
+// Attention of `queries` query tokens (q, token stride qs) over t tokens whose keys and values
+// are at k and v (token stride kvs), every head; valid[j]: 1 in the lanes where token j is attended to.
+SPARSENVS_INLINE void LaneAttend(const float* q, int64_t qs, int64_t queries, const float* k, const float* v, int64_t kvs, int64_t t,
+                                 const V16* valid, int64_t heads, float* out) {
   const int64_t dh = kDim / heads;
   const float scale = 1.0f / std::sqrt(static_cast<float>(dh));
-  const int64_t n = heads * queries * t;
-  for (int64_t h = 0; h < heads; ++h)
-    for (int64_t i = 0; i < queries; ++i) {
-      float* s = scores + (h * queries + i) * t;
-      float top = -INFINITY;
+  V16 score[kMaxTokens];
+  for (int64_t i = 0; i < queries; ++i)
+    for (int64_t h = 0; h < heads; ++h) {
+      const float* qi = q + i * qs + h * dh * kLanes;
+      V16 top = Splat(-INFINITY);
       for (int64_t j = 0; j < t; ++j) {
-        float dot = 0;
-        for (int64_t c = 0; c < dh; ++c) dot += q[i * ldq + h * dh + c] * k[j * ld + h * dh + c];
-        s[j] = dot * scale;
-        if (valid[j]) top = std::max(top, s[j]);
+        const float* kj = k + j * kvs + h * dh * kLanes;
+        V16 acc{};
+        for (int64_t c = 0; c < dh; ++c) acc += Load(qi + c * kLanes) * Load(kj + c * kLanes);
+        score[j] = acc * scale;
+        top = valid[j] > 0.0f && score[j] > top ? score[j] : top;
       }
-      for (int64_t j = 0; j < t; ++j) s[j] = valid[j] ? s[j] - top : 0.0f;
-    }
-  for (int64_t i = 0; i < n; i += 16) Store(scores + i, Exp(Load(scores + i)));  // the buffer has room for the last partial vector
-  for (int64_t h = 0; h < heads; ++h)
-    for (int64_t i = 0; i < queries; ++i) {
-      float* s = scores + (h * queries + i) * t;
-      float total = 0;
-      for (int64_t j = 0; j < t; ++j) total += valid[j] ? s[j] : 0.0f;
-      float* o = out + i * ldo + h * dh;
-      for (int64_t c = 0; c < dh; ++c) o[c] = 0;
+      V16 total{};
       for (int64_t j = 0; j < t; ++j) {
-        if (!valid[j]) continue;
-        const float w = s[j] / total;
-        for (int64_t c = 0; c < dh; ++c) o[c] += w * v[j * ld + h * dh + c];
+        score[j] = Exp((valid[j] > 0.0f ? score[j] : top) - top) * valid[j];
+        total += score[j];
+      }
+      const V16 inv = 1.0f / total;
+      for (int64_t c = 0; c < dh; ++c) {
+        V16 acc{};
+        for (int64_t j = 0; j < t; ++j) acc += score[j] * Load(v + j * kvs + (h * dh + c) * kLanes);
+        Store(out + (i * kDim + h * dh + c) * kLanes, acc * inv);
       }
     }
 }
 
-// The feed-forward half of a layer on `rows` rows of x (ld kDim): x += FFN(LN2(x)).
-SPARSENVS_INLINE void FeedForward(const PackedLayer& l, float* x, int64_t rows, Scratch& s) {
-  Normalize(x, rows, kDim, l.norm2_w.data(), l.norm2_b.data(), l.eps2, s.y, kDim);
-  Product<kFfn>(s.y, rows, kDim, kDim, l.ffn1_t.data(), kFfn, l.ffn1_b.data(), s.hidden, kFfn, false);
-  for (int64_t i = 0; i < rows * kFfn; i += 16) Store(s.hidden + i, Gelu(Load(s.hidden + i)));
-  Product<kDim>(s.hidden, rows, kFfn, kFfn, l.ffn2_t.data(), kDim, l.ffn2_b.data(), x, kDim, true);
+// Per-thread work space for one block of 16 samples.
+struct Scratch {
+  float x[kMaxTokens * kDim * kLanes];        // the tokens
+  float y[kMaxTokens * kDim * kLanes];        // normalised tokens
+  float attended[kMaxTokens * kDim * kLanes];
+  float qkv[kMaxTokens * 3 * kDim * kLanes];  // queries, keys, values (the last layer: keys and values)
+  float hidden[kMaxTokens * kFfn * kLanes];   // the feed-forward layer's inner activations
+  float query[kDim * kLanes], first[kDim * kLanes], per_sample[kDim * kLanes];
+  float stats[6 * kLanes], colours[kMaxViews * 3 * kLanes];
+  std::vector<float> features, mean_var;      // [views][d][16], [2d][16]
+  V16 valid[kMaxTokens];
+};
+
+// x += FFN(LN2(x)) on `tokens` tokens.
+SPARSENVS_INLINE void LaneFeedForward(const PackedLayer& l, float* x, int64_t tokens, Scratch& s) {
+  LaneNormalize(x, tokens, l.norm2_w.data(), l.norm2_b.data(), l.eps2, s.y);
+  LaneProduct(s.y, tokens, kDim, l.ffn1_t.data(), kFfn, l.ffn1_b.data(), kFfn, s.hidden, false);
+  for (int64_t i = 0; i < tokens * kFfn * kLanes; i += 16) Store(s.hidden + i, Gelu(Load(s.hidden + i)));
+  LaneProduct(s.hidden, tokens, kFfn, l.ffn2_t.data(), kDim, l.ffn2_b.data(), kDim, x, true);
 }
 
-// Samples [begin, end) of the block at `first`: every layer, the output written to p.out.
+// Samples [first, first + count) (count <= 16; the other lanes are zeros seen by no view): every
+// layer, the class token written to p.out.
 SPARSENVS_INLINE void FuseBlock(const Packed& w, const Pointers& p, int64_t first, int64_t count, Scratch& s) {
-  const int64_t v = w.views, t = v + 1, d = w.d, rows = count * t;
-  float* x = s.x;
+  const int64_t v = w.views, t = v + 1, d = w.d;
+  // The inputs, one sample per lane.
+  float* f = s.features.data();
+  std::memset(f, 0, v * d * kLanes * sizeof(float));
+  float* mean_var = s.mean_var.data();
+  std::memset(mean_var, 0, 2 * d * kLanes * sizeof(float));
+  for (int64_t lane = 0; lane < count; ++lane) {
+    const float* fs = p.f + (first + lane) * v * d;
+    for (int64_t i = 0; i < v * d; ++i) f[i * kLanes + lane] = fs[i];
+    const float* ms = p.mean_var + (first + lane) * 2 * d;
+    for (int64_t i = 0; i < 2 * d; ++i) mean_var[i * kLanes + lane] = ms[i];
+  }
+  s.valid[0] = Splat(1.0f);  // the class token
+  for (int64_t j = 0; j < v; ++j) {
+    s.valid[j + 1] = V16{};
+    for (int64_t lane = 0; lane < count; ++lane) s.valid[j + 1][lane] = p.ignore[(first + lane) * v + j] ? 0.0f : 1.0f;
+  }
   // eq. (3): each view's token W_f f + (W_mv [mean || var] + b) (+ the colour terms); the class token first.
-  Product<kDim>(p.mean_var + first * 2 * d, count, 2 * d, 2 * d, w.in_sample_t.data(), kDim, w.in_bias.data(), s.per_sample, kDim, false);
-  if (w.colours)
-    Product<kDim>(p.stats + first * 6, count, 6, 6, w.in_stats_t.data(), kDim, nullptr, s.per_sample, kDim, true);
-  for (int64_t m = 0; m < count; ++m) {
-    float* tokens = x + m * t * kDim;
-    std::memcpy(tokens, w.class_token.data(), kDim * sizeof(float));
-    Product<kDim>(p.f + (first + m) * v * d, v, d, d, w.in_view_t.data(), kDim, nullptr, tokens + kDim, kDim, false);
-    if (w.colours)
-      Product<kDim>(p.colour + (first + m) * v * 3, v, 3, 3, w.in_colour_t.data(), kDim, nullptr, tokens + kDim, kDim, true);
-    const V16 a = Load(s.per_sample + m * kDim), b = Load(s.per_sample + m * kDim + 16);
-    for (int64_t j = 1; j < t; ++j) {
-      Store(tokens + j * kDim, Load(tokens + j * kDim) + a);
-      Store(tokens + j * kDim + 16, Load(tokens + j * kDim + 16) + b);
+  LaneProduct(mean_var, 1, 2 * d, w.in_sample_t.data(), kDim, w.in_bias.data(), kDim, s.per_sample, false);
+  float* x = s.x;
+  LaneProduct(f, v, d, w.in_view_t.data(), kDim, nullptr, kDim, x + kDim * kLanes, false);
+  if (w.colours) {
+    std::memset(s.stats, 0, sizeof(s.stats));
+    std::memset(s.colours, 0, v * 3 * kLanes * sizeof(float));
+    for (int64_t lane = 0; lane < count; ++lane) {
+      for (int64_t i = 0; i < 6; ++i) s.stats[i * kLanes + lane] = p.stats[(first + lane) * 6 + i];
+      for (int64_t i = 0; i < v * 3; ++i) s.colours[i * kLanes + lane] = p.colour[(first + lane) * v * 3 + i];
     }
+    LaneProduct(s.stats, 1, 6, w.in_stats_t.data(), kDim, nullptr, kDim, s.per_sample, true);
+    LaneProduct(s.colours, v, 3, w.in_colour_t.data(), kDim, nullptr, kDim, x + kDim * kLanes, true);
   }
-  bool valid[kBlockSamples][kMaxTokens];
-  bool seen[kBlockSamples];
-  for (int64_t m = 0; m < count; ++m) {
-    valid[m][0] = true;  // the class token
-    seen[m] = false;
-    for (int64_t j = 0; j < v; ++j) {
-      valid[m][j + 1] = !p.ignore[(first + m) * v + j];
-      seen[m] = seen[m] || valid[m][j + 1];
+  for (int64_t c = 0; c < kDim; ++c) Store(x + c * kLanes, Splat(w.class_token[c]));
+  for (int64_t j = 1; j < t; ++j)
+    for (int64_t c = 0; c < kDim; ++c) {
+      float* xc = x + (j * kDim + c) * kLanes;
+      Store(xc, Load(xc) + Load(s.per_sample + c * kLanes));
     }
-  }
-  const int64_t layers = static_cast<int64_t>(w.layers.size());
+  const int64_t layers = static_cast<int64_t>(w.layers.size()), token = kDim * kLanes, qkv_token = 3 * kDim * kLanes;
   for (int64_t li = 0; li + 1 < layers; ++li) {
     const PackedLayer& l = w.layers[li];
-    Normalize(x, rows, kDim, l.norm1_w.data(), l.norm1_b.data(), l.eps1, s.y, kDim);
-    Product<3 * kDim>(s.y, rows, kDim, kDim, l.qkv_t.data(), 3 * kDim, l.qkv_b.data(), s.qkv, 3 * kDim, false);
-    for (int64_t m = 0; m < count; ++m) {
-      const float* qkv = s.qkv + m * t * 3 * kDim;
-      Attend(qkv, 3 * kDim, qkv + kDim, qkv + 2 * kDim, 3 * kDim, t, t, valid[m], w.heads, s.y + m * t * kDim, kDim, s.scores);
-    }
-    Product<kDim>(s.y, rows, kDim, kDim, l.out_t.data(), kDim, l.out_b.data(), x, kDim, true);
-    FeedForward(l, x, rows, s);
+    LaneNormalize(x, t, l.norm1_w.data(), l.norm1_b.data(), l.eps1, s.y);
+    LaneProduct(s.y, t, kDim, l.qkv_t.data(), 3 * kDim, l.qkv_b.data(), 3 * kDim, s.qkv, false);
+    LaneAttend(s.qkv, qkv_token, t, s.qkv + token, s.qkv + 2 * token, qkv_token, t, s.valid, w.heads, s.attended);
+    LaneProduct(s.attended, t, kDim, l.out_t.data(), kDim, l.out_b.data(), kDim, x, true);
+    LaneFeedForward(l, x, t, s);
   }
-  // The last layer: keys and values of every token, the class token's row alone through the rest.
+  // The last layer: keys and values of every token ([t][64]), the class token's row alone through the rest.
   const PackedLayer& l = w.layers[layers - 1];
-  Normalize(x, rows, kDim, l.norm1_w.data(), l.norm1_b.data(), l.eps1, s.y, kDim);
-  Product<2 * kDim>(s.y, rows, kDim, kDim, l.qkv_t.data() + kDim, 3 * kDim, l.qkv_b.data() + kDim, s.qkv + kDim, 3 * kDim, false);
-  Product<kDim>(s.y, count, kDim, t * kDim, l.qkv_t.data(), 3 * kDim, l.qkv_b.data(), s.qkv, t * 3 * kDim, false);
-  float* first_rows = s.per_sample;  // [count, D]: the class tokens
-  for (int64_t m = 0; m < count; ++m) {
-    const float* qkv = s.qkv + m * t * 3 * kDim;
-    Attend(qkv, 3 * kDim, qkv + kDim, qkv + 2 * kDim, 3 * kDim, 1, t, valid[m], w.heads, s.y + m * kDim, kDim, s.scores);
-    std::memcpy(first_rows + m * kDim, x + m * t * kDim, kDim * sizeof(float));
-  }
-  Product<kDim>(s.y, count, kDim, kDim, l.out_t.data(), kDim, l.out_b.data(), first_rows, kDim, true);
-  FeedForward(l, first_rows, count, s);
-  for (int64_t m = 0; m < count; ++m) {
-    float* out = p.out + (first + m) * kDim;
-    if (seen[m]) std::memcpy(out, first_rows + m * kDim, kDim * sizeof(float));
-    else std::memset(out, 0, kDim * sizeof(float));
+  LaneNormalize(x, t, l.norm1_w.data(), l.norm1_b.data(), l.eps1, s.y);
+  LaneProduct(s.y, t, kDim, l.qkv_t.data() + kDim, 3 * kDim, l.qkv_b.data() + kDim, 2 * kDim, s.qkv, false);
+  LaneProduct(s.y, 1, kDim, l.qkv_t.data(), 3 * kDim, l.qkv_b.data(), kDim, s.query, false);
+  LaneAttend(s.query, token, 1, s.qkv, s.qkv + token, 2 * token, t, s.valid, w.heads, s.attended);
+  std::memcpy(s.first, x, token * sizeof(float));
+  LaneProduct(s.attended, 1, kDim, l.out_t.data(), kDim, l.out_b.data(), kDim, s.first, true);
+  LaneFeedForward(l, s.first, 1, s);
+  for (int64_t lane = 0; lane < count; ++lane) {
+    float* out = p.out + (first + lane) * kDim;
+    bool seen = false;
+    for (int64_t j = 1; j < t; ++j) seen = seen || s.valid[j][lane] > 0.0f;
+    for (int64_t c = 0; c < kDim; ++c) out[c] = seen ? s.first[c * kLanes + lane] : 0.0f;
   }
 }
 
 SPARSENVS_INLINE void FuseBlocks(const Packed& w, const Pointers& p, int64_t block_begin, int64_t block_end) {
   auto s = std::make_unique<Scratch>();
+  s->features.resize(w.views * w.d * kLanes);
+  s->mean_var.resize(2 * w.d * kLanes);
   for (int64_t b = block_begin; b < block_end; ++b) {
     const int64_t first = b * kBlockSamples;
     FuseBlock(w, p, first, std::min(kBlockSamples, p.samples - first), *s);
@@ -608,8 +668,6 @@ torch::Tensor FusedViewFusion(const FusionWeights& weights, const FusionInputs& 
   if (v < 1 || v > kMaxViews) throw std::invalid_argument("FusedViewFusion: 1 to 15 views");
   const int64_t d = in.f_rows.size(1);
   const Packed packed = Pack(weights, d, v);
-  if (static_cast<int64_t>(sizeof(Scratch::scores) / sizeof(float)) < packed.heads * (v + 1) * (v + 1) + 16)
-    throw std::invalid_argument("FusedViewFusion: too many heads for the views");
   const torch::Tensor f = in.f_rows.to(torch::kFloat).contiguous(), mean_var = in.mean_var.to(torch::kFloat).contiguous();
   const torch::Tensor ignore = in.ignore_views.to(torch::kBool).contiguous();
   CheckShape(f, {m * v, d}, "f_rows");
