@@ -153,7 +153,7 @@ std::vector<float> Transposed(const torch::Tensor& w) { return Values(w.detach()
 
 void CheckShape(const torch::Tensor& t, std::initializer_list<int64_t> shape, const char* name) {
   if (!t.defined() || t.sizes() != c10::IntArrayRef(shape))
-    throw std::invalid_argument(std::string("FusedViewFusion: ") + name + " has the wrong shape");
+    throw std::invalid_argument(std::string("fused kernels: ") + name + " has the wrong shape");
 }
 
 Packed Pack(const FusionWeights& w, int64_t d, int64_t views) {
@@ -176,6 +176,9 @@ Packed Pack(const FusionWeights& w, int64_t d, int64_t views) {
     CheckShape(l.out_weight, {kDim, kDim}, "out_weight");
     CheckShape(l.ffn1_weight, {kFfn, kDim}, "ffn1_weight");
     CheckShape(l.ffn2_weight, {kDim, kFfn}, "ffn2_weight");
+    for (const torch::Tensor* t : {&l.norm1_weight, &l.norm1_bias, &l.norm2_weight, &l.norm2_bias, &l.out_bias, &l.ffn2_bias}) CheckShape(*t, {kDim}, "a norm or bias");
+    CheckShape(l.qkv_bias, {3 * kDim}, "qkv_bias");
+    CheckShape(l.ffn1_bias, {kFfn}, "ffn1_bias");
     PackedLayer q;
     q.norm1_w = Values(l.norm1_weight), q.norm1_b = Values(l.norm1_bias), q.norm2_w = Values(l.norm2_weight), q.norm2_b = Values(l.norm2_bias);
     q.qkv_t = Transposed(l.qkv_weight), q.qkv_b = Values(l.qkv_bias), q.out_t = Transposed(l.out_weight), q.out_b = Values(l.out_bias);
@@ -634,7 +637,7 @@ SPARSENVS_AVX2 void GeluAvx2(float* x, int64_t n) { GeluValues(x, n); }
 void GeluBaseline(float* x, int64_t n) { GeluValues(x, n); }
 
 void CheckIsa(FusionIsa isa) {
-  if (!CpuRunsIsa(isa)) throw std::invalid_argument("FusedViewFusion: this CPU does not run the instruction set asked for");
+  if (!CpuRunsIsa(isa)) throw std::invalid_argument("fused kernels: this CPU does not run the instruction set asked for");
 }
 
 thread_local bool fused_kernels_enabled = false;
@@ -706,6 +709,8 @@ torch::Tensor FusedColourBlend(const ColourWeights& w, const FusionInputs& in, c
   CheckShape(w.in_delta, {h, 4}, "in_delta");
   CheckShape(w.mid_weight, {h, h}, "mid_weight");
   CheckShape(w.out_weight, {1, h}, "out_weight");
+  CheckShape(w.mid_bias, {h}, "mid_bias");
+  CheckShape(w.out_bias, {1}, "out_bias");
   p.view_t = Transposed(w.in_view), p.sample_t = Transposed(w.in_sample), p.bias = Values(w.in_bias), p.delta_t = Transposed(w.in_delta);
   p.mid_t = Transposed(w.mid_weight), p.mid_b = Values(w.mid_bias), p.out_w = Values(w.out_weight), p.out_b = Values(w.out_bias)[0];
   if (p.colours) {
@@ -756,6 +761,8 @@ torch::Tensor FusedDensity(const DensityWeights& w, const torch::Tensor& tokens_
   if (!FusedDensityHiddenFits(p.hidden)) throw std::invalid_argument("FusedDensity: the MLP's hidden width must be 32 or 64");
   CheckShape(w.qkv_weight, {3 * kDim, kDim}, "qkv_weight");
   CheckShape(w.out_weight, {kDim, kDim}, "out_weight");
+  CheckShape(w.qkv_bias, {3 * kDim}, "qkv_bias");
+  for (const torch::Tensor* t : {&w.out_bias, &w.norm_weight, &w.norm_bias}) CheckShape(*t, {kDim}, "a norm or bias");
   p.qkv_t = Transposed(w.qkv_weight), p.qkv_b = Values(w.qkv_bias), p.out_t = Transposed(w.out_weight), p.out_b = Values(w.out_bias);
   p.norm_w = Values(w.norm_weight), p.norm_b = Values(w.norm_bias), p.eps = static_cast<float>(w.norm_eps);
   const size_t layers = w.mlp_weights.size();

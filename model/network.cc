@@ -249,11 +249,28 @@ torch::Tensor NetworkImpl::FuseViews(const ViewStatistics& st, const SourceViews
   return fused * st.seen.to(fused.dtype());
 }
 
+namespace {
+
+// Whether autograd records an operation on these inputs or on these modules' parameters: where it
+// does not (inference, or a fine-tune that trains other parts), the fused kernels may stand in.
+bool RecordsGradient(std::initializer_list<torch::Tensor> inputs, std::initializer_list<std::shared_ptr<torch::nn::Module>> modules) {
+  if (!torch::GradMode::is_enabled()) return false;
+  for (const torch::Tensor& t : inputs)
+    if (t.defined() && t.requires_grad()) return true;
+  for (const auto& module : modules)
+    for (const torch::Tensor& p : module->parameters())
+      if (p.requires_grad()) return true;
+  return false;
+}
+
+}  // namespace
+
 bool NetworkImpl::FusedFusionApplies(const ViewStatistics& st) const {
-  const int64_t tokens = st.v + 1;
-  return FusedKernelsEnabled() && !torch::GradMode::is_enabled() && !at::autocast::is_cpu_enabled() && config.fusion == "vit" &&
+  return FusedKernelsEnabled() &&
+         !RecordsGradient({st.f_rows, st.mean_var, st.colour_rows, st.colour_stats, class_token}, {fusion_in.ptr(), fusion_layers.ptr()}) &&
+         !at::autocast::is_cpu_enabled() && config.fusion == "vit" &&
          config.use_class_token && config.fusion_dim == kFusedFusionDim && !fusion_layers->is_empty() && st.f_rows.scalar_type() == torch::kFloat &&
-         st.f_rows.device().is_cpu() && st.v <= 15 && config.fusion_heads * tokens * tokens <= 2048;
+         st.f_rows.device().is_cpu() && st.v <= 15;
 }
 
 FusionWeights NetworkImpl::FusionWeightsForKernel() const {
@@ -280,12 +297,14 @@ FusionWeights NetworkImpl::FusionWeightsForKernel() const {
 }
 
 bool NetworkImpl::FusedDensityApplies(const torch::Tensor& tokens) const {
-  return FusedKernelsEnabled() && !torch::GradMode::is_enabled() && !at::autocast::is_cpu_enabled() && config.fusion_dim == kFusedFusionDim &&
+  return FusedKernelsEnabled() && !RecordsGradient({tokens}, {ray_attention.ptr(), ray_norm.ptr(), density_mlp.ptr()}) &&
+         !at::autocast::is_cpu_enabled() && config.fusion_dim == kFusedFusionDim &&
          FusedDensityHiddenFits(config.density_hidden) && tokens.scalar_type() == torch::kFloat && tokens.device().is_cpu();
 }
 
 bool NetworkImpl::FusedColourApplies(const ViewStatistics& st) const {
-  return FusedKernelsEnabled() && !torch::GradMode::is_enabled() && !at::autocast::is_cpu_enabled() && FusedColourHiddenFits(config.color_hidden) &&
+  return FusedKernelsEnabled() && !RecordsGradient({st.f_rows, st.mean_var, st.colour_rows, st.colour_stats, st.colours}, {color_in.ptr(), color_mlp.ptr()}) &&
+         !at::autocast::is_cpu_enabled() && FusedColourHiddenFits(config.color_hidden) &&
          st.f_rows.scalar_type() == torch::kFloat && st.f_rows.device().is_cpu() && st.v <= 15;
 }
 

@@ -95,7 +95,8 @@ struct NetworkImpl : torch::nn::Module {
   ViewStatistics Statistics(const SourceViews& sources, const Projection& projection);
   torch::Tensor FuseViews(const ViewStatistics& st, const SourceViews& sources, const torch::Tensor& points,
                           const torch::Tensor& directions);
-  // Whether FuseViews and Density run in the fused kernels (model/fused_kernels.h) for these inputs.
+  // Whether FuseViews, Density and BlendColours run in the fused kernels (model/fused_kernels.h)
+  // for these inputs.
   bool FusedFusionApplies(const ViewStatistics& st) const;
   bool FusedDensityApplies(const torch::Tensor& tokens) const;
   bool FusedColourApplies(const ViewStatistics& st) const;

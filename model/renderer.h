@@ -67,8 +67,9 @@ struct RenderOptions {
   // The network's matrix products in bf16 (model/precision.h; inference only, where the CPU has
   // AVX-512 BF16, else float); compositing stays in float.
   bool bf16 = false;
-  // The view fusion in its fused CPU kernel (model/fused_kernels.h) where it applies: inference in
-  // float; the same result to float rounding. false: LibTorch's operations.
+  // The view fusion, colour head and density in fused CPU kernels (model/fused_kernels.h) where
+  // they apply (float, the part's weights and inputs recording no gradient): the same result to
+  // float rounding. false: LibTorch's operations throughout.
   bool fused_kernels = true;
   // [3]: the colour a ray's remaining transmittance takes (rgb + (1 - opacity) * background), as
   // NeRF renders its white-background synthetic scenes; undefined: black (nothing added).

@@ -217,6 +217,21 @@ void Measure(Network& network, const ProtocolScene& scene, int threads, Point* p
   std::fflush(stdout);
 }
 
+}  // namespace
+
+bool ParetoDominated(const std::vector<std::pair<double, double>>& points, size_t i) {
+  constexpr double kSamePsnr = 1e-3;
+  const auto [seconds, psnr] = points.at(i);
+  for (size_t j = 0; j < points.size(); ++j) {
+    const auto [other_seconds, other_psnr] = points[j];
+    if (j != i && other_seconds <= seconds && other_psnr >= psnr - kSamePsnr && (other_seconds < seconds || other_psnr > psnr + kSamePsnr))
+      return true;
+  }
+  return false;
+}
+
+namespace {
+
 // bench.csv (with the speed-up and PSNR change against the first point and the Pareto flag),
 // profile.csv and bench.png into `out`.
 void WriteResults(const std::vector<Point>& points, const ProtocolScene& scene, const fs::path& out) {
@@ -226,11 +241,11 @@ void WriteResults(const std::vector<Point>& points, const ProtocolScene& scene, 
   csv << "config,psnr,ssim,seconds_per_view,rays_per_second,samples_per_ray,peak_memory_mb,speedup,psnr_change,pareto,cpu_steal,matmul_gflops,seconds_per_view_at_100_gflops\n";
   profile << "config,part,seconds_per_view\n";
   PlotSeries all{"configurations", {}, {}, true}, front{"Pareto front", {}, {}, false};
-  std::vector<std::pair<double, double>> front_points;
-  for (const Point& p : points) {
-    bool dominated = false;
-    for (const Point& q : points)
-      if (&q != &p && q.seconds <= p.seconds && q.psnr >= p.psnr && (q.seconds < p.seconds || q.psnr > p.psnr)) dominated = true;
+  std::vector<std::pair<double, double>> front_points, seconds_psnr;
+  for (const Point& p : points) seconds_psnr.emplace_back(p.seconds, p.psnr);
+  for (size_t i = 0; i < points.size(); ++i) {
+    const Point& p = points[i];
+    const bool dominated = ParetoDominated(seconds_psnr, i);
     csv << '"' << p.label << "\"," << p.psnr << "," << p.ssim << "," << p.seconds << "," << rays / p.seconds << "," << p.samples << ","
         << p.peak_mb << "," << base.seconds / p.seconds << "," << p.psnr - base.psnr << "," << (dominated ? 0 : 1) << ",";
     if (p.steal >= 0) csv << p.steal;

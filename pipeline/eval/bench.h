@@ -2,6 +2,7 @@
 // `sparsenvs bench`: speed against error. Every configuration runs the evaluation protocol's first
 // N test views in one process, timed side by side with the baseline, and the table reports ratios.
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "pipeline/eval/protocol.h"
@@ -31,6 +32,11 @@ struct CpuTimes {
 CpuTimes ParseCpuLine(const std::string& line);  // "cpu  u n s i w q sq st g gn"; zeros when malformed
 CpuTimes ReadCpuTimes();                         // from /proc/stat; zeros where unreadable
 double StealShare(const CpuTimes& before, const CpuTimes& after);  // -1 when unknown
+
+// Whether configuration i of (seconds per view, PSNR) points is dominated: another is no slower and
+// no worse, and faster or better. PSNRs within 1e-3 dB count as equal (a render that differs only
+// by float rounding is no better), so of two such configurations the slower one is dominated.
+bool ParetoDominated(const std::vector<std::pair<double, double>>& seconds_psnr, size_t i);
 
 // The keys a --sweep or --config may set, one per line with its range and meaning (for --help).
 std::string BenchKeysHelp();

@@ -109,6 +109,7 @@ TEST(FusedKernelsTest, TokensAndColoursMatchLibTorchInDoubleForEveryLayerCountAn
         const double torch_error = (torch_float.fused - expected).abs().max().item<double>() / scale;
         // Float rounding through up to 3 layers of these perturbed weights: LibTorch's own float
         // path is 4e-6 to 1e-5 of the tokens' range from double here, and so is the kernel.
+        EXPECT_FALSE(torch::equal(kernel.fused, torch_float.fused)) << "the fusion kernel did not run";
         EXPECT_LT(kernel_error, 3e-5);
         EXPECT_LT(kernel_error, 2 * torch_error + 1e-6);
         EXPECT_TRUE(torch::all(kernel.fused.index({count == 0}) == 0).item<bool>()) << "a sample no view sees gets a token";
@@ -191,6 +192,7 @@ TEST(FusedKernelsTest, DensityMatchesLibTorchInDoubleForEverySampleCount) {
         }
         torch_float = single.network->Density(t.tokens, t.count, t.position);
         ASSERT_TRUE(fixtures::AllFinite(kernel));
+        EXPECT_FALSE(torch::equal(kernel, torch_float)) << "the density kernel did not run";
         const double scale = reference.abs().max().item<double>();
         ASSERT_GT(scale, 0.1);
         const double kernel_error = (kernel - reference).abs().max().item<double>() / scale;
@@ -250,6 +252,52 @@ TEST(FusedKernelsTest, ARenderIsAsCloseToDoubleAsLibTorchsAndTrainingNeverUsesTh
   const torch::Tensor grad = f.network->fusion_in->weight.grad();
   ASSERT_TRUE(grad.defined());
   EXPECT_GT(grad.abs().sum().item<double>(), 0);
+}
+
+TEST(FusedKernelsTest, AFineTuneOfTheColourHeadRunsTheFrozenPartsInTheKernels) {
+  fixtures::Fixture f = Build(3, torch::kFloat32, 1.0, KernelConfig(2, true));
+  fixtures::Fixture unused = Build(1, torch::kFloat32, 1.0, KernelConfig(2, true));
+  Perturb(&f, &unused, 0.05);
+  // As `finetune --learn color_in,color_mlp` leaves the network: only the colour head learns.
+  std::vector<torch::Tensor> learnt;
+  for (const auto& item : f.network->named_parameters()) {
+    const bool colour_head = item.key().rfind("color_", 0) == 0;
+    item.value().set_requires_grad(colour_head);
+    if (colour_head) learnt.push_back(item.value());
+  }
+  {
+    torch::NoGradGuard no_grad;
+    const SourceViews& s = f.sources;
+    f.sources = f.network->Encode(s.images, s.intrinsics, s.rotation, s.translation);
+  }
+  const RayBatch rays = fixtures::TargetRays(64, 1, torch::kFloat32);
+  RenderOptions options;
+  options.coarse_samples = 16, options.fine_samples = 16;
+  auto step = [&](bool fused, torch::Tensor* rgb) {
+    options.fused_kernels = fused;
+    const RenderOutput out = RenderRays(f.network, f.sources, rays, options);
+    *rgb = out.fine.rgb.detach();
+    return torch::autograd::grad({RenderLoss(out, torch::full_like(out.fine.rgb, 0.5))}, learnt);
+  };
+  torch::Tensor rgb_kernel, rgb_plain;
+  const auto grad_kernel = step(true, &rgb_kernel), grad_plain = step(false, &rgb_plain);
+  // The frozen fusion ran in its kernel with gradients recorded for the colour head.
+  const Samples samples = RaySamples(32, 8, torch::kFloat32);
+  torch::Tensor tokens[2];
+  for (bool fused : {false, true}) {
+    const FusedKernelScope scope(fused);
+    tokens[fused] = f.network->FuseSamples(f.sources, samples.points, samples.directions).fused;
+  }
+  EXPECT_FALSE(torch::equal(tokens[0], tokens[1])) << "the fusion kernel did not run";
+  EXPECT_LT((tokens[0] - tokens[1]).abs().max().item<double>(), 1e-4 * tokens[0].abs().max().item<double>());
+  // The fusion and the density ran in the kernels (float rounding apart from LibTorch's), the
+  // colour head in LibTorch with its gradient.
+  EXPECT_FALSE(torch::equal(rgb_kernel, rgb_plain)) << "the kernels did not run";
+  EXPECT_LT((rgb_kernel - rgb_plain).abs().max().item<double>(), 1e-4);
+  double scale = 0;
+  for (const torch::Tensor& g : grad_plain) scale = std::max(scale, g.abs().max().item<double>());
+  ASSERT_GT(scale, 0);
+  for (size_t i = 0; i < learnt.size(); ++i) EXPECT_LT((grad_kernel[i] - grad_plain[i]).abs().max().item<double>(), 1e-3 * scale);
 }
 
 TEST(FusedKernelsTest, RefusesWhatItCannotTake) {

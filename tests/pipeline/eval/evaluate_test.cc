@@ -476,5 +476,19 @@ TEST(SurfaceSamplingTest, IntervalsAndGuidedRendersReproduceThePlainRenders) {
   CheckSampleCounts(16, 0);
 }
 
+TEST(BenchTest, TheParetoFrontLeavesOutWhatIsSlowerForNoBetterAScore) {
+  // (seconds per view, PSNR): the third only repeats the second's score, 1e-7 dB higher, slower.
+  const std::vector<std::pair<double, double>> points = {{38.9, 23.3585}, {6.5, 23.4302}, {22.4, 23.4302001}, {5.5, 23.2351}, {10.0, 23.3585}};
+  EXPECT_TRUE(ParetoDominated(points, 0));   // slower and worse than the second
+  EXPECT_FALSE(ParetoDominated(points, 1));
+  EXPECT_TRUE(ParetoDominated(points, 2));   // the same score as the second, 3.4 times the time
+  EXPECT_FALSE(ParetoDominated(points, 3));  // the fastest
+  EXPECT_TRUE(ParetoDominated(points, 4));
+  // Two configurations alike in both: neither leaves the front.
+  EXPECT_FALSE(ParetoDominated({{5, 20}, {5, 20}}, 0));
+  // A real gain at the same time does count.
+  EXPECT_TRUE(ParetoDominated({{5, 20}, {5, 20.01}}, 0));
+}
+
 }  // namespace
 }  // namespace sparsenvs
