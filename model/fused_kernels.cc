@@ -408,6 +408,19 @@ SPARSENVS_INLINE void Relu(float* y, int64_t n) {
   }
 }
 
+// x . w over n values, n a multiple of 16: an MLP's one-output last layer.
+SPARSENVS_INLINE float Dot(const float* x, const float* w, int64_t n) {
+  V16 acc{};
+  for (int64_t c = 0; c < n; c += 16) acc += Load(x + c) * Load(w + c);
+  return Sum(acc);
+}
+
+// y[r, 0:hidden] = relu(x[r] . wt + b), for the widths the kernels take (32 or 64).
+SPARSENVS_INLINE void HiddenLayer(const float* x, int64_t rows, int64_t in, const float* wt, const float* bias, int64_t hidden, float* y) {
+  ProductOfWidth(hidden, x, rows, in, in, wt, bias, y, false);
+  Relu(y, rows * hidden);
+}
+
 // The colour head's weights laid out for Product.
 struct PackedColour {
   int64_t d = 0, views = 0, hidden = 0;
@@ -461,13 +474,8 @@ SPARSENVS_INLINE void ColourBlock(const PackedColour& w, const ColourPointers& p
   for (int64_t r = 0; r < rows; ++r)
     for (int64_t c = 0; c < h; c += 16) Store(s.hidden + r * h + c, Load(s.hidden + r * h + c) + Load(s.per_sample + (r / v) * h + c));
   Relu(s.hidden, rows * h);
-  ProductOfWidth(h, s.hidden, rows, h, h, w.mid_t.data(), w.mid_b.data(), s.hidden2, false);
-  Relu(s.hidden2, rows * h);
-  for (int64_t r = 0; r < rows; ++r) {
-    V16 acc{};
-    for (int64_t c = 0; c < h; c += 16) acc += Load(s.hidden2 + r * h + c) * Load(w.out_w.data() + c);
-    s.logits[r] = Sum(acc) + w.out_b;
-  }
+  HiddenLayer(s.hidden, rows, h, w.mid_t.data(), w.mid_b.data(), h, s.hidden2);
+  for (int64_t r = 0; r < rows; ++r) s.logits[r] = Dot(s.hidden2 + r * h, w.out_w.data(), h) + w.out_b;
   // The softmax over the views that see the sample: shifted by their largest logit, exponentiated
   // 16 at a time, the others left out.
   for (int64_t m = 0; m < count; ++m) {
@@ -512,7 +520,9 @@ struct PackedDensity {
 // Per-thread work space for one ray of n samples (np: n rounded up to 16).
 struct RayScratch {
   std::vector<float> qkv, attended, y, h1, h2, qt, scores, ot, top, total;
+  std::vector<char> valid;  // [n]: the samples the ray's attention reads
   void Fit(int64_t n, int64_t np, int64_t hidden) {
+    if (static_cast<int64_t>(valid.size()) < n) valid.resize(n);
     auto fit = [](std::vector<float>& v, int64_t size) {
       if (static_cast<int64_t>(v.size()) < size) v.resize(size);
     };
@@ -520,16 +530,6 @@ struct RayScratch {
     fit(qt, kDim * np), fit(scores, n * np), fit(ot, kDim * np), fit(top, np), fit(total, np);
   }
 };
-
-// y[r, 0:hidden] = relu(x[r] . wt + b), for the widths FusedDensityHiddenFits names.
-SPARSENVS_INLINE void HiddenLayer(const float* x, int64_t rows, int64_t in, const float* wt, const float* bias, int64_t hidden, float* y) {
-  if (hidden == 64) Product<64>(x, rows, in, in, wt, 64, bias, y, 64, false);
-  else Product<32>(x, rows, in, in, wt, 32, bias, y, 32, false);
-  for (int64_t i = 0; i < rows * hidden; i += 16) {
-    const V16 v = Load(y + i);
-    Store(y + i, v < 0.0f ? V16{} : v);
-  }
-}
 
 // Attention of a ray's n tokens over its valid ones, every head, vectorised over the queries: for
 // head h, S[j][i] = q_i . k_j / sqrt(dh) for 16 queries i at a time, its softmax over j, and the
@@ -577,13 +577,7 @@ SPARSENVS_INLINE void DensityRay(const PackedDensity& w, const float* x, const b
   s.Fit(n, np, hidden);
   bool any = false;
   for (int64_t j = 0; j < n; ++j) any = any || seen[j];
-  std::vector<char> valid_store;
-  bool local_valid[256];
-  bool* valid = local_valid;
-  if (n > 256) {
-    valid_store.resize(n);
-    valid = reinterpret_cast<bool*>(valid_store.data());
-  }
+  bool* valid = reinterpret_cast<bool*>(s.valid.data());
   for (int64_t j = 0; j < n; ++j) valid[j] = !any || seen[j];  // a ray no view sees attends to all (zeroed below)
   Product<3 * kDim>(x, n, kDim, kDim, w.qkv_t.data(), 3 * kDim, w.qkv_b.data(), s.qkv.data(), 3 * kDim, false);
   AttendAlongRay(s.qkv.data(), n, valid, w.heads, s.attended.data(), s);
@@ -600,9 +594,7 @@ SPARSENVS_INLINE void DensityRay(const PackedDensity& w, const float* x, const b
   const float* last = w.mlp_t[layers - 1].data();
   const float last_bias = w.mlp_b[layers - 1][0];
   for (int64_t i = 0; i < n; ++i) {
-    V16 acc{};
-    for (int64_t c = 0; c < hidden; c += 16) acc += Load(a + i * hidden + c) * Load(last + c);
-    const float o = Sum(acc) + last_bias;
+    const float o = Dot(a + i * hidden, last, hidden) + last_bias;
     // softplus as torch computes it (beta 1, linear above 20)
     sigma[i] = seen[i] ? (o > 20.0f ? o : std::log1p(std::exp(o))) : 0.0f;
   }

@@ -251,26 +251,28 @@ torch::Tensor NetworkImpl::FuseViews(const ViewStatistics& st, const SourceViews
 
 namespace {
 
-// Whether autograd records an operation on these inputs or on these modules' parameters: where it
-// does not (inference, or a fine-tune that trains other parts), the fused kernels may stand in.
-bool RecordsGradient(std::initializer_list<torch::Tensor> inputs, std::initializer_list<std::shared_ptr<torch::nn::Module>> modules) {
-  if (!torch::GradMode::is_enabled()) return false;
+// Whether a fused kernel may stand in for a part of the network: the kernels are switched on for
+// this thread (FusedKernelScope), no autocast, the inputs (the first one) float on the CPU, and
+// autograd records nothing on the inputs or on the part's parameters (inference, or a fine-tune
+// that trains other parts).
+bool KernelMayRun(std::initializer_list<torch::Tensor> inputs, std::initializer_list<std::shared_ptr<torch::nn::Module>> modules) {
+  if (!FusedKernelsEnabled() || at::autocast::is_cpu_enabled()) return false;
+  const torch::Tensor& first = *inputs.begin();
+  if (first.scalar_type() != torch::kFloat || !first.device().is_cpu()) return false;
+  if (!torch::GradMode::is_enabled()) return true;
   for (const torch::Tensor& t : inputs)
-    if (t.defined() && t.requires_grad()) return true;
+    if (t.defined() && t.requires_grad()) return false;
   for (const auto& module : modules)
     for (const torch::Tensor& p : module->parameters())
-      if (p.requires_grad()) return true;
-  return false;
+      if (p.requires_grad()) return false;
+  return true;
 }
 
 }  // namespace
 
 bool NetworkImpl::FusedFusionApplies(const ViewStatistics& st) const {
-  return FusedKernelsEnabled() &&
-         !RecordsGradient({st.f_rows, st.mean_var, st.colour_rows, st.colour_stats, class_token}, {fusion_in.ptr(), fusion_layers.ptr()}) &&
-         !at::autocast::is_cpu_enabled() && config.fusion == "vit" &&
-         config.use_class_token && config.fusion_dim == kFusedFusionDim && !fusion_layers->is_empty() && st.f_rows.scalar_type() == torch::kFloat &&
-         st.f_rows.device().is_cpu() && st.v <= 15;
+  return config.fusion == "vit" && config.use_class_token && config.fusion_dim == kFusedFusionDim && !fusion_layers->is_empty() && st.v <= 15 &&
+         KernelMayRun({st.f_rows, st.mean_var, st.colour_rows, st.colour_stats, class_token}, {fusion_in.ptr(), fusion_layers.ptr()});
 }
 
 FusionWeights NetworkImpl::FusionWeightsForKernel() const {
@@ -297,15 +299,13 @@ FusionWeights NetworkImpl::FusionWeightsForKernel() const {
 }
 
 bool NetworkImpl::FusedDensityApplies(const torch::Tensor& tokens) const {
-  return FusedKernelsEnabled() && !RecordsGradient({tokens}, {ray_attention.ptr(), ray_norm.ptr(), density_mlp.ptr()}) &&
-         !at::autocast::is_cpu_enabled() && config.fusion_dim == kFusedFusionDim &&
-         FusedDensityHiddenFits(config.density_hidden) && tokens.scalar_type() == torch::kFloat && tokens.device().is_cpu();
+  return config.fusion_dim == kFusedFusionDim && FusedDensityHiddenFits(config.density_hidden) &&
+         KernelMayRun({tokens}, {ray_attention.ptr(), ray_norm.ptr(), density_mlp.ptr()});
 }
 
 bool NetworkImpl::FusedColourApplies(const ViewStatistics& st) const {
-  return FusedKernelsEnabled() && !RecordsGradient({st.f_rows, st.mean_var, st.colour_rows, st.colour_stats, st.colours}, {color_in.ptr(), color_mlp.ptr()}) &&
-         !at::autocast::is_cpu_enabled() && FusedColourHiddenFits(config.color_hidden) &&
-         st.f_rows.scalar_type() == torch::kFloat && st.f_rows.device().is_cpu() && st.v <= 15;
+  return FusedColourHiddenFits(config.color_hidden) && st.v <= 15 &&
+         KernelMayRun({st.f_rows, st.mean_var, st.colour_rows, st.colour_stats, st.colours}, {color_in.ptr(), color_mlp.ptr()});
 }
 
 ColourWeights NetworkImpl::ColourWeightsForKernel() const {

@@ -46,22 +46,25 @@ NetworkConfig KernelConfig(int layers, bool pixel_colours) {
   return c;
 }
 
-// Both networks' weights moved by the same random amounts, so that the layer norms' gains and
-// biases and the class token are not their initial 1, 0 and ~0.
-void Perturb(fixtures::Fixture* a, fixtures::Fixture* b, double amount = 0.3) {
+// A network's weights (and its twin's, when given, by the same random amounts) moved, so that the
+// layer norms' gains and biases and the class token are not their initial 1, 0 and ~0.
+void Perturb(fixtures::Fixture* a, fixtures::Fixture* b = nullptr, double amount = 0.3) {
   torch::NoGradGuard no_grad;
-  const auto pa = a->network->named_parameters(), pb = b->network->named_parameters();
   int64_t seed = 100;
-  for (const auto& item : pa) {
+  for (const auto& item : a->network->named_parameters()) {
     torch::manual_seed(seed++);
     const torch::Tensor noise = amount * torch::randn(item.value().sizes());
-    item.value().add_(noise.to(item.value().dtype()));
-    pb[item.key()].add_(noise.to(pb[item.key()].dtype()));
+    for (fixtures::Fixture* f : {a, b})
+      if (f) {
+        torch::Tensor p = f->network->named_parameters()[item.key()];
+        p.add_(noise.to(p.dtype()));
+      }
   }
-  for (fixtures::Fixture* f : {a, b}) {
-    const SourceViews& s = f->sources;
-    f->sources = f->network->Encode(s.images, s.intrinsics, s.rotation, s.translation);
-  }
+  for (fixtures::Fixture* f : {a, b})
+    if (f) {
+      const SourceViews& s = f->sources;
+      f->sources = f->network->Encode(s.images, s.intrinsics, s.rotation, s.translation);
+    }
 }
 
 struct Samples {
@@ -126,8 +129,7 @@ TEST(FusedKernelsTest, TokensAndColoursMatchLibTorchInDoubleForEveryLayerCountAn
 
 TEST(FusedKernelsTest, EveryInstructionSetGivesTheSameTokensAndColours) {
   fixtures::Fixture f = Build(3, torch::kFloat32, 1.0, KernelConfig(2, true));
-  fixtures::Fixture unused = Build(1, torch::kFloat32, 1.0, KernelConfig(2, true));
-  Perturb(&f, &unused);
+  Perturb(&f);
   torch::manual_seed(3);
   const int64_t m = 1000, v = 3, d = f.network->config.feature_dim;  // not a multiple of the 16-sample block
   FusionInputs in;
@@ -206,8 +208,7 @@ TEST(FusedKernelsTest, DensityMatchesLibTorchInDoubleForEverySampleCount) {
 
 TEST(FusedKernelsTest, EveryInstructionSetGivesTheSameDensity) {
   fixtures::Fixture f = Build(3, torch::kFloat32, 1.0, KernelConfig(1, false));
-  fixtures::Fixture unused = Build(1, torch::kFloat32, 1.0, KernelConfig(1, false));
-  Perturb(&f, &unused);
+  Perturb(&f);
   const RayTokens t = RandomRayTokens(33, 40, 3);
   const DensityWeights w = f.network->DensityWeightsForKernel();
   const torch::Tensor best = FusedDensity(w, t.tokens, t.count > 0);
@@ -256,8 +257,7 @@ TEST(FusedKernelsTest, ARenderIsAsCloseToDoubleAsLibTorchsAndTrainingNeverUsesTh
 
 TEST(FusedKernelsTest, AFineTuneOfTheColourHeadRunsTheFrozenPartsInTheKernels) {
   fixtures::Fixture f = Build(3, torch::kFloat32, 1.0, KernelConfig(2, true));
-  fixtures::Fixture unused = Build(1, torch::kFloat32, 1.0, KernelConfig(2, true));
-  Perturb(&f, &unused, 0.05);
+  Perturb(&f, nullptr, 0.05);
   // As `finetune --learn color_in,color_mlp` leaves the network: only the colour head learns.
   std::vector<torch::Tensor> learnt;
   for (const auto& item : f.network->named_parameters()) {
