@@ -5,12 +5,12 @@
 # assemblies at 400x400 for the other steps) with every training photo scene `prepare` accepts
 # (runs/photo_scenes/training.txt) beside the real scenes of ../shared/data/train, for the first
 # STEPS steps of that schedule (2000 unless set), at the share SHARE of the steps (the real scenes
-# together). Usage: SHARE=0.71 bash TRAIN_COMMAND.sh. The run's checkpoint stays in
+# together). Usage: SHARE=0.95 [STEPS=6000] bash TRAIN_COMMAND.sh. The run's checkpoint stays in
 # runs/photo_share/share_<SHARE>/ (not committed); its log and curve are copied beside this command
 # when it ends. Rerunning it resumes where the checkpoint stopped.
 set -euo pipefail
 cd "$(dirname "$0")/../../../.."
-share=${SHARE:?set SHARE, the real scenes share of the steps}
+share=${SHARE:?set SHARE, the share of the steps for the real scenes}
 run=runs/photo_share/share_$share
 OUT=$run REAL=runs/real_scenes_share SHARE=$share STEPS=${STEPS:-2000} \
   bash examples/weights/experiments/photo_scenes/TRAIN_COMMAND.sh
