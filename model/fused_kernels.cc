@@ -18,7 +18,7 @@ namespace {
 constexpr int64_t kDim = kFusedFusionDim;
 constexpr int64_t kFfn = 2 * kDim;        // TransformerLayer's feed-forward width in the network
 constexpr int64_t kBlockSamples = 16;     // samples taken through the layers together
-constexpr int64_t kMaxViews = 15;         // tokens per sample: class token + views
+constexpr int64_t kMaxViews = kFusedMaxViews;  // tokens per sample: class token + views
 constexpr int64_t kMaxTokens = kMaxViews + 1;
 
 // 16 floats; loads and stores of it need no alignment.

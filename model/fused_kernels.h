@@ -15,6 +15,8 @@ namespace sparsenvs {
 // The fused token width the kernel is written for (NetworkConfig::fusion_dim of every shipped
 // checkpoint); other widths run on LibTorch.
 inline constexpr int64_t kFusedFusionDim = 32;
+// The most source views the kernels take; a sample with more runs on LibTorch.
+inline constexpr int64_t kFusedMaxViews = 15;
 
 // Instruction sets the kernel is compiled for. The best one this CPU runs is used; tests run each.
 enum class FusionIsa { kBaseline, kAvx2, kAvx512 };

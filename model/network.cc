@@ -271,7 +271,7 @@ bool KernelMayRun(std::initializer_list<torch::Tensor> inputs, std::initializer_
 }  // namespace
 
 bool NetworkImpl::FusedFusionApplies(const ViewStatistics& st) const {
-  return config.fusion == "vit" && config.use_class_token && config.fusion_dim == kFusedFusionDim && !fusion_layers->is_empty() && st.v <= 15 &&
+  return config.fusion == "vit" && config.use_class_token && config.fusion_dim == kFusedFusionDim && !fusion_layers->is_empty() && st.v <= kFusedMaxViews &&
          KernelMayRun({st.f_rows, st.mean_var, st.colour_rows, st.colour_stats, class_token}, {fusion_in.ptr(), fusion_layers.ptr()});
 }
 
@@ -304,7 +304,7 @@ bool NetworkImpl::FusedDensityApplies(const torch::Tensor& tokens) const {
 }
 
 bool NetworkImpl::FusedColourApplies(const ViewStatistics& st) const {
-  return FusedColourHiddenFits(config.color_hidden) && st.v <= 15 &&
+  return FusedColourHiddenFits(config.color_hidden) && st.v <= kFusedMaxViews &&
          KernelMayRun({st.f_rows, st.mean_var, st.colour_rows, st.colour_stats, st.colours}, {color_in.ptr(), color_mlp.ptr()});
 }
 
