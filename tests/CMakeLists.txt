@@ -130,7 +130,8 @@ sparsenvs_tests(train_tests RUNS_BINARY LIBS sparsenvs_train sparsenvs_eval spar
 
 sparsenvs_tests(eval_tests LIBS sparsenvs_eval TESTS
   pipeline/eval/evaluate_test.cc unit,fast
-  pipeline/eval/model_info_test.cc unit,fast)
+  pipeline/eval/model_info_test.cc unit,fast
+  pipeline/eval/protocol_data_test.cc data)
 
 sparsenvs_tests(nvs_tests LIBS sparsenvs_nvs TESTS
   pipeline/nvs/camera_path_test.cc unit,fast

@@ -248,6 +248,9 @@ int TrainCommand(const std::vector<std::string>& args) {
                 "with --surface-samples: train the coarse-to-fine pass too, the surface intervals from its fine pass (one loss)")
             .Value("pool-factor-max", &o->pool_factor_max,
                 "sources among the k·V nearest views, k drawn from 2..this per step (wider baselines; 2: always the 2·V nearest)")
+            .Value("spread", &o->spread,
+                "share of the steps whose 2-3 sources are spread over the whole capture, as a user's photos are, instead of among "
+                "the target's nearest (the sparse-input protocol's regime)")
             .Switch("lazy-images", &o->lazy_images,
                 "decode each training image when a step uses it instead of holding all in memory (for large --scene sets)")
             .Value("log-every", &o->log_every, "steps per log row")
@@ -438,7 +441,10 @@ void BindEval(po::options_description& d, EvalOptions* o) {
   Flags(d)
       .Required("scene", &o->scene, "scene folder")
       .Optional("out", &o->out, "output folder (default eval/<protocol>_<scene>)")
-      .Value("max-views", &o->max_views, "render only the first N test views (0: all, the protocol)");
+      .Value("max-views", &o->max_views, "render only the first N test views (0: all, the protocol)")
+      .Value("protocol", &o->sources,
+             "each test view's sources: nearest3 (its own 3 nearest views), sparse3 or sparse2 (the same 3 or 2 for every view, "
+             "spread over the capture: the sparse-input protocol)");
   AddCheckpoint(d, &o->checkpoint);
   AddSamples(d, &o->coarse_samples, &o->fine_samples);
   AddSurfaceSampling(d, &o->surface_samples, &o->surface_context, &o->surface_scale);
@@ -453,7 +459,8 @@ void PrintEval(const EvalSummary& s) {
 
 constexpr char kEvalLlffSummary[] =
     "Evaluate on an LLFF scene per the protocol of docs/design.md §5: images_8, test views index % 8 == 0, sources the 3 nearest remaining "
-    "views by camera-centre distance. Writes per-view PNGs, metrics.json and per_view.csv.";
+    "views by camera-centre distance; with --protocol sparse3 / sparse2 the same sources for every test view, those of the remaining "
+    "views at round(linspace(0, n-1, 3 or 2)). Writes per-view PNGs, metrics.json (with the sources) and per_view.csv.";
 int EvalLlffCommand(const std::vector<std::string>& args) {
   return RunCommand<EvalOptions>(
       "eval-llff", kEvalLlffSummary, args, [](po::options_description& d, EvalOptions* o) { o->protocol = "llff", BindEval(d, o); },
@@ -462,7 +469,8 @@ int EvalLlffCommand(const std::vector<std::string>& args) {
 
 constexpr char kEvalBlenderSummary[] =
     "Evaluate on a Blender scene per the protocol of docs/design.md §5: 400 x 400 on white, the test views of transforms_test.json, sources "
-    "the 3 train views nearest in viewing direction. Writes per-view PNGs, metrics.json and per_view.csv.";
+    "the 3 train views nearest in viewing direction; with --protocol sparse3 / sparse2 the same sources for every test view, the first 3 or "
+    "2 of DietNeRF's fixed frames (train r_26, r_86, r_2). Writes per-view PNGs, metrics.json (with the sources) and per_view.csv.";
 int EvalBlenderCommand(const std::vector<std::string>& args) {
   return RunCommand<EvalOptions>(
       "eval-blender", kEvalBlenderSummary, args, [](po::options_description& d, EvalOptions* o) { o->protocol = "blender", BindEval(d, o); },

@@ -38,6 +38,7 @@ const Key kKeys[] = {
     {"coarse", ">= 2: coarse samples per ray", [](double v, ProtocolConfig* c) { return v >= 2 && (c->render.coarse_samples = static_cast<int>(v), true); }},
     {"fine", ">= 0: fine samples per ray", [](double v, ProtocolConfig* c) { return v >= 0 && (c->render.fine_samples = static_cast<int>(v), true); }},
     {"views", ">= 1: source views", [](double v, ProtocolConfig* c) { return v >= 1 && (c->source_views = static_cast<int>(v), true); }},
+    {"fixed", "0/1: the same `views` sources for every target, spread over the capture (the sparse-input protocol: views=3 sparse3, views=2 sparse2) instead of each target's nearest", [](double v, ProtocolConfig* c) { return IsSwitch(v) && (c->fixed_sources = v == 1, true); }},
     {"feature_scale", "(0, 4]: sources encoded at this multiple of their size", [](double v, ProtocolConfig* c) { return v > 0 && v <= 4 && (c->feature_scale = v, true); }},
     {"render_scale", "(0, 1]: rays at this fraction of the view's size, upsampled", [](double v, ProtocolConfig* c) { return v > 0 && v <= 1 && (c->render_scale = v, true); }},
     {"skip_unseen", "0/1: only samples some source sees are fused", [](double v, ProtocolConfig* c) { return IsSwitch(v) && (c->render.skip_unseen = v == 1, true); }},
@@ -203,7 +204,7 @@ void Measure(Network& network, const ProtocolScene& scene, int threads, Point* p
   PeakMemorySampler memory;
   const CpuTimes cpu_before = ReadCpuTimes();
   for (int t : scene.test) {
-    const ViewResult r = RenderTarget(network, scene.data, t, scene.SourcesFor(t, p->config.source_views), p->config, &cache, &p->profile);
+    const ViewResult r = RenderTarget(network, scene.data, t, scene.Sources(t, p->config), p->config, &cache, &p->profile);
     p->psnr += r.psnr / scene.test.size();
     p->ssim += r.ssim / scene.test.size();
     p->seconds += r.seconds / scene.test.size();
@@ -280,6 +281,8 @@ std::string Bench(const BenchOptions& o) {
   baseline.render.inverse_depth = scene.llff;
   baseline.threads = at::get_num_threads();
   std::vector<Point> points = Points(o, baseline);
+  for (const Point& p : points)  // a scene too small for a point's fixed sources fails before any is measured
+    if (p.config.fixed_sources) scene.FixedSources(p.config.source_views);
   {
     // Warm-up: the first render of a process pays for page faults and allocator growth.
     FeatureCache cache;

@@ -22,6 +22,7 @@ using nlohmann::json;
 void EvalOptions::Check() const {
   if (scene.empty()) throw Error("missing --scene");
   if (protocol != "llff" && protocol != "blender") throw Error(Msg() << "unknown protocol '" << protocol << "'");
+  ParseSourceProtocol(sources);
   if (checkpoint.empty()) throw Error("missing --checkpoint");
   if (max_views < 0 || chunk_rays < 1) throw Error("--max-views must be >= 0 and --chunk-rays >= 1");
   if (!(render_scale > 0 && render_scale <= 1)) throw Error("--render-scale must be in (0, 1]");
@@ -38,6 +39,9 @@ ProtocolConfig ConfigOf(const EvalOptions& o, const Checkpoint& checkpoint, bool
   config.render.coarse_samples = o.coarse_samples > 0 ? o.coarse_samples : checkpoint.config.coarse_samples;
   config.render.fine_samples = o.fine_samples >= 0 ? o.fine_samples : checkpoint.config.fine_samples;
   config.render.inverse_depth = llff;
+  const SourceProtocol sources = ParseSourceProtocol(o.sources);
+  config.source_views = sources.count();
+  config.fixed_sources = sources.fixed();
   config.chunk_rays = o.chunk_rays;
   config.render_scale = o.render_scale;
   config.feature_scale = o.feature_scale;
@@ -57,8 +61,10 @@ void SaveViewImages(const fs::path& out, const ViewResult& r) {
 }
 
 json MetricsJson(const EvalOptions& o, const Checkpoint& checkpoint, const TrainingScene& data, const RenderOptions& render,
-                 const EvalSummary& summary, const json& per_view) {
+                 const std::vector<std::string>& fixed_sources, const EvalSummary& summary, const json& per_view) {
   return {{"protocol", o.protocol},
+          {"source_protocol", o.sources},
+          {"fixed_sources", fixed_sources},
           {"scene", o.scene},
           {"checkpoint", o.checkpoint},
           {"checkpoint_step", checkpoint.meta.value("step", 0)},
@@ -92,10 +98,14 @@ EvalSummary Evaluate(const EvalOptions& o) {
   const TrainingScene& data = protocol.data;
   std::vector<int>& test = protocol.test;
   if (o.max_views > 0 && static_cast<int>(test.size()) > o.max_views) test.resize(o.max_views);
-  const fs::path out = o.out.empty() ? fs::path("eval") / (o.protocol + "_" + data.name) : fs::path(o.out);
-  fs::create_directories(out / "views");
-
   const ProtocolConfig config = ConfigOf(o, checkpoint, protocol.llff);
+  // The fixed sources are chosen (or refused) before anything is written.
+  std::vector<std::string> fixed_sources;
+  if (config.fixed_sources)
+    for (int i : protocol.FixedSources(config.source_views)) fixed_sources.push_back(data.views[i].name);
+  const std::string suffix = config.fixed_sources ? "_" + o.sources : "";
+  const fs::path out = o.out.empty() ? fs::path("eval") / (o.protocol + "_" + data.name + suffix) : fs::path(o.out);
+  fs::create_directories(out / "views");
   std::ostringstream csv;
   csv << "view,sources,psnr,ssim,seconds,rays_per_second,samples_per_ray\n";
   EvalSummary summary;
@@ -103,7 +113,7 @@ EvalSummary Evaluate(const EvalOptions& o) {
   double seconds_total = 0;
   FeatureCache cache;
   for (int t : test) {
-    const ViewResult r = RenderTarget(network, data, t, protocol.SourcesFor(t), config, &cache);
+    const ViewResult r = RenderTarget(network, data, t, protocol.Sources(t, config), config, &cache);
     SaveViewImages(out, r);
     std::string names;
     for (int i : r.sources) names += (names.empty() ? "" : " ") + data.views[i].name;
@@ -126,7 +136,7 @@ EvalSummary Evaluate(const EvalOptions& o) {
   summary.rays_per_second = data.width() * data.height() / summary.seconds_per_view;
   summary.out = out.string();
   WriteFileAtomic(out / "per_view.csv", csv.str());
-  WriteFileAtomic(out / "metrics.json", MetricsJson(o, checkpoint, data, config.render, summary, per_view).dump(2) + "\n");
+  WriteFileAtomic(out / "metrics.json", MetricsJson(o, checkpoint, data, config.render, fixed_sources, summary, per_view).dump(2) + "\n");
   return summary;
 }
 

@@ -10,8 +10,9 @@ namespace sparsenvs {
 struct EvalOptions {
   std::string scene;       // LLFF folder (poses_bounds.npy + images_8/) or Blender folder
   std::string protocol;    // "llff" or "blender"
+  std::string sources = "nearest3";  // how test views get their sources (SourceProtocol: nearest3, sparse3, sparse2)
   std::string checkpoint = kDefaultCheckpoint;
-  std::string out;         // default: eval/<protocol>_<scene folder name>
+  std::string out;         // default: eval/<protocol>_<scene folder name>[_<sources> unless nearest3]
   int max_views = 0;       // 0: every test view of the protocol; N: the first N (a quick look, not the protocol)
   int coarse_samples = 0;  // 0: the checkpoint's
   int fine_samples = -1;   // -1: the checkpoint's
@@ -34,7 +35,8 @@ struct EvalSummary {
 
 // LLFF: images_8 (504 x 378), test views index % 8 == 0, sources the 3 nearest remaining views by
 // camera-centre distance. Blender: 400 x 400 (area-downsampled, on white), test views from
-// transforms_test.json, sources the 3 train views nearest in viewing direction.
+// transforms_test.json, sources the 3 train views nearest in viewing direction. With sources
+// sparse3 / sparse2 every test view has the same sources instead (ProtocolScene::FixedSources).
 EvalSummary Evaluate(const EvalOptions& options);
 
 }  // namespace sparsenvs

@@ -1,5 +1,7 @@
 #include "pipeline/render/training_data.h"
 
+#include <limits>
+
 #include <algorithm>
 #include <cmath>
 #include <opencv2/calib3d.hpp>
@@ -125,17 +127,23 @@ Rigid3 MirroredPose(const Rigid3& cam_from_world) {
 
 std::pair<double, double> RayRange(const TrainingView& view) { return {0.9 * view.near, 1.1 * view.far}; }
 
-std::vector<int> NearestViews(const TrainingScene& scene, int target, const std::vector<int>& candidates, int count, Nearness by) {
+namespace {
+
+// How far view b is from view a by `by` (resolved from the scene's kind when kBySceneKind).
+double ViewDistance(const TrainingScene& scene, int a, int b, Nearness by) {
   if (by == Nearness::kBySceneKind) by = scene.kind == SceneKind::kForwardFacing ? Nearness::kCentreDistance : Nearness::kViewAngle;
-  const Rigid3& t = scene.views[target].cam_from_world;
+  const Rigid3& t = scene.views[a].cam_from_world;
+  const Rigid3& p = scene.views[b].cam_from_world;
+  return by == Nearness::kCentreDistance ? (p.centre - t.centre).norm()
+                                         : std::acos(std::clamp(p.ViewDirection().dot(t.ViewDirection()), -1.0, 1.0));
+}
+
+}  // namespace
+
+std::vector<int> NearestViews(const TrainingScene& scene, int target, const std::vector<int>& candidates, int count, Nearness by) {
   std::vector<std::pair<double, int>> scored;
-  for (int c : candidates) {
-    if (c == target) continue;
-    const Rigid3& p = scene.views[c].cam_from_world;
-    const double score = by == Nearness::kCentreDistance ? (p.centre - t.centre).norm()
-                                                         : std::acos(std::clamp(p.ViewDirection().dot(t.ViewDirection()), -1.0, 1.0));
-    scored.emplace_back(score, c);
-  }
+  for (int c : candidates)
+    if (c != target) scored.emplace_back(ViewDistance(scene, target, c, by), c);
   std::sort(scored.begin(), scored.end());
   std::vector<int> out;
   for (int i = 0; i < std::min<int>(count, scored.size()); ++i) out.push_back(scored[i].second);
@@ -151,6 +159,33 @@ std::vector<int> DrawSources(const TrainingScene& scene, int target, int count, 
   const torch::Tensor order = torch::randperm(static_cast<int64_t>(nearest.size()), generator, torch::kLong);
   std::vector<int> sources;
   for (int i = 0; i < count; ++i) sources.push_back(nearest[order[i].item<int64_t>()]);
+  return sources;
+}
+
+std::vector<int> SpreadSources(const TrainingScene& scene, int target, int count, at::Generator& generator) {
+  const int n = static_cast<int>(scene.views.size());
+  std::vector<int> others;
+  for (int i = 0; i < n; ++i)
+    if (i != target) others.push_back(i);
+  count = std::min<int>(count, others.size());
+  const torch::Tensor order = torch::randperm(static_cast<int64_t>(others.size()), generator, torch::kLong);
+  std::vector<int> shuffled;
+  for (int64_t i = 0; i < order.size(0); ++i) shuffled.push_back(others[order[i].item<int64_t>()]);
+  // The first of the shuffled views, then from the first half of them (at least `count`) each time
+  // the one farthest from those already taken.
+  const std::vector<int> pool(shuffled.begin(), shuffled.begin() + std::max<int>(count, (shuffled.size() + 1) / 2));
+  std::vector<int> sources{pool.front()};
+  while (static_cast<int>(sources.size()) < count) {
+    int best = -1;
+    double best_distance = -1;
+    for (int c : pool) {
+      if (std::find(sources.begin(), sources.end(), c) != sources.end()) continue;
+      double distance = std::numeric_limits<double>::infinity();
+      for (int s : sources) distance = std::min(distance, ViewDistance(scene, s, c, Nearness::kBySceneKind));
+      if (distance > best_distance) best = c, best_distance = distance;
+    }
+    sources.push_back(best);
+  }
   return sources;
 }
 

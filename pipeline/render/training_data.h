@@ -97,6 +97,13 @@ std::vector<int> NearestViews(const TrainingScene& scene, int target, const std:
 // drawn for k, so runs without the option draw as they always did.
 std::vector<int> DrawSources(const TrainingScene& scene, int target, int count, int pool_factor_max, at::Generator& generator);
 
+// A training step's sources spread over the whole capture, as a user's 2-3 photos are rather than
+// a target's nearest views: the views other than `target` shuffled, the first of them taken, then
+// from the first half of the shuffled views (at least `count`) each time the view farthest (by the
+// scene's kind, as NearestViews ranks) from those already taken. The half keeps steps from always
+// taking the capture's extremes, so targets fall between the sources and around them.
+std::vector<int> SpreadSources(const TrainingScene& scene, int target, int count, at::Generator& generator);
+
 // Pixel centres and colours of a view at flat indices `pick` (row * width + column), without
 // building the whole pixel grid or a float copy of the image. -> pixels [R,2], colours [R,3]
 struct PixelSample {

@@ -45,6 +45,7 @@ json OptionsToJson(const TrainOptions& o) {
           {"feature_scale", o.feature_scale},
           {"freeze_features", o.freeze_features}, {"init_adam", o.init_adam},
           {"composite_background", o.composite_background}};
+  if (o.spread > 0) j["spread"] = o.spread;  // absent: no step's sources are spread
   if (!o.learn.empty()) j["learn"] = o.learn;  // absent: every module learns (runs before the option)
   if (o.depth_rays > 0) j["depth_rays"] = o.depth_rays, j["depth_weight"] = o.depth_weight;  // absent: off (runs before the options)
   if (o.surface_samples > 0)  // absent: the coarse-to-fine pass (runs before the options)
@@ -164,6 +165,7 @@ void TrainOptions::Check() const {
   if (step_threads < 0) throw Error("--step-threads must not be negative (0: LibTorch's thread count)");
   if (min_samples < 0 || max_samples < min_samples || (max_samples > 0 && min_samples < 2))
     throw Error("--min-samples and --max-samples: both 0 (the network's counts), or 2 <= min <= max");
+  if (!(spread >= 0 && spread <= 1)) throw Error("--spread must be in [0, 1]");
   if (pool_factor_max < 2) throw Error("--pool-factor-max must be at least 2 (sources come from the 2·V nearest views or more)");
   if (log_every < 1 || checkpoint_every < 1 || validate_every < 1) throw Error("--log-every, --checkpoint-every and --validate-every must be >= 1");
   if (checkpoint_every % log_every != 0) throw Error("--checkpoint-every must be a multiple of --log-every (so a resumed log lines up)");
@@ -375,7 +377,9 @@ StepDraw TrainingRun::Draw() {
   const int n = static_cast<int>(d.drawn->views.size());
   d.target = static_cast<int>(RandomInt(generator_, n));
   const int v = std::min(n - 1, options_.min_views + static_cast<int>(RandomInt(generator_, options_.max_views - options_.min_views + 1)));
-  d.sources = DrawSources(*d.drawn, d.target, v, options_.pool_factor_max, generator_);
+  const bool spread = options_.spread > 0 && torch::rand({1}, generator_).item<double>() < options_.spread;
+  d.sources = spread ? SpreadSources(*d.drawn, d.target, std::min(v, 3), generator_)
+                     : DrawSources(*d.drawn, d.target, v, options_.pool_factor_max, generator_);
   d.drawn_sources = d.sources;
   // --mirror: the step sees the reflected scene. (No draw without the option, so runs without it
   // draw as they always did.)

@@ -29,6 +29,9 @@ struct TrainOptions {
   double data_fraction = 0;                    // > 0: this share of the steps draws a --data scene, the rest a --scene one
                                                // (0: every scene equally likely, whichever list it came from)
   int pool_factor_max = 2;                     // sources among the k·V nearest views, k drawn from 2..this per step (DrawSources)
+  // > 0: this share of the steps takes its 2-3 sources spread over the whole capture (SpreadSources)
+  // instead of among the target's nearest (0: no step does, and nothing is drawn for it).
+  double spread = 0;
   double feature_scale = 1;                    // sources enlarged (or shrunk) by this before the feature net (ResizeForEncoder)
   double mirror = 0;                           // this share of the steps sees its scene in a mirror (MirroredView: target and sources)
   // > 0: each step draws its coarse sample count k uniformly from [min_samples, max_samples] and

@@ -196,6 +196,66 @@ TEST(EvaluateTest, ProtocolSourcesFollowTheProtocolWhateverTheScenesKind) {
   EXPECT_EQ(p.SourcesFor(0, 2), (std::vector<int>{2, 4}));  // still Blender
 }
 
+// numpy.linspace(0, n - 1, k) rounded by Python's round (halves to even), as RegNeRF picks its sources:
+// linspace(0, 17, 3) = [0, 8.5, 17] gives 8, not 9; linspace(0, 19, 3) = [0, 9.5, 19] gives 10.
+TEST(EvaluateTest, SpreadIndicesAreRegNerfsRoundedLinspace) {
+  EXPECT_EQ(SpreadIndices(17, 3), (std::vector<int>{0, 8, 16}));
+  EXPECT_EQ(SpreadIndices(18, 3), (std::vector<int>{0, 8, 17}));
+  EXPECT_EQ(SpreadIndices(20, 3), (std::vector<int>{0, 10, 19}));
+  EXPECT_EQ(SpreadIndices(17, 2), (std::vector<int>{0, 16}));
+  EXPECT_EQ(SpreadIndices(7, 4), (std::vector<int>{0, 2, 4, 6}));
+  EXPECT_EQ(SpreadIndices(2, 2), (std::vector<int>{0, 1}));
+}
+
+// The sparse-input protocol's sources: the same for every test view; LLFF by the rounded linspace over
+// the train views in file order, Blender by DietNeRF's frame list over transforms_train.json's frames
+// (validation frames are no candidates); too few candidates or no test view is refused.
+TEST(EvaluateTest, FixedSourcesFollowTheSparseInputProtocol) {
+  ProtocolScene llff;
+  llff.data.name = "line";
+  for (int i = 0; i < 20; ++i) {
+    TrainingView v;
+    v.split = i % 8 == 0 ? "test" : "train";
+    v.cam_from_world.centre = Eigen::Vector3d(i, 0, 0);
+    llff.data.views.push_back(v);
+    (i % 8 == 0 ? llff.test : llff.train).push_back(i);
+  }
+  // Train views 1..7, 9..15, 17..19: positions 0, 8 and 16 of those 17.
+  EXPECT_EQ(llff.FixedSources(3), (std::vector<int>{1, 10, 19}));
+  EXPECT_EQ(llff.FixedSources(2), (std::vector<int>{1, 19}));
+  ProtocolConfig config;
+  config.fixed_sources = true;
+  EXPECT_EQ(llff.Sources(0, config), llff.Sources(16, config));
+  config.fixed_sources = false;
+  EXPECT_NE(llff.Sources(0, config), llff.Sources(16, config));
+  EXPECT_THROW(llff.FixedSources(1), Error);
+  EXPECT_THROW(llff.FixedSources(18), Error);
+
+  ProtocolScene blender;
+  blender.llff = false;
+  for (int i = 0; i < 105; ++i) {
+    TrainingView v;
+    v.split = i < 5 ? "val" : "train";  // five validation frames first: the train frames' own order counts
+    blender.data.views.push_back(v);
+    blender.train.push_back(i);
+  }
+  blender.data.views.push_back(TrainingView{});
+  blender.test = {105};
+  EXPECT_EQ(blender.FixedSources(3), (std::vector<int>{5 + 26, 5 + 86, 5 + 2}));
+  EXPECT_EQ(blender.FixedSources(2), (std::vector<int>{5 + 26, 5 + 86}));
+  // A scene with fewer train frames than the list needs takes the rounded linspace.
+  blender.train.resize(50);
+  EXPECT_EQ(blender.FixedSources(3), (std::vector<int>{5, 5 + 22, 49}));
+  blender.test.clear();
+  EXPECT_THROW(blender.FixedSources(3), Error);
+
+  EXPECT_EQ(ParseSourceProtocol("sparse2").count(), 2);
+  EXPECT_TRUE(ParseSourceProtocol("sparse3").fixed());
+  EXPECT_FALSE(ParseSourceProtocol("nearest3").fixed());
+  EXPECT_THROW(ParseSourceProtocol("sparse4"), Error);
+  EXPECT_THROW(ParseSourceProtocol("nearest"), Error);
+}
+
 // An LLFF folder with images_8/ is scored on it as it is; one with only images/ (as `prepare`
 // writes) on its images brought to the working size, the longest side kProtocolMaxSize.
 TEST(EvaluateTest, LlffFoldersWithoutImages8AreScoredAtTheWorkingSize) {

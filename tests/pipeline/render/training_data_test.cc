@@ -3,6 +3,7 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <map>
 #include <random>
@@ -112,6 +113,48 @@ TEST(TrainingDataTest, SourcesComeFromTheTwoVNearestOrAWiderPoolWhenAsked) {
   small.views.assign(scene.views.begin(), scene.views.begin() + 4);
   const std::vector<int> all = DrawSources(small, 0, 3, 4, a);
   EXPECT_EQ(std::set<int>(all.begin(), all.end()), (std::set<int>{1, 2, 3}));
+}
+
+TEST(TrainingDataTest, SpreadSourcesSpanTheCaptureAndRepeatWithTheSeed) {
+  // Thirty views on a line, one unit apart, the target in the middle. The first source is drawn
+  // from the shuffled views and the others from the first half of them (15 of the other 29 views):
+  // 15 distinct positions span at least 14 units, so the view farthest from the first source is at
+  // least 7 units from it. The 2·V nearest views that DrawSources takes span at most 6.
+  TrainingScene scene;
+  for (int i = 0; i < 30; ++i) {
+    TrainingView v;
+    v.cam_from_world.centre = Eigen::Vector3d(i, 0, 0);
+    scene.views.push_back(v);
+  }
+  const int target = 15;
+  at::Generator a = at::detail::createCPUGenerator(3), b = at::detail::createCPUGenerator(3);
+  double mean_span = 0;
+  for (int step = 0; step < 400; ++step) {
+    const int count = 2 + step % 2;
+    const std::vector<int> sources = SpreadSources(scene, target, count, a);
+    ASSERT_EQ(sources.size(), static_cast<size_t>(count));
+    EXPECT_EQ(std::set<int>(sources.begin(), sources.end()).size(), sources.size());
+    EXPECT_EQ(std::count(sources.begin(), sources.end(), target), 0);
+    const auto [lo, hi] = std::minmax_element(sources.begin(), sources.end());
+    EXPECT_GE(*hi - *lo, 7);
+    mean_span += (*hi - *lo) / 400.0;
+    EXPECT_EQ(SpreadSources(scene, target, count, b), sources);  // the same draw from the same generator state
+  }
+  // Sources spread over the line: on average more than two thirds of its 29 units.
+  EXPECT_GT(mean_span, 20);
+  // A target near one end has the sources beside it on some steps, between them on others.
+  int beside = 0;
+  for (int step = 0; step < 200; ++step) {
+    const std::vector<int> sources = SpreadSources(scene, 1, 3, a);
+    beside += *std::min_element(sources.begin(), sources.end()) > 1;
+  }
+  EXPECT_GT(beside, 20);
+  EXPECT_LT(beside, 180);
+  // Fewer views than sources asked: every other view.
+  TrainingScene small;
+  small.views.assign(scene.views.begin(), scene.views.begin() + 3);
+  const std::vector<int> all = SpreadSources(small, 1, 3, a);
+  EXPECT_EQ(std::set<int>(all.begin(), all.end()), (std::set<int>{0, 2}));
 }
 
 }  // namespace
