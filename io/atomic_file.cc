@@ -67,6 +67,19 @@ fs::path MakeStagingDirectory(const fs::path& target) {
   return staged;
 }
 
+StagedDirectory::StagedDirectory(const fs::path& target) : path_(MakeStagingDirectory(target)), target_(target) {}
+
+StagedDirectory::~StagedDirectory() {
+  std::error_code ignored;
+  if (!committed_) fs::remove_all(path_, ignored);
+}
+
+void StagedDirectory::CommitTo(const fs::path& other) {
+  SNV_CHECK(!committed_);
+  ReplaceDirectory(path_, other);
+  committed_ = true;
+}
+
 void ReplaceDirectory(const fs::path& staged, const fs::path& target) {
   const fs::path old = target.string() + ".old" + UniqueSuffix();
   std::error_code ec;

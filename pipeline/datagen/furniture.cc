@@ -556,29 +556,24 @@ namespace {
 // "" when it was written; any other error (the disk, memory) is rethrown.
 std::string RenderScene(const FurnitureOptions& o, int i, const FurnitureModel& object_model, const std::vector<FurnitureModel>& models,
                         const std::vector<TextureRef>& textures, const fs::path& dir, json* record) {
-  const fs::path staged = MakeStagingDirectory(dir);
+  StagedDirectory staged(dir);
   try {
     Rng rng(o.seed, i, o.kind == "object" ? 1 : 2);
     if (o.kind == "object") {
       if (IsEvaluationModel(object_model)) throw Error("excluded: a NeRF-synthetic evaluation scene is made from this model");
-      RenderObjectScene(o, object_model, rng, staged, record);
+      RenderObjectScene(o, object_model, rng, staged.path(), record);
     } else {
-      RenderForwardScene(o, models, textures, rng, staged, record);
+      RenderForwardScene(o, models, textures, rng, staged.path(), record);
     }
     (*record)["seed"] = o.seed;
     (*record)["index"] = i;
     WriteFileAtomic(staged / "scene.json", record->dump(2));
-    fs::rename(staged, dir);
+    staged.Commit();
     return "";
-  } catch (const std::exception& e) {
-    std::error_code ec;
-    fs::remove_all(staged, ec);
-    if (!dynamic_cast<const Error*>(&e) && !dynamic_cast<const cv::Exception*>(&e)) throw;
+  } catch (const Error& e) {
     return e.what();
-  } catch (...) {
-    std::error_code ec;
-    fs::remove_all(staged, ec);
-    throw;
+  } catch (const cv::Exception& e) {
+    return e.what();
   }
 }
 

@@ -411,8 +411,8 @@ int Synthesize(const SynthOptions& o) {
   }
 
   fs::create_directories(out);
-  const fs::path staged = MakeStagingDirectory(out / "scene");
-  GeneratedSceneWriter writer(staged, forward, camera, fov_x);
+  const StagedDirectory staged(out / "scene");
+  GeneratedSceneWriter writer(staged.path(), forward, camera, fov_x);
   for (int i = 0; i < n; ++i) {
     cv::Mat rgba, depth;
     Render(prims, light, camera, poses[i], &rgba, &depth);
@@ -424,8 +424,7 @@ int Synthesize(const SynthOptions& o) {
   }
   writer.Finish();
   // Move the finished scene's entries into `out`.
-  for (const auto& entry : fs::directory_iterator(staged)) fs::rename(entry.path(), out / entry.path().filename());
-  fs::remove_all(staged);
+  for (const auto& entry : fs::directory_iterator(staged.path())) fs::rename(entry.path(), out / entry.path().filename());
   return n;
 }
 

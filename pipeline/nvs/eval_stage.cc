@@ -124,10 +124,11 @@ void EvalStage(const EvalStageOptions& o) {
   std::optional<Lpips> lpips;
   if (!o.lpips.empty()) lpips.emplace(o.lpips);
 
-  const fs::path staged = MakeStagingDirectory(ws.MetricsDir());
+  StagedDirectory staging(ws.MetricsDir());
   std::vector<ViewScore> views;
   json metrics;
-  try {
+  {
+    const fs::path& staged = staging.path();
     fs::create_directories(metrics_layout::Views(staged));
     for (const json& still : stills["views"]) views.push_back(ScoreView(ws, scene, still, staged, lpips ? &*lpips : nullptr));
     if (views.empty()) throw Error(Msg() << ws.StillsPath().string() << ": no rendered views to evaluate");
@@ -168,12 +169,8 @@ void EvalStage(const EvalStageOptions& o) {
       report.outputs.insert(report.outputs.end(), files.begin(), files.end());
     }
     WriteFileAtomic(metrics_layout::Report(staged), ReportHtml(report, views));
-  } catch (...) {
-    std::error_code ec;
-    fs::remove_all(staged, ec);
-    throw;
   }
-  ReplaceDirectory(staged, ws.MetricsDir());
+  staging.Commit();
   ws.WriteStage("eval", DoneRecord(ws, {{"lpips", o.lpips}}, {{ws.Relative(ws.StillsPath()), DigestFile(ws.StillsPath())}},
                                    {ws.MetricsDir()}, timer));
   std::printf("eval: %zu %s views, PSNR %.2f dB, SSIM %.3f, %.1f s per view; report %s\n", views.size(), views.front().target.c_str(),

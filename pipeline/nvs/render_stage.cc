@@ -333,8 +333,8 @@ void RenderCameras(const Workspace& ws, const RenderStageOptions& o, const std::
   if (dropped_distortion) std::printf("render: notice: %s: lens distortion left out; the views are rendered as pinhole cameras\n", o.cameras.c_str());
   const fs::path target = renders_layout::Cameras(ws.RendersDir(), name);
   fs::create_directories(ws.RendersDir());
-  const fs::path staged = MakeStagingDirectory(target);
-  try {
+  StagedDirectory staged(target);
+  {
     Scene rendered;
     rendered.kind = scene.kind;
     json depth_files = json::object();
@@ -359,14 +359,10 @@ void RenderCameras(const Workspace& ws, const RenderStageOptions& o, const std::
     WriteSceneJson(rendered, staged / "cameras.json");
     if (!depth_files.empty() && !depth_files.begin()->empty()) WriteFileAtomic(staged / "depth.json", depth_files.dump(1) + "\n");
     std::string video;
-    if (frames.size() >= 8) video = EncodeVideo(o.video, images, staged / "%04d.png", staged, name);
-    ReplaceDirectory(staged, target);
+    if (frames.size() >= 8) video = EncodeVideo(o.video, images, staged / "%04d.png", staged.path(), name);
+    staged.Commit();
     std::printf("render: %zu views of %s into %s%s\n", frames.size(), o.cameras.c_str(), ws.Relative(target).c_str(),
                 video.empty() ? "" : (" (+ " + video + ")").c_str());
-  } catch (...) {
-    std::error_code ec;
-    fs::remove_all(staged, ec);
-    throw;
   }
 }
 
@@ -383,11 +379,11 @@ void RenderStage(const RenderStageOptions& o) {
     return;
   }
   RenderSetup r = Setup(ws, o);
-  const fs::path staged = MakeStagingDirectory(ws.RendersDir());
-  try {
-    const json stills = RenderStills(o, r, staged);
-    const std::string video = o.path_frames > 0 ? RenderCameraPath(o, r, staged) : "";
-    WriteFileAtomic(renders_layout::Stills(staged), json{{"views", stills},
+  StagedDirectory staged(ws.RendersDir());
+  {
+    const json stills = RenderStills(o, r, staged.path());
+    const std::string video = o.path_frames > 0 ? RenderCameraPath(o, r, staged.path()) : "";
+    WriteFileAtomic(renders_layout::Stills(staged.path()), json{{"views", stills},
                                                         {"weights", r.weights.path},
                                                         {"finetuned", r.weights.finetuned},
                                                         {"finetune_steps", r.weights.finetune_steps},
@@ -405,12 +401,8 @@ void RenderStage(const RenderStageOptions& o) {
                                                         {"path_frames", o.path_frames}}
                                                            .dump(2) +
                                                        "\n");
-  } catch (...) {
-    std::error_code ec;
-    fs::remove_all(staged, ec);
-    throw;
   }
-  ReplaceDirectory(staged, ws.RendersDir());
+  staged.Commit();
   ws.WriteStage("render", DoneRecord(ws, RenderParams(o, r.weights.digest), {{r.weights.path, r.weights.digest}}, {ws.RendersDir()}, timer));
   std::printf("render: wrote %s\n", ws.RendersDir().string().c_str());
 }

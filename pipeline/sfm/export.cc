@@ -61,31 +61,24 @@ std::string Export(const ExportOptions& options) {
   const Scene scene = ReadSceneJson(ws.CamerasPath());
   const fs::path out = options.out.empty() ? ws.ExportDir(options.format) : fs::path(options.out);
   // Stage beside the target, then swap it in: an export that fails leaves the previous one intact.
-  const fs::path staged = MakeStagingDirectory(out);
-  try {
-    if (options.format == "colmap-txt" || options.format == "colmap-bin") {
-      const ColmapModel model = ColmapFromScene(scene);
-      if (options.format == "colmap-txt") WriteColmapModelText(model, staged);
-      else WriteColmapModelBinary(model, staged);
-    } else if (options.format == "llff") {
-      const std::vector<LlffRow> rows = PosesBoundsFromScene(scene);
-      WritePosesBounds(rows, staged / "poses_bounds.npy");
-      const SceneView& first = scene.views.front();
-      const double ratio = static_cast<double>(first.source_camera.width) / first.camera.width;
-      const int factor = static_cast<int>(std::lround(ratio));
-      const bool integer = std::abs(ratio - factor) < 1e-9 && factor > 1;
-      CopyImages(ws, scene, staged / (integer ? "images_" + std::to_string(factor) : std::string("images")));
-    } else {
-      const fs::path images_from_out = fs::relative(fs::absolute(ws.ImagesDir()), fs::absolute(out));
-      WriteFileAtomic(staged / "transforms.json",
-                      TransformsJsonFromScene(scene, images_from_out.generic_string() + "/").dump(2) + "\n");
-    }
-    ReplaceDirectory(staged, out);
-  } catch (...) {
-    std::error_code ec;
-    fs::remove_all(staged, ec);
-    throw;
+  StagedDirectory staged(out);
+  if (options.format == "colmap-txt" || options.format == "colmap-bin") {
+    const ColmapModel model = ColmapFromScene(scene);
+    if (options.format == "colmap-txt") WriteColmapModelText(model, staged.path());
+    else WriteColmapModelBinary(model, staged.path());
+  } else if (options.format == "llff") {
+    const std::vector<LlffRow> rows = PosesBoundsFromScene(scene);
+    WritePosesBounds(rows, staged / "poses_bounds.npy");
+    const SceneView& first = scene.views.front();
+    const double ratio = static_cast<double>(first.source_camera.width) / first.camera.width;
+    const int factor = static_cast<int>(std::lround(ratio));
+    const bool integer = std::abs(ratio - factor) < 1e-9 && factor > 1;
+    CopyImages(ws, scene, staged / (integer ? "images_" + std::to_string(factor) : std::string("images")));
+  } else {
+    const fs::path images_from_out = fs::relative(fs::absolute(ws.ImagesDir()), fs::absolute(out));
+    WriteFileAtomic(staged / "transforms.json", TransformsJsonFromScene(scene, images_from_out.generic_string() + "/").dump(2) + "\n");
   }
+  staged.Commit();
   if (options.out.empty()) ws.WriteStage("export-" + options.format, DoneRecord(ws, {{"format", options.format}}, {}, {out}, timer));
   return out.string();
 }

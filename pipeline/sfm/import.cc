@@ -34,38 +34,30 @@ json IdentityNormalization(const std::string& why) {
 void WriteImportedScene(const Workspace& ws, const Scene& scene, ImageCopy copy, const std::string& stage,
                         const json& params, const std::map<std::string, std::string>& inputs, const StageTimer& timer) {
   fs::create_directories(ws.root());
-  const fs::path images = MakeStagingDirectory(ws.ImagesDir());
-  const fs::path scene_dir = MakeStagingDirectory(ws.SceneDir());
-  try {
-    for (const SceneView& view : scene.views) {
-      if (copy == ImageCopy::kBytes) {
-        WriteFileAtomic(images / view.name, ReadFile(view.source_image));
-      } else {
-        const cv::Mat rgb = LoadImageRgb(view.source_image);
-        SaveImageRgb(images / view.name, ResizeArea(rgb, view.camera.width, view.camera.height));
-      }
+  StagedDirectory images(ws.ImagesDir()), scene_dir(ws.SceneDir());
+  for (const SceneView& view : scene.views) {
+    if (copy == ImageCopy::kBytes) {
+      WriteFileAtomic(images / view.name, ReadFile(view.source_image));
+    } else {
+      const cv::Mat rgb = LoadImageRgb(view.source_image);
+      SaveImageRgb(images / view.name, ResizeArea(rgb, view.camera.width, view.camera.height));
     }
-    WriteSceneJson(scene, scene_dir / ws.CamerasPath().filename());
-    std::string message;
-    try {
-      WritePosesBounds(PosesBoundsFromScene(scene), scene_dir / ws.PosesBoundsPath().filename());
-    } catch (const Error& e) {
-      message = std::string("no poses_bounds.npy: ") + e.what();
-    }
-    WriteFileAtomic(scene_dir / ws.ViewsPath().filename(), ViewsJson(scene).dump(1) + "\n");
-    WriteFileAtomic(scene_dir / ws.NormalizationPath().filename(),
-                    IdentityNormalization("imported with known cameras: the scene keeps the source's frame").dump(1) + "\n");
-    ReplaceDirectory(images, ws.ImagesDir());
-    ReplaceDirectory(scene_dir, ws.SceneDir());
-    StageRecord record = DoneRecord(ws, params, inputs, {ws.ImagesDir(), ws.SceneDir()}, timer);
-    record.message = message;
-    ws.WriteStage(stage, record);
-  } catch (...) {
-    std::error_code ec;
-    fs::remove_all(images, ec);
-    fs::remove_all(scene_dir, ec);
-    throw;
   }
+  WriteSceneJson(scene, scene_dir / ws.CamerasPath().filename());
+  std::string message;
+  try {
+    WritePosesBounds(PosesBoundsFromScene(scene), scene_dir / ws.PosesBoundsPath().filename());
+  } catch (const Error& e) {
+    message = std::string("no poses_bounds.npy: ") + e.what();
+  }
+  WriteFileAtomic(scene_dir / ws.ViewsPath().filename(), ViewsJson(scene).dump(1) + "\n");
+  WriteFileAtomic(scene_dir / ws.NormalizationPath().filename(),
+                  IdentityNormalization("imported with known cameras: the scene keeps the source's frame").dump(1) + "\n");
+  images.Commit();
+  scene_dir.Commit();
+  StageRecord record = DoneRecord(ws, params, inputs, {ws.ImagesDir(), ws.SceneDir()}, timer);
+  record.message = message;
+  ws.WriteStage(stage, record);
 }
 
 void CheckCommon(const std::string& input, const char* input_flag, const std::string& workspace) {

@@ -138,7 +138,7 @@ Scene Normalize(const NormalizeOptions& o) {
   } catch (const Error& e) {
     throw Error(Msg() << ws.SparseDir().string() << ": " << e.what());
   }
-  const fs::path staged = MakeStagingDirectory(ws.SceneDir());
+  StagedDirectory staged(ws.SceneDir());
   WriteSceneJson(scene, staged / ws.CamerasPath().filename());
   WritePosesBounds(rows, staged / ws.PosesBoundsPath().filename());
   WriteFileAtomic(staged / ws.ViewsPath().filename(), views.dump(1) + "\n");
@@ -146,7 +146,7 @@ Scene Normalize(const NormalizeOptions& o) {
                   json{{"format", "sparsenvs-normalization"}, {"version", 1}, {"scene_from_colmap", matrix}, {"scale", scale},
                        {"note", "x_scene = scale * R_avg * (x_colmap - c_avg): recentred on the average camera, min near = 1/0.75"}}
                           .dump(1) + "\n");
-  ReplaceDirectory(staged, ws.SceneDir());
+  staged.Commit();
   StageRecord record = DoneRecord(ws, json::object(), {{ws.Relative(ws.SparseDir()), DigestDirectory(ws.SparseDir())}}, {ws.SceneDir()}, timer);
   if (dropped_distortion) record.message = "poses_bounds.npy leaves out the lens distortion (as imgs2poses does); cameras.json keeps it";
   ws.WriteStage("normalize", record);

@@ -119,15 +119,6 @@ CheckedPhotos CheckPhotos(const PrepareOptions& o) {
   return c;
 }
 
-// Removes the staged folder unless it was moved into place.
-struct StagedFolder {
-  fs::path path;
-  ~StagedFolder() {
-    std::error_code ignored;
-    if (!path.empty()) fs::remove_all(path, ignored);
-  }
-};
-
 // The reason COLMAP's mapper gives in its log for building no model, for the refusal line.
 std::string MapperReason(const fs::path& log) {
   std::string text;
@@ -307,17 +298,14 @@ PrepareSummary Prepare(const PrepareOptions& o) {
   summary.turned.assign(checked.turned.begin(), checked.turned.end());
 
   fs::create_directories(out.parent_path());
-  StagedFolder staged{MakeStagingDirectory(out)};
-  const fs::path colmap = staged.path / "colmap";
-  const ColmapInput input = PhotosForColmap(o, checked, staged.path / "input");
+  StagedDirectory staged(out);
+  const fs::path colmap = staged / "colmap";
+  const ColmapInput input = PhotosForColmap(o, checked, staged / "input");
   // A refusal records why (the report, and the work folder with --keep-work) and writes no scene.
   const auto refuse = [&](const std::string& why) {
     summary.refused = why;
     summary.seconds = timer.Seconds();
-    if (o.keep_work) {
-      ReplaceDirectory(staged.path, fs::path(out.string() + ".refused"));
-      staged.path.clear();
-    }
+    if (o.keep_work) staged.CommitTo(out.string() + ".refused");
     if (!o.report.empty()) WriteFileAtomic(o.report, summary.Json());
     return summary;
   };
@@ -335,16 +323,15 @@ PrepareSummary Prepare(const PrepareOptions& o) {
   if (!why.empty() && attempts.size() > 1)
     why += " (with each of the " + std::to_string(attempts.size()) + " COLMAP settings tried; the report lists them)";
   if (!why.empty()) return refuse(why);
-  why = LayOutScene(input.folder, model, staged.path, &summary);
+  why = LayOutScene(input.folder, model, staged.path(), &summary);
   if (!why.empty()) return refuse(why);
 
   if (!input.as_they_are) fs::remove_all(input.folder);
   fs::remove(colmap_layout::Database(colmap));
   fs::remove_all(colmap / "sparse");
   summary.seconds = timer.Seconds();
-  WriteFileAtomic(staged.path / "prepare.json", summary.Json());
-  ReplaceDirectory(staged.path, out);
-  staged.path.clear();
+  WriteFileAtomic(staged / "prepare.json", summary.Json());
+  staged.Commit();
   if (!o.report.empty()) WriteFileAtomic(o.report, summary.Json());
   return summary;
 }

@@ -37,12 +37,12 @@ std::vector<std::string> RegisterPhotos(const RegisterOptions& o) {
       throw Error(Msg() << p.string() << ": a photo of this name is already in the model; rename it");
   const std::map<std::string, std::string> inputs = PhotoDigests(photos);
   // The new photos at the size the model's camera has, EXIF kept; staged, checked, then moved in.
-  const fs::path staged = MakeStagingDirectory(ws.ImagesDir());
   std::vector<std::string> names;
-  try {
+  {
+    const StagedDirectory staged(ws.ImagesDir());
     DownscaleOptions downscale;
     downscale.images = o.images;
-    downscale.out = staged.string();
+    downscale.out = staged.path().string();
     downscale.max_size = sfm->params.value("max_image_size", 1600);
     for (const fs::path& p : DownscalePhotos(downscale)) {
       const cv::Size s = ReadImageSize(p);
@@ -51,13 +51,8 @@ std::vector<std::string> RegisterPhotos(const RegisterOptions& o) {
                           << camera.width << "x" << camera.height << "; register photos from the same camera");
       names.push_back(p.filename().string());
     }
-  } catch (...) {
-    std::error_code ec;
-    fs::remove_all(staged, ec);
-    throw;
+    for (const std::string& name : names) fs::rename(staged / name, ws.ImagePath(name));
   }
-  for (const std::string& name : names) fs::rename(staged / name, ws.ImagePath(name));
-  fs::remove_all(staged);
   std::string list;
   for (const std::string& name : names) list += name + "\n";
   const fs::path list_path = colmap_layout::RegisterList(ws.ColmapDir());

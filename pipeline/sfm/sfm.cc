@@ -106,16 +106,16 @@ class ColmapRun {
         inputs_(inputs),
         staged_images_(staged_images),
         timer_(timer),
-        staged_(MakeStagingDirectory(ws.ColmapDir())),
-        sparse_(colmap_layout::Sparse(staged_)),
-        db_(colmap_layout::Database(staged_).string()),
+        staged_(ws.ColmapDir()),
+        sparse_(colmap_layout::Sparse(staged_.path())),
+        db_(colmap_layout::Database(staged_.path()).string()),
         threads_(std::to_string(std::max(1u, std::thread::hardware_concurrency()))) {
     fs::create_directories(sparse_.parent_path());
     const auto previous = ws.ReadStage("sfm");
     has_model_ = previous && previous->status == "done";
   }
 
-  const fs::path& staged() const { return staged_; }
+  void Commit() { staged_.Commit(); }
   const fs::path& sparse() const { return sparse_; }
   json& steps() { return steps_; }
   json Params() const {
@@ -130,9 +130,9 @@ class ColmapRun {
     const fs::path failed_dir = has_model_ ? ws_.FailedColmapDir() : ws_.ColmapDir();
     std::error_code ignored;
     fs::remove_all(sparse_, ignored);
-    fs::remove_all(staged_images_, ignored);
-    ReplaceDirectory(staged_, failed_dir);
-    for (size_t at; (at = message.find(staged_.string())) != std::string::npos;) message.replace(at, staged_.string().size(), failed_dir.string());
+    const std::string staged = staged_.path().string();
+    staged_.CommitTo(failed_dir);
+    for (size_t at; (at = message.find(staged)) != std::string::npos;) message.replace(at, staged.size(), failed_dir.string());
     if (!has_model_) {
       StageRecord record = DoneRecord(ws_, Params(), inputs_, {}, timer_);
       record.status = "failed";
@@ -143,7 +143,7 @@ class ColmapRun {
   }
 
   void Run(const std::string& step, const std::vector<std::string>& flags) {
-    const ProcessResult r = RunColmap(step, flags, colmap_layout::Log(staged_, step));
+    const ProcessResult r = RunColmap(step, flags, colmap_layout::Log(staged_.path(), step));
     steps_[step] = {{"exit_status", r.exit_status}, {"seconds", r.seconds}};
   }
 
@@ -178,7 +178,7 @@ class ColmapRun {
       outcome = "colmap mapper failed";
     }
     if (summary->registered < summary->images && o_.mapper == "colmap")
-      Fail(outcome + "; see " + colmap_layout::Log(staged_, "mapper").string() + " (--mapper auto tries the few-view solver)");
+      Fail(outcome + "; see " + colmap_layout::Log(staged_.path(), "mapper").string() + " (--mapper auto tries the few-view solver)");
     return outcome;
   }
 
@@ -193,7 +193,7 @@ class ColmapRun {
     std::string unplaced;
     for (const std::string& u : solved.unregistered) unplaced += (unplaced.empty() ? "" : "; ") + u;
     if (solved.model.images.size() < static_cast<size_t>(summary->images))
-      Fail((colmap_outcome.empty() ? "" : colmap_outcome + " (see " + colmap_layout::Log(staged_, "mapper").string() + "); ") +
+      Fail((colmap_outcome.empty() ? "" : colmap_outcome + " (see " + colmap_layout::Log(staged_.path(), "mapper").string() + "); ") +
            "the few-view solver placed " + std::to_string(solved.model.images.size()) + "/" + std::to_string(summary->images) +
            " photos: " + unplaced);
     std::error_code ignored;
@@ -209,7 +209,8 @@ class ColmapRun {
   const std::map<std::string, std::string>& inputs_;
   const fs::path staged_images_;
   const StageTimer& timer_;
-  const fs::path staged_, sparse_;
+  StagedDirectory staged_;
+  const fs::path sparse_;
   const std::string db_, threads_;
   bool has_model_ = false;
   json steps_ = json::object();
@@ -236,10 +237,10 @@ SfmSummary RunSfm(const SfmOptions& o) {
 
   // The photos as used, downscaled with EXIF kept; staged, then swapped in.
   fs::create_directories(ws.root());
-  const fs::path staged_images = MakeStagingDirectory(ws.ImagesDir());
+  StagedDirectory staged_images(ws.ImagesDir());
   DownscaleOptions downscale;
   downscale.images = o.images;
-  downscale.out = staged_images.string();
+  downscale.out = staged_images.path().string();
   downscale.max_size = o.max_image_size;
   const std::vector<fs::path> used = DownscalePhotos(downscale);
   const cv::Size used_size = ReadImageSize(used.front());
@@ -249,7 +250,7 @@ SfmSummary RunSfm(const SfmOptions& o) {
   summary.focal_px = prior.focal_px;
   summary.focal_source = prior.source;
 
-  ColmapRun colmap(ws, o, inputs, staged_images, timer);
+  ColmapRun colmap(ws, o, inputs, staged_images.path(), timer);
   colmap.Features(ColmapCameraParams(o.camera_model, summary.focal_px, used_size));
   const std::string colmap_outcome = colmap.Mapper(&summary);
   summary.mapper = "colmap";
@@ -259,8 +260,8 @@ SfmSummary RunSfm(const SfmOptions& o) {
   summary.points = statistics.points;
   summary.mean_reprojection_error_px = statistics.mean_reprojection_error_px;
   summary.mean_track_length = statistics.mean_track_length;
-  ReplaceDirectory(staged_images, ws.ImagesDir());
-  ReplaceDirectory(colmap.staged(), ws.ColmapDir());
+  staged_images.Commit();
+  colmap.Commit();
   std::error_code ignored;
   fs::remove_all(ws.FailedColmapDir(), ignored);
   summary.seconds = timer.Seconds();

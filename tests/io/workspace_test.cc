@@ -2,6 +2,8 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
+
 #include "io/atomic_file.h"
 #include "io/check.h"
 #include "tests/test_support.h"
@@ -75,6 +77,44 @@ TEST(AtomicFileTest, ReplaceDirectorySwapsContents) {
   int entries = 0;
   for (const auto& e : fs::directory_iterator(dir.path())) entries += e.is_directory();
   EXPECT_EQ(entries, 1) << "staging and old folders are gone";
+}
+
+// A StagedDirectory that is never committed (a throw on the way) leaves nothing beside the target,
+// and the target as it was; committed, it is the target (or the other folder it was committed to).
+TEST(AtomicFileTest, StagedDirectoryRemovesItselfUnlessCommitted) {
+  testing::TempDir dir;
+  testing::WriteBytes(dir / "target" / "old.txt", "old");
+  auto entries = [&] {
+    std::vector<std::string> names;
+    for (const auto& e : fs::directory_iterator(dir.path())) names.push_back(e.path().filename().string());
+    std::sort(names.begin(), names.end());
+    return names;
+  };
+  try {
+    StagedDirectory staged(dir / "target");
+    WriteFileAtomic(staged / "half.txt", "half");
+    EXPECT_EQ(entries().size(), 2u);
+    throw Error("a stage fails midway");
+  } catch (const Error&) {
+  }
+  EXPECT_EQ(entries(), (std::vector<std::string>{"target"}));
+  EXPECT_EQ(ReadFile(dir / "target" / "old.txt"), "old");
+  {
+    StagedDirectory staged(dir / "target");
+    WriteFileAtomic(staged / "new.txt", "new");
+    staged.Commit();
+    EXPECT_THROW(staged.Commit(), Error);  // once only
+  }
+  EXPECT_EQ(entries(), (std::vector<std::string>{"target"}));
+  EXPECT_FALSE(fs::exists(dir / "target" / "old.txt"));
+  EXPECT_EQ(ReadFile(dir / "target" / "new.txt"), "new");
+  {
+    StagedDirectory staged(dir / "target");
+    WriteFileAtomic(staged / "refused.txt", "why");
+    staged.CommitTo(dir / "target.refused");
+  }
+  EXPECT_EQ(entries(), (std::vector<std::string>{"target", "target.refused"}));
+  EXPECT_EQ(ReadFile(dir / "target.refused" / "refused.txt"), "why");
 }
 
 }  // namespace
