@@ -47,6 +47,12 @@ pkg_check_modules(EXIV2 REQUIRED IMPORTED_TARGET exiv2)
 # libzip's own CMake package needs the zip tools installed; its pkg-config file does not.
 pkg_check_modules(LIBZIP REQUIRED IMPORTED_TARGET libzip)
 
+# The default weights every command renders with (relative to the source tree), and where
+# `cmake --install` puts them (relative to the prefix): pipeline/render/weights.h reads both, and so
+# does the install rule (pipeline/cli/CMakeLists.txt).
+set(SPARSENVS_DEFAULT_WEIGHTS "examples/weights/default/pixels400_schedule.ckpt")
+set(SPARSENVS_INSTALLED_WEIGHTS_DIR "share/sparsenvs/weights")
+
 configure_file(${CMAKE_SOURCE_DIR}/io/version.h.in ${CMAKE_BINARY_DIR}/generated/sparsenvs/version.h)
 
 add_subdirectory(io)

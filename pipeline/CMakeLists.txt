@@ -1,6 +1,6 @@
 # The stages, one library per folder. Dependencies point one way (docs/design.md §1):
-#   common -> io;  sfm -> common;  datagen -> io;  render -> model, io;
-#   train -> render, common;  eval -> render, common;  nvs -> sfm, train, eval;  cli -> all.
+#   common -> io;  sfm -> common;  datagen -> io;  render -> model, common;
+#   train -> render;  eval -> render;  nvs -> sfm, train;  cli -> all.
 # common, sfm and datagen do not include LibTorch.
 function(sparsenvs_library name)
   add_library(${name} ${ARGN})

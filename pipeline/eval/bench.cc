@@ -28,35 +28,35 @@ namespace {
 struct Key {
   const char* name;
   const char* meaning;                            // for --help: range and what it changes
-  bool (*apply)(double value, ProtocolConfig*);  // false: value out of range
+  bool (*apply)(double value, ViewConfig*);  // false: value out of range
 };
 
 bool IsSwitch(double v) { return v == 0 || v == 1; }
 
 // The settings a --sweep or --config may change; --help and the parser read this one list.
 const Key kKeys[] = {
-    {"coarse", ">= 2: coarse samples per ray", [](double v, ProtocolConfig* c) { return v >= 2 && (c->render.coarse_samples = static_cast<int>(v), true); }},
-    {"fine", ">= 0: fine samples per ray", [](double v, ProtocolConfig* c) { return v >= 0 && (c->render.fine_samples = static_cast<int>(v), true); }},
-    {"views", ">= 1: source views", [](double v, ProtocolConfig* c) { return v >= 1 && (c->source_views = static_cast<int>(v), true); }},
-    {"fixed", "0/1: the same `views` sources for every target, spread over the capture (the sparse-input protocol: views=3 sparse3, views=2 sparse2) instead of each target's nearest", [](double v, ProtocolConfig* c) { return IsSwitch(v) && (c->fixed_sources = v == 1, true); }},
-    {"feature_scale", "(0, 4]: sources encoded at this multiple of their size", [](double v, ProtocolConfig* c) { return v > 0 && v <= 4 && (c->feature_scale = v, true); }},
-    {"render_scale", "(0, 1]: rays at this fraction of the view's size, upsampled", [](double v, ProtocolConfig* c) { return v > 0 && v <= 1 && (c->render_scale = v, true); }},
-    {"skip_unseen", "0/1: only samples some source sees are fused", [](double v, ProtocolConfig* c) { return IsSwitch(v) && (c->render.skip_unseen = v == 1, true); }},
-    {"reuse_coarse", "0/1: the fine pass reuses the coarse samples' tokens and colours", [](double v, ProtocolConfig* c) { return IsSwitch(v) && (c->render.reuse_coarse = v == 1, true); }},
-    {"empty_ray", "[0, 1): a ray whose coarse opacity is below this keeps its coarse result", [](double v, ProtocolConfig* c) { return v >= 0 && v < 1 && (c->render.empty_ray_opacity = v, true); }},
-    {"termination", "[0, 1): the fine pass stops where the coarse transmittance falls below this", [](double v, ProtocolConfig* c) { return v >= 0 && v < 1 && (c->render.termination = v, true); }},
-    {"threads", ">= 1: LibTorch threads", [](double v, ProtocolConfig* c) { return v >= 1 && (c->threads = static_cast<int>(v), true); }},
-    {"chunk", ">= 1: rays per network call", [](double v, ProtocolConfig* c) { return v >= 1 && (c->chunk_rays = static_cast<int>(v), true); }},
-    {"mirror", "0/1: also render the mirrored scene and average (twice the cost)", [](double v, ProtocolConfig* c) { return IsSwitch(v) && (c->mirror_average = v == 1, true); }},
-    {"surface", ">= 0: samples in each pixel's surface interval (0: the weights' own sampling)", [](double v, ProtocolConfig* c) { return v >= 0 && (c->render.surface_samples = static_cast<int>(v), true); }},
-    {"surface_context", ">= 0: more samples over the whole [near, far], sorted in", [](double v, ProtocolConfig* c) { return v >= 0 && (c->render.surface_context = static_cast<int>(v), true); }},
-    {"surface_scale", "(0, 1): the coarse-to-fine guide pass on a grid of this fraction of the size", [](double v, ProtocolConfig* c) { return v > 0 && v < 1 && (c->guide.scale = v, true); }},
-    {"surface_mass", "(0, 1): share of each ray's weight the interval may leave out", [](double v, ProtocolConfig* c) { return v > 0 && v < 1 && (c->guide.mass = v, true); }},
-    {"surface_margin", ">= 0: the interval widened by this share of its width on each side", [](double v, ProtocolConfig* c) { return v >= 0 && (c->guide.margin = v, true); }},
-    {"surface_smooth", ">= 0: pixels whose surface neighbours agree within this colour range keep their interpolation (0: off)", [](double v, ProtocolConfig* c) { return v >= 0 && (c->guide.smooth_colour = v, true); }},
-    {"surface_empty", "0/1: pixels with no surface neighbour rendered from the context samples", [](double v, ProtocolConfig* c) { return IsSwitch(v) && (c->guide.render_empty = v == 1, true); }},
-    {"bf16", "0/1: bf16 matrix products where the CPU has them", [](double v, ProtocolConfig* c) { return IsSwitch(v) && (c->render.bf16 = v == 1, true); }},
-    {"fused", "0/1: the view fusion in its fused CPU kernel (1, the default) or in LibTorch's operations", [](double v, ProtocolConfig* c) { return IsSwitch(v) && (c->render.fused_kernels = v == 1, true); }},
+    {"coarse", ">= 2: coarse samples per ray", [](double v, ViewConfig* c) { return v >= 2 && (c->render.coarse_samples = static_cast<int>(v), true); }},
+    {"fine", ">= 0: fine samples per ray", [](double v, ViewConfig* c) { return v >= 0 && (c->render.fine_samples = static_cast<int>(v), true); }},
+    {"views", ">= 1: source views", [](double v, ViewConfig* c) { return v >= 1 && (c->source_views = static_cast<int>(v), true); }},
+    {"fixed", "0/1: the same `views` sources for every target, spread over the capture (the sparse-input protocol: views=3 sparse3, views=2 sparse2) instead of each target's nearest", [](double v, ViewConfig* c) { return IsSwitch(v) && (c->fixed_sources = v == 1, true); }},
+    {"feature_scale", "(0, 4]: sources encoded at this multiple of their size", [](double v, ViewConfig* c) { return v > 0 && v <= 4 && (c->feature_scale = v, true); }},
+    {"render_scale", "(0, 1]: rays at this fraction of the view's size, upsampled", [](double v, ViewConfig* c) { return v > 0 && v <= 1 && (c->render_scale = v, true); }},
+    {"skip_unseen", "0/1: only samples some source sees are fused", [](double v, ViewConfig* c) { return IsSwitch(v) && (c->render.skip_unseen = v == 1, true); }},
+    {"reuse_coarse", "0/1: the fine pass reuses the coarse samples' tokens and colours", [](double v, ViewConfig* c) { return IsSwitch(v) && (c->render.reuse_coarse = v == 1, true); }},
+    {"empty_ray", "[0, 1): a ray whose coarse opacity is below this keeps its coarse result", [](double v, ViewConfig* c) { return v >= 0 && v < 1 && (c->render.empty_ray_opacity = v, true); }},
+    {"termination", "[0, 1): the fine pass stops where the coarse transmittance falls below this", [](double v, ViewConfig* c) { return v >= 0 && v < 1 && (c->render.termination = v, true); }},
+    {"threads", ">= 1: LibTorch threads", [](double v, ViewConfig* c) { return v >= 1 && (c->threads = static_cast<int>(v), true); }},
+    {"chunk", ">= 1: rays per network call", [](double v, ViewConfig* c) { return v >= 1 && (c->chunk_rays = static_cast<int>(v), true); }},
+    {"mirror", "0/1: also render the mirrored scene and average (twice the cost)", [](double v, ViewConfig* c) { return IsSwitch(v) && (c->mirror_average = v == 1, true); }},
+    {"surface", ">= 0: samples in each pixel's surface interval (0: the weights' own sampling)", [](double v, ViewConfig* c) { return v >= 0 && (c->render.surface_samples = static_cast<int>(v), true); }},
+    {"surface_context", ">= 0: more samples over the whole [near, far], sorted in", [](double v, ViewConfig* c) { return v >= 0 && (c->render.surface_context = static_cast<int>(v), true); }},
+    {"surface_scale", "(0, 1): the coarse-to-fine guide pass on a grid of this fraction of the size", [](double v, ViewConfig* c) { return v > 0 && v < 1 && (c->guide.scale = v, true); }},
+    {"surface_mass", "(0, 1): share of each ray's weight the interval may leave out", [](double v, ViewConfig* c) { return v > 0 && v < 1 && (c->guide.mass = v, true); }},
+    {"surface_margin", ">= 0: the interval widened by this share of its width on each side", [](double v, ViewConfig* c) { return v >= 0 && (c->guide.margin = v, true); }},
+    {"surface_smooth", ">= 0: pixels whose surface neighbours agree within this colour range keep their interpolation (0: off)", [](double v, ViewConfig* c) { return v >= 0 && (c->guide.smooth_colour = v, true); }},
+    {"surface_empty", "0/1: pixels with no surface neighbour rendered from the context samples", [](double v, ViewConfig* c) { return IsSwitch(v) && (c->guide.render_empty = v == 1, true); }},
+    {"bf16", "0/1: bf16 matrix products where the CPU has them", [](double v, ViewConfig* c) { return IsSwitch(v) && (c->render.bf16 = v == 1, true); }},
+    {"fused", "0/1: the view fusion in its fused CPU kernel (1, the default) or in LibTorch's operations", [](double v, ViewConfig* c) { return IsSwitch(v) && (c->render.fused_kernels = v == 1, true); }},
 };
 
 const Key& FindKey(const std::string& name) {
@@ -83,14 +83,14 @@ double ParseNumber(const std::string& key, const std::string& value) {
   throw Error(Msg() << "bench: '" << value << "' is not a number (key " << key << ")");
 }
 
-void Apply(const std::string& key, const std::string& value, ProtocolConfig* c) {
+void Apply(const std::string& key, const std::string& value, ViewConfig* c) {
   if (!FindKey(key).apply(ParseNumber(key, value), c)) throw Error(Msg() << "bench: " << key << "=" << value << " is not a valid setting");
 }
 
 struct Point {
-  Point(std::string label_, const ProtocolConfig& config_) : label(std::move(label_)), config(config_) {}
+  Point(std::string label_, const ViewConfig& config_) : label(std::move(label_)), config(config_) {}
   std::string label;
-  ProtocolConfig config;
+  ViewConfig config;
   double psnr = 0, ssim = 0, seconds = 0, samples = 0, peak_mb = 0, steal = -1, matmul_gflops = 0;
   Profile profile;
 };
@@ -125,7 +125,7 @@ class PeakMemorySampler {
 };
 
 // The baseline first, then one point per --sweep value and per --config, in the order given.
-std::vector<Point> Points(const BenchOptions& o, const ProtocolConfig& baseline) {
+std::vector<Point> Points(const BenchOptions& o, const ViewConfig& baseline) {
   std::vector<Point> points{Point("baseline", baseline)};
   for (const std::string& sweep : o.sweeps) {
     const size_t eq = sweep.find('=');
@@ -165,7 +165,7 @@ void BenchOptions::Check() const {
     const size_t eq = sweep.find('=');
     if (eq == std::string::npos) throw Error(Msg() << "--sweep '" << sweep << "' is not key=v1,v2,...");
   }
-  Points(*this, ProtocolConfig{});  // every key and value parsed: a bad one fails before anything loads
+  Points(*this, ViewConfig{});  // every key and value parsed: a bad one fails before anything loads
 }
 
 CpuTimes ParseCpuLine(const std::string& line) {
@@ -275,7 +275,7 @@ std::string Bench(const BenchOptions& o) {
   ProtocolScene scene = LoadProtocolScene(o.scene, protocol);
   if (static_cast<int>(scene.test.size()) > o.views) scene.test.resize(o.views);
 
-  ProtocolConfig baseline;
+  ViewConfig baseline;
   baseline.render.coarse_samples = checkpoint.config.coarse_samples;
   baseline.render.fine_samples = checkpoint.config.fine_samples;
   baseline.render.inverse_depth = scene.llff;
@@ -286,7 +286,7 @@ std::string Bench(const BenchOptions& o) {
   {
     // Warm-up: the first render of a process pays for page faults and allocator growth.
     FeatureCache cache;
-    ProtocolConfig warm = baseline;
+    ViewConfig warm = baseline;
     warm.render_scale = 0.25;
     RenderTarget(network, scene.data, scene.test.front(), scene.SourcesFor(scene.test.front()), warm, &cache);
   }

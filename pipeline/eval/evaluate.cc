@@ -34,8 +34,8 @@ void EvalOptions::Check() const {
 namespace {
 
 // The protocol configuration the options ask for; sample counts 0 / -1 are the checkpoint's own.
-ProtocolConfig ConfigOf(const EvalOptions& o, const Checkpoint& checkpoint, bool llff) {
-  ProtocolConfig config;
+ViewConfig ConfigOf(const EvalOptions& o, const Checkpoint& checkpoint, bool llff) {
+  ViewConfig config;
   config.render.coarse_samples = o.coarse_samples > 0 ? o.coarse_samples : checkpoint.config.coarse_samples;
   config.render.fine_samples = o.fine_samples >= 0 ? o.fine_samples : checkpoint.config.fine_samples;
   config.render.inverse_depth = llff;
@@ -98,7 +98,7 @@ EvalSummary Evaluate(const EvalOptions& o) {
   const TrainingScene& data = protocol.data;
   std::vector<int>& test = protocol.test;
   if (o.max_views > 0 && static_cast<int>(test.size()) > o.max_views) test.resize(o.max_views);
-  const ProtocolConfig config = ConfigOf(o, checkpoint, protocol.llff);
+  const ViewConfig config = ConfigOf(o, checkpoint, protocol.llff);
   // The fixed sources are chosen (or refused) before anything is written.
   std::vector<std::string> fixed_sources;
   if (config.fixed_sources)

@@ -22,7 +22,7 @@ struct EvalOptions {
   double surface_scale = 0.25;                   // SurfaceGuide::scale
   double render_scale = 1;  // rays at this fraction of the resolution, upsampled before scoring (not the protocol when < 1)
   double feature_scale = kDefaultFeatureScale;  // sources encoded at this multiple of their size (the images scored stay the protocol's)
-  bool mirror_average = false;  // also render each target in the mirrored scene and average (ProtocolConfig)
+  bool mirror_average = false;  // also render each target in the mirrored scene and average (ViewConfig)
   int chunk_rays = 1024;
   void Check() const;      // throws sparsenvs::Error
 };

@@ -4,7 +4,8 @@
 #include <nlohmann/json.hpp>
 #include <string>
 
-#include "pipeline/eval/protocol.h"
+#include "pipeline/render/view_renderer.h"
+#include "pipeline/render/weights.h"
 
 namespace sparsenvs {
 

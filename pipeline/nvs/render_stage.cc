@@ -16,7 +16,8 @@
 #include "io/transforms_json.h"
 #include "pipeline/common/colmap_runner.h"
 #include "pipeline/common/stage.h"
-#include "pipeline/eval/protocol.h"
+#include "pipeline/render/view_renderer.h"
+#include "pipeline/render/weights.h"
 #include "pipeline/nvs/camera_path.h"
 #include "pipeline/nvs/stage_inputs.h"
 #include "pipeline/render/checkpoint.h"
@@ -88,7 +89,7 @@ struct RenderSetup {
   double feature_scale = 1;
   std::string feature_source;
   FeatureCache cache;
-  ProtocolConfig config;
+  ViewConfig config;
   // --depth-units photos: x_photos = photos_from_scene * x_scene, depths divided by `scale`.
   Eigen::Matrix4d photos_from_scene = Eigen::Matrix4d::Identity();
   double scale = 1;
@@ -184,7 +185,7 @@ RenderSetup Setup(const Workspace& ws, const RenderStageOptions& o) {
   r.feature_source = infer.params.value("feature_source", "working");
   ReadPhotosFrame(ws, o, &r);
   EncodeSources(ws, o, &r);
-  ProtocolConfig& config = r.config;
+  ViewConfig& config = r.config;
   config.render.coarse_samples = o.coarse_samples > 0 ? o.coarse_samples : r.checkpoint.config.coarse_samples;
   config.render.fine_samples = o.fine_samples >= 0 ? o.fine_samples : r.checkpoint.config.fine_samples;
   config.render.inverse_depth = r.scene.kind == SceneKind::kForwardFacing;

@@ -23,7 +23,7 @@ struct RenderStageOptions {
   double orbit_radius = 0;   // orbit: distance from the centre's vertical axis (0: the cameras' mean)
   std::string video = "auto";  // auto: MP4 through ffmpeg, GIF without it; mp4; gif
   int chunk_rays = 1024;
-  bool mirror_average = false;  // stills and path frames also rendered in the mirrored scene and averaged (ProtocolConfig)
+  bool mirror_average = false;  // stills and path frames also rendered in the mirrored scene and averaged (ViewConfig)
   // A camera file (ReadCameraFile: transforms.json, nerfstudio camera_path.json, cameras.json) to
   // render instead of the stills and the path, into renders/<cameras_name>/ (default: the file's
   // stem); the stills, the path and the render stage's record stay as they are.

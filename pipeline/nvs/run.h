@@ -2,7 +2,8 @@
 // `sparsenvs run`: every stage from photos to the report, each skipped when it is up to date.
 #include <string>
 
-#include "pipeline/eval/protocol.h"
+#include "pipeline/render/view_renderer.h"
+#include "pipeline/render/weights.h"
 
 namespace sparsenvs {
 

@@ -13,7 +13,8 @@
 #include "io/json_file.h"
 #include "io/scene.h"
 #include "pipeline/common/stage.h"
-#include "pipeline/eval/protocol.h"
+#include "pipeline/render/view_renderer.h"
+#include "pipeline/render/weights.h"
 
 namespace sparsenvs {
 namespace fs = std::filesystem;

@@ -223,7 +223,7 @@ TEST(EvaluateTest, FixedSourcesFollowTheSparseInputProtocol) {
   // Train views 1..7, 9..15, 17..19: positions 0, 8 and 16 of those 17.
   EXPECT_EQ(llff.FixedSources(3), (std::vector<int>{1, 10, 19}));
   EXPECT_EQ(llff.FixedSources(2), (std::vector<int>{1, 19}));
-  ProtocolConfig config;
+  ViewConfig config;
   config.fixed_sources = true;
   EXPECT_EQ(llff.Sources(0, config), llff.Sources(16, config));
   config.fixed_sources = false;
@@ -303,7 +303,7 @@ TEST(EvaluateTest, MirrorAveragedRendersOfAMirroredSceneAreMirrorImages) {
   network->eval();
   const int target = p.test.back();
   const std::vector<int> sources = p.SourcesFor(target);
-  ProtocolConfig config;
+  ViewConfig config;
   config.render.coarse_samples = 6;
   config.render.fine_samples = 4;
   config.render.inverse_depth = true;
@@ -341,7 +341,7 @@ TEST(EvaluateTest, ATargetIsCompositedOnlyWhereTheWeightsAndTheSceneBothHaveABac
   Network network(testing::TinyStageConfig());
   network->eval();
   const int target = p.test.back();
-  ProtocolConfig config;
+  ViewConfig config;
   config.render.coarse_samples = 6;
   config.render.fine_samples = 4;
   auto render = [&](const TrainingScene& scene, bool composite) {

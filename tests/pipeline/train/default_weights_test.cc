@@ -9,7 +9,8 @@
 #include <string>
 
 #include "io/atomic_file.h"
-#include "pipeline/eval/protocol.h"
+#include "pipeline/render/view_renderer.h"
+#include "pipeline/render/weights.h"
 #include "pipeline/render/checkpoint.h"
 #include "pipeline/train/average.h"
 #include "pipeline/train/grow.h"
