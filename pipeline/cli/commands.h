@@ -14,4 +14,32 @@ struct Command {
 
 const std::vector<Command>& Commands();
 
+// Each command's entry point, by domain: sfm_commands.cc, stage_commands.cc, eval_commands.cc,
+// train_commands.cc (the table and `help` are in commands.cc).
+namespace cli {
+int ImportLlffCommand(const std::vector<std::string>& args);
+int ImportBlenderCommand(const std::vector<std::string>& args);
+int ImportTransformsCommand(const std::vector<std::string>& args);
+int ExportCommand(const std::vector<std::string>& args);
+int DownscaleCommand(const std::vector<std::string>& args);
+int SfmCommand(const std::vector<std::string>& args);
+int PrepareCommand(const std::vector<std::string>& args);
+int RegisterCommand(const std::vector<std::string>& args);
+int NormalizeCommand(const std::vector<std::string>& args);
+int PoseErrorCommand(const std::vector<std::string>& args);
+int InferCommand(const std::vector<std::string>& args);
+int FinetuneCommand(const std::vector<std::string>& args);
+int RenderStageCommand(const std::vector<std::string>& args);
+int EvalStageCommand(const std::vector<std::string>& args);
+int RunPipelineCommand(const std::vector<std::string>& args);
+int EvalLlffCommand(const std::vector<std::string>& args);
+int EvalBlenderCommand(const std::vector<std::string>& args);
+int BenchCommand(const std::vector<std::string>& args);
+int ModelInfoCommand(const std::vector<std::string>& args);
+int TrainCommand(const std::vector<std::string>& args);
+int SynthCommand(const std::vector<std::string>& args);
+int GrowCommand(const std::vector<std::string>& args);
+int AverageCommand(const std::vector<std::string>& args);
+}  // namespace cli
+
 }  // namespace sparsenvs

@@ -1,0 +1,182 @@
+// The stages of a workspace after sfm, and the pipeline that chains them: infer, finetune, render,
+// eval, run.
+#include <boost/program_options.hpp>
+#include <cstdio>
+#include <iostream>
+#include <unistd.h>
+#include <string>
+#include <vector>
+
+#include "io/atomic_file.h"
+#include "io/check.h"
+#include "pipeline/cli/commands.h"
+#include "pipeline/cli/option_groups.h"
+#include "pipeline/cli/run_command.h"
+#include "pipeline/nvs/eval_stage.h"
+#include "pipeline/nvs/finetune.h"
+#include "pipeline/nvs/infer.h"
+#include "pipeline/nvs/render_stage.h"
+#include "pipeline/nvs/run.h"
+
+namespace sparsenvs::cli {
+
+namespace {
+
+// --json: while the command runs, what it prints goes to stderr; then metrics.json alone to stdout,
+// for scripts. Restores stdout however the command ends.
+class JsonOutput {
+ public:
+  explicit JsonOutput(bool enabled) {
+    if (!enabled) return;
+    std::fflush(stdout);
+    saved_ = ::dup(STDOUT_FILENO);
+    if (saved_ >= 0) ::dup2(STDERR_FILENO, STDOUT_FILENO);
+  }
+  ~JsonOutput() { Restore(); }
+  void Print(const std::filesystem::path& metrics) {
+    if (saved_ < 0) return;
+    Restore();
+    std::fputs(ReadFile(metrics).c_str(), stdout);
+    std::fflush(stdout);
+  }
+
+ private:
+  void Restore() {
+    if (saved_ < 0) return;
+    std::fflush(stdout);
+    ::dup2(saved_, STDOUT_FILENO);
+    ::close(saved_);
+    saved_ = -1;
+  }
+  int saved_ = -1;
+};
+
+}  // namespace
+
+int InferCommand(const std::vector<std::string>& args) {
+  return RunCommand<InferOptions>(
+      "infer",
+      "Choose the weights for a workspace and compute each source view's feature map once (ws/model/features.ckpt) at the "
+      "working resolution.",
+      args,
+      [](po::options_description& d, InferOptions* o) {
+        AddWorkspace(d, &o->workspace, "workspace with a scene (after normalize or import)");
+        AddCheckpoint(d, &o->checkpoint);
+        AddEncoding(d, &o->resolution, &o->resolution_given, &o->feature_scale, &o->feature_source);
+      },
+      [](const InferOptions& o) { Infer(o); });
+}
+
+int FinetuneCommand(const std::vector<std::string>& args) {
+  return RunCommand<FinetuneOptions>(
+      "finetune",
+      "Fine-tune the infer stage's weights on the workspace's source views (each in turn the target of the others) into "
+      "ws/model/finetune/; killed and rerun, it continues from its last checkpoint; rerun with more --steps to go on.",
+      args,
+      [](po::options_description& d, FinetuneOptions* o) {
+        AddWorkspace(d, &o->workspace, "workspace after infer");
+        AddStepThreads(d, &o->step_threads);
+        Flags(d)
+            .Value("steps", &o->steps, "total steps (e.g. 1000, 10000, 30000)")
+            .Value("batch-rays", &o->batch_rays, "rays per step")
+            .Value("lr", &o->lr, "learning rate (decays to a tenth at the last step)")
+            .Switch("freeze-features", &o->freeze_features,
+                "keep the feature net's weights; train only view fusion, ray attention and the density and colour heads")
+            .Switch("adam-from-base", &o->adam_from_base,
+                "start Adam from the moments saved with the base weights (a training checkpoint) instead of afresh")
+            .Optional("learn", &o->learn,
+                "only these modules learn, comma-separated (color_in,color_mlp: the colour head), or all; without feature_net its maps "
+                "are kept as with --freeze-features (default: all, but only the colour head with three views or fewer)")
+            .Value("hold-out", &o->hold_out,
+                "side of the patch of each view held out of the loss (a fraction of its width and height); the fine-tuned weights are "
+                "kept only if they render those patches no worse than the base weights (0: no patch, no check)")
+            .Value("keep", &o->keep, "which weights later stages use: auto (as the held-out check says), finetuned or base")
+            .Value("depth-rays", &o->depth_rays, "rays per step through the sfm model's points")
+            .Value("depth-weight", &o->depth_weight, "weight of their depth error beside the colour loss (0: no depth from points)")
+            .Value("unseen-rays", &o->unseen_rays,
+                "rays per step (4x4 patches) from poses between and around the sources, rendered from the views nearest them")
+            .Value("anchor-weight", &o->anchor_weight, "weight of holding their colours to what the base weights render there")
+            .Value("smooth-weight", &o->smooth_weight, "weight of their depth smoothness in a patch")
+            .Value("checkpoint-every", &o->checkpoint_every, "steps between checkpoints")
+            .Value("seed", &o->seed, "random seed");
+      },
+      [](const FinetuneOptions& o) { Finetune(o); });
+}
+
+int RenderStageCommand(const std::vector<std::string>& args) {
+  return RunCommand<RenderStageOptions>(
+      "render",
+      "Render the target views (held-out photos, or each source view from the others) as PNG stills with colour-mapped "
+      "depth, and a camera path (spiral or orbit) as MP4 through ffmpeg or as a GIF, into ws/renders/.",
+      args,
+      [](po::options_description& d, RenderStageOptions* o) {
+        AddWorkspace(d, &o->workspace, "workspace after infer");
+        AddRays(d, &o->render_scale, &o->mirror_average, &o->chunk_rays);
+        Flags(d).Value("termination", &o->termination, "early ray termination threshold (0: off)");
+        AddSamples(d, &o->coarse_samples, &o->fine_samples);
+        AddSurfaceSampling(d, &o->surface_samples, &o->surface_context, &o->surface_scale);
+        AddCameraPath(d, &o->path_frames, &o->path_size, &o->video, &o->path, &o->orbit_radius);
+        Flags(d).Value("path-render-scale", &o->path_render_scale, "the camera path's rays at this fraction of the frame size, upsampled");
+        Flags(d)
+            .Optional("cameras", &o->cameras,
+                "render these cameras instead (transforms.json, nerfstudio camera_path.json or cameras.json; poses in the frame "
+                "`export --format transforms` writes) into renders/<name>/")
+            .Optional("name", &o->cameras_name, "folder name for --cameras (default: the file's stem)")
+            .Value("depth-format", &o->depth_format, "depth as data beside each preview: none, png16, npy or pfm")
+            .Value("depth-units", &o->depth_units,
+                "workspace (its units) or photos (the sfm model's units, or an imported scene's own: scene/normalization.json)")
+            .Switch("point-cloud", &o->point_cloud, "also a coloured point cloud <view>.ply from each render's depth");
+      },
+      [](const RenderStageOptions& o) { RenderStage(o); });
+}
+
+int EvalStageCommand(const std::vector<std::string>& args) {
+  return RunCommand<EvalStageOptions>(
+      "eval",
+      "PSNR and SSIM (LPIPS with --lpips) of the rendered target views against their photos; writes ws/metrics/metrics.json, "
+      "per_view.csv and report.html.",
+      args,
+      [](po::options_description& d, EvalStageOptions* o) {
+        AddWorkspace(d, &o->workspace, "workspace after render");
+        Flags(d)
+            .Optional("lpips", &o->lpips, "TorchScript LPIPS module: forward(a, b) on [1,3,H,W] in [-1,1]")
+            .Switch("json", &o->json, "print metrics.json to stdout (the progress lines go to stderr)");
+      },
+      [](const EvalStageOptions& o) {
+        JsonOutput json(o.json);
+        EvalStage(o);
+        json.Print(metrics_layout::Json(Workspace(o.workspace).MetricsDir()));
+      });
+}
+
+int RunPipelineCommand(const std::vector<std::string>& args) {
+  return RunCommand<RunOptions>(
+      "run",
+      "Photos to novel views: sfm -> register (--holdout) -> normalize -> infer -> finetune (--finetune N) -> render -> "
+      "eval. Stages whose inputs and options are unchanged are skipped; --from STAGE reruns from a stage, --only STAGE runs one.",
+      args,
+      [](po::options_description& d, RunOptions* o) {
+        AddWorkspace(d, &o->workspace, "workspace folder (created if missing)");
+        Flags(d)
+            .Optional("images", &o->images, "folder of 2-3 photos")
+            .Optional("holdout", &o->holdout, "folder of further photos to register and evaluate against")
+            .Value("finetune", &o->finetune, "fine-tuning steps (0: none)")
+            .Value("focal-px", &o->focal_px, "sfm's focal prior in pixels (0: EXIF)")
+            .Optional("from", &o->from, "rerun from this stage on")
+            .Optional("only", &o->only, "run only this stage")
+            .Switch("force", &o->force, "rerun every stage (and replace another run's photos)")
+            .Switch("json", &o->json, "print metrics.json to stdout at the end (the stages' lines go to stderr)");
+        AddCheckpoint(d, &o->checkpoint);
+        AddEncoding(d, &o->resolution, &o->resolution_given, &o->feature_scale, &o->feature_source);
+        AddRays(d, &o->render_scale, &o->mirror_average, nullptr);
+        AddCameraPath(d, &o->path_frames, &o->path_size, &o->video, &o->path, &o->orbit_radius);
+        Flags(d).Value("path-render-scale", &o->path_render_scale, "the camera path's rays at this fraction of the frame size, upsampled");
+      },
+      [](const RunOptions& o) {
+        JsonOutput json(o.json);
+        RunPipeline(o);
+        json.Print(metrics_layout::Json(Workspace(o.workspace).MetricsDir()));
+      });
+}
+
+}  // namespace sparsenvs::cli
