@@ -61,8 +61,41 @@ int HelpCommand(const std::vector<std::string>& args) {
   return 0;
 }
 
+// One line per command, in the table's order; every command of the table has one (CliTest).
+const std::pair<const char*, const char*> kExamples[] = {
+    {"sfm", "sparsenvs sfm --images photos --workspace ws/mine"},
+    {"register", "sparsenvs register --workspace ws/mine --images held_out"},
+    {"prepare", "sparsenvs prepare --images capture --out scenes/capture"},
+    {"normalize", "sparsenvs normalize --workspace ws/mine"},
+    {"infer", "sparsenvs infer --workspace ws/mine"},
+    {"finetune", "sparsenvs finetune --workspace ws/mine --steps 1000"},
+    {"render", "sparsenvs render --workspace ws/mine --depth-format npy"},
+    {"eval", "sparsenvs eval --workspace ws/mine"},
+    {"run", "sparsenvs run --images examples/fern3/images --holdout examples/fern3/holdout/images --workspace ws/fern3"},
+    {"pose-error", "sparsenvs pose-error --workspace ws/mine --reference scenes/capture/poses_bounds.npy"},
+    {"import-llff", "sparsenvs import-llff --scene scenes/fern --workspace ws/fern"},
+    {"import-blender", "sparsenvs import-blender --scene scenes/lego --workspace ws/lego"},
+    {"import-transforms", "sparsenvs import-transforms --file capture/transforms.json --workspace ws/capture"},
+    {"export", "sparsenvs export --workspace ws/mine --format colmap-txt"},
+    {"downscale", "sparsenvs downscale --images photos --out photos_small --max-size 1008"},
+    {"synth", "sparsenvs synth --seed 0 --kind object --out scenes/synth_object_000"},
+    {"train", "sparsenvs train --data scenes/train --out runs/mine --steps 6000"},
+    {"eval-llff", "sparsenvs eval-llff --scene scenes/fern --protocol sparse3"},
+    {"eval-blender", "sparsenvs eval-blender --scene scenes/lego --protocol sparse3"},
+    {"bench", "sparsenvs bench --scene scenes/fern --sweep fixed=0,1"},
+    {"model-info", "sparsenvs model-info --checkpoint runs/mine/latest.ckpt"},
+    {"grow", "sparsenvs grow --checkpoint runs/mine/latest.ckpt --out runs/wider.ckpt --density-hidden 128"},
+    {"average", "sparsenvs average --checkpoint runs/a/latest.ckpt runs/b/latest.ckpt --out runs/mean.ckpt"},
+};
+
 }  // namespace
 
 const std::vector<Command>& Commands() { return kCommands; }
+
+const char* CommandExample(const std::string& name) {
+  for (const auto& [command, example] : kExamples)
+    if (name == command) return example;
+  return "";
+}
 
 }  // namespace sparsenvs

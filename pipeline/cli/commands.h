@@ -13,6 +13,8 @@ struct Command {
 };
 
 const std::vector<Command>& Commands();
+// One typical command line of the command `name`, for its --help.
+const char* CommandExample(const std::string& name);
 
 // Each command's entry point, by domain: sfm_commands.cc, stage_commands.cc, eval_commands.cc,
 // train_commands.cc (the table and `help` are in commands.cc).

@@ -69,7 +69,7 @@ void AddCameraPath(po::options_description& d, int* frames, int* size, std::stri
 void AddStepThreads(po::options_description& d, int* step_threads) {
   Flags(d)
       .Value("step-threads", step_threads,
-          "threads a step's rays are spread over (0: LibTorch's thread count; 1: one graph, as runs before the option)");
+          "threads a step's rays are spread over (0: LibTorch's thread count; 1: the whole step as one autograd graph)");
 }
 
 void AddSwitchWithAlias(po::options_description& d, const char* flag, const char* alias, bool* value, const char* help) {

@@ -3,6 +3,7 @@
 // Check(), the workspace lock for commands on a workspace, and errors as one line with the exit
 // status (2: bad usage, 1: bad input or a failed run).
 #include <boost/program_options.hpp>
+#include <cctype>
 #include <filesystem>
 #include <iostream>
 #include <optional>
@@ -12,6 +13,7 @@
 
 #include "io/check.h"
 #include "io/workspace.h"
+#include "pipeline/cli/commands.h"
 #include "pipeline/common/stage.h"
 
 namespace sparsenvs::cli {
@@ -19,6 +21,18 @@ namespace sparsenvs::cli {
 namespace po = boost::program_options;
 
 constexpr int kUsageError = 2;
+
+// "Usage: sparsenvs NAME --flag FLAG ... [options]", naming the flags the command requires.
+inline std::string UsageLine(const std::string& name, const po::options_description& desc) {
+  std::string line = "Usage: sparsenvs " + name;
+  for (const auto& option : desc.options()) {
+    if (!option->semantic()->is_required()) continue;
+    std::string value = option->long_name();
+    for (char& c : value) c = c == '-' ? '_' : static_cast<char>(std::toupper(static_cast<unsigned char>(c)));
+    line += " --" + option->long_name() + " " + value + (option->semantic()->max_tokens() > 1 ? "..." : "");
+  }
+  return line + " [options]";
+}
 
 template <typename T, typename = void>
 struct HasWorkspace : std::false_type {};
@@ -37,7 +51,7 @@ int RunCommand(const char* name, const std::string& summary, const std::vector<s
   try {
     po::store(po::command_line_parser(args).options(desc).run(), vm);
     if (vm.count("help")) {
-      std::cout << "Usage: sparsenvs " << name << " [options]\n\n" << summary << "\n\n" << desc << "\n";
+      std::cout << UsageLine(name, desc) << "\n\n" << summary << "\n\nExample: " << CommandExample(name) << "\n\n" << desc << "\n";
       return 0;
     }
     po::notify(vm);

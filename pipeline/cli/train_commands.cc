@@ -132,7 +132,7 @@ int SynthCommand(const std::vector<std::string>& args) {
             .Value("width", &o->width, "image width (0: procedural 252 / 200; furniture 400 / 400)")
             .Value("height", &o->height, "image height (0: procedural 189 / 200; furniture 300 / 400)")
             .Value("baseline", &o->baseline, "procedural forward: camera spacing scale (1: LLFF-like)")
-            .Switch("shadows", &o->shadows, "procedural: parts cast shadows from the light (off: the shading of earlier versions)")
+            .Switch("shadows", &o->shadows, "procedural: parts cast hard shadows from the light (off: lit without shadows)")
             .Value("count", &o->count, "furniture: number of scenes")
             .Value("first", &o->first,
                 "furniture: number of the first scene (scenes first .. first + count - 1, as a run from 0 numbers and draws them)")
@@ -172,8 +172,8 @@ int GrowCommand(const std::vector<std::string>& args) {
             .Value("enc-channels-3", &o->growth.enc_channels_3, "feature-net channels at H/8 (0: keep)")
             .Value("ray-position-frequencies", &o->growth.ray_position_frequencies,
                 "the ray attention also reads each sample's position on its ray, coded at this many frequencies (zero weights; 0: keep)");
-        // Flags spell "color" as the network's fields and modules do (color_hidden, color_mlp); the
-        // "colour" spellings they had before stay as aliases.
+        // Flags spell "color" as the network's fields and modules do (color_hidden, color_mlp), and
+        // take the "colour" spellings as aliases.
         AddIntWithAlias(d, "color-hidden", "colour-hidden", &o->growth.color_hidden, "colour MLP width (0: keep)");
         AddSwitchWithAlias(d, "pixel-colors", "pixel-colours", &o->growth.pixel_colours,
                            "the view tokens and the colour head also read the sources' pixel colours, their mean and spread (zero weights)");

@@ -356,7 +356,7 @@ int Synthesize(const SynthOptions& o) {
   const fs::path out = o.out;
   if (fs::exists(out / "poses_bounds.npy") || fs::exists(out / "transforms_train.json"))
     throw Error(Msg() << out.string() << ": already holds a scene; choose another --out");
-  // forward and object draw from seeds 2s and 2s + 1 (the scenes of earlier versions); assembly from a range of its own.
+  // forward and object draw from seeds 2s and 2s + 1; assembly from a range of its own.
   SceneBuilder rng(o.kind == "assembly" ? static_cast<int>((1u << 30) + static_cast<unsigned>(o.seed)) : o.seed * 2 + (o.kind == "object" ? 1 : 0));
   const bool forward = o.kind != "object" && o.kind != "assembly";
   const int n = o.views > 0 ? o.views : forward ? 20 : 40;

@@ -23,7 +23,7 @@ struct SynthOptions {
   int views = 0;                 // 0: 20 forward, 40 object
   int width = 0, height = 0;     // 0: 252 x 189 forward, 200 x 200 object
   double baseline = 1;           // forward: scales the camera grid's spacing (1: LLFF-like, 2-3 % of the depth)
-  bool shadows = false;          // parts cast hard shadows from the light (off: the scenes of earlier versions)
+  bool shadows = false;          // parts cast hard shadows from the light (off: lit without shadows)
   // --source furniture only:
   std::string catalogues = FurnitureOptions().source;
   int count = 0;

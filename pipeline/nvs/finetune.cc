@@ -30,7 +30,7 @@ void FinetuneOptions::Check() const {
 json FinetuneParams(const FinetuneOptions& o) {
   json p = {{"steps", o.steps}, {"lr", o.lr}, {"batch_rays", o.batch_rays}, {"seed", o.seed}, {"hold_out", o.hold_out},
             {"unseen", {{"rays", o.unseen_rays}, {"anchor_weight", o.anchor_weight}, {"smooth_weight", o.smooth_weight}}}};
-  if (o.freeze_features) p["freeze_features"] = true;  // absent: a run from before the option
+  if (o.freeze_features) p["freeze_features"] = true;  // absent: the feature net learns too
   if (o.adam_from_base) p["adam_from_base"] = true;
   return p;
 }
@@ -176,7 +176,7 @@ void Finetune(const FinetuneOptions& o) {
     if (params.contains(key)) settings[key] = params[key];
   if (!learn.empty()) settings["learn"] = params["learn"] = learn;
   settings["depth"] = params["depth"] = json{{"rays", points.fallback.empty() ? o.depth_rays : 0}, {"weight", o.depth_weight}};
-  // The sources are encoded as infer and render encode them (absent at 1: runs from before the option).
+  // The sources are encoded as infer and render encode them (an absent key reads as 1).
   const double feature_scale = infer.params.value("feature_scale", 1.0);
   if (feature_scale != 1) settings["feature_scale"] = params["feature_scale"] = feature_scale;
   const fs::path settings_path = finetune_layout::Settings(dir);

@@ -48,8 +48,8 @@ void RenderStage(const RenderStageOptions& options);
 std::string CamerasFolderName(const RenderStageOptions& options);
 
 // What the render stage records in the manifest for these options and weights: an option that
-// changes the output reruns it. mirror_average and the depth outputs are recorded only when set, so
-// that renders from before the options stay up to date.
+// changes the output reruns it. mirror_average and the depth outputs are recorded only when set: an
+// absent key reads as off, so a record without them matches options that leave them off.
 nlohmann::json RenderParams(const RenderStageOptions& options, const std::string& weights_digest);
 
 // Throws sparsenvs::Error unless `video` is auto, mp4 or gif.

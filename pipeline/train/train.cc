@@ -46,11 +46,11 @@ json OptionsToJson(const TrainOptions& o) {
           {"freeze_features", o.freeze_features}, {"init_adam", o.init_adam},
           {"composite_background", o.composite_background}};
   if (o.spread > 0) j["spread"] = o.spread;  // absent: no step's sources are spread
-  if (!o.learn.empty()) j["learn"] = o.learn;  // absent: every module learns (runs before the option)
-  if (o.depth_rays > 0) j["depth_rays"] = o.depth_rays, j["depth_weight"] = o.depth_weight;  // absent: off (runs before the options)
-  if (o.surface_samples > 0)  // absent: the coarse-to-fine pass (runs before the options)
+  if (!o.learn.empty()) j["learn"] = o.learn;  // absent: every module learns
+  if (o.depth_rays > 0) j["depth_rays"] = o.depth_rays, j["depth_weight"] = o.depth_weight;  // absent: off
+  if (o.surface_samples > 0)  // absent: the coarse-to-fine pass
     j["surface_samples"] = o.surface_samples, j["surface_context"] = o.surface_context, j["surface_margin"] = o.surface_margin;
-  if (o.surface_joint) j["surface_joint"] = true;  // absent: the surface pass alone (runs before the option)
+  if (o.surface_joint) j["surface_joint"] = true;  // absent: the surface pass alone
   if (o.unseen_rays > 0)
     j["unseen_rays"] = o.unseen_rays, j["anchor_weight"] = o.anchor_weight, j["smooth_weight"] = o.smooth_weight,
     j["anchor"] = o.anchor_checkpoint;
@@ -411,7 +411,7 @@ StepDraw TrainingRun::Draw() {
   std::tie(d.near, d.far) = RayRange(view);
   // The batch's jitter is drawn here for every ray, so that each rank's share of the rays samples
   // exactly as the whole batch would on one rank (the same draws, in the renderer's order).
-  // --min/max-samples: the step's sample counts (no draw without them, as before the option).
+  // --min/max-samples: the step's sample counts (nothing is drawn without them, so the generator's sequence is that of a run without them).
   d.coarse_samples = config_.coarse_samples, d.fine_samples = config_.fine_samples;
   if (options_.max_samples > 0) {
     d.coarse_samples = options_.min_samples + static_cast<int>(RandomInt(generator_, options_.max_samples - options_.min_samples + 1));

@@ -36,7 +36,7 @@ struct TrainOptions {
   double mirror = 0;                           // this share of the steps sees its scene in a mirror (MirroredView: target and sources)
   // > 0: each step draws its coarse sample count k uniformly from [min_samples, max_samples] and
   // takes k · fine/coarse fine samples (the network's ratio), so that weights learn to render with
-  // counts other than their own (0: every step uses the network's counts, as runs before did).
+  // counts other than their own (0: every step uses the network's counts).
   int min_samples = 0, max_samples = 0;
   // > 0: steps train the surface pass that `render --surface-samples K --surface-context C` uses:
   // each ray's interval from its own render with the step's samples (no gradient; widened by
@@ -66,7 +66,7 @@ struct TrainOptions {
   bool composite_background = false;           // a fresh run (--init too) sets NetworkConfig::composite_background
   DistributedOptions distributed;              // world size 1: one process
   // Threads a step's rays are spread over (StepOnThreads): 0 takes LibTorch's thread count. At 1
-  // the step runs as one autograd graph, as runs before the option did; a run resumes bit for bit
+  // the step runs as one autograd graph; a run resumes bit for bit
   // with the same count (other counts change the gradients by float rounding only).
   int step_threads = 0;
   // Fine-tuning's extra terms (few_view_losses.h; all off at 0, and then nothing of theirs is drawn):

@@ -2,6 +2,8 @@
 // input that must leave a workspace exactly as it was.
 #include <gtest/gtest.h>
 
+#include <sstream>
+
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -55,6 +57,39 @@ TEST(CliTest, HelpListsEveryCommandAndEachHasItsOwnHelp) {
   if (std::getenv("OPENBLAS_NUM_THREADS") == nullptr) {
     EXPECT_NE(version.out.find(", 1 thread\n"), std::string::npos) << version.out;
   }
+}
+
+// Every command's --help opens with a usage line naming its required flags and gives an example
+// line that runs that command with each of them.
+TEST(CliTest, EveryHelpNamesItsRequiredFlagsAndAnExampleThatGivesThem) {
+  const auto help = RunCli({"help"});
+  ASSERT_EQ(help.status, 0);
+  std::istringstream table(help.out.substr(help.out.find("Commands:\n") + 10));
+  int commands = 0;
+  for (std::string line; std::getline(table, line) && line.rfind("  ", 0) == 0;) {
+    const std::string name = line.substr(2, line.find(' ', 2) - 2);
+    if (name == "help" || name == "version") continue;
+    ++commands;
+    const auto own = RunCli({name, "--help"});
+    ASSERT_EQ(own.status, 0) << name;
+    const std::string usage = own.out.substr(0, own.out.find('\n'));
+    EXPECT_EQ(usage.rfind("Usage: sparsenvs " + name + " ", 0), 0u) << usage;
+    const size_t at = own.out.find("\nExample: sparsenvs " + name + " ");
+    ASSERT_NE(at, std::string::npos) << name << " gives no example";
+    const std::string example = own.out.substr(at + 10, own.out.find('\n', at + 1) - at - 10);
+    std::istringstream words(usage);
+    int required = 0;
+    for (std::string word; words >> word;) {
+      if (word.rfind("--", 0) != 0) continue;
+      ++required;
+      EXPECT_NE((example + " ").find(" " + word + " "), std::string::npos) << name << ": the example leaves out " << word;
+    }
+    // A command on a workspace requires it (run alone creates one where told, and requires it too).
+    if (own.out.find("--workspace arg") != std::string::npos) {
+      EXPECT_GT(required, 0) << name;
+    }
+  }
+  EXPECT_GE(commands, 23);
 }
 
 TEST(CliTest, UsageErrorsExitWithTwoAndOneLine) {
