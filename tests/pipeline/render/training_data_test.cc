@@ -68,15 +68,21 @@ TEST(TrainingDataTest, AMirroredViewSeesTheReflectedWorldAtTheFlippedPixel) {
   EXPECT_TRUE(twice.cam_from_world.centre == view.cam_from_world.centre);
 }
 
-TEST(TrainingDataTest, SourcesComeFromTheTwoVNearestOrAWiderPoolWhenAsked) {
-  // Thirty forward-facing views on a line, one unit apart: the k·V nearest to view 15 are the
-  // views within k·V/2 units of it, so the pool a draw came from shows in its farthest source.
+// `n` forward-facing views with their centres on the x axis, one unit apart.
+TrainingScene ViewsOnALine(int n) {
   TrainingScene scene;
-  for (int i = 0; i < 30; ++i) {
+  for (int i = 0; i < n; ++i) {
     TrainingView v;
     v.cam_from_world.centre = Eigen::Vector3d(i, 0, 0);
     scene.views.push_back(v);
   }
+  return scene;
+}
+
+TEST(TrainingDataTest, SourcesComeFromTheTwoVNearestOrAWiderPoolWhenAsked) {
+  // Thirty forward-facing views on a line, one unit apart: the k·V nearest to view 15 are the
+  // views within k·V/2 units of it, so the pool a draw came from shows in its farthest source.
+  const TrainingScene scene = ViewsOnALine(30);
   const int target = 15, count = 3;
   auto farthest = [&](const std::vector<int>& sources) {
     int d = 0;
@@ -120,12 +126,7 @@ TEST(TrainingDataTest, SpreadSourcesSpanTheCaptureAndRepeatWithTheSeed) {
   // from the shuffled views and the others from the first half of them (15 of the other 29 views):
   // 15 distinct positions span at least 14 units, so the view farthest from the first source is at
   // least 7 units from it. The 2·V nearest views that DrawSources takes span at most 6.
-  TrainingScene scene;
-  for (int i = 0; i < 30; ++i) {
-    TrainingView v;
-    v.cam_from_world.centre = Eigen::Vector3d(i, 0, 0);
-    scene.views.push_back(v);
-  }
+  const TrainingScene scene = ViewsOnALine(30);
   const int target = 15;
   at::Generator a = at::detail::createCPUGenerator(3), b = at::detail::createCPUGenerator(3);
   double mean_span = 0;
