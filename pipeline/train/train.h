@@ -3,6 +3,7 @@
 // and a batch of target rays; Adam with an exponential learning-rate decay; seeded; checkpoints
 // every N steps and on SIGINT/SIGTERM; --resume continues bit for bit.
 #include <map>
+#include <nlohmann/json.hpp>
 #include <string>
 #include <vector>
 
@@ -94,6 +95,9 @@ struct TrainSummary {
 };
 
 TrainSummary Train(const TrainOptions& options);
+// The options as a checkpoint's meta records them ("options"); keys of options left at their
+// off value are left out, and an absent key reads as off.
+nlohmann::json TrainOptionsJson(const TrainOptions& options);
 // The file name of the snapshot TrainOptions::keep_every keeps at `step`: step_006000.ckpt.
 std::string SnapshotName(int step);
 
