@@ -12,6 +12,7 @@
 
 #include "io/atomic_file.h"
 #include "io/check.h"
+#include "io/llff.h"
 #include "pipeline/common/metrics.h"
 #include "pipeline/eval/bench.h"
 #include "pipeline/eval/protocol.h"
@@ -41,6 +42,38 @@ TEST(BenchTest, CpuStealIsTheStealTicksShareOfAllTicks) {
   const CpuTimes now = ReadCpuTimes();  // Linux: readable, steal within the total
   EXPECT_GT(now.total, 0);
   EXPECT_LE(now.steal, now.total);
+}
+
+// eval-llff --protocol sparse3 on ten views: test views 0 and 8, and the train views 1-7 and 9 at
+// positions 0, 4 and 7 of those 8 (round(linspace(0, 7, 3)) = 0, 4 (3.5 to even), 7) render both,
+// written to metrics.json and to every row. Three views leave two candidates: refused, nothing written.
+TEST(EvaluateTest, TheSparseProtocolRendersEveryViewFromTheSameSourcesOrRefusesBeforeWriting) {
+  testing::TempDir dir;
+  testing::WriteSyntheticLlffScene(dir / "scene", 10, 256, 192, 8);  // images_8: 32 x 24
+  EvalOptions o;
+  o.scene = (dir / "scene").string();
+  o.protocol = "llff";
+  o.sources = "sparse3";
+  o.checkpoint = testing::SaveTinyCheckpoint((dir / "tiny.ckpt").string());
+  o.out = (dir / "eval").string();
+  o.Check();
+  EXPECT_EQ(Evaluate(o).views, 2);
+  const nlohmann::json m = nlohmann::json::parse(ReadFile(dir / "eval/metrics.json"));
+  EXPECT_EQ(m["source_protocol"], "sparse3");
+  ASSERT_EQ(m["fixed_sources"].size(), 3u);
+  const std::string sources = m["fixed_sources"][0].get<std::string>() + " " + m["fixed_sources"][1].get<std::string>() + " " +
+                              m["fixed_sources"][2].get<std::string>();
+  for (const auto& row : m["per_view"]) EXPECT_EQ(row["sources"], sources);
+  const Scene written = LoadLlffScene(dir / "scene", 8);
+  EXPECT_EQ(sources, written.views[1].name + " " + written.views[5].name + " " + written.views[9].name);
+
+  testing::WriteSyntheticLlffScene(dir / "small", 3, 256, 192, 8);
+  o.scene = (dir / "small").string();
+  o.out = (dir / "small_eval").string();
+  testing::ExpectError([&] { Evaluate(o); }, "2 candidate source views, the protocol takes 3");
+  EXPECT_FALSE(std::filesystem::exists(dir / "small_eval"));
+  o.sources = "sparse4";
+  EXPECT_THROW(o.Check(), Error);
 }
 
 TEST(BenchTest, EveryConfigurationGetsARowAgainstTheBaseline) {
