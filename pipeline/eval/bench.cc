@@ -28,7 +28,7 @@ namespace {
 struct Key {
   const char* name;
   const char* meaning;                            // for --help: range and what it changes
-  bool (*apply)(double value, ViewConfig*);  // false: value out of range
+  bool (*apply)(double value, ViewConfig*);       // false: value out of range
 };
 
 bool IsSwitch(double v) { return v == 0 || v == 1; }

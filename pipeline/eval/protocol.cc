@@ -1,19 +1,13 @@
 #include "pipeline/eval/protocol.h"
 
-#include <ATen/Parallel.h>
-
 #include <algorithm>
-#include <chrono>
 #include <cmath>
 #include <filesystem>
-#include <opencv2/imgproc.hpp>
+#include <iterator>
 
 #include "io/check.h"
-#include "io/image_io.h"
 #include "io/llff.h"
 #include "io/transforms_json.h"
-#include "pipeline/common/metrics.h"
-#include "pipeline/render/render_image.h"
 
 namespace sparsenvs {
 namespace fs = std::filesystem;

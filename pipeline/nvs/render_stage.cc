@@ -9,19 +9,19 @@
 
 #include "io/atomic_file.h"
 #include "io/check.h"
-#include "io/gif.h"
 #include "io/depth_io.h"
+#include "io/gif.h"
 #include "io/image_io.h"
 #include "io/json_file.h"
 #include "io/transforms_json.h"
 #include "pipeline/common/colmap_runner.h"
 #include "pipeline/common/stage.h"
-#include "pipeline/render/view_renderer.h"
-#include "pipeline/render/weights.h"
 #include "pipeline/nvs/camera_path.h"
 #include "pipeline/nvs/stage_inputs.h"
 #include "pipeline/render/checkpoint.h"
 #include "pipeline/render/render_image.h"
+#include "pipeline/render/view_renderer.h"
+#include "pipeline/render/weights.h"
 
 namespace sparsenvs {
 namespace fs = std::filesystem;

@@ -9,9 +9,9 @@
 #include <string>
 
 #include "io/atomic_file.h"
+#include "pipeline/render/checkpoint.h"
 #include "pipeline/render/view_renderer.h"
 #include "pipeline/render/weights.h"
-#include "pipeline/render/checkpoint.h"
 #include "pipeline/train/average.h"
 #include "pipeline/train/grow.h"
 #include "tests/test_support.h"

@@ -14,10 +14,10 @@
 #include "io/atomic_file.h"
 #include "io/check.h"
 #include "pipeline/datagen/synth.h"
-#include "pipeline/render/view_renderer.h"
-#include "pipeline/render/weights.h"
 #include "pipeline/render/checkpoint.h"
 #include "pipeline/render/training_data.h"
+#include "pipeline/render/view_renderer.h"
+#include "pipeline/render/weights.h"
 #include "tests/model/network_fixtures.h"
 #include "tests/test_support.h"
 
