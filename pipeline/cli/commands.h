@@ -7,13 +7,14 @@ namespace sparsenvs {
 
 struct Command {
   const char* name;
-  const char* brief;  // one line for `sparsenvs help`
+  const char* brief;    // one line for `sparsenvs help`
+  const char* example;  // one typical command line, for the command's --help ("" for help and version)
   // Runs with the arguments after the command name; returns the process exit status.
   int (*run)(const std::vector<std::string>& args);
 };
 
 const std::vector<Command>& Commands();
-// One typical command line of the command `name`, for its --help.
+// The example line of the command `name` in the table (Command::example).
 const char* CommandExample(const std::string& name);
 
 // Each command's entry point, by domain: sfm_commands.cc, stage_commands.cc, eval_commands.cc,
