@@ -5,6 +5,7 @@ add_library(sparsenvs_model
   blas.cc
   cost.cc
   feature_net.cc
+  fused_heads.cc
   fused_kernels.cc
   network.cc
   precision.cc

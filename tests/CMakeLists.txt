@@ -146,6 +146,7 @@ sparsenvs_tests(nvs_tests LIBS sparsenvs_nvs TESTS
 sparsenvs_tests(cli_tests RUNS_BINARY LIBS sparsenvs_render sparsenvs_sfm TESTS
   pipeline/cli/cli_test.cc unit
   pipeline/cli/bad_input_corpus_test.cc unit
+  pipeline/cli/run_records_test.cc unit
   pipeline/cli/kill_rerun_test.cc unit,colmap
   pipeline/cli/install_test.cc colmap)
 

@@ -66,6 +66,46 @@ void AddCameraPath(po::options_description& d, int* frames, int* size, std::stri
       .Value("video", video, "auto (MP4 through ffmpeg, GIF without it), mp4 or gif");
 }
 
+void AddColmapPhotos(po::options_description& d, std::string* camera_model, double* focal_px, int* max_image_size, int* max_num_features) {
+  Flags(d)
+      .Value("camera-model", camera_model, "COLMAP camera model")
+      .Value("focal-px", focal_px, "focal prior in pixels (0: EXIF)")
+      .Value("max-image-size", max_image_size, "longest side of the photos as used")
+      .Value("max-num-features", max_num_features, "SIFT features per photo");
+}
+
+void AddSfmGroup(po::options_description& d, SfmOptions* o) {
+  AddColmapPhotos(d, &o->camera_model, &o->focal_px, &o->max_image_size, &o->max_num_features);
+  Flags(d)
+      .Switch("refine-focal", &o->refine_focal, "let bundle adjustment refine focal and distortion")
+      .Value("init-min-tri-angle", &o->init_min_tri_angle_deg, "degrees")
+      .Value("init-min-num-inliers", &o->init_min_num_inliers, "initial pair inliers")
+      .Value("mapper", &o->mapper, "auto (COLMAP's mapper, then the few-view solver if it places fewer than all photos), colmap or own");
+}
+
+void AddInferGroup(po::options_description& d, InferOptions* o) {
+  AddCheckpoint(d, &o->checkpoint);
+  AddEncoding(d, &o->resolution, &o->resolution_given, &o->feature_scale, &o->feature_source);
+}
+
+void AddRenderGroup(po::options_description& d, RenderStageOptions* o) {
+  AddRays(d, &o->render_scale, &o->mirror_average, &o->chunk_rays);
+  Flags(d).Value("termination", &o->termination, "early ray termination threshold (0: off)");
+  AddSamples(d, &o->coarse_samples, &o->fine_samples);
+  AddSurfaceSampling(d, &o->surface_samples, &o->surface_context, &o->surface_scale);
+  AddCameraPath(d, &o->path_frames, &o->path_size, &o->video, &o->path, &o->orbit_radius);
+  Flags(d)
+      .Value("path-render-scale", &o->path_render_scale, "the camera path's rays at this fraction of the frame size, upsampled")
+      .Value("depth-format", &o->depth_format, "depth as data beside each preview: none, png16, npy or pfm")
+      .Value("depth-units", &o->depth_units,
+          "workspace (its units) or photos (the sfm model's units, or an imported scene's own: scene/normalization.json)")
+      .Switch("point-cloud", &o->point_cloud, "also a coloured point cloud <view>.ply from each render's depth");
+}
+
+void AddEvalGroup(po::options_description& d, EvalStageOptions* o) {
+  Flags(d).Optional("lpips", &o->lpips, "TorchScript LPIPS module: forward(a, b) on [1,3,H,W] in [-1,1]");
+}
+
 void AddStepThreads(po::options_description& d, int* step_threads) {
   Flags(d)
       .Value("step-threads", step_threads,

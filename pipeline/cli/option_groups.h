@@ -11,6 +11,11 @@
 #include <type_traits>
 #include <vector>
 
+#include "pipeline/nvs/eval_stage.h"
+#include "pipeline/nvs/infer.h"
+#include "pipeline/nvs/render_stage.h"
+#include "pipeline/sfm/sfm.h"
+
 namespace sparsenvs::cli {
 
 namespace po = boost::program_options;
@@ -89,8 +94,23 @@ void AddSamples(po::options_description& d, int* coarse, int* fine);
 void AddSurfaceSampling(po::options_description& d, int* samples, int* context, double* scale);
 // --render-scale, --mirror-average, --chunk-rays: how rays are cast (nullptr leaves one out).
 void AddRays(po::options_description& d, double* render_scale, bool* mirror_average, int* chunk_rays);
-// --path-frames, --path-size, --video: the camera-path video.
+// --path-frames, --path-size, --path, --orbit-radius, --video: the camera-path video.
 void AddCameraPath(po::options_description& d, int* frames, int* size, std::string* video, std::string* kind, double* orbit_radius);
+// --camera-model, --focal-px, --max-image-size, --max-num-features: how COLMAP reads the photos
+// (sfm, prepare, run).
+void AddColmapPhotos(po::options_description& d, std::string* camera_model, double* focal_px, int* max_image_size, int* max_num_features);
+
+// Each stage's flag group: what its command and `run` both bind, so that a flag means the same
+// option, with the same default, in both (the commands add their own flags beside it).
+// sfm: the COLMAP photo options, --refine-focal, the initial pair's thresholds and --mapper.
+void AddSfmGroup(po::options_description& d, SfmOptions* o);
+// infer: --checkpoint and the encoding.
+void AddInferGroup(po::options_description& d, InferOptions* o);
+// render: how rays are cast and sampled, the camera path, depth as data.
+void AddRenderGroup(po::options_description& d, RenderStageOptions* o);
+// eval: --lpips.
+void AddEvalGroup(po::options_description& d, EvalStageOptions* o);
+
 // --step-threads: threads a training or fine-tune step's rays are spread over.
 void AddStepThreads(po::options_description& d, int* step_threads);
 // --flag and its other spelling --alias, both setting `value` (program_options keeps one per name).

@@ -116,18 +116,9 @@ int SfmCommand(const std::vector<std::string>& args) {
   return RunCommand<SfmOptions>(
       "sfm", kSfmSummary, args,
       [](po::options_description& d, SfmOptions* o) {
-        Flags(d)
-            .Required("images", &o->images, "folder of photos")
-            .Value("camera-model", &o->camera_model, "COLMAP camera model")
-            .Value("focal-px", &o->focal_px, "focal prior in pixels (0: EXIF)")
-            .Value("max-image-size", &o->max_image_size, "longest side of the photos as used")
-            .Switch("refine-focal", &o->refine_focal, "let bundle adjustment refine focal and distortion")
-            .Value("init-min-tri-angle", &o->init_min_tri_angle_deg, "degrees")
-            .Value("init-min-num-inliers", &o->init_min_num_inliers, "initial pair inliers")
-            .Value("max-num-features", &o->max_num_features, "SIFT features per photo")
-            .Value("mapper", &o->mapper,
-                "auto (COLMAP's mapper, then the few-view solver if it places fewer than all photos), colmap or own")
-            .Switch("force", &o->force, "replace a workspace that holds another run");
+        Flags(d).Required("images", &o->images, "folder of photos");
+        AddSfmGroup(d, o);
+        Flags(d).Switch("force", &o->force, "replace a workspace that holds another run");
         AddWorkspace(d, &o->workspace, "workspace folder (created if missing)");
       },
       [](const SfmOptions& o) {
@@ -151,11 +142,9 @@ int PrepareCommand(const std::vector<std::string>& args) {
         Flags(d)
             .Required("images", &o->images, "folder of photos")
             .Required("out", &o->out, "scene folder to write")
-            .Optional("report", &o->report, "also write the report (prepared or refused) to this JSON file")
-            .Value("camera-model", &o->camera_model, "COLMAP camera model")
-            .Value("focal-px", &o->focal_px, "focal prior in pixels (0: EXIF)")
-            .Value("max-image-size", &o->max_image_size, "longest side of the photos as used")
-            .Value("max-num-features", &o->max_num_features, "SIFT features per photo")
+            .Optional("report", &o->report, "also write the report (prepared or refused) to this JSON file");
+        AddColmapPhotos(d, &o->camera_model, &o->focal_px, &o->max_image_size, &o->max_num_features);
+        Flags(d)
             .Value("min-registered", &o->min_registered, "refuse below this share of photos placed")
             .Value("max-reprojection-error", &o->max_reprojection_error_px, "refuse above this mean reprojection error (px)")
             .Value("settings", &o->settings,

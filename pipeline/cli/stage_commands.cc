@@ -61,8 +61,7 @@ int InferCommand(const std::vector<std::string>& args) {
       args,
       [](po::options_description& d, InferOptions* o) {
         AddWorkspace(d, &o->workspace, "workspace with a scene (after normalize or import)");
-        AddCheckpoint(d, &o->checkpoint);
-        AddEncoding(d, &o->resolution, &o->resolution_given, &o->feature_scale, &o->feature_source);
+        AddInferGroup(d, o);
       },
       [](const InferOptions& o) { Infer(o); });
 }
@@ -111,21 +110,12 @@ int RenderStageCommand(const std::vector<std::string>& args) {
       args,
       [](po::options_description& d, RenderStageOptions* o) {
         AddWorkspace(d, &o->workspace, "workspace after infer");
-        AddRays(d, &o->render_scale, &o->mirror_average, &o->chunk_rays);
-        Flags(d).Value("termination", &o->termination, "early ray termination threshold (0: off)");
-        AddSamples(d, &o->coarse_samples, &o->fine_samples);
-        AddSurfaceSampling(d, &o->surface_samples, &o->surface_context, &o->surface_scale);
-        AddCameraPath(d, &o->path_frames, &o->path_size, &o->video, &o->path, &o->orbit_radius);
-        Flags(d).Value("path-render-scale", &o->path_render_scale, "the camera path's rays at this fraction of the frame size, upsampled");
+        AddRenderGroup(d, o);
         Flags(d)
             .Optional("cameras", &o->cameras,
                 "render these cameras instead (transforms.json, nerfstudio camera_path.json or cameras.json; poses in the frame "
                 "`export --format transforms` writes) into renders/<name>/")
-            .Optional("name", &o->cameras_name, "folder name for --cameras (default: the file's stem)")
-            .Value("depth-format", &o->depth_format, "depth as data beside each preview: none, png16, npy or pfm")
-            .Value("depth-units", &o->depth_units,
-                "workspace (its units) or photos (the sfm model's units, or an imported scene's own: scene/normalization.json)")
-            .Switch("point-cloud", &o->point_cloud, "also a coloured point cloud <view>.ply from each render's depth");
+            .Optional("name", &o->cameras_name, "folder name for --cameras (default: the file's stem)");
       },
       [](const RenderStageOptions& o) { RenderStage(o); });
 }
@@ -138,8 +128,8 @@ int EvalStageCommand(const std::vector<std::string>& args) {
       args,
       [](po::options_description& d, EvalStageOptions* o) {
         AddWorkspace(d, &o->workspace, "workspace after render");
+        AddEvalGroup(d, o);
         Flags(d)
-            .Optional("lpips", &o->lpips, "TorchScript LPIPS module: forward(a, b) on [1,3,H,W] in [-1,1]")
             .Switch("json", &o->json, "print metrics.json to stdout (the progress lines go to stderr)");
       },
       [](const EvalStageOptions& o) {
@@ -160,17 +150,15 @@ int RunPipelineCommand(const std::vector<std::string>& args) {
         Flags(d)
             .Optional("images", &o->images, "folder of 2-3 photos")
             .Optional("holdout", &o->holdout, "folder of further photos to register and evaluate against")
-            .Value("finetune", &o->finetune, "fine-tuning steps (0: none)")
-            .Value("focal-px", &o->focal_px, "sfm's focal prior in pixels (0: EXIF)")
+            .Value("finetune", &o->finetune_steps, "fine-tuning steps (0: none; the fine-tune's other settings are its defaults)")
             .Optional("from", &o->from, "rerun from this stage on")
             .Optional("only", &o->only, "run only this stage")
             .Switch("force", &o->force, "rerun every stage (and replace another run's photos)")
             .Switch("json", &o->json, "print metrics.json to stdout at the end (the stages' lines go to stderr)");
-        AddCheckpoint(d, &o->checkpoint);
-        AddEncoding(d, &o->resolution, &o->resolution_given, &o->feature_scale, &o->feature_source);
-        AddRays(d, &o->render_scale, &o->mirror_average, nullptr);
-        AddCameraPath(d, &o->path_frames, &o->path_size, &o->video, &o->path, &o->orbit_radius);
-        Flags(d).Value("path-render-scale", &o->path_render_scale, "the camera path's rays at this fraction of the frame size, upsampled");
+        AddSfmGroup(d, &o->sfm);
+        AddInferGroup(d, &o->infer);
+        AddRenderGroup(d, &o->render);
+        AddEvalGroup(d, &o->eval);
       },
       [](const RunOptions& o) {
         JsonOutput json(o.json);

@@ -128,12 +128,10 @@ StageRecord RequireStage(const Workspace& ws, const std::string& stage, const st
   return *record;
 }
 
-bool StageUpToDate(const Workspace& ws, const std::string& stage, const nlohmann::json& params,
-                   const std::map<std::string, std::string>* inputs, const nlohmann::json& absent) {
+bool StageRecordCurrent(const Workspace& ws, const std::string& stage, const std::function<bool(const nlohmann::json&)>& params_match,
+                        const std::map<std::string, std::string>* inputs) {
   const std::optional<StageRecord> r = ws.ReadStage(stage);
-  if (!r || r->status != "done") return false;
-  for (const auto& [key, value] : params.items())
-    if (r->params.contains(key) ? r->params[key] != value : !absent.contains(key) || absent[key] != value) return false;
+  if (!r || r->status != "done" || !params_match(r->params)) return false;
   if (inputs && r->inputs != *inputs) return false;
   const nlohmann::json stages = ws.ReadManifest().value("stages", nlohmann::json::object());
   for (const auto& [path, digest] : r->outputs) {

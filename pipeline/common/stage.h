@@ -3,12 +3,14 @@
 // belongs to sparsenvs before anything is written into it.
 #include <chrono>
 #include <filesystem>
+#include <functional>
 #include <map>
 #include <nlohmann/json.hpp>
 #include <string>
 #include <vector>
 
 #include "io/workspace.h"
+#include "pipeline/common/stage_record.h"
 
 namespace sparsenvs {
 
@@ -45,6 +47,14 @@ class StageTimer {
   std::chrono::steady_clock::time_point start_;
 };
 
+// What every stage begins with: its clock started, and its workspace checked as one sparsenvs may
+// write into (CheckWorkspaceUsable).
+struct StageStart {
+  explicit StageStart(const std::filesystem::path& workspace) : ws(workspace) { CheckWorkspaceUsable(ws); }
+  StageTimer timer;
+  Workspace ws;
+};
+
 // A "done" record with the outputs' digests (workspace-relative), seconds and tool versions.
 StageRecord DoneRecord(const Workspace& workspace, const nlohmann::json& params,
                        const std::map<std::string, std::string>& inputs, const std::vector<std::filesystem::path>& outputs,
@@ -53,12 +63,24 @@ StageRecord DoneRecord(const Workspace& workspace, const nlohmann::json& params,
 // The stage's record when it is done; otherwise an error naming the command that produces it.
 StageRecord RequireStage(const Workspace& workspace, const std::string& stage, const std::string& needed_by);
 
-// Whether `stage` need not run again: its record is done with the same `params` (and the same
-// `inputs`, where given), and each of its outputs still has the recorded digest or was since
-// rewritten by a later stage that records it too (register adds photos and poses to sfm's folders).
-// `absent` gives, for a key a record may lack (an option newer than the record), the value that
-// its absence means.
-bool StageUpToDate(const Workspace& workspace, const std::string& stage, const nlohmann::json& params,
-                   const std::map<std::string, std::string>* inputs, const nlohmann::json& absent = nlohmann::json::object());
+// Whether `stage` need not run again: its record is done, its params satisfy `params_match` (and
+// its inputs are `inputs`, where given), and each of its outputs still has the recorded digest or
+// was since rewritten by a later stage that records it too (register adds photos and poses to
+// sfm's folders).
+bool StageRecordCurrent(const Workspace& workspace, const std::string& stage, const std::function<bool(const nlohmann::json&)>& params_match,
+                        const std::map<std::string, std::string>* inputs);
+
+// StageRecordCurrent with params that hold the options of `wanted` (RecordMatches).
+template <typename Record>
+bool StageUpToDate(const Workspace& workspace, const std::string& stage, const Record& wanted,
+                   const std::map<std::string, std::string>* inputs) {
+  return StageRecordCurrent(workspace, stage, [&](const nlohmann::json& params) { return RecordMatches(wanted, params); }, inputs);
+}
+
+// The record of a stage without options (register, normalize).
+struct NoOptionsRecord {
+  template <typename F>
+  static void Fields(F&&) {}
+};
 
 }  // namespace sparsenvs

@@ -113,14 +113,13 @@ void EvalStageOptions::Check() const {
 }
 
 void EvalStage(const EvalStageOptions& o) {
-  const StageTimer timer;
-  const Workspace ws(o.workspace);
-  CheckWorkspaceUsable(ws);
-  RequireStage(ws, "render", "eval");
-  const StageRecord infer = RequireStage(ws, "infer", "eval");
+  const StageStart start(o.workspace);
+  const Workspace& ws = start.ws;
+  RequireStage(ws, StageName::kRender, "eval");
+  const InferRecord infer = RequireInfer(ws, "eval");
   const json stills = json::parse(ReadFile(ws.StillsPath()), nullptr, false);
   if (stills.is_discarded() || !stills.contains("views")) throw Error(Msg() << ws.StillsPath().string() << ": malformed; rerun `sparsenvs render`");
-  const TrainingScene scene = WorkspaceScene(ws, infer.params.value("resolution", 504));
+  const TrainingScene scene = WorkspaceScene(ws, infer.resolution);
   std::optional<Lpips> lpips;
   if (!o.lpips.empty()) lpips.emplace(o.lpips);
 
@@ -146,7 +145,7 @@ void EvalStage(const EvalStageOptions& o) {
     report.video = stills.value("video", "");
     report.finetune_curve = fs::exists(finetune_layout::Curve(ws.FinetuneDir()));
     if (report.finetune_curve) fs::copy_file(finetune_layout::Curve(ws.FinetuneDir()), metrics_layout::FinetuneCurve(staged));
-    if (const auto finetune = ws.ReadStage("finetune"); finetune && finetune->status == "done") {
+    if (const auto finetune = ws.ReadStage(StageName::kFinetune); finetune && finetune->status == "done") {
       report.finetune_message = finetune->message;
       for (const json& row : finetune->params.value("held_out_check", json::array())) {
         auto db = [&](const char* key) {
@@ -171,8 +170,8 @@ void EvalStage(const EvalStageOptions& o) {
     WriteFileAtomic(metrics_layout::Report(staged), ReportHtml(report, views));
   }
   staging.Commit();
-  ws.WriteStage("eval", DoneRecord(ws, {{"lpips", o.lpips}}, {{ws.Relative(ws.StillsPath()), DigestFile(ws.StillsPath())}},
-                                   {ws.MetricsDir()}, timer));
+  ws.WriteStage(StageName::kEval, DoneRecord(ws, RecordParams(EvalRecord{o.lpips}), {{ws.Relative(ws.StillsPath()), DigestFile(ws.StillsPath())}},
+                                   {ws.MetricsDir()}, start.timer));
   std::printf("eval: %zu %s views, PSNR %.2f dB, SSIM %.3f, %.1f s per view; report %s\n", views.size(), views.front().target.c_str(),
               metrics["psnr"].get<double>(), metrics["ssim"].get<double>(), metrics["seconds_per_view"].get<double>(),
               ws.ReportPath().string().c_str());

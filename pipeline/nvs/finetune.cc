@@ -27,20 +27,12 @@ void FinetuneOptions::Check() const {
   if (keep != "auto" && keep != "finetuned" && keep != "base") throw Error(Msg() << "--keep must be auto, finetuned or base, not '" << keep << "'");
 }
 
-json FinetuneParams(const FinetuneOptions& o) {
-  json p = {{"steps", o.steps}, {"lr", o.lr}, {"batch_rays", o.batch_rays}, {"seed", o.seed}, {"hold_out", o.hold_out},
-            {"unseen", {{"rays", o.unseen_rays}, {"anchor_weight", o.anchor_weight}, {"smooth_weight", o.smooth_weight}}}};
-  if (o.freeze_features) p["freeze_features"] = true;  // absent: the feature net learns too
-  if (o.adam_from_base) p["adam_from_base"] = true;
-  return p;
-}
-
 namespace {
 
 // The workspace's source views at infer's resolution (held-out photos are never trained on), each
 // with its held-out patch; at least two.
-TrainingScene SourceScene(const Workspace& ws, const StageRecord& infer, double hold_out) {
-  TrainingScene all = WorkspaceScene(ws, infer.params.value("resolution", 504));
+TrainingScene SourceScene(const Workspace& ws, const InferRecord& infer, double hold_out) {
+  TrainingScene all = WorkspaceScene(ws, infer.resolution);
   TrainingScene scene;
   scene.name = all.name;
   scene.kind = all.kind;
@@ -86,7 +78,7 @@ bool GeometryLearns(const std::string& base, const std::string& learn) {
 }
 
 // The training run a fine-tune is: the scene's views as targets of each other from the base weights.
-TrainOptions FinetuneTrainOptions(const FinetuneOptions& o, const Workspace& ws, const StageRecord& infer, const std::string& base,
+TrainOptions FinetuneTrainOptions(const FinetuneOptions& o, const Workspace& ws, const InferRecord& infer, const std::string& base,
                                   const std::string& learn, double feature_scale, size_t views, bool with_points) {
   TrainOptions t;
   t.out = ws.FinetuneDir().string();
@@ -97,7 +89,7 @@ TrainOptions FinetuneTrainOptions(const FinetuneOptions& o, const Workspace& ws,
   t.lr_end = o.lr / 10;
   t.lr_decay_steps = o.steps;
   t.min_views = t.max_views = std::min<int>(4, static_cast<int>(views) - 1);
-  t.max_image_size = infer.params.value("resolution", 504);
+  t.max_image_size = infer.resolution;
   t.log_every = 10;
   t.checkpoint_every = o.checkpoint_every;
   t.validate_every = 1 << 30;
@@ -149,10 +141,9 @@ std::pair<std::string, std::string> HeldOutCheck(const FinetuneOptions& o, const
 }  // namespace
 
 void Finetune(const FinetuneOptions& o) {
-  const StageTimer timer;
-  const Workspace ws(o.workspace);
-  CheckWorkspaceUsable(ws);
-  const StageRecord infer = RequireStage(ws, "infer", "finetune");
+  const StageStart start(o.workspace);
+  const Workspace& ws = start.ws;
+  const InferRecord infer = RequireInfer(ws, "finetune");
   const std::string base = InferWeights(infer);
   TrainingScene scene = SourceScene(ws, infer, o.hold_out);
   const std::string learn = ModulesThatLearn(o, scene.views.size());
@@ -170,14 +161,14 @@ void Finetune(const FinetuneOptions& o) {
   const fs::path dir = ws.FinetuneDir();
   json settings = {{"base_digest", DigestFile(base)}, {"lr", o.lr}, {"batch_rays", o.batch_rays}, {"seed", o.seed},
                    {"views", scene.views.size()}};
-  json params = FinetuneParams(o);
+  json params = RecordParams(FinetuneRecord::Of(o));
   params["base"] = base;
   for (const char* key : {"freeze_features", "adam_from_base", "hold_out", "unseen"})
     if (params.contains(key)) settings[key] = params[key];
   if (!learn.empty()) settings["learn"] = params["learn"] = learn;
   settings["depth"] = params["depth"] = json{{"rays", points.fallback.empty() ? o.depth_rays : 0}, {"weight", o.depth_weight}};
-  // The sources are encoded as infer and render encode them (an absent key reads as 1).
-  const double feature_scale = infer.params.value("feature_scale", 1.0);
+  // The sources are encoded as infer and render encode them.
+  const double feature_scale = infer.feature_scale;
   if (feature_scale != 1) settings["feature_scale"] = params["feature_scale"] = feature_scale;
   const fs::path settings_path = finetune_layout::Settings(dir);
   if (fs::exists(settings_path) && json::parse(ReadFile(settings_path), nullptr, false) != settings) {
@@ -200,9 +191,9 @@ void Finetune(const FinetuneOptions& o) {
     std::printf("finetune: %s already holds %d steps\n", ws.Relative(ws.FinetunedWeightsPath()).c_str(), summary.last_step);
   const auto [kept, why] = HeldOutCheck(o, ws, scene, base, feature_scale, &params);
   params["kept"] = kept;
-  StageRecord record = DoneRecord(ws, params, {{base, settings["base_digest"]}}, {ws.FinetunedWeightsPath()}, timer);
+  StageRecord record = DoneRecord(ws, params, {{base, settings["base_digest"]}}, {ws.FinetunedWeightsPath()}, start.timer);
   record.message = Msg() << "kept the " << (kept == "base" ? "base weights" : "fine-tuned weights") << "; " << why;
-  ws.WriteStage("finetune", record);
+  ws.WriteStage(StageName::kFinetune, record);
   std::printf("finetune: %s\n", record.message.c_str());
 }
 

@@ -4,6 +4,8 @@
 #include <nlohmann/json.hpp>
 #include <string>
 
+#include "pipeline/common/stage_record.h"
+
 namespace sparsenvs {
 
 constexpr char kColourHead[] = "color_in,color_mlp";  // the modules of the colour head (FinetuneOptions::learn)
@@ -39,9 +41,32 @@ struct FinetuneOptions {
 // the others its sources) into ws/model/finetune/latest.ckpt; a killed run continues on rerun. The
 // record says which weights later stages use ("kept": "finetuned" or "base", by the held-out check).
 void Finetune(const FinetuneOptions& options);
-// The options that decide what a fine-tune computes, as its record's params name them (what `run`
-// compares to decide whether the stage is up to date). The record adds what the run resolved: the
-// modules that learnt, the depth rays the points allowed, the base weights and the check's outcome.
-nlohmann::json FinetuneParams(const FinetuneOptions& options);
+
+// The options that decide what a fine-tune computes, as its record names them. The record adds what
+// the run resolved: the modules that learnt, the depth rays the points allowed, the base weights,
+// the seconds per 1k steps and the check's outcome ("kept"; absent: the fine-tuned weights).
+struct FinetuneUnseen {
+  int rays = 0;
+  double anchor_weight = 0, smooth_weight = 0;
+};
+NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE(FinetuneUnseen, rays, anchor_weight, smooth_weight)
+struct FinetuneRecord {
+  int steps = 0, batch_rays = 0, seed = 0;
+  double lr = 0, hold_out = 0;
+  FinetuneUnseen unseen;
+  bool freeze_features = false, adam_from_base = false;  // absent: the feature net learns, Adam starts afresh
+  static FinetuneRecord Of(const FinetuneOptions& o) {
+    return {o.steps, o.batch_rays, o.seed, o.lr, o.hold_out, {o.unseen_rays, o.anchor_weight, o.smooth_weight}, o.freeze_features,
+            o.adam_from_base};
+  }
+  template <typename F>
+  static void Fields(F&& f) {
+    f("steps", &FinetuneRecord::steps, Recorded::kAlways), f("lr", &FinetuneRecord::lr, Recorded::kAlways),
+        f("batch_rays", &FinetuneRecord::batch_rays, Recorded::kAlways), f("seed", &FinetuneRecord::seed, Recorded::kAlways),
+        f("hold_out", &FinetuneRecord::hold_out, Recorded::kAlways), f("unseen", &FinetuneRecord::unseen, Recorded::kAlways),
+        f("freeze_features", &FinetuneRecord::freeze_features, Recorded::kWhenSet),
+        f("adam_from_base", &FinetuneRecord::adam_from_base, Recorded::kWhenSet);
+  }
+};
 
 }  // namespace sparsenvs

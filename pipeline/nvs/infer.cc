@@ -29,14 +29,13 @@ void CheckResolutionWithin(int resolution, int longest_side, const fs::path& ima
                       << " px); give at most " << longest_side << " (the network cannot add detail the photos do not have)");
 }
 
-json InferParams(const InferOptions& o) {
-  return {{"checkpoint", o.checkpoint}, {"resolution", o.resolution}, {"feature_scale", o.feature_scale}, {"feature_source", o.feature_source}};
+InferRecord RequireInfer(const Workspace& ws, const std::string& needed_by) {
+  return ReadRecord<InferRecord>(RequireStage(ws, StageName::kInfer, needed_by).params);
 }
 
 void Infer(const InferOptions& o) {
-  const StageTimer timer;
-  const Workspace ws(o.workspace);
-  CheckWorkspaceUsable(ws);
+  const StageStart start(o.workspace);
+  const Workspace& ws = start.ws;
   const std::string weights = LocateWeights(o.checkpoint);
   if (!fs::exists(weights)) throw Error(Msg() << o.checkpoint << ": weights not found");
   const Checkpoint checkpoint = LoadCheckpoint(weights);
@@ -53,16 +52,15 @@ void Infer(const InferOptions& o) {
   features.config = checkpoint.config;
   for (const auto& [i, map] : EncodeWorkspaceSources(network, ws, scene, sources, o.feature_scale, o.feature_source))
     features.tensors["features/" + scene.views[i].name] = map;
-  const json params = InferParams(o);
-  features.meta = params;
+  InferRecord record = InferRecord::Of(o);
+  features.meta = RecordParams(record);
   features.meta["weights_digest"] = digest;
   features.meta["size"] = {scene.width(), scene.height()};
   fs::create_directories(ws.ModelDir());
   SaveCheckpoint(features, ws.FeaturesPath());
   // The path as given is the option `run` compares; later stages load the weights from weights_path.
-  json recorded = params;
-  recorded["weights_path"] = weights;
-  ws.WriteStage("infer", DoneRecord(ws, recorded, {{o.checkpoint, digest}}, {ws.FeaturesPath()}, timer));
+  record.weights_path = weights;
+  ws.WriteStage(StageName::kInfer, DoneRecord(ws, RecordParams(record), {{o.checkpoint, digest}}, {ws.FeaturesPath()}, start.timer));
   const torch::Tensor& first = features.tensors.begin()->second;
   std::printf("infer: %zu source feature maps of %lldx%lld (images %dx%d, feature scale %g from the %s images) from %s (%s) -> %s\n",
               sources.size(), static_cast<long long>(first.size(2)), static_cast<long long>(first.size(1)), scene.width(), scene.height(),

@@ -61,19 +61,19 @@ std::string CamerasFolderName(const RenderStageOptions& o) {
   return name;
 }
 
-json RenderParams(const RenderStageOptions& o, const std::string& weights_digest) {
-  json p = {{"weights_digest", weights_digest}, {"render_scale", o.render_scale}, {"termination", o.termination},
-            {"coarse_samples", o.coarse_samples}, {"fine_samples", o.fine_samples}, {"path_frames", o.path_frames},
-            {"path_size", o.path_size}, {"path_render_scale", o.path_render_scale}, {"video", o.video}};
-  if (o.mirror_average) p["mirror_average"] = true;
-  if (o.depth_format != "none") p["depth_format"] = o.depth_format;
-  if (o.depth_format != "none" || o.point_cloud) p["depth_units"] = o.depth_units;
-  if (o.point_cloud) p["point_cloud"] = true;
-  if (o.path != "auto") p["path"] = o.path;
-  if (o.orbit_radius > 0) p["orbit_radius"] = o.orbit_radius;
-  if (o.surface_samples > 0)
-    p["surface_sampling"] = {{"samples", o.surface_samples}, {"context", o.surface_context}, {"scale", o.surface_scale}};
-  return p;
+RenderRecord RenderRecord::Of(const RenderStageOptions& o, const std::string& weights_digest) {
+  RenderRecord r;
+  r.weights_digest = weights_digest;
+  r.render_scale = o.render_scale, r.termination = o.termination, r.path_render_scale = o.path_render_scale;
+  r.coarse_samples = o.coarse_samples, r.fine_samples = o.fine_samples, r.path_frames = o.path_frames, r.path_size = o.path_size;
+  r.video = o.video;
+  r.mirror_average = o.mirror_average, r.point_cloud = o.point_cloud;
+  r.depth_format = o.depth_format;
+  if (o.depth_format != "none" || o.point_cloud) r.depth_units = o.depth_units;
+  r.path = o.path;
+  r.orbit_radius = o.orbit_radius;
+  if (o.surface_samples > 0) r.surface_sampling = {o.surface_samples, o.surface_context, o.surface_scale};
+  return r;
 }
 
 namespace {
@@ -174,15 +174,15 @@ void EncodeSources(const Workspace& ws, const RenderStageOptions& o, RenderSetup
 RenderSetup Setup(const Workspace& ws, const RenderStageOptions& o) {
   RenderSetup r;
   r.weights = ActiveWeights(ws, "render");
-  const StageRecord infer = *ws.ReadStage("infer");
+  const InferRecord infer = RequireInfer(ws, "render");
   r.checkpoint = LoadCheckpoint(r.weights.path);
   r.network = NetworkFromCheckpoint(r.checkpoint, r.weights.path);
   r.network->eval();
-  r.scene = WorkspaceScene(ws, infer.params.value("resolution", 504));
+  r.scene = WorkspaceScene(ws, infer.resolution);
   r.train = ViewsOfSplit(r.scene, "train"), r.test = ViewsOfSplit(r.scene, "test");
   if (r.train.size() < 2) throw Error(Msg() << ws.CamerasPath().string() << ": render needs at least 2 source views");
-  r.feature_scale = infer.params.value("feature_scale", 1.0);
-  r.feature_source = infer.params.value("feature_source", "working");
+  r.feature_scale = infer.feature_scale;
+  r.feature_source = infer.feature_source;
   ReadPhotosFrame(ws, o, &r);
   EncodeSources(ws, o, &r);
   ViewConfig& config = r.config;
@@ -370,9 +370,8 @@ void RenderCameras(const Workspace& ws, const RenderStageOptions& o, const std::
 }  // namespace
 
 void RenderStage(const RenderStageOptions& o) {
-  const StageTimer timer;
-  const Workspace ws(o.workspace);
-  CheckWorkspaceUsable(ws);
+  const StageStart start(o.workspace);
+  const Workspace& ws = start.ws;
   if (!o.cameras.empty()) {
     const std::vector<CameraFrame> frames = ReadCameraFile(o.cameras);  // refused before anything is loaded or written
     RenderSetup r = Setup(ws, o);
@@ -404,7 +403,7 @@ void RenderStage(const RenderStageOptions& o) {
                                                        "\n");
   }
   staged.Commit();
-  ws.WriteStage("render", DoneRecord(ws, RenderParams(o, r.weights.digest), {{r.weights.path, r.weights.digest}}, {ws.RendersDir()}, timer));
+  ws.WriteStage(StageName::kRender, DoneRecord(ws, RecordParams(RenderRecord::Of(o, r.weights.digest)), {{r.weights.path, r.weights.digest}}, {ws.RendersDir()}, start.timer));
   std::printf("render: wrote %s\n", ws.RendersDir().string().c_str());
 }
 

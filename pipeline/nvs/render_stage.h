@@ -3,6 +3,8 @@
 #include <nlohmann/json.hpp>
 #include <string>
 
+#include "pipeline/common/stage_record.h"
+
 namespace sparsenvs {
 
 struct RenderStageOptions {
@@ -47,10 +49,44 @@ void RenderStage(const RenderStageOptions& options);
 // throws unless it is a plain name that the render stage's own outputs do not use.
 std::string CamerasFolderName(const RenderStageOptions& options);
 
-// What the render stage records in the manifest for these options and weights: an option that
-// changes the output reruns it. mirror_average and the depth outputs are recorded only when set: an
-// absent key reads as off, so a record without them matches options that leave them off.
-nlohmann::json RenderParams(const RenderStageOptions& options, const std::string& weights_digest);
+// Sampling where the surface is, as the render record names it (all 0: off).
+struct RenderSurfaceSampling {
+  int samples = 0, context = 0;
+  double scale = 0;
+};
+NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE(RenderSurfaceSampling, samples, context, scale)
+
+// What the render stage records for its options and weights: an option that changes the output
+// reruns it. The options added after the first records are written only when set, and a record
+// without one reads as what the stage did before it: no mirrored average, no depth data, no point
+// cloud, the automatic path, the cameras' mean orbit radius, full sampling along each ray.
+struct RenderRecord {
+  std::string weights_digest;
+  double render_scale = 1, termination = 0, path_render_scale = 0;
+  int coarse_samples = 0, fine_samples = 0, path_frames = 0, path_size = 0;
+  std::string video;
+  bool mirror_average = false, point_cloud = false;
+  std::string depth_format = "none", depth_units;  // depth_units only with depth data or a point cloud
+  std::string path = "auto";
+  double orbit_radius = 0;
+  RenderSurfaceSampling surface_sampling;
+  static RenderRecord Of(const RenderStageOptions& o, const std::string& weights_digest);
+  template <typename F>
+  static void Fields(F&& f) {
+    f("weights_digest", &RenderRecord::weights_digest, Recorded::kAlways), f("render_scale", &RenderRecord::render_scale, Recorded::kAlways),
+        f("termination", &RenderRecord::termination, Recorded::kAlways),
+        f("coarse_samples", &RenderRecord::coarse_samples, Recorded::kAlways),
+        f("fine_samples", &RenderRecord::fine_samples, Recorded::kAlways), f("path_frames", &RenderRecord::path_frames, Recorded::kAlways),
+        f("path_size", &RenderRecord::path_size, Recorded::kAlways),
+        f("path_render_scale", &RenderRecord::path_render_scale, Recorded::kAlways), f("video", &RenderRecord::video, Recorded::kAlways),
+        f("mirror_average", &RenderRecord::mirror_average, Recorded::kWhenSet),
+        f("depth_format", &RenderRecord::depth_format, Recorded::kWhenSet),
+        f("depth_units", &RenderRecord::depth_units, Recorded::kWhenSet),
+        f("point_cloud", &RenderRecord::point_cloud, Recorded::kWhenSet), f("path", &RenderRecord::path, Recorded::kWhenSet),
+        f("orbit_radius", &RenderRecord::orbit_radius, Recorded::kWhenSet),
+        f("surface_sampling", &RenderRecord::surface_sampling, Recorded::kWhenSet);
+  }
+};
 
 // Throws sparsenvs::Error unless `video` is auto, mp4 or gif.
 void CheckVideoFormat(const std::string& video);

@@ -45,14 +45,14 @@ std::vector<int> ViewsOfSplit(const TrainingScene& scene, const std::string& spl
   return out;
 }
 
-std::string InferWeights(const StageRecord& infer) {
-  return LocateWeights(infer.params.value("weights_path", infer.params.at("checkpoint").get<std::string>()));
+std::string InferWeights(const InferRecord& infer) {
+  return LocateWeights(infer.weights_path.empty() ? infer.checkpoint : infer.weights_path);
 }
 
 Weights ActiveWeights(const Workspace& ws, const std::string& needed_by) {
-  const StageRecord infer = RequireStage(ws, "infer", needed_by);
+  const InferRecord infer = RequireInfer(ws, needed_by);
   Weights w;
-  const std::optional<StageRecord> finetune = ws.ReadStage("finetune");
+  const std::optional<StageRecord> finetune = ws.ReadStage(StageName::kFinetune);
   const fs::path tuned = ws.FinetunedWeightsPath();
   // A fine-tune whose held-out check kept the base weights hands on the base weights.
   if (finetune && finetune->status == "done" && fs::exists(tuned) && finetune->params.value("kept", "finetuned") != "base") {

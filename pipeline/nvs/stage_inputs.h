@@ -9,6 +9,7 @@
 
 #include "io/workspace.h"
 #include "model/network.h"
+#include "pipeline/nvs/infer.h"
 #include "pipeline/render/training_data.h"
 
 namespace sparsenvs {
@@ -29,7 +30,7 @@ struct Weights {
 
 // The weights infer encoded with: the absolute path it recorded (a record from before that field:
 // the path as given, which the default's may still be found from).
-std::string InferWeights(const StageRecord& infer);
+std::string InferWeights(const InferRecord& infer);
 
 // The weights later stages use: the fine-tuned ones once finetune is done, else infer's.
 Weights ActiveWeights(const Workspace& ws, const std::string& needed_by);

@@ -84,44 +84,41 @@ void ImportTransformsOptions::Check() const {
 }
 
 Scene ImportLlff(const ImportLlffOptions& options) {
-  const StageTimer timer;
-  const Workspace ws(options.workspace);
-  CheckWorkspaceUsable(ws);
+  const StageStart start(options.workspace);
+  const Workspace& ws = start.ws;
   const Scene scene = LoadLlffScene(options.scene, options.factor);
   const fs::path images = scene.views.front().source_image.parent_path();
-  WriteImportedScene(ws, scene, ImageCopy::kBytes, "import",
+  WriteImportedScene(ws, scene, ImageCopy::kBytes, StageName::kImport,
                      {{"format", "llff"}, {"scene", options.scene}, {"factor", options.factor}},
                      {{(fs::path(options.scene) / "poses_bounds.npy").string(), DigestFile(fs::path(options.scene) / "poses_bounds.npy")},
                       {images.string(), DigestDirectory(images)}},
-                     timer);
+                     start.timer);
   return scene;
 }
 
 Scene ImportBlender(const ImportBlenderOptions& options) {
-  const StageTimer timer;
-  const Workspace ws(options.workspace);
-  CheckWorkspaceUsable(ws);
+  const StageStart start(options.workspace);
+  const Workspace& ws = start.ws;
   const Scene scene = LoadBlenderScene(options.scene, options.resolution);
   std::map<std::string, std::string> inputs;
   for (const char* split : {"train", "val", "test"}) {
     const fs::path file = fs::path(options.scene) / (std::string("transforms_") + split + ".json");
     if (fs::exists(file)) inputs[file.string()] = DigestFile(file);
   }
-  WriteImportedScene(ws, scene, ImageCopy::kDecodeToPng, "import",
-                     {{"format", "blender"}, {"scene", options.scene}, {"resolution", options.resolution}}, inputs, timer);
+  WriteImportedScene(ws, scene, ImageCopy::kDecodeToPng, StageName::kImport,
+                     {{"format", "blender"}, {"scene", options.scene}, {"resolution", options.resolution}}, inputs, start.timer);
   return scene;
 }
 
 Scene ImportTransforms(const ImportTransformsOptions& options) {
-  const StageTimer timer;
-  const Workspace ws(options.workspace);
-  CheckWorkspaceUsable(ws);
+  const StageStart start(options.workspace);
+  const Workspace& ws = start.ws;
   Scene scene = LoadTransformsScene(options.file);
   if (options.near > 0)
     for (SceneView& v : scene.views) v.near = options.near, v.far = options.far;
-  WriteImportedScene(ws, scene, ImageCopy::kBytes, "import",
+  WriteImportedScene(ws, scene, ImageCopy::kBytes, StageName::kImport,
                      {{"format", "transforms"}, {"file", options.file}, {"near", options.near}, {"far", options.far}},
-                     {{options.file, DigestFile(options.file)}}, timer);
+                     {{options.file, DigestFile(options.file)}}, start.timer);
   return scene;
 }
 

@@ -115,7 +115,7 @@ Scene Normalize(const NormalizeOptions& o) {
     throw Error(Msg() << o.workspace << ": no COLMAP model (colmap/sparse/0); run `sparsenvs sfm` first");
   const ColmapModel model = ReadColmapModel(ws.SparseDir());
   std::set<std::string> registered;  // held-out photos, registered into the fixed model
-  if (const auto reg = ws.ReadStage("register"))
+  if (const auto reg = ws.ReadStage(StageName::kRegister))
     for (const std::string& name : reg->params.value("names", std::vector<std::string>{})) registered.insert(name);
   Scene scene = ViewsOfModel(model, registered, ws.SparseDir().string());
   const auto [scene_from_colmap, scale] = Recentre(&scene);
@@ -149,7 +149,7 @@ Scene Normalize(const NormalizeOptions& o) {
   staged.Commit();
   StageRecord record = DoneRecord(ws, json::object(), {{ws.Relative(ws.SparseDir()), DigestDirectory(ws.SparseDir())}}, {ws.SceneDir()}, timer);
   if (dropped_distortion) record.message = "poses_bounds.npy leaves out the lens distortion (as imgs2poses does); cameras.json keeps it";
-  ws.WriteStage("normalize", record);
+  ws.WriteStage(StageName::kNormalize, record);
   return scene;
 }
 

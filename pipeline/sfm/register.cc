@@ -11,6 +11,7 @@
 #include "pipeline/common/colmap_runner.h"
 #include "pipeline/common/photos.h"
 #include "pipeline/common/stage.h"
+#include "pipeline/sfm/sfm.h"
 
 namespace sparsenvs {
 namespace fs = std::filesystem;
@@ -24,7 +25,7 @@ void RegisterOptions::Check() const {
 std::vector<std::string> RegisterPhotos(const RegisterOptions& o) {
   const StageTimer timer;
   const Workspace ws(o.workspace);
-  const auto sfm = ws.ReadStage("sfm");
+  const auto sfm = ws.ReadStage(StageName::kSfm);
   if (!sfm || sfm->status != "done" || !fs::exists(ws.SparseDir() / "cameras.bin"))
     throw Error(Msg() << o.workspace << ": no sfm model to register into; run `sparsenvs sfm` first");
   const ColmapModel before = ReadColmapModel(ws.SparseDir());
@@ -43,7 +44,7 @@ std::vector<std::string> RegisterPhotos(const RegisterOptions& o) {
     DownscaleOptions downscale;
     downscale.images = o.images;
     downscale.out = staged.path().string();
-    downscale.max_size = sfm->params.value("max_image_size", 1600);
+    downscale.max_size = ReadRecord<SfmRecord>(sfm->params).max_image_size;
     for (const fs::path& p : DownscalePhotos(downscale)) {
       const cv::Size s = ReadImageSize(p);
       if (static_cast<uint64_t>(s.width) != camera.width || static_cast<uint64_t>(s.height) != camera.height)
@@ -82,7 +83,7 @@ std::vector<std::string> RegisterPhotos(const RegisterOptions& o) {
   StageRecord record = DoneRecord(ws, json::object(), inputs, {ws.ImagesDir(), ws.SparseDir()}, timer);
   record.message = "registered as test views: " + list;
   record.params["names"] = names;
-  ws.WriteStage("register", record);
+  ws.WriteStage(StageName::kRegister, record);
   return names;
 }
 

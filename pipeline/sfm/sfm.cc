@@ -87,9 +87,9 @@ std::map<std::string, std::string> CheckPhotos(const SfmOptions& o, const Worksp
                         << size->width << "x" << size->height << "; sfm shares one camera between photos of one size");
     size = s;
   }
-  if (const auto previous = ws.ReadStage("sfm"); previous && previous->inputs != inputs && !o.force)
+  if (const auto previous = ws.ReadStage(StageName::kSfm); previous && previous->inputs != inputs && !o.force)
     throw Error(Msg() << o.workspace << ": holds an sfm run of other photos; use a new workspace or pass --force to replace it");
-  if (ws.ReadStage("import") && !o.force)
+  if (ws.ReadStage(StageName::kImport) && !o.force)
     throw Error(Msg() << o.workspace << ": holds an imported scene; use a new workspace or pass --force to replace it");
   return inputs;
 }
@@ -111,19 +111,14 @@ class ColmapRun {
         db_(colmap_layout::Database(staged_.path()).string()),
         threads_(std::to_string(std::max(1u, std::thread::hardware_concurrency()))) {
     fs::create_directories(sparse_.parent_path());
-    const auto previous = ws.ReadStage("sfm");
+    const auto previous = ws.ReadStage(StageName::kSfm);
     has_model_ = previous && previous->status == "done";
   }
 
   void Commit() { staged_.Commit(); }
   const fs::path& sparse() const { return sparse_; }
   json& steps() { return steps_; }
-  json Params() const {
-    return {{"camera_model", o_.camera_model}, {"focal_px", o_.focal_px}, {"max_image_size", o_.max_image_size},
-            {"max_num_features", o_.max_num_features}, {"refine_focal", o_.refine_focal},
-            {"init_min_tri_angle_deg", o_.init_min_tri_angle_deg}, {"init_min_num_inliers", o_.init_min_num_inliers},
-            {"mapper", o_.mapper}};
-  }
+  json Params() const { return RecordParams(SfmRecord::Of(o_)); }
 
   // Keeps the failed run's logs where the message says, records the failure, and throws.
   [[noreturn]] void Fail(std::string message) {
@@ -137,7 +132,7 @@ class ColmapRun {
       StageRecord record = DoneRecord(ws_, Params(), inputs_, {}, timer_);
       record.status = "failed";
       record.message = message;
-      ws_.WriteStage("sfm", record);
+      ws_.WriteStage(StageName::kSfm, record);
     }
     throw Error(message);
   }
@@ -230,9 +225,8 @@ ModelStatistics SummarizeModel(const ColmapModel& model) {
 }
 
 SfmSummary RunSfm(const SfmOptions& o) {
-  const StageTimer timer;
-  const Workspace ws(o.workspace);
-  CheckWorkspaceUsable(ws);
+  const StageStart start(o.workspace);
+  const Workspace& ws = start.ws;
   const std::map<std::string, std::string> inputs = CheckPhotos(o, ws);
 
   // The photos as used, downscaled with EXIF kept; staged, then swapped in.
@@ -250,7 +244,7 @@ SfmSummary RunSfm(const SfmOptions& o) {
   summary.focal_px = prior.focal_px;
   summary.focal_source = prior.source;
 
-  ColmapRun colmap(ws, o, inputs, staged_images.path(), timer);
+  ColmapRun colmap(ws, o, inputs, staged_images.path(), start.timer);
   colmap.Features(ColmapCameraParams(o.camera_model, summary.focal_px, used_size));
   const std::string colmap_outcome = colmap.Mapper(&summary);
   summary.mapper = "colmap";
@@ -264,14 +258,14 @@ SfmSummary RunSfm(const SfmOptions& o) {
   colmap.Commit();
   std::error_code ignored;
   fs::remove_all(ws.FailedColmapDir(), ignored);
-  summary.seconds = timer.Seconds();
-  StageRecord record = DoneRecord(ws, colmap.Params(), inputs, {ws.ImagesDir(), ws.SparseDir()}, timer);
+  summary.seconds = start.timer.Seconds();
+  StageRecord record = DoneRecord(ws, colmap.Params(), inputs, {ws.ImagesDir(), ws.SparseDir()}, start.timer);
   record.versions["colmap"] = ColmapVersion();
   record.message = "focal prior " + Number(summary.focal_px) + " px from " + summary.focal_source + "; registered " +
                    std::to_string(summary.registered) + "/" + std::to_string(summary.images) + " by the " + summary.mapper +
                    (colmap_outcome.empty() || summary.mapper == "colmap" ? "" : " (" + colmap_outcome + ")") + "; steps " +
                    colmap.steps().dump();
-  ws.WriteStage("sfm", record);
+  ws.WriteStage(StageName::kSfm, record);
   return summary;
 }
 

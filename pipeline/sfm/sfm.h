@@ -8,6 +8,7 @@
 
 #include "io/colmap_model.h"
 #include "io/scene.h"
+#include "pipeline/common/stage_record.h"
 
 namespace sparsenvs {
 
@@ -26,6 +27,27 @@ struct SfmOptions {
   std::string mapper = "auto";
   bool force = false;                     // replace a workspace that holds a different run
   void Check() const;                     // throws sparsenvs::Error
+};
+
+// The sfm stage's record: the options that decide the model.
+struct SfmRecord {
+  std::string camera_model, mapper;
+  double focal_px = 0, init_min_tri_angle_deg = 0;
+  int max_image_size = 1600, max_num_features = 0, init_min_num_inliers = 0;
+  bool refine_focal = false;
+  static SfmRecord Of(const SfmOptions& o) {
+    return {o.camera_model, o.mapper, o.focal_px, o.init_min_tri_angle_deg, o.max_image_size, o.max_num_features, o.init_min_num_inliers,
+            o.refine_focal};
+  }
+  template <typename F>
+  static void Fields(F&& f) {
+    f("camera_model", &SfmRecord::camera_model, Recorded::kAlways), f("focal_px", &SfmRecord::focal_px, Recorded::kAlways),
+        f("max_image_size", &SfmRecord::max_image_size, Recorded::kAlways),
+        f("max_num_features", &SfmRecord::max_num_features, Recorded::kAlways),
+        f("refine_focal", &SfmRecord::refine_focal, Recorded::kAlways),
+        f("init_min_tri_angle_deg", &SfmRecord::init_min_tri_angle_deg, Recorded::kAlways),
+        f("init_min_num_inliers", &SfmRecord::init_min_num_inliers, Recorded::kAlways), f("mapper", &SfmRecord::mapper, Recorded::kAlways);
+  }
 };
 
 struct SfmSummary {

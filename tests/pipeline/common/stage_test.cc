@@ -59,25 +59,67 @@ TEST(StageTest, TheLockAdmitsOneLiveWriterAndClearsAKilledRunsLeftovers) {
   EXPECT_TRUE(fs::exists(ws.ManifestPath()));  // a workspace with a record stays
 }
 
+// A record of the kinds a stage's record holds: options always written, an option added later
+// (written when set, absent reads as its initial value), and a value resolved as the stage ran.
+struct ExampleRecord {
+  std::string checkpoint;
+  int resolution = 504;
+  double feature_scale = 1;
+  std::string resolved_path;
+  template <typename F>
+  static void Fields(F&& f) {
+    f("checkpoint", &ExampleRecord::checkpoint, Recorded::kAlways), f("resolution", &ExampleRecord::resolution, Recorded::kAlways),
+        f("feature_scale", &ExampleRecord::feature_scale, Recorded::kWhenSet),
+        f("resolved_path", &ExampleRecord::resolved_path, Recorded::kResolved);
+  }
+};
+
+TEST(StageTest, ARecordIsWrittenReadAndComparedFromItsOneFieldList) {
+  ExampleRecord r{"default", 504, 1, ""};
+  EXPECT_EQ(RecordParams(r), nlohmann::json({{"checkpoint", "default"}, {"resolution", 504}}));  // unset fields left out
+  r.feature_scale = 2, r.resolved_path = "/weights/default.ckpt";
+  const nlohmann::json written = RecordParams(r);
+  EXPECT_EQ(written, nlohmann::json({{"checkpoint", "default"}, {"resolution", 504}, {"feature_scale", 2}, {"resolved_path", "/weights/default.ckpt"}}));
+  const ExampleRecord back = ReadRecord<ExampleRecord>(written);
+  EXPECT_EQ(back.checkpoint, "default");
+  EXPECT_EQ(back.feature_scale, 2);
+  EXPECT_EQ(back.resolved_path, "/weights/default.ckpt");
+  EXPECT_EQ(ReadRecord<ExampleRecord>(nlohmann::json::object()).resolution, 504);  // absent: the initial value
+  EXPECT_EQ(ReadRecord<ExampleRecord>(nlohmann::json::object()).feature_scale, 1);
+
+  EXPECT_TRUE(RecordMatches(r, written));
+  ExampleRecord other_path = r;
+  other_path.resolved_path = "elsewhere";  // resolved values are never compared
+  EXPECT_TRUE(RecordMatches(other_path, written));
+  ExampleRecord other_resolution = r;
+  other_resolution.resolution = 1008;
+  EXPECT_FALSE(RecordMatches(other_resolution, written));
+  // An option written when set matches a record without it only at its initial value.
+  const nlohmann::json older = {{"checkpoint", "default"}, {"resolution", 504}};
+  EXPECT_FALSE(RecordMatches(r, older));
+  r.feature_scale = 1;
+  EXPECT_TRUE(RecordMatches(r, older));
+  // A record without an always-written key is out of date, whatever the wanted value.
+  EXPECT_FALSE(RecordMatches(r, nlohmann::json({{"checkpoint", "default"}})));
+  // An integer in the record equals the same number wanted as a double.
+  r.feature_scale = 2;
+  EXPECT_TRUE(RecordMatches(r, nlohmann::json({{"checkpoint", "default"}, {"resolution", 504}, {"feature_scale", 2.0}})));
+}
+
 TEST(StageTest, AStageIsUpToDateWhileItsParamsInputsAndOutputsAreUnchanged) {
   testing::TempDir dir;
   const Workspace ws(dir / "ws");
   WriteFileAtomic(ws.root() / "scene/poses.txt", "pose");
   const StageTimer timer;
-  const nlohmann::json params = {{"resolution", 504}, {"checkpoint", "default"}};
+  const ExampleRecord params{"default", 504, 1, ""};
   const std::map<std::string, std::string> inputs = {{"photo.jpg", "digest-a"}};
-  ws.WriteStage("infer", DoneRecord(ws, params, inputs, {ws.root() / "scene/poses.txt"}, timer));
+  ws.WriteStage("infer", DoneRecord(ws, RecordParams(params), inputs, {ws.root() / "scene/poses.txt"}, timer));
   EXPECT_TRUE(StageUpToDate(ws, "infer", params, &inputs));
   EXPECT_TRUE(StageUpToDate(ws, "infer", params, nullptr));  // inputs not compared when not given
-  EXPECT_TRUE(StageUpToDate(ws, "infer", {{"resolution", 504}}, &inputs));  // a subset of the params
-  EXPECT_FALSE(StageUpToDate(ws, "infer", {{"resolution", 1008}, {"checkpoint", "default"}}, &inputs));
+  EXPECT_FALSE(StageUpToDate(ws, "infer", ExampleRecord{"default", 1008, 1, ""}, &inputs));
   const std::map<std::string, std::string> other_inputs = {{"photo.jpg", "digest-b"}};
   EXPECT_FALSE(StageUpToDate(ws, "infer", params, &other_inputs));
   EXPECT_FALSE(StageUpToDate(ws, "render", params, nullptr));  // no record
-  // A key the record lacks (an option newer than the record) matches only the value its absence means.
-  EXPECT_FALSE(StageUpToDate(ws, "infer", {{"feature_scale", 1}}, nullptr));
-  EXPECT_TRUE(StageUpToDate(ws, "infer", {{"feature_scale", 1}}, nullptr, {{"feature_scale", 1}}));
-  EXPECT_FALSE(StageUpToDate(ws, "infer", {{"feature_scale", 2}}, nullptr, {{"feature_scale", 1}}));
 
   // An output changed by hand: out of date; changed by a later stage that records it: still fine.
   WriteFileAtomic(ws.root() / "scene/poses.txt", "edited");
@@ -93,9 +135,9 @@ TEST(StageTest, AStageIsUpToDateWhileItsParamsInputsAndOutputsAreUnchanged) {
   StageRecord failed;
   failed.status = "failed";
   ws.WriteStage("sfm", failed);
-  EXPECT_FALSE(StageUpToDate(ws, "sfm", nlohmann::json::object(), nullptr));
+  EXPECT_FALSE(StageUpToDate(ws, "sfm", NoOptionsRecord{}, nullptr));
   testing::ExpectError([&] { RequireStage(ws, "sfm", "normalize"); }, "normalize needs the sfm stage; run `sparsenvs sfm --workspace");
-  EXPECT_EQ(RequireStage(ws, "infer", "render").params, params);
+  EXPECT_EQ(RequireStage(ws, "infer", "render").params, RecordParams(params));
 }
 
 }  // namespace

@@ -44,12 +44,12 @@ TEST(FinetuneTest, FinetuneNeedsTwoViewsAndContinuesWhereItStopped) {
   Finetune(o);
   EXPECT_EQ(LoadCheckpoint(tuned).meta["step"], 30);
   // What `run` compares is what the stage recorded, under the same names.
-  const json recorded = Workspace(f.ws).ReadStage("finetune")->params;
-  const json compared = FinetuneParams(o);
-  for (const auto& [key, value] : compared.items()) EXPECT_EQ(recorded.at(key), value) << key;
-  EXPECT_TRUE(StageUpToDate(Workspace(f.ws), "finetune", FinetuneParams(o), nullptr));
+  const json recorded = Workspace(f.ws).ReadStage(StageName::kFinetune)->params;
+  EXPECT_TRUE(RecordMatches(FinetuneRecord::Of(o), recorded));
+  EXPECT_EQ(ReadRecord<FinetuneRecord>(recorded).unseen.rays, o.unseen_rays);
+  EXPECT_TRUE(StageUpToDate(Workspace(f.ws), StageName::kFinetune, FinetuneRecord::Of(o), nullptr));
   o.hold_out = 0.2;
-  EXPECT_FALSE(StageUpToDate(Workspace(f.ws), "finetune", FinetuneParams(o), nullptr));
+  EXPECT_FALSE(StageUpToDate(Workspace(f.ws), StageName::kFinetune, FinetuneRecord::Of(o), nullptr));
   o.hold_out = FinetuneOptions().hold_out;
   const std::string log = ReadFile(fs::path(f.ws) / "model/finetune/train_log.csv");
   EXPECT_NE(log.find("\n30,"), std::string::npos);

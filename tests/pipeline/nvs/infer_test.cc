@@ -89,9 +89,9 @@ TEST(InferTest, RefusesAGivenResolutionAboveThePhotosSize) {
   Infer(defaults);
   EXPECT_EQ(LoadCheckpoint(ws.FeaturesPath()).meta["size"], json::array({32, 24}));
   // What `run` compares is what the stage recorded, under the same names.
-  const json recorded = ws.ReadStage("infer")->params;
-  const json compared = InferParams(defaults);
-  for (const auto& [key, value] : compared.items()) EXPECT_EQ(recorded.at(key), value) << key;
+  const json recorded = ws.ReadStage(StageName::kInfer)->params;
+  EXPECT_TRUE(RecordMatches(InferRecord::Of(defaults), recorded));
+  EXPECT_FALSE(RecordMatches(InferRecord::Of({f.ws, f.ckpt, 256}), recorded));
   const std::string manifest = ReadFile(ws.ManifestPath());
   const std::string features = ReadFile(ws.FeaturesPath());
   InferOptions bigger{f.ws, f.ckpt, 33};

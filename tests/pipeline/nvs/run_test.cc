@@ -34,33 +34,37 @@ TEST(RunTest, RunSkipsWhatIsUpToDateAndRerunsWhatAnOptionChanged) {
   Fixture f;
   RunOptions o;
   o.workspace = f.ws;
-  o.checkpoint = f.ckpt;
-  o.resolution = 32;
-  o.path_frames = 0;
+  o.infer.checkpoint = f.ckpt;
+  o.infer.resolution = 32;
+  o.render.path_frames = 0;
   RunPipeline(o);
   const Workspace ws(f.ws);
-  const std::string infer_done = ws.ReadStage("infer")->finished_at, render_done = ws.ReadStage("render")->finished_at;
+  const std::string infer_done = ws.ReadStage("infer")->finished_at;
   const auto after_first = testing::Snapshot(f.ws);
   ::testing::internal::CaptureStdout();
   RunPipeline(o);
   EXPECT_NE(::testing::internal::GetCapturedStdout().find("nothing to do"), std::string::npos);
   EXPECT_EQ(testing::Snapshot(f.ws), after_first);
-  o.render_scale = 1;  // a render option: render and eval run again, infer does not
+  o.render.render_scale = 0.5;  // a render option: render and eval run again, infer does not
+  ::testing::internal::CaptureStdout();
   RunPipeline(o);
+  const std::string rendered = ::testing::internal::GetCapturedStdout();
+  EXPECT_NE(rendered.find("run: infer is up to date\nrun: render\n"), std::string::npos) << rendered;
+  EXPECT_NE(rendered.find("run: eval\n"), std::string::npos) << rendered;
   EXPECT_EQ(ws.ReadStage("infer")->finished_at, infer_done);
-  EXPECT_NE(ws.ReadStage("render")->params["render_scale"], 0.5);
-  o.feature_scale = 1.5;  // an infer option: infer and every later stage run again
+  EXPECT_EQ(ws.ReadStage("render")->params["render_scale"], 0.5);
+  o.infer.feature_scale = 1.5;  // an infer option: infer and every later stage run again
   RunPipeline(o);
   EXPECT_EQ(ws.ReadStage("infer")->params["feature_scale"], 1.5);
   EXPECT_EQ(json::parse(ReadFile(ws.RendersDir() / "stills.json"))["feature_scale"], 1.5);
   // --mirror-average is a render option, both ways; a render recorded without it counts as off.
   const std::string infer_now = ws.ReadStage("infer")->finished_at;
-  o.mirror_average = true;
+  o.render.mirror_average = true;
   RunPipeline(o);
   EXPECT_EQ(json::parse(ReadFile(ws.RendersDir() / "stills.json"))["mirror_average"], true);
   EXPECT_EQ(json::parse(ReadFile(ws.MetricsDir() / "metrics.json"))["mirror_average"], true);
   EXPECT_EQ(ws.ReadStage("infer")->finished_at, infer_now);
-  o.mirror_average = false;
+  o.render.mirror_average = false;
   RunPipeline(o);
   EXPECT_EQ(json::parse(ReadFile(ws.RendersDir() / "stills.json"))["mirror_average"], false);
   EXPECT_FALSE(ws.ReadStage("render")->params.contains("mirror_average"));
@@ -71,7 +75,6 @@ TEST(RunTest, RunSkipsWhatIsUpToDateAndRerunsWhatAnOptionChanged) {
   fs::remove(ws.MetricsDir() / "metrics.json");
   RunPipeline(o);
   EXPECT_TRUE(fs::exists(ws.MetricsDir() / "metrics.json"));
-  (void)render_done;
 }
 
 // Runs the rest of a scope in another working directory.
@@ -135,9 +138,9 @@ TEST(RunTest, StagesAfterInferFindItsWeightsFromAnyDirectory) {
   InDirectory in(f.dir.path());
   RunOptions o;
   o.workspace = f.ws;
-  o.checkpoint = "tiny.ckpt";
-  o.resolution = 32;
-  o.path_frames = 0;
+  o.infer.checkpoint = "tiny.ckpt";
+  o.infer.resolution = 32;
+  o.render.path_frames = 0;
   ::testing::internal::CaptureStdout();
   RunPipeline(o);
   const std::string out = ::testing::internal::GetCapturedStdout();
