@@ -1,6 +1,6 @@
 # The stages, one library per folder. Dependencies point one way (docs/design.md §1):
 #   common -> io;  sfm -> common;  datagen -> io;  render -> model, common;
-#   train -> render;  eval -> render;  nvs -> sfm, train;  cli -> all.
+#   train -> render;  eval -> render;  stages -> sfm, train;  cli -> all.
 # common, sfm and datagen do not include LibTorch.
 function(sparsenvs_library name)
   add_library(${name} ${ARGN})
@@ -13,5 +13,5 @@ add_subdirectory(datagen)
 add_subdirectory(render)
 add_subdirectory(train)
 add_subdirectory(eval)
-add_subdirectory(nvs)
+add_subdirectory(stages)
 add_subdirectory(cli)

@@ -25,11 +25,11 @@ target_compile_definitions(sparsenvs_test_support PUBLIC
   SPARSENVS_SOURCE_DIR="${CMAKE_SOURCE_DIR}"
   SPARSENVS_BUILD_DIR="${CMAKE_BINARY_DIR}")
 
-# sparsenvs_tests(BINARY [RUNS_BINARY] LIBS lib... TESTS file labels [file labels]...)
+# sparsestages_tests(BINARY [RUNS_BINARY] LIBS lib... TESTS file labels [file labels]...)
 # Builds BINARY from the files and adds one CTest test per file, `<file stem>`, with its labels
 # (","-separated) and a --gtest_filter of the suites the file defines. RUNS_BINARY: some of the
 # files run the `sparsenvs` binary, which is then built first.
-function(sparsenvs_tests binary)
+function(sparsestages_tests binary)
   cmake_parse_arguments(T "RUNS_BINARY" "" "LIBS;TESTS" ${ARGN})
   set(files "")
   list(LENGTH T_TESTS count)
@@ -68,7 +68,7 @@ function(sparsenvs_tests binary)
   endif()
 endfunction()
 
-sparsenvs_tests(io_tests TESTS
+sparsestages_tests(io_tests TESTS
   io/camera_test.cc unit,fast
   io/npy_test.cc unit,fast
   io/colmap_model_test.cc unit,fast
@@ -81,7 +81,7 @@ sparsenvs_tests(io_tests TESTS
   io/blender_data_test.cc data
   io/exif_data_test.cc data)
 
-sparsenvs_tests(model_tests LIBS sparsenvs_model sparsenvs_sfm TESTS
+sparsestages_tests(model_tests LIBS sparsenvs_model sparsenvs_sfm TESTS
   model/volume_rendering_test.cc unit,fast
   model/network_test.cc unit
   model/attention_test.cc unit,fast
@@ -94,13 +94,13 @@ sparsenvs_tests(model_tests LIBS sparsenvs_model sparsenvs_sfm TESTS
   # Links Ceres (through the sfm library) as the binary does, to check which BLAS LibTorch binds.
   model/blas_test.cc unit,fast)
 
-sparsenvs_tests(common_tests LIBS sparsenvs_common TESTS
+sparsestages_tests(common_tests LIBS sparsenvs_common TESTS
   pipeline/common/photos_test.cc unit,fast
   pipeline/common/metrics_test.cc unit,fast
   pipeline/common/plot_test.cc unit,fast
   pipeline/common/stage_test.cc unit,fast)
 
-sparsenvs_tests(sfm_tests RUNS_BINARY LIBS sparsenvs_sfm TESTS
+sparsestages_tests(sfm_tests RUNS_BINARY LIBS sparsenvs_sfm TESTS
   pipeline/sfm/sfm_test.cc colmap
   pipeline/sfm/normalize_test.cc unit,fast
   pipeline/sfm/pose_error_test.cc unit,fast
@@ -109,18 +109,18 @@ sparsenvs_tests(sfm_tests RUNS_BINARY LIBS sparsenvs_sfm TESTS
   pipeline/sfm/import_export_data_test.cc data
   pipeline/sfm/colmap_crosscheck_test.cc colmap,data)
 
-sparsenvs_tests(datagen_tests RUNS_BINARY LIBS sparsenvs_datagen sparsenvs_render PkgConfig::LIBZIP TESTS
+sparsestages_tests(datagen_tests RUNS_BINARY LIBS sparsenvs_datagen sparsenvs_render PkgConfig::LIBZIP TESTS
   pipeline/datagen/synth_test.cc unit,fast
   pipeline/datagen/mesh_test.cc unit,fast
   pipeline/datagen/furniture_test.cc unit,fast)
 
-sparsenvs_tests(render_tests LIBS sparsenvs_render TESTS
+sparsestages_tests(render_tests LIBS sparsenvs_render TESTS
   pipeline/render/checkpoint_test.cc unit,fast
   pipeline/render/tensor_bridge_test.cc unit,fast
   pipeline/render/training_data_test.cc unit,fast
   pipeline/render/render_image_test.cc unit,fast)
 
-sparsenvs_tests(train_tests RUNS_BINARY LIBS sparsenvs_train sparsenvs_eval sparsenvs_datagen TESTS
+sparsestages_tests(train_tests RUNS_BINARY LIBS sparsenvs_train sparsenvs_eval sparsenvs_datagen TESTS
   pipeline/train/train_test.cc unit,fast
   pipeline/train/few_view_losses_test.cc unit,fast
   pipeline/train/grow_test.cc unit,fast
@@ -128,22 +128,22 @@ sparsenvs_tests(train_tests RUNS_BINARY LIBS sparsenvs_train sparsenvs_eval spar
   pipeline/train/default_weights_test.cc unit,fast
   pipeline/train/distributed_test.cc distributed)
 
-sparsenvs_tests(eval_tests LIBS sparsenvs_eval TESTS
+sparsestages_tests(eval_tests LIBS sparsenvs_eval TESTS
   pipeline/eval/evaluate_test.cc unit,fast
   pipeline/eval/model_info_test.cc unit,fast
   pipeline/eval/protocol_data_test.cc data)
 
-sparsenvs_tests(nvs_tests LIBS sparsenvs_nvs TESTS
-  pipeline/nvs/camera_path_test.cc unit,fast
-  pipeline/nvs/infer_test.cc unit,fast
-  pipeline/nvs/render_stage_test.cc unit,fast
-  pipeline/nvs/render_cameras_test.cc unit,fast
-  pipeline/nvs/eval_stage_test.cc unit,fast
-  pipeline/nvs/finetune_test.cc unit,fast
-  pipeline/nvs/finetune_data_test.cc unit,fast
-  pipeline/nvs/run_test.cc unit,fast)
+sparsestages_tests(stages_tests LIBS sparsenvs_stages TESTS
+  pipeline/stages/camera_path_test.cc unit,fast
+  pipeline/stages/infer_test.cc unit,fast
+  pipeline/stages/render_stage_test.cc unit,fast
+  pipeline/stages/render_cameras_test.cc unit,fast
+  pipeline/stages/eval_stage_test.cc unit,fast
+  pipeline/stages/finetune_test.cc unit,fast
+  pipeline/stages/finetune_data_test.cc unit,fast
+  pipeline/stages/run_test.cc unit,fast)
 
-sparsenvs_tests(cli_tests RUNS_BINARY LIBS sparsenvs_render sparsenvs_sfm TESTS
+sparsestages_tests(cli_tests RUNS_BINARY LIBS sparsenvs_render sparsenvs_sfm TESTS
   pipeline/cli/cli_test.cc unit
   pipeline/cli/bad_input_corpus_test.cc unit
   pipeline/cli/run_records_test.cc unit

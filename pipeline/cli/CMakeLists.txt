@@ -1,7 +1,7 @@
 # The `sparsenvs` binary: a table of subcommands over the stages.
 add_executable(sparsenvs main.cc commands.cc option_groups.cc eval_commands.cc sfm_commands.cc stage_commands.cc train_commands.cc)
 target_compile_options(sparsenvs PRIVATE ${SPARSENVS_WARNINGS})
-target_link_libraries(sparsenvs PRIVATE sparsenvs_nvs sparsenvs_eval sparsenvs_datagen Boost::program_options)
+target_link_libraries(sparsenvs PRIVATE sparsenvs_stages sparsenvs_eval sparsenvs_datagen Boost::program_options)
 
 # `cmake --install`: the binary, the default weights where LocateWeights looks for them (the top
 # level's SPARSENVS_DEFAULT_WEIGHTS into SPARSENVS_INSTALLED_WEIGHTS_DIR) and the shipped example.

@@ -11,9 +11,9 @@
 #include <type_traits>
 #include <vector>
 
-#include "pipeline/nvs/eval_stage.h"
-#include "pipeline/nvs/infer.h"
-#include "pipeline/nvs/render_stage.h"
+#include "pipeline/stages/eval_stage.h"
+#include "pipeline/stages/infer.h"
+#include "pipeline/stages/render_stage.h"
 #include "pipeline/sfm/sfm.h"
 
 namespace sparsenvs::cli {

@@ -12,11 +12,11 @@
 #include "pipeline/cli/commands.h"
 #include "pipeline/cli/option_groups.h"
 #include "pipeline/cli/run_command.h"
-#include "pipeline/nvs/eval_stage.h"
-#include "pipeline/nvs/finetune.h"
-#include "pipeline/nvs/infer.h"
-#include "pipeline/nvs/render_stage.h"
-#include "pipeline/nvs/run.h"
+#include "pipeline/stages/eval_stage.h"
+#include "pipeline/stages/finetune.h"
+#include "pipeline/stages/infer.h"
+#include "pipeline/stages/render_stage.h"
+#include "pipeline/stages/run.h"
 
 namespace sparsenvs::cli {
 

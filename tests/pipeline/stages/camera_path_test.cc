@@ -1,6 +1,6 @@
 // The camera path: LLFF's spiral stays upright and looks at the scene; the orbit circles the point the
 // cameras look at.
-#include "pipeline/nvs/camera_path.h"
+#include "pipeline/stages/camera_path.h"
 
 #include <gtest/gtest.h>
 #include <torch/script.h>
@@ -19,7 +19,7 @@
 #include "pipeline/render/view_renderer.h"
 #include "pipeline/render/weights.h"
 #include "pipeline/sfm/import.h"
-#include "tests/pipeline/nvs/workspace_fixture.h"
+#include "tests/pipeline/stages/workspace_fixture.h"
 #include "tests/pipeline/tiny_weights.h"
 #include "tests/test_support.h"
 

@@ -1,6 +1,6 @@
 // The infer stage: its feature scale reaches the feature maps and the render; a resolution the
 // photos cannot give is refused, the default one is a limit.
-#include "pipeline/nvs/infer.h"
+#include "pipeline/stages/infer.h"
 
 #include <gtest/gtest.h>
 #include <torch/script.h>
@@ -19,7 +19,7 @@
 #include "pipeline/render/view_renderer.h"
 #include "pipeline/render/weights.h"
 #include "pipeline/sfm/import.h"
-#include "tests/pipeline/nvs/workspace_fixture.h"
+#include "tests/pipeline/stages/workspace_fixture.h"
 #include "tests/pipeline/tiny_weights.h"
 #include "tests/test_support.h"
 

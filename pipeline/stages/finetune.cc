@@ -1,4 +1,4 @@
-#include "pipeline/nvs/finetune.h"
+#include "pipeline/stages/finetune.h"
 
 #include <algorithm>
 #include <cstdio>
@@ -8,8 +8,8 @@
 #include "io/check.h"
 #include "io/digest.h"
 #include "pipeline/common/stage.h"
-#include "pipeline/nvs/finetune_data.h"
-#include "pipeline/nvs/stage_inputs.h"
+#include "pipeline/stages/finetune_data.h"
+#include "pipeline/stages/stage_inputs.h"
 #include "pipeline/render/checkpoint.h"
 #include "pipeline/train/train.h"
 

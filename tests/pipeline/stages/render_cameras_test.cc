@@ -12,10 +12,10 @@
 #include "io/scene.h"
 #include "io/transforms_json.h"
 #include "io/workspace.h"
-#include "pipeline/nvs/camera_path.h"
-#include "pipeline/nvs/stage_inputs.h"
+#include "pipeline/stages/camera_path.h"
+#include "pipeline/stages/stage_inputs.h"
 #include "pipeline/sfm/export.h"
-#include "tests/pipeline/nvs/workspace_fixture.h"
+#include "tests/pipeline/stages/workspace_fixture.h"
 #include "tests/test_support.h"
 
 namespace sparsenvs {

@@ -1,6 +1,6 @@
 // infer, render and eval write every artifact, scored by a PSNR written out from its definition;
 // LPIPS weights get both images as RGB in [-1, 1].
-#include "pipeline/nvs/eval_stage.h"
+#include "pipeline/stages/eval_stage.h"
 
 #include <gtest/gtest.h>
 #include <torch/script.h>
@@ -19,7 +19,7 @@
 #include "pipeline/render/view_renderer.h"
 #include "pipeline/render/weights.h"
 #include "pipeline/sfm/import.h"
-#include "tests/pipeline/nvs/workspace_fixture.h"
+#include "tests/pipeline/stages/workspace_fixture.h"
 #include "tests/pipeline/tiny_weights.h"
 #include "tests/test_support.h"
 

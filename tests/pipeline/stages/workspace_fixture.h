@@ -4,11 +4,11 @@
 #include <opencv2/imgcodecs.hpp>
 #include <string>
 
-#include "pipeline/nvs/eval_stage.h"
-#include "pipeline/nvs/finetune.h"
-#include "pipeline/nvs/infer.h"
-#include "pipeline/nvs/render_stage.h"
-#include "pipeline/nvs/run.h"
+#include "pipeline/stages/eval_stage.h"
+#include "pipeline/stages/finetune.h"
+#include "pipeline/stages/infer.h"
+#include "pipeline/stages/render_stage.h"
+#include "pipeline/stages/run.h"
 #include "pipeline/sfm/import.h"
 #include "tests/pipeline/tiny_weights.h"
 #include "tests/test_support.h"

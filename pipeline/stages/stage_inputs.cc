@@ -1,4 +1,4 @@
-#include "pipeline/nvs/stage_inputs.h"
+#include "pipeline/stages/stage_inputs.h"
 
 #include <unistd.h>
 

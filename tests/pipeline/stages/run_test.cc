@@ -1,6 +1,6 @@
 // `run` and the stages' bookkeeping: up-to-date stages are skipped, a changed option reruns its
 // stage and every later one, missing inputs name the command to run first.
-#include "pipeline/nvs/run.h"
+#include "pipeline/stages/run.h"
 
 #include <gtest/gtest.h>
 #include <torch/script.h>
@@ -19,7 +19,7 @@
 #include "pipeline/render/view_renderer.h"
 #include "pipeline/render/weights.h"
 #include "pipeline/sfm/import.h"
-#include "tests/pipeline/nvs/workspace_fixture.h"
+#include "tests/pipeline/stages/workspace_fixture.h"
 #include "tests/pipeline/tiny_weights.h"
 #include "tests/test_support.h"
 

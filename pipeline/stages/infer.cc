@@ -1,4 +1,4 @@
-#include "pipeline/nvs/infer.h"
+#include "pipeline/stages/infer.h"
 
 #include <algorithm>
 #include <cmath>
@@ -7,7 +7,7 @@
 #include "io/check.h"
 #include "io/digest.h"
 #include "pipeline/common/stage.h"
-#include "pipeline/nvs/stage_inputs.h"
+#include "pipeline/stages/stage_inputs.h"
 #include "pipeline/render/checkpoint.h"
 
 namespace sparsenvs {

@@ -1,4 +1,4 @@
-#include "pipeline/nvs/run.h"
+#include "pipeline/stages/run.h"
 
 #include <cstdio>
 #include <functional>
@@ -10,7 +10,7 @@
 #include "io/image_io.h"
 #include "pipeline/common/photos.h"
 #include "pipeline/common/stage.h"
-#include "pipeline/nvs/stage_inputs.h"
+#include "pipeline/stages/stage_inputs.h"
 #include "pipeline/sfm/normalize.h"
 #include "pipeline/sfm/register.h"
 

@@ -1,4 +1,4 @@
-#include "pipeline/nvs/camera_path.h"
+#include "pipeline/stages/camera_path.h"
 
 #include <Eigen/Eigenvalues>
 #include <Eigen/Geometry>

@@ -1,4 +1,4 @@
-#include "pipeline/nvs/report.h"
+#include "pipeline/stages/report.h"
 
 #include <algorithm>
 #include <cstdio>

@@ -9,7 +9,7 @@
 
 #include "io/workspace.h"
 #include "model/network.h"
-#include "pipeline/nvs/infer.h"
+#include "pipeline/stages/infer.h"
 #include "pipeline/render/training_data.h"
 
 namespace sparsenvs {

@@ -1,4 +1,4 @@
-#include "pipeline/nvs/eval_stage.h"
+#include "pipeline/stages/eval_stage.h"
 
 #include <torch/script.h>
 
@@ -13,8 +13,8 @@
 #include "io/image_io.h"
 #include "pipeline/common/metrics.h"
 #include "pipeline/common/stage.h"
-#include "pipeline/nvs/report.h"
-#include "pipeline/nvs/stage_inputs.h"
+#include "pipeline/stages/report.h"
+#include "pipeline/stages/stage_inputs.h"
 #include "pipeline/render/tensor_bridge.h"
 
 namespace sparsenvs {

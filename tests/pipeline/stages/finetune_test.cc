@@ -1,7 +1,7 @@
 // The finetune stage: it needs two views, continues where it stopped, on three views or fewer
 // trains only the colour head unless told, and hands on the fine-tuned weights only when they
 // render the held-out patches no worse than the base weights.
-#include "pipeline/nvs/finetune.h"
+#include "pipeline/stages/finetune.h"
 
 #include <gtest/gtest.h>
 #include <torch/script.h>
@@ -15,14 +15,14 @@
 #include "io/scene.h"
 #include "io/workspace.h"
 #include "pipeline/common/stage.h"
-#include "pipeline/nvs/stage_inputs.h"
+#include "pipeline/stages/stage_inputs.h"
 #include "pipeline/render/checkpoint.h"
 #include "pipeline/render/render_image.h"
 #include "pipeline/render/training_data.h"
 #include "pipeline/render/view_renderer.h"
 #include "pipeline/render/weights.h"
 #include "pipeline/sfm/import.h"
-#include "tests/pipeline/nvs/workspace_fixture.h"
+#include "tests/pipeline/stages/workspace_fixture.h"
 #include "tests/pipeline/tiny_weights.h"
 #include "tests/test_support.h"
 

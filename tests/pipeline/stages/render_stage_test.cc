@@ -1,5 +1,5 @@
 // The render stage: its targets, the mirrored average, and the GIF when there is no ffmpeg.
-#include "pipeline/nvs/render_stage.h"
+#include "pipeline/stages/render_stage.h"
 
 #include <gtest/gtest.h>
 #include <torch/script.h>
@@ -18,7 +18,7 @@
 #include "pipeline/render/view_renderer.h"
 #include "pipeline/render/weights.h"
 #include "pipeline/sfm/import.h"
-#include "tests/pipeline/nvs/workspace_fixture.h"
+#include "tests/pipeline/stages/workspace_fixture.h"
 #include "tests/pipeline/tiny_weights.h"
 #include "tests/test_support.h"
 

@@ -1,6 +1,6 @@
 // What a fine-tune adds to its views: held-out patches, and sfm points carried into the workspace's
 // frame, checked on points placed at known pixels and depths through a known similarity.
-#include "pipeline/nvs/finetune_data.h"
+#include "pipeline/stages/finetune_data.h"
 
 #include <gtest/gtest.h>
 
@@ -11,12 +11,12 @@
 #include "io/atomic_file.h"
 #include "io/colmap_model.h"
 #include "model/renderer.h"
-#include "pipeline/nvs/stage_inputs.h"
+#include "pipeline/stages/stage_inputs.h"
 #include "pipeline/render/checkpoint.h"
 #include "pipeline/render/tensor_bridge.h"
 #include "pipeline/train/few_view_losses.h"
 #include "pipeline/train/train.h"
-#include "tests/pipeline/nvs/workspace_fixture.h"
+#include "tests/pipeline/stages/workspace_fixture.h"
 #include "tests/test_support.h"
 
 namespace sparsenvs {

@@ -1,4 +1,4 @@
-#include "pipeline/nvs/finetune_data.h"
+#include "pipeline/stages/finetune_data.h"
 
 #include <algorithm>
 #include <cmath>
@@ -7,7 +7,7 @@
 #include "io/check.h"
 #include "io/colmap_model.h"
 #include "model/renderer.h"
-#include "pipeline/nvs/stage_inputs.h"
+#include "pipeline/stages/stage_inputs.h"
 #include "pipeline/render/tensor_bridge.h"
 
 namespace sparsenvs {

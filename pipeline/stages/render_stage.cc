@@ -1,4 +1,4 @@
-#include "pipeline/nvs/render_stage.h"
+#include "pipeline/stages/render_stage.h"
 
 #include <algorithm>
 #include <cmath>
@@ -16,8 +16,8 @@
 #include "io/transforms_json.h"
 #include "pipeline/common/colmap_runner.h"
 #include "pipeline/common/stage.h"
-#include "pipeline/nvs/camera_path.h"
-#include "pipeline/nvs/stage_inputs.h"
+#include "pipeline/stages/camera_path.h"
+#include "pipeline/stages/stage_inputs.h"
 #include "pipeline/render/checkpoint.h"
 #include "pipeline/render/render_image.h"
 #include "pipeline/render/view_renderer.h"

@@ -2,10 +2,10 @@
 // `sparsenvs run`: every stage from photos to the report, each skipped when it is up to date.
 #include <string>
 
-#include "pipeline/nvs/eval_stage.h"
-#include "pipeline/nvs/finetune.h"
-#include "pipeline/nvs/infer.h"
-#include "pipeline/nvs/render_stage.h"
+#include "pipeline/stages/eval_stage.h"
+#include "pipeline/stages/finetune.h"
+#include "pipeline/stages/infer.h"
+#include "pipeline/stages/render_stage.h"
 #include "pipeline/sfm/sfm.h"
 
 namespace sparsenvs {

@@ -1,3 +1,0 @@
-# The stages after normalize: infer, finetune, render, eval, and `run`, which chains them all.
-sparsenvs_library(sparsenvs_nvs camera_path.cc eval_stage.cc finetune.cc finetune_data.cc infer.cc render_stage.cc report.cc run.cc stage_inputs.cc)
-target_link_libraries(sparsenvs_nvs PUBLIC sparsenvs_sfm sparsenvs_train)
