@@ -22,7 +22,10 @@ if(SPARSENVS_UNITY_BUILD)
 endif()
 
 # Our own code is compiled with warnings on; third-party headers are included as SYSTEM.
-set(SPARSENVS_WARNINGS -Wall -Wextra -Wpedantic -Wshadow=local -Wno-unused-parameter)
+set(SPARSENVS_WARNINGS -Wall -Wextra -Wpedantic -Wno-unused-parameter)
+if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU")
+  list(APPEND SPARSENVS_WARNINGS -Wshadow=local)
+endif()
 if(SPARSENVS_SANITIZE)
   add_compile_options(-fsanitize=address,undefined -fno-sanitize-recover=undefined -fno-omit-frame-pointer)
   # GCC 12 reports false maybe-uninitialized warnings inside libstdc++ under ASan.
@@ -30,9 +33,37 @@ if(SPARSENVS_SANITIZE)
   add_link_options(-fsanitize=address,undefined)
 endif()
 
+function(sparsenvs_library name)
+  add_library(${name} ${ARGN})
+  target_compile_options(${name} PRIVATE ${SPARSENVS_WARNINGS})
+endfunction()
+
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
 find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs)
 find_package(nlohmann_json 3 REQUIRED)
+
+# The parsers' fuzz harnesses only (tests/fuzz, scripts/fuzz.sh): clang's libFuzzer with
+# AddressSanitizer and UndefinedBehaviorSanitizer over io/ and the furniture readers, which need no
+# LibTorch. The ordinary build replays the same harnesses' corpus in tests/fuzz/corpus_replay_test.cc.
+option(SPARSENVS_FUZZ "Build only the parsers' libFuzzer harnesses (clang)" OFF)
+if(SPARSENVS_FUZZ)
+  if(NOT CMAKE_CXX_COMPILER_ID MATCHES "Clang")
+    message(FATAL_ERROR "SPARSENVS_FUZZ needs clang (libFuzzer): configure with -DCMAKE_CXX_COMPILER=clang++")
+  endif()
+  set(CMAKE_UNITY_BUILD OFF)
+  add_compile_options(-fsanitize=fuzzer-no-link,address,undefined -fno-sanitize-recover=undefined -fno-omit-frame-pointer -g)
+  add_link_options(-fsanitize=address,undefined)
+  find_package(assimp REQUIRED)
+  find_package(PkgConfig REQUIRED)
+  pkg_check_modules(EXIV2 REQUIRED IMPORTED_TARGET exiv2)
+  pkg_check_modules(LIBZIP REQUIRED IMPORTED_TARGET libzip)
+  configure_file(${CMAKE_SOURCE_DIR}/io/version.h.in ${CMAKE_BINARY_DIR}/generated/sparsenvs/version.h)
+  add_subdirectory(io)
+  add_subdirectory(pipeline/datagen)
+  add_subdirectory(tests/fuzz)
+  return()
+endif()
+
 find_package(Boost REQUIRED COMPONENTS program_options)
 find_package(Torch REQUIRED)
 # at::parallel_for is a header template: with LibTorch's OpenMP backend it runs in parallel only in

@@ -1,5 +1,6 @@
 #include "io/depth_io.h"
 
+#include <algorithm>
 #include <cmath>
 #include <cstring>
 #include <opencv2/imgcodecs.hpp>
@@ -7,6 +8,7 @@
 
 #include "io/atomic_file.h"
 #include "io/check.h"
+#include "io/image_io.h"
 #include "io/npy.h"
 
 namespace sparsenvs {
@@ -74,12 +76,13 @@ cv::Mat ReadDepthFile(const fs::path& path, double units_per_count) {
       throw Error(Msg() << path.string() << ": not a little-endian one-channel PFM (\"Pf\", width, height, negative scale)");
     const size_t header = static_cast<size_t>(in.tellg()) + 1;
     if (bytes.size() != header + static_cast<size_t>(width) * height * 4)
-      throw Error(Msg() << path.string() << ": holds " << bytes.size() - header << " bytes of data, not " << width * height * 4);
+      throw Error(Msg() << path.string() << ": holds " << bytes.size() - header << " bytes of data, not "
+                        << static_cast<uint64_t>(width) * static_cast<uint64_t>(height) * 4);
     cv::Mat out(height, width, CV_32F);
     for (int r = 0; r < height; ++r) std::memcpy(out.ptr<float>(height - 1 - r), &bytes[header + static_cast<size_t>(r) * width * 4], width * 4);
     return out;
   }
-  const cv::Mat counts = cv::imdecode(std::vector<uchar>(bytes.begin(), bytes.end()), cv::IMREAD_UNCHANGED);
+  const cv::Mat counts = DecodeImage(bytes, path, cv::IMREAD_UNCHANGED);
   if (counts.empty() || counts.type() != CV_16U) throw Error(Msg() << path.string() << ": not a one-channel 16-bit PNG");
   cv::Mat out;
   counts.convertTo(out, CV_32F, units_per_count);
@@ -130,12 +133,17 @@ PointCloud ReadPly(const fs::path& path) {
   const std::vector<std::string> expected = {"float x", "float y", "float z", "uchar red", "uchar green", "uchar blue"};
   if (properties != expected)
     throw Error(Msg() << path.string() << ": vertex properties must be float x y z, uchar red green blue");
+  const size_t data = end + std::strlen("end_header\n"), payload = bytes.size() - data;
+  if (format != "binary_little_endian" && format != "ascii")
+    throw Error(Msg() << path.string() << ": PLY format '" << format << "' is not read (binary_little_endian or ascii)");
+  // The header's count is checked against what the file can hold before anything is sized by it: 15
+  // bytes a vertex in binary, at least 12 ("0 0 0 0 0 0" and a separator) in text.
+  if (count > (format == "ascii" ? (payload + 1) / 12 : payload / 15))
+    throw Error(Msg() << path.string() << ": ends before its " << count << " vertices");
   PointCloud cloud;
   cloud.points.resize(count);
   cloud.colours.resize(count);
-  const size_t data = end + std::strlen("end_header\n");
   if (format == "binary_little_endian") {
-    if (bytes.size() < data + 15 * count) throw Error(Msg() << path.string() << ": ends before its " << count << " vertices");
     for (size_t i = 0; i < count; ++i) {
       std::memcpy(cloud.points[i].data(), &bytes[data + 15 * i], 12);
       std::memcpy(cloud.colours[i].data(), &bytes[data + 15 * i + 12], 3);
@@ -144,12 +152,11 @@ PointCloud ReadPly(const fs::path& path) {
     std::istringstream in(bytes.substr(data));
     for (size_t i = 0; i < count; ++i) {
       int r = 0, g = 0, b = 0;
-      if (!(in >> cloud.points[i].x() >> cloud.points[i].y() >> cloud.points[i].z() >> r >> g >> b))
+      if (!(in >> cloud.points[i].x() >> cloud.points[i].y() >> cloud.points[i].z() >> r >> g >> b) || std::min({r, g, b}) < 0 ||
+          std::max({r, g, b}) > 255)
         throw Error(Msg() << path.string() << ": vertex " << i << " is malformed");
       cloud.colours[i] << static_cast<uint8_t>(r), static_cast<uint8_t>(g), static_cast<uint8_t>(b);
     }
-  } else {
-    throw Error(Msg() << path.string() << ": PLY format '" << format << "' is not read (binary_little_endian or ascii)");
   }
   return cloud;
 }

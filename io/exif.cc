@@ -57,8 +57,10 @@ ExifInfo ReadExif(const std::filesystem::path& path) {
   const double mm_per_unit = !unit || *unit == 2 ? 25.4 : *unit == 3 ? 10.0 : *unit == 4 ? 1.0 : 0.0;
   if (x_res && mm_per_unit > 0) info.focal_plane_px_per_mm_x = *x_res / mm_per_unit;
   if (y_res && mm_per_unit > 0) info.focal_plane_px_per_mm_y = *y_res / mm_per_unit;
-  if (auto w = PositiveNumber(data, "Exif.Photo.PixelXDimension")) info.pixel_width = static_cast<int>(*w);
-  if (auto h = PositiveNumber(data, "Exif.Photo.PixelYDimension")) info.pixel_height = static_cast<int>(*h);
+  // A side beyond any camera's (the tag is a 32-bit count) is left out rather than cast.
+  constexpr double kMaxSide = 1 << 20;
+  if (auto w = PositiveNumber(data, "Exif.Photo.PixelXDimension"); w && *w <= kMaxSide) info.pixel_width = static_cast<int>(*w);
+  if (auto h = PositiveNumber(data, "Exif.Photo.PixelYDimension"); h && *h <= kMaxSide) info.pixel_height = static_cast<int>(*h);
   if (auto o = PositiveNumber(data, "Exif.Image.Orientation"); o && *o >= 1 && *o <= 8) info.orientation = static_cast<int>(*o);
   info.make = Text(data, "Exif.Image.Make");
   info.model = Text(data, "Exif.Image.Model");

@@ -154,7 +154,9 @@ std::optional<cv::Size> HeaderSize(const std::string& bytes) {
   return std::nullopt;
 }
 
-cv::Mat Decode(const std::string& bytes, const std::filesystem::path& path, int flags, int64_t max_pixels) {
+}  // namespace
+
+cv::Mat DecodeImage(const std::string& bytes, const std::filesystem::path& path, int flags, int64_t max_pixels) {
   if (const auto size = HeaderSize(bytes); size && static_cast<int64_t>(size->width) * size->height > max_pixels)
     throw Error(Msg() << path.string() << ": header says " << size->width << "x" << size->height << ", above the limit of " << max_pixels
                       << " pixels");
@@ -178,8 +180,6 @@ cv::Mat Decode(const std::string& bytes, const std::filesystem::path& path, int 
   return decoded;
 }
 
-}  // namespace
-
 bool IsImageFileName(const std::filesystem::path& path) {
   std::string ext = path.extension().string();
   std::transform(ext.begin(), ext.end(), ext.begin(), [](unsigned char c) { return std::tolower(c); });
@@ -190,7 +190,7 @@ cv::Mat LoadImageRgb(const std::filesystem::path& path, const ImageLoadOptions& 
   // IMREAD_UNCHANGED keeps alpha and 16-bit but ignores EXIF orientation, which only JPEGs carry
   // here: those are decoded with IMREAD_COLOR, which applies it.
   const std::string bytes = ReadImageBytes(path);
-  cv::Mat raw = Decode(bytes, path, IsJpeg(bytes) ? cv::IMREAD_COLOR : cv::IMREAD_UNCHANGED, options.max_pixels);
+  cv::Mat raw = DecodeImage(bytes, path, IsJpeg(bytes) ? cv::IMREAD_COLOR : cv::IMREAD_UNCHANGED, options.max_pixels);
   if (static_cast<int64_t>(raw.total()) > options.max_pixels)
     throw Error(Msg() << path.string() << ": image is " << raw.cols << "x" << raw.rows << ", above the limit of " << options.max_pixels << " pixels");
   double scale = 0;
@@ -227,7 +227,7 @@ cv::Size ReadImageSize(const std::filesystem::path& path, ImageCheck check) {
     const std::string head = ReadFilePrefix(path, kPngHeaderBytes);
     if (head.size() >= 8 && head.compare(0, 8, kPngSignature, 8) == 0) return PngHeaderSize(head, path, max_pixels);
   }
-  return Decode(ReadImageBytes(path), path, cv::IMREAD_COLOR, max_pixels).size();
+  return DecodeImage(ReadImageBytes(path), path, cv::IMREAD_COLOR, max_pixels).size();
 }
 
 cv::Mat ResizeArea(const cv::Mat& image, int width, int height) {

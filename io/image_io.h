@@ -20,6 +20,10 @@ struct ImageLoadOptions {
 
 // Throws sparsenvs::Error naming the file if it is missing, not an image, truncated or too large.
 cv::Mat LoadImageRgb(const std::filesystem::path& path, const ImageLoadOptions& options = {});
+// A file's bytes decoded by OpenCV with `flags` (cv::IMREAD_*): a header above max_pixels, a
+// truncated JPEG and what OpenCV cannot decode (or refuses with an exception) are one Error naming
+// `path`.
+cv::Mat DecodeImage(const std::string& bytes, const std::filesystem::path& path, int flags, int64_t max_pixels = 100'000'000);
 // How ReadImageSize looks at a file: kDecode decodes it (a file that cannot be decoded is refused
 // here); kHeader reads a PNG's first 33 bytes only (signature and IHDR: the size, bit depth and colour
 // type must be valid and the size within max_pixels), so a PNG damaged after its header is refused

@@ -2,7 +2,10 @@
 
 #include <cmath>
 #include <cstring>
-#include <regex>
+#include <cctype>
+#include <cstdint>
+#include <limits>
+#include <vector>
 
 #include "io/atomic_file.h"
 #include "io/check.h"
@@ -16,13 +19,54 @@ constexpr size_t kMagicSize = 6;
 std::string DtypeDescr(NpyDtype dtype) { return dtype == NpyDtype::kFloat32 ? "<f4" : "<f8"; }
 size_t ItemSize(NpyDtype dtype) { return dtype == NpyDtype::kFloat32 ? 4 : 8; }
 
-// Finds `'key': value` in the header dict and returns value's text up to the next top-level comma.
+// Finds `'key': value` in the header dict and returns value's text: a (...) tuple, a quoted string
+// or a word. Scanned by hand: a regular expression recurses once per character here, and the header
+// is as long as the file says (a long one overflowed the stack).
 std::string HeaderField(const std::string& header, const std::string& key, const std::string& name) {
-  const std::regex pattern("['\"]" + key + "['\"]\\s*:\\s*(\\([^)]*\\)|'[^']*'|\"[^\"]*\"|[A-Za-z]+)");
-  std::smatch match;
-  if (!std::regex_search(header, match, pattern))
-    throw Error(Msg() << name << ": .npy header has no '" << key << "' field: " << header);
-  return match[1];
+  auto space = [&](size_t p) {
+    while (p < header.size() && std::isspace(static_cast<unsigned char>(header[p]))) ++p;
+    return p;
+  };
+  for (const char quote : {'\'', '"'}) {
+    const std::string quoted = quote + key + quote;
+    for (size_t at = header.find(quoted); at != std::string::npos; at = header.find(quoted, at + 1)) {
+      size_t p = space(at + quoted.size());
+      if (p >= header.size() || header[p] != ':') continue;
+      p = space(p + 1);
+      if (p >= header.size()) break;
+      const char first = header[p];
+      size_t end = std::string::npos;
+      if (first == '(') end = header.find(')', p);
+      else if (first == '\'' || first == '"') end = header.find(first, p + 1);
+      else if (std::isalpha(static_cast<unsigned char>(first)))
+        for (end = p; end + 1 < header.size() && std::isalpha(static_cast<unsigned char>(header[end + 1]));) ++end;
+      if (end != std::string::npos) return header.substr(p, end - p + 1);
+    }
+  }
+  throw Error(Msg() << name << ": .npy header has no '" << key << "' field: " << header);
+}
+
+// The dimensions of a shape tuple "(3, 4)", "(17,)", "()"; each at most 12 digits.
+std::vector<int64_t> ParseShape(const std::string& text, const std::string& name) {
+  auto bad = [&] { return Error(Msg() << name << ": bad shape in .npy header: " << text); };
+  std::vector<int64_t> shape;
+  size_t p = 1;
+  auto space = [&] {
+    while (p < text.size() && text[p] == ' ') ++p;
+  };
+  for (;;) {
+    space();
+    if (p < text.size() && text[p] == ')') return shape;
+    const size_t digits = p;
+    while (p < text.size() && std::isdigit(static_cast<unsigned char>(text[p]))) ++p;
+    if (p == digits) throw bad();
+    if (p - digits > 12) throw Error(Msg() << name << ": absurd dimension in .npy shape " << text);
+    shape.push_back(std::stoll(text.substr(digits, p - digits)));
+    space();
+    if (p < text.size() && text[p] == ')') return shape;
+    if (p >= text.size() || text[p] != ',') throw bad();
+    ++p;
+  }
 }
 
 }  // namespace
@@ -70,19 +114,16 @@ NpyArray ParseNpy(const std::string& bytes, const std::string& name) {
 
   const std::string shape_text = HeaderField(header, "shape", name);
   if (shape_text.front() != '(') throw Error(Msg() << name << ": bad shape in .npy header: " << shape_text);
-  static const std::regex dim_pattern("\\s*(\\d+)\\s*(,|\\))");
-  std::string rest = shape_text.substr(1);
-  std::smatch dim;
-  while (std::regex_search(rest, dim, dim_pattern, std::regex_constants::match_continuous)) {
-    if (dim[1].length() > 12) throw Error(Msg() << name << ": absurd dimension in .npy shape " << shape_text);
-    array.shape.push_back(std::stoll(dim[1]));
-    rest = dim.suffix();
-  }
-  const bool ok_rest = rest.find_first_not_of(" )") == std::string::npos;
-  if (!ok_rest) throw Error(Msg() << name << ": bad shape in .npy header: " << shape_text);
-
+  array.shape = ParseShape(shape_text, name);
+  // The element count, refused before it can overflow (each dimension has at most 12 digits).
   const size_t item = ItemSize(array.dtype);
-  const size_t expected = static_cast<size_t>(array.size()) * item;
+  uint64_t count = 1;
+  for (const int64_t d : array.shape) {
+    if (d != 0 && count > (std::numeric_limits<uint64_t>::max() / item) / static_cast<uint64_t>(d))
+      throw Error(Msg() << name << ": absurd .npy shape " << shape_text);
+    count *= static_cast<uint64_t>(d);
+  }
+  const size_t expected = count * item;
   const size_t available = bytes.size() - header_start - header_len;
   if (available != expected)
     throw Error(Msg() << name << ": .npy data is " << available << " bytes but shape " << shape_text << " needs " << expected

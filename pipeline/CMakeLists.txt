@@ -2,10 +2,7 @@
 #   common -> io;  sfm -> common;  datagen -> io;  render -> model, common;
 #   train -> render;  eval -> render;  stages -> sfm, train;  cli -> all.
 # common, sfm and datagen do not include LibTorch.
-function(sparsenvs_library name)
-  add_library(${name} ${ARGN})
-  target_compile_options(${name} PRIVATE ${SPARSENVS_WARNINGS})
-endfunction()
+# (sparsenvs_library: the top-level CMakeLists.txt.)
 
 add_subdirectory(common)
 add_subdirectory(sfm)

@@ -2,6 +2,7 @@
 # Installs every Debian package sparsenvs needs to build, test and run. Idempotent.
 #   bash scripts/setup.sh             build + run + test dependencies
 #   bash scripts/setup.sh --training  also the packages only training-data generation needs
+#   bash scripts/setup.sh --fuzzing   also clang and its libFuzzer runtime (scripts/fuzz.sh)
 set -euo pipefail
 
 packages=(
@@ -27,6 +28,10 @@ packages=(
 if [[ "${1:-}" == "--training" ]]; then
   # The Sweet Home 3D furniture catalogues (125 MB) that scripts/make_furniture_data.sh renders.
   packages+=(sweethome3d-furniture)
+fi
+if [[ "${1:-}" == "--fuzzing" ]]; then
+  # The parsers' fuzz harnesses build with clang's libFuzzer and sanitizers (scripts/fuzz.sh).
+  packages+=(clang libclang-rt-dev)
 fi
 
 missing=()

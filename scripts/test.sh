@@ -28,13 +28,14 @@ phase "the tests"
 cd "$root"
 # The sanitized tests, and the test binaries that hold them (tests/CMakeLists.txt: one per folder):
 # what reads files and user input (io's parsers, photos, COLMAP models and databases, workspace
-# manifests and locks, the furniture catalogues and meshes, checkpoints and scenes as tensors, depth maps and PLY). Tests that run the binary run the first pass's.
+# manifests and locks, the furniture catalogues and meshes, checkpoints and scenes as tensors, depth maps and PLY, and the
+# fuzz corpus replayed through every parser). Tests that run the binary run the first pass's.
 # The network, training, stage and CLI tests run in the first pass only: with them sanitized too,
 # and the binary, a clean-clone CI took over 20 minutes (docs/testing.md has the figures).
 sanitized=(camera_test npy_test colmap_model_test image_io_test scene_formats_test workspace_test gif_test depth_io_test
            photos_test metrics_test plot_test stage_test pose_error_test normalize_test few_view_sfm_test synth_test mesh_test
-           furniture_test checkpoint_test tensor_bridge_test training_data_test render_image_test)
-binaries=(io_tests common_tests sfm_tests datagen_tests render_tests)
+           furniture_test checkpoint_test tensor_bridge_test training_data_test render_image_test corpus_replay_test)
+binaries=(io_tests common_tests sfm_tests datagen_tests render_tests fuzz_tests)
 asan=${SPARSENVS_ASAN_BUILD_DIR:-build-asan}
 bash scripts/configure.sh "$asan" -DCMAKE_BUILD_TYPE=RelWithDebInfo -DCMAKE_CXX_FLAGS_RELWITHDEBINFO="-O1 -g1" -DSPARSENVS_SANITIZE=ON \
   -DSPARSENVS_BUILD_TESTS=ON -DSPARSENVS_DATA_DIR="$data" -DSPARSENVS_TEST_BINARY="$binary" >/dev/null

@@ -25,11 +25,11 @@ target_compile_definitions(sparsenvs_test_support PUBLIC
   SPARSENVS_SOURCE_DIR="${CMAKE_SOURCE_DIR}"
   SPARSENVS_BUILD_DIR="${CMAKE_BINARY_DIR}")
 
-# sparsestages_tests(BINARY [RUNS_BINARY] LIBS lib... TESTS file labels [file labels]...)
+# sparsenvs_tests(BINARY [RUNS_BINARY] LIBS lib... TESTS file labels [file labels]...)
 # Builds BINARY from the files and adds one CTest test per file, `<file stem>`, with its labels
 # (","-separated) and a --gtest_filter of the suites the file defines. RUNS_BINARY: some of the
 # files run the `sparsenvs` binary, which is then built first.
-function(sparsestages_tests binary)
+function(sparsenvs_tests binary)
   cmake_parse_arguments(T "RUNS_BINARY" "" "LIBS;TESTS" ${ARGN})
   set(files "")
   list(LENGTH T_TESTS count)
@@ -68,7 +68,7 @@ function(sparsestages_tests binary)
   endif()
 endfunction()
 
-sparsestages_tests(io_tests TESTS
+sparsenvs_tests(io_tests TESTS
   io/camera_test.cc unit,fast
   io/npy_test.cc unit,fast
   io/colmap_model_test.cc unit,fast
@@ -81,7 +81,7 @@ sparsestages_tests(io_tests TESTS
   io/blender_data_test.cc data
   io/exif_data_test.cc data)
 
-sparsestages_tests(model_tests LIBS sparsenvs_model sparsenvs_sfm TESTS
+sparsenvs_tests(model_tests LIBS sparsenvs_model sparsenvs_sfm TESTS
   model/volume_rendering_test.cc unit,fast
   model/network_test.cc unit
   model/attention_test.cc unit,fast
@@ -94,13 +94,13 @@ sparsestages_tests(model_tests LIBS sparsenvs_model sparsenvs_sfm TESTS
   # Links Ceres (through the sfm library) as the binary does, to check which BLAS LibTorch binds.
   model/blas_test.cc unit,fast)
 
-sparsestages_tests(common_tests LIBS sparsenvs_common TESTS
+sparsenvs_tests(common_tests LIBS sparsenvs_common TESTS
   pipeline/common/photos_test.cc unit,fast
   pipeline/common/metrics_test.cc unit,fast
   pipeline/common/plot_test.cc unit,fast
   pipeline/common/stage_test.cc unit,fast)
 
-sparsestages_tests(sfm_tests RUNS_BINARY LIBS sparsenvs_sfm TESTS
+sparsenvs_tests(sfm_tests RUNS_BINARY LIBS sparsenvs_sfm TESTS
   pipeline/sfm/sfm_test.cc colmap
   pipeline/sfm/normalize_test.cc unit,fast
   pipeline/sfm/pose_error_test.cc unit,fast
@@ -109,18 +109,18 @@ sparsestages_tests(sfm_tests RUNS_BINARY LIBS sparsenvs_sfm TESTS
   pipeline/sfm/import_export_data_test.cc data
   pipeline/sfm/colmap_crosscheck_test.cc colmap,data)
 
-sparsestages_tests(datagen_tests RUNS_BINARY LIBS sparsenvs_datagen sparsenvs_render PkgConfig::LIBZIP TESTS
+sparsenvs_tests(datagen_tests RUNS_BINARY LIBS sparsenvs_datagen sparsenvs_render PkgConfig::LIBZIP TESTS
   pipeline/datagen/synth_test.cc unit,fast
   pipeline/datagen/mesh_test.cc unit,fast
   pipeline/datagen/furniture_test.cc unit,fast)
 
-sparsestages_tests(render_tests LIBS sparsenvs_render TESTS
+sparsenvs_tests(render_tests LIBS sparsenvs_render TESTS
   pipeline/render/checkpoint_test.cc unit,fast
   pipeline/render/tensor_bridge_test.cc unit,fast
   pipeline/render/training_data_test.cc unit,fast
   pipeline/render/render_image_test.cc unit,fast)
 
-sparsestages_tests(train_tests RUNS_BINARY LIBS sparsenvs_train sparsenvs_eval sparsenvs_datagen TESTS
+sparsenvs_tests(train_tests RUNS_BINARY LIBS sparsenvs_train sparsenvs_eval sparsenvs_datagen TESTS
   pipeline/train/train_test.cc unit,fast
   pipeline/train/few_view_losses_test.cc unit,fast
   pipeline/train/grow_test.cc unit,fast
@@ -128,12 +128,12 @@ sparsestages_tests(train_tests RUNS_BINARY LIBS sparsenvs_train sparsenvs_eval s
   pipeline/train/default_weights_test.cc unit,fast
   pipeline/train/distributed_test.cc distributed)
 
-sparsestages_tests(eval_tests LIBS sparsenvs_eval TESTS
+sparsenvs_tests(eval_tests LIBS sparsenvs_eval TESTS
   pipeline/eval/evaluate_test.cc unit,fast
   pipeline/eval/model_info_test.cc unit,fast
   pipeline/eval/protocol_data_test.cc data)
 
-sparsestages_tests(stages_tests LIBS sparsenvs_stages TESTS
+sparsenvs_tests(stages_tests LIBS sparsenvs_stages TESTS
   pipeline/stages/camera_path_test.cc unit,fast
   pipeline/stages/infer_test.cc unit,fast
   pipeline/stages/render_stage_test.cc unit,fast
@@ -143,7 +143,7 @@ sparsestages_tests(stages_tests LIBS sparsenvs_stages TESTS
   pipeline/stages/finetune_data_test.cc unit,fast
   pipeline/stages/run_test.cc unit,fast)
 
-sparsestages_tests(cli_tests RUNS_BINARY LIBS sparsenvs_render sparsenvs_sfm TESTS
+sparsenvs_tests(cli_tests RUNS_BINARY LIBS sparsenvs_render sparsenvs_sfm TESTS
   pipeline/cli/cli_test.cc unit
   pipeline/cli/bad_input_corpus_test.cc unit
   pipeline/cli/run_records_test.cc unit
@@ -158,3 +158,9 @@ set_tests_properties(kill_rerun_test PROPERTIES COST 90)
 set_tests_properties(install_test PROPERTIES COST 70)
 set_tests_properties(prepare_test PROPERTIES COST 50)
 set_tests_properties(cli_test network_test PROPERTIES COST 40)
+
+# The fuzz harnesses (tests/fuzz) replayed over their committed corpus.
+sparsenvs_tests(fuzz_tests LIBS sparsenvs_datagen TESTS
+  fuzz/corpus_replay_test.cc unit,fast)
+file(GLOB fuzz_harnesses ${CMAKE_CURRENT_SOURCE_DIR}/fuzz/*_fuzz.cc)
+target_sources(fuzz_tests PRIVATE fuzz/fuzz_target.cc ${fuzz_harnesses})

@@ -4,6 +4,7 @@
 
 #include <cstring>
 #include <iostream>
+#include <new>
 #include <thread>
 
 #include "model/blas.h"
@@ -37,8 +38,22 @@ int main(int argc, char** argv) {
   if (argc < 2 || !std::strcmp(argv[1], "--help") || !std::strcmp(argv[1], "-h")) return commands.front().run({});
   if (!std::strcmp(argv[1], "--version")) argv[1] = const_cast<char*>("version");
   const std::vector<std::string> args(argv + 2, argv + argc);
-  for (const auto& command : commands)
-    if (command.name == std::string(argv[1])) return command.run(args);
+  for (const auto& command : commands) {
+    if (command.name != std::string(argv[1])) continue;
+    // The commands turn bad input into the project's Error and report it themselves; whatever
+    // still escapes (another library's exception, memory running out) is one line and exit 1,
+    // never an abort.
+    try {
+      return command.run(args);
+    } catch (const std::bad_alloc&) {
+      std::cerr << "sparsenvs " << argv[1] << ": error: out of memory\n";
+    } catch (const std::exception& e) {
+      std::cerr << "sparsenvs " << argv[1] << ": error: " << e.what() << " (an unexpected error; please report it)\n";
+    } catch (...) {
+      std::cerr << "sparsenvs " << argv[1] << ": error: an unexpected error (please report it)\n";
+    }
+    return 1;
+  }
   std::cerr << "sparsenvs: unknown command '" << argv[1] << "' (run `sparsenvs help` for the list)\n";
   return 2;
 }

@@ -139,9 +139,12 @@ bool StageRecordCurrent(const Workspace& ws, const std::string& stage, const std
     if (!fs::exists(p)) return false;
     if ((fs::is_directory(p) ? DigestDirectory(p) : DigestFile(p)) == digest) continue;
     bool rewritten = false;
-    for (const auto& [other, record] : stages.items())
-      rewritten = rewritten || (other != stage && record.value("finished_at", "") > r->finished_at &&
-                                record.value("outputs", nlohmann::json::object()).contains(path));
+    for (const auto& [other, record] : stages.items()) {
+      if (other == stage || !record.is_object()) continue;
+      const auto finished = record.find("finished_at"), outputs = record.find("outputs");
+      rewritten = rewritten || (finished != record.end() && finished->is_string() && finished->get<std::string>() > r->finished_at &&
+                                outputs != record.end() && outputs->is_object() && outputs->contains(path));
+    }
     if (!rewritten) return false;
   }
   return true;

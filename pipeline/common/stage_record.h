@@ -9,8 +9,13 @@
 //     std::string lpips;
 //     template <typename F> static void Fields(F&& f) { f("lpips", &EvalRecord::lpips, Recorded::kAlways); }
 //   };
+#include <cstdint>
+#include <limits>
 #include <nlohmann/json.hpp>
 #include <string>
+#include <type_traits>
+
+#include "io/check.h"
 
 namespace sparsenvs {
 
@@ -30,25 +35,85 @@ enum class Recorded {
   kResolved,
 };
 
+namespace record_detail {
+
+struct AnyField {
+  template <typename Member>
+  void operator()(const char*, Member, Recorded) const {}
+};
+// A record type: one with a Fields list (a record may hold another as one of its fields, written
+// as a JSON object of all its fields).
+template <typename T, typename = void>
+struct HasFields : std::false_type {};
+template <typename T>
+struct HasFields<T, std::void_t<decltype(T::Fields(AnyField{}))>> : std::true_type {};
+
+template <typename T>
+nlohmann::json ToJson(const T& value) {
+  if constexpr (HasFields<T>::value) {
+    nlohmann::json object = nlohmann::json::object();
+    T::Fields([&](const char* key, auto member, Recorded) { object[key] = ToJson(value.*member); });
+    return object;
+  } else {
+    return value;
+  }
+}
+
+// `json` into *value, refused unless it is of the field's kind and, for an integer, in its range
+// (a number converted out of range would be undefined behaviour).
+template <typename T>
+void FromJson(const nlohmann::json& json, T* value, const std::string& where) {
+  auto refuse = [&] { throw Error(Msg() << where << " is " << json.type_name() << (json.is_number() ? " " + json.dump() : "") << ", not what the stage writes there"); };
+  if constexpr (HasFields<T>::value) {
+    if (!json.is_object()) refuse();
+    T::Fields([&](const char* key, auto member, Recorded) {
+      if (json.contains(key)) FromJson(json.at(key), &(value->*member), where + "." + key);
+    });
+  } else if constexpr (std::is_same_v<T, bool>) {
+    if (!json.is_boolean()) refuse();
+    *value = json.get<bool>();
+  } else if constexpr (std::is_integral_v<T>) {
+    if (json.is_number_unsigned()) {
+      if (json.get<uint64_t>() > static_cast<uint64_t>(std::numeric_limits<T>::max())) refuse();
+      *value = static_cast<T>(json.get<uint64_t>());
+    } else if (json.is_number_integer()) {
+      const int64_t v = json.get<int64_t>();
+      if (v < static_cast<int64_t>(std::numeric_limits<T>::min()) || (v > 0 && static_cast<uint64_t>(v) > static_cast<uint64_t>(std::numeric_limits<T>::max())))
+        refuse();
+      *value = static_cast<T>(v);
+    } else {
+      refuse();
+    }
+  } else if constexpr (std::is_floating_point_v<T>) {
+    if (!json.is_number()) refuse();
+    *value = json.get<T>();
+  } else {
+    if (!json.is_string()) refuse();
+    *value = json.get<T>();
+  }
+}
+
+}  // namespace record_detail
+
 // The record's params.
 template <typename Record>
 nlohmann::json RecordParams(const Record& record) {
   nlohmann::json params = nlohmann::json::object();
   const Record initial{};
   Record::Fields([&](const char* key, auto member, Recorded how) {
-    if (how == Recorded::kAlways || nlohmann::json(record.*member) != nlohmann::json(initial.*member)) params[key] = record.*member;
+    nlohmann::json value = record_detail::ToJson(record.*member);
+    if (how == Recorded::kAlways || value != record_detail::ToJson(initial.*member)) params[key] = std::move(value);
   });
   return params;
 }
 
-// The record that `params` hold: an absent key reads as the field's initial value. Throws
-// nlohmann::json's error for a value of the wrong type.
+// The record that `params` hold: an absent key reads as the field's initial value. A value of
+// another kind than the field's, or an integer out of its range, throws sparsenvs::Error naming
+// `origin` and the key.
 template <typename Record>
-Record ReadRecord(const nlohmann::json& params) {
+Record ReadRecord(const nlohmann::json& params, const std::string& origin = "the stage record") {
   Record record{};
-  Record::Fields([&](const char* key, auto member, Recorded) {
-    if (params.contains(key)) params.at(key).get_to(record.*member);
-  });
+  record_detail::FromJson(params, &record, origin);
   return record;
 }
 
@@ -57,11 +122,12 @@ Record ReadRecord(const nlohmann::json& params) {
 template <typename Record>
 bool RecordMatches(const Record& wanted, const nlohmann::json& params) {
   const Record initial{};
-  bool same = true;
+  bool same = params.is_object();
   Record::Fields([&](const char* key, auto member, Recorded how) {
     if (how == Recorded::kResolved || !same) return;
-    if (!params.contains(key)) same = how == Recorded::kWhenSet && nlohmann::json(wanted.*member) == nlohmann::json(initial.*member);
-    else same = params.at(key) == nlohmann::json(wanted.*member);
+    const nlohmann::json value = record_detail::ToJson(wanted.*member);
+    if (!params.contains(key)) same = how == Recorded::kWhenSet && value == record_detail::ToJson(initial.*member);
+    else same = params.at(key) == value;
   });
   return same;
 }

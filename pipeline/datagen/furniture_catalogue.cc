@@ -31,6 +31,7 @@
 
 namespace sparsenvs {
 namespace fs = std::filesystem;
+using Eigen::Vector3f;
 using namespace furniture_internal;
 namespace {
 

@@ -44,7 +44,7 @@ std::vector<std::string> RegisterPhotos(const RegisterOptions& o) {
     DownscaleOptions downscale;
     downscale.images = o.images;
     downscale.out = staged.path().string();
-    downscale.max_size = ReadRecord<SfmRecord>(sfm->params).max_image_size;
+    downscale.max_size = ReadRecord<SfmRecord>(sfm->params, ws.ManifestPath().string() + ": sfm").max_image_size;
     for (const fs::path& p : DownscalePhotos(downscale)) {
       const cv::Size s = ReadImageSize(p);
       if (static_cast<uint64_t>(s.width) != camera.width || static_cast<uint64_t>(s.height) != camera.height)

@@ -48,8 +48,12 @@ void Finetune(const FinetuneOptions& options);
 struct FinetuneUnseen {
   int rays = 0;
   double anchor_weight = 0, smooth_weight = 0;
+  template <typename F>
+  static void Fields(F&& f) {
+    f("rays", &FinetuneUnseen::rays, Recorded::kAlways), f("anchor_weight", &FinetuneUnseen::anchor_weight, Recorded::kAlways),
+        f("smooth_weight", &FinetuneUnseen::smooth_weight, Recorded::kAlways);
+  }
 };
-NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE(FinetuneUnseen, rays, anchor_weight, smooth_weight)
 struct FinetuneRecord {
   int steps = 0, batch_rays = 0, seed = 0;
   double lr = 0, hold_out = 0;

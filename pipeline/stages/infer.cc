@@ -30,7 +30,7 @@ void CheckResolutionWithin(int resolution, int longest_side, const fs::path& ima
 }
 
 InferRecord RequireInfer(const Workspace& ws, const std::string& needed_by) {
-  return ReadRecord<InferRecord>(RequireStage(ws, StageName::kInfer, needed_by).params);
+  return ReadRecord<InferRecord>(RequireStage(ws, StageName::kInfer, needed_by).params, ws.ManifestPath().string() + ": infer");
 }
 
 void Infer(const InferOptions& o) {

@@ -53,8 +53,12 @@ std::string CamerasFolderName(const RenderStageOptions& options);
 struct RenderSurfaceSampling {
   int samples = 0, context = 0;
   double scale = 0;
+  template <typename F>
+  static void Fields(F&& f) {
+    f("samples", &RenderSurfaceSampling::samples, Recorded::kAlways), f("context", &RenderSurfaceSampling::context, Recorded::kAlways),
+        f("scale", &RenderSurfaceSampling::scale, Recorded::kAlways);
+  }
 };
-NLOHMANN_DEFINE_TYPE_NON_INTRUSIVE(RenderSurfaceSampling, samples, context, scale)
 
 // What the render stage records for its options and weights: an option that changes the output
 // reruns it. The options added after the first records are written only when set, and a record

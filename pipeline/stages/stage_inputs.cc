@@ -1,5 +1,7 @@
 #include "pipeline/stages/stage_inputs.h"
 
+#include "pipeline/stages/finetune.h"
+
 #include <unistd.h>
 
 #include <algorithm>
@@ -55,10 +57,11 @@ Weights ActiveWeights(const Workspace& ws, const std::string& needed_by) {
   const std::optional<StageRecord> finetune = ws.ReadStage(StageName::kFinetune);
   const fs::path tuned = ws.FinetunedWeightsPath();
   // A fine-tune whose held-out check kept the base weights hands on the base weights.
-  if (finetune && finetune->status == "done" && fs::exists(tuned) && finetune->params.value("kept", "finetuned") != "base") {
+  const bool kept_base = finetune && finetune->params.contains("kept") && finetune->params["kept"] == "base";
+  if (finetune && finetune->status == "done" && fs::exists(tuned) && !kept_base) {
     w.path = tuned.string();
     w.finetuned = true;
-    w.finetune_steps = finetune->params.value("steps", 0);
+    w.finetune_steps = ReadRecord<FinetuneRecord>(finetune->params, ws.ManifestPath().string() + ": finetune").steps;
   } else {
     w.path = InferWeights(infer);
   }

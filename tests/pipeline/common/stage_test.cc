@@ -106,6 +106,46 @@ TEST(StageTest, ARecordIsWrittenReadAndComparedFromItsOneFieldList) {
   EXPECT_TRUE(RecordMatches(r, nlohmann::json({{"checkpoint", "default"}, {"resolution", 504}, {"feature_scale", 2.0}})));
 }
 
+// A record inside a record is written as an object of all its fields.
+struct ExampleInner {
+  int rays = 0;
+  double weight = 0;
+  template <typename F>
+  static void Fields(F&& f) {
+    f("rays", &ExampleInner::rays, Recorded::kAlways), f("weight", &ExampleInner::weight, Recorded::kAlways);
+  }
+};
+struct ExampleOuter {
+  bool on = false;
+  ExampleInner inner;
+  template <typename F>
+  static void Fields(F&& f) {
+    f("on", &ExampleOuter::on, Recorded::kAlways), f("inner", &ExampleOuter::inner, Recorded::kWhenSet);
+  }
+};
+
+TEST(StageTest, ARecordOfTheWrongKindOrRangeIsOneErrorNamingItsKey) {
+  const ExampleOuter set{true, {64, 0.5}};
+  EXPECT_EQ(RecordParams(set), nlohmann::json({{"on", true}, {"inner", {{"rays", 64}, {"weight", 0.5}}}}));
+  EXPECT_EQ(RecordParams(ExampleOuter{}), nlohmann::json({{"on", false}}));
+  EXPECT_EQ(ReadRecord<ExampleOuter>(RecordParams(set)).inner.rays, 64);
+  EXPECT_TRUE(RecordMatches(set, RecordParams(set)));
+  // Each of these would be nlohmann's type_error, or undefined behaviour converting the number.
+  const std::vector<std::pair<nlohmann::json, std::string>> bad = {
+      {{{"on", "yes"}}, "manifest.json: infer.on is string"},
+      {{{"on", true}, {"inner", 3}}, "infer.inner is number 3"},
+      {{{"on", true}, {"inner", {{"rays", 1e300}}}}, "infer.inner.rays is number 1e+300"},
+      {{{"on", true}, {"inner", {{"rays", 4294967296LL}}}}, "infer.inner.rays is number 4294967296"},
+      {{{"on", true}, {"inner", {{"rays", -4294967296LL}}}}, "infer.inner.rays is number -4294967296"},
+      {{{"on", true}, {"inner", {{"weight", nullptr}}}}, "infer.inner.weight is null"},
+      {nlohmann::json::array(), "infer is array"},
+  };
+  for (const auto& [params, message] : bad)
+    testing::ExpectError([&] { ReadRecord<ExampleOuter>(params, "manifest.json: infer"); }, message);
+  EXPECT_FALSE(RecordMatches(set, nlohmann::json::array()));
+  EXPECT_EQ(ReadRecord<ExampleRecord>({{"resolution", -3}}).resolution, -3);  // in range, whatever it means
+}
+
 TEST(StageTest, AStageIsUpToDateWhileItsParamsInputsAndOutputsAreUnchanged) {
   testing::TempDir dir;
   const Workspace ws(dir / "ws");

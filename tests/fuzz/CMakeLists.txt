@@ -1,0 +1,9 @@
+# One libFuzzer binary per harness (-DSPARSENVS_FUZZ=ON; scripts/fuzz.sh builds and runs them).
+file(GLOB harnesses ${CMAKE_CURRENT_SOURCE_DIR}/*_fuzz.cc)
+foreach(harness ${harnesses})
+  get_filename_component(name ${harness} NAME_WE)
+  add_executable(${name} ${harness} fuzz_target.cc)
+  target_compile_definitions(${name} PRIVATE SPARSENVS_FUZZING)
+  target_link_libraries(${name} PRIVATE sparsenvs_io sparsenvs_datagen)
+  target_link_options(${name} PRIVATE -fsanitize=fuzzer)
+endforeach()
