@@ -23,12 +23,17 @@ cp "$ws/scene/cameras.json" "$out/camera_file/seed_cameras.json"
 cp "$ws/renders/path.json" "$out/camera_file/seed_camera_path.json"
 cp "$ws/scene/poses_bounds.npy" "$out/npy/seed_poses_bounds.npy"
 "$bin" export --workspace "$ws" --format transforms --out "$tmp/transforms" >/dev/null
-cp "$tmp/transforms/transforms.json" "$out/camera_file/seed_transforms.json"
+python3 - "$tmp/transforms/transforms.json" "$out/camera_file/seed_transforms.json" <<'PY'
+import json, os, sys
+t = json.load(open(sys.argv[1]))
+for frame in t.get("frames", []): frame["file_path"] = "images/" + os.path.basename(frame["file_path"])
+json.dump(t, open(sys.argv[2], "w"), indent=2)
+PY
 python3 - "$ws/manifest.json" "$out/manifest/seed_manifest.json" <<'PY'
 import json, os, sys
 m = json.load(open(sys.argv[1]))
 def scrub(x):
-    if isinstance(x, dict): return {k: scrub(v) for k, v in x.items()}
+    if isinstance(x, dict): return {scrub(k): scrub(v) for k, v in x.items()}
     if isinstance(x, list): return [scrub(v) for v in x]
     if isinstance(x, str) and os.path.isabs(x): return os.path.basename(x)
     return x
