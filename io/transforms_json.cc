@@ -1,8 +1,8 @@
 #include "io/transforms_json.h"
 
-
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <nlohmann/json.hpp>
 
 #include "io/atomic_file.h"
@@ -55,10 +55,35 @@ const json& Frames(const json& j, const std::string& where) {
   return j.at("frames");
 }
 
+// A frame's file_path; written with '\\' (files made on Windows), read with '/'.
 std::string FilePath(const json& frame, const std::string& where) {
-  if (!frame.contains("file_path") || !frame.at("file_path").is_string())
+  if (!frame.is_object() || !frame.contains("file_path") || !frame.at("file_path").is_string())
     throw Error(Msg() << where << ": missing field 'file_path'");
-  return frame.at("file_path").get<std::string>();
+  std::string path = frame.at("file_path").get<std::string>();
+  std::replace(path.begin(), path.end(), '\\', '/');
+  return path;
+}
+
+// The lens the file describes must be the pinhole with radial and tangential distortion that the
+// workspace models (COLMAP's OPENCV, or less); a fisheye or panorama would be undistorted with the
+// wrong formula, and distortion terms beyond k1, k2, p1, p2 would be dropped: both refused.
+void CheckLens(const json& frame, const json& file, const std::string& where) {
+  for (const json* j : {&frame, &file}) {
+    if (!j->is_object()) continue;
+    if (j->contains("camera_model")) {
+      const json& model = j->at("camera_model");
+      if (!model.is_string()) throw Error(Msg() << where << ": field 'camera_model' is not a string");
+      const std::string name = model.get<std::string>();
+      if (name != "OPENCV" && name != "PINHOLE" && name != "SIMPLE_PINHOLE" && name != "SIMPLE_RADIAL" && name != "RADIAL")
+        throw Error(Msg() << where << ": camera_model '" << name
+                          << "' is not read (a pinhole with k1 k2 p1 p2 is: OPENCV, PINHOLE); undistort the images to a pinhole first");
+    }
+    if (j->contains("is_fisheye") && j->at("is_fisheye") != false)
+      throw Error(Msg() << where << ": a fisheye camera (is_fisheye) is not read; undistort the images to a pinhole first");
+    for (const char* key : {"k3", "k4", "k5", "k6"})
+      if (NumberOr(*j, key, 0, where) != 0)
+        throw Error(Msg() << where << ": field '" << key << "' is not zero: distortion beyond k1, k2, p1, p2 is not modelled; undistort the images first");
+  }
 }
 
 // NeRF-synthetic file paths omit the extension ("./train/r_0").
@@ -109,17 +134,29 @@ Scene LoadBlenderScene(const fs::path& dir, int resolution, ImageCheck check) {
   return scene;
 }
 
-Scene LoadTransformsScene(const fs::path& file, ImageCheck check) {
+Scene LoadTransformsScene(const fs::path& file, ImageCheck check, MissingImages missing) {
   const json j = ReadJsonFile(file);
   const std::string origin = file.string();
   const json& frames = Frames(j, origin);
   const fs::path base = file.parent_path();
   Scene scene;
+  size_t skipped = 0;
+  std::string first_missing;
   for (size_t i = 0; i < frames.size(); ++i) {
     const json& frame = frames[i];
     const std::string where = origin + ": frames[" + std::to_string(i) + "]";
+    CheckLens(frame, j, where);
     SceneView view;
-    view.source_image = ResolveImage(base, FilePath(frame, where), where);
+    try {
+      view.source_image = ResolveImage(base, FilePath(frame, where), where);
+    } catch (const Error&) {
+      // instant-ngp lists frames whose images a scene folder may not hold, and trains on the others.
+      // A path that exists (a folder, say) is not a missing image.
+      if (missing == MissingImages::kRefuse || !frame.is_object() || !frame.contains("file_path") || fs::exists(base / FilePath(frame, where)))
+        throw;
+      if (skipped++ == 0) first_missing = FilePath(frame, where);
+      continue;
+    }
     view.name = view.source_image.filename().string();
     const cv::Size size = ReadImageSize(view.source_image, check);
     // Per-frame values override the top-level ones (instant-ngp allows both).
@@ -145,6 +182,10 @@ Scene LoadTransformsScene(const fs::path& file, ImageCheck check) {
     view.cam_from_world = RigidFromOpenGlCamToWorld(Matrix4(frame, where));
     scene.views.push_back(view);
   }
+  if (skipped > 0)
+    std::fprintf(stderr, "notice: %s: skipped %zu of %zu frames whose image is missing (the first: %s)\n", origin.c_str(), skipped,
+                 frames.size(), first_missing.c_str());
+  if (scene.views.empty()) throw Error(Msg() << origin << ": none of its " << frames.size() << " frames has its image in " << base.string());
   std::sort(scene.views.begin(), scene.views.end(), [](const SceneView& a, const SceneView& b) { return a.name < b.name; });
   for (size_t i = 0; i < scene.views.size(); ++i) scene.views[i].split = i % 8 == 0 ? "test" : "train";
   SetBoundsFromCameraGeometry(&scene.views);
@@ -206,6 +247,7 @@ std::vector<CameraFrame> TransformsFrames(const json& j, const std::string& orig
     const json& frame = frames[i];
     const std::string where = origin + ": frames[" + std::to_string(i) + "]";
     if (!frame.is_object()) throw Error(Msg() << where << ": is not an object");
+    CheckLens(frame, j, where);
     auto get = [&](const char* key, double fallback) { return NumberOr(frame, key, NumberOr(j, key, fallback, origin), where); };
     CameraFrame f;
     f.name = FrameName(i);
@@ -240,16 +282,24 @@ std::vector<CameraFrame> CameraPathFrames(const json& j, const std::string& orig
   const int width = Side(Number(j, "render_width", origin), "render_width", max_side, origin);
   const int height = Side(Number(j, "render_height", origin), "render_height", max_side, origin);
   std::vector<CameraFrame> out;
+  bool aspect_noticed = false;
   for (size_t i = 0; i < path.size(); ++i) {
     const json& entry = path[i];
     const std::string where = origin + ": camera_path[" + std::to_string(i) + "]";
     if (!entry.is_object()) throw Error(Msg() << where << ": is not an object");
     const double fov = Number(entry, "fov", where);
     if (!(fov > 0 && fov < 180)) throw Error(Msg() << where << ": field 'fov' " << fov << " must be in (0, 180) degrees");
+    // nerfstudio's viewer writes its window's aspect; its renderer takes the image's shape from
+    // render_width / render_height and the focal from fov, and so does this reader.
     const double aspect = NumberOr(entry, "aspect", static_cast<double>(width) / height, where);
-    if (!(aspect > 0) || std::abs(aspect * height / width - 1) > 0.01)
-      throw Error(Msg() << where << ": field 'aspect' " << aspect << " does not match render_width / render_height = "
-                        << static_cast<double>(width) / height);
+    if (!(aspect > 0)) throw Error(Msg() << where << ": field 'aspect' " << aspect << " is not positive");
+    if (std::abs(aspect * height / width - 1) > 0.01 && !aspect_noticed) {
+      aspect_noticed = true;
+      std::fprintf(stderr,
+                   "notice: %s: field 'aspect' %g differs from render_width / render_height = %g (the viewer's window); the frames are "
+                   "%dx%d with the focal from 'fov' and render_height, as nerfstudio renders them\n",
+                   where.c_str(), aspect, static_cast<double>(width) / height, width, height);
+    }
     CameraFrame f;
     f.name = FrameName(i);
     f.camera.width = width;
@@ -265,13 +315,42 @@ std::vector<CameraFrame> CameraPathFrames(const json& j, const std::string& orig
 
 }  // namespace
 
+FrameRange ParseFrameRange(const std::string& range) {
+  // Up to three whole numbers separated by ':', each part possibly empty.
+  FrameRange r;
+  const size_t first = range.find(':'), second = first == std::string::npos ? first : range.find(':', first + 1);
+  const bool form = first != std::string::npos && (second == std::string::npos || range.find(':', second + 1) == std::string::npos);
+  if (!form) throw Error(Msg() << "--frames '" << range << "': give A:B or A:B:STEP (STEP at least 1), e.g. 0:148:4");
+  const std::string texts[3] = {range.substr(0, first), range.substr(first + 1, second == std::string::npos ? std::string::npos : second - first - 1),
+                                second == std::string::npos ? "" : range.substr(second + 1)};
+  int64_t* parts[3] = {&r.begin, &r.end, &r.step};
+  for (int i = 0; i < 3; ++i) {
+    if (texts[i].empty()) continue;
+    if (texts[i].size() > 9 || texts[i].find_first_not_of("0123456789") != std::string::npos)
+      throw Error(Msg() << "--frames '" << range << "': '" << texts[i] << "' is not a whole number (A:B or A:B:STEP)");
+    *parts[i] = std::stoll(texts[i]);
+  }
+  if (r.step < 1) throw Error(Msg() << "--frames '" << range << "': STEP must be at least 1");
+  return r;
+}
+
+std::vector<CameraFrame> SelectFrames(const std::vector<CameraFrame>& frames, const std::string& range, const std::string& origin) {
+  if (range.empty()) return frames;
+  const FrameRange r = ParseFrameRange(range);
+  std::vector<CameraFrame> out;
+  const int64_t end = std::min<int64_t>(r.end, static_cast<int64_t>(frames.size()));
+  for (int64_t i = r.begin; i < end; i += r.step) out.push_back(frames[i]);
+  if (out.empty()) throw Error(Msg() << origin << ": --frames " << range << " picks none of its " << frames.size() << " frames");
+  return out;
+}
+
 std::vector<CameraFrame> ReadCameraFile(const fs::path& file, int max_side) {
   const json j = ReadJsonFile(file);
   const std::string origin = file.string();
   if (!j.is_object()) throw Error(Msg() << origin << ": is not a JSON object");
   if (j.contains("camera_path")) return CameraPathFrames(j, origin, max_side);
   if (j.contains("frames")) return TransformsFrames(j, origin, max_side);
-  if (j.value("format", "") == "sparsenvs-cameras") {
+  if (j.contains("format") && j.at("format") == "sparsenvs-cameras") {
     const Scene scene = ReadSceneJson(file);
     std::vector<CameraFrame> out;
     for (size_t i = 0; i < scene.views.size(); ++i) {

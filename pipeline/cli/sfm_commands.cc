@@ -71,7 +71,10 @@ int ImportTransformsCommand(const std::vector<std::string>& args) {
         Flags(d)
             .Required("file", &o->file, "transforms.json")
             .Value("near", &o->near, "near bound (0: derived)")
-            .Value("far", &o->far, "far bound (0: derived)");
+            .Value("far", &o->far, "far bound (0: derived)")
+            .Switch("require-images", &o->require_images,
+                "refuse a file that lists a frame whose image is missing (default: such frames are skipped, with a count, as "
+                "instant-ngp skips them)");
         AddWorkspace(d, &o->workspace, "workspace folder (created if missing)");
       },
       [](const ImportTransformsOptions& o) { PrintImported(ImportTransforms(o), o.workspace); });

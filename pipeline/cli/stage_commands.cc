@@ -115,7 +115,8 @@ int RenderStageCommand(const std::vector<std::string>& args) {
             .Optional("cameras", &o->cameras,
                 "render these cameras instead (transforms.json, nerfstudio camera_path.json or cameras.json; poses in the frame "
                 "`export --format transforms` writes) into renders/<name>/")
-            .Optional("name", &o->cameras_name, "folder name for --cameras (default: the file's stem)");
+            .Optional("name", &o->cameras_name, "folder name for --cameras (default: the file's stem)")
+            .Optional("frames", &o->frames, "with --cameras, only these frames: A:B[:STEP] as a Python slice (B excluded), e.g. 0:148:4");
       },
       [](const RenderStageOptions& o) { RenderStage(o); });
 }

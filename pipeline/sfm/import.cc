@@ -113,7 +113,7 @@ Scene ImportBlender(const ImportBlenderOptions& options) {
 Scene ImportTransforms(const ImportTransformsOptions& options) {
   const StageStart start(options.workspace);
   const Workspace& ws = start.ws;
-  Scene scene = LoadTransformsScene(options.file);
+  Scene scene = LoadTransformsScene(options.file, ImageCheck::kDecode, options.require_images ? MissingImages::kRefuse : MissingImages::kSkip);
   if (options.near > 0)
     for (SceneView& v : scene.views) v.near = options.near, v.far = options.far;
   WriteImportedScene(ws, scene, ImageCopy::kBytes, StageName::kImport,

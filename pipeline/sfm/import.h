@@ -26,6 +26,7 @@ struct ImportTransformsOptions {
   std::string file;       // instant-ngp transforms.json
   std::string workspace;
   double near = 0, far = 0;  // 0: derived from the camera geometry (the format stores no bounds)
+  bool require_images = false;  // refuse a frame whose image is missing (default: skipped, with a count)
   void Check() const;
 };
 

@@ -39,6 +39,8 @@ void RenderStageOptions::Check() const {
   if (path_frames < 0 || path_size < 16 || chunk_rays < 1) throw Error("--path-frames >= 0, --path-size >= 16 and --chunk-rays >= 1");
   CheckVideoFormat(video);
   if (!cameras.empty()) CamerasFolderName(*this);
+  if (!frames.empty() && cameras.empty()) throw Error("--frames picks frames of a camera file: give --cameras too");
+  if (!frames.empty()) ParseFrameRange(frames);
   CheckPathKind(path);
   CheckSurfaceSampling(surface_samples, surface_context, surface_scale);
   CheckSampleCounts(coarse_samples, fine_samples);
@@ -373,7 +375,8 @@ void RenderStage(const RenderStageOptions& o) {
   const StageStart start(o.workspace);
   const Workspace& ws = start.ws;
   if (!o.cameras.empty()) {
-    const std::vector<CameraFrame> frames = ReadCameraFile(o.cameras);  // refused before anything is loaded or written
+    // Refused before anything is loaded or written.
+    const std::vector<CameraFrame> frames = SelectFrames(ReadCameraFile(o.cameras), o.frames, o.cameras);
     RenderSetup r = Setup(ws, o);
     RenderCameras(ws, o, frames, r);
     return;

@@ -30,6 +30,7 @@ struct RenderStageOptions {
   // render instead of the stills and the path, into renders/<cameras_name>/ (default: the file's
   // stem); the stills, the path and the render stage's record stay as they are.
   std::string cameras, cameras_name;
+  std::string frames;  // with cameras: the frames "A:B[:STEP]" (SelectFrames) of the file; empty: all
   // Depth as data beside each colour-mapped preview: none, png16 (round(depth / units_per_count),
   // the unit per count in stills.json / cameras.json), npy or pfm (float32): the expected camera
   // z-depth, in the workspace's units or the photos' (through scene/normalization.json: the sfm

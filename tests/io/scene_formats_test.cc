@@ -1,8 +1,11 @@
 // LLFF, Blender and instant-ngp scene files: conventions, round trips and the rejection of bad input.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <functional>
+#include <tuple>
+#include <vector>
 
 #include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
@@ -236,10 +239,36 @@ TEST(TransformsTest, ReadsInstantNgpIntrinsicsAndScalesShrunkImages) {
   EXPECT_TRUE(again.views[4].cam_from_world.rotation.isApprox(scene.views[4].cam_from_world.rotation, 1e-12));
   EXPECT_DOUBLE_EQ(again.views[2].camera.fx, 65);
 
+  // A frame whose image is missing is skipped, as instant-ngp skips it (or refused when asked);
+  // paths written with '\\' are read.
   j["frames"][3]["file_path"] = "images/nope.jpg";
+  j["frames"][4]["file_path"] = "images\\1004.jpg";
   testing::WriteBytes(dir / "transforms.json", j.dump());
-  ExpectError([&] { LoadTransformsScene(dir / "transforms.json"); }, "frames[3]");
+  ::testing::internal::CaptureStderr();
+  const Scene skipped = LoadTransformsScene(dir / "transforms.json");
+  const std::string notice = ::testing::internal::GetCapturedStderr();
+  EXPECT_EQ(skipped.views.size(), 9u);
+  EXPECT_NE(notice.find("skipped 1 of 10 frames whose image is missing (the first: images/nope.jpg)"), std::string::npos) << notice;
+  EXPECT_TRUE(std::any_of(skipped.views.begin(), skipped.views.end(), [](const SceneView& v) { return v.name == "1004.jpg"; }));
+  ExpectError([&] { LoadTransformsScene(dir / "transforms.json", ImageCheck::kDecode, MissingImages::kRefuse); }, "frames[3]");
   j["frames"][3]["file_path"] = "images/1003.jpg";
+  // Lenses the workspace does not model are refused, not read as a pinhole.
+  for (const auto& [key, value, message] : std::vector<std::tuple<std::string, json, std::string>>{
+           {"camera_model", "OPENCV_FISHEYE", "camera_model 'OPENCV_FISHEYE' is not read"},
+           {"camera_model", "EQUIRECTANGULAR", "camera_model 'EQUIRECTANGULAR' is not read"},
+           {"is_fisheye", true, "fisheye"},
+           {"k3", 0.01, "'k3' is not zero"},
+           {"k4", -0.2, "'k4' is not zero"}}) {
+    json lens = j;
+    lens[key] = value;
+    testing::WriteBytes(dir / "transforms.json", lens.dump());
+    ExpectError([&] { LoadTransformsScene(dir / "transforms.json"); }, message);
+  }
+  json pinhole = j;
+  pinhole["camera_model"] = "OPENCV";
+  pinhole["k3"] = 0.0;
+  testing::WriteBytes(dir / "transforms.json", pinhole.dump());
+  EXPECT_EQ(LoadTransformsScene(dir / "transforms.json").views.size(), 10u);
   j["w"] = 100;  // aspect no longer matches the images
   testing::WriteBytes(dir / "transforms.json", j.dump());
   ExpectError([&] { LoadTransformsScene(dir / "transforms.json"); }, "describes 100x96");
@@ -247,6 +276,47 @@ TEST(TransformsTest, ReadsInstantNgpIntrinsicsAndScalesShrunkImages) {
   j.erase("fl_x");
   testing::WriteBytes(dir / "transforms.json", j.dump());
   ExpectError([&] { LoadTransformsScene(dir / "transforms.json"); }, "no focal length");
+}
+
+// nerfstudio's viewer writes its window's aspect beside render_width / render_height; its
+// renderer ignores it: the frames keep the render size, the focal from fov and render_height.
+TEST(CameraFileTest, AViewersAspectIsLeftOutAsNerfstudioLeavesIt) {
+  testing::TempDir dir;
+  const json entry = {{"camera_to_world", {1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 4, 0, 0, 0, 1}}, {"fov", 50}, {"aspect", 1.66997}};
+  const json path = {{"render_width", 1920}, {"render_height", 1080}, {"camera_path", {entry, entry}}};
+  testing::WriteBytes(dir / "camera_path.json", path.dump());
+  ::testing::internal::CaptureStderr();
+  const std::vector<CameraFrame> frames = ReadCameraFile(dir / "camera_path.json");
+  const std::string notice = ::testing::internal::GetCapturedStderr();
+  ASSERT_EQ(frames.size(), 2u);
+  EXPECT_EQ(frames[1].camera.width, 1920);
+  EXPECT_EQ(frames[1].camera.height, 1080);
+  EXPECT_DOUBLE_EQ(frames[1].camera.fy, 540 / std::tan(25 * M_PI / 180));
+  EXPECT_DOUBLE_EQ(frames[1].camera.fx, frames[1].camera.fy);
+  EXPECT_NE(notice.find("'aspect' 1.66997 differs"), std::string::npos) << notice;
+  EXPECT_EQ(notice.find("camera_path[1]"), std::string::npos) << "one notice per file: " << notice;
+}
+
+// --frames picks part of a path as a Python slice picks part of a list.
+TEST(CameraFileTest, AFrameRangeIsASliceOfTheFileKeepingEachFramesName) {
+  std::vector<CameraFrame> frames(10);
+  for (int i = 0; i < 10; ++i) frames[i].name = std::to_string(i);
+  auto names = [&](const std::string& range) {
+    std::string out;
+    for (const CameraFrame& f : SelectFrames(frames, range, "path.json")) out += f.name;
+    return out;
+  };
+  EXPECT_EQ(names(""), "0123456789");
+  EXPECT_EQ(names("2:8:3"), "25");
+  EXPECT_EQ(names(":3"), "012");
+  EXPECT_EQ(names("7:"), "789");
+  EXPECT_EQ(names("::4"), "048");
+  EXPECT_EQ(names("8:100"), "89");
+  for (const auto& [range, message] : std::vector<std::pair<std::string, std::string>>{
+           {"3", "give A:B or A:B:STEP"}, {"1:2:3:4", "give A:B or A:B:STEP"}, {"a:5", "'a' is not a whole number"},
+           {"-1:5", "'-1' is not a whole number"}, {"1:5:0", "STEP must be at least 1"}, {"20:30", "path.json: --frames 20:30 picks none of its 10"},
+           {"5:5", "picks none"}})
+    ExpectError([&] { SelectFrames(frames, range, "path.json"); }, message);
 }
 
 }  // namespace

@@ -442,7 +442,13 @@ TEST(BadInputCorpusTest, JsonFiles) {
   edited("no w and h (taken from the images)", [](json& j) { j.erase("w"), j.erase("h"); }, Expect::kAccepted);
   edited("frame without file_path", [](json& j) { j["frames"][1].erase("file_path"); });
   edited("file_path a number", [](json& j) { j["frames"][1]["file_path"] = 7; });
-  edited("file_path to a missing image", [](json& j) { j["frames"][1]["file_path"] = "images/nope.png"; });
+  // instant-ngp trains on the frames whose images it finds: a missing one is skipped with a notice.
+  edited("file_path to a missing image (skipped)", [](json& j) { j["frames"][1]["file_path"] = "images/nope.png"; }, Expect::kAccepted);
+  edited("every file_path missing", [](json& j) {
+    for (json& frame : j["frames"]) frame["file_path"] = "images/nope.png";
+  });
+  edited("a fisheye camera_model", [](json& j) { j["camera_model"] = "OPENCV_FISHEYE"; });
+  edited("k3 not zero", [](json& j) { j["k3"] = 0.05; });
   edited("file_path to a folder", [](json& j) { j["frames"][1]["file_path"] = "images"; });
   edited("two frames of one image", [](json& j) { j["frames"][1]["file_path"] = j["frames"][0]["file_path"]; });
   edited("no transform_matrix", [](json& j) { j["frames"][2].erase("transform_matrix"); });

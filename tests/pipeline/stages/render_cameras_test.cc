@@ -153,8 +153,11 @@ TEST(RenderCamerasTest, BadCameraFilesAreRefusedNamingTheFieldWithNothingWritten
       {R"({"w": 32, "h": 24, "fl_x": 30, "frames": [{"transform_matrix": "identity"}]})", "4x4"},
       {R"({"fl_x": 30, "frames": [{"transform_matrix": )" + pose + "}]}", "'w' or 'h'"},
       {R"({"render_width": 32, "render_height": 24, "camera_path": [{"camera_to_world": )" + flat + R"(, "fov": 0}]})", "'fov'"},
-      {R"({"render_width": 32, "render_height": 24, "camera_path": [{"camera_to_world": )" + flat + R"(, "fov": 50, "aspect": 2}]})",
-       "'aspect'"},
+      {R"({"render_width": 32, "render_height": 24, "camera_path": [{"camera_to_world": )" + flat + R"(, "fov": 50, "aspect": -1}]})",
+       "'aspect' -1 is not positive"},
+      {R"({"w": 32, "h": 24, "fl_x": 30, "camera_model": "OPENCV_FISHEYE", "frames": [{"transform_matrix": )" + pose + "}]}",
+       "camera_model 'OPENCV_FISHEYE' is not read"},
+      {R"({"w": 32, "h": 24, "fl_x": 30, "frames": [{"k3": 0.02, "transform_matrix": )" + pose + "}]}", "'k3' is not zero"},
       {R"({"render_width": 32, "render_height": 24, "camera_path": []})", "'camera_path'"},
       {R"({"render_width": 32, "camera_path": [{"camera_to_world": )" + flat + R"(, "fov": 50}]})", "render_height"},
       {R"({"something": 1})", "not a camera file"},
@@ -170,6 +173,13 @@ TEST(RenderCamerasTest, BadCameraFilesAreRefusedNamingTheFieldWithNothingWritten
     testing::ExpectError([&] { RenderStage(r); }, file.string());
     EXPECT_EQ(testing::Snapshot(ws.root()), before);
   }
+  RenderStageOptions framed;
+  framed.workspace = f.ws;
+  framed.frames = "0:2";
+  testing::ExpectError([&] { framed.Check(); }, "give --cameras too");
+  framed.cameras = "x.json";
+  framed.frames = "0:2:0";
+  testing::ExpectError([&] { framed.Check(); }, "STEP must be at least 1");
   RenderStageOptions r;
   r.workspace = f.ws;
   r.cameras = "x.json";
