@@ -5,6 +5,7 @@
 #include <cmath>
 #include <nlohmann/json.hpp>
 #include <set>
+#include <type_traits>
 
 #include "io/atomic_file.h"
 #include "io/check.h"
@@ -24,10 +25,17 @@ json CameraToJson(const Camera& c) {
 template <typename T>
 T Field(const json& j, const char* key, const std::string& where) {
   if (!j.is_object() || !j.contains(key)) throw Error(Msg() << where << ": missing field '" << key << "'");
-  try {
-    return j.at(key).get<T>();
-  } catch (const json::exception&) {
-    throw Error(Msg() << where << ": field '" << key << "' has the wrong type");
+  if constexpr (std::is_arithmetic_v<T>) {
+    T value{};
+    if (!GetChecked(j.at(key), &value))
+      throw Error(Msg() << where << ": field '" << key << "' has the wrong type" << (j.at(key).is_number() ? " or is out of range" : ""));
+    return value;
+  } else {
+    try {
+      return j.at(key).get<T>();
+    } catch (const json::exception&) {
+      throw Error(Msg() << where << ": field '" << key << "' has the wrong type");
+    }
   }
 }
 

@@ -182,10 +182,12 @@ Scene LoadTransformsScene(const fs::path& file, ImageCheck check, MissingImages 
     view.cam_from_world = RigidFromOpenGlCamToWorld(Matrix4(frame, where));
     scene.views.push_back(view);
   }
+  if (scene.views.empty())
+    throw Error(Msg() << origin << ": none of its " << frames.size() << " frames has its image in " << base.string() << " (the first: "
+                      << first_missing << ")");
   if (skipped > 0)
     std::fprintf(stderr, "notice: %s: skipped %zu of %zu frames whose image is missing (the first: %s)\n", origin.c_str(), skipped,
                  frames.size(), first_missing.c_str());
-  if (scene.views.empty()) throw Error(Msg() << origin << ": none of its " << frames.size() << " frames has its image in " << base.string());
   std::sort(scene.views.begin(), scene.views.end(), [](const SceneView& a, const SceneView& b) { return a.name < b.name; });
   for (size_t i = 0; i < scene.views.size(); ++i) scene.views[i].split = i % 8 == 0 ? "test" : "train";
   SetBoundsFromCameraGeometry(&scene.views);

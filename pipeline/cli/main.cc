@@ -35,7 +35,11 @@ int main(int argc, char** argv) {
   if (std::getenv("OPENBLAS_NUM_THREADS") == nullptr) sparsenvs::SetBlasThreads(1);
 
   const auto& commands = sparsenvs::Commands();
-  if (argc < 2 || !std::strcmp(argv[1], "--help") || !std::strcmp(argv[1], "-h")) return commands.front().run({});
+  if (argc >= 2 && (!std::strcmp(argv[1], "--help") || !std::strcmp(argv[1], "-h"))) return commands.front().run({});
+  if (argc < 2) {  // no command: the list, and the exit status of a usage error
+    commands.front().run({});
+    return 2;
+  }
   if (!std::strcmp(argv[1], "--version")) argv[1] = const_cast<char*>("version");
   const std::vector<std::string> args(argv + 2, argv + argc);
   for (const auto& command : commands) {

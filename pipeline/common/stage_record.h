@@ -9,13 +9,12 @@
 //     std::string lpips;
 //     template <typename F> static void Fields(F&& f) { f("lpips", &EvalRecord::lpips, Recorded::kAlways); }
 //   };
-#include <cstdint>
-#include <limits>
 #include <nlohmann/json.hpp>
 #include <string>
 #include <type_traits>
 
 #include "io/check.h"
+#include "io/json_file.h"
 
 namespace sparsenvs {
 
@@ -60,33 +59,19 @@ nlohmann::json ToJson(const T& value) {
 }
 
 // `json` into *value, refused unless it is of the field's kind and, for an integer, in its range
-// (a number converted out of range would be undefined behaviour).
+// (GetChecked).
 template <typename T>
 void FromJson(const nlohmann::json& json, T* value, const std::string& where) {
-  auto refuse = [&] { throw Error(Msg() << where << " is " << json.type_name() << (json.is_number() ? " " + json.dump() : "") << ", not what the stage writes there"); };
+  auto refuse = [&] {
+    throw Error(Msg() << where << " is " << json.type_name() << (json.is_number() ? " " + json.dump() : "") << ", not what the stage writes there");
+  };
   if constexpr (HasFields<T>::value) {
     if (!json.is_object()) refuse();
     T::Fields([&](const char* key, auto member, Recorded) {
       if (json.contains(key)) FromJson(json.at(key), &(value->*member), where + "." + key);
     });
-  } else if constexpr (std::is_same_v<T, bool>) {
-    if (!json.is_boolean()) refuse();
-    *value = json.get<bool>();
-  } else if constexpr (std::is_integral_v<T>) {
-    if (json.is_number_unsigned()) {
-      if (json.get<uint64_t>() > static_cast<uint64_t>(std::numeric_limits<T>::max())) refuse();
-      *value = static_cast<T>(json.get<uint64_t>());
-    } else if (json.is_number_integer()) {
-      const int64_t v = json.get<int64_t>();
-      if (v < static_cast<int64_t>(std::numeric_limits<T>::min()) || (v > 0 && static_cast<uint64_t>(v) > static_cast<uint64_t>(std::numeric_limits<T>::max())))
-        refuse();
-      *value = static_cast<T>(v);
-    } else {
-      refuse();
-    }
-  } else if constexpr (std::is_floating_point_v<T>) {
-    if (!json.is_number()) refuse();
-    *value = json.get<T>();
+  } else if constexpr (std::is_arithmetic_v<T>) {
+    if (!GetChecked(json, value)) refuse();
   } else {
     if (!json.is_string()) refuse();
     *value = json.get<T>();

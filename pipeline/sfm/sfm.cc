@@ -51,7 +51,7 @@ FocalPriorEstimate EstimateFocalPrior(double user_focal_px, const fs::path& phot
   const FocalEstimate exif = FocalFromExif(ReadExif(photo), size.width, size.height);
   if (exif.source != FocalSource::kNone) return {exif.focal_px, std::string(ToString(exif.source)) + ": " + exif.explanation};
   const double guess = 1.2 * std::max(size.width, size.height);
-  std::fprintf(stderr, "%s: notice: %s has no usable EXIF focal; guessing %.1f px (1.2 x the longer side)\n", stage, photo.c_str(), guess);
+  std::fprintf(stderr, "%s: notice: %s has no usable EXIF focal; guessing %.1f px (1.2 x the longer side)\n", stage, photo.filename().c_str(), guess);
   return {guess, "guess 1.2 x longer side (" + exif.explanation + ")"};
 }
 
@@ -138,6 +138,8 @@ class ColmapRun {
   }
 
   void Run(const std::string& step, const std::vector<std::string>& flags) {
+    std::printf("sfm: colmap %s\n", step.c_str());  // a step takes seconds to minutes: say which one runs
+    std::fflush(stdout);
     const ProcessResult r = RunColmap(step, flags, colmap_layout::Log(staged_.path(), step));
     steps_[step] = {{"exit_status", r.exit_status}, {"seconds", r.seconds}};
   }

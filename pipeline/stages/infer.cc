@@ -50,6 +50,8 @@ void Infer(const InferOptions& o) {
   const std::string digest = DigestFile(weights);
   Checkpoint features;
   features.config = checkpoint.config;
+  std::printf("infer: encoding %zu source views (%dx%d, feature scale %g)\n", sources.size(), scene.width(), scene.height(), o.feature_scale);
+  std::fflush(stdout);
   for (const auto& [i, map] : EncodeWorkspaceSources(network, ws, scene, sources, o.feature_scale, o.feature_source))
     features.tensors["features/" + scene.views[i].name] = map;
   InferRecord record = InferRecord::Of(o);

@@ -102,6 +102,21 @@ TEST(ImageIoTest, FocalFromExifFollowsBothDefinitions) {
   EXPECT_EQ(FocalFromExif(ExifInfo{}, 100, 100).source, FocalSource::kNone);
 }
 
+// A photo whose EXIF says it is over 2^31 pixels wide (found by the exif fuzzer; the cast to int was
+// undefined behaviour): the dimension is left out, the rest of the block is read.
+TEST(ImageIoTest, ExifPixelDimensionsBeyondAnyCameraAreLeftOut) {
+  const std::filesystem::path corpus = std::filesystem::path(SPARSENVS_SOURCE_DIR) / "tests/fuzz/corpus/exif";
+  int files = 0;
+  for (const auto& entry : std::filesystem::directory_iterator(corpus)) {
+    if (entry.path().filename().string().rfind("finding_pixel_dimension", 0) != 0) continue;
+    const ExifInfo exif = ReadExif(entry.path());
+    EXPECT_TRUE(!exif.pixel_width || (*exif.pixel_width > 0 && *exif.pixel_width <= (1 << 20))) << entry.path();
+    EXPECT_TRUE(!exif.pixel_height || (*exif.pixel_height > 0 && *exif.pixel_height <= (1 << 20))) << entry.path();
+    ++files;
+  }
+  EXPECT_GE(files, 1);
+}
+
 TEST(ImageIoTest, CorruptFilesAreRejectedWithTheirName) {
   testing::TempDir dir;
   cv::Mat bgr(64, 64, CV_8UC3, cv::Scalar(1, 2, 3));

@@ -74,6 +74,16 @@ TEST(SceneJsonTest, RejectsMalformedAndIncompleteFiles) {
   j = good;
   j["views"][0]["camera"]["fx"] = "big";
   with(j, "wrong type");
+  // A size beyond an int (found by the camera_file fuzzer): converting it was undefined behaviour.
+  for (const json& width : {json(5.5e96), json(4294967296LL), json(-1e300), json(1008.5)}) {
+    j = good;
+    j["views"][0]["camera"]["width"] = width;
+    with(j, "field 'width' has the wrong type");
+  }
+  j = good;
+  j["views"][0]["camera"]["width"] = 64.0;  // a whole number written with a fraction is read
+  testing::WriteBytes(dir / "cameras.json", j.dump());
+  EXPECT_EQ(ReadSceneJson(dir / "cameras.json").views[0].camera.width, 64);
   j = good;
   j["views"][0]["cam_from_world"]["rotation"][0][0] = 5.0;
   with(j, "not a rotation");

@@ -48,7 +48,9 @@ TEST(CliTest, HelpListsEveryCommandAndEachHasItsOwnHelp) {
   const auto bad_checkpoint = RunCli({"model-info", "--checkpoint", "/nonexistent.ckpt"});
   EXPECT_EQ(bad_checkpoint.status, 1);
   EXPECT_NE(bad_checkpoint.err.find("/nonexistent.ckpt"), std::string::npos);
-  EXPECT_EQ(RunCli({}).status, 0);
+  const auto bare = RunCli({});  // no command is a usage error that still lists the commands
+  EXPECT_EQ(bare.status, 2);
+  EXPECT_NE(bare.out.find("run"), std::string::npos);
   const auto version = RunCli({"--version"});
   EXPECT_NE(version.out.find("sparsenvs "), std::string::npos);
   // The binary links Ceres, whose Debian package drags in ATLAS: OpenBLAS must still win sgemm_.
