@@ -369,6 +369,20 @@ void RenderCameras(const Workspace& ws, const RenderStageOptions& o, const std::
   }
 }
 
+
+// The folders `render --cameras` wrote into the renders (every folder but the stills' and the path's,
+// names CamerasFolderName refuses) are kept when the stage renders again: hard-linked into the staged folder, so the old ones stay
+// whole until the swap.
+void CarryCameraRenders(const fs::path& renders, const fs::path& staged) {
+  if (!fs::is_directory(renders)) return;
+  for (const auto& entry : fs::directory_iterator(renders)) {
+    const std::string name = entry.path().filename().string();
+    const bool own = entry.path() == renders_layout::Views(renders) || entry.path() == renders_layout::Frames(renders);
+    if (!entry.is_directory() || own || fs::exists(staged / name) || name.find(".tmp-") != std::string::npos) continue;
+    fs::copy(entry.path(), staged / name, fs::copy_options::recursive | fs::copy_options::create_hard_links);
+  }
+}
+
 }  // namespace
 
 void RenderStage(const RenderStageOptions& o) {
@@ -383,6 +397,7 @@ void RenderStage(const RenderStageOptions& o) {
   }
   RenderSetup r = Setup(ws, o);
   StagedDirectory staged(ws.RendersDir());
+  std::vector<fs::path> outputs;  // what this stage writes, not what `render --cameras` added beside it
   {
     const json stills = RenderStills(o, r, staged.path());
     const std::string video = o.path_frames > 0 ? RenderCameraPath(o, r, staged.path()) : "";
@@ -404,9 +419,11 @@ void RenderStage(const RenderStageOptions& o) {
                                                         {"path_frames", o.path_frames}}
                                                            .dump(2) +
                                                        "\n");
+    for (const auto& entry : fs::directory_iterator(staged.path())) outputs.push_back(ws.RendersDir() / entry.path().filename());
+    CarryCameraRenders(ws.RendersDir(), staged.path());
   }
   staged.Commit();
-  ws.WriteStage(StageName::kRender, DoneRecord(ws, RecordParams(RenderRecord::Of(o, r.weights.digest)), {{r.weights.path, r.weights.digest}}, {ws.RendersDir()}, start.timer));
+  ws.WriteStage(StageName::kRender, DoneRecord(ws, RecordParams(RenderRecord::Of(o, r.weights.digest)), {{r.weights.path, r.weights.digest}}, outputs, start.timer));
   std::printf("render: wrote %s\n", ws.RendersDir().string().c_str());
 }
 

@@ -12,6 +12,7 @@
 #include "io/scene.h"
 #include "io/transforms_json.h"
 #include "io/workspace.h"
+#include "pipeline/common/stage.h"
 #include "pipeline/stages/camera_path.h"
 #include "pipeline/stages/stage_inputs.h"
 #include "pipeline/sfm/export.h"
@@ -133,6 +134,17 @@ TEST(RenderCamerasTest, ThePathJsonIsTheRenderedPathAndRendersAgain) {
   EXPECT_TRUE(fs::exists(ws.RendersDir() / "path_cameras/0003.png"));
   EXPECT_TRUE(fs::exists(ws.RendersDir() / "path/003.png")) << "the path's own frames stay";
   EXPECT_TRUE(fs::exists(renders_layout::PathJson(ws.RendersDir())));
+  // The cameras' render is not the render stage's output: the stage stays up to date, and rendering
+  // the stills again (here without a path) keeps it, while the old path's frames go.
+  RenderStageOptions again = r;
+  again.cameras.clear();
+  EXPECT_TRUE(StageUpToDate(ws, StageName::kRender, RenderRecord::Of(again, ActiveWeights(ws, "render").digest), nullptr));
+  const std::string frame = ReadFile(ws.RendersDir() / "path_cameras/0003.png");
+  again.path_frames = 0;
+  RenderStage(again);
+  EXPECT_EQ(ReadFile(ws.RendersDir() / "path_cameras/0003.png"), frame);
+  EXPECT_FALSE(fs::exists(ws.RendersDir() / "path/003.png"));
+  EXPECT_TRUE(StageUpToDate(ws, StageName::kRender, RenderRecord::Of(again, ActiveWeights(ws, "render").digest), nullptr));
 }
 
 TEST(RenderCamerasTest, BadCameraFilesAreRefusedNamingTheFieldWithNothingWritten) {
