@@ -37,38 +37,38 @@ std::vector<std::string> RegisterPhotos(const RegisterOptions& o) {
     if (existing.count(p.filename().string()))
       throw Error(Msg() << p.string() << ": a photo of this name is already in the model; rename it");
   const std::map<std::string, std::string> inputs = PhotoDigests(photos);
-  // The new photos at the size the model's camera has, EXIF kept; staged, checked, then moved in.
+  // The new photos at the size the model's camera has, EXIF kept, and COLMAP's work on a copy of the
+  // database, all staged: a photo that cannot be registered leaves the workspace as it was. Only
+  // once every photo is registered do the photos, the database and the model move in.
   std::vector<std::string> names;
-  {
-    const StagedDirectory staged(ws.ImagesDir());
-    DownscaleOptions downscale;
-    downscale.images = o.images;
-    downscale.out = staged.path().string();
-    downscale.max_size = ReadRecord<SfmRecord>(sfm->params, ws.ManifestPath().string() + ": sfm").max_image_size;
-    for (const fs::path& p : DownscalePhotos(downscale)) {
-      const cv::Size s = ReadImageSize(p);
-      if (static_cast<uint64_t>(s.width) != camera.width || static_cast<uint64_t>(s.height) != camera.height)
-        throw Error(Msg() << p.filename().string() << ": is " << s.width << "x" << s.height << " as used, but the model's camera is "
-                          << camera.width << "x" << camera.height << "; register photos from the same camera");
-      names.push_back(p.filename().string());
-    }
-    for (const std::string& name : names) fs::rename(staged / name, ws.ImagePath(name));
+  const StagedDirectory staged(ws.ImagesDir());
+  DownscaleOptions downscale;
+  downscale.images = o.images;
+  downscale.out = staged.path().string();
+  downscale.max_size = ReadRecord<SfmRecord>(sfm->params, ws.ManifestPath().string() + ": sfm").max_image_size;
+  for (const fs::path& p : DownscalePhotos(downscale)) {
+    const cv::Size s = ReadImageSize(p);
+    if (static_cast<uint64_t>(s.width) != camera.width || static_cast<uint64_t>(s.height) != camera.height)
+      throw Error(Msg() << p.filename().string() << ": is " << s.width << "x" << s.height << " as used, but the model's camera is "
+                        << camera.width << "x" << camera.height << "; register photos from the same camera");
+    names.push_back(p.filename().string());
   }
   std::string list;
   for (const std::string& name : names) list += name + "\n";
-  const fs::path list_path = colmap_layout::RegisterList(ws.ColmapDir());
+  const StagedDirectory work(colmap_layout::Registered(ws.ColmapDir()));
+  const fs::path list_path = work / "register_list.txt", db_path = work / "database.db", registered = work / "model";
   WriteFileAtomic(list_path, list);
+  fs::copy_file(ws.ColmapDatabasePath(), db_path);
+  fs::create_directories(registered);
 
-  const std::string db = ws.ColmapDatabasePath().string(), threads = std::to_string(std::max(1u, std::thread::hardware_concurrency()));
-  RunColmap("feature_extractor", {"--database_path", db, "--image_path", ws.ImagesDir().string(), "--image_list_path", list_path.string(),
+  const std::string db = db_path.string(), threads = std::to_string(std::max(1u, std::thread::hardware_concurrency()));
+  RunColmap("feature_extractor", {"--database_path", db, "--image_path", staged.path().string(), "--image_list_path", list_path.string(),
                                   "--ImageReader.existing_camera_id", std::to_string(camera.camera_id), "--SiftExtraction.use_gpu", "0",
                                   "--SiftExtraction.num_threads", threads},
             ws.ColmapLogPath("register_feature_extractor"));
   RunColmap("exhaustive_matcher", {"--database_path", db, "--SiftMatching.use_gpu", "0", "--SiftMatching.num_threads", threads,
                                    "--SiftMatching.guided_matching", "1"},
             ws.ColmapLogPath("register_exhaustive_matcher"));
-  const fs::path registered = colmap_layout::Registered(ws.ColmapDir());
-  fs::create_directories(registered);
   RunColmap("image_registrator", {"--database_path", db, "--input_path", ws.SparseDir().string(), "--output_path", registered.string(),
                                   "--Mapper.abs_pose_min_num_inliers", "15", "--Mapper.num_threads", threads},
             ws.ColmapLogPath("image_registrator"));
@@ -79,6 +79,9 @@ std::vector<std::string> RegisterPhotos(const RegisterOptions& o) {
     if (!registered_names.count(name))
       throw Error(Msg() << name << ": colmap image_registrator could not register it; see " << ws.ColmapLogPath("image_registrator").string());
   // The registrator moves nothing that was there; the registered model replaces the sfm one.
+  for (const std::string& name : names) fs::rename(staged / name, ws.ImagePath(name));
+  fs::rename(db_path, ws.ColmapDatabasePath());
+  WriteFileAtomic(colmap_layout::RegisterList(ws.ColmapDir()), list);
   ReplaceDirectory(registered, ws.SparseDir());
   StageRecord record = DoneRecord(ws, json::object(), inputs, {ws.ImagesDir(), ws.SparseDir()}, timer);
   record.message = "registered as test views: " + list;

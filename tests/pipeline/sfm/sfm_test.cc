@@ -53,6 +53,25 @@ TEST(SfmTest, ThreeExamplePhotosGiveTheReferencePoses) {
   EXPECT_NEAR(min_near, 1 / 0.75, 1e-9);
   EXPECT_EQ(ReadFile(dir / "ws/scene/poses_bounds.npy").size(), 80u + 3 * 17 * 8);
 
+  // A photo of nothing in the scene (noise, the camera's size) cannot be registered: one line naming
+  // it, and the workspace as it was (photos, database, model, manifest), COLMAP's logs aside.
+  auto without_logs = [&] {
+    auto snapshot = testing::Snapshot(dir / "ws");
+    for (auto it = snapshot.begin(); it != snapshot.end();) it = it->first.rfind("colmap/logs/", 0) == 0 ? snapshot.erase(it) : std::next(it);
+    return snapshot;
+  };
+  const auto unregistered = without_logs();
+  cv::Mat noise(756, 1008, CV_8UC3);
+  cv::randu(noise, 0, 255);
+  cv::GaussianBlur(noise, noise, cv::Size(0, 0), 3);
+  fs::create_directories(dir / "stranger");
+  cv::imwrite((dir / "stranger/noise.jpg").string(), noise);
+  r = RunCli({"register", "--workspace", (dir / "ws").string(), "--images", (dir / "stranger").string()});
+  EXPECT_EQ(r.status, 1) << r.out;
+  EXPECT_NE(r.err.find("noise.jpg"), std::string::npos) << r.err;
+  EXPECT_EQ(testing::LineCount(r.err), 1) << r.err;
+  EXPECT_EQ(without_logs(), unregistered);
+
   // The held-out photo registers into the fixed model: the sources do not move, and its pose
   // matches the reference as well as theirs do.
   const ColmapModel before = ReadColmapModel(dir / "ws/colmap/sparse/0");
