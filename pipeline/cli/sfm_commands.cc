@@ -81,8 +81,9 @@ int ImportTransformsCommand(const std::vector<std::string>& args) {
 }
 
 constexpr char kExportSummary[] =
-    "Export the workspace's cameras for other tools: colmap-txt / colmap-bin (COLMAP GUI, model_analyzer), "
-    "llff (poses_bounds.npy + images_<k>/), transforms (instant-ngp, nerfstudio).";
+    "Export the workspace's cameras for other tools: colmap-txt / colmap-bin (images/ and sparse/0/ with the sfm model's points "
+    "and keypoints, in the workspace's frame: COLMAP's own steps, Gaussian-splatting trainers), llff (poses_bounds.npy + images/, "
+    "or images_<k>/ for an imported scene's k-times smaller images), transforms (instant-ngp, nerfstudio).";
 int ExportCommand(const std::vector<std::string>& args) {
   return RunCommand<ExportOptions>(
       "export", kExportSummary, args,

@@ -1,14 +1,18 @@
 #include "pipeline/sfm/export.h"
 
 #include <cmath>
+#include <cstdio>
+#include <map>
 #include <nlohmann/json.hpp>
 
 #include "io/atomic_file.h"
 #include "io/check.h"
 #include "io/colmap_model.h"
+#include "io/depth_io.h"
 #include "io/llff.h"
 #include "io/transforms_json.h"
 #include "pipeline/common/stage.h"
+#include "pipeline/sfm/normalize.h"
 
 namespace sparsenvs {
 namespace fs = std::filesystem;
@@ -41,6 +45,39 @@ ColmapModel ColmapFromScene(const Scene& scene) {
   return model;
 }
 
+// The sfm model's points, moved into the scene's frame (normalize's similarity), and each exported
+// image's keypoints with the points they see, so that the export can seed a dense or Gaussian
+// reconstruction. An imported scene (no sfm model) has none.
+void AddSfmPoints(const Workspace& ws, ColmapModel* model) {
+  if (!fs::exists(ws.SparseDir() / "cameras.bin") && !fs::exists(ws.SparseDir() / "cameras.txt")) {
+    std::fprintf(stderr, "export: notice: %s has no sfm model (an imported scene): the export has no points\n", ws.root().string().c_str());
+    return;
+  }
+  const ColmapModel sfm = ReadColmapModel(ws.SparseDir());
+  const Normalization n = ReadNormalization(ws);
+  std::map<uint32_t, uint32_t> exported;  // sfm image id -> export image id, for the images of the same name and size
+  for (auto& [id, image] : model->images)
+    for (const auto& [sfm_id, sfm_image] : sfm.images) {
+      const ColmapCamera& a = model->cameras.at(image.camera_id), &b = sfm.cameras.at(sfm_image.camera_id);
+      if (sfm_image.name != image.name || a.width != b.width || a.height != b.height) continue;
+      image.points2d = sfm_image.points2d;
+      image.point3d_ids = sfm_image.point3d_ids;
+      exported[sfm_id] = id;
+    }
+  for (const auto& [point_id, point] : sfm.points3d) {
+    ColmapPoint3D p = point;
+    p.xyz = (n.scene_from_photos * point.xyz.homogeneous()).head<3>();
+    p.track.clear();
+    for (const ColmapTrackElement& t : point.track)
+      if (exported.count(t.image_id)) p.track.push_back({exported.at(t.image_id), t.point2d_idx});
+    if (!p.track.empty()) model->points3d[point_id] = p;
+  }
+  // A keypoint whose point was left out (seen only by images not exported) has none.
+  for (auto& [id, image] : model->images)
+    for (uint64_t& point_id : image.point3d_ids)
+      if (point_id != kInvalidPoint3DId && !model->points3d.count(point_id)) point_id = kInvalidPoint3DId;
+}
+
 void CopyImages(const Workspace& ws, const Scene& scene, const fs::path& dir) {
   fs::create_directories(dir);
   for (const SceneView& view : scene.views) WriteFileAtomic(dir / view.name, ReadFile(ws.ImagePath(view.name)));
@@ -63,9 +100,14 @@ std::string Export(const ExportOptions& options) {
   // Stage beside the target, then swap it in: an export that fails leaves the previous one intact.
   StagedDirectory staged(out);
   if (options.format == "colmap-txt" || options.format == "colmap-bin") {
-    const ColmapModel model = ColmapFromScene(scene);
-    if (options.format == "colmap-txt") WriteColmapModelText(model, staged.path());
-    else WriteColmapModelBinary(model, staged.path());
+    // The layout colmap's own steps and Gaussian-splatting trainers read: images/ and sparse/0/.
+    ColmapModel model = ColmapFromScene(scene);
+    AddSfmPoints(ws, &model);
+    const fs::path sparse = staged / "sparse/0";
+    fs::create_directories(sparse);
+    if (options.format == "colmap-txt") WriteColmapModelText(model, sparse);
+    else WriteColmapModelBinary(model, sparse);
+    CopyImages(ws, scene, staged / "images");
   } else if (options.format == "llff") {
     const std::vector<LlffRow> rows = PosesBoundsFromScene(scene);
     WritePosesBounds(rows, staged / "poses_bounds.npy");
@@ -75,8 +117,28 @@ std::string Export(const ExportOptions& options) {
     const bool integer = std::abs(ratio - factor) < 1e-9 && factor > 1;
     CopyImages(ws, scene, staged / (integer ? "images_" + std::to_string(factor) : std::string("images")));
   } else {
-    const fs::path images_from_out = fs::relative(fs::absolute(ws.ImagesDir()), fs::absolute(out));
-    WriteFileAtomic(staged / "transforms.json", TransformsJsonFromScene(scene, images_from_out.generic_string() + "/").dump(2) + "\n");
+    // Self-contained, as nerfstudio's own data folders are: the images beside the file, the splits
+    // by file name, and the sfm points (the initial point cloud splatfacto reads) where there are any.
+    CopyImages(ws, scene, staged / "images");
+    nlohmann::json transforms = TransformsJsonFromScene(scene, "images/");
+    for (const char* split : {"train", "test"}) {
+      nlohmann::json names = nlohmann::json::array();
+      for (const SceneView& v : scene.views)
+        if (v.split == split) names.push_back("images/" + v.name);
+      transforms[std::string(split) + "_filenames"] = names;
+    }
+    ColmapModel points = ColmapFromScene(scene);
+    AddSfmPoints(ws, &points);
+    if (!points.points3d.empty()) {
+      PointCloud cloud;
+      for (const auto& [id, p] : points.points3d) {
+        cloud.points.push_back(p.xyz.cast<float>());
+        cloud.colours.push_back({p.rgb[0], p.rgb[1], p.rgb[2]});
+      }
+      WritePly(staged / "sparse_pc.ply", cloud);
+      transforms["ply_file_path"] = "sparse_pc.ply";
+    }
+    WriteFileAtomic(staged / "transforms.json", transforms.dump(2) + "\n");
   }
   staged.Commit();
   if (options.out.empty()) ws.WriteStage("export-" + options.format, DoneRecord(ws, {{"format", options.format}}, {}, {out}, timer));

@@ -10,6 +10,7 @@
 #include "io/check.h"
 #include "io/colmap_model.h"
 #include "io/digest.h"
+#include "io/json_file.h"
 #include "io/llff.h"
 #include "pipeline/common/stage.h"
 
@@ -151,6 +152,23 @@ Scene Normalize(const NormalizeOptions& o) {
   if (dropped_distortion) record.message = "poses_bounds.npy leaves out the lens distortion (as imgs2poses does); cameras.json keeps it";
   ws.WriteStage(StageName::kNormalize, record);
   return scene;
+}
+
+Normalization ReadNormalization(const Workspace& ws) {
+  const fs::path path = ws.NormalizationPath();
+  if (!fs::exists(path)) throw Error(Msg() << path.string() << ": missing; run normalize (or import) again to write it");
+  const nlohmann::json j = ReadJsonFile(path);
+  const char* key = j.contains("scene_from_colmap") ? "scene_from_colmap" : "scene_from_source";
+  Normalization n;
+  try {
+    for (int row = 0; row < 4; ++row)
+      for (int col = 0; col < 4; ++col) n.scene_from_photos(row, col) = j.at(key).at(row).at(col).get<double>();
+    n.scale = j.at("scale").get<double>();
+  } catch (const nlohmann::json::exception&) {
+    throw Error(Msg() << path.string() << ": no 4x4 'scene_from_colmap' (or 'scene_from_source') and 'scale'");
+  }
+  if (!n.scene_from_photos.allFinite() || !(n.scale > 0)) throw Error(Msg() << path.string() << ": '" << key << "' or 'scale' is not valid");
+  return n;
 }
 
 }  // namespace sparsenvs

@@ -1,10 +1,12 @@
 #pragma once
 // The normalize stage: the COLMAP model in LLFF's conventions, recentred and rescaled.
+#include <Eigen/Core>
 #include <set>
 #include <string>
 
 #include "io/colmap_model.h"
 #include "io/scene.h"
+#include "io/workspace.h"
 
 namespace sparsenvs {
 
@@ -26,5 +28,14 @@ Scene ViewsOfModel(const ColmapModel& model, const std::set<std::string>& test_n
 // Photos added by `register` are test views and take no part in the recentring and rescaling; their
 // far bound is widened to the 99.9 percentile depth of the model's points inside their frustum.
 Scene Normalize(const NormalizeOptions& options);
+
+// The similarity normalize (or import) recorded: x_scene = scene_from_photos * x_photos, where the
+// photos' frame is the sfm model's (or an imported scene's own) and lengths grow by `scale`.
+struct Normalization {
+  Eigen::Matrix4d scene_from_photos = Eigen::Matrix4d::Identity();
+  double scale = 1;
+};
+// Reads <ws>/scene/normalization.json; throws naming the file when it is missing or not valid.
+Normalization ReadNormalization(const Workspace& ws);
 
 }  // namespace sparsenvs

@@ -90,23 +90,6 @@ std::map<int, torch::Tensor> EncodeWorkspaceSources(Network& network, const Work
   return out;
 }
 
-Normalization ReadNormalization(const Workspace& ws) {
-  const fs::path path = ws.NormalizationPath();
-  if (!fs::exists(path)) throw Error(Msg() << path.string() << ": missing; run normalize (or import) again to write it");
-  const nlohmann::json j = ReadJsonFile(path);
-  const char* key = j.contains("scene_from_colmap") ? "scene_from_colmap" : "scene_from_source";
-  Normalization n;
-  try {
-    for (int row = 0; row < 4; ++row)
-      for (int col = 0; col < 4; ++col) n.scene_from_photos(row, col) = j.at(key).at(row).at(col).get<double>();
-    n.scale = j.at("scale").get<double>();
-  } catch (const nlohmann::json::exception&) {
-    throw Error(Msg() << path.string() << ": no 4x4 'scene_from_colmap' (or 'scene_from_source') and 'scale'");
-  }
-  if (!n.scene_from_photos.allFinite() || !(n.scale > 0)) throw Error(Msg() << path.string() << ": '" << key << "' or 'scale' is not valid");
-  return n;
-}
-
 std::string Stem(const std::string& name) { return fs::path(name).stem().string(); }
 
 std::function<void(double)> Progress(const std::string& label) {

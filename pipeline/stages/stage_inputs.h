@@ -9,6 +9,7 @@
 
 #include "io/workspace.h"
 #include "model/network.h"
+#include "pipeline/sfm/normalize.h"
 #include "pipeline/stages/infer.h"
 #include "pipeline/render/training_data.h"
 
@@ -43,15 +44,6 @@ Weights ActiveWeights(const Workspace& ws, const std::string& needed_by);
 std::map<int, torch::Tensor> EncodeWorkspaceSources(Network& network, const Workspace& ws, const TrainingScene& scene,
                                                     const std::vector<int>& sources, double feature_scale, const std::string& feature_source,
                                                     bool mirrored = false);
-
-// The similarity normalize (or import) recorded: x_scene = scene_from_photos * x_photos, where the
-// photos' frame is the sfm model's (or an imported scene's own) and lengths grow by `scale`.
-struct Normalization {
-  Eigen::Matrix4d scene_from_photos = Eigen::Matrix4d::Identity();
-  double scale = 1;
-};
-// Reads <ws>/scene/normalization.json; throws naming the file when it is missing or not valid.
-Normalization ReadNormalization(const Workspace& ws);
 
 // A progress display: a rewritten line on a terminal, a line per quarter in a log.
 std::function<void(double)> Progress(const std::string& label);

@@ -203,7 +203,8 @@ TEST(CliTest, ImportLlffThenExportReproducesPosesBoundsByteForByte) {
     r = RunCli({"export", "--workspace", ws.string(), "--format", format});
     EXPECT_EQ(r.status, 0) << format << ": " << r.err;
   }
-  EXPECT_TRUE(fs::exists(ws / "export/colmap-bin/images.bin"));
+  EXPECT_TRUE(fs::exists(ws / "export/colmap-bin/sparse/0/images.bin"));
+  EXPECT_EQ(ReadFile(ws / "export/colmap-bin/images/img_003.png"), ReadFile(dir / "scene/images_4/img_003.png"));
   const std::string manifest = ReadFile(ws / "manifest.json");
   for (const char* stage : {"\"import\"", "\"export-llff\"", "\"export-transforms\""})
     EXPECT_NE(manifest.find(stage), std::string::npos) << stage;

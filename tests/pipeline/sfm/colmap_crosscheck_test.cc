@@ -29,11 +29,11 @@ TEST(ColmapCrossCheckTest, ColmapReadsOurModels) {
   ASSERT_EQ(RunCli({"export", "--workspace", ws.string(), "--format", "colmap-txt"}).status, 0);
 
   fs::create_directories(dir / "converted");
-  ASSERT_EQ(RunShell("colmap model_converter --input_path " + (ws / "export/colmap-bin").string() + " --output_path " +
+  ASSERT_EQ(RunShell("colmap model_converter --input_path " + (ws / "export/colmap-bin/sparse/0").string() + " --output_path " +
                      (dir / "converted").string() + " --output_type TXT > " + (dir / "convert.log").string() + " 2>&1"),
             0)
       << ReadFile(dir / "convert.log");
-  const ColmapModel ours = ReadColmapModel(ws / "export/colmap-bin");
+  const ColmapModel ours = ReadColmapModel(ws / "export/colmap-bin/sparse/0");
   const ColmapModel theirs = ReadColmapModelText(dir / "converted");
   ASSERT_EQ(theirs.images.size(), 6u);
   ASSERT_EQ(theirs.cameras.size(), ours.cameras.size());
@@ -55,7 +55,7 @@ TEST(ColmapCrossCheckTest, ColmapReadsOurModels) {
   }
 
   const auto log = dir / "analyzer.log";
-  ASSERT_EQ(RunShell("colmap model_analyzer --path " + (ws / "export/colmap-txt").string() + " > " + log.string() + " 2>&1"), 0)
+  ASSERT_EQ(RunShell("colmap model_analyzer --path " + (ws / "export/colmap-txt/sparse/0").string() + " > " + log.string() + " 2>&1"), 0)
       << ReadFile(log);
   EXPECT_NE(ReadFile(log).find("Registered images: 6"), std::string::npos) << ReadFile(log);
 }

@@ -3,15 +3,19 @@
 #include <gtest/gtest.h>
 
 #include <Eigen/Geometry>
+#include <map>
+#include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include "io/atomic_file.h"
 #include "io/camera.h"
 #include "io/colmap_model.h"
+#include "io/depth_io.h"
 #include "io/image_io.h"
 #include "io/llff.h"
 #include "io/scene.h"
+#include "io/transforms_json.h"
 #include "io/workspace.h"
 #include "pipeline/sfm/pose_error.h"
 #include "tests/test_support.h"
@@ -94,6 +98,44 @@ TEST(SfmTest, ThreeExamplePhotosGiveTheReferencePoses) {
     EXPECT_LT(e.rotation_deg, 2.0) << e.name;
     EXPECT_LT(e.centre_percent, 5.0) << e.name;
   }
+
+  // The COLMAP export carries the sfm points and keypoints into the workspace's frame: each point
+  // projects where the sfm model projects it (normalize's similarity moves points and cameras
+  // together), and the images are beside the model.
+  r = RunCli({"export", "--workspace", (dir / "ws").string(), "--format", "colmap-bin"});
+  ASSERT_EQ(r.status, 0) << r.err;
+  const ColmapModel sfm = ReadColmapModel(dir / "ws/colmap/sparse/0");
+  const ColmapModel exported = ReadColmapModel(dir / "ws/export/colmap-bin/sparse/0");
+  ASSERT_EQ(exported.points3d.size(), sfm.points3d.size());
+  std::map<std::string, const ColmapImage*> by_name;
+  for (const auto& [id, image] : exported.images) by_name[image.name] = &image;
+  size_t checked = 0;
+  double worst = 0;
+  for (const auto& [id, point] : sfm.points3d)
+    for (const ColmapTrackElement& t : point.track) {
+      const ColmapImage& a = sfm.images.at(t.image_id);
+      const ColmapImage& b = *by_name.at(a.name);
+      ASSERT_EQ(b.point3d_ids.at(t.point2d_idx), id);
+      const Eigen::Vector2d pa = CameraFromColmap(sfm.cameras.at(a.camera_id)).Project(RigidFromColmap(a.qvec, a.tvec) * point.xyz);
+      const Eigen::Vector2d pb =
+          CameraFromColmap(exported.cameras.at(b.camera_id)).Project(RigidFromColmap(b.qvec, b.tvec) * exported.points3d.at(id).xyz);
+      worst = std::max(worst, (pa - pb).norm());
+      ++checked;
+    }
+  EXPECT_GT(checked, 100u);
+  EXPECT_LT(worst, 1e-6) << "px";
+  EXPECT_TRUE(fs::exists(dir / "ws/export/colmap-bin/images/IMG_4032.JPG"));
+  // The transforms export: its own images, its splits by file name, the same points as a PLY.
+  r = RunCli({"export", "--workspace", (dir / "ws").string(), "--format", "transforms"});
+  ASSERT_EQ(r.status, 0) << r.err;
+  const nlohmann::json transforms = nlohmann::json::parse(ReadFile(dir / "ws/export/transforms/transforms.json"));
+  EXPECT_EQ(transforms["test_filenames"], nlohmann::json::array({"images/IMG_4032.JPG"}));
+  EXPECT_EQ(transforms["train_filenames"].size(), 3u);
+  ASSERT_EQ(transforms["ply_file_path"], "sparse_pc.ply");
+  const PointCloud cloud = ReadPly(dir / "ws/export/transforms/sparse_pc.ply");
+  ASSERT_EQ(cloud.points.size(), exported.points3d.size());
+  EXPECT_LT((cloud.points.front().cast<double>() - exported.points3d.begin()->second.xyz).norm(), 1e-5);
+  EXPECT_EQ(LoadTransformsScene(dir / "ws/export/transforms/transforms.json").views.size(), 4u);
 }
 
 void ExpectPosesOf(const fs::path& ws, const Scene& truth, double max_rotation_deg, double max_centre_percent) {

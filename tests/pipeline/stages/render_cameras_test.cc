@@ -42,6 +42,8 @@ TEST(RenderCamerasTest, ExportedCamerasRenderExactlyTheStills) {
   e.workspace = f.ws;
   e.format = "transforms";
   const fs::path exported = fs::path(Export(e)) / "transforms.json";
+  // Self-contained: the images beside the file, as nerfstudio's data folders hold them.
+  EXPECT_EQ(LoadTransformsScene(exported).views.size(), ReadSceneJson(ws.CamerasPath()).views.size());
 
   r.cameras = exported.string();
   r.cameras_name = "exported";
