@@ -8,6 +8,8 @@
 # which does not depend on the alignment: three near-collinear centres fix its rotation poorly)
 #   bash scripts/bench_poses.sh [out.csv] [max image size = 1600] [mapper = auto] [max features = 4096]
 # mapper: auto (COLMAP, our few-view solver where it gives up), colmap, own (the few-view solver only)
+# SPARSENVS_STRIP_EXIF=1: the photos without their metadata (re-encoded by ffmpeg), so that sfm has
+# no EXIF focal and refines its guess, as for photos whose EXIF a messenger or an editor removed.
 set -uo pipefail
 cd "$(dirname "$0")/.."
 out=${1:-bench/poses.csv}
@@ -29,7 +31,10 @@ n=0
 for set in "${sets[@]}"; do
   n=$((n + 1))
   rm -rf "$tmp/images" "$tmp/ws" && mkdir -p "$tmp/images"
-  for p in $set; do ln -s "$(cd "$raw" && pwd)/$p" "$tmp/images/$p"; done
+  for p in $set; do
+    if [[ "${SPARSENVS_STRIP_EXIF:-0}" == 1 ]]; then ffmpeg -loglevel error -y -i "$raw/$p" -map_metadata -1 -q:v 2 "$tmp/images/$p"
+    else ln -s "$(cd "$raw" && pwd)/$p" "$tmp/images/$p"; fi
+  done
   count=$(echo "$set" | wc -w)
   start=$(date +%s%N)
   if "$bin" sfm --images "$tmp/images" --workspace "$tmp/ws" --max-image-size "$size" --mapper "$mapper" --max-num-features "$features" > "$tmp/sfm.log" 2>&1 &&

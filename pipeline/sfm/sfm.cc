@@ -52,7 +52,7 @@ FocalPriorEstimate EstimateFocalPrior(double user_focal_px, const fs::path& phot
   if (exif.source != FocalSource::kNone) return {exif.focal_px, std::string(ToString(exif.source)) + ": " + exif.explanation};
   const double guess = 1.2 * std::max(size.width, size.height);
   std::fprintf(stderr, "%s: notice: %s has no usable EXIF focal; guessing %.1f px (1.2 x the longer side)\n", stage, photo.filename().c_str(), guess);
-  return {guess, "guess 1.2 x longer side (" + exif.explanation + ")"};
+  return {guess, "guess 1.2 x longer side (" + exif.explanation + ")", true};
 }
 
 std::string ColmapCameraParams(const std::string& camera_model, double focal_px, const cv::Size& size) {
@@ -99,10 +99,12 @@ std::map<std::string, std::string> CheckPhotos(const SfmOptions& o, const Worksp
 // colmap.failed/ (the earlier model stays), so that the logs it names can be read.
 class ColmapRun {
  public:
-  ColmapRun(const Workspace& ws, const SfmOptions& o, const std::map<std::string, std::string>& inputs, const fs::path& staged_images,
-            const StageTimer& timer)
+  // refine_focal: the user's --refine-focal, or a focal that is only a guess.
+  ColmapRun(const Workspace& ws, const SfmOptions& o, bool refine_focal, const std::map<std::string, std::string>& inputs,
+            const fs::path& staged_images, const StageTimer& timer)
       : ws_(ws),
         o_(o),
+        refine_focal_(refine_focal),
         inputs_(inputs),
         staged_images_(staged_images),
         timer_(timer),
@@ -160,7 +162,7 @@ class ColmapRun {
   // COLMAP's mapper with few-view settings; returns what it did ("" when not run: --mapper own).
   std::string Mapper(SfmSummary* summary) {
     if (o_.mapper == "own") return "";
-    const std::string refine = o_.refine_focal ? "1" : "0";
+    const std::string refine = refine_focal_ ? "1" : "0";
     std::string outcome;
     try {
       Run("mapper", {"--database_path", db_, "--image_path", staged_images_.string(), "--output_path", sparse_.parent_path().string(),
@@ -184,7 +186,7 @@ class ColmapRun {
     if (!colmap_outcome.empty()) std::fprintf(stderr, "sfm: %s; trying the few-view solver on its matches\n", colmap_outcome.c_str());
     const StageTimer solve_timer;
     FewViewSfmOptions few;
-    few.refine_focal = o_.refine_focal;
+    few.refine_focal = refine_focal_;
     const FewViewSfmResult solved = SolveFewViews(ReadMatchDatabase(db_), few);
     steps_["few_view_solver"] = {{"registered", solved.model.images.size()}, {"seconds", solve_timer.Seconds()}};
     std::string unplaced;
@@ -205,6 +207,7 @@ class ColmapRun {
   const SfmOptions& o_;
   const std::map<std::string, std::string>& inputs_;
   const fs::path staged_images_;
+  const bool refine_focal_;
   const StageTimer& timer_;
   StagedDirectory staged_;
   const fs::path sparse_;
@@ -243,15 +246,26 @@ SfmSummary RunSfm(const SfmOptions& o) {
   SfmSummary summary;
   summary.images = static_cast<int>(inputs.size());
   const FocalPriorEstimate prior = EstimateFocalPrior(o.focal_px, used.front(), used_size, "sfm");
-  summary.focal_px = prior.focal_px;
+  summary.focal_px = summary.prior_focal_px = prior.focal_px;
   summary.focal_source = prior.source;
+  // A guessed focal is off by tens of percent on phone photos, and the poses with it; bundle
+  // adjustment then refines it (and the distortion), which on the example's photos without their
+  // EXIF ends within 2 % of the LLFF release's focal (docs/benchmarks.md, "Photos without EXIF").
+  const bool refine = o.refine_focal || prior.guessed;
+  if (prior.guessed && !o.refine_focal)
+    std::fprintf(stderr, "sfm: notice: bundle adjustment refines the guessed focal (--focal-px F fixes it instead)\n");
 
-  ColmapRun colmap(ws, o, inputs, staged_images.path(), start.timer);
+  ColmapRun colmap(ws, o, refine, inputs, staged_images.path(), start.timer);
   colmap.Features(ColmapCameraParams(o.camera_model, summary.focal_px, used_size));
   const std::string colmap_outcome = colmap.Mapper(&summary);
   summary.mapper = "colmap";
   if (summary.registered < summary.images) colmap.FewViewSolver(colmap_outcome, &summary);
-  const ModelStatistics statistics = SummarizeModel(ReadColmapModel(colmap.sparse()));
+  const ColmapModel model = ReadColmapModel(colmap.sparse());
+  const ModelStatistics statistics = SummarizeModel(model);
+  if (refine && !model.cameras.empty()) {
+    summary.focal_px = CameraFromColmap(model.cameras.begin()->second).fx;
+    summary.focal_source = "refined by bundle adjustment from " + Number(summary.prior_focal_px) + " px (" + prior.source + ")";
+  }
   summary.registered = statistics.registered;
   summary.points = statistics.points;
   summary.mean_reprojection_error_px = statistics.mean_reprojection_error_px;
@@ -263,7 +277,7 @@ SfmSummary RunSfm(const SfmOptions& o) {
   summary.seconds = start.timer.Seconds();
   StageRecord record = DoneRecord(ws, colmap.Params(), inputs, {ws.ImagesDir(), ws.SparseDir()}, start.timer);
   record.versions["colmap"] = ColmapVersion();
-  record.message = "focal prior " + Number(summary.focal_px) + " px from " + summary.focal_source + "; registered " +
+  record.message = "focal " + Number(summary.focal_px) + " px, " + summary.focal_source + "; registered " +
                    std::to_string(summary.registered) + "/" + std::to_string(summary.images) + " by the " + summary.mapper +
                    (colmap_outcome.empty() || summary.mapper == "colmap" ? "" : " (" + colmap_outcome + ")") + "; steps " +
                    colmap.steps().dump();

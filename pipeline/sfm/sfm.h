@@ -52,8 +52,10 @@ struct SfmRecord {
 
 struct SfmSummary {
   int images = 0, registered = 0, points = 0;
-  double mean_reprojection_error_px = 0, mean_track_length = 0, focal_px = 0, seconds = 0;
-  std::string focal_source;
+  double mean_reprojection_error_px = 0, mean_track_length = 0, seconds = 0;
+  double focal_px = 0;        // the model's focal (the prior's, unless bundle adjustment refined it)
+  double prior_focal_px = 0;  // the prior the features and the mapper started from
+  std::string focal_source;   // how the focal was obtained, in words
   std::string mapper;  // which one produced the model: "colmap" or "few-view solver"
 };
 
@@ -73,6 +75,7 @@ void CheckColmapPhotoOptions(const std::string& camera_model, double focal_px, i
 struct FocalPriorEstimate {
   double focal_px = 0;
   std::string source;  // where it came from, in words
+  bool guessed = false;  // neither the user's nor the EXIF's
 };
 FocalPriorEstimate EstimateFocalPrior(double user_focal_px, const std::filesystem::path& photo, const cv::Size& size, const char* stage);
 // COLMAP's --ImageReader.camera_params for `camera_model`: the focal (twice for the models with fx

@@ -155,6 +155,28 @@ void ExpectPosesOf(const fs::path& ws, const Scene& truth, double max_rotation_d
 
 // COLMAP's mapper and our few-view solver, each on its own, recover the known cameras of three
 // rendered photos; the solver also places a pair, where only rotations and the baseline's direction exist.
+// The example's photos with their EXIF removed (as messengers and editors do): the focal starts as
+// a guess (1.2 x the longer side, 48 % off here) and bundle adjustment refines it; the poses and the
+// focal end near the LLFF release's, and the summary gives the focal the model has.
+TEST(SfmTest, PhotosWithoutExifGetTheirFocalRefined) {
+  testing::TempDir dir;
+  const fs::path example = fs::path(SPARSENVS_SOURCE_DIR) / "examples/fern3";
+  fs::create_directories(dir / "photos");
+  for (const auto& entry : fs::directory_iterator(example / "images"))
+    SaveImageRgb(dir / "photos" / entry.path().filename(), LoadImageRgb(entry.path()));  // OpenCV writes no EXIF
+  auto r = RunCli({"sfm", "--images", (dir / "photos").string(), "--workspace", (dir / "ws").string()});
+  ASSERT_EQ(r.status, 0) << r.err;
+  EXPECT_NE(r.err.find("no usable EXIF focal"), std::string::npos) << r.err;
+  EXPECT_NE(r.out.find("refined by bundle adjustment from 1209.6 px"), std::string::npos) << r.out;
+  ASSERT_EQ(RunCli({"normalize", "--workspace", (dir / "ws").string()}).status, 0);
+  for (const PoseError& e : ComparePoses(ReadSceneJson(dir / "ws/scene/cameras.json"), LoadLlffScene(example, 1))) {
+    std::printf("without EXIF %s: rotation error %.3f deg, centre error %.2f %%, focal error %.2f %%\n", e.name.c_str(), e.rotation_deg,
+                e.centre_percent, e.focal_percent);
+    EXPECT_LT(e.focal_percent, 10.0) << e.name;
+    EXPECT_LT(e.rotation_deg, 3.0) << e.name;
+  }
+}
+
 TEST(SfmTest, ProceduralSceneGivesItsKnownCamerasWithEitherMapper) {
   if (!testing::HaveColmap()) GTEST_SKIP() << "colmap is not installed; run bash scripts/setup.sh";
   testing::TempDir dir;
