@@ -249,8 +249,9 @@ SfmSummary RunSfm(const SfmOptions& o) {
   summary.focal_px = summary.prior_focal_px = prior.focal_px;
   summary.focal_source = prior.source;
   // A guessed focal is off by tens of percent on phone photos, and the poses with it; bundle
-  // adjustment then refines it (and the distortion), which on the example's photos without their
-  // EXIF ends within 2 % of the LLFF release's focal (docs/benchmarks.md, "Photos without EXIF").
+  // adjustment then refines it (and the distortion): on the example's photos without their EXIF it
+  // ends 2-6 % from the LLFF release's focal, on fern's raw triples 4-23 % (docs/benchmarks.md,
+  // the measurement log).
   const bool refine = o.refine_focal || prior.guessed;
   if (prior.guessed && !o.refine_focal)
     std::fprintf(stderr, "sfm: notice: bundle adjustment refines the guessed focal (--focal-px F fixes it instead)\n");
