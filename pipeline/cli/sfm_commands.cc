@@ -120,7 +120,11 @@ int SfmCommand(const std::vector<std::string>& args) {
   return RunCommand<SfmOptions>(
       "sfm", kSfmSummary, args,
       [](po::options_description& d, SfmOptions* o) {
-        Flags(d).Required("images", &o->images, "folder of photos");
+        Flags(d)
+            .Optional("images", &o->images, "folder of photos")
+            .Optional("input-video", &o->input_video,
+                "a video instead: its sharpest frame in each of --video-frames equal spans of time, into <workspace>/input_frames/")
+            .Value("video-frames", &o->video_frames, "how many frames of --input-video");
         AddSfmGroup(d, o);
         Flags(d).Switch("force", &o->force, "replace a workspace that holds another run");
         AddWorkspace(d, &o->workspace, "workspace folder (created if missing)");

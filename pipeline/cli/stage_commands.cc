@@ -150,6 +150,10 @@ int RunPipelineCommand(const std::vector<std::string>& args) {
         AddWorkspace(d, &o->workspace, "workspace folder (created if missing)");
         Flags(d)
             .Optional("images", &o->images, "folder of 2-3 photos")
+            .Optional("input-video", &o->sfm.input_video,
+                "a video instead of --images: its sharpest frame in each of --video-frames equal spans of time, into "
+                "<workspace>/input_frames/")
+            .Value("video-frames", &o->sfm.video_frames, "how many frames of --input-video")
             .Optional("holdout", &o->holdout, "folder of further photos to register and evaluate against")
             .Value("finetune", &o->finetune_steps, "fine-tuning steps (0: none; the fine-tune's other settings are its defaults)")
             .Optional("from", &o->from, "rerun from this stage on")

@@ -20,8 +20,8 @@ namespace sparsenvs {
 
 // The stages' names, as the manifest and the command line spell them.
 struct StageName {
-  static constexpr char kSfm[] = "sfm", kImport[] = "import", kRegister[] = "register", kNormalize[] = "normalize",
-                        kInfer[] = "infer", kFinetune[] = "finetune", kRender[] = "render", kEval[] = "eval";
+  static constexpr char kVideo[] = "video", kSfm[] = "sfm", kImport[] = "import", kRegister[] = "register",
+                        kNormalize[] = "normalize", kInfer[] = "infer", kFinetune[] = "finetune", kRender[] = "render", kEval[] = "eval";
 };
 
 enum class Recorded {

@@ -16,6 +16,7 @@
 #include "pipeline/common/colmap_runner.h"
 #include "pipeline/common/photos.h"
 #include "pipeline/common/stage.h"
+#include "pipeline/sfm/video_frames.h"
 #include "pipeline/sfm/few_view_sfm.h"
 
 namespace sparsenvs {
@@ -39,7 +40,9 @@ void CheckColmapPhotoOptions(const std::string& camera_model, double focal_px, i
 }
 
 void SfmOptions::Check() const {
-  if (images.empty()) throw Error("missing --images");
+  if (images.empty() && input_video.empty()) throw Error("missing --images (or --input-video)");
+  if (!images.empty() && !input_video.empty()) throw Error("give --images or --input-video, not both");
+  if (video_frames < 2) throw Error("--video-frames must be at least 2");
   if (workspace.empty()) throw Error("missing --workspace");
   CheckColmapPhotoOptions(camera_model, focal_px, max_image_size, max_num_features);
   if (mapper != "auto" && mapper != "colmap" && mapper != "own") throw Error(Msg() << "--mapper must be auto, colmap or own, not '" << mapper << "'");
@@ -229,7 +232,12 @@ ModelStatistics SummarizeModel(const ColmapModel& model) {
   return s;
 }
 
-SfmSummary RunSfm(const SfmOptions& o) {
+SfmSummary RunSfm(const SfmOptions& options) {
+  SfmOptions o = options;
+  if (!o.input_video.empty()) {
+    CheckWorkspaceUsable(Workspace(o.workspace));
+    o.images = FramesFromVideo(o.workspace, o.input_video, o.video_frames).string();
+  }
   const StageStart start(o.workspace);
   const Workspace& ws = start.ws;
   const std::map<std::string, std::string> inputs = CheckPhotos(o, ws);

@@ -14,6 +14,8 @@ namespace sparsenvs {
 
 struct SfmOptions {
   std::string images;                     // folder of photos
+  std::string input_video;                // or a video: its sharp frames spread over it (FramesFromVideo), instead of images
+  int video_frames = 3;                   // how many frames of input_video
   std::string workspace;
   std::string camera_model = "SIMPLE_RADIAL";
   double focal_px = 0;                    // 0: from EXIF, else 1.2 x the longer side (and say so)

@@ -13,6 +13,7 @@
 #include "pipeline/stages/stage_inputs.h"
 #include "pipeline/sfm/normalize.h"
 #include "pipeline/sfm/register.h"
+#include "pipeline/sfm/video_frames.h"
 
 namespace sparsenvs {
 namespace fs = std::filesystem;
@@ -31,7 +32,8 @@ void RunOptions::Check() const {
   if (workspace.empty()) throw Error("missing --workspace");
   if (finetune_steps < 0) throw Error("--finetune must be >= 0");
   const RunOptions o = WithStageInputs();
-  if (!images.empty()) o.sfm.Check();
+  if (!images.empty() && !sfm.input_video.empty()) throw Error("give --images or --input-video, not both");
+  if (!images.empty() || !sfm.input_video.empty()) o.sfm.Check();
   else if (sfm.focal_px < 0) throw Error("--focal-px must be positive (or 0 for the EXIF focal)");
   o.infer.Check();
   if (finetune_steps > 0) o.finetune.Check();
@@ -112,9 +114,13 @@ void AddPhotoStages(const Workspace& ws, const RunOptions& o, std::vector<ChainS
 }  // namespace
 
 void RunPipeline(const RunOptions& options) {
-  const RunOptions o = options.WithStageInputs();
+  RunOptions o = options.WithStageInputs();
   const Workspace ws(o.workspace);
   CheckWorkspaceUsable(ws);
+  if (!o.sfm.input_video.empty()) {  // the video's frames are then the photos, as if given with --images
+    o.images = o.sfm.images = FramesFromVideo(ws.root(), o.sfm.input_video, o.sfm.video_frames).string();
+    o.sfm.input_video.clear();
+  }
   if (o.images.empty() && !ws.ReadStage(StageName::kSfm) && !ws.HasScene())
     throw Error("missing --images (the workspace has no sfm run or scene yet)");
   std::vector<ChainStage> chain;
