@@ -136,7 +136,12 @@ std::optional<cv::Size> HeaderSize(const std::string& bytes) {
   }
   if (!IsJpeg(bytes)) return std::nullopt;
   for (size_t i = 2; i + 9 < bytes.size();) {
-    if (u8(i) != 0xff) return std::nullopt;
+    // libjpeg skips bytes that are not a marker ("extraneous bytes before marker") and reads the
+    // frame header after them: so does this reader (such a file once passed with an unchecked size).
+    if (u8(i) != 0xff) {
+      ++i;
+      continue;
+    }
     const unsigned marker = u8(i + 1);
     if (marker == 0xff) {  // fill byte
       ++i;

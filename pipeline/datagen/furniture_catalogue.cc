@@ -9,6 +9,7 @@
 #include <algorithm>
 #include <assimp/Importer.hpp>
 #include <atomic>
+#include <cctype>
 #include <chrono>
 #include <cmath>
 #include <fstream>
@@ -45,6 +46,21 @@ void AppendUtf8(uint32_t code, std::string* out) {
     out->push_back(static_cast<char>(0xE0 | (code >> 12)));
     out->push_back(static_cast<char>(0x80 | ((code >> 6) & 0x3F)));
     out->push_back(static_cast<char>(0x80 | (code & 0x3F)));
+  }
+}
+
+// A material file whose statements come before its first `newmtl` has nothing for them to set;
+// assimp 5.2's MTL reader then writes through a null material (a texture line crashed it: found by
+// the furniture_archive fuzzer). Refused here, before the importer sees it.
+void CheckMaterialFile(const std::string& text, const std::string& name) {
+  std::istringstream lines(text);
+  std::string line;
+  while (std::getline(lines, line)) {
+    const size_t start = line.find_first_not_of(" \t\r");
+    if (start == std::string::npos || line[start] == '#') continue;
+    if (line.compare(start, 6, "newmtl") == 0) return;
+    throw Error(Msg() << name << ": '" << line.substr(start, line.find_first_of(" \t\r", start) - start)
+                      << "' before any newmtl: not a material file the OBJ importer can read");
   }
 }
 
@@ -183,7 +199,11 @@ Mesh LoadFurnitureModel(const FurnitureModel& model) {
       if (name.find("..") != std::string::npos) continue;  // never write outside the temporary folder
       const fs::path path = temp.path() / name;
       fs::create_directories(path.parent_path());
-      std::ofstream(path, std::ios::binary) << zip.Read(name);
+      const std::string bytes = zip.Read(name);
+      std::string extension = path.extension().string();
+      std::transform(extension.begin(), extension.end(), extension.begin(), [](unsigned char c) { return std::tolower(c); });
+      if (extension == ".mtl") CheckMaterialFile(bytes, name);
+      std::ofstream(path, std::ios::binary) << bytes;
       found = found || name == model.entry;
     }
     if (!found) throw Error(Msg() << model.entry << ": not in " << model.archive.filename().string());

@@ -117,6 +117,16 @@ TEST(ImageIoTest, ExifPixelDimensionsBeyondAnyCameraAreLeftOut) {
   EXPECT_GE(files, 1);
 }
 
+// A JPEG with bytes that are not a marker before its frame header, which claims 65487 x 11227 pixels
+// (found as an out-of-memory by the image_header fuzzer): libjpeg skips such bytes, and so does the
+// header check, which refuses the size before anything is decoded.
+TEST(ImageIoTest, AHugeFrameAfterJunkIsRefusedBeforeDecoding) {
+  const std::filesystem::path file =
+      std::filesystem::path(SPARSENVS_SOURCE_DIR) / "tests/fuzz/corpus/image_header/finding_junk_before_frame_header.jpg";
+  testing::ExpectError([&] { ReadImageSize(file); }, "header says 65487x11227, above the limit");
+  testing::ExpectError([&] { LoadImageRgb(file); }, "header says 65487x11227");
+}
+
 TEST(ImageIoTest, CorruptFilesAreRejectedWithTheirName) {
   testing::TempDir dir;
   cv::Mat bgr(64, 64, CV_8UC3, cv::Scalar(1, 2, 3));

@@ -155,6 +155,15 @@ TEST(Furniture, ReadsCataloguesAndLoadsModels) {
 
   testing::ExpectError([&] { LoadFurnitureModel(models[1]); }, "test/broken/broken.obj");
   testing::ExpectError([&] { ReadFurnitureCatalogues(dir / "missing"); }, "sweethome3d-furniture");
+
+  // A material file with a texture before any newmtl (the OBJ importer wrote through a null
+  // material and crashed: found by the furniture_archive fuzzer) is refused, the model skipped.
+  WriteZip(dir / "Bad.sh3f", {{"PluginFurnitureCatalog.properties", "id#1=Bad#tri\nname#1=Tri\ncreator#1=Ann\nmodel#1=/bad/tri.obj\n"},
+                              {"bad/tri.obj", kTriangleObj},
+                              {"bad/tri.mtl", "# a comment is fine\nmap_Kd tex.png\nnewmtl red\nKd 1 0 0\n"}});
+  const std::vector<FurnitureModel> bad = ReadFurnitureCatalogues(dir / "Bad.sh3f");
+  ASSERT_EQ(bad.size(), 1u);
+  testing::ExpectError([&] { LoadFurnitureModel(bad[0]); }, "bad/tri.mtl: 'map_Kd' before any newmtl");
 }
 
 TEST(Furniture, ObjectScenesAreDeterministicResumableAndReadable) {
