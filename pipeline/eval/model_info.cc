@@ -31,7 +31,7 @@ std::string ModelInfo(const ModelInfoOptions& o) {
     const std::string weights = LocateWeights(o.checkpoint);
     const Checkpoint checkpoint = LoadCheckpoint(weights);
     network = NetworkFromCheckpoint(checkpoint, weights);
-    out << "checkpoint " << o.checkpoint << " (" << WeightsProvenance(checkpoint) << ")\n";
+    out << "checkpoint " << weights << " (" << WeightsProvenance(checkpoint) << ")\n";
   } else {
     out << "built-in configuration, random weights\n";
   }

@@ -66,7 +66,7 @@ void Infer(const InferOptions& o) {
   const torch::Tensor& first = features.tensors.begin()->second;
   std::printf("infer: %zu source feature maps of %lldx%lld (images %dx%d, feature scale %g from the %s images) from %s (%s) -> %s\n",
               sources.size(), static_cast<long long>(first.size(2)), static_cast<long long>(first.size(1)), scene.width(), scene.height(),
-              o.feature_scale, o.feature_scale > 1 && o.feature_source == "photos" ? "photos'" : "working", o.checkpoint.c_str(),
+              o.feature_scale, o.feature_scale > 1 && o.feature_source == "photos" ? "photos'" : "working", weights.c_str(),
               WeightsProvenance(checkpoint).c_str(), ws.Relative(ws.FeaturesPath()).c_str());
 }
 

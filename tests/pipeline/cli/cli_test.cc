@@ -44,7 +44,9 @@ TEST(CliTest, HelpListsEveryCommandAndEachHasItsOwnHelp) {
   const auto info = RunCli({"model-info"});
   EXPECT_EQ(info.status, 0) << info.err;
   EXPECT_NE(info.out.find("total per ray"), std::string::npos);
-  EXPECT_EQ(info.out.rfind("checkpoint examples/weights/default/", 0), 0u) << "the default weights, from any directory";
+  // The default weights, found from any directory, named by the file actually read.
+  EXPECT_EQ(info.out.rfind("checkpoint /", 0), 0u) << info.out.substr(0, 200);
+  EXPECT_NE(info.out.find("examples/weights/default/pixels400_schedule.ckpt (step"), std::string::npos) << info.out.substr(0, 200);
   const auto bad_checkpoint = RunCli({"model-info", "--checkpoint", "/nonexistent.ckpt"});
   EXPECT_EQ(bad_checkpoint.status, 1);
   EXPECT_NE(bad_checkpoint.err.find("/nonexistent.ckpt"), std::string::npos);
