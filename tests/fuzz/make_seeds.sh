@@ -61,8 +61,9 @@ w("seed_images_bin", 1, struct.pack("<Q", 1) + head)
 pts = open(os.path.join(sparse, "points3D.bin"), "rb").read()
 w("seed_points3D_bin", 2, pts[:4096] if len(pts) > 4096 else pts)
 for sel, name in ((4, "cameras.txt"), (5, "images.txt"), (6, "points3D.txt")):
-    lines = open(os.path.join(txt, name), "rb").read().split(b"\n")
-    w("seed_" + name.replace(".", "_"), sel, b"\n".join(lines[:24]) + b"\n")
+    lines = open(os.path.join(txt, "sparse", "0", name), "rb").read().split(b"\n")
+    # Long lines (an image's thousands of 2-D points, a point's track) kept to their first 48 values.
+    w("seed_" + name.replace(".", "_"), sel, b"\n".join(b" ".join(l.split(b" ")[:48]) for l in lines[:24]) + b"\n")
 PY
 
 # Small files of each format, written from their definitions.
