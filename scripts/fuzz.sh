@@ -4,7 +4,8 @@
 # committed corpus (tests/fuzz/corpus/<harness>/) and dictionary (tests/fuzz/dict/). What it finds
 # goes to build-fuzz/findings/<harness>/ (crash-*, timeout-*, oom-*); the inputs that add coverage
 # are minimised (-merge=1) into build-fuzz/corpus/<harness>/, and with --keep merged into the
-# committed corpus. Prints a table: harness, CPU seconds, executions, coverage, corpus, findings.
+# committed corpus. Prints a table: harness, CPU seconds, executions, coverage, corpus, and the
+# findings of this run (earlier ones stay in the folder until removed).
 #   bash scripts/fuzz.sh [--seconds N] [--jobs J] [--keep] [harness ...]
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -14,7 +15,7 @@ while (($#)); do
     --seconds) seconds=$2; shift 2 ;;
     --jobs) jobs=$2; shift 2 ;;
     --keep) keep=1; shift ;;
-    -h|--help) sed -n '2,9p' "$0"; exit 0 ;;
+    -h|--help) sed -n '2,10p' "$0"; exit 0 ;;
     -*) echo "fuzz.sh: unknown option $1" >&2; exit 2 ;;
     *) harnesses+=("$1"); shift ;;
   esac
@@ -47,6 +48,7 @@ for h in "${harnesses[@]}"; do
   [[ -x $bin ]] || { echo "fuzz.sh: no harness '$h' (tests/fuzz/${h}_fuzz.cc)" >&2; exit 2; }
   work=$build/work/$h findings=$build/findings/$h min=$build/corpus/$h log=$build/logs/$h.log
   mkdir -p "$work" "$findings" "$(dirname "$log")"
+  touch "$log.start"  # this run's findings are the files newer than this
   flags=(-max_len="$(max_len "$h")" -timeout=10 -rss_limit_mb=2560 -malloc_limit_mb=2048 -artifact_prefix="$findings/")
   dict=$(dictionary "$h" || true)
   [[ -n $dict ]] && flags+=(-dict="$dict")
@@ -59,5 +61,6 @@ for h in "${harnesses[@]}"; do
   status=$(grep -E '^#[0-9]+: cov: ' "$log" | tail -1)
   execs=$(sed -nE 's/^#([0-9]+): .*/\1/p' <<<"$status")
   cov=$(sed -nE 's/.* cov: ([0-9]+) .*/\1/p' <<<"$status")
-  printf "%-18s %8s %12s %8s %8s %9s\n" "$h" "$((seconds * jobs))" "${execs:-?}" "${cov:-?}" "$(ls "$min" | wc -l)" "$(ls "$findings" | wc -l)"
+  new=$(find "$findings" -type f -newer "$log.start" | wc -l)
+  printf "%-18s %8s %12s %8s %8s %9s\n" "$h" "$((seconds * jobs))" "${execs:-?}" "${cov:-?}" "$(ls "$min" | wc -l)" "$new"
 done
