@@ -16,8 +16,8 @@
 #include "pipeline/common/colmap_runner.h"
 #include "pipeline/common/photos.h"
 #include "pipeline/common/stage.h"
-#include "pipeline/sfm/video_frames.h"
 #include "pipeline/sfm/few_view_sfm.h"
+#include "pipeline/sfm/video_frames.h"
 
 namespace sparsenvs {
 namespace fs = std::filesystem;
@@ -107,9 +107,9 @@ class ColmapRun {
             const fs::path& staged_images, const StageTimer& timer)
       : ws_(ws),
         o_(o),
-        refine_focal_(refine_focal),
         inputs_(inputs),
         staged_images_(staged_images),
+        refine_focal_(refine_focal),
         timer_(timer),
         staged_(ws.ColmapDir()),
         sparse_(colmap_layout::Sparse(staged_.path())),
@@ -234,10 +234,7 @@ ModelStatistics SummarizeModel(const ColmapModel& model) {
 
 SfmSummary RunSfm(const SfmOptions& options) {
   SfmOptions o = options;
-  if (!o.input_video.empty()) {
-    CheckWorkspaceUsable(Workspace(o.workspace));
-    o.images = FramesFromVideo(o.workspace, o.input_video, o.video_frames).string();
-  }
+  if (!o.input_video.empty()) o.images = FramesFromVideo(o.workspace, o.input_video, o.video_frames).string();
   const StageStart start(o.workspace);
   const Workspace& ws = start.ws;
   const std::map<std::string, std::string> inputs = CheckPhotos(o, ws);

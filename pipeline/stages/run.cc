@@ -135,7 +135,8 @@ void RunPipeline(const RunOptions& options) {
     chain.push_back({StageName::kFinetune, [&] { return StageUpToDate(ws, StageName::kFinetune, FinetuneRecord::Of(o.finetune), nullptr); },
                      [&] { Finetune(o.finetune); }});
   else if (const auto f = ws.ReadStage(StageName::kFinetune); f && f->status == "done")
-    std::printf("run: the workspace holds weights fine-tuned for %d steps; render and eval use them\n", ReadRecord<FinetuneRecord>(f->params, ws.ManifestPath().string() + ": finetune").steps);
+    std::printf("run: the workspace holds weights fine-tuned for %d steps; render and eval use them\n",
+                ReadRecord<FinetuneRecord>(f->params, ws.ManifestPath().string() + ": finetune").steps);
   // The weights render uses are known once infer (and finetune) are.
   chain.push_back({StageName::kRender,
                    [&] { return StageUpToDate(ws, StageName::kRender, RenderRecord::Of(o.render, ActiveWeights(ws, StageName::kRender).digest), nullptr); },
