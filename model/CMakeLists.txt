@@ -1,4 +1,4 @@
-# sparsenvs_model: the network and the volume renderer. LibTorch only; no files, no io.
+# sparsenvs_model: the network, the volume renderer and the splat rasteriser. LibTorch only; no files, no io.
 add_library(sparsenvs_model
   attention.cc
   bilinear.cc
@@ -12,6 +12,8 @@ add_library(sparsenvs_model
   renderer.cc
   sampling.cc
   small_attention.cc
+  splat_project.cc
+  splat_raster.cc
   volume_rendering.cc
 )
 target_include_directories(sparsenvs_model PUBLIC ${CMAKE_SOURCE_DIR})

@@ -286,6 +286,13 @@ FusionIsa BestFusionIsa() {
   return best;
 }
 
+std::vector<FusionIsa> IsasThisCpuRuns() {
+  std::vector<FusionIsa> isas;
+  for (FusionIsa isa : {FusionIsa::kBaseline, FusionIsa::kAvx2, FusionIsa::kAvx512})
+    if (CpuRunsIsa(isa)) isas.push_back(isa);
+  return isas;
+}
+
 torch::Tensor FusedViewFusion(const FusionWeights& weights, const FusionInputs& in, FusionIsa isa) {
   CheckIsa(isa);
   if (weights.layers.empty()) throw std::invalid_argument("FusedViewFusion: no layers");

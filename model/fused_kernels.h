@@ -22,6 +22,8 @@ inline constexpr int64_t kFusedMaxViews = 15;
 enum class FusionIsa { kBaseline, kAvx2, kAvx512 };
 bool CpuRunsIsa(FusionIsa isa);
 FusionIsa BestFusionIsa();
+// Every instruction set this CPU runs, baseline first (tests and benchmarks run each).
+std::vector<FusionIsa> IsasThisCpuRuns();
 
 // One pre-norm Transformer layer (TransformerLayer in model/attention.h); products as torch's
 // Linear stores them, [out, in].

@@ -91,6 +91,7 @@ sparsenvs_tests(model_tests LIBS sparsenvs_model sparsenvs_sfm TESTS
   model/stability_test.cc stability
   model/precision_test.cc unit,fast
   model/fused_kernels_test.cc unit,fast
+  model/splats_test.cc unit,fast
   # Links Ceres (through the sfm library) as the binary does, to check which BLAS LibTorch binds.
   model/blas_test.cc unit,fast)
 

@@ -14,13 +14,6 @@ namespace sparsenvs {
 namespace {
 using fixtures::Build;
 
-std::vector<FusionIsa> IsasThisCpuRuns() {
-  std::vector<FusionIsa> isas;
-  for (FusionIsa isa : {FusionIsa::kBaseline, FusionIsa::kAvx2, FusionIsa::kAvx512})
-    if (CpuRunsIsa(isa)) isas.push_back(isa);
-  return isas;
-}
-
 TEST(FusedKernelsTest, GeluMatchesTheErfFormInDouble) {
   std::vector<float> x;
   for (int i = 0; i <= 4000; ++i) x.push_back(-12.0f + 24.0f * static_cast<float>(i) / 4000);
