@@ -36,6 +36,14 @@ inline std::filesystem::path Settings(const std::filesystem::path& finetune) { r
 inline std::filesystem::path Curve(const std::filesystem::path& finetune) { return finetune / "training_curve.png"; }
 }  // namespace finetune_layout
 
+namespace splats_layout {
+inline std::filesystem::path Latest(const std::filesystem::path& splats) { return splats / "latest.ckpt"; }
+inline std::filesystem::path Seed(const std::filesystem::path& splats) { return splats / "seed.ckpt"; }  // the views fitted to
+inline std::filesystem::path Settings(const std::filesystem::path& splats) { return splats / "settings.json"; }
+inline std::filesystem::path Log(const std::filesystem::path& splats) { return splats / "train_log.csv"; }
+inline std::filesystem::path Curve(const std::filesystem::path& splats) { return splats / "training_curve.png"; }
+}  // namespace splats_layout
+
 namespace renders_layout {
 inline std::filesystem::path Views(const std::filesystem::path& renders) { return renders / "views"; }
 inline std::filesystem::path Still(const std::filesystem::path& renders, const std::string& stem) { return Views(renders) / (stem + ".png"); }
@@ -84,6 +92,8 @@ class Workspace {
   std::filesystem::path FeaturesPath() const { return ModelDir() / "features.ckpt"; }
   std::filesystem::path FinetuneDir() const { return ModelDir() / "finetune"; }
   std::filesystem::path FinetunedWeightsPath() const { return finetune_layout::Latest(FinetuneDir()); }
+  std::filesystem::path SplatsDir() const { return ModelDir() / "splats"; }
+  std::filesystem::path SplatsPath() const { return splats_layout::Latest(SplatsDir()); }
   std::filesystem::path RendersDir() const { return root_ / "renders"; }
   std::filesystem::path StillsPath() const { return renders_layout::Stills(RendersDir()); }
   std::filesystem::path MetricsDir() const { return root_ / "metrics"; }

@@ -70,12 +70,16 @@ int FinetuneCommand(const std::vector<std::string>& args) {
   return RunCommand<FinetuneOptions>(
       "finetune",
       "Fine-tune the infer stage's weights on the workspace's source views (each in turn the target of the others) into "
-      "ws/model/finetune/; killed and rerun, it continues from its last checkpoint; rerun with more --steps to go on.",
+      "ws/model/finetune/, or (--method splats) fit 3D Gaussians seeded by the network into ws/model/splats/; killed and rerun, "
+      "it continues from its last checkpoint; rerun with more --steps to go on.",
       args,
       [](po::options_description& d, FinetuneOptions* o) {
         AddWorkspace(d, &o->workspace, "workspace after infer");
         AddStepThreads(d, &o->step_threads);
         Flags(d)
+            .Value("method", &o->method,
+                "network (the weights), or splats (3D Gaussians seeded from the network's depth, fitted to the photos and to the "
+                "network's renders between them; of the options below only --steps, --hold-out, --keep, --checkpoint-every and --seed apply)")
             .Value("steps", &o->steps, "total steps (e.g. 1000, 10000, 30000)")
             .Value("batch-rays", &o->batch_rays, "rays per step")
             .Value("lr", &o->lr, "learning rate (decays to a tenth at the last step)")
@@ -156,6 +160,7 @@ int RunPipelineCommand(const std::vector<std::string>& args) {
             .Value("video-frames", &o->sfm.video_frames, "how many frames of --input-video")
             .Optional("holdout", &o->holdout, "folder of further photos to register and evaluate against")
             .Value("finetune", &o->finetune_steps, "fine-tuning steps (0: none; the fine-tune's other settings are its defaults)")
+            .Value("finetune-method", &o->finetune.method, "what --finetune fits: network or splats (finetune --method)")
             .Optional("from", &o->from, "rerun from this stage on")
             .Optional("only", &o->only, "run only this stage")
             .Switch("force", &o->force, "rerun every stage (and replace another run's photos)")

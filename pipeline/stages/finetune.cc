@@ -24,13 +24,14 @@ void FinetuneOptions::Check() const {
   if (checkpoint_every < 10 || checkpoint_every % 10) throw Error("--checkpoint-every must be a positive multiple of 10");
   if (step_threads < 0) throw Error("--step-threads must not be negative (0: LibTorch's thread count)");
   if (!(hold_out >= 0 && hold_out <= 0.5)) throw Error("--hold-out must be in [0, 0.5] (a fraction of the width and height; 0: none)");
+  if (method != "network" && method != "splats") throw Error(Msg() << "--method must be network or splats, not '" << method << "'");
   if (keep != "auto" && keep != "finetuned" && keep != "base") throw Error(Msg() << "--keep must be auto, finetuned or base, not '" << keep << "'");
 }
 
 namespace {
 
-// The workspace's source views at infer's resolution (held-out photos are never trained on), each
-// with its held-out patch; at least two.
+}  // namespace
+
 TrainingScene SourceScene(const Workspace& ws, const InferRecord& infer, double hold_out) {
   TrainingScene all = WorkspaceScene(ws, infer.resolution);
   TrainingScene scene;
@@ -44,6 +45,8 @@ TrainingScene SourceScene(const Workspace& ws, const InferRecord& infer, double 
                       << " usable source view; finetune needs at least 2 (each view is the target of the others)");
   return scene;
 }
+
+namespace {
 
 // The modules that learn (TrainOptions::learn; empty: all). Each view is the target of the others:
 // with three views or fewer a step fuses fewer sources than render's three, and adapting view
@@ -141,6 +144,7 @@ std::pair<std::string, std::string> HeldOutCheck(const FinetuneOptions& o, const
 }  // namespace
 
 void Finetune(const FinetuneOptions& o) {
+  if (o.method == "splats") return FinetuneSplats(o);
   const StageStart start(o.workspace);
   const Workspace& ws = start.ws;
   const InferRecord infer = RequireInfer(ws, "finetune");

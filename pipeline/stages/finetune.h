@@ -12,6 +12,9 @@ constexpr char kColourHead[] = "color_in,color_mlp";  // the modules of the colo
 
 struct FinetuneOptions {
   std::string workspace;
+  // "network": the infer stage's weights trained on the source views; "splats": a set of 3D
+  // Gaussians seeded by the network and fitted to the source views (pipeline/stages/splat_finetune.cc).
+  std::string method = "network";
   int steps = 1000;  // total steps; rerun with more to continue
   int batch_rays = 512;
   double lr = 1e-4;
@@ -38,9 +41,11 @@ struct FinetuneOptions {
   void Check() const;
 };
 // Fine-tunes the infer stage's weights on the workspace's source views (each in turn the target,
-// the others its sources) into ws/model/finetune/latest.ckpt; a killed run continues on rerun. The
-// record says which weights later stages use ("kept": "finetuned" or "base", by the held-out check).
+// the others its sources) into ws/model/finetune/latest.ckpt, or with method "splats" fits 3D
+// Gaussians into ws/model/splats/ (FinetuneSplats); a killed run continues on rerun. The record says
+// what later stages use ("kept": "finetuned", "splats" or "base", by the held-out check).
 void Finetune(const FinetuneOptions& options);
+void FinetuneSplats(const FinetuneOptions& options);
 
 // The options that decide what a fine-tune computes, as its record names them. The record adds what
 // the run resolved: the modules that learnt, the depth rays the points allowed, the base weights,
@@ -55,17 +60,18 @@ struct FinetuneUnseen {
   }
 };
 struct FinetuneRecord {
+  std::string method = "network";  // absent: the network (records from before splats)
   int steps = 0, batch_rays = 0, seed = 0;
   double lr = 0, hold_out = 0;
   FinetuneUnseen unseen;
   bool freeze_features = false, adam_from_base = false;  // absent: the feature net learns, Adam starts afresh
   static FinetuneRecord Of(const FinetuneOptions& o) {
-    return {o.steps, o.batch_rays, o.seed, o.lr, o.hold_out, {o.unseen_rays, o.anchor_weight, o.smooth_weight}, o.freeze_features,
+    return {o.method, o.steps, o.batch_rays, o.seed, o.lr, o.hold_out, {o.unseen_rays, o.anchor_weight, o.smooth_weight}, o.freeze_features,
             o.adam_from_base};
   }
   template <typename F>
   static void Fields(F&& f) {
-    f("steps", &FinetuneRecord::steps, Recorded::kAlways), f("lr", &FinetuneRecord::lr, Recorded::kAlways),
+    f("method", &FinetuneRecord::method, Recorded::kWhenSet), f("steps", &FinetuneRecord::steps, Recorded::kAlways), f("lr", &FinetuneRecord::lr, Recorded::kAlways),
         f("batch_rays", &FinetuneRecord::batch_rays, Recorded::kAlways), f("seed", &FinetuneRecord::seed, Recorded::kAlways),
         f("hold_out", &FinetuneRecord::hold_out, Recorded::kAlways), f("unseen", &FinetuneRecord::unseen, Recorded::kAlways),
         f("freeze_features", &FinetuneRecord::freeze_features, Recorded::kWhenSet),

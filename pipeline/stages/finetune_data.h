@@ -9,6 +9,7 @@
 #include "io/workspace.h"
 #include "model/network.h"
 #include "pipeline/render/training_data.h"
+#include "pipeline/stages/infer.h"
 
 namespace sparsenvs {
 
@@ -18,6 +19,11 @@ namespace sparsenvs {
 cv::Rect HeldOutPatch(int k, int n, int width, int height, double side);
 // Every view's supervision.trainable: its pixels outside its HeldOutPatch.
 void HoldOutPatches(TrainingScene* scene, double side);
+
+// The workspace's source views at infer's resolution (held-out photos are never trained on), each
+// with its held-out patch (hold_out > 0); at least two, else an error naming the cameras file.
+// (finetune.cc)
+TrainingScene SourceScene(const Workspace& ws, const InferRecord& infer, double hold_out);
 
 struct SfmPoints {
   int points = 0;            // points seen by two or more of the scene's views

@@ -16,7 +16,9 @@
 #include "io/transforms_json.h"
 #include "pipeline/common/colmap_runner.h"
 #include "pipeline/common/stage.h"
+#include "io/digest.h"
 #include "pipeline/stages/camera_path.h"
+#include "pipeline/stages/splat_views.h"
 #include "pipeline/stages/stage_inputs.h"
 #include "pipeline/render/checkpoint.h"
 #include "pipeline/render/render_image.h"
@@ -95,7 +97,23 @@ struct RenderSetup {
   // --depth-units photos: x_photos = photos_from_scene * x_scene, depths divided by `scale`.
   Eigen::Matrix4d photos_from_scene = Eigen::Matrix4d::Identity();
   double scale = 1;
+  // Splats that a finetune --method splats kept: every view and frame is rasterised from them.
+  std::optional<Splats> splats;
+  std::string splats_path, splats_digest;
+  std::array<float, 3> background{0, 0, 0};
 };
+
+// A view of `scene` rasterised from the splats, as RenderView gives the network's.
+ViewResult SplatResult(const RenderSetup& r, const TrainingScene& scene, int t) {
+  const TrainingView& view = scene.views[t];
+  const auto [near, far] = RayRange(view);
+  const SplatView s = RenderSplatView(*r.splats, view.camera, view.cam_from_world, 0.5 * near, r.background);
+  ViewResult v;
+  v.name = view.name;
+  v.rgb = s.rgb, v.depth = s.depth, v.opacity = s.opacity;
+  v.near = near, v.far = far, v.seconds = s.seconds;
+  return v;
+}
 
 // For --depth-units photos: the similarity from the photos' frame (the sfm model's, or an imported
 // scene's own) to the workspace's, as normalize or import recorded it; read before anything is written.
@@ -186,7 +204,16 @@ RenderSetup Setup(const Workspace& ws, const RenderStageOptions& o) {
   r.feature_scale = infer.feature_scale;
   r.feature_source = infer.feature_source;
   ReadPhotosFrame(ws, o, &r);
-  EncodeSources(ws, o, &r);
+  if (const std::optional<std::string> splats = ActiveSplats(ws)) {
+    r.splats_path = *splats;
+    r.splats_digest = DigestFile(*splats);
+    r.splats = GetSplatState(LoadCheckpoint(*splats), *splats).splats;
+    r.background = r.scene.background.value_or(std::array<float, 3>{0, 0, 0});
+    if (o.mirror_average) std::printf("render: notice: --mirror-average does not apply to splats; rendering each view once\n");
+    std::printf("render: from %zu splats (%s)\n", r.splats->size(), ws.Relative(*splats).c_str());
+  } else {
+    EncodeSources(ws, o, &r);
+  }
   ViewConfig& config = r.config;
   config.render.coarse_samples = o.coarse_samples > 0 ? o.coarse_samples : r.checkpoint.config.coarse_samples;
   config.render.fine_samples = o.fine_samples >= 0 ? o.fine_samples : r.checkpoint.config.fine_samples;
@@ -215,18 +242,22 @@ json RenderStills(const RenderStageOptions& o, RenderSetup& r, const fs::path& s
       if (i != t) candidates.push_back(i);
     const std::vector<int> sources = NearestViews(r.scene, t, candidates, 3);
     r.config.progress = Progress("render: " + r.scene.views[t].name);
-    const ViewResult v = RenderTarget(r.network, r.scene, t, sources, r.config, &r.cache);
+    const ViewResult v = r.splats ? SplatResult(r, r.scene, t) : RenderTarget(r.network, r.scene, t, sources, r.config, &r.cache);
     SaveImageRgb(renders_layout::Still(staged, Stem(v.name)), v.rgb);
     SaveImageRgb(renders_layout::Depth(staged, Stem(v.name)), ColouriseDepth(v.depth, v.near, v.far));
     const json depth = WriteDepthData(o, r, r.scene.views[t], v, renders_layout::Views(staged) / Stem(v.name));
     json names = json::array();
     for (int i : sources) names.push_back(r.scene.views[i].name);
     const double rays = std::round(r.scene.width() * o.render_scale) * std::round(r.scene.height() * o.render_scale);
+    if (r.splats) names = json::array();  // every source is in the splats
     stills.push_back({{"view", v.name}, {"target", holdout ? "holdout" : "leave-one-out"}, {"sources", names}, {"seconds", v.seconds},
                       {"rays_per_second", rays / v.seconds}, {"samples_per_ray", v.samples_per_ray}, {"near", v.near}, {"far", v.far}});
     stills.back().update(depth);
-    std::printf("render: %s from %zu sources, %.1f s (%.0f rays/s, %.1f samples/ray)\n", v.name.c_str(), sources.size(), v.seconds,
-                rays / v.seconds, v.samples_per_ray);
+    if (r.splats)
+      std::printf("render: %s from the splats, %.3f s\n", v.name.c_str(), v.seconds);
+    else
+      std::printf("render: %s from %zu sources, %.1f s (%.0f rays/s, %.1f samples/ray)\n", v.name.c_str(), sources.size(), v.seconds,
+                  rays / v.seconds, v.samples_per_ray);
     std::fflush(stdout);
   }
   return stills;
@@ -284,21 +315,29 @@ std::string RenderCameraPath(const RenderStageOptions& o, RenderSetup& r, const 
                          {"note", "sparsenvs render: camera_to_world in the workspace's frame (the frame of export --format transforms)"}}
                             .dump(1) + "\n");
   }
-  const SourceViews sources = r.cache.Sources(r.network, r.scene, r.train, r.feature_scale);
-  const std::optional<SourceViews> mirrored =
-      o.mirror_average ? std::optional<SourceViews>(r.cache.Sources(r.network, r.mirror, r.train, r.feature_scale, true)) : std::nullopt;
+  const std::optional<SourceViews> sources =
+      r.splats ? std::nullopt : std::optional<SourceViews>(r.cache.Sources(r.network, r.scene, r.train, r.feature_scale));
+  const std::optional<SourceViews> mirrored = o.mirror_average && !r.splats
+                                                  ? std::optional<SourceViews>(r.cache.Sources(r.network, r.mirror, r.train, r.feature_scale, true))
+                                                  : std::nullopt;
   double near = 1e300, far = 0;
   for (int i : r.train) near = std::min(near, RayRange(r.scene.views[i]).first), far = std::max(far, RayRange(r.scene.views[i]).second);
   const RenderOptions& render = r.config.render;
   const auto progress = Progress("render: camera path");
   std::vector<cv::Mat> frames;
   for (size_t f = 0; f < path.size(); ++f) {
-    RenderedImage image = RenderImage(r.network, sources, ToTensors(camera, path[f]), rw, rh, near, far, render, o.chunk_rays, {}, r.config.guide);
+    RenderedImage image;
+    if (r.splats) {
+      // Splats are cheap: the frames are rasterised at their full size.
+      image.rgb = RenderSplatView(*r.splats, first.camera.Scaled(width, height), path[f], 0.5 * near, r.background).rgb;
+    } else {
+      image = RenderImage(r.network, *sources, ToTensors(camera, path[f]), rw, rh, near, far, render, o.chunk_rays, {}, r.config.guide);
+    }
     if (mirrored)
       AverageWithMirrored(&image, RenderImage(r.network, *mirrored, ToTensors(MirroredCamera(camera), MirroredPose(path[f])), rw, rh, near,
                                               far, render, o.chunk_rays, {}, r.config.guide));
     cv::Mat frame = image.rgb;
-    if (rw != width || rh != height) cv::resize(image.rgb, frame, cv::Size(width, height), 0, 0, cv::INTER_LINEAR);
+    if (frame.cols != width || frame.rows != height) cv::resize(image.rgb, frame, cv::Size(width, height), 0, 0, cv::INTER_LINEAR);
     char name[32];
     std::snprintf(name, sizeof(name), "%03zu.png", f);
     SaveImageRgb(renders_layout::Frame(staged, name), frame);
@@ -346,7 +385,7 @@ void RenderCameras(const Workspace& ws, const RenderStageOptions& o, const std::
       const int t = static_cast<int>(r.scene.views.size() + k);
       const std::vector<int> sources = NearestViews(scene, t, r.train, 3);
       r.config.progress = Progress("render: " + o.cameras + " " + frames[k].name);
-      const ViewResult v = RenderView(r.network, scene, t, sources, r.config, &r.cache);
+      const ViewResult v = r.splats ? SplatResult(r, scene, t) : RenderView(r.network, scene, t, sources, r.config, &r.cache);
       SaveImageRgb(staged / (v.name + ".png"), v.rgb);
       SaveImageRgb(staged / (v.name + "_depth.png"), ColouriseDepth(v.depth, v.near, v.far));
       depth_files[v.name] = WriteDepthData(o, r, scene.views[t], v, staged / v.name);
@@ -403,6 +442,7 @@ void RenderStage(const RenderStageOptions& o) {
     const std::string video = o.path_frames > 0 ? RenderCameraPath(o, r, staged.path()) : "";
     WriteFileAtomic(renders_layout::Stills(staged.path()), json{{"views", stills},
                                                         {"weights", r.weights.path},
+                                                        {"splats", r.splats_path},
                                                         {"finetuned", r.weights.finetuned},
                                                         {"finetune_steps", r.weights.finetune_steps},
                                                         {"resolution", {r.scene.width(), r.scene.height()}},
@@ -423,7 +463,10 @@ void RenderStage(const RenderStageOptions& o) {
     CarryCameraRenders(ws.RendersDir(), staged.path());
   }
   staged.Commit();
-  ws.WriteStage(StageName::kRender, DoneRecord(ws, RecordParams(RenderRecord::Of(o, r.weights.digest)), {{r.weights.path, r.weights.digest}}, outputs, start.timer));
+  std::map<std::string, std::string> inputs{{r.weights.path, r.weights.digest}};
+  if (r.splats) inputs[r.splats_path] = r.splats_digest;
+  const std::string digest = r.splats ? r.splats_digest : r.weights.digest;  // what the views were rendered from
+  ws.WriteStage(StageName::kRender, DoneRecord(ws, RecordParams(RenderRecord::Of(o, digest)), inputs, outputs, start.timer));
   std::printf("render: wrote %s\n", ws.RendersDir().string().c_str());
 }
 

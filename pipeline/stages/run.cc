@@ -134,12 +134,14 @@ void RunPipeline(const RunOptions& options) {
   if (o.finetune_steps > 0)
     chain.push_back({StageName::kFinetune, [&] { return StageUpToDate(ws, StageName::kFinetune, FinetuneRecord::Of(o.finetune), nullptr); },
                      [&] { Finetune(o.finetune); }});
-  else if (const auto f = ws.ReadStage(StageName::kFinetune); f && f->status == "done")
-    std::printf("run: the workspace holds weights fine-tuned for %d steps; render and eval use them\n",
-                ReadRecord<FinetuneRecord>(f->params, ws.ManifestPath().string() + ": finetune").steps);
-  // The weights render uses are known once infer (and finetune) are.
+  else if (const auto f = ws.ReadStage(StageName::kFinetune); f && f->status == "done") {
+    const FinetuneRecord done = ReadRecord<FinetuneRecord>(f->params, ws.ManifestPath().string() + ": finetune");
+    std::printf("run: the workspace holds %s fitted for %d steps%s\n", done.method == "splats" ? "splats" : "weights", done.steps,
+                f->params.value("kept", "") == "base" ? " (not kept by their check: render uses the network)" : "; render and eval use them");
+  }
+  // What render draws from is known once infer (and finetune) are.
   chain.push_back({StageName::kRender,
-                   [&] { return StageUpToDate(ws, StageName::kRender, RenderRecord::Of(o.render, ActiveWeights(ws, StageName::kRender).digest), nullptr); },
+                   [&] { return StageUpToDate(ws, StageName::kRender, RenderRecord::Of(o.render, RenderSourceDigest(ws)), nullptr); },
                    [&] { RenderStage(o.render); }});
   chain.push_back({StageName::kEval, [&] { return StageUpToDate(ws, StageName::kEval, EvalRecord{o.eval.lpips}, nullptr); },
                    [&] { EvalStage(o.eval); }});

@@ -56,8 +56,10 @@ Weights ActiveWeights(const Workspace& ws, const std::string& needed_by) {
   Weights w;
   const std::optional<StageRecord> finetune = ws.ReadStage(StageName::kFinetune);
   const fs::path tuned = ws.FinetunedWeightsPath();
-  // A fine-tune whose held-out check kept the base weights hands on the base weights.
-  const bool kept_base = finetune && finetune->params.contains("kept") && finetune->params["kept"] == "base";
+  // A fine-tune whose held-out check kept the base weights hands on the base weights; so does a
+  // fit of splats (whatever its check said: its network is infer's).
+  const bool kept_base = finetune && ((finetune->params.contains("kept") && finetune->params["kept"] == "base") ||
+                                      finetune->params.value("method", "network") == "splats");
   if (finetune && finetune->status == "done" && fs::exists(tuned) && !kept_base) {
     w.path = tuned.string();
     w.finetuned = true;
@@ -68,6 +70,21 @@ Weights ActiveWeights(const Workspace& ws, const std::string& needed_by) {
   if (!fs::exists(w.path)) throw Error(Msg() << w.path << ": weights not found (recorded by the infer stage); rerun `sparsenvs infer`");
   w.digest = DigestFile(w.path);
   return w;
+}
+
+std::optional<std::string> ActiveSplats(const Workspace& ws) {
+  const std::optional<StageRecord> finetune = ws.ReadStage(StageName::kFinetune);
+  if (!finetune || finetune->status != "done" || finetune->params.value("method", "network") != "splats" ||
+      finetune->params.value("kept", "") != "splats")
+    return std::nullopt;
+  if (!fs::exists(ws.SplatsPath()))
+    throw Error(Msg() << ws.SplatsPath().string() << ": the splats the finetune stage kept are gone; rerun `sparsenvs finetune --method splats`");
+  return ws.SplatsPath().string();
+}
+
+std::string RenderSourceDigest(const Workspace& ws) {
+  const std::optional<std::string> splats = ActiveSplats(ws);
+  return splats ? DigestFile(*splats) : ActiveWeights(ws, StageName::kRender).digest;
 }
 
 std::map<int, torch::Tensor> EncodeWorkspaceSources(Network& network, const Workspace& ws, const TrainingScene& scene,

@@ -4,6 +4,7 @@
 #include <Eigen/Core>
 #include <functional>
 #include <map>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -35,6 +36,12 @@ std::string InferWeights(const InferRecord& infer);
 
 // The weights later stages use: the fine-tuned ones once finetune is done, else infer's.
 Weights ActiveWeights(const Workspace& ws, const std::string& needed_by);
+
+// The splats later stages render with (ws/model/splats/latest.ckpt) when a finetune --method splats
+// kept them; nullopt otherwise. Kept splats whose file is gone are an error naming it.
+std::optional<std::string> ActiveSplats(const Workspace& ws);
+// The digest of what render draws the views from: the kept splats' file, else the active weights'.
+std::string RenderSourceDigest(const Workspace& ws);
 
 // The source views' feature maps at `feature_scale` times the working resolution, as infer computes
 // them and render recomputes them when infer's are stale. Enlarged (feature_scale > 1) with

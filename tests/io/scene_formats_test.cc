@@ -259,7 +259,7 @@ TEST(TransformsTest, ReadsInstantNgpIntrinsicsAndScalesShrunkImages) {
   const std::string notice = ::testing::internal::GetCapturedStderr();
   EXPECT_EQ(skipped.views.size(), 9u);
   EXPECT_NE(notice.find("skipped 1 of 10 frames whose image is missing (the first: images/nope.jpg)"), std::string::npos) << notice;
-  EXPECT_TRUE(std::any_of(skipped.views.begin(), skipped.views.end(), [](const SceneView& v) { return v.name == "1004.jpg"; }));
+  EXPECT_TRUE(std::any_of(skipped.views.begin(), skipped.views.end(), [](const SceneView& view) { return view.name == "1004.jpg"; }));
   ExpectError([&] { LoadTransformsScene(dir / "transforms.json", ImageCheck::kDecode, MissingImages::kRefuse); }, "frames[3]");
   j["frames"][3]["file_path"] = "images/1003.jpg";
   // Lenses the workspace does not model are refused, not read as a pinhole.
