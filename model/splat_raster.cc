@@ -117,7 +117,7 @@ SPARSENVS_INLINE void ForwardTile(const Tiles& t, const ForwardOut& o, int64_t t
 struct BackwardIo {
   const float* grad_rgb;    // [3,H,W] or null
   const float* grad_depth;  // [H,W] or null
-  float* out;               // [N, kFootprintGrads] of this worker
+  float* out;               // [tile list entries, kFootprintGrads]: each entry's share, summed per Gaussian afterwards
 };
 
 SPARSENVS_INLINE V16 LoadRow(const float* plane, int64_t i, int cols) {
@@ -185,9 +185,9 @@ SPARSENVS_INLINE void BackwardTile(const Tiles& t, const BackwardIo& io, int64_t
       su += g_power * (a * dx + b * dy), sv += g_power * (b * dx + c * dy);
     }
     if (!touched) continue;
-    float* o = io.out + static_cast<int64_t>(kFootprintGrads) * k;
-    o[kGradU] += Sum(su), o[kGradV] += Sum(sv), o[kGradA] += Sum(sa), o[kGradB] += Sum(sb), o[kGradC] += Sum(sc);
-    o[kGradOpacity] += Sum(sop), o[kGradR] += Sum(sr), o[kGradG] += Sum(sg), o[kGradBlue] += Sum(sbl), o[kGradDepth] += Sum(sz);
+    float* o = io.out + static_cast<int64_t>(kFootprintGrads) * (begin + n);
+    o[kGradU] = Sum(su), o[kGradV] = Sum(sv), o[kGradA] = Sum(sa), o[kGradB] = Sum(sb), o[kGradC] = Sum(sc);
+    o[kGradOpacity] = Sum(sop), o[kGradR] = Sum(sr), o[kGradG] = Sum(sg), o[kGradBlue] = Sum(sbl), o[kGradDepth] = Sum(sz);
   }
 }
 
@@ -200,7 +200,7 @@ SPARSENVS_AVX2 void BackwardAvx2(const Tiles& t, const BackwardIo& io, int64_t t
 void BackwardBaseline(const Tiles& t, const BackwardIo& io, int64_t tile) { BackwardTile(t, io, tile); }
 
 // Runs work(worker, tile) over every tile, the workers taking the next tile as they finish one
-// (tiles differ in cost by orders of magnitude).
+// (tiles differ in cost by orders of magnitude); work must not depend on which worker runs it.
 template <typename Work>
 void OverTiles(int64_t tiles, int workers, Work&& work) {
   std::atomic<int64_t> next{0};
@@ -269,18 +269,21 @@ void RasterizeBackward(const Splats& splats, const RasterState& s, const std::ve
   if (!grad_depth.empty() && static_cast<int64_t>(grad_depth.size()) != pixels)
     throw std::invalid_argument("RasterizeBackward: grad_depth is not [H,W]");
   if (grads->size() != n) grads->Resize(n);
-  const int workers = at::get_num_threads();
-  std::vector<std::vector<float>> per_worker(workers, std::vector<float>(kFootprintGrads * n, 0.0f));
+  // Each tile writes its share of each Gaussian's gradients to its own list entries; the shares are
+  // then summed in tile order, so that the result does not depend on the threads or their timing (a
+  // resumed fit repeats the unbroken one exactly).
+  std::vector<float> shares(kFootprintGrads * s.tile_splats.size(), 0.0f);
   const Tiles t{&s.projected, &s, s.camera.width, s.camera.height};
   auto run = isa == FusionIsa::kAvx512 ? BackwardAvx512 : isa == FusionIsa::kAvx2 ? BackwardAvx2 : BackwardBaseline;
-  OverTiles(static_cast<int64_t>(s.tiles_x) * s.tiles_y, workers, [&](int worker, int64_t tile) {
-    const BackwardIo io{grad_rgb.empty() ? nullptr : grad_rgb.data(), grad_depth.empty() ? nullptr : grad_depth.data(), per_worker[worker].data()};
-    run(t, io, tile);
-  });
+  const BackwardIo io{grad_rgb.empty() ? nullptr : grad_rgb.data(), grad_depth.empty() ? nullptr : grad_depth.data(), shares.data()};
+  OverTiles(static_cast<int64_t>(s.tiles_x) * s.tiles_y, at::get_num_threads(), [&](int, int64_t tile) { run(t, io, tile); });
   FootprintGrads total;
-  total.values = std::move(per_worker[0]);
-  for (int w = 1; w < workers; ++w)
-    for (size_t i = 0; i < total.values.size(); ++i) total.values[i] += per_worker[w][i];
+  total.values.assign(kFootprintGrads * n, 0.0f);
+  for (size_t e = 0; e < s.tile_splats.size(); ++e) {
+    float* to = &total.values[static_cast<size_t>(kFootprintGrads) * s.tile_splats[e]];
+    const float* from = &shares[kFootprintGrads * e];
+    for (int k = 0; k < kFootprintGrads; ++k) to[k] += from[k];
+  }
   if (grad_mean2d) {
     if (grad_mean2d->size() != n) grad_mean2d->assign(n, 0.0f);
     for (size_t i = 0; i < n; ++i) (*grad_mean2d)[i] += std::hypot(total.values[kFootprintGrads * i + kGradU], total.values[kFootprintGrads * i + kGradV]);

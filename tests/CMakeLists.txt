@@ -137,6 +137,7 @@ sparsenvs_tests(eval_tests LIBS sparsenvs_eval TESTS
 
 sparsenvs_tests(stages_tests LIBS sparsenvs_stages TESTS
   pipeline/stages/camera_path_test.cc unit,fast
+  pipeline/stages/splat_fit_test.cc unit,fast
   pipeline/stages/infer_test.cc unit,fast
   pipeline/stages/render_stage_test.cc unit,fast
   pipeline/stages/render_cameras_test.cc unit,fast

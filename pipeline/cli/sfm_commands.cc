@@ -18,6 +18,7 @@
 #include "pipeline/sfm/prepare.h"
 #include "pipeline/sfm/register.h"
 #include "pipeline/sfm/sfm.h"
+#include "pipeline/stages/splat_ply.h"
 
 namespace sparsenvs::cli {
 
@@ -83,17 +84,18 @@ int ImportTransformsCommand(const std::vector<std::string>& args) {
 constexpr char kExportSummary[] =
     "Export the workspace's cameras for other tools: colmap-txt / colmap-bin (images/ and sparse/0/ with the sfm model's points "
     "and keypoints, in the workspace's frame: COLMAP's own steps, Gaussian-splatting trainers), llff (poses_bounds.npy + images/, "
-    "or images_<k>/ for an imported scene's k-times smaller images), transforms (instant-ngp, nerfstudio).";
+    "or images_<k>/ for an imported scene's k-times smaller images), transforms (instant-ngp, nerfstudio); and 3dgs-ply, the splats of "
+    "`finetune --method splats` as a 3D Gaussian splatting PLY (point_cloud.ply) for splat viewers.";
 int ExportCommand(const std::vector<std::string>& args) {
   return RunCommand<ExportOptions>(
       "export", kExportSummary, args,
       [](po::options_description& d, ExportOptions* o) {
         AddWorkspace(d, &o->workspace, "workspace folder");
         Flags(d)
-            .Required("format", &o->format, "colmap-txt | colmap-bin | llff | transforms")
+            .Required("format", &o->format, "colmap-txt | colmap-bin | llff | transforms | 3dgs-ply")
             .Optional("out", &o->out, "output folder (default: <workspace>/export/<format>)");
       },
-      [](const ExportOptions& o) { std::cout << "wrote " << Export(o) << "\n"; });
+      [](const ExportOptions& o) { std::cout << "wrote " << (o.format == "3dgs-ply" ? ExportSplats(o.workspace, o.out) : Export(o)) << "\n"; });
 }
 
 constexpr char kDownscaleSummary[] =

@@ -81,6 +81,10 @@ int FinetuneCommand(const std::vector<std::string>& args) {
                 "network (the weights), or splats (3D Gaussians seeded from the network's depth, fitted to the photos and to the "
                 "network's renders between them; of the options below only --steps, --hold-out, --keep, --checkpoint-every and --seed apply)")
             .Value("steps", &o->steps, "total steps (e.g. 1000, 10000, 30000)")
+            .Value("splat-pseudo-views", &o->splat_pseudo_views, "splats: views of the camera path through the sources the network renders for the fit")
+            .Value("splat-pseudo-share", &o->splat_pseudo_share, "splats: share of the steps on those views")
+            .Value("splat-pseudo-weight", &o->splat_pseudo_weight, "splats: weight of their loss")
+            .Value("splat-depth-weight", &o->splat_depth_weight, "splats: weight of holding the depth to the network's on those views")
             .Value("batch-rays", &o->batch_rays, "rays per step")
             .Value("lr", &o->lr, "learning rate (decays to a tenth at the last step)")
             .Switch("freeze-features", &o->freeze_features,

@@ -87,8 +87,8 @@ void CopyImages(const Workspace& ws, const Scene& scene, const fs::path& dir) {
 
 void ExportOptions::Check() const {
   if (workspace.empty()) throw Error("missing --workspace");
-  if (format != "colmap-txt" && format != "colmap-bin" && format != "llff" && format != "transforms")
-    throw Error(Msg() << "--format must be colmap-txt, colmap-bin, llff or transforms, got '" << format << "'");
+  if (format != "colmap-txt" && format != "colmap-bin" && format != "llff" && format != "transforms" && format != "3dgs-ply")
+    throw Error(Msg() << "--format must be colmap-txt, colmap-bin, llff, transforms or 3dgs-ply, got '" << format << "'");
 }
 
 std::string Export(const ExportOptions& options) {

@@ -7,7 +7,7 @@ namespace sparsenvs {
 
 struct ExportOptions {
   std::string workspace;
-  std::string format;  // colmap-txt | colmap-bin | llff | transforms
+  std::string format;  // colmap-txt | colmap-bin | llff | transforms (3dgs-ply: ExportSplats, pipeline/stages/splat_ply.h)
   std::string out;     // default: <workspace>/export/<format>
   void Check() const;  // throws sparsenvs::Error
 };

@@ -25,6 +25,8 @@ void FinetuneOptions::Check() const {
   if (step_threads < 0) throw Error("--step-threads must not be negative (0: LibTorch's thread count)");
   if (!(hold_out >= 0 && hold_out <= 0.5)) throw Error("--hold-out must be in [0, 0.5] (a fraction of the width and height; 0: none)");
   if (method != "network" && method != "splats") throw Error(Msg() << "--method must be network or splats, not '" << method << "'");
+  if (splat_pseudo_views < 0 || !(splat_pseudo_share >= 0 && splat_pseudo_share < 1) || !(splat_pseudo_weight >= 0) || !(splat_depth_weight >= 0))
+    throw Error("--splat-pseudo-views, --splat-pseudo-weight and --splat-depth-weight must be >= 0, --splat-pseudo-share in [0, 1)");
   if (keep != "auto" && keep != "finetuned" && keep != "base") throw Error(Msg() << "--keep must be auto, finetuned or base, not '" << keep << "'");
 }
 

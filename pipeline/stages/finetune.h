@@ -16,6 +16,11 @@ struct FinetuneOptions {
   // Gaussians seeded by the network and fitted to the source views (pipeline/stages/splat_finetune.cc).
   std::string method = "network";
   int steps = 1000;  // total steps; rerun with more to continue
+  // --method splats: the pseudo-views (poses of the camera path through the sources that the network
+  // renders), the share of steps on them and their weight, and the weight of holding the splats'
+  // depth to the network's there (SplatSeedOptions, SplatFitOptions).
+  int splat_pseudo_views = 12;
+  double splat_pseudo_share = 0.25, splat_pseudo_weight = 1, splat_depth_weight = 0;
   int batch_rays = 512;
   double lr = 1e-4;
   bool freeze_features = false;  // train only the per-ray network (view fusion, ray attention, density and colour heads)

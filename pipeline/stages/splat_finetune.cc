@@ -9,6 +9,7 @@
 #include "io/check.h"
 #include "io/digest.h"
 #include "pipeline/common/stage.h"
+#include "pipeline/common/metrics.h"
 #include "pipeline/render/checkpoint.h"
 #include "pipeline/render/weights.h"
 #include "pipeline/stages/finetune.h"
@@ -22,6 +23,9 @@ namespace fs = std::filesystem;
 using nlohmann::json;
 
 namespace {
+
+// The leave-one-out check's fit: at most this many steps (the fit it checks may have more).
+constexpr int kSplatCheckSteps = 500;
 
 // How the network renders the seeds: its own sample counts, as render uses them.
 ViewConfig SeedConfig(const Network& network, const TrainingScene& scene, double feature_scale) {
@@ -38,24 +42,71 @@ std::array<float, 3> Background(const TrainingScene& scene) { return scene.backg
 
 struct SplatCheck {
   std::string kept, why;
-  json table = json::array();
+  json record = json::object();
 };
 
-// Each source's held-out patch (the pixels ScoreHeldOutPatches scores) from the splats, against the
-// network rendering it from the other sources.
-SplatCheck CheckSplats(const FinetuneOptions& o, const TrainingScene& scene, Network& network, double feature_scale, const Splats& splats,
-                       double near) {
+// The source a leave-one-out check holds out: the one nearest the sources' mean centre (the middle
+// one of three in a row), so that it lies between the others as a user's new views do.
+int MiddleSource(const TrainingScene& scene) {
+  Eigen::Vector3d mean = Eigen::Vector3d::Zero();
+  for (const TrainingView& v : scene.views) mean += v.cam_from_world.centre / static_cast<double>(scene.views.size());
+  int best = 0;
+  for (size_t i = 1; i < scene.views.size(); ++i)
+    if ((scene.views[i].cam_from_world.centre - mean).norm() < (scene.views[best].cam_from_world.centre - mean).norm()) best = static_cast<int>(i);
+  return best;
+}
+
+double ImagePsnr(const cv::Mat& a, const cv::Mat& b) {
+  cv::Mat clamped;
+  cv::min(cv::max(a, 0.0), 1.0, clamped);
+  return Psnr(clamped, b);
+}
+
+// Whether the splats pay, measured where a user's views are: with three sources or more, the same
+// recipe fitted to all sources but the middle one (check_steps steps, from its own seed), its render
+// of that photo against the network's render of it from the same others. With two sources there is
+// no view between them: each source's held-out patch from the splats against the network's render
+// of it from the other source (a weaker test: a patch lies at a source's pose).
+SplatCheck CheckSplats(const FinetuneOptions& o, const TrainingScene& scene, Network& network, const ViewConfig& config,
+                       const SplatSeedOptions& seed_options, const SplatFitOptions& fit, const Splats& splats, double near) {
   SplatCheck c;
+  const int n = static_cast<int>(scene.views.size());
   if (o.hold_out <= 0) {
-    c.kept = "splats", c.why = "no held-out check (--hold-out 0)";
+    c.kept = "splats", c.why = "no check (--hold-out 0)";
+  } else if (n >= 3) {
+    const int left = MiddleSource(scene);
+    TrainingScene others = scene;
+    others.views.erase(others.views.begin() + left);
+    for (TrainingView& v : others.views) v.supervision = {};
+    SplatFitOptions short_fit = fit;
+    short_fit.steps = std::min(o.steps, kSplatCheckSteps);
+    std::printf("finetune: check: splats fitted without %s (%d steps) against the network, both rendering it from the other %d sources\n",
+                scene.views[left].name.c_str(), short_fit.steps, n - 1);
+    SplatSeed seed = SeedSplats(network, others, config, seed_options);
+    SplatFitState state;
+    state.splats = std::move(seed.splats), state.extent = seed.extent;
+    FitSplats(seed.views, short_fit, &state);
+    const TrainingView& view = scene.views[left];
+    const cv::Mat truth = TensorToImage(ToFloatImage(ViewImage(view)));
+    const double splats_psnr = ImagePsnr(RenderSplatView(state.splats, view.camera, view.cam_from_world, near, fit.background).rgb, truth);
+    std::vector<int> rest;
+    for (int i = 0; i < n; ++i)
+      if (i != left) rest.push_back(i);
+    FeatureCache cache;
+    const double network_psnr = ImagePsnr(RenderView(network, scene, left, rest, config, &cache).rgb, truth);
+    c.kept = splats_psnr >= network_psnr ? "splats" : "base";
+    char line[160];
+    std::snprintf(line, sizeof line, "%s left out: splats %.2f dB, network %.2f dB", view.name.c_str(), splats_psnr, network_psnr);
+    c.why = line;
+    c.record = {{"kind", "leave-one-out"}, {"view", view.name}, {"steps", short_fit.steps}, {"splats_psnr", splats_psnr}, {"network_psnr", network_psnr}};
   } else {
-    const std::vector<HeldOutScore> base = ScoreHeldOutPatches(scene, o.hold_out, network, network, feature_scale);
-    const int n = static_cast<int>(scene.views.size());
+    const std::vector<HeldOutScore> base = ScoreHeldOutPatches(scene, o.hold_out, network, network, config.feature_scale);
     double sum = 0;
     int64_t count = 0;
+    json table = json::array();
     for (int k = 0; k < n; ++k) {
       const TrainingView& view = scene.views[k];
-      const SplatView r = RenderSplatView(splats, view.camera, view.cam_from_world, 0.5 * RayRange(view).first, Background(scene));
+      const SplatView r = RenderSplatView(splats, view.camera, view.cam_from_world, near, fit.background);
       const torch::Tensor image = ToFloatImage(ViewImage(view)).contiguous();
       const auto pixel = image.accessor<float, 3>();
       const cv::Rect patch = HeldOutPatch(k, n, view.camera.width, view.camera.height, o.hold_out);
@@ -68,16 +119,15 @@ SplatCheck CheckSplats(const FinetuneOptions& o, const TrainingScene& scene, Net
             se += d * d / 3;
           }
       sum += se, count += m;
-      const double psnr = -10 * std::log10(se / std::max<int64_t>(m, 1));
-      c.table.push_back({{"view", view.name}, {"pixels", m}, {"network_psnr", base[k].base_psnr}, {"splats_psnr", psnr}});
-      std::printf("finetune: held-out patch %-16s %6lld px  network %6.2f dB  splats %6.2f dB\n", view.name.c_str(), static_cast<long long>(m),
-                  base[k].base_psnr, psnr);
+      table.push_back({{"view", view.name}, {"pixels", m}, {"network_psnr", base[k].base_psnr}, {"splats_psnr", -10 * std::log10(se / std::max<int64_t>(m, 1))}});
     }
     const double network_psnr = base.back().base_psnr, splats_psnr = -10 * std::log10(sum / std::max<int64_t>(count, 1));
     c.kept = splats_psnr >= network_psnr ? "splats" : "base";
-    char line[96];
-    std::snprintf(line, sizeof line, "held-out patches: splats %.2f dB, network %.2f dB", splats_psnr, network_psnr);
+    char line[128];
+    std::snprintf(line, sizeof line, "held-out patches (two sources: no view between them to leave out): splats %.2f dB, network %.2f dB", splats_psnr,
+                  network_psnr);
     c.why = line;
+    c.record = {{"kind", "held-out patches"}, {"views", table}, {"splats_psnr", splats_psnr}, {"network_psnr", network_psnr}};
   }
   if (o.keep != "auto") {
     const std::string forced = o.keep == "finetuned" ? "splats" : "base";
@@ -97,15 +147,19 @@ void FinetuneSplats(const FinetuneOptions& o) {
   const TrainingScene scene = SourceScene(ws, infer, o.hold_out);
   Network network = NetworkFromCheckpoint(LoadCheckpoint(base), base);
   network->eval();
-  const SplatSeedOptions seed_options;
+  SplatSeedOptions seed_options;
+  seed_options.pseudo_views = o.splat_pseudo_views;
   SplatFitOptions fit;
   fit.steps = o.steps, fit.seed = o.seed, fit.background = Background(scene);
+  fit.pseudo_share = o.splat_pseudo_share, fit.pseudo_weight = o.splat_pseudo_weight, fit.depth_weight = o.splat_depth_weight;
+  const json recipe = {{"pseudo_views", o.splat_pseudo_views}, {"pseudo_share", o.splat_pseudo_share}, {"pseudo_weight", o.splat_pseudo_weight},
+                       {"depth_weight", o.splat_depth_weight}};
   // A fit with other settings, views or base weights is not continued but replaced.
   const fs::path dir = ws.SplatsDir();
   json views = json::array();
   for (const TrainingView& v : scene.views) views.push_back(v.name);
   const json settings = {{"base_digest", DigestFile(base)}, {"seed", o.seed}, {"hold_out", o.hold_out}, {"views", views},
-                         {"feature_scale", infer.feature_scale}, {"resolution", infer.resolution}};
+                         {"feature_scale", infer.feature_scale}, {"resolution", infer.resolution}, {"recipe", recipe}};
   const fs::path settings_path = splats_layout::Settings(dir);
   if (fs::exists(settings_path) && json::parse(ReadFile(settings_path), nullptr, false) != settings) {
     std::printf("finetune: settings, views or base weights changed; starting the splats over\n");
@@ -170,14 +224,15 @@ void FinetuneSplats(const FinetuneOptions& o) {
 
   double near = 1e300;
   for (const TrainingView& v : scene.views) near = std::min(near, RayRange(v).first);
-  const SplatCheck check = CheckSplats(o, scene, network, infer.feature_scale, state.splats, 0.5 * near);
+  const SplatCheck check = CheckSplats(o, scene, network, SeedConfig(network, scene, infer.feature_scale), seed_options, fit, state.splats, 0.5 * near);
   json params = RecordParams(FinetuneRecord::Of(o));
   params["base"] = base;
   params["kept"] = check.kept;
+  params["recipe"] = recipe;
   params["splats"] = state.splats.size();
   params["seed_seconds"] = seed_seconds;
   if (seconds_per_1k > 0) params["seconds_per_1k_steps"] = seconds_per_1k;
-  if (!check.table.empty()) params["held_out_check"] = check.table;
+  if (!check.record.empty()) params["check"] = check.record;
   StageRecord record = DoneRecord(ws, params, {{base, settings["base_digest"]}}, {latest}, start.timer);
   record.message = Msg() << "kept the " << (check.kept == "base" ? "network (no splats)" : "splats") << "; " << check.why;
   ws.WriteStage(StageName::kFinetune, record);

@@ -26,7 +26,7 @@ struct FitView {
 struct SplatFitOptions {
   int steps = 1000;
   int seed = 0;
-  double pseudo_share = 0.5;   // of the steps, on pseudo-views (when there are any)
+  double pseudo_share = 0.25;  // of the steps, on pseudo-views (when there are any)
   double pseudo_weight = 1;    // their loss's weight
   double ssim_weight = 0.2;    // loss = (1 - w) L1 + w (1 - SSIM)
   double depth_weight = 0;     // + w |depth - target| / target, where a view has a depth target

@@ -4,6 +4,7 @@
 // geometries: one Gaussian's footprint in closed form, and a two-layer occlusion.
 #include "model/splats.h"
 
+#include <ATen/Parallel.h>
 #include <gtest/gtest.h>
 
 #include <Eigen/Dense>
@@ -293,6 +294,25 @@ TEST(SplatRasterTest, BackwardAddsToTheGradientsItIsGivenAndChecksShapes) {
   Splats broken = s;
   broken.sh.pop_back();
   EXPECT_THROW(Rasterize(broken, cam, {0, 0, 0}), std::invalid_argument);
+}
+
+TEST(SplatRasterTest, GradientsDoNotDependOnTheThreadCount) {
+  const SplatCamera cam = TestCamera(70, 50);
+  const Splats s = ToSplats(RandomParams(300, 9, 0.7, -3.0, -1.5));
+  std::vector<float> g(3 * 70 * 50);
+  for (size_t i = 0; i < g.size(); ++i) g[i] = std::sin(0.37 * i);
+  const int threads = at::get_num_threads();
+  SplatGrads with[2];
+  for (int k = 0; k < 2; ++k) {
+    at::set_num_threads(k == 0 ? 1 : std::max(2, threads));
+    RasterState state;
+    Rasterize(s, cam, {0, 0, 0}, &state);
+    RasterizeBackward(s, state, g, {}, &with[k]);
+  }
+  at::set_num_threads(threads);
+  EXPECT_EQ(with[0].position, with[1].position);
+  EXPECT_EQ(with[0].sh, with[1].sh);
+  EXPECT_EQ(with[0].log_scale, with[1].log_scale);
 }
 
 }  // namespace
