@@ -42,6 +42,7 @@ inline std::filesystem::path Seed(const std::filesystem::path& splats) { return 
 inline std::filesystem::path Settings(const std::filesystem::path& splats) { return splats / "settings.json"; }
 inline std::filesystem::path Log(const std::filesystem::path& splats) { return splats / "train_log.csv"; }
 inline std::filesystem::path Curve(const std::filesystem::path& splats) { return splats / "training_curve.png"; }
+inline std::filesystem::path Viewer(const std::filesystem::path& splats) { return splats / "viewer.html"; }
 }  // namespace splats_layout
 
 namespace renders_layout {

@@ -24,6 +24,8 @@ packages=(
   googletest libgtest-dev libgmock-dev
   colmap
   ffmpeg
+  # The splat viewer's test loads the page in headless Chromium (tests/pipeline/stages/splat_viewer_test.cc).
+  chromium
 )
 if [[ "${1:-}" == "--training" ]]; then
   # The Sweet Home 3D furniture catalogues (125 MB) that scripts/make_furniture_data.sh renders.

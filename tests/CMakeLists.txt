@@ -138,6 +138,8 @@ sparsenvs_tests(eval_tests LIBS sparsenvs_eval TESTS
 sparsenvs_tests(stages_tests LIBS sparsenvs_stages TESTS
   pipeline/stages/camera_path_test.cc unit,fast
   pipeline/stages/splat_fit_test.cc unit,fast
+  pipeline/stages/splat_finetune_test.cc unit
+  pipeline/stages/splat_viewer_test.cc browser
   pipeline/stages/infer_test.cc unit,fast
   pipeline/stages/render_stage_test.cc unit,fast
   pipeline/stages/render_cameras_test.cc unit,fast

@@ -14,6 +14,7 @@
 #include "pipeline/render/weights.h"
 #include "pipeline/stages/finetune.h"
 #include "pipeline/stages/finetune_data.h"
+#include "pipeline/stages/splat_viewer.h"
 #include "pipeline/stages/splat_views.h"
 #include "pipeline/stages/stage_inputs.h"
 #include "pipeline/train/train_log.h"
@@ -26,6 +27,10 @@ namespace {
 
 // The leave-one-out check's fit: at most this many steps (the fit it checks may have more).
 constexpr int kSplatCheckSteps = 500;
+// The splats are kept only when their leave-one-out render beats the network's by this much. Chosen
+// on the validation scenes (docs/experiments.md, "Splats under the sparse-input protocol"): the two
+// scenes the splats lowered (by 0.2 and 1.6 dB) passed the check by 0.16 and 0.19 dB without it.
+constexpr double kSplatCheckMargin = 0.5;
 
 // How the network renders the seeds: its own sample counts, as render uses them.
 ViewConfig SeedConfig(const Network& network, const TrainingScene& scene, double feature_scale) {
@@ -94,11 +99,13 @@ SplatCheck CheckSplats(const FinetuneOptions& o, const TrainingScene& scene, Net
       if (i != left) rest.push_back(i);
     FeatureCache cache;
     const double network_psnr = ImagePsnr(RenderView(network, scene, left, rest, config, &cache).rgb, truth);
-    c.kept = splats_psnr >= network_psnr ? "splats" : "base";
+    c.kept = splats_psnr >= network_psnr + kSplatCheckMargin ? "splats" : "base";
     char line[160];
-    std::snprintf(line, sizeof line, "%s left out: splats %.2f dB, network %.2f dB", view.name.c_str(), splats_psnr, network_psnr);
+    std::snprintf(line, sizeof line, "%s left out: splats %.2f dB, network %.2f dB (the splats must lead by %.1f dB)", view.name.c_str(), splats_psnr,
+                  network_psnr, kSplatCheckMargin);
     c.why = line;
-    c.record = {{"kind", "leave-one-out"}, {"view", view.name}, {"steps", short_fit.steps}, {"splats_psnr", splats_psnr}, {"network_psnr", network_psnr}};
+    c.record = {{"kind", "leave-one-out"}, {"view", view.name}, {"steps", short_fit.steps}, {"splats_psnr", splats_psnr},
+                {"network_psnr", network_psnr}, {"margin", kSplatCheckMargin}};
   } else {
     const std::vector<HeldOutScore> base = ScoreHeldOutPatches(scene, o.hold_out, network, network, config.feature_scale);
     double sum = 0;
@@ -224,6 +231,20 @@ void FinetuneSplats(const FinetuneOptions& o) {
 
   double near = 1e300;
   for (const TrainingView& v : scene.views) near = std::min(near, RayRange(v).first);
+  {
+    // The viewer opens at the first source and orbits the splats' median depth in front of it.
+    const TrainingView& first = scene.views.front();
+    std::vector<double> depths;
+    for (size_t i = 0; i < state.splats.size(); i += 7) {
+      const Eigen::Vector3d p(state.splats.position[3 * i], state.splats.position[3 * i + 1], state.splats.position[3 * i + 2]);
+      const double z = (first.cam_from_world * p).z();
+      if (z > 0) depths.push_back(z);
+    }
+    std::nth_element(depths.begin(), depths.begin() + depths.size() / 2, depths.end());
+    const double depth = depths.empty() ? 1 : depths[depths.size() / 2];
+    WriteSplatViewer(splats_layout::Viewer(dir), state.splats, first.camera, first.cam_from_world,
+                     first.cam_from_world.centre + depth * first.cam_from_world.ViewDirection(), scene.name + " splats");
+  }
   const SplatCheck check = CheckSplats(o, scene, network, SeedConfig(network, scene, infer.feature_scale), seed_options, fit, state.splats, 0.5 * near);
   json params = RecordParams(FinetuneRecord::Of(o));
   params["base"] = base;
@@ -233,7 +254,7 @@ void FinetuneSplats(const FinetuneOptions& o) {
   params["seed_seconds"] = seed_seconds;
   if (seconds_per_1k > 0) params["seconds_per_1k_steps"] = seconds_per_1k;
   if (!check.record.empty()) params["check"] = check.record;
-  StageRecord record = DoneRecord(ws, params, {{base, settings["base_digest"]}}, {latest}, start.timer);
+  StageRecord record = DoneRecord(ws, params, {{base, settings["base_digest"]}}, {latest, splats_layout::Viewer(dir)}, start.timer);
   record.message = Msg() << "kept the " << (check.kept == "base" ? "network (no splats)" : "splats") << "; " << check.why;
   ws.WriteStage(StageName::kFinetune, record);
   std::printf("finetune: %s\n", record.message.c_str());

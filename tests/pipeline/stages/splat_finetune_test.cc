@@ -1,0 +1,94 @@
+// finetune --method splats through the stages: the fit, its record and check, render drawing every
+// still from the kept splats (and again when they change), the viewer page, the 3DGS export, and
+// the refusals (no infer, no splats to export).
+#include <gtest/gtest.h>
+
+#include <nlohmann/json.hpp>
+
+#include "io/atomic_file.h"
+#include "io/check.h"
+#include "io/digest.h"
+#include "io/workspace.h"
+#include "pipeline/common/stage.h"
+#include "pipeline/render/checkpoint.h"
+#include "pipeline/stages/splat_fit.h"
+#include "pipeline/stages/splat_ply.h"
+#include "pipeline/stages/stage_inputs.h"
+#include "tests/pipeline/stages/workspace_fixture.h"
+
+namespace sparsenvs {
+namespace {
+namespace fs = std::filesystem;
+using nlohmann::json;
+
+FinetuneOptions SplatFinetune(const std::string& ws, int steps) {
+  FinetuneOptions o = fixtures::TinyFinetune(ws, steps);
+  o.method = "splats";
+  o.splat_pseudo_views = 4;
+  return o;
+}
+
+TEST(SplatFinetuneTest, KeptSplatsAreWhatRenderDrawsAndExports) {
+  fixtures::Fixture f;
+  const Workspace ws(f.ws);
+  testing::ExpectError([&] { Finetune(SplatFinetune(f.ws, 20)); }, "infer");
+  Infer({f.ws, f.ckpt, 32});
+  testing::ExpectError([&] { ExportSplats(f.ws, ""); }, "latest.ckpt");
+  FinetuneOptions o = SplatFinetune(f.ws, 20);
+  o.keep = "finetuned";
+  Finetune(o);
+  const json params = ws.ReadStage(StageName::kFinetune)->params;
+  EXPECT_EQ(params["method"], "splats");
+  EXPECT_EQ(params["kept"], "splats");
+  EXPECT_EQ(params["check"]["kind"], "leave-one-out");  // eight sources
+  EXPECT_EQ(LoadCheckpoint(ws.SplatsPath()).meta["step"], 20);
+  EXPECT_TRUE(fs::exists(splats_layout::Viewer(ws.SplatsDir())));
+  EXPECT_NE(ReadFile(splats_layout::Log(ws.SplatsDir())).find("\n20,"), std::string::npos);
+  // The network is infer's: splats are not fine-tuned weights.
+  EXPECT_FALSE(ActiveWeights(ws, "render").finetuned);
+  ASSERT_TRUE(ActiveSplats(ws));
+
+  RenderStageOptions r;
+  r.workspace = f.ws, r.path_frames = 0;
+  RenderStage(r);
+  const json stills = json::parse(ReadFile(ws.StillsPath()));
+  EXPECT_EQ(stills["splats"], ws.SplatsPath().string());
+  EXPECT_EQ(stills["views"][0]["sources"].size(), 0u);
+  EXPECT_EQ(ws.ReadStage(StageName::kRender)->params["weights_digest"], DigestFile(ws.SplatsPath()));
+  EXPECT_TRUE(StageUpToDate(ws, StageName::kRender, RenderRecord::Of(r, RenderSourceDigest(ws)), nullptr));
+  // More steps continue the fit; the splats changed, so render is out of date.
+  o.steps = 30;
+  Finetune(o);
+  EXPECT_EQ(LoadCheckpoint(ws.SplatsPath()).meta["step"], 30);
+  EXPECT_FALSE(StageUpToDate(ws, StageName::kRender, RenderRecord::Of(r, RenderSourceDigest(ws)), nullptr));
+
+  const fs::path out = ExportSplats(f.ws, "");
+  const Splats exported = ReadSplatPly(out / "point_cloud.ply");
+  EXPECT_EQ(exported.position, GetSplatState(LoadCheckpoint(ws.SplatsPath()), "latest").splats.position);
+
+  // Splats the check does not keep hand render back to the network.
+  o.keep = "base";
+  Finetune(o);
+  EXPECT_EQ(ws.ReadStage(StageName::kFinetune)->params["kept"], "base");
+  EXPECT_FALSE(ActiveSplats(ws));
+  RenderStage(r);
+  EXPECT_EQ(json::parse(ReadFile(ws.StillsPath()))["splats"], "");
+}
+
+TEST(SplatFinetuneTest, BadOptionsAreRefusedBeforeAnythingIsWritten) {
+  fixtures::Fixture f;
+  Infer({f.ws, f.ckpt, 32});
+  const auto before = testing::Snapshot(f.ws);
+  FinetuneOptions o = SplatFinetune(f.ws, 0);
+  testing::ExpectError([&] { o.Check(); }, "--steps");
+  o = SplatFinetune(f.ws, 10);
+  o.method = "gaussians";
+  testing::ExpectError([&] { o.Check(); }, "--method");
+  o = SplatFinetune(f.ws, 10);
+  o.splat_pseudo_share = 1;
+  testing::ExpectError([&] { o.Check(); }, "--splat-pseudo-share");
+  EXPECT_EQ(testing::Snapshot(f.ws), before);
+}
+
+}  // namespace
+}  // namespace sparsenvs
