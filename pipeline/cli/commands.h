@@ -38,6 +38,7 @@ int RunPipelineCommand(const std::vector<std::string>& args);
 int EvalLlffCommand(const std::vector<std::string>& args);
 int EvalBlenderCommand(const std::vector<std::string>& args);
 int BenchCommand(const std::vector<std::string>& args);
+int BenchSplatsCommand(const std::vector<std::string>& args);
 int ModelInfoCommand(const std::vector<std::string>& args);
 int TrainCommand(const std::vector<std::string>& args);
 int SynthCommand(const std::vector<std::string>& args);

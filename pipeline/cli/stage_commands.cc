@@ -14,6 +14,7 @@
 #include "pipeline/cli/run_command.h"
 #include "pipeline/stages/eval_stage.h"
 #include "pipeline/stages/finetune.h"
+#include "pipeline/stages/splat_bench.h"
 #include "pipeline/stages/infer.h"
 #include "pipeline/stages/render_stage.h"
 #include "pipeline/stages/run.h"
@@ -108,6 +109,24 @@ int FinetuneCommand(const std::vector<std::string>& args) {
             .Value("seed", &o->seed, "random seed");
       },
       [](const FinetuneOptions& o) { Finetune(o); });
+}
+
+int BenchSplatsCommand(const std::vector<std::string>& args) {
+  return RunCommand<SplatBenchOptions>(
+      "bench-splats",
+      "The splat rasteriser's speed on the workspace's splats (finetune --method splats): frames per second at 504 and 1008 "
+      "pixels on the longer side, forward and forward + backward, per instruction set, with the matmul GFLOP/s; CSV.",
+      args,
+      [](po::options_description& d, SplatBenchOptions* o) {
+        AddWorkspace(d, &o->workspace, "workspace with splats");
+        Flags(d)
+            .Optional("out", &o->out, "CSV file (default <workspace>/bench/splats.csv)")
+            .Value("repeats", &o->repeats, "timed renders per row (the median is written)");
+      },
+      [](const SplatBenchOptions& o) {
+        const std::string csv = BenchSplats(o);
+        std::printf("bench-splats: wrote %s\n", csv.c_str());
+      });
 }
 
 int RenderStageCommand(const std::vector<std::string>& args) {
