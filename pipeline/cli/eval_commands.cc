@@ -83,7 +83,10 @@ int BenchCommand(const std::vector<std::string>& args) {
             .Repeated("config", &o->configs, "\"key=v;key=v\": one configuration (repeatable)");
         AddCheckpoint(d, &o->checkpoint);
       },
-      [](const BenchOptions& o) { std::cout << "bench: wrote " << Bench(o) << "/bench.csv\n"; });
+      [](const BenchOptions& o) {
+        const std::string out = Bench(o);  // before "wrote": a failed bench prints nothing on stdout
+        std::cout << "bench: wrote " << out << "/bench.csv\n";
+      });
 }
 
 constexpr char kModelInfoSummary[] =

@@ -95,7 +95,10 @@ int ExportCommand(const std::vector<std::string>& args) {
             .Required("format", &o->format, "colmap-txt | colmap-bin | llff | transforms | 3dgs-ply")
             .Optional("out", &o->out, "output folder (default: <workspace>/export/<format>)");
       },
-      [](const ExportOptions& o) { std::cout << "wrote " << (o.format == "3dgs-ply" ? ExportSplats(o.workspace, o.out) : Export(o)) << "\n"; });
+      [](const ExportOptions& o) {
+        const std::string written = o.format == "3dgs-ply" ? ExportSplats(o.workspace, o.out) : Export(o);  // before "wrote": a failed export prints nothing
+        std::cout << "wrote " << written << "\n";
+      });
 }
 
 constexpr char kDownscaleSummary[] =
@@ -111,7 +114,10 @@ int DownscaleCommand(const std::vector<std::string>& args) {
             .Value("max-size", &o->max_size, "longest side in pixels")
             .Value("jpeg-quality", &o->jpeg_quality, "JPEG quality 1..100");
       },
-      [](const DownscaleOptions& o) { std::cout << "wrote " << DownscalePhotos(o).size() << " photos to " << o.out << "\n"; });
+      [](const DownscaleOptions& o) {
+        const size_t photos = DownscalePhotos(o).size();  // before "wrote": a failed downscale prints nothing on stdout
+        std::cout << "wrote " << photos << " photos to " << o.out << "\n";
+      });
 }
 
 constexpr char kSfmSummary[] =

@@ -142,7 +142,8 @@ int SynthCommand(const std::vector<std::string>& args) {
       },
       [](const SynthOptions& o) {
         if (o.source == "procedural") {
-          std::cout << "wrote " << Synthesize(o) << " views to " << o.out << "\n";
+          const auto views = Synthesize(o);  // before "wrote": a failed synth prints nothing on stdout
+          std::cout << "wrote " << views << " views to " << o.out << "\n";
           return;
         }
         const FurnitureReport r = SynthesizeFurniture(o.Furniture());

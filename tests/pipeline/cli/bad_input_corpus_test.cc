@@ -524,6 +524,19 @@ TEST(BadInputCorpusTest, JsonFiles) {
   c["views"] = json::array();
   workspace_case("cameras.json without views", f.ws / "scene/cameras.json", c.dump(), export_llff);
   testing::WriteBytes(f.ws / "scene/cameras.json", cameras);
+
+  // Splats that are not there, or not splats (a --method that is not one is a usage error, exit 2:
+  // splat_finetune_test).
+  const std::string ws = f.ws.string();
+  RunCase("splats export without splats", {"export", "--workspace", ws, "--format", "3dgs-ply"}, f.ws, "latest.ckpt", Expect::kRefused);
+  RunCase("splats bench without splats", {"bench-splats", "--workspace", ws}, f.ws, "latest.ckpt", Expect::kRefused);
+  RunCase("splats before infer", {"finetune", "--workspace", ws, "--method", "splats", "--steps", "10"}, f.ws, "infer", Expect::kRefused);
+  fs::create_directories(f.ws / "model/splats");
+  for (const auto& [what, bytes] : std::vector<std::pair<std::string, std::string>>{
+           {"junk", "not a checkpoint"}, {"empty", ""}, {"truncated magic", "SNVCKPT"}}) {
+    workspace_case("splats checkpoint " + what, f.ws / "model/splats/latest.ckpt", bytes, {"export", "--workspace", ws, "--format", "3dgs-ply"});
+  }
+  fs::remove_all(f.ws / "model/splats");
 }
 
 // ---- photo folders given to sfm (refused before COLMAP runs)
