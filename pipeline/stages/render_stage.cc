@@ -9,6 +9,7 @@
 
 #include "io/atomic_file.h"
 #include "io/check.h"
+#include "io/digest.h"
 #include "io/depth_io.h"
 #include "io/gif.h"
 #include "io/image_io.h"
@@ -16,7 +17,6 @@
 #include "io/transforms_json.h"
 #include "pipeline/common/colmap_runner.h"
 #include "pipeline/common/stage.h"
-#include "io/digest.h"
 #include "pipeline/stages/camera_path.h"
 #include "pipeline/stages/splat_views.h"
 #include "pipeline/stages/stage_inputs.h"
@@ -246,10 +246,10 @@ json RenderStills(const RenderStageOptions& o, RenderSetup& r, const fs::path& s
     SaveImageRgb(renders_layout::Still(staged, Stem(v.name)), v.rgb);
     SaveImageRgb(renders_layout::Depth(staged, Stem(v.name)), ColouriseDepth(v.depth, v.near, v.far));
     const json depth = WriteDepthData(o, r, r.scene.views[t], v, renders_layout::Views(staged) / Stem(v.name));
-    json names = json::array();
-    for (int i : sources) names.push_back(r.scene.views[i].name);
+    json names = json::array();  // none for splats: every source is in them
+    if (!r.splats)
+      for (int i : sources) names.push_back(r.scene.views[i].name);
     const double rays = std::round(r.scene.width() * o.render_scale) * std::round(r.scene.height() * o.render_scale);
-    if (r.splats) names = json::array();  // every source is in the splats
     stills.push_back({{"view", v.name}, {"target", holdout ? "holdout" : "leave-one-out"}, {"sources", names}, {"seconds", v.seconds},
                       {"rays_per_second", rays / v.seconds}, {"samples_per_ray", v.samples_per_ray}, {"near", v.near}, {"far", v.far}});
     stills.back().update(depth);
