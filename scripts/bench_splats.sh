@@ -6,7 +6,8 @@
 # splats after each step count (--keep finetuned, so that the splats are scored even where their
 # check keeps the network; the check's verdict is a column). Writes OUT/splats.csv.
 #   bash scripts/bench_splats.sh OUT "STEPS..." SCENE...     (e.g. OUT "1000" ../shared/data/llff/fern)
-# Environment: SPARSENVS (binary), MAX_TEST (test views kept per scene, default 8).
+# Environment: SPARSENVS (binary), MAX_TEST (test views kept per scene, default 8), SPLAT_ARGS (more
+# finetune options, e.g. "--splat-depth-weight 0.1").
 set -euo pipefail
 cd "$(dirname "$0")/.."
 usage="usage: bench_splats.sh OUT \"STEPS...\" SCENE..."
@@ -66,7 +67,8 @@ PY
   "$bin" eval --workspace "$ws" >/dev/null
   row 0 network "" "" 0 0 0
   for s in $steps; do
-    "$bin" finetune --workspace "$ws" --method splats --steps "$s" --keep finetuned > "$ws/finetune_$s.log" 2>&1
+    # shellcheck disable=SC2086  # SPLAT_ARGS is a list of options
+    "$bin" finetune --workspace "$ws" --method splats --steps "$s" --keep finetuned ${SPLAT_ARGS:-} > "$ws/finetune_$s.log" 2>&1
     read -r kept cs cn splats seed per1k < <(python3 - "$ws/manifest.json" <<'PY'
 import json, sys
 p = json.load(open(sys.argv[1]))["stages"]["finetune"]["params"]
