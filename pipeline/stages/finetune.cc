@@ -4,7 +4,6 @@
 #include <cstdio>
 #include <utility>
 
-#include "io/atomic_file.h"
 #include "io/check.h"
 #include "io/digest.h"
 #include "pipeline/common/stage.h"
@@ -176,13 +175,7 @@ void Finetune(const FinetuneOptions& o) {
   // The sources are encoded as infer and render encode them.
   const double feature_scale = infer.feature_scale;
   if (feature_scale != 1) settings["feature_scale"] = params["feature_scale"] = feature_scale;
-  const fs::path settings_path = finetune_layout::Settings(dir);
-  if (fs::exists(settings_path) && json::parse(ReadFile(settings_path), nullptr, false) != settings) {
-    std::printf("finetune: settings or base weights changed; starting over\n");
-    fs::remove_all(dir);
-  }
-  fs::create_directories(dir);
-  WriteFileAtomic(settings_path, settings.dump(2) + "\n");
+  StartOverUnlessSettingsMatch(dir, finetune_layout::Settings(dir), settings, "settings or base weights changed; starting over");
 
   const TrainSummary summary = TrainOnScenes(
       FinetuneTrainOptions(o, ws, infer, base, learn, feature_scale, scene.views.size(), points.fallback.empty()), {scene}, {});

@@ -2,8 +2,10 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <map>
 
+#include "io/atomic_file.h"
 #include "io/check.h"
 #include "io/colmap_model.h"
 #include "model/renderer.h"
@@ -137,6 +139,16 @@ std::vector<HeldOutScore> ScoreHeldOutPatches(const TrainingScene& scene, double
   }
   scores.push_back({"all", static_cast<int>(count), -10 * std::log10(base_sum / count), -10 * std::log10(tuned_sum / count)});
   return scores;
+}
+
+void StartOverUnlessSettingsMatch(const std::filesystem::path& dir, const std::filesystem::path& settings_path,
+                                  const nlohmann::json& settings, const char* message) {
+  if (std::filesystem::exists(settings_path) && nlohmann::json::parse(ReadFile(settings_path), nullptr, false) != settings) {
+    std::printf("finetune: %s\n", message);
+    std::filesystem::remove_all(dir);
+  }
+  std::filesystem::create_directories(dir);
+  WriteFileAtomic(settings_path, settings.dump(2) + "\n");
 }
 
 }  // namespace sparsenvs

@@ -1,6 +1,8 @@
 #pragma once
 // What a fine-tune adds to its views beyond their photos: a patch of each held out of the loss (to
 // check the result on), and depth where the sfm model saw points.
+#include <filesystem>
+#include <nlohmann/json.hpp>
 #include <string>
 #include <vector>
 
@@ -24,6 +26,12 @@ void HoldOutPatches(TrainingScene* scene, double side);
 // with its held-out patch (hold_out > 0); at least two, else an error naming the cameras file.
 // (finetune.cc)
 TrainingScene SourceScene(const Workspace& ws, const InferRecord& infer, double hold_out);
+
+// A fine-tune's folder is continued only under the settings it was started with: `dir` is removed
+// (and `message` printed) when its settings file holds other ones; then the folder is made and the
+// settings written.
+void StartOverUnlessSettingsMatch(const std::filesystem::path& dir, const std::filesystem::path& settings_path,
+                                  const nlohmann::json& settings, const char* message);
 
 struct SfmPoints {
   int points = 0;            // points seen by two or more of the scene's views

@@ -5,7 +5,6 @@
 #include <cmath>
 #include <cstdio>
 
-#include "io/atomic_file.h"
 #include "io/check.h"
 #include "io/digest.h"
 #include "pipeline/common/stage.h"
@@ -167,13 +166,7 @@ void FinetuneSplats(const FinetuneOptions& o) {
   for (const TrainingView& v : scene.views) views.push_back(v.name);
   const json settings = {{"base_digest", DigestFile(base)}, {"seed", o.seed}, {"hold_out", o.hold_out}, {"views", views},
                          {"feature_scale", infer.feature_scale}, {"resolution", infer.resolution}, {"recipe", recipe}};
-  const fs::path settings_path = splats_layout::Settings(dir);
-  if (fs::exists(settings_path) && json::parse(ReadFile(settings_path), nullptr, false) != settings) {
-    std::printf("finetune: settings, views or base weights changed; starting the splats over\n");
-    fs::remove_all(dir);
-  }
-  fs::create_directories(dir);
-  WriteFileAtomic(settings_path, settings.dump(2) + "\n");
+  StartOverUnlessSettingsMatch(dir, splats_layout::Settings(dir), settings, "settings, views or base weights changed; starting the splats over");
 
   // The seed and its views, computed once (the network's renders are most of a 1k-step fit's time).
   std::vector<FitView> fit_views;
