@@ -73,8 +73,8 @@ PY
 import json, sys
 p = json.load(open(sys.argv[1]))["stages"]["finetune"]["params"]
 c = p.get("check", {})
-# --keep finetuned overrides the verdict: recompute it from the check's own figures
-verdict = "splats" if c.get("splats_psnr", 0) >= c.get("network_psnr", 0) else "network"
+# --keep finetuned overrides the verdict: recompute it from the check's own figures and margin
+verdict = "splats" if c.get("splats_psnr", 0) >= c.get("network_psnr", 0) + c.get("margin", 0) else "network"
 print(verdict, round(c.get("splats_psnr", 0), 4), round(c.get("network_psnr", 0), 4), p["splats"], round(p["seed_seconds"], 1), round(p.get("seconds_per_1k_steps", 0), 1))
 PY
 )
