@@ -35,6 +35,27 @@ bool Splats::AllFinite() const {
   return true;
 }
 
+std::array<double, 9> SplatRotation(const Splats& s, size_t i) {
+  double q[4];
+  for (int k = 0; k < 4; ++k) q[k] = s.rotation[4 * i + k];
+  const double qn = std::sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]);
+  if (!(qn > 0)) return {1, 0, 0, 0, 1, 0, 0, 0, 1};
+  const double w = q[0] / qn, x = q[1] / qn, y = q[2] / qn, z = q[3] / qn;
+  return {1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
+          2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
+          2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)};
+}
+
+std::array<double, 9> SplatCovariance(const Splats& s, size_t i) {
+  const std::array<double, 9> R = SplatRotation(s, i);
+  double v[3];
+  for (int k = 0; k < 3; ++k) v[k] = std::exp(2.0 * s.log_scale[3 * i + k]);
+  std::array<double, 9> cov;
+  for (int r = 0; r < 3; ++r)
+    for (int c = 0; c < 3; ++c) cov[3 * r + c] = R[3 * r] * v[0] * R[3 * c] + R[3 * r + 1] * v[1] * R[3 * c + 1] + R[3 * r + 2] * v[2] * R[3 * c + 2];
+  return cov;
+}
+
 namespace splat_detail {
 
 Geometry GaussianGeometry(const Splats& s, size_t i, const SplatCamera& cam) {
@@ -46,7 +67,7 @@ Geometry GaussianGeometry(const Splats& s, size_t i, const SplatCamera& cam) {
   const double norm = std::sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
   g.dir_norm = norm;
   for (int k = 0; k < 3; ++k) g.dir[k] = norm > 0 ? d[k] / norm : 0;
-  // Rotation of the normalised quaternion.
+  // The normalised quaternion (kept for the backward pass) and its rotation.
   double q[4];
   for (int k = 0; k < 4; ++k) q[k] = s.rotation[4 * i + k];
   const double qn = std::sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]);
@@ -55,11 +76,8 @@ Geometry GaussianGeometry(const Splats& s, size_t i, const SplatCamera& cam) {
   else
     for (double& x : q) x /= qn;
   for (int k = 0; k < 4; ++k) g.q[k] = q[k];
-  const double w = q[0], x = q[1], y = q[2], z = q[3];
-  const double R[9] = {1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
-                       2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
-                       2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)};
-  std::copy(R, R + 9, g.R);
+  const std::array<double, 9> R = SplatRotation(s, i);
+  std::copy(R.begin(), R.end(), g.R);
   for (int k = 0; k < 3; ++k) g.scale[k] = std::exp(static_cast<double>(s.log_scale[3 * i + k]));
   for (int r = 0; r < 3; ++r)
     for (int c = 0; c < 3; ++c) g.M[3 * r + c] = R[3 * r + c] * g.scale[c];

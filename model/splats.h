@@ -98,6 +98,11 @@ void RasterizeBackward(const Splats& splats, const RasterState& state, const std
                        const std::vector<float>& grad_depth, SplatGrads* grads, std::vector<float>* grad_mean2d = nullptr,
                        FusionIsa isa = BestFusionIsa());
 
+// Gaussian i's rotation, that of its quaternion normalised (the identity for a zero quaternion), and
+// its 3-D covariance R diag(e^s)^2 R^T; both row-major.
+std::array<double, 9> SplatRotation(const Splats& splats, size_t i);
+std::array<double, 9> SplatCovariance(const Splats& splats, size_t i);
+
 // The projection alone (Rasterize's first step), for tests and for counting visible Gaussians.
 ProjectedSplats ProjectSplats(const Splats& splats, const SplatCamera& camera);
 

@@ -88,9 +88,9 @@ bool HaveProgram(const std::string& name) {
   return std::system(("command -v " + Quote(name) + " >/dev/null 2>&1").c_str()) == 0;
 }
 
-bool HaveColmap() {
-  if (HaveProgram("colmap")) return true;
-  if (std::getenv("SPARSENVS_REQUIRE_DATA")) ADD_FAILURE() << "colmap is not installed (bash scripts/setup.sh)";
+bool HaveInstalledProgram(const std::string& name) {
+  if (HaveProgram(name)) return true;
+  if (std::getenv("SPARSENVS_REQUIRE_DATA")) ADD_FAILURE() << name << " is not installed (bash scripts/setup.sh)";
   return false;
 }
 

@@ -60,8 +60,10 @@ CliResult RunShell(const std::string& command);
 // How many lines `text` holds (its newlines): a failed command prints exactly one.
 inline int LineCount(const std::string& text) { return static_cast<int>(std::count(text.begin(), text.end(), '\n')); }
 bool HaveProgram(const std::string& name);
-// Whether colmap is installed; under CI (SPARSENVS_REQUIRE_DATA set) its absence is also a failure.
-bool HaveColmap();
+// Whether a program that scripts/setup.sh installs is on the PATH; under CI (SPARSENVS_REQUIRE_DATA
+// set) its absence is also a failure.
+bool HaveInstalledProgram(const std::string& name);
+inline bool HaveColmap() { return HaveInstalledProgram("colmap"); }
 
 // Runs f, which must throw sparsenvs::Error with a one-line message containing `must_mention`.
 void ExpectError(const std::function<void()>& f, const std::string& must_mention);

@@ -101,6 +101,14 @@ SfmPoints AttachSfmPoints(const Workspace& ws, TrainingScene* scene) {
   return out;
 }
 
+std::vector<int64_t> HeldOutPixels(int k, int n, int width, int height, double side) {
+  const cv::Rect patch = HeldOutPatch(k, n, width, height, side);
+  std::vector<int64_t> picks;
+  for (int y = patch.y; y < patch.y + patch.height; y += 2)
+    for (int x = patch.x; x < patch.x + patch.width; x += 2) picks.push_back(int64_t{y} * width + x);
+  return picks;
+}
+
 std::vector<HeldOutScore> ScoreHeldOutPatches(const TrainingScene& scene, double side, Network& base, Network& tuned,
                                               double feature_scale) {
   torch::NoGradGuard no_grad;
@@ -112,10 +120,7 @@ std::vector<HeldOutScore> ScoreHeldOutPatches(const TrainingScene& scene, double
   int64_t count = 0;
   for (int k = 0; k < n; ++k) {
     const TrainingView& view = scene.views[k];
-    const cv::Rect patch = HeldOutPatch(k, n, view.camera.width, view.camera.height, side);
-    std::vector<int64_t> picks;
-    for (int y = patch.y; y < patch.y + patch.height; y += 2)
-      for (int x = patch.x; x < patch.x + patch.width; x += 2) picks.push_back(int64_t{y} * view.camera.width + x);
+    const std::vector<int64_t> picks = HeldOutPixels(k, n, view.camera.width, view.camera.height, side);
     const PixelSample sample = SamplePixels(view, torch::tensor(picks, torch::kLong));
     const std::vector<int> sources = NearestViews(scene, k, all, 3);
     const auto [near, far] = RayRange(view);

@@ -19,6 +19,9 @@ namespace sparsenvs {
 // and height, centred a quarter of the way from the image centre to its border, at angle 2 pi k / n
 // (so that the views hold out different parts of the scene).
 cv::Rect HeldOutPatch(int k, int n, int width, int height, double side);
+// The pixels a held-out check scores in that patch: every second one of every second row, as flat
+// indices (row * width + column).
+std::vector<int64_t> HeldOutPixels(int k, int n, int width, int height, double side);
 // Every view's supervision.trainable: its pixels outside its HeldOutPatch.
 void HoldOutPatches(TrainingScene* scene, double side);
 

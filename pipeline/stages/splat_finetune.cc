@@ -115,15 +115,15 @@ SplatCheck CheckSplats(const FinetuneOptions& o, const TrainingScene& scene, Net
       const SplatView r = RenderSplatView(splats, view.camera, view.cam_from_world, near, fit.background);
       const torch::Tensor image = ToFloatImage(ViewImage(view)).contiguous();
       const auto pixel = image.accessor<float, 3>();
-      const cv::Rect patch = HeldOutPatch(k, n, view.camera.width, view.camera.height, o.hold_out);
+      const int w = view.camera.width;
+      const std::vector<int64_t> picks = HeldOutPixels(k, n, w, view.camera.height, o.hold_out);
       double se = 0;
-      int64_t m = 0;
-      for (int y = patch.y; y < patch.y + patch.height; y += 2)
-        for (int x = patch.x; x < patch.x + patch.width; x += 2, ++m)
-          for (int ch = 0; ch < 3; ++ch) {
-            const double d = std::clamp(r.rgb.at<cv::Vec3f>(y, x)[ch], 0.0f, 1.0f) - pixel[ch][y][x];
-            se += d * d / 3;
-          }
+      const int64_t m = static_cast<int64_t>(picks.size());
+      for (int64_t i : picks)
+        for (int ch = 0; ch < 3; ++ch) {
+          const double d = std::clamp(r.rgb.at<cv::Vec3f>(i / w, i % w)[ch], 0.0f, 1.0f) - pixel[ch][i / w][i % w];
+          se += d * d / 3;
+        }
       sum += se, count += m;
       table.push_back({{"view", view.name}, {"pixels", m}, {"network_psnr", base[k].base_psnr}, {"splats_psnr", -10 * std::log10(se / std::max<int64_t>(m, 1))}});
     }
@@ -174,7 +174,9 @@ void FinetuneSplats(const FinetuneOptions& o) {
   const fs::path seed_path = splats_layout::Seed(dir), latest = splats_layout::Latest(dir);
   double seed_seconds = 0;
   if (fs::exists(seed_path) && fs::exists(latest)) {
-    fit_views = GetFitViews(LoadCheckpoint(seed_path), seed_path.string());
+    const Checkpoint seed = LoadCheckpoint(seed_path);
+    fit_views = GetFitViews(seed, seed_path.string());
+    seed_seconds = seed.meta.value("seconds", 0.0);
     state = GetSplatState(LoadCheckpoint(latest), latest.string());
     std::printf("finetune: continuing %s from step %d (%zu splats)\n", ws.Relative(latest).c_str(), state.step, state.splats.size());
   } else {
@@ -192,7 +194,6 @@ void FinetuneSplats(const FinetuneOptions& o) {
     state.splats = std::move(seed.splats);
     state.extent = seed.extent;
   }
-  if (seed_seconds == 0 && fs::exists(seed_path)) seed_seconds = LoadCheckpoint(seed_path).meta.value("seconds", 0.0);
   std::vector<LogRow> rows = ReadLog(splats_layout::Log(dir));
   rows.erase(std::remove_if(rows.begin(), rows.end(), [&](const LogRow& r) { return r.step > state.step; }), rows.end());
   const int first_step = state.step;

@@ -39,8 +39,7 @@ struct ViewLoss {
 // The loss of one render against its view, and its gradients with respect to the render.
 ViewLoss Loss(const SplatImage& img, const FitView& view, const SplatFitOptions& o, double weight) {
   const int w = img.width, h = img.height;
-  std::vector<float> rgb_copy = img.rgb;
-  torch::Tensor rgb = torch::from_blob(rgb_copy.data(), {1, 3, h, w}, torch::kFloat).clone().requires_grad_(true);
+  torch::Tensor rgb = torch::from_blob(const_cast<float*>(img.rgb.data()), {1, 3, h, w}, torch::kFloat).clone().requires_grad_(true);
   const torch::Tensor truth = torch::from_blob(const_cast<float*>(view.rgb.data()), {1, 3, h, w}, torch::kFloat);
   const torch::Tensor mask = view.mask.empty() ? torch::ones({1, 1, h, w}) : torch::from_blob(const_cast<float*>(view.mask.data()), {1, 1, h, w}, torch::kFloat);
   const torch::Tensor count = mask.sum().clamp_min(1);
@@ -58,10 +57,8 @@ ViewLoss Loss(const SplatImage& img, const FitView& view, const SplatFitOptions&
     loss = loss + o.ssim_weight * (1 - (ssim * m).sum() / (3 * m.sum().clamp_min(1)));
   }
   torch::Tensor depth;
-  std::vector<float> depth_copy;
   if (o.depth_weight > 0 && !view.depth.empty()) {
-    depth_copy = img.depth;
-    depth = torch::from_blob(depth_copy.data(), {1, 1, h, w}, torch::kFloat).clone().requires_grad_(true);
+    depth = torch::from_blob(const_cast<float*>(img.depth.data()), {1, 1, h, w}, torch::kFloat).clone().requires_grad_(true);
     const torch::Tensor target = torch::from_blob(const_cast<float*>(view.depth.data()), {1, 1, h, w}, torch::kFloat);
     const torch::Tensor has = (target > 0).to(torch::kFloat) * mask;
     loss = loss + o.depth_weight * ((depth - target).abs() / target.clamp_min(1e-6) * has).sum() / has.sum().clamp_min(1);
@@ -123,17 +120,13 @@ void Densify(const SplatFitOptions& o, SplatFitState* s, std::mt19937& rng, bool
       continue;
     }
     if (room < 2) continue;
-    const float* q = &sp.rotation[4 * i];
-    const float qn = std::sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]) + 1e-12f;
-    const float w = q[0] / qn, x = q[1] / qn, y = q[2] / qn, z = q[3] / qn;
-    const float R[9] = {1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y), 2 * (x * y + w * z), 1 - 2 * (x * x + z * z),
-                        2 * (y * z - w * x), 2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)};
+    const std::array<double, 9> R = SplatRotation(sp, i);
     for (int copy = 0; copy < 2; ++copy) {
       Append(&added, sp, i);
       const size_t j = added.size() - 1;
       float d[3];
       for (int k = 0; k < 3; ++k) d[k] = normal(rng) * std::exp(ls[k]);
-      for (int r = 0; r < 3; ++r) added.position[3 * j + r] += R[3 * r] * d[0] + R[3 * r + 1] * d[1] + R[3 * r + 2] * d[2];
+      for (int r = 0; r < 3; ++r) added.position[3 * j + r] += static_cast<float>(R[3 * r] * d[0] + R[3 * r + 1] * d[1] + R[3 * r + 2] * d[2]);
       for (int k = 0; k < 3; ++k) added.log_scale[3 * j + k] = ls[k] - std::log(1.6f);
     }
     keep[i] = 0;

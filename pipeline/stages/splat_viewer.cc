@@ -35,11 +35,8 @@ std::string Pack(const Splats& s, const std::vector<size_t>& which) {
     float* d = &data[12 * k];
     for (int c = 0; c < 3; ++c) d[c] = s.position[3 * i + c];
     d[3] = 1 / (1 + std::exp(-s.opacity[i]));
-    const Eigen::Quaterniond q(s.rotation[4 * i], s.rotation[4 * i + 1], s.rotation[4 * i + 2], s.rotation[4 * i + 3]);
-    const Eigen::Matrix3d R = q.norm() > 0 ? q.normalized().toRotationMatrix() : Eigen::Matrix3d::Identity();
-    const Eigen::Vector3d scale(std::exp(s.log_scale[3 * i]), std::exp(s.log_scale[3 * i + 1]), std::exp(s.log_scale[3 * i + 2]));
-    const Eigen::Matrix3d cov = R * scale.cwiseAbs2().asDiagonal() * R.transpose();
-    d[4] = cov(0, 0), d[5] = cov(0, 1), d[6] = cov(0, 2), d[7] = cov(1, 1), d[8] = cov(1, 2), d[9] = cov(2, 2);
+    const std::array<double, 9> cov = SplatCovariance(s, i);
+    d[4] = cov[0], d[5] = cov[1], d[6] = cov[2], d[7] = cov[4], d[8] = cov[5], d[9] = cov[8];
     int rgb[3];
     for (int c = 0; c < 3; ++c)
       rgb[c] = static_cast<int>(std::lround(255 * std::clamp(kShC0 * s.sh[3 * kSplatShCoefficients * i + kSplatShCoefficients * c] + 0.5f, 0.0f, 1.0f)));

@@ -14,12 +14,6 @@
 namespace sparsenvs {
 namespace {
 
-bool HaveChromium() {
-  if (testing::HaveProgram("chromium")) return true;
-  if (std::getenv("SPARSENVS_REQUIRE_DATA")) ADD_FAILURE() << "chromium is not installed (bash scripts/setup.sh)";
-  return false;
-}
-
 // A screenshot of the page opened at `hash`, as CV_8UC3 BGR (the window holds the 200x150 canvas
 // below a 40-pixel line of text).
 cv::Mat Screenshot(const testing::TempDir& dir, const std::string& page, const std::string& hash, const std::string& name) {
@@ -35,7 +29,7 @@ cv::Mat Screenshot(const testing::TempDir& dir, const std::string& page, const s
 }
 
 TEST(SplatViewerTest, DrawsTheSplatsAndMovesWithTheCamera) {
-  if (!HaveChromium()) GTEST_SKIP() << "chromium is not installed (bash scripts/setup.sh installs it)";
+  if (!testing::HaveInstalledProgram("chromium")) GTEST_SKIP() << "chromium is not installed (bash scripts/setup.sh installs it)";
   // 400 coloured Gaussians in a 1 x 1 x 0.5 box 3 units in front of a camera at the origin.
   Splats s;
   s.Resize(400);
