@@ -28,24 +28,24 @@ double NumberOr(const json& j, const char* key, double fallback, const std::stri
   return j.is_object() && j.contains(key) ? Number(j, key, where) : fallback;
 }
 
-Eigen::Matrix4d Matrix4(const json& frame, const std::string& where) {
-  if (!frame.contains("transform_matrix")) throw Error(Msg() << where << ": missing field 'transform_matrix'");
-  const json& m = frame.at("transform_matrix");
-  if (!m.is_array() || m.size() < 3 || m.size() > 4)
-    throw Error(Msg() << where << ": transform_matrix must be a 4x4 (or 3x4) list of numbers");
+// A rigid 4x4 (or 3x4) under `key`: a frame's transform_matrix, or the file's applied_transform.
+Eigen::Matrix4d Matrix4(const json& frame, const std::string& where, const char* key = "transform_matrix") {
+  if (!frame.contains(key)) throw Error(Msg() << where << ": missing field '" << key << "'");
+  const json& m = frame.at(key);
+  if (!m.is_array() || m.size() < 3 || m.size() > 4) throw Error(Msg() << where << ": " << key << " must be a 4x4 (or 3x4) list of numbers");
   Eigen::Matrix4d out = Eigen::Matrix4d::Identity();
   for (size_t r = 0; r < m.size(); ++r) {
-    if (!m[r].is_array() || m[r].size() != 4) throw Error(Msg() << where << ": transform_matrix row " << r << " does not have 4 numbers");
+    if (!m[r].is_array() || m[r].size() != 4) throw Error(Msg() << where << ": " << key << " row " << r << " does not have 4 numbers");
     for (int c = 0; c < 4; ++c) {
-      if (!m[r][c].is_number()) throw Error(Msg() << where << ": transform_matrix[" << r << "][" << c << "] is not a number");
+      if (!m[r][c].is_number()) throw Error(Msg() << where << ": " << key << "[" << r << "][" << c << "] is not a number");
       out(r, c) = m[r][c].get<double>();
     }
   }
-  if (!out.allFinite()) throw Error(Msg() << where << ": transform_matrix has NaN or Inf");
+  if (!out.allFinite()) throw Error(Msg() << where << ": " << key << " has NaN or Inf");
   const Eigen::Matrix3d r = out.topLeftCorner<3, 3>();
   const double error = (r.transpose() * r - Eigen::Matrix3d::Identity()).cwiseAbs().maxCoeff();
   if (error > 1e-3 || r.determinant() < 0)
-    throw Error(Msg() << where << ": transform_matrix is not a rigid camera-to-world transform (orthonormality error " << error << ")");
+    throw Error(Msg() << where << ": " << key << " is not a rigid transform (orthonormality error " << error << ")");
   return out;
 }
 
@@ -274,6 +274,17 @@ std::vector<CameraFrame> TransformsFrames(const json& j, const std::string& orig
     if (f.near != 0 || f.far != 0)
       if (!(f.near > 0 && f.far > f.near)) throw Error(Msg() << where << ": fields 'near' and 'far' must satisfy 0 < near < far");
     out.push_back(f);
+  }
+  // The file's world is applied_transform x the world its poses came from (nerfstudio's key; our
+  // transforms export writes it); the cameras are returned in that original world.
+  if (j.contains("applied_transform")) {
+    const Eigen::Matrix4d applied = Matrix4(j, origin, "applied_transform");
+    const Eigen::Matrix3d r = applied.topLeftCorner<3, 3>();
+    const Eigen::Vector3d t = applied.topRightCorner<3, 1>();
+    for (CameraFrame& f : out) {
+      f.cam_from_world.rotation = f.cam_from_world.rotation * r;
+      f.cam_from_world.centre = r.transpose() * (f.cam_from_world.centre - t);
+    }
   }
   return out;
 }

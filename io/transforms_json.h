@@ -41,7 +41,9 @@ struct CameraFrame {
 };
 
 // Cameras from (a) an instant-ngp / nerfstudio transforms.json ("frames" with transform_matrix;
-// intrinsics per frame or shared, as LoadTransformsScene, but w and h required, no images read),
+// intrinsics per frame or shared, as LoadTransformsScene, but w and h required, no images read; a
+// file with nerfstudio's applied_transform, as `export --format transforms` writes, has its poses
+// taken back through it into the world they came from),
 // (b) a nerfstudio camera_path.json ("camera_path" entries with camera_to_world as 16 numbers
 // row-major or 4x4, fov the vertical field of view in degrees; render_width and render_height; an
 // entry's aspect that differs from theirs, as the viewer writes its window's, is left out with a

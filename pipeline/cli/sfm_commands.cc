@@ -84,7 +84,8 @@ int ImportTransformsCommand(const std::vector<std::string>& args) {
 constexpr char kExportSummary[] =
     "Export the workspace's cameras for other tools: colmap-txt / colmap-bin (images/ and sparse/0/ with the sfm model's points "
     "and keypoints, in the workspace's frame: COLMAP's own steps, Gaussian-splatting trainers), llff (poses_bounds.npy + images/, "
-    "or images_<k>/ for an imported scene's k-times smaller images), transforms (instant-ngp, nerfstudio); and 3dgs-ply, the splats of "
+    "or images_<k>/ for an imported scene's k-times smaller images), transforms (instant-ngp, nerfstudio: transforms.json with images/, the "
+    "splits and the points as sparse_pc.ply, the world turned so that the cameras' up is +z, recorded as applied_transform); and 3dgs-ply, the splats of "
     "`finetune --method splats` as a 3D Gaussian splatting PLY (point_cloud.ply) for splat viewers.";
 int ExportCommand(const std::vector<std::string>& args) {
   return RunCommand<ExportOptions>(

@@ -1,5 +1,6 @@
 #include "pipeline/sfm/export.h"
 
+#include <Eigen/Geometry>
 #include <cmath>
 #include <cstdio>
 #include <map>
@@ -78,6 +79,22 @@ void AddSfmPoints(const Workspace& ws, ColmapModel* model) {
       if (point_id != kInvalidPoint3DId && !model->points3d.count(point_id)) point_id = kInvalidPoint3DId;
 }
 
+// The rotation of the world that brings the cameras' mean up (OpenCV -y) to +z, the up axis of
+// nerfstudio's and instant-ngp's worlds, so that a viewer opens upright. A mean up within 15 degrees
+// of a world axis is snapped to it: a world that is upright already (Blender's, instant-ngp's) is
+// kept, and the workspace's recentred LLFF world (y down) becomes (x, z, -y), as nerfstudio turns
+// COLMAP's.
+Eigen::Matrix3d UprightRotation(const Scene& scene) {
+  Eigen::Vector3d up = Eigen::Vector3d::Zero();
+  for (const SceneView& v : scene.views) up -= v.cam_from_world.rotation.row(1).transpose();
+  if (up.norm() < 1e-9) return Eigen::Matrix3d::Identity();
+  up.normalize();
+  Eigen::Index axis = 0;
+  up.cwiseAbs().maxCoeff(&axis);
+  if (std::abs(up[axis]) > std::cos(15 * M_PI / 180)) up = Eigen::Vector3d::Unit(axis) * (up[axis] > 0 ? 1 : -1);
+  return Eigen::Quaterniond::FromTwoVectors(up, Eigen::Vector3d::UnitZ()).toRotationMatrix();
+}
+
 void CopyImages(const Workspace& ws, const Scene& scene, const fs::path& dir) {
   fs::create_directories(dir);
   for (const SceneView& view : scene.views) WriteFileAtomic(dir / view.name, ReadFile(ws.ImagePath(view.name)));
@@ -120,7 +137,16 @@ std::string Export(const ExportOptions& options) {
     // Self-contained, as nerfstudio's own data folders are: the images beside the file, the splits
     // by file name, and the sfm points (the initial point cloud splatfacto reads) where there are any.
     CopyImages(ws, scene, staged / "images");
-    nlohmann::json transforms = TransformsJsonFromScene(scene, "images/");
+    const Eigen::Matrix3d upright = UprightRotation(scene);
+    Scene turned = scene;
+    for (SceneView& v : turned.views) {
+      v.cam_from_world.rotation = v.cam_from_world.rotation * upright.transpose();
+      v.cam_from_world.centre = upright * v.cam_from_world.centre;
+    }
+    nlohmann::json transforms = TransformsJsonFromScene(turned, "images/");
+    nlohmann::json applied = nlohmann::json::array();  // the workspace's world to the file's (nerfstudio's key)
+    for (int r = 0; r < 3; ++r) applied.push_back({upright(r, 0), upright(r, 1), upright(r, 2), 0.0});
+    transforms["applied_transform"] = applied;
     for (const char* split : {"train", "test"}) {
       nlohmann::json names = nlohmann::json::array();
       for (const SceneView& v : scene.views)
@@ -132,7 +158,7 @@ std::string Export(const ExportOptions& options) {
     if (!points.points3d.empty()) {
       PointCloud cloud;
       for (const auto& [id, p] : points.points3d) {
-        cloud.points.push_back(p.xyz.cast<float>());
+        cloud.points.push_back((upright * p.xyz).cast<float>());
         cloud.colours.push_back({p.rgb[0], p.rgb[1], p.rgb[2]});
       }
       WritePly(staged / "sparse_pc.ply", cloud);

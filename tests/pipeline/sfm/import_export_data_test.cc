@@ -2,6 +2,8 @@
 // an instant-ngp capture import with the documented handling.
 #include <gtest/gtest.h>
 
+#include <nlohmann/json.hpp>
+
 #include "io/atomic_file.h"
 #include "io/image_io.h"
 #include "io/scene.h"
@@ -54,6 +56,9 @@ TEST(ImportExportDataTest, InstantNgpCaptureImports) {
   // The fox sits where the cameras look: every camera sees the centre of the scene in its image.
   r = RunCli({"export", "--workspace", (dir / "ws").string(), "--format", "transforms"});
   EXPECT_EQ(r.status, 0) << r.err;
+  // instant-ngp's world is upright already (z up): the export keeps it.
+  const nlohmann::json transforms = nlohmann::json::parse(ReadFile(dir / "ws/export/transforms/transforms.json"));
+  EXPECT_EQ(transforms["applied_transform"], nlohmann::json::parse("[[1,0,0,0],[0,1,0,0],[0,0,1,0]]"));
   r = RunCli({"export", "--workspace", (dir / "ws").string(), "--format", "llff"});
   EXPECT_EQ(r.status, 1) << "distorted cameras cannot be written as LLFF";
   EXPECT_NE(r.err.find("poses_bounds.npy cannot hold"), std::string::npos) << r.err;

@@ -132,10 +132,24 @@ TEST(SfmTest, ThreeExamplePhotosGiveTheReferencePoses) {
   EXPECT_EQ(transforms["test_filenames"], nlohmann::json::array({"images/IMG_4032.JPG"}));
   EXPECT_EQ(transforms["train_filenames"].size(), 3u);
   ASSERT_EQ(transforms["ply_file_path"], "sparse_pc.ply");
+  // The photos were taken upright: in the file's world every camera's up (the OpenGL +y, column 1
+  // of transform_matrix) is near +z, as viewers expect. applied_transform turns the workspace's
+  // world into the file's, the points with the cameras, and reading the file back undoes it.
+  for (const nlohmann::json& frame : transforms["frames"]) EXPECT_GT(frame["transform_matrix"][2][1].get<double>(), 0.9) << frame["file_path"];
+  Eigen::Matrix3d applied;
+  for (int i = 0; i < 3; ++i)
+    for (int j = 0; j < 3; ++j) applied(i, j) = transforms["applied_transform"][i][j].get<double>();
+  EXPECT_LT((applied.transpose() * applied - Eigen::Matrix3d::Identity()).norm(), 1e-12);
   const PointCloud cloud = ReadPly(dir / "ws/export/transforms/sparse_pc.ply");
   ASSERT_EQ(cloud.points.size(), exported.points3d.size());
-  EXPECT_LT((cloud.points.front().cast<double>() - exported.points3d.begin()->second.xyz).norm(), 1e-5);
+  EXPECT_LT((cloud.points.front().cast<double>() - applied * exported.points3d.begin()->second.xyz).norm(), 1e-5);
   EXPECT_EQ(LoadTransformsScene(dir / "ws/export/transforms/transforms.json").views.size(), 4u);
+  const std::vector<CameraFrame> back = ReadCameraFile(dir / "ws/export/transforms/transforms.json");
+  ASSERT_EQ(back.size(), with_holdout.views.size());
+  for (size_t i = 0; i < back.size(); ++i) {
+    EXPECT_LT((back[i].cam_from_world.rotation - with_holdout.views[i].cam_from_world.rotation).norm(), 1e-9);
+    EXPECT_LT((back[i].cam_from_world.centre - with_holdout.views[i].cam_from_world.centre).norm(), 1e-9);
+  }
 }
 
 void ExpectPosesOf(const fs::path& ws, const Scene& truth, double max_rotation_deg, double max_centre_percent) {
