@@ -24,7 +24,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 bin=${SPARSENVS:-build/pipeline/cli/sparsenvs}
-step_of() { "$bin" model-info --checkpoint "$1/latest.ckpt" | sed -n '1s/.*(step \([0-9]*\)).*/\1/p'; }
+step_of() { "$bin" model-info --checkpoint "$1/latest.ckpt" | sed -n '1s/.*(step \([0-9]*\)[^0-9].*/\1/p'; }
 # Trains a branch to its step (resuming; nothing to do when it is there), refuses one beyond it, and
 # copies its checkpoint to examples/weights/default/COPY when a third argument names one.
 leg() {

@@ -162,10 +162,39 @@ Network NetworkFromCheckpoint(const Checkpoint& checkpoint, const std::string& o
   return network;
 }
 
+json PriorLegs(const Checkpoint& init, const std::string& path) {
+  const json& meta = init.meta;
+  json legs = meta.contains("legs") && meta.at("legs").is_array() ? meta.at("legs") : json::array();
+  json leg = {{"weights", fs::path(path).filename().string()}};
+  if (meta.contains("averaged_from") && meta.at("averaged_from").is_array()) leg["averaged_from"] = meta.at("averaged_from").size();
+  else if (meta.contains("grown_from")) leg["grown_from_step"] = meta.value("grown_from_step", 0);
+  else leg["steps"] = meta.value("step", 0);
+  legs.push_back(leg);
+  return legs;
+}
+
 std::string WeightsProvenance(const Checkpoint& checkpoint) {
   const json& meta = checkpoint.meta;
   if (meta.contains("averaged_from")) return Msg() << "the mean of " << meta["averaged_from"].size() << " checkpoints";
-  return Msg() << "step " << meta.value("step", 0);
+  Msg out;
+  const int64_t step = meta.value("step", int64_t{0});
+  out << "step " << step;
+  if (meta.contains("legs") && meta.at("legs").is_array() && !meta.at("legs").empty()) {
+    // Steps over the whole lineage; an average or a grown copy between legs is no step of its own.
+    int64_t total = step, runs = 1, averages = 0;
+    for (const json& leg : meta.at("legs")) {
+      if (!leg.is_object()) continue;
+      if (leg.contains("steps")) total += leg.value("steps", int64_t{0}), ++runs;
+      averages += leg.contains("averaged_from");
+    }
+    out << "; " << total << " steps over " << runs << " training runs";
+    if (averages > 0) out << " and " << averages << (averages == 1 ? " average" : " averages");
+  } else if (meta.contains("options") && meta.at("options").is_object() && meta.at("options").value("init", std::string()).size() > 0) {
+    // Weights trained before the lineage was recorded: only the leg's own start is known.
+    out << " of a run trained on from " << fs::path(meta.at("options").value("init", std::string())).filename().string()
+        << ", whose own runs the file does not record";
+  }
+  return out;
 }
 
 void PutAdamState(Network& network, torch::optim::Adam& adam, Checkpoint* checkpoint) {

@@ -40,8 +40,13 @@ void GetWeights(const Checkpoint& checkpoint, Network& network, const std::strin
 // Builds the network the checkpoint describes and loads its weights.
 Network NetworkFromCheckpoint(const Checkpoint& checkpoint, const std::string& origin);
 
-// Where the weights come from, for logs: "step 20001", or "the mean of 6 checkpoints" for an average.
+// Where the weights come from, for logs: "step 20001", "step 6000; 64981 steps over 6 training
+// runs and 1 average" where the file records the runs its --init weights came from (meta "legs",
+// which `train` writes), or "the mean of 6 checkpoints" for an average.
 std::string WeightsProvenance(const Checkpoint& checkpoint);
+// The runs behind --init weights read from `path`, for the meta of a run trained on from them: their
+// own "legs", then one for them ({"weights": file name, "steps": N}, or "averaged_from" / "grown_from_step").
+nlohmann::json PriorLegs(const Checkpoint& init, const std::string& path);
 
 // Adam's per-parameter state (step, exp_avg, exp_avg_sq) under "adam/", keyed by parameter name.
 void PutAdamState(Network& network, torch::optim::Adam& adam, Checkpoint* checkpoint);

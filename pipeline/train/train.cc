@@ -221,6 +221,7 @@ class TrainingRun {
   NetworkConfig config_;
   int step_ = 0;
   std::optional<Checkpoint> resumed_, initial_;
+  json earlier_legs_ = json::array();  // the runs the --init weights came from (PriorLegs)
   Distributed dist_;
   Network network_{nullptr};
   std::vector<torch::Tensor> encoder_, trained_, per_ray_;  // per_ray: the trained parameters outside the feature net
@@ -263,6 +264,8 @@ TrainingRun::TrainingRun(const TrainOptions& options, const std::vector<Training
   torch::manual_seed(options.seed);
   network_ = Network(config_);
   if (initial_) GetWeights(*initial_, network_, options.init_checkpoint);
+  if (initial_) earlier_legs_ = PriorLegs(*initial_, options.init_checkpoint);
+  if (resumed_) earlier_legs_ = resumed_->meta.value("legs", json::array());
   encoder_ = network_->feature_net->parameters();
   if (options.freeze_features)
     for (const torch::Tensor& p : encoder_) p.set_requires_grad(false);
@@ -511,6 +514,7 @@ Checkpoint TrainingRun::WeightsNow(double seconds) {
   Checkpoint c;
   PutWeights(network_, &c);
   c.meta = {{"step", step_}, {"seconds", seconds}, {"options", TrainOptionsJson(options_)}, {"step_threads", threads_}};
+  if (!earlier_legs_.empty()) c.meta["legs"] = earlier_legs_;
   return c;
 }
 

@@ -23,7 +23,7 @@ double Figure(const std::string& text, const std::string& label) {
 
 TEST(ModelInfoTest, WithoutACheckpointItDescribesTheDefaultWeights) {
   const std::string info = ModelInfo(ModelInfoOptions{});
-  EXPECT_EQ(info.rfind("checkpoint " + LocateWeights(kDefaultCheckpoint) + " (step 6000)\n", 0), 0u) << info.substr(0, 200);
+  EXPECT_EQ(info.rfind("checkpoint " + LocateWeights(kDefaultCheckpoint) + " (step 6000 of a run trained on from assembly.ckpt, whose own runs the file does not record)\n", 0), 0u) << info.substr(0, 200);
   // The default weights render with 32 + 32 samples and read a 6-frequency position code on the
   // ray (docs/training.md); the built-in configuration has 48 + 48 samples and no code.
   EXPECT_NE(info.find("3 views, 504x378 sources, 32 coarse + 32 fine samples"), std::string::npos);

@@ -499,7 +499,19 @@ TEST(TrainTest, CompositedBackgroundsChangeOnlyScenesThatHaveOneAndResume) {
   branch.composite_background = true;
   branch.steps = 2;
   Train(branch);
-  EXPECT_TRUE(LoadCheckpoint(dir / "branch/latest.ckpt").config.composite_background);
+  const Checkpoint b = LoadCheckpoint(dir / "branch/latest.ckpt");
+  EXPECT_TRUE(b.config.composite_background);
+  // Its file records the run its weights came from, and a run from it records both, so that the
+  // provenance counts every step.
+  ASSERT_EQ(b.meta["legs"].size(), 1u);
+  EXPECT_EQ(b.meta["legs"][0]["steps"], plain.steps);
+  TrainOptions twig = branch;
+  twig.out = (dir / "twig").string();
+  twig.init_checkpoint = (dir / "branch/latest.ckpt").string();
+  twig.steps = 1;
+  Train(twig);
+  EXPECT_EQ(WeightsProvenance(LoadCheckpoint(dir / "twig/latest.ckpt")),
+            "step 1; " + std::to_string(plain.steps + 3) + " steps over 3 training runs");
 }
 
 TEST(TrainTest, FrozenFeaturesKeepTheirWeightsWhileTheRestLearnsAndResumes) {
