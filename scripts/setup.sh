@@ -26,6 +26,8 @@ packages=(
   ffmpeg
   # The splat viewer's test loads the page in headless Chromium (tests/pipeline/stages/splat_viewer_test.cc).
   chromium
+  # The manual page's test formats it with groff (tests/pipeline/cli/cli_test.cc).
+  groff-base
 )
 if [[ "${1:-}" == "--training" ]]; then
   # The Sweet Home 3D furniture catalogues (125 MB) that scripts/make_furniture_data.sh renders.

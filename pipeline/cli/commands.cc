@@ -2,6 +2,7 @@
 
 #include <cstdio>
 #include <iostream>
+#include <sstream>
 
 #include "model/blas.h"
 #include "pipeline/cli/run_command.h"
@@ -21,7 +22,7 @@ int VersionCommand(const std::vector<std::string>&) {
 int HelpCommand(const std::vector<std::string>& args);
 
 const std::vector<Command> kCommands = {
-    {"help", "list the commands, or `help COMMAND` for one command's options", "", HelpCommand},
+    {"help", "list the commands, or `help COMMAND` for one command's options (`help --man`: this manual as a man page)", "", HelpCommand},
     {"version", "print the version", "", VersionCommand},
     {"sfm", "poses and intrinsics of 2-3 photos with COLMAP", "sparsenvs sfm --images photos --workspace ws/mine", SfmCommand},
     {"register", "register further photos into the fixed sfm model", "sparsenvs register --workspace ws/mine --images held_out", RegisterCommand},
@@ -49,7 +50,72 @@ const std::vector<Command> kCommands = {
     {"average", "the mean of the weights of checkpoints of one network", "sparsenvs average --checkpoint runs/a/latest.ckpt runs/b/latest.ckpt --out runs/mean.ckpt", AverageCommand},
 };
 
+// Text for roff: backslashes and hyphen-minus escaped (options copy as typed), and a line that
+// would start with a control character ('.' or '\'') guarded.
+std::string Roff(const std::string& text) {
+  std::string out;
+  bool line_start = true;
+  for (char c : text) {
+    if (line_start && (c == '.' || c == '\'')) out += "\\&";
+    if (c == '\\') out += "\\e";
+    else if (c == '-') out += "\\-";
+    else out += c;
+    line_start = c == '\n';
+  }
+  return out;
+}
+
+// The manual page (`help --man`, installed as man1/sparsenvs.1.gz): each command's --help, its
+// summary as a filled paragraph, its usage, example and options as they print.
+int ManPage() {
+  std::ostringstream page;
+  page << ".TH SPARSENVS 1 \"\" \"sparsenvs " << kVersion << "\" \"User Commands\"\n"
+       << ".SH NAME\nsparsenvs \\- novel views of a scene from 2 or 3 photos\n"
+       << ".SH SYNOPSIS\n.B sparsenvs\n.I command\n[\\fIoptions\\fR]\n"
+       << ".SH DESCRIPTION\n"
+       << Roff("A staged pipeline in one workspace folder: sfm (COLMAP, poses and intrinsics of the photos), normalize (LLFF "
+               "conventions), infer (a generalizable neural renderer, no per-scene training), finetune (optional: the network or a "
+               "set of 3D Gaussians fitted to the photos), render (stills, depth, a camera-path video) and eval (PSNR, SSIM, "
+               "metrics.json, an HTML report). Each stage reruns on its own when its inputs change; run chains them.")
+       << "\n.SH COMMANDS\n";
+  for (const Command& c : kCommands) {
+    if (std::string(c.name) == "help" || std::string(c.name) == "version") {
+      page << ".SS " << c.name << "\n" << Roff(c.brief) << ".\n";
+      continue;
+    }
+    std::ostringstream help;
+    std::streambuf* previous = std::cout.rdbuf(help.rdbuf());
+    const int status = c.run({"--help"});
+    std::cout.rdbuf(previous);
+    if (status != 0) throw Error(Msg() << "help --man: " << c.name << " --help failed");
+    // Usage, summary, example, options: the blocks between blank lines.
+    std::vector<std::string> blocks;
+    std::string text = help.str(), block;
+    for (size_t at = 0; at < text.size();) {
+      const size_t end = text.find("\n\n", at);
+      blocks.push_back(text.substr(at, end == std::string::npos ? std::string::npos : end - at));
+      if (end == std::string::npos) break;
+      at = end + 2;
+    }
+    page << ".SS " << c.name << "\n" << Roff(c.brief) << ".\n";
+    for (size_t i = 0; i < blocks.size(); ++i) {
+      if (blocks[i].find_first_not_of("\n ") == std::string::npos) continue;
+      if (i == 1) page << ".PP\n" << Roff(blocks[i]) << "\n";
+      else page << ".PP\n.nf\n" << Roff(blocks[i]) << "\n.fi\n";
+    }
+  }
+  page << ".SH EXIT STATUS\n0: done. 1: an error, one line on standard error naming the file and the problem; the workspace keeps "
+          "what it had. 2: a usage error.\n"
+       << ".SH FILES\n.TP\n.I share/sparsenvs/weights/\n"
+       << Roff("the default weights, beside the installed binary (bin/sparsenvs finds ../share/sparsenvs/weights)") << "\n"
+       << ".TP\n.I share/sparsenvs/examples/fern3/\n" << Roff("three example photos and a held-out one") << "\n"
+       << ".SH SEE ALSO\n.BR colmap (1),\n.BR ffmpeg (1)\n";
+  std::cout << page.str();
+  return 0;
+}
+
 int HelpCommand(const std::vector<std::string>& args) {
+  if (!args.empty() && args[0] == "--man") return ManPage();
   if (!args.empty() && args[0] != "--help" && args[0] != "-h") {
     for (const Command& c : kCommands)
       if (args[0] == c.name) return c.run({"--help"});

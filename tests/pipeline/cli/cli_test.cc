@@ -63,6 +63,33 @@ TEST(CliTest, HelpListsEveryCommandAndEachHasItsOwnHelp) {
   }
 }
 
+// The manual page (`help --man`, installed as man1/sparsenvs.1.gz) has a section per command with
+// its options, and groff formats it without a warning: help text that would read as a roff request
+// (a line starting with '.') or an escape ('\\') is quoted.
+TEST(CliTest, TheManualPageHasEveryCommandAndFormatsCleanly) {
+  if (!testing::HaveInstalledProgram("groff")) GTEST_SKIP() << "groff is not installed; run bash scripts/setup.sh";
+  testing::TempDir dir;
+  const auto man = RunCli({"help", "--man"});
+  ASSERT_EQ(man.status, 0) << man.err;
+  WriteFileAtomic(dir / "sparsenvs.1", man.out);
+  const auto text = testing::RunShell("groff -k -man -ww -Tutf8 " + testing::Quote((dir / "sparsenvs.1").string()));
+  ASSERT_EQ(text.status, 0) << text.err;
+  EXPECT_EQ(text.err, "") << "groff warnings";
+  // The commands `help` lists: "  NAME   what it does" between "Commands:" and the blank line.
+  const std::string help = RunCli({"help"}).out;
+  std::istringstream list(help.substr(help.find("Commands:\n") + 10));
+  int commands = 0;
+  for (std::string line; std::getline(list, line) && !line.empty(); ++commands) {
+    std::string name;
+    std::istringstream(line) >> name;
+    EXPECT_NE(man.out.find(".SS " + name + "\n"), std::string::npos) << name;
+    if (name != "help" && name != "version") EXPECT_NE(text.out.find("Usage: sparsenvs " + name + " "), std::string::npos) << name;
+  }
+  EXPECT_GT(commands, 20);
+  // Options stay as typed: a hyphen-minus, not a typographic hyphen.
+  EXPECT_NE(text.out.find("--workspace"), std::string::npos);
+}
+
 // Every command's --help opens with a usage line naming its required flags and gives an example
 // line that runs that command with each of them.
 TEST(CliTest, EveryHelpNamesItsRequiredFlagsAndAnExampleThatGivesThem) {

@@ -22,6 +22,9 @@ TEST(InstallTest, InstalledBinaryRunsTheInstalledExampleWithTheInstalledWeights)
   ASSERT_TRUE(fs::exists(binary));
   ASSERT_TRUE(fs::exists(example / "images"));
   ASSERT_FALSE(fs::is_empty(prefix / "share/sparsenvs/weights"));
+  // The package's manual page and copyright file, where Debian's tools look for them.
+  EXPECT_GT(fs::file_size(prefix / "share/man/man1/sparsenvs.1.gz"), 1000u);
+  EXPECT_NE(ReadFile(prefix / "share/doc/sparsenvs/copyright").find("Upstream-Name: sparsenvs"), std::string::npos);
 
   // From a folder that is neither the source nor the build tree, on a small setting (the quality
   // of `run` is tested elsewhere; here it is where things are found).
