@@ -86,6 +86,7 @@ int FinetuneCommand(const std::vector<std::string>& args) {
             .Value("splat-pseudo-share", &o->splat_pseudo_share, "splats: share of the steps on those views")
             .Value("splat-pseudo-weight", &o->splat_pseudo_weight, "splats: weight of their loss")
             .Value("splat-depth-weight", &o->splat_depth_weight, "splats: weight of holding the depth to the network's on those views")
+            .Value("splat-render-scale", &o->splat_render_scale, "splats: the scale at which the network renders the seeds and those views")
             .Value("batch-rays", &o->batch_rays, "rays per step")
             .Value("lr", &o->lr, "learning rate (decays to a tenth at the last step)")
             .Switch("freeze-features", &o->freeze_features,

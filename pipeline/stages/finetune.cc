@@ -26,6 +26,7 @@ void FinetuneOptions::Check() const {
   if (method != "network" && method != "splats") throw Error(Msg() << "--method must be network or splats, not '" << method << "'");
   if (splat_pseudo_views < 0 || !(splat_pseudo_share >= 0 && splat_pseudo_share < 1) || !(splat_pseudo_weight >= 0) || !(splat_depth_weight >= 0))
     throw Error("--splat-pseudo-views, --splat-pseudo-weight and --splat-depth-weight must be >= 0, --splat-pseudo-share in [0, 1)");
+  if (!(splat_render_scale > 0 && splat_render_scale <= 1)) throw Error("--splat-render-scale must be in (0, 1]");
   if (keep != "auto" && keep != "finetuned" && keep != "base") throw Error(Msg() << "--keep must be auto, finetuned or base, not '" << keep << "'");
 }
 

@@ -17,10 +17,12 @@ struct FinetuneOptions {
   std::string method = "network";
   int steps = 1000;  // total steps; rerun with more to continue
   // --method splats: the pseudo-views (poses of the camera path through the sources that the network
-  // renders), the share of steps on them and their weight, and the weight of holding the splats'
-  // depth to the network's there (SplatSeedOptions, SplatFitOptions).
+  // renders), the share of steps on them and their weight, the weight of holding the splats' depth
+  // to the network's there (0.1: docs/experiments.md, "Splats under the sparse-input protocol"), and
+  // the scale at which the network renders the seeds and the pseudo-views (SplatSeedOptions,
+  // SplatFitOptions).
   int splat_pseudo_views = 12;
-  double splat_pseudo_share = 0.25, splat_pseudo_weight = 1, splat_depth_weight = 0;
+  double splat_pseudo_share = 0.25, splat_pseudo_weight = 1, splat_depth_weight = 0.1, splat_render_scale = 0.5;
   int batch_rays = 512;
   double lr = 1e-4;
   bool freeze_features = false;  // train only the per-ray network (view fusion, ray attention, density and colour heads)

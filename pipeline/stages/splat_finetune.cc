@@ -155,11 +155,12 @@ void FinetuneSplats(const FinetuneOptions& o) {
   network->eval();
   SplatSeedOptions seed_options;
   seed_options.pseudo_views = o.splat_pseudo_views;
+  seed_options.render_scale = o.splat_render_scale;
   SplatFitOptions fit;
   fit.steps = o.steps, fit.seed = o.seed, fit.background = Background(scene);
   fit.pseudo_share = o.splat_pseudo_share, fit.pseudo_weight = o.splat_pseudo_weight, fit.depth_weight = o.splat_depth_weight;
   const json recipe = {{"pseudo_views", o.splat_pseudo_views}, {"pseudo_share", o.splat_pseudo_share}, {"pseudo_weight", o.splat_pseudo_weight},
-                       {"depth_weight", o.splat_depth_weight}};
+                       {"depth_weight", o.splat_depth_weight}, {"render_scale", o.splat_render_scale}};
   // A fit with other settings, views or base weights is not continued but replaced.
   const fs::path dir = ws.SplatsDir();
   json views = json::array();
