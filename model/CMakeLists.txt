@@ -14,6 +14,7 @@ add_library(sparsenvs_model
   small_attention.cc
   splat_project.cc
   splat_raster.cc
+  splats.cc
   volume_rendering.cc
 )
 target_include_directories(sparsenvs_model PUBLIC ${CMAKE_SOURCE_DIR})

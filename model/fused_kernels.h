@@ -10,6 +10,8 @@
 
 #include <vector>
 
+#include "model/isa.h"  // FusionIsa
+
 namespace sparsenvs {
 
 // The fused token width the kernel is written for (NetworkConfig::fusion_dim of every shipped
@@ -17,13 +19,6 @@ namespace sparsenvs {
 inline constexpr int64_t kFusedFusionDim = 32;
 // The most source views the kernels take; a sample with more runs on LibTorch.
 inline constexpr int64_t kFusedMaxViews = 15;
-
-// Instruction sets the kernel is compiled for. The best one this CPU runs is used; tests run each.
-enum class FusionIsa { kBaseline, kAvx2, kAvx512 };
-bool CpuRunsIsa(FusionIsa isa);
-FusionIsa BestFusionIsa();
-// Every instruction set this CPU runs, baseline first (tests and benchmarks run each).
-std::vector<FusionIsa> IsasThisCpuRuns();
 
 // One pre-norm Transformer layer (TransformerLayer in model/attention.h); products as torch's
 // Linear stores them, [out, in].

@@ -16,7 +16,7 @@
 #include <cstdint>
 #include <vector>
 
-#include "model/fused_kernels.h"  // FusionIsa
+#include "model/isa.h"  // FusionIsa
 
 namespace sparsenvs {
 

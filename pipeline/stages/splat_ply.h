@@ -18,7 +18,8 @@ void WriteSplatPly(const std::filesystem::path& path, const Splats& splats);  //
 // degree's extra f_rest_* are dropped). A file that is not one gets an Error naming it and the problem.
 Splats ReadSplatPly(const std::filesystem::path& path);
 
-// export --format 3dgs-ply: the workspace's splats (ws/model/splats/latest.ckpt) as
+// export --format 3dgs-ply (pipeline/stages/splat_export.cc; the rest of this header needs no
+// LibTorch and builds in the fuzz harnesses): the workspace's splats (ws/model/splats/latest.ckpt) as
 // <out>/point_cloud.ply (default out: <workspace>/export/3dgs-ply), in the workspace's frame (that of
 // export --format colmap-txt / transforms). Returns the folder written.
 std::string ExportSplats(const std::string& workspace, const std::string& out);

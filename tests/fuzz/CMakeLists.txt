@@ -7,3 +7,5 @@ foreach(harness ${harnesses})
   target_link_libraries(${name} PRIVATE sparsenvs_io sparsenvs_datagen)
   target_link_options(${name} PRIVATE -fsanitize=fuzzer)
 endforeach()
+# The splat PLY reader and the splats' arrays need no LibTorch: built from their sources here.
+target_sources(splat_ply_fuzz PRIVATE ${CMAKE_SOURCE_DIR}/pipeline/stages/splat_ply.cc ${CMAKE_SOURCE_DIR}/model/splats.cc)

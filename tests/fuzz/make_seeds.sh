@@ -9,7 +9,7 @@ set -euo pipefail
 cd "$(dirname "$0")/../.."
 bin=$1 ws=$2
 out=tests/fuzz/corpus
-mkdir -p "$out"/{exif,image_header,npy,colmap_model,cameras_json,camera_file,manifest,depth,ply,properties,furniture_archive}
+mkdir -p "$out"/{exif,image_header,npy,colmap_model,cameras_json,camera_file,manifest,depth,ply,splat_ply,properties,furniture_archive}
 tmp=$(mktemp -d); trap 'rm -rf "$tmp"' EXIT
 
 # Photos with their EXIF, made small (downscale keeps the EXIF block).
@@ -93,6 +93,17 @@ head = "ply\nformat %s 1.0\nelement vertex 3\nproperty float x\nproperty float y
        "property uchar red\nproperty uchar green\nproperty uchar blue\nend_header\n"
 open(f"{out}/ply/seed_binary.ply", "wb").write((head % "binary_little_endian").encode() + b"".join(struct.pack("<3f3B", *v) for v in verts))
 open(f"{out}/ply/seed_ascii.ply", "wb").write(((head % "ascii") + "".join("%g %g %g %d %d %d\n" % v for v in verts)).encode())
+# 3D Gaussian splatting PLYs: degree 1 as export writes it, and degree 3 as the reference trainer does.
+def splat_ply(rest, rows):
+    names = ["x", "y", "z", "nx", "ny", "nz", "f_dc_0", "f_dc_1", "f_dc_2"] + ["f_rest_%d" % i for i in range(rest)] + \
+            ["opacity", "scale_0", "scale_1", "scale_2", "rot_0", "rot_1", "rot_2", "rot_3"]
+    head = "ply\nformat binary_little_endian 1.0\nelement vertex %d\n" % len(rows) + "".join("property float %s\n" % n for n in names) + "end_header\n"
+    return head.encode() + b"".join(struct.pack("<%df" % len(names), *(r + [0.0] * (len(names) - len(r)))) for r in rows)
+splats = [[0.0, 0.0, 1.0, 0, 0, 0, 0.5, -0.2, 0.1], [1.0, -0.5, 2.0, 0, 0, 0, -0.3, 0.4, 0.9]]
+def with_tail(row, rest):
+    return row + [0.01 * i for i in range(rest)] + [0.3, -4.0, -4.5, -5.0, 1.0, 0.0, 0.1, 0.0]
+open(f"{out}/splat_ply/seed_degree1.ply", "wb").write(splat_ply(9, [with_tail(r, 9) for r in splats]))
+open(f"{out}/splat_ply/seed_degree3.ply", "wb").write(splat_ply(45, [with_tail(r, 45) for r in splats]))
 props = ("# a catalogue\nname=Seed catalogue\nlicense=CC-BY seed \xa9 someone\n"
          "id#1=Seed#box\nname#1=Caf\\u00e9 box\ncreator#1=Ann\nmodel#1=/seed/box/box.obj\n"
          "id#2=Seed#tri\nname#2 = Tri\\\n    angle\ncreator#2:Cy\nmodel#2=/seed/tri/tri.obj\nmodelRotation#2=0 0 1 -1 0 0 0 -1 0\n").encode("latin-1")
