@@ -53,7 +53,10 @@ ViewLoss Loss(const SplatImage& img, const FitView& view, const SplatFitOptions&
     const torch::Tensor sxy = Blur(rgb * truth, window) - mx * my;
     const double c1 = 1e-4, c2 = 9e-4;
     const torch::Tensor ssim = ((2 * mx * my + c1) * (2 * sxy + c2)) / ((mx * mx + my * my + c1) * (sxx + syy + c2));
-    const torch::Tensor m = mask.narrow(2, 5, h - 10).narrow(3, 5, w - 10);
+    // Only windows that hold no masked pixel: a window reaching into a held-out patch would carry
+    // the patch's pixels into the loss.
+    const torch::Tensor whole = 1 - torch::max_pool2d(1 - mask, {11, 11}, {1, 1}, {5, 5});
+    const torch::Tensor m = whole.narrow(2, 5, h - 10).narrow(3, 5, w - 10);
     loss = loss + o.ssim_weight * (1 - (ssim * m).sum() / (3 * m.sum().clamp_min(1)));
   }
   torch::Tensor depth;

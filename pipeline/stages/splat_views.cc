@@ -94,20 +94,37 @@ SplatSeed SeedSplats(Network& network, const TrainingScene& scene, const ViewCon
       if (i != k) others.push_back(i);
     return NearestViews(scene, k, others, 3);
   };
-  // The held-out patches filled with the network's render of them from the other sources.
-  TrainingScene patched = scene;
+  // The held-out patches filled with the network's render of them from the other sources. Those
+  // are rendered from photos whose own patches hold their mean colour outside the patch, so that no
+  // patch's pixels reach another's fill (and through it the seeds and the pseudo-views).
+  TrainingScene patched = scene, neutral = scene;
   std::vector<std::vector<float>> photos(n), masks(n);
   for (int k = 0; k < n; ++k) {
     const TrainingView& view = scene.views[k];
     const torch::Tensor image = ToFloatImage(ViewImage(view)).contiguous();
     photos[k].assign(image.data_ptr<float>(), image.data_ptr<float>() + image.numel());
-    patched.views[k].image = ViewImage(view).clone();
+    // Planar copies ([3,H,W] in memory): a view's image may be a permuted [H,W,3] buffer.
+    patched.views[k].image = ViewImage(view).clone(at::MemoryFormat::Contiguous);
+    neutral.views[k].image = ViewImage(view).clone(at::MemoryFormat::Contiguous);
     if (!view.supervision.trainable.defined()) continue;
     const int pixels = view.camera.width * view.camera.height;
     masks[k].assign(pixels, 0.0f);
     const torch::Tensor t = view.supervision.trainable.to(torch::kLong).contiguous();
     for (int64_t i = 0; i < t.numel(); ++i) masks[k][t.data_ptr<int64_t>()[i]] = 1.0f;
-    const std::vector<float> rendered = Planar(RenderView(network, scene, k, others_of(k), config, &cache).rgb);
+    uint8_t* bytes = neutral.views[k].image.data_ptr<uint8_t>();
+    for (int ch = 0; ch < 3; ++ch) {
+      double sum = 0, count = 0;
+      for (int i = 0; i < pixels; ++i)
+        if (masks[k][i] != 0) sum += bytes[ch * pixels + i], ++count;
+      const auto mean = static_cast<uint8_t>(std::lround(count > 0 ? sum / count : 128));
+      for (int i = 0; i < pixels; ++i)
+        if (masks[k][i] == 0) bytes[ch * pixels + i] = mean;
+    }
+  }
+  for (int k = 0; k < n; ++k) {
+    if (masks[k].empty()) continue;
+    const int pixels = static_cast<int>(masks[k].size());
+    const std::vector<float> rendered = Planar(RenderView(network, neutral, k, others_of(k), config, &cache).rgb);
     uint8_t* bytes = patched.views[k].image.data_ptr<uint8_t>();
     for (int ch = 0; ch < 3; ++ch)
       for (int i = 0; i < pixels; ++i)

@@ -3,14 +3,19 @@
 // the refusals (no infer, no splats to export).
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <nlohmann/json.hpp>
+#include <opencv2/core.hpp>
+#include <opencv2/imgcodecs.hpp>
 
 #include "io/atomic_file.h"
 #include "io/check.h"
 #include "io/digest.h"
 #include "io/workspace.h"
 #include "pipeline/common/stage.h"
+#include "io/scene.h"
 #include "pipeline/render/checkpoint.h"
+#include "pipeline/stages/finetune_data.h"
 #include "pipeline/stages/splat_fit.h"
 #include "pipeline/stages/splat_ply.h"
 #include "pipeline/stages/stage_inputs.h"
@@ -73,6 +78,61 @@ TEST(SplatFinetuneTest, KeptSplatsAreWhatRenderDrawsAndExports) {
   EXPECT_FALSE(ActiveSplats(ws));
   RenderStage(r);
   EXPECT_EQ(json::parse(ReadFile(ws.StillsPath()))["splats"], "");
+}
+
+// The fixture's workspace with two sources (the first two train views; the others set aside), each
+// photo's held-out patch painted over when `paint`; the splats fitted to it and the check's record.
+std::pair<Splats, json> TwoSourceFit(bool paint) {
+  cv::theRNG() = cv::RNG(68);  // the fixture's photos are OpenCV's noise: the same photos each time
+  fixtures::Fixture f;
+  const Workspace ws(f.ws);
+  Scene scene = ReadSceneJson(ws.CamerasPath());
+  int sources = 0;
+  for (SceneView& v : scene.views)
+    if (v.split == "train") v.split = sources++ < 2 ? "train" : "val";
+  WriteSceneJson(scene, ws.CamerasPath());
+  if (paint) {
+    int k = 0;
+    for (const SceneView& v : scene.views) {
+      if (v.split != "train") continue;
+      cv::Mat image = cv::imread(ws.ImagePath(v.name).string());
+      image(HeldOutPatch(k++, 2, image.cols, image.rows, 0.5)).setTo(cv::Scalar(255, 0, 255));
+      cv::imwrite(ws.ImagePath(v.name).string(), image);
+    }
+  }
+  Infer({f.ws, f.ckpt, 32});
+  // Patches of half the width and height: each one's rays reach the other photo's patch, so that a
+  // fill rendered from the other photo as it is would carry that patch's pixels.
+  FinetuneOptions o = SplatFinetune(f.ws, 20);
+  o.hold_out = 0.5;
+  Finetune(o);
+  return {GetSplatState(LoadCheckpoint(ws.SplatsPath()), "latest").splats, ws.ReadStage(StageName::kFinetune)->params};
+}
+
+// With two sources there is no view between them to leave out: the check scores each photo's
+// held-out patch, and nothing of a patch reaches the splats (the seed, the pseudo-views and the
+// loss, its SSIM windows included), so painting the patches over changes no splat by a bit.
+TEST(SplatFinetuneTest, WithTwoSourcesTheCheckScoresHeldOutPatchesThatTheFitNeverSaw) {
+  const auto [splats, params] = TwoSourceFit(false);
+  const json& check = params["check"];
+  EXPECT_EQ(check["kind"], "held-out patches");
+  ASSERT_EQ(check["views"].size(), 2u);
+  // The pooled score is the pixel-weighted mean of the two patches' squared errors.
+  double se = 0, pixels = 0;
+  for (const json& v : check["views"]) {
+    const double m = v["pixels"].get<double>();
+    se += m * std::pow(10.0, -v["splats_psnr"].get<double>() / 10), pixels += m;
+  }
+  EXPECT_NEAR(check["splats_psnr"].get<double>(), -10 * std::log10(se / pixels), 1e-9);
+  EXPECT_EQ(params["kept"], check["splats_psnr"].get<double>() >= check["network_psnr"].get<double>() ? "splats" : "base");
+  const auto [painted, painted_params] = TwoSourceFit(true);
+  ASSERT_EQ(painted.size(), splats.size());
+  EXPECT_EQ(painted.position, splats.position);
+  EXPECT_EQ(painted.sh, splats.sh);
+  EXPECT_EQ(painted.opacity, splats.opacity);
+  EXPECT_EQ(painted.log_scale, splats.log_scale);
+  // The patches themselves do score differently: they are what the check looks at.
+  EXPECT_NE(painted_params["check"]["splats_psnr"], check["splats_psnr"]);
 }
 
 TEST(SplatFinetuneTest, BadOptionsAreRefusedBeforeAnythingIsWritten) {
