@@ -109,25 +109,37 @@ Checkpoint LoadCheckpoint(const fs::path& path) {
   } catch (const json::parse_error& e) {
     throw Error(Msg() << origin << ": malformed checkpoint header (" << e.what() << ")");
   }
-  if (header.value("format", "") != "sparsenvs-checkpoint") throw Error(Msg() << origin << ": not a sparsenvs checkpoint");
-  const int version = header.value("version", -1);
+  if (!header.is_object() || header.value("format", json()) != "sparsenvs-checkpoint")
+    throw Error(Msg() << origin << ": not a sparsenvs checkpoint");
+  const json version = header.value("version", json());
   if (version != kCheckpointVersion)
-    throw Error(Msg() << origin << ": checkpoint version " << version << " is not supported by this build (expects " << kCheckpointVersion << ")");
+    throw Error(Msg() << origin << ": checkpoint version " << version.dump() << " is not supported by this build (expects " << kCheckpointVersion
+                      << ")");
   const size_t data_start = (16 + length + 63) / 64 * 64;
   Checkpoint checkpoint;
-  checkpoint.config = ConfigFromJson(header.value("config", json::object()), origin);
-  checkpoint.meta = header.value("meta", json::object());
   try {
+    const json config = header.value("config", json::object());
+    if (!config.is_object()) throw Error(Msg() << origin << ": network config is not an object");
+    checkpoint.config = ConfigFromJson(config, origin);
+    checkpoint.meta = header.value("meta", json::object());
     for (const json& t : header.at("tensors")) {
       const std::string name = t.at("name");
       const auto shape = t.at("shape").get<std::vector<int64_t>>();
-      const size_t offset = t.at("offset"), nbytes = t.at("nbytes");
+      const uint64_t offset = t.at("offset"), nbytes = t.at("nbytes");
       const torch::Dtype dtype = DtypeFromName(t.at("dtype"), origin);
-      torch::Tensor tensor = torch::empty(shape, torch::TensorOptions().dtype(dtype));
-      if (static_cast<size_t>(tensor.numel() * tensor.element_size()) != nbytes)
-        throw Error(Msg() << origin << ": tensor '" << name << "' shape and size disagree");
-      if (data_start + offset + nbytes > file.size() || data_start + offset < data_start)
+      // The size the shape gives, checked before anything is allocated: no negative extent, no
+      // product that overflows, nothing larger than the file holds.
+      const uint64_t available = file.size() > data_start ? file.size() - data_start : 0;
+      uint64_t bytes = c10::elementSize(dtype);
+      for (int64_t extent : shape) {
+        if (extent < 0) throw Error(Msg() << origin << ": tensor '" << name << "' has a negative extent");
+        if (extent != 0 && bytes > available / static_cast<uint64_t>(extent)) bytes = available + 1;
+        else bytes *= static_cast<uint64_t>(extent);
+      }
+      if (bytes != nbytes) throw Error(Msg() << origin << ": tensor '" << name << "' shape and size disagree");
+      if (offset > available || nbytes > available - offset)
         throw Error(Msg() << origin << ": truncated checkpoint (tensor '" << name << "' runs past the end)");
+      torch::Tensor tensor = torch::empty(shape, torch::TensorOptions().dtype(dtype));
       std::memcpy(tensor.data_ptr(), file.data() + data_start + offset, nbytes);
       checkpoint.tensors[name] = tensor;
     }

@@ -4,6 +4,8 @@
 
 #include <gtest/gtest.h>
 
+#include <cstring>
+#include <nlohmann/json.hpp>
 #include <string>
 
 #include "io/atomic_file.h"
@@ -54,6 +56,31 @@ TEST(CheckpointTest, RoundTripsAndRejectsDamage) {
   ASSERT_NE(at, std::string::npos);
   version.replace(at, 11, "\"version\":9");
   expect_rejected(version, "version 9");
+  // Headers that are JSON but not a checkpoint's: each refused in one Error, before anything is
+  // allocated (a tensor of 2^62 floats, a negative extent, a shape whose product overflows).
+  auto with_header = [&](const std::string& header) {
+    std::string file = bytes.substr(0, 8);
+    const uint64_t length = header.size();
+    file.append(reinterpret_cast<const char*>(&length), 8);
+    file += header;
+    file.resize((file.size() + 63) / 64 * 64, ' ');
+    return file + std::string(64, '\0');
+  };
+  uint64_t saved_length = 0;
+  std::memcpy(&saved_length, bytes.data() + 8, 8);
+  const std::string config_json = nlohmann::json::parse(bytes.substr(16, saved_length))["config"].dump();
+  const std::string head =
+      R"({"format":"sparsenvs-checkpoint","version":1,"config":)" + config_json + R"(,"tensors":[{"name":"t","dtype":"float32",)";
+  expect_rejected(with_header("[1, 2]"), "not a sparsenvs checkpoint");
+  expect_rejected(with_header(R"({"format":7})"), "not a sparsenvs checkpoint");
+  expect_rejected(with_header(R"({"format":"sparsenvs-checkpoint","version":"1"})"), "version \"1\"");
+  expect_rejected(with_header(R"({"format":"sparsenvs-checkpoint","version":1,"config":[]})"), "config");
+  expect_rejected(with_header(R"({"format":"sparsenvs-checkpoint","version":1,"config":)" + config_json + R"(,"tensors":5})"), "tensor table");
+  expect_rejected(with_header(head + R"("shape":[4611686018427387904],"offset":0,"nbytes":0}]})"), "shape and size disagree");
+  expect_rejected(with_header(head + R"("shape":[-4,-4],"offset":0,"nbytes":64}]})"), "negative extent");
+  expect_rejected(with_header(head + R"("shape":[4294967296,4294967296,16],"offset":0,"nbytes":0}]})"), "shape and size disagree");
+  expect_rejected(with_header(head + R"("shape":[4],"offset":-16,"nbytes":16}]})"), "runs past the end");
+  expect_rejected(with_header(head + R"("shape":[4],"offset":"0","nbytes":16}]})"), "tensor table");
   // Weights for a different architecture are refused with the parameter's name.
   NetworkConfig other = config;
   other.density_hidden = 12;
