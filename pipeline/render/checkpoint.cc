@@ -122,6 +122,7 @@ Checkpoint LoadCheckpoint(const fs::path& path) {
     if (!config.is_object()) throw Error(Msg() << origin << ": network config is not an object");
     checkpoint.config = ConfigFromJson(config, origin);
     checkpoint.meta = header.value("meta", json::object());
+    if (!checkpoint.meta.is_object()) throw Error(Msg() << origin << ": checkpoint meta is not an object");
     for (const json& t : header.at("tensors")) {
       const std::string name = t.at("name");
       const auto shape = t.at("shape").get<std::vector<int64_t>>();

@@ -126,7 +126,9 @@ void EvalStage(const EvalStageOptions& o) {
   StagedDirectory staging(ws.MetricsDir());
   std::vector<ViewScore> views;
   json metrics;
-  {
+  // stills.json is render's own file; one that a hand or a disk changed has fields of the wrong
+  // kind, refused here in one line (nothing is written: the metrics are staged).
+  try {
     const fs::path& staged = staging.path();
     fs::create_directories(metrics_layout::Views(staged));
     for (const json& still : stills["views"]) views.push_back(ScoreView(ws, scene, still, staged, lpips ? &*lpips : nullptr));
@@ -168,6 +170,8 @@ void EvalStage(const EvalStageOptions& o) {
       report.outputs.insert(report.outputs.end(), files.begin(), files.end());
     }
     WriteFileAtomic(metrics_layout::Report(staged), ReportHtml(report, views));
+  } catch (const json::exception& e) {
+    throw Error(Msg() << ws.StillsPath().string() << ": a field of the wrong kind (" << e.what() << "); rerun `sparsenvs render`");
   }
   staging.Commit();
   ws.WriteStage(StageName::kEval, DoneRecord(ws, RecordParams(EvalRecord{o.lpips}), {{ws.Relative(ws.StillsPath()), DigestFile(ws.StillsPath())}},

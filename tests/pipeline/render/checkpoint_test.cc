@@ -76,6 +76,7 @@ TEST(CheckpointTest, RoundTripsAndRejectsDamage) {
   expect_rejected(with_header(R"({"format":"sparsenvs-checkpoint","version":"1"})"), "version \"1\"");
   expect_rejected(with_header(R"({"format":"sparsenvs-checkpoint","version":1,"config":[]})"), "config");
   expect_rejected(with_header(R"({"format":"sparsenvs-checkpoint","version":1,"config":)" + config_json + R"(,"tensors":5})"), "tensor table");
+  expect_rejected(with_header(R"({"format":"sparsenvs-checkpoint","version":1,"config":)" + config_json + R"(,"meta":[],"tensors":[]})"), "meta");
   expect_rejected(with_header(head + R"("shape":[4611686018427387904],"offset":0,"nbytes":0}]})"), "shape and size disagree");
   expect_rejected(with_header(head + R"("shape":[-4,-4],"offset":0,"nbytes":64}]})"), "negative extent");
   expect_rejected(with_header(head + R"("shape":[4294967296,4294967296,16],"offset":0,"nbytes":0}]})"), "shape and size disagree");

@@ -75,6 +75,17 @@ TEST(EvalStageTest, InferRenderEvalWriteEveryArtifact) {
       const std::string link = "<a href=\"../" + ws.Relative(e.path()) + "\">";
       EXPECT_NE(html.find(link), std::string::npos) << link;
     }
+
+  // A stills.json whose fields are of the wrong kind is refused naming it, the metrics kept.
+  const std::string stills = ReadFile(ws.StillsPath());
+  const auto before = testing::Snapshot(ws.MetricsDir());
+  for (const auto& [field, value] : std::vector<std::pair<std::string, json>>{{"weights", 5}, {"render_scale", "half"}, {"views", {{{"name", 3}}}}}) {
+    json damaged = json::parse(stills);
+    damaged[field] = value;
+    WriteFileAtomic(ws.StillsPath(), damaged.dump());
+    testing::ExpectError([&] { EvalStage({f.ws, ""}); }, "stills.json");
+    EXPECT_EQ(testing::Snapshot(ws.MetricsDir()), before) << field;
+  }
 }
 
 // LPIPS itself needs weights we cannot download; what the project owns is the plumbing: a
