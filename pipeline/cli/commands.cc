@@ -90,7 +90,7 @@ int ManPage() {
     if (status != 0) throw Error(Msg() << "help --man: " << c.name << " --help failed");
     // Usage, summary, example, options: the blocks between blank lines.
     std::vector<std::string> blocks;
-    std::string text = help.str(), block;
+    const std::string text = help.str();
     for (size_t at = 0; at < text.size();) {
       const size_t end = text.find("\n\n", at);
       blocks.push_back(text.substr(at, end == std::string::npos ? std::string::npos : end - at));
