@@ -101,11 +101,12 @@ SplatSeed SeedSplats(Network& network, const TrainingScene& scene, const ViewCon
   std::vector<std::vector<float>> photos(n), masks(n);
   for (int k = 0; k < n; ++k) {
     const TrainingView& view = scene.views[k];
-    const torch::Tensor image = ToFloatImage(ViewImage(view)).contiguous();
+    const torch::Tensor original = ViewImage(view);  // decoded once (a lazy view reads its file)
+    const torch::Tensor image = ToFloatImage(original).contiguous();
     photos[k].assign(image.data_ptr<float>(), image.data_ptr<float>() + image.numel());
     // Planar copies ([3,H,W] in memory): a view's image may be a permuted [H,W,3] buffer.
-    patched.views[k].image = ViewImage(view).clone(at::MemoryFormat::Contiguous);
-    neutral.views[k].image = ViewImage(view).clone(at::MemoryFormat::Contiguous);
+    patched.views[k].image = original.clone(at::MemoryFormat::Contiguous);
+    neutral.views[k].image = original.clone(at::MemoryFormat::Contiguous);
     if (!view.supervision.trainable.defined()) continue;
     const int pixels = view.camera.width * view.camera.height;
     masks[k].assign(pixels, 0.0f);
