@@ -8,6 +8,7 @@ add_library(sparsenvs_model
   fused_heads.cc
   fused_kernels.cc
   network.cc
+  network_config.cc
   precision.cc
   renderer.cc
   sampling.cc

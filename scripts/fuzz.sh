@@ -4,8 +4,9 @@
 # committed corpus (tests/fuzz/corpus/<harness>/) and dictionary (tests/fuzz/dict/). What it finds
 # goes to build-fuzz/findings/<harness>/ (crash-*, timeout-*, oom-*); the inputs that add coverage
 # are minimised (-merge=1) into build-fuzz/corpus/<harness>/, and with --keep merged into the
-# committed corpus. Prints a table: harness, CPU seconds, executions, coverage, corpus, and the
-# findings of this run (earlier ones stay in the folder until removed).
+# committed corpus. Prints a table: harness, CPU seconds (measured: the user + system time of the
+# fuzzing processes, less than seconds × jobs where other work shares the cores), executions,
+# coverage, corpus, and the findings of this run (earlier ones stay in the folder until removed).
 #   bash scripts/fuzz.sh [--seconds N] [--jobs J] [--keep] [harness ...]
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -15,7 +16,7 @@ while (($#)); do
     --seconds) seconds=$2; shift 2 ;;
     --jobs) jobs=$2; shift 2 ;;
     --keep) keep=1; shift ;;
-    -h|--help) sed -n '2,9p' "$0"; exit 0 ;;
+    -h|--help) sed -n '2,10p' "$0"; exit 0 ;;
     -*) echo "fuzz.sh: unknown option $1" >&2; exit 2 ;;
     *) harnesses+=("$1"); shift ;;
   esac
@@ -30,7 +31,7 @@ cmake --build "$build" -j "$jobs" >/dev/null
 # The longest input each harness takes: the formats' real sizes, not libFuzzer's 4 KB default.
 max_len() {
   case $1 in
-    exif|npy|depth|ply|furniture_archive|camera_file|cameras_json|manifest) echo 262144 ;;
+    exif|npy|depth|ply|furniture_archive|camera_file|cameras_json|manifest|checkpoint) echo 262144 ;;
     colmap_model) echo 1048576 ;;
     *) echo 65536 ;;
   esac
@@ -52,9 +53,11 @@ for h in "${harnesses[@]}"; do
   flags=(-max_len="$(max_len "$h")" -timeout=10 -rss_limit_mb=2560 -malloc_limit_mb=2048 -artifact_prefix="$findings/")
   dict=$(dictionary "$h" || true)
   [[ -n $dict ]] && flags+=(-dict="$dict")
-  ASAN_OPTIONS=detect_leaks=0:allocator_may_return_null=1 UBSAN_OPTIONS=halt_on_error=1:print_stacktrace=1 \
+  TIMEFORMAT='%U %S'
+  { time ASAN_OPTIONS=detect_leaks=0:allocator_may_return_null=1 UBSAN_OPTIONS=halt_on_error=1:print_stacktrace=1 \
     "$bin" "${flags[@]}" -fork="$jobs" -ignore_crashes=1 -ignore_timeouts=1 -ignore_ooms=1 -max_total_time="$seconds" \
-    "$work" "tests/fuzz/corpus/$h" >"$log" 2>&1 || true
+    "$work" "tests/fuzz/corpus/$h" >"$log" 2>&1 || true; } 2>"$log.cpu"
+  cpu=$(awk '{printf "%d", $1 + $2}' "$log.cpu")
   rm -rf "$min" && mkdir -p "$min"
   "$bin" "${flags[@]}" -merge=1 "$min" "tests/fuzz/corpus/$h" "$work" >>"$log" 2>&1 || true
   ((keep)) && cp -n "$min"/* "tests/fuzz/corpus/$h/" 2>/dev/null || true
@@ -62,5 +65,5 @@ for h in "${harnesses[@]}"; do
   execs=$(sed -nE 's/^#([0-9]+): .*/\1/p' <<<"$status")
   cov=$(sed -nE 's/.* cov: ([0-9]+) .*/\1/p' <<<"$status")
   new=$(find "$findings" -type f -newer "$log.start" | wc -l)
-  printf "%-18s %8s %12s %8s %8s %9s\n" "$h" "$((seconds * jobs))" "${execs:-?}" "${cov:-?}" "$(ls "$min" | wc -l)" "$new"
+  printf "%-18s %8s %12s %8s %8s %9s\n" "$h" "$cpu" "${execs:-?}" "${cov:-?}" "$(ls "$min" | wc -l)" "$new"
 done

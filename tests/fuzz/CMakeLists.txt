@@ -9,3 +9,5 @@ foreach(harness ${harnesses})
 endforeach()
 # The splat PLY reader and the splats' arrays need no LibTorch: built from their sources here.
 target_sources(splat_ply_fuzz PRIVATE ${CMAKE_SOURCE_DIR}/pipeline/stages/splat_ply.cc ${CMAKE_SOURCE_DIR}/model/splats.cc)
+# The checkpoint's layout and the network's config are read without LibTorch: built from their sources too.
+target_sources(checkpoint_fuzz PRIVATE ${CMAKE_SOURCE_DIR}/pipeline/render/checkpoint_file.cc ${CMAKE_SOURCE_DIR}/model/network_config.cc)

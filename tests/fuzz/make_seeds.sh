@@ -9,7 +9,7 @@ set -euo pipefail
 cd "$(dirname "$0")/../.."
 bin=$1 ws=$2
 out=tests/fuzz/corpus
-mkdir -p "$out"/{exif,image_header,npy,colmap_model,cameras_json,camera_file,manifest,depth,ply,splat_ply,properties,furniture_archive}
+mkdir -p "$out"/{exif,image_header,npy,colmap_model,cameras_json,camera_file,manifest,depth,ply,splat_ply,properties,furniture_archive,checkpoint}
 tmp=$(mktemp -d); trap 'rm -rf "$tmp"' EXIT
 
 # Photos with their EXIF, made small (downscale keeps the EXIF block).
@@ -64,6 +64,31 @@ for sel, name in ((4, "cameras.txt"), (5, "images.txt"), (6, "points3D.txt")):
     lines = open(os.path.join(txt, "sparse", "0", name), "rb").read().split(b"\n")
     # Long lines (an image's thousands of 2-D points, a point's track) kept to their first 48 values.
     w("seed_" + name.replace(".", "_"), sel, b"\n".join(b" ".join(l.split(b" ")[:48]) for l in lines[:24]) + b"\n")
+PY
+
+# Checkpoints: the default weights' header (its config, meta and tensor names) with only its small
+# tensors kept, and variants whose meta records a lineage ("legs"), an average and a grown copy.
+python3 - examples/weights/default/*.ckpt "$out/checkpoint" <<'PY'
+import json, struct, sys
+blob = open(sys.argv[1], "rb").read()
+header = json.loads(blob[16:16 + struct.unpack("<Q", blob[8:16])[0]])
+start = (16 + struct.unpack("<Q", blob[8:16])[0] + 63) // 64 * 64
+def write(name, meta, tensors):
+    table, data = [], b""
+    for t in tensors:
+        data += b"\0" * (-len(data) % 64)
+        table.append(dict(t, offset=len(data)))
+        data += blob[start + t["offset"]:start + t["offset"] + t["nbytes"]]
+    text = json.dumps({"format": "sparsenvs-checkpoint", "version": 1, "config": header["config"], "tensors": table, "meta": meta}).encode()
+    pre = b"SNVCKPT1" + struct.pack("<Q", len(text)) + text
+    open(f"{sys.argv[2]}/{name}", "wb").write(pre + b" " * (-len(pre) % 64) + data)
+small = [t for t in header["tensors"] if t["nbytes"] <= 128][:12]
+meta = {k: v for k, v in header["meta"].items() if k != "options"}
+meta["options"] = {k: v for k, v in header["meta"].get("options", {}).items() if not isinstance(v, list)}
+write("seed_default_small.ckpt", meta, small)
+write("seed_legs.ckpt", {"step": 200, "legs": [{"weights": "a.ckpt", "steps": 6000}, {"weights": "m.ckpt", "averaged_from": 3}]}, small[:3])
+write("seed_average.ckpt", {"averaged_from": ["a.ckpt", "b.ckpt"]}, small[:2])
+write("seed_grown.ckpt", {"step": 0, "grown_from": "g.ckpt", "grown_from_step": 900}, small[:1])
 PY
 
 # Small files of each format, written from their definitions.

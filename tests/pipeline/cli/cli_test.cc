@@ -83,7 +83,9 @@ TEST(CliTest, TheManualPageHasEveryCommandAndFormatsCleanly) {
     std::string name;
     std::istringstream(line) >> name;
     EXPECT_NE(man.out.find(".SS " + name + "\n"), std::string::npos) << name;
-    if (name != "help" && name != "version") EXPECT_NE(text.out.find("Usage: sparsenvs " + name + " "), std::string::npos) << name;
+    if (name != "help" && name != "version") {
+      EXPECT_NE(text.out.find("Usage: sparsenvs " + name + " "), std::string::npos) << name;
+    }
   }
   EXPECT_GT(commands, 20);
   // Options stay as typed: a hyphen-minus, not a typographic hyphen.

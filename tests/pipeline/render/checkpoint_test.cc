@@ -89,6 +89,26 @@ TEST(CheckpointTest, RoundTripsAndRejectsDamage) {
   EXPECT_THROW(GetWeights(back, wrong, "a.ckpt"), Error);
 }
 
+// The meta is the file's: a count of the wrong type, negative or beyond 2^53 reads as absent, and a
+// lineage's sum stops at 2^62 instead of overflowing (1100 legs of 2^53 steps would pass 2^63).
+TEST(CheckpointTest, ProvenanceReadsOnlyCountsOfTheRightTypeAndRange) {
+  using nlohmann::json;
+  EXPECT_EQ(WeightsProvenance(json{{"step", "6000"}}), "step 0");
+  EXPECT_EQ(WeightsProvenance(json::array()), "step 0");
+  EXPECT_EQ(WeightsProvenance(json{{"step", 6000}, {"options", {{"init", 5}}}}), "step 6000");
+  EXPECT_EQ(WeightsProvenance(json{{"step", 6000}, {"options", {{"init", "runs/a/latest.ckpt"}}}}),
+            "step 6000 of a run trained on from latest.ckpt, whose own runs the file does not record");
+  EXPECT_EQ(WeightsProvenance(json{{"averaged_from", 3}, {"step", 4}}), "step 4");
+  const json legs = json::array({json{{"steps", 1e300}}, json{{"steps", -5}}, json{{"steps", uint64_t{1} << 60}}, json{{"steps", 90}}, 7});
+  EXPECT_EQ(WeightsProvenance(json{{"step", 10}, {"legs", legs}}), "step 10; 100 steps over 5 training runs");
+  json many = json::array();
+  for (int i = 0; i < 1100; ++i) many.push_back({{"steps", int64_t{1} << 53}});
+  EXPECT_EQ(WeightsProvenance(json{{"legs", many}}), "step 0; 4611686018427387904 steps over 1101 training runs");
+  EXPECT_EQ(PriorLegs(json{{"step", "x"}}, "runs/w.ckpt"), json::parse(R"([{"weights":"w.ckpt","steps":0}])"));
+  EXPECT_EQ(PriorLegs(json{{"grown_from", "g.ckpt"}, {"grown_from_step", "9"}, {"legs", 4}}, "w.ckpt"),
+            json::parse(R"([{"weights":"w.ckpt","grown_from_step":0}])"));
+}
+
 TEST(CheckpointTest, ConfigFieldsAddedLaterDefaultToWhatOlderWeightsWereTrainedWith) {
   NetworkConfig config;
   config.composite_background = true;
