@@ -87,7 +87,7 @@ CheckpointLayout ReadCheckpointLayout(std::string_view file, const std::string& 
   json header;
   try {
     header = json::parse(file.substr(16, length));
-  } catch (const json::parse_error& e) {
+  } catch (const json::exception& e) {  // a syntax error, or a number beyond double's range (out_of_range)
     throw Error(Msg() << origin << ": malformed checkpoint header (" << e.what() << ")");
   }
   if (!header.is_object() || header.value("format", json()) != "sparsenvs-checkpoint")

@@ -72,6 +72,8 @@ TEST(CheckpointTest, RoundTripsAndRejectsDamage) {
   const std::string head =
       R"({"format":"sparsenvs-checkpoint","version":1,"config":)" + config_json + R"(,"tensors":[{"name":"t","dtype":"float32",)";
   expect_rejected(with_header("[1, 2]"), "not a sparsenvs checkpoint");
+  // A number beyond double's range is nlohmann's out_of_range, not a parse_error (a fuzzer finding).
+  expect_rejected(with_header(R"({"format":"sparsenvs-checkpoint","version":1e999})"), "malformed checkpoint header");
   expect_rejected(with_header(R"({"format":7})"), "not a sparsenvs checkpoint");
   expect_rejected(with_header(R"({"format":"sparsenvs-checkpoint","version":"1"})"), "version \"1\"");
   expect_rejected(with_header(R"({"format":"sparsenvs-checkpoint","version":1,"config":[]})"), "config");
