@@ -26,28 +26,40 @@ std::string Base64(const std::string& bytes) {
   return out;
 }
 
-// Per Gaussian 12 floats (three RGBA texels): centre and opacity; covariance xx xy xz yy; yz zz,
-// the colour (degree 0: the view-independent part) as r + 256 g + 65536 b in bytes, and 0.
-std::string Pack(const Splats& s, const std::vector<size_t>& which) {
-  std::vector<float> data(12 * which.size());
-  for (size_t k = 0; k < which.size(); ++k) {
-    const size_t i = which[k];
-    float* d = &data[12 * k];
+// Per Gaussian 16 floats (four RGBA texels): centre and opacity; covariance xx xy xz yy; yz zz and
+// the colour's constant part C0 sh0 + 0.5 in red; green and blue, then for red, green and blue the
+// three degree-1 terms C1 sh1..3 as bytes q1 + 256 q2 + 65536 q3 (q = 127 + round(127 v / scale),
+// `scale` the largest |C1 sh| of the page, so that a zero stays zero and 16 M is exact in a float).
+std::string Pack(const Splats& s, const std::vector<size_t>& which, float* scale) {
+  const auto coefficient = [&](size_t i, int ch, int k) { return s.sh[3 * kSplatShCoefficients * i + kSplatShCoefficients * ch + k]; };
+  *scale = 0;
+  for (size_t i : which)
+    for (int ch = 0; ch < 3; ++ch)
+      for (int k = 1; k < kSplatShCoefficients; ++k) *scale = std::max(*scale, std::abs(kShC1 * coefficient(i, ch, k)));
+  std::vector<float> data(16 * which.size());
+  for (size_t n = 0; n < which.size(); ++n) {
+    const size_t i = which[n];
+    float* d = &data[16 * n];
     for (int c = 0; c < 3; ++c) d[c] = s.position[3 * i + c];
     d[3] = 1 / (1 + std::exp(-s.opacity[i]));
     const std::array<double, 9> cov = SplatCovariance(s, i);
     d[4] = cov[0], d[5] = cov[1], d[6] = cov[2], d[7] = cov[4], d[8] = cov[5], d[9] = cov[8];
-    int rgb[3];
-    for (int c = 0; c < 3; ++c)
-      rgb[c] = static_cast<int>(std::lround(255 * std::clamp(kShC0 * s.sh[3 * kSplatShCoefficients * i + kSplatShCoefficients * c] + 0.5f, 0.0f, 1.0f)));
-    d[10] = static_cast<float>(rgb[0] + 256 * rgb[1] + 65536 * rgb[2]);
-    d[11] = 0;
+    for (int ch = 0; ch < 3; ++ch) {
+      d[10 + ch] = kShC0 * coefficient(i, ch, 0) + 0.5f;
+      int packed = 0;
+      for (int k = 1; k < kSplatShCoefficients; ++k) {
+        const float v = *scale > 0 ? kShC1 * coefficient(i, ch, k) / *scale : 0.0f;
+        packed += static_cast<int>(127 + std::lround(127 * std::clamp(v, -1.0f, 1.0f))) << (8 * (k - 1));
+      }
+      d[13 + ch] = static_cast<float>(packed);
+    }
   }
   return std::string(reinterpret_cast<const char*>(data.data()), data.size() * sizeof(float));
 }
 
 // The page's script: WebGL2, no libraries. The camera follows io/camera.h (x_cam = R (x - C), OpenCV
-// axes, pixel centres at +0.5); each Gaussian's footprint is the rasteriser's (model/splats.h).
+// axes, pixel centres at +0.5); each Gaussian's footprint and colour are the rasteriser's
+// (model/splats.h: degree-1 spherical harmonics of the direction from the camera, clamped at 0).
 constexpr char kScript[] = R"JS(
 const canvas = document.getElementById('view');
 const gl = canvas.getContext('webgl2', {antialias: false, preserveDrawingBuffer: true, premultipliedAlpha: false});
@@ -57,7 +69,7 @@ const raw = atob(DATA.splats);
 const bytes = new Uint8Array(raw.length);
 for (let i = 0; i < raw.length; ++i) bytes[i] = raw.charCodeAt(i);
 const S = new Float32Array(bytes.buffer);
-const N = S.length / 12, PER_ROW = 1024;
+const STRIDE = 16, N = S.length / STRIDE, PER_ROW = 512;
 const vs = `#version 300 es
 precision highp float; precision highp int;
 uniform highp sampler2D u_data;
@@ -65,12 +77,14 @@ uniform mat3 u_Rt;  // R transposed (the row-major R read as columns)
 uniform vec3 u_C;
 uniform vec4 u_K;   // fx fy cx cy, in canvas pixels
 uniform vec2 u_size;
+uniform float u_sh_scale;
 in uint a_index;
 out vec4 v_colour; out vec3 v_conic; out vec2 v_offset;
 void main() {
   int i = int(a_index);
-  ivec2 base = ivec2((i % ${PER_ROW}) * 3, i / ${PER_ROW});
+  ivec2 base = ivec2((i % ${PER_ROW}) * 4, i / ${PER_ROW});
   vec4 t0 = texelFetch(u_data, base, 0), t1 = texelFetch(u_data, base + ivec2(1, 0), 0), t2 = texelFetch(u_data, base + ivec2(2, 0), 0);
+  vec4 t3 = texelFetch(u_data, base + ivec2(3, 0), 0);
   vec3 t = transpose(u_Rt) * (t0.xyz - u_C);
   gl_Position = vec4(0.0, 0.0, 2.0, 1.0);
   if (t.z < 0.01) return;
@@ -89,9 +103,13 @@ void main() {
   vec2 pixel = vec2(fx * t.x / t.z + u_K.z, fy * t.y / t.z + u_K.w) + v_offset;
   gl_Position = vec4(2.0 * pixel.x / u_size.x - 1.0, 1.0 - 2.0 * pixel.y / u_size.y, 0.0, 1.0);
   v_conic = vec3(C, -B, A) / det;
-  float packed = t2.z;
-  v_colour = vec4(mod(packed, 256.0), mod(floor(packed / 256.0), 256.0), floor(packed / 65536.0), 0.0) / 255.0;
-  v_colour.a = t0.w;
+  vec3 dir = normalize(t0.xyz - u_C), rgb = vec3(t2.z, t2.w, t3.x);
+  for (int ch = 0; ch < 3; ++ch) {
+    float p = t3[ch + 1];
+    vec3 s1 = (vec3(mod(p, 256.0), mod(floor(p / 256.0), 256.0), floor(p / 65536.0)) - 127.0) / 127.0 * u_sh_scale;
+    rgb[ch] += -dir.y * s1.x + dir.z * s1.y - dir.x * s1.z;
+  }
+  v_colour = vec4(clamp(rgb, 0.0, 1.0), t0.w);
 }`;
 const fs = `#version 300 es
 precision highp float;
@@ -119,14 +137,15 @@ gl.linkProgram(program);
 if (!gl.getProgramParameter(program, gl.LINK_STATUS)) throw new Error(gl.getProgramInfoLog(program));
 gl.useProgram(program);
 const rows = Math.ceil(N / PER_ROW);
-const texels = new Float32Array(PER_ROW * 3 * rows * 4);
+const texels = new Float32Array(PER_ROW * 4 * rows * 4);
 texels.set(S);
 const texture = gl.createTexture();
 gl.bindTexture(gl.TEXTURE_2D, texture);
 gl.texParameteri(gl.TEXTURE_2D, gl.TEXTURE_MIN_FILTER, gl.NEAREST);
 gl.texParameteri(gl.TEXTURE_2D, gl.TEXTURE_MAG_FILTER, gl.NEAREST);
-gl.texImage2D(gl.TEXTURE_2D, 0, gl.RGBA32F, PER_ROW * 3, rows, 0, gl.RGBA, gl.FLOAT, texels);
+gl.texImage2D(gl.TEXTURE_2D, 0, gl.RGBA32F, PER_ROW * 4, rows, 0, gl.RGBA, gl.FLOAT, texels);
 gl.uniform1i(gl.getUniformLocation(program, 'u_data'), 0);
+gl.uniform1f(gl.getUniformLocation(program, 'u_sh_scale'), DATA.sh_scale);
 const order = new Uint32Array(N);
 const indexBuffer = gl.createBuffer();
 const vao = gl.createVertexArray();
@@ -173,7 +192,7 @@ function draw() {
   let lo = Infinity, hi = -Infinity;
   const depth = new Float32Array(N);
   for (let i = 0; i < N; ++i) {
-    const d = z[0] * (S[12 * i] - C[0]) + z[1] * (S[12 * i + 1] - C[1]) + z[2] * (S[12 * i + 2] - C[2]);
+    const d = z[0] * (S[STRIDE * i] - C[0]) + z[1] * (S[STRIDE * i + 1] - C[1]) + z[2] * (S[STRIDE * i + 2] - C[2]);
     depth[i] = d;
     if (d > 0) lo = Math.min(lo, d), hi = Math.max(hi, d);
   }
@@ -249,6 +268,8 @@ void WriteSplatViewer(const std::filesystem::path& path, const Splats& splats, c
     which.resize(kViewerMaxSplats);
     std::sort(which.begin(), which.end());
   }
+  float sh_scale = 0;
+  const std::string packed = Base64(Pack(splats, which, &sh_scale));
   std::ostringstream data;
   data.precision(17);
   std::string plain = title;
@@ -258,8 +279,8 @@ void WriteSplatViewer(const std::filesystem::path& path, const Splats& splats, c
        << ", \"fy\": " << camera.fy << ", \"cx\": " << camera.cx << ", \"cy\": " << camera.cy << ", \"rotation\": [";
   for (int i = 0; i < 9; ++i) data << (i ? ", " : "") << cam_from_world.rotation(i / 3, i % 3);
   data << "], \"centre\": [" << cam_from_world.centre.x() << ", " << cam_from_world.centre.y() << ", " << cam_from_world.centre.z()
-       << "], \"target\": [" << target.x() << ", " << target.y() << ", " << target.z() << "], \"background\": [0, 0, 0], \"splats\": \""
-       << Base64(Pack(splats, which)) << "\"}";
+       << "], \"target\": [" << target.x() << ", " << target.y() << ", " << target.z() << "], \"background\": [0, 0, 0], \"sh_scale\": " << sh_scale
+       << ", \"splats\": \"" << packed << "\"}";
   std::ostringstream page;
   page << "<!DOCTYPE html>\n<html><head><meta charset=\"utf-8\"><title>" << plain << "</title>\n"
        << "<style>body{margin:0;background:#111;color:#ccc;font:14px sans-serif}canvas{display:block;margin:0 auto;cursor:grab}"

@@ -1,7 +1,8 @@
 #pragma once
 // An HTML page that shows splats interactively in the browser, offline: the Gaussians embedded in
-// the page, drawn by our own WebGL2 code (each Gaussian's 2-D footprint from its covariance as the
-// rasteriser of model/splats.h computes it, sorted back to front, alpha-blended). Drag to orbit,
+// the page, drawn by our own WebGL2 code (each Gaussian's 2-D footprint from its covariance and its
+// colour with the degree-1 view dependence, as the rasteriser of model/splats.h computes them, sorted
+// back to front, alpha-blended). Drag to orbit,
 // wheel to zoom, right-drag to pan; the page opens at a source camera's pose.
 #include <filesystem>
 
@@ -10,7 +11,7 @@
 
 namespace sparsenvs {
 
-// The most Gaussians a page holds: the most opaque, when there are more (the page stays under ~10 MB).
+// The most Gaussians a page holds: the most opaque, when there are more (16 floats each: the page stays under ~13 MB).
 inline constexpr size_t kViewerMaxSplats = 150000;
 
 // Writes the page (atomically). `camera` / `cam_from_world`: the view it opens at; `target`: the

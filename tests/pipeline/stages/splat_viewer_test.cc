@@ -70,5 +70,45 @@ TEST(SplatViewerTest, DrawsTheSplatsAndMovesWithTheCamera) {
   EXPECT_LT(std::max({corner[0], corner[1], corner[2]}), 30);
 }
 
+// The colour's view dependence: one large Gaussian at the orbit's centre, grey but for degree-1
+// terms in x (red) and z (green). Seen along +z from the source camera, then with the camera
+// orbited 0.6 rad either way, the pixel at its centre is alpha 0.99 over black times
+//   red   = 0.5 - C1 sh3 dir_x,  green = 0.5 + C1 sh2 dir_z,  blue = 0.5,
+// dir the unit vector from the camera to the Gaussian: (0, 0, 1), then (+-sin 0.6, 0, cos 0.6).
+TEST(SplatViewerTest, ColoursFollowTheDirectionAsTheRasteriserComputesThem) {
+  if (!testing::HaveInstalledProgram("chromium")) GTEST_SKIP() << "chromium is not installed (bash scripts/setup.sh installs it)";
+  Splats s;
+  s.Resize(1);
+  s.position = {0, 0, 3};
+  for (int k = 0; k < 3; ++k) s.log_scale[k] = std::log(0.3f);
+  s.rotation[0] = 1;
+  s.opacity[0] = 6;
+  s.sh[3] = -0.8f;  // red, the x term
+  s.sh[4 + 2] = 0.8f;  // green, the z term
+  Camera camera;
+  camera.width = 200, camera.height = 150, camera.fx = camera.fy = 150, camera.cx = 100, camera.cy = 75;
+  testing::TempDir dir;
+  WriteSplatViewer(dir / "viewer.html", s, camera, Rigid3(), Eigen::Vector3d(0, 0, 3), "colour");
+  const double alpha = 0.99 * 255;
+  auto expect_centre = [&](const std::string& hash, double red, double green, const char* name) {
+    const cv::Mat shot = Screenshot(dir, "viewer.html", hash, name);
+    ASSERT_FALSE(shot.empty());
+    const cv::Vec3b bgr = shot.at<cv::Vec3b>(40 + 75, 100);
+    EXPECT_NEAR(bgr[2], alpha * red, 4) << name;
+    EXPECT_NEAR(bgr[1], alpha * green, 4) << name;
+    EXPECT_NEAR(bgr[0], alpha * 0.5, 4) << name;
+  };
+  const double x = kShC1 * 0.8 * std::sin(0.6), z = kShC1 * 0.8;
+  expect_centre("yaw=0", 0.5, 0.5 + z, "ahead");
+  // Which way the camera moves for a positive yaw is the page's choice; the two turns are mirrored.
+  const cv::Mat left = Screenshot(dir, "viewer.html", "yaw=0.6", "left"), right = Screenshot(dir, "viewer.html", "yaw=-0.6", "right");
+  ASSERT_FALSE(left.empty());
+  ASSERT_FALSE(right.empty());
+  const double red_left = left.at<cv::Vec3b>(115, 100)[2], red_right = right.at<cv::Vec3b>(115, 100)[2];
+  EXPECT_NEAR(std::abs(red_left - red_right), 2 * alpha * x, 6);
+  EXPECT_NEAR(red_left + red_right, 2 * alpha * 0.5, 6);
+  for (const cv::Mat* shot : {&left, &right}) EXPECT_NEAR(shot->at<cv::Vec3b>(115, 100)[1], alpha * (0.5 + z * std::cos(0.6)), 4);
+}
+
 }  // namespace
 }  // namespace sparsenvs
