@@ -131,6 +131,7 @@ sparsenvs_tests(train_tests RUNS_BINARY LIBS sparsenvs_train sparsenvs_eval spar
   pipeline/train/distributed_test.cc distributed)
 
 sparsenvs_tests(eval_tests LIBS sparsenvs_eval TESTS
+  pipeline/eval/depth_points_test.cc unit,fast
   pipeline/eval/evaluate_test.cc unit,fast
   pipeline/eval/model_info_test.cc unit,fast
   pipeline/eval/protocol_data_test.cc data)

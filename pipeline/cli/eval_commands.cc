@@ -30,11 +30,17 @@ void BindEval(po::options_description& d, EvalOptions* o) {
   AddSurfaceSampling(d, &o->surface_samples, &o->surface_context, &o->surface_scale);
   AddFeatureScale(d, &o->feature_scale);
   AddRays(d, &o->render_scale, &o->mirror_average, &o->chunk_rays);
+  Flags(d).Value("depth-points", &o->depth_points,
+                 "score the rendered depth at the points of a many-photo reconstruction: auto (SCENE/sparse/0, which prepare "
+                 "writes, when there), off, or a COLMAP model folder; median AbsRel and the share within 10 % in metrics.json");
 }
 
 void PrintEval(const EvalSummary& s) {
   std::printf("eval: %d views, PSNR %.2f dB, SSIM %.3f, %.1f s per view (%.0f rays/s); wrote %s/metrics.json\n", s.views, s.psnr,
               s.ssim, s.seconds_per_view, s.rays_per_second, s.out.c_str());
+  if (s.depth_points > 0)
+    std::printf("eval: depth at %d points of the reconstruction: median AbsRel %.4f, %.1f %% within 10 %%\n", s.depth_points,
+                s.depth_median_abs_rel, 100 * s.depth_within_10_percent);
 }
 
 }  // namespace

@@ -1,6 +1,7 @@
 #include "pipeline/eval/evaluate.h"
 
 #include <chrono>
+#include <optional>
 #include <nlohmann/json.hpp>
 #include <sstream>
 
@@ -10,6 +11,7 @@
 #include "io/llff.h"
 #include "io/transforms_json.h"
 #include "pipeline/common/metrics.h"
+#include "pipeline/eval/depth_points.h"
 #include "pipeline/eval/protocol.h"
 #include "pipeline/render/checkpoint.h"
 #include "pipeline/render/render_image.h"
@@ -29,6 +31,7 @@ void EvalOptions::Check() const {
   if (!(feature_scale > 0 && feature_scale <= 4)) throw Error("--feature-scale must be in (0, 4]");
   CheckSurfaceSampling(surface_samples, surface_context, surface_scale);
   CheckSampleCounts(coarse_samples, fine_samples);
+  if (depth_points.empty()) throw Error("--depth-points must be auto, off or a COLMAP model folder");
 }
 
 namespace {
@@ -60,6 +63,22 @@ void SaveViewImages(const fs::path& out, const ViewResult& r) {
   SaveImageRgb(out / "views" / (stem + "_depth.png"), ColouriseDepth(r.depth, r.near, r.far));
 }
 
+// The reference the options name (EvalOptions::depth_points), read and scaled to the scene before
+// anything is written; none for "off", or for "auto" without <scene>/sparse/0.
+std::optional<DepthReference> LoadDepthReference(const EvalOptions& o, const TrainingScene& data) {
+  if (o.depth_points == "off") return std::nullopt;
+  const fs::path dir = o.depth_points == "auto" ? fs::path(o.scene) / "sparse" / "0" : fs::path(o.depth_points);
+  if (o.depth_points == "auto" && !fs::is_directory(dir)) return std::nullopt;
+  if (!fs::is_directory(dir)) throw Error(Msg() << dir.string() << ": --depth-points names no folder");
+  std::vector<std::pair<std::string, Rigid3>> views;
+  for (const TrainingView& v : data.views) views.emplace_back(v.name, v.cam_from_world);
+  return MakeDepthReference(ReadColmapModel(dir), views, dir.string());
+}
+
+json DepthJson(const DepthScore& s) {
+  return {{"points", s.points}, {"median_abs_rel", s.median_abs_rel}, {"within_10_percent", s.within_10_percent}};
+}
+
 json MetricsJson(const EvalOptions& o, const Checkpoint& checkpoint, const TrainingScene& data, const RenderOptions& render,
                  const std::vector<std::string>& fixed_sources, const EvalSummary& summary, const json& per_view) {
   return {{"protocol", o.protocol},
@@ -67,7 +86,7 @@ json MetricsJson(const EvalOptions& o, const Checkpoint& checkpoint, const Train
           {"fixed_sources", fixed_sources},
           {"scene", o.scene},
           {"checkpoint", o.checkpoint},
-          {"checkpoint_step", checkpoint.meta.value("step", 0)},
+          {"checkpoint_step", CheckpointStep(checkpoint.meta)},
           {"checkpoint_weights", WeightsProvenance(checkpoint)},
           {"complete_protocol", o.max_views == 0},
           {"resolution", {data.width(), data.height()}},
@@ -99,6 +118,7 @@ EvalSummary Evaluate(const EvalOptions& o) {
   std::vector<int>& test = protocol.test;
   if (o.max_views > 0 && static_cast<int>(test.size()) > o.max_views) test.resize(o.max_views);
   const ViewConfig config = ConfigOf(o, checkpoint, protocol.llff);
+  const std::optional<DepthReference> depth_reference = LoadDepthReference(o, data);
   // The fixed sources are chosen (or refused) before anything is written.
   std::vector<std::string> fixed_sources;
   if (config.fixed_sources)
@@ -107,7 +127,9 @@ EvalSummary Evaluate(const EvalOptions& o) {
   const fs::path out = o.out.empty() ? fs::path("eval") / (o.protocol + "_" + data.name + suffix) : fs::path(o.out);
   fs::create_directories(out / "views");
   std::ostringstream csv;
-  csv << "view,sources,psnr,ssim,seconds,rays_per_second,samples_per_ray\n";
+  csv << "view,sources,psnr,ssim,seconds,rays_per_second,samples_per_ray" << (depth_reference ? ",depth_points,depth_median_abs_rel,depth_within_10_percent" : "")
+      << "\n";
+  std::vector<DepthScore> depth_scores;
   EvalSummary summary;
   json per_view = json::array();
   double seconds_total = 0;
@@ -119,10 +141,18 @@ EvalSummary Evaluate(const EvalOptions& o) {
     for (int i : r.sources) names += (names.empty() ? "" : " ") + data.views[i].name;
     const double rays_per_second = data.width() * data.height() / r.seconds;
     csv << r.name << "," << names << "," << r.psnr << "," << r.ssim << "," << r.seconds << "," << rays_per_second << ","
-        << r.samples_per_ray << "\n";
+        << r.samples_per_ray;
     per_view.push_back({{"view", r.name}, {"sources", names}, {"psnr", r.psnr}, {"ssim", r.ssim}, {"seconds", r.seconds},
                         {"samples_per_ray", r.samples_per_ray}});
-    std::printf("eval: %s psnr %.2f ssim %.3f (%.1f s)\n", r.name.c_str(), r.psnr, r.ssim, r.seconds);
+    std::string depth_note;
+    if (depth_reference) {
+      const DepthScore& d = depth_scores.emplace_back(ScoreDepth(*depth_reference, r.name, r.depth));
+      csv << "," << d.points << "," << d.median_abs_rel << "," << d.within_10_percent;
+      per_view.back()["depth"] = DepthJson(d);
+      depth_note = Msg() << ", depth AbsRel " << d.median_abs_rel << " at " << d.points << " points";
+    }
+    csv << "\n";
+    std::printf("eval: %s psnr %.2f ssim %.3f%s (%.1f s)\n", r.name.c_str(), r.psnr, r.ssim, depth_note.c_str(), r.seconds);
     std::fflush(stdout);
     summary.psnr += r.psnr;
     summary.ssim += r.ssim;
@@ -135,8 +165,19 @@ EvalSummary Evaluate(const EvalOptions& o) {
   summary.seconds_per_view = seconds_total / summary.views;
   summary.rays_per_second = data.width() * data.height() / summary.seconds_per_view;
   summary.out = out.string();
+  json metrics = MetricsJson(o, checkpoint, data, config.render, fixed_sources, summary, per_view);
+  if (depth_reference) {
+    const DepthScore pooled = PoolDepthScores(depth_scores);
+    summary.depth_points = pooled.points;
+    summary.depth_median_abs_rel = pooled.median_abs_rel;
+    summary.depth_within_10_percent = pooled.within_10_percent;
+    metrics["depth"] = DepthJson(pooled);
+    metrics["depth"]["reference"] = o.depth_points == "auto" ? (fs::path(o.scene) / "sparse" / "0").string() : o.depth_points;
+    metrics["depth"]["reference_views"] = depth_reference->shared_views;
+    metrics["depth"]["scale"] = depth_reference->scale;
+  }
   WriteFileAtomic(out / "per_view.csv", csv.str());
-  WriteFileAtomic(out / "metrics.json", MetricsJson(o, checkpoint, data, config.render, fixed_sources, summary, per_view).dump(2) + "\n");
+  WriteFileAtomic(out / "metrics.json", metrics.dump(2) + "\n");
   return summary;
 }
 

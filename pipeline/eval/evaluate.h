@@ -24,12 +24,17 @@ struct EvalOptions {
   double feature_scale = kDefaultFeatureScale;  // sources encoded at this multiple of their size (the images scored stay the protocol's)
   bool mirror_average = false;  // also render each target in the mirrored scene and average (ViewConfig)
   int chunk_rays = 1024;
+  // The rendered depth scored against a many-photo reconstruction's points (depth_points.h): "auto"
+  // (<scene>/sparse/0 when the folder has one, as `prepare` writes it), "off", or a COLMAP model folder.
+  std::string depth_points = "auto";
   void Check() const;      // throws sparsenvs::Error
 };
 
 struct EvalSummary {
   int views = 0;
   double psnr = 0, ssim = 0, seconds_per_view = 0, rays_per_second = 0;
+  int depth_points = 0;  // points the depth was scored at, over every view (0: no reference)
+  double depth_median_abs_rel = 0, depth_within_10_percent = 0;
   std::string out;
 };
 

@@ -131,6 +131,8 @@ CheckpointLayout ReadCheckpointLayout(std::string_view file, const std::string& 
   return layout;
 }
 
+int64_t CheckpointStep(const json& meta) { return Count(meta, "step"); }
+
 json PriorLegs(const json& meta, const std::string& path) {
   json legs = meta.contains("legs") && meta.at("legs").is_array() ? meta.at("legs") : json::array();
   json leg = {{"weights", std::filesystem::path(path).filename().string()}};

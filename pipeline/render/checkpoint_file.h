@@ -50,6 +50,8 @@ CheckpointLayout ReadCheckpointLayout(std::string_view file, const std::string& 
 // from (meta "legs", which `train` writes), or "the mean of 6 checkpoints" for an average. A field of
 // the wrong type or out of range (the meta is the file's) counts as absent.
 std::string WeightsProvenance(const nlohmann::json& meta);
+// The meta's "step" as WeightsProvenance reads it (0 when absent, of the wrong type or out of range).
+int64_t CheckpointStep(const nlohmann::json& meta);
 // The runs behind --init weights read from `path`, for the meta of a run trained on from them: their
 // own "legs", then one for them ({"weights": file name, "steps": N}, or "averaged_from" / "grown_from_step").
 nlohmann::json PriorLegs(const nlohmann::json& meta, const std::string& path);
