@@ -6,6 +6,7 @@
 #include <stdexcept>
 
 #include "io/check.h"
+#include "io/json_file.h"
 
 namespace sparsenvs {
 using nlohmann::json;
@@ -64,11 +65,12 @@ NetworkConfig ConfigFromJson(const json& j, const std::string& origin) {
       if (ConfigFieldMayBeAbsent(name)) return;
       throw Error(Msg() << origin << ": network config has no '" << name << "'");
     }
-    try {
-      value = j.at(name).get<std::decay_t<decltype(value)>>();
-    } catch (const json::exception&) {
-      throw Error(Msg() << origin << ": network config field '" << name << "' has the wrong type");
-    }
+    // Numbers through GetChecked: nlohmann's get<int>() of 1e21 is undefined behaviour (a fuzzer finding).
+    using T = std::decay_t<decltype(value)>;
+    bool ok = false;
+    if constexpr (std::is_arithmetic_v<T>) ok = GetChecked(j.at(name), &value);
+    else if (j.at(name).is_string()) value = j.at(name).get<T>(), ok = true;
+    if (!ok) throw Error(Msg() << origin << ": network config field '" << name << "' has the wrong type or is out of range");
   });
   try {
     config.Check();

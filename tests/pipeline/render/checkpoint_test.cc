@@ -77,6 +77,12 @@ TEST(CheckpointTest, RoundTripsAndRejectsDamage) {
   expect_rejected(with_header(R"({"format":7})"), "not a sparsenvs checkpoint");
   expect_rejected(with_header(R"({"format":"sparsenvs-checkpoint","version":"1"})"), "version \"1\"");
   expect_rejected(with_header(R"({"format":"sparsenvs-checkpoint","version":1,"config":[]})"), "config");
+  // A config integer beyond int's range (get<int>() of it is undefined behaviour; a fuzzer finding).
+  nlohmann::json huge = nlohmann::json::parse(config_json);
+  huge["fusion_layers"] = 1.8e21;
+  expect_rejected(with_header(R"({"format":"sparsenvs-checkpoint","version":1,"config":)" + huge.dump() + "}"), "'fusion_layers'");
+  huge["fusion_layers"] = 2.5;
+  expect_rejected(with_header(R"({"format":"sparsenvs-checkpoint","version":1,"config":)" + huge.dump() + "}"), "out of range");
   expect_rejected(with_header(R"({"format":"sparsenvs-checkpoint","version":1,"config":)" + config_json + R"(,"tensors":5})"), "tensor table");
   expect_rejected(with_header(R"({"format":"sparsenvs-checkpoint","version":1,"config":)" + config_json + R"(,"meta":[],"tensors":[]})"), "meta");
   expect_rejected(with_header(head + R"("shape":[4611686018427387904],"offset":0,"nbytes":0}]})"), "shape and size disagree");
