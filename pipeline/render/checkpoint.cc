@@ -72,6 +72,7 @@ Checkpoint LoadCheckpoint(const fs::path& path) {
   Checkpoint checkpoint;
   checkpoint.config = layout.config;
   checkpoint.meta = layout.meta;
+  checkpoint.origin = origin;
   for (const TensorRecord& t : layout.tensors) {
     torch::Tensor tensor = torch::empty(t.shape, torch::TensorOptions().dtype(ToTorch(t.dtype)));
     std::memcpy(tensor.data_ptr(), file.data() + layout.data_start + t.offset, t.nbytes);

@@ -18,7 +18,14 @@ struct Checkpoint {
   NetworkConfig config;
   std::map<std::string, torch::Tensor> tensors;  // "model/<name>", "adam/<name>/exp_avg", "rng/..."
   nlohmann::json meta = nlohmann::json::object();  // step, training options, ...
+  std::string origin;  // the file LoadCheckpoint read it from, for errors (MetaValue)
 };
+
+// MetaValue (checkpoint_file.h) of a checkpoint's meta, naming its file.
+template <typename T>
+T MetaValue(const Checkpoint& checkpoint, const std::string& key, T fallback) {
+  return MetaValue(checkpoint.meta, key, std::move(fallback), checkpoint.origin);
+}
 
 void SaveCheckpoint(const Checkpoint& checkpoint, const std::filesystem::path& path);  // atomic
 // Throws sparsenvs::Error naming the file for a wrong magic, version, truncated data or a header

@@ -9,6 +9,8 @@
 #include <string_view>
 #include <vector>
 
+#include "io/check.h"
+#include "io/json_file.h"
 #include "model/network_config.h"
 
 namespace sparsenvs {
@@ -55,6 +57,21 @@ int64_t CheckpointStep(const nlohmann::json& meta);
 // The runs behind --init weights read from `path`, for the meta of a run trained on from them: their
 // own "legs", then one for them ({"weights": file name, "steps": N}, or "averaged_from" / "grown_from_step").
 nlohmann::json PriorLegs(const nlohmann::json& meta, const std::string& path);
+
+// A value the meta records (a number through GetChecked, a string, or a JSON array): `fallback`
+// when absent; throws Error naming `origin` and the key when it is of another type or out of range.
+template <typename T>
+T MetaValue(const nlohmann::json& meta, const std::string& key, T fallback, const std::string& origin) {
+  if (!meta.is_object() || !meta.contains(key)) return fallback;
+  const nlohmann::json& value = meta.at(key);
+  T out = fallback;
+  bool ok = false;
+  if constexpr (std::is_arithmetic_v<T>) ok = GetChecked(value, &out);
+  else if constexpr (std::is_same_v<T, std::string>) ok = value.is_string() && (out = value.get<std::string>(), true);
+  else if constexpr (std::is_same_v<T, nlohmann::json>) ok = value.is_array() && (out = value, true);
+  if (!ok) throw Error(Msg() << origin << ": checkpoint meta '" << key << "' is " << value.dump().substr(0, 40) << ", of the wrong type or out of range");
+  return out;
+}
 
 // The bytes before the tensor data: magic, length, the header describing `tensors`, padding to 64 bytes.
 std::string CheckpointPreamble(const NetworkConfig& config, const nlohmann::json& meta, const std::vector<TensorRecord>& tensors);

@@ -177,8 +177,8 @@ void EncodeSources(const Workspace& ws, const RenderStageOptions& o, RenderSetup
   std::map<int, torch::Tensor> maps;
   if (fs::exists(ws.FeaturesPath())) {
     const Checkpoint features = LoadCheckpoint(ws.FeaturesPath());
-    if (features.meta.value("weights_digest", "") == r->weights.digest && features.meta.value("feature_scale", 1.0) == r->feature_scale &&
-        features.meta.value("feature_source", "working") == r->feature_source)
+    if (MetaValue(features, "weights_digest", std::string()) == r->weights.digest && MetaValue(features, "feature_scale", 1.0) == r->feature_scale &&
+        MetaValue(features, "feature_source", std::string("working")) == r->feature_source)
       for (int i : r->train)
         if (auto it = features.tensors.find("features/" + r->scene.views[i].name); it != features.tensors.end()) maps[i] = it->second;
   }

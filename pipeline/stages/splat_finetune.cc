@@ -177,7 +177,7 @@ void FinetuneSplats(const FinetuneOptions& o) {
   if (fs::exists(seed_path) && fs::exists(latest)) {
     const Checkpoint seed = LoadCheckpoint(seed_path);
     fit_views = GetFitViews(seed, seed_path.string());
-    seed_seconds = seed.meta.value("seconds", 0.0);
+    seed_seconds = MetaValue(seed, "seconds", 0.0);
     state = GetSplatState(LoadCheckpoint(latest), latest.string());
     std::printf("finetune: continuing %s from step %d (%zu splats)\n", ws.Relative(latest).c_str(), state.step, state.splats.size());
   } else {

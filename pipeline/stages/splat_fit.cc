@@ -256,8 +256,8 @@ SplatFitState GetSplatState(const Checkpoint& c, const std::string& origin) {
   if (s.adam_m.size() != s.splats.size() || s.adam_v.size() != s.splats.size() || s.grad_accum.size() != s.splats.size() ||
       s.grad_count.size() != s.splats.size())
     throw Error(Msg() << origin << ": the arrays of the splat checkpoint disagree in length");
-  s.step = c.meta.value("step", 0);
-  s.extent = c.meta.value("extent", 1.0);
+  s.step = MetaValue(c.meta, "step", 0, origin);
+  s.extent = MetaValue(c.meta, "extent", 1.0, origin);
   return s;
 }
 

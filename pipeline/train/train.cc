@@ -258,14 +258,14 @@ TrainingRun::TrainingRun(const TrainOptions& options, const std::vector<Training
       dist_(options.distributed),
       generator_(at::detail::createCPUGenerator(static_cast<uint64_t>(options.seed))) {
   for (const TrainingScene& s : scenes) (s.from_data ? from_data_ : from_scenes_).push_back(&s);
-  if (resumed_) config_ = resumed_->config, step_ = resumed_->meta.value("step", 0);
+  if (resumed_) config_ = resumed_->config, step_ = MetaValue(*resumed_, "step", 0);
   if (initial_) config_ = initial_->config;
   if (!resumed_ && options.composite_background) config_.composite_background = true;
   torch::manual_seed(options.seed);
   network_ = Network(config_);
   if (initial_) GetWeights(*initial_, network_, options.init_checkpoint);
   if (initial_) earlier_legs_ = PriorLegs(*initial_, options.init_checkpoint);
-  if (resumed_) earlier_legs_ = resumed_->meta.value("legs", json::array());
+  if (resumed_) earlier_legs_ = MetaValue(*resumed_, "legs", json::array());
   encoder_ = network_->feature_net->parameters();
   if (options.freeze_features)
     for (const torch::Tensor& p : encoder_) p.set_requires_grad(false);
@@ -296,10 +296,16 @@ void TrainingRun::Resume() {
   GetWeights(*resumed_, network_, checkpoint_path_.string());
   GetAdamState(*resumed_, network_, *adam_);
   generator_.set_state(resumed_->tensors.at("rng/generator"));
-  seconds_before_ = resumed_->meta.value("seconds", 0.0);
+  seconds_before_ = MetaValue(*resumed_, "seconds", 0.0);
   for (const LogRow& r : ReadLog(log_path_))
     if (r.step <= step_) log_.push_back(r);
-  for (const auto& v : resumed_->meta.value("validation", json::array())) validation_log_.push_back({v[0], v[1], v[2]});
+  for (const json& v : MetaValue(*resumed_, "validation", json::array())) {
+    ValidationRow row{};
+    if (!v.is_array() || v.size() != 3 || !GetChecked(v[0], &row.step) || !v[1].is_string() || !GetChecked(v[2], &row.psnr))
+      throw Error(Msg() << checkpoint_path_.string() << ": checkpoint meta 'validation' holds " << v.dump().substr(0, 40) << ", not [step, scene, psnr]");
+    row.scene = v[1].get<std::string>();
+    validation_log_.push_back(row);
+  }
   std::cout << "train: resumed " << checkpoint_path_.string() << " at step " << step_ << "\n";
 }
 

@@ -32,6 +32,7 @@ TEST(CheckpointTest, RoundTripsAndRejectsDamage) {
   EXPECT_EQ(back.config.fusion, "mha");
   EXPECT_FALSE(back.config.use_class_token);
   EXPECT_EQ(back.meta["step"], 7);
+  EXPECT_EQ(back.origin, (dir / "a.ckpt").string());
   EXPECT_TRUE(torch::equal(back.tensors.at("extra/int"), c.tensors.at("extra/int")));
   Network loaded = NetworkFromCheckpoint(back, "a.ckpt");
   for (const auto& p : network->named_parameters()) EXPECT_TRUE(torch::equal(p.value(), loaded->named_parameters()[p.key()]));
@@ -115,6 +116,31 @@ TEST(CheckpointTest, ProvenanceReadsOnlyCountsOfTheRightTypeAndRange) {
   EXPECT_EQ(PriorLegs(json{{"step", "x"}}, "runs/w.ckpt"), json::parse(R"([{"weights":"w.ckpt","steps":0}])"));
   EXPECT_EQ(PriorLegs(json{{"grown_from", "g.ckpt"}, {"grown_from_step", "9"}, {"legs", 4}}, "w.ckpt"),
             json::parse(R"([{"weights":"w.ckpt","grown_from_step":0}])"));
+}
+
+// What the stages read from a checkpoint's meta (the step, seconds, a features file's digest) is
+// the fallback when absent and one Error naming the file and the key when of another type or range.
+TEST(CheckpointTest, MetaValuesOfTheWrongTypeAreRefusedNamingTheFileAndKey) {
+  using nlohmann::json;
+  Checkpoint c;
+  c.origin = "runs/latest.ckpt";
+  c.meta = {{"step", 12}, {"seconds", 3.5}, {"digest", "ab"}, {"legs", json::array({1})}, {"big", 1e12}, {"name", 7}, {"half", 2.5}};
+  EXPECT_EQ(MetaValue(c, "step", 0), 12);
+  EXPECT_EQ(MetaValue(c, "seconds", 0.0), 3.5);
+  EXPECT_EQ(MetaValue(c, "digest", std::string()), "ab");
+  EXPECT_EQ(MetaValue(c, "legs", json::array()).size(), 1u);
+  EXPECT_EQ(MetaValue(c, "absent", 4), 4);
+  for (const char* key : {"big", "name", "half"}) {
+    try {
+      if (std::string(key) == "name") MetaValue(c, key, std::string());  // a number where a string belongs
+      else MetaValue(c, key, 0);                                          // beyond int, or not whole
+      ADD_FAILURE() << key << " accepted";
+    } catch (const Error& e) {
+      EXPECT_NE(std::string(e.what()).find("runs/latest.ckpt: checkpoint meta '" + std::string(key) + "'"), std::string::npos) << e.what();
+    }
+  }
+  EXPECT_THROW(MetaValue(c, "step", std::string()), Error);
+  EXPECT_THROW(MetaValue(c, "digest", json::array()), Error);
 }
 
 TEST(CheckpointTest, ConfigFieldsAddedLaterDefaultToWhatOlderWeightsWereTrainedWith) {
