@@ -53,6 +53,7 @@ DepthReference MakeDepthReference(ColmapModel model, const std::vector<std::pair
     throw Error(Msg() << origin << ": the camera centres of the views it shares with the scene coincide; no depth scale");
   r.scale = scene_spread / model_spread;
   r.model = std::move(model);
+  r.origin = origin;
   return r;
 }
 

@@ -20,6 +20,7 @@ struct DepthReference {
   std::map<std::string, uint32_t> image_of_name;  // the model's images by file name
   double scale = 1;                                // scene units per model unit
   int shared_views = 0;                            // views of the scene the model holds
+  std::string origin;                              // the model's folder
 };
 
 // The reference for a scene's views (name, cam_from_world in the scene's frame). Throws Error naming

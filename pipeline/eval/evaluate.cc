@@ -1,8 +1,8 @@
 #include "pipeline/eval/evaluate.h"
 
 #include <chrono>
-#include <optional>
 #include <nlohmann/json.hpp>
+#include <optional>
 #include <sstream>
 
 #include "io/atomic_file.h"
@@ -64,15 +64,23 @@ void SaveViewImages(const fs::path& out, const ViewResult& r) {
 }
 
 // The reference the options name (EvalOptions::depth_points), read and scaled to the scene before
-// anything is written; none for "off", or for "auto" without <scene>/sparse/0.
+// anything is written; none for "off", or for "auto" without a usable <scene>/sparse/0 (a notice
+// says why when there is one). A folder named explicitly must be usable.
 std::optional<DepthReference> LoadDepthReference(const EvalOptions& o, const TrainingScene& data) {
   if (o.depth_points == "off") return std::nullopt;
-  const fs::path dir = o.depth_points == "auto" ? fs::path(o.scene) / "sparse" / "0" : fs::path(o.depth_points);
-  if (o.depth_points == "auto" && !fs::is_directory(dir)) return std::nullopt;
+  const bool automatic = o.depth_points == "auto";
+  const fs::path dir = automatic ? fs::path(o.scene) / "sparse" / "0" : fs::path(o.depth_points);
+  if (automatic && !fs::is_directory(dir)) return std::nullopt;
   if (!fs::is_directory(dir)) throw Error(Msg() << dir.string() << ": --depth-points names no folder");
   std::vector<std::pair<std::string, Rigid3>> views;
   for (const TrainingView& v : data.views) views.emplace_back(v.name, v.cam_from_world);
-  return MakeDepthReference(ReadColmapModel(dir), views, dir.string());
+  try {
+    return MakeDepthReference(ReadColmapModel(dir), views, dir.string());
+  } catch (const Error& e) {
+    if (!automatic) throw;
+    std::fprintf(stderr, "eval: notice: the depth is not scored: %s\n", e.what());
+    return std::nullopt;
+  }
 }
 
 json DepthJson(const DepthScore& s) {
@@ -172,7 +180,7 @@ EvalSummary Evaluate(const EvalOptions& o) {
     summary.depth_median_abs_rel = pooled.median_abs_rel;
     summary.depth_within_10_percent = pooled.within_10_percent;
     metrics["depth"] = DepthJson(pooled);
-    metrics["depth"]["reference"] = o.depth_points == "auto" ? (fs::path(o.scene) / "sparse" / "0").string() : o.depth_points;
+    metrics["depth"]["reference"] = depth_reference->origin;
     metrics["depth"]["reference_views"] = depth_reference->shared_views;
     metrics["depth"]["scale"] = depth_reference->scale;
   }

@@ -12,6 +12,7 @@
 
 #include "io/atomic_file.h"
 #include "io/check.h"
+#include "io/colmap_model.h"
 #include "io/llff.h"
 #include "pipeline/common/metrics.h"
 #include "pipeline/eval/bench.h"
@@ -201,6 +202,58 @@ TEST(EvaluateTest, LlffProtocolRendersEveryEighthViewFromItsThreeNearest) {
   EXPECT_NO_THROW(o.Check());
   o.feature_scale = 5;
   EXPECT_THROW(o.Check(), Error);
+  o.feature_scale = 2;
+
+  // A reconstruction beside the scene (as `prepare` leaves sparse/0): its frame a third of the
+  // scene's, 12 points in front of each test view observed there. The depth is scored at each.
+  const Scene scene = LoadLlffScene(dir / "scene", 8);
+  ColmapModel model;
+  model.cameras[1] = ColmapFromCamera(scene.views[0].camera, 1);
+  uint64_t next = 1;
+  for (uint32_t i = 0; i < scene.views.size(); ++i) {
+    const SceneView& v = scene.views[i];
+    ColmapImage image;
+    image.image_id = i + 1, image.camera_id = 1, image.name = v.name;
+    Rigid3 pose = v.cam_from_world;
+    pose.centre /= 3;
+    image.qvec = ColmapQvec(pose), image.tvec = pose.translation();
+    if (v.split == "test")
+      for (int k = 0; k < 12; ++k, ++next) {
+        const Eigen::Vector2d pixel(2.5 + 2.5 * k, 3.5 + 1.5 * k);
+        ColmapPoint3D point;
+        point.point3d_id = next;
+        point.xyz = pose.rotation.transpose() * (v.camera.Unproject(pixel) * 0.5) + pose.centre;
+        point.track.push_back({image.image_id, static_cast<uint32_t>(k)});
+        image.points2d.push_back(pixel), image.point3d_ids.push_back(next);
+        model.points3d[next] = point;
+      }
+    model.images[i + 1] = image;
+  }
+  std::filesystem::create_directories(dir / "scene/sparse/0");
+  WriteColmapModelBinary(model, dir / "scene/sparse/0");
+  o.out = (dir / "depth").string();
+  const EvalSummary depth = Evaluate(o);
+  EXPECT_EQ(depth.depth_points, 24);
+  const auto depth_metrics = nlohmann::json::parse(ReadFile(dir / "depth/metrics.json"));
+  EXPECT_EQ(depth_metrics["depth"]["points"], 24);
+  EXPECT_EQ(depth_metrics["depth"]["reference_views"], 10);
+  EXPECT_NEAR(depth_metrics["depth"]["scale"].get<double>(), 3, 1e-9);
+  EXPECT_EQ(depth_metrics["per_view"][1]["depth"]["points"], 12);
+  EXPECT_NE(ReadFile(dir / "depth/per_view.csv").find(",depth_points,depth_median_abs_rel,"), std::string::npos);
+  // off, a folder that is not there, and a reconstruction of other photos (auto: a notice, no score).
+  o.depth_points = "off";
+  o.out = (dir / "off").string();
+  EXPECT_EQ(Evaluate(o).depth_points, 0);
+  EXPECT_FALSE(nlohmann::json::parse(ReadFile(dir / "off/metrics.json")).contains("depth"));
+  o.depth_points = (dir / "nowhere").string();
+  o.out = (dir / "nowhere_eval").string();
+  EXPECT_THROW(Evaluate(o), Error);
+  EXPECT_FALSE(std::filesystem::exists(dir / "nowhere_eval/metrics.json"));
+  for (auto& [id, image] : model.images) image.name = "other_" + image.name;
+  WriteColmapModelBinary(model, dir / "scene/sparse/0");
+  o.depth_points = "auto";
+  o.out = (dir / "other").string();
+  EXPECT_EQ(Evaluate(o).depth_points, 0);
 }
 
 // Five cameras around a target at the origin looking down +z: two near it but turned away (20°,
