@@ -21,11 +21,8 @@ TensorDtype DtypeFromName(const json& name, const std::string& origin) {
 // A count the meta records (a step, a number of steps): a whole number in [0, 2^53], else 0.
 int64_t Count(const json& object, const char* key) {
   if (!object.is_object() || !object.contains(key)) return 0;
-  const json& value = object.at(key);
-  constexpr int64_t kMax = int64_t{1} << 53;
-  if (value.is_number_unsigned()) return value.get<uint64_t>() <= static_cast<uint64_t>(kMax) ? value.get<int64_t>() : 0;
-  if (value.is_number_integer()) return value.get<int64_t>() >= 0 && value.get<int64_t>() <= kMax ? value.get<int64_t>() : 0;
-  return 0;
+  int64_t value = 0;
+  return GetChecked(object.at(key), &value) && value >= 0 && value <= (int64_t{1} << 53) ? value : 0;
 }
 
 }  // namespace
