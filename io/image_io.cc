@@ -147,6 +147,10 @@ std::optional<cv::Size> HeaderSize(const std::string& bytes) {
       ++i;
       continue;
     }
+    if (marker == 0x00) {  // a stuffed zero is no marker: libjpeg discards the pair and reads on (a fuzzer finding)
+      i += 2;
+      continue;
+    }
     if (marker == 0x01 || (marker >= 0xd0 && marker <= 0xd8)) {  // no length field
       i += 2;
       continue;

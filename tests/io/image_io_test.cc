@@ -125,6 +125,12 @@ TEST(ImageIoTest, AHugeFrameAfterJunkIsRefusedBeforeDecoding) {
       std::filesystem::path(SPARSENVS_SOURCE_DIR) / "tests/fuzz/corpus/image_header/finding_junk_before_frame_header.jpg";
   testing::ExpectError([&] { ReadImageSize(file); }, "header says 65487x11227, above the limit");
   testing::ExpectError([&] { LoadImageRgb(file); }, "header says 65487x11227");
+  // The same with FF 00 (a stuffed zero, which libjpeg discards as it does junk) before the frame
+  // header: that pair was read as a segment whose length skipped the frame header, and libjpeg then
+  // decoded 65338 x 12079 (a later out-of-memory of the same fuzzer).
+  const std::filesystem::path stuffed =
+      std::filesystem::path(SPARSENVS_SOURCE_DIR) / "tests/fuzz/corpus/image_header/finding_stuffed_zero_before_frame_header.jpg";
+  testing::ExpectError([&] { ReadImageSize(stuffed); }, "header says 12079x65338, above the limit");
 }
 
 TEST(ImageIoTest, CorruptFilesAreRejectedWithTheirName) {
