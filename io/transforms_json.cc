@@ -4,6 +4,7 @@
 #include <cmath>
 #include <cstdio>
 #include <nlohmann/json.hpp>
+#include <system_error>
 
 #include "io/atomic_file.h"
 #include "io/check.h"
@@ -87,13 +88,20 @@ void CheckLens(const json& frame, const json& file, const std::string& where) {
 }
 
 // NeRF-synthetic file paths omit the extension ("./train/r_0").
+// Whether `p` is a file; a path the system cannot look up (a name too long, say) is none, not a
+// filesystem_error out of the reader (a fuzzer finding).
+bool IsFile(const fs::path& p) {
+  std::error_code ignored;
+  return fs::is_regular_file(p, ignored);
+}
+
 fs::path ResolveImage(const fs::path& base, const std::string& file_path, const std::string& where) {
   const fs::path p = base / file_path;
-  if (fs::is_regular_file(p)) return p.lexically_normal();
+  if (IsFile(p)) return p.lexically_normal();
   for (const char* ext : {".png", ".jpg", ".jpeg", ".JPG", ".PNG"}) {
     fs::path with_ext = p;
     with_ext += ext;
-    if (fs::is_regular_file(with_ext)) return with_ext.lexically_normal();
+    if (IsFile(with_ext)) return with_ext.lexically_normal();
   }
   throw Error(Msg() << where << ": image '" << file_path << "' not found in " << base.string());
 }
@@ -152,7 +160,8 @@ Scene LoadTransformsScene(const fs::path& file, ImageCheck check, MissingImages 
     } catch (const Error&) {
       // instant-ngp lists frames whose images a scene folder may not hold, and trains on the others.
       // A path that exists (a folder, say) is not a missing image.
-      if (missing == MissingImages::kRefuse || !frame.is_object() || !frame.contains("file_path") || fs::exists(base / FilePath(frame, where)))
+      std::error_code unknown;  // a path that cannot be looked up counts as missing
+      if (missing == MissingImages::kRefuse || !frame.is_object() || !frame.contains("file_path") || fs::exists(base / FilePath(frame, where), unknown))
         throw;
       if (skipped++ == 0) first_missing = FilePath(frame, where);
       continue;

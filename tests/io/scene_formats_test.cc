@@ -261,6 +261,14 @@ TEST(TransformsTest, ReadsInstantNgpIntrinsicsAndScalesShrunkImages) {
   EXPECT_NE(notice.find("skipped 1 of 10 frames whose image is missing (the first: images/nope.jpg)"), std::string::npos) << notice;
   EXPECT_TRUE(std::any_of(skipped.views.begin(), skipped.views.end(), [](const SceneView& view) { return view.name == "1004.jpg"; }));
   ExpectError([&] { LoadTransformsScene(dir / "transforms.json", ImageCheck::kDecode, MissingImages::kRefuse); }, "frames[3]");
+  // A path the system cannot look up (a name longer than any file system allows) is a missing
+  // image too, not a filesystem_error out of the reader (a fuzzer finding).
+  j["frames"][3]["file_path"] = "images/" + std::string(5000, 'n') + ".jpg";
+  testing::WriteBytes(dir / "transforms.json", j.dump());
+  ::testing::internal::CaptureStderr();
+  EXPECT_EQ(LoadTransformsScene(dir / "transforms.json").views.size(), 9u);
+  ::testing::internal::GetCapturedStderr();
+  ExpectError([&] { LoadTransformsScene(dir / "transforms.json", ImageCheck::kDecode, MissingImages::kRefuse); }, "not found");
   j["frames"][3]["file_path"] = "images/1003.jpg";
   // Lenses the workspace does not model are refused, not read as a pinhole.
   for (const auto& [key, value, message] : std::vector<std::tuple<std::string, json, std::string>>{
