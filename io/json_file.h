@@ -47,4 +47,17 @@ bool GetChecked(const nlohmann::json& value, T* out) {
   return true;
 }
 
+// *out = value when value is of T's kind: a number or a boolean through GetChecked, a string for a
+// string type; false, *out untouched, otherwise.
+template <typename T>
+bool GetTyped(const nlohmann::json& value, T* out) {
+  if constexpr (std::is_arithmetic_v<T>) {
+    return GetChecked(value, out);
+  } else {
+    if (!value.is_string()) return false;
+    *out = value.get<T>();
+    return true;
+  }
+}
+
 }  // namespace sparsenvs

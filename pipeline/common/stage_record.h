@@ -59,7 +59,7 @@ nlohmann::json ToJson(const T& value) {
 }
 
 // `json` into *value, refused unless it is of the field's kind and, for an integer, in its range
-// (GetChecked).
+// (GetTyped).
 template <typename T>
 void FromJson(const nlohmann::json& json, T* value, const std::string& where) {
   auto refuse = [&] {
@@ -70,11 +70,8 @@ void FromJson(const nlohmann::json& json, T* value, const std::string& where) {
     T::Fields([&](const char* key, auto member, Recorded) {
       if (json.contains(key)) FromJson(json.at(key), &(value->*member), where + "." + key);
     });
-  } else if constexpr (std::is_arithmetic_v<T>) {
-    if (!GetChecked(json, value)) refuse();
   } else {
-    if (!json.is_string()) refuse();
-    *value = json.get<T>();
+    if (!GetTyped(json, value)) refuse();
   }
 }
 

@@ -63,11 +63,7 @@ NetworkConfig ConfigFromJson(const json& j, const std::string& origin) {
       throw Error(Msg() << origin << ": network config has no '" << name << "'");
     }
     // Numbers through GetChecked: nlohmann's get<int>() of 1e21 is undefined behaviour (a fuzzer finding).
-    using T = std::decay_t<decltype(value)>;
-    bool ok = false;
-    if constexpr (std::is_arithmetic_v<T>) ok = GetChecked(j.at(name), &value);
-    else if (j.at(name).is_string()) value = j.at(name).get<T>(), ok = true;
-    if (!ok) throw Error(Msg() << origin << ": network config field '" << name << "' has the wrong type or is out of range");
+    if (!GetTyped(j.at(name), &value)) throw Error(Msg() << origin << ": network config field '" << name << "' has the wrong type or is out of range");
   });
   try {
     config.Check();

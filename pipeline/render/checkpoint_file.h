@@ -66,9 +66,8 @@ T MetaValue(const nlohmann::json& meta, const std::string& key, T fallback, cons
   const nlohmann::json& value = meta.at(key);
   T out = fallback;
   bool ok = false;
-  if constexpr (std::is_arithmetic_v<T>) ok = GetChecked(value, &out);
-  else if constexpr (std::is_same_v<T, std::string>) ok = value.is_string() && (out = value.get<std::string>(), true);
-  else if constexpr (std::is_same_v<T, nlohmann::json>) ok = value.is_array() && (out = value, true);
+  if constexpr (std::is_same_v<T, nlohmann::json>) ok = value.is_array() && (out = value, true);
+  else ok = GetTyped(value, &out);
   if (!ok) throw Error(Msg() << origin << ": checkpoint meta '" << key << "' is " << value.dump().substr(0, 40) << ", of the wrong type or out of range");
   return out;
 }
