@@ -27,9 +27,9 @@ constexpr uint64_t kMaxImageId = 2147483647;  // COLMAP's pair id = id1 * kMaxIm
 
 class Database {
  public:
-  explicit Database(const fs::path& path) : path_(path) {
+  explicit Database(const fs::path& path, int flags = SQLITE_OPEN_READONLY) : path_(path) {
     if (!fs::is_regular_file(path)) throw Error(Msg() << path.string() << ": no COLMAP database here; run `sparsenvs sfm` first");
-    if (sqlite3_open_v2(path.c_str(), &db_, SQLITE_OPEN_READONLY, nullptr) != SQLITE_OK) {
+    if (sqlite3_open_v2(path.c_str(), &db_, flags, nullptr) != SQLITE_OK) {
       const std::string why = db_ ? sqlite3_errmsg(db_) : "out of memory";
       sqlite3_close(db_);
       throw Error(Msg() << path.string() << ": cannot open as SQLite (" << why << ")");
@@ -49,6 +49,18 @@ class Database {
     while ((status = sqlite3_step(statement)) == SQLITE_ROW) row(statement);
     sqlite3_finalize(statement);
     if (status != SQLITE_DONE) throw Error(Msg() << path_.string() << ": read failed (" << sqlite3_errmsg(db_) << ")");
+  }
+
+  // Runs `sql` once with a blob bound to its first parameter and an integer to its second.
+  void Update(const char* sql, const void* blob, int bytes, int64_t id) const {
+    sqlite3_stmt* statement = nullptr;
+    if (sqlite3_prepare_v2(db_, sql, -1, &statement, nullptr) != SQLITE_OK)
+      throw Error(Msg() << path_.string() << ": not a COLMAP database (" << sqlite3_errmsg(db_) << ")");
+    sqlite3_bind_blob(statement, 1, blob, bytes, SQLITE_TRANSIENT);
+    sqlite3_bind_int64(statement, 2, id);
+    const int status = sqlite3_step(statement);
+    sqlite3_finalize(statement);
+    if (status != SQLITE_DONE) throw Error(Msg() << path_.string() << ": write failed (" << sqlite3_errmsg(db_) << ")");
   }
 
   // A blob of rows x cols values of type T, its size checked against the row's shape.
@@ -546,6 +558,21 @@ MatchDatabase ReadMatchDatabase(const fs::path& path) {
   for (auto& [pair, list] : read_pairs("SELECT pair_id, rows, cols, data FROM matches", "matches"))
     if (!out.matches.count(pair)) out.matches[pair] = std::move(list);
   return out;
+}
+
+void SetDatabaseFocal(const fs::path& path, double focal_px) {
+  const Database db(path, SQLITE_OPEN_READWRITE);
+  std::vector<std::pair<int64_t, std::vector<double>>> cameras;
+  db.Query("SELECT camera_id, model, params FROM cameras", [&](sqlite3_stmt* s) {
+    const int model = sqlite3_column_int(s, 1), n = ColmapModelNumParams(model);
+    if (n < 0 || model > 4) throw Error(Msg() << path.string() << ": camera model " << model << " is not one sfm starts a focal for");
+    std::vector<double> params = db.Blob<double>(s, 2, n, 1, "camera params");
+    params[0] = focal_px;
+    if (model == 1 || model == 4) params[1] = focal_px;  // fx, fy
+    cameras.emplace_back(sqlite3_column_int64(s, 0), std::move(params));
+  });
+  for (const auto& [id, params] : cameras)
+    db.Update("UPDATE cameras SET params = ? WHERE camera_id = ?", params.data(), static_cast<int>(params.size() * sizeof(double)), id);
 }
 
 FewViewSfmResult SolveFewViews(const MatchDatabase& database, const FewViewSfmOptions& options) {

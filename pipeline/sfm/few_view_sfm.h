@@ -30,6 +30,9 @@ struct MatchDatabase {
 };
 // Throws sparsenvs::Error naming the file when it is missing or not a COLMAP 3.x database.
 MatchDatabase ReadMatchDatabase(const std::filesystem::path& database);
+// Sets the focal every camera of database.db starts from (COLMAP's mapper reads it from there),
+// keeping the principal point and distortion. Models 0-4 only (those later stages read).
+void SetDatabaseFocal(const std::filesystem::path& database, double focal_px);
 
 struct FewViewSfmOptions {
   bool refine_focal = false;          // as SfmOptions: measured worse with 2-3 views (docs/benchmarks.md)

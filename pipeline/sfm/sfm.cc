@@ -142,11 +142,13 @@ class ColmapRun {
     throw Error(message);
   }
 
-  void Run(const std::string& step, const std::vector<std::string>& flags) {
-    std::printf("sfm: colmap %s\n", step.c_str());  // a step takes seconds to minutes: say which one runs
+  // One COLMAP step; `name` (the step's own by default) names its log and its entry in the record.
+  void Run(const std::string& step, const std::vector<std::string>& flags, const std::string& name = "", const std::string& what = "") {
+    const std::string key = name.empty() ? step : name;
+    std::printf("sfm: colmap %s%s\n", step.c_str(), what.c_str());  // a step takes seconds to minutes: say which one runs
     std::fflush(stdout);
-    const ProcessResult r = RunColmap(step, flags, colmap_layout::Log(staged_.path(), step));
-    steps_[step] = {{"exit_status", r.exit_status}, {"seconds", r.seconds}};
+    const ProcessResult r = RunColmap(step, flags, colmap_layout::Log(staged_.path(), key));
+    steps_[key] = {{"exit_status", r.exit_status}, {"seconds", r.seconds}};
   }
 
   void Features(const std::string& camera_params) {
@@ -162,24 +164,67 @@ class ColmapRun {
     }
   }
 
-  // COLMAP's mapper with few-view settings; returns what it did ("" when not run: --mapper own).
-  std::string Mapper(SfmSummary* summary) {
+  // COLMAP's mapper with few-view settings, once from each focal in `starts` (px). With several,
+  // the database's start is set before each run and put back to `prior_px` after; run k writes
+  // mapper_runs/k/ and logs/mapper_k.log, and the one ChooseMapperRun keeps becomes sparse/0 (its
+  // log logs/mapper.log). Returns what it did ("" when not run: --mapper own).
+  std::string Mapper(const std::vector<double>& starts, double prior_px, SfmSummary* summary) {
     if (o_.mapper == "own") return "";
     const std::string refine = refine_focal_ ? "1" : "0";
-    std::string outcome;
-    try {
-      Run("mapper", {"--database_path", db_, "--image_path", staged_images_.string(), "--output_path", sparse_.parent_path().string(),
-                     "--Mapper.init_min_num_inliers", std::to_string(o_.init_min_num_inliers), "--Mapper.init_min_tri_angle",
-                     Number(o_.init_min_tri_angle_deg), "--Mapper.abs_pose_min_num_inliers", "15", "--Mapper.min_num_matches", "15",
-                     "--Mapper.ba_refine_focal_length", refine, "--Mapper.ba_refine_extra_params", refine, "--Mapper.ba_refine_principal_point",
-                     "0", "--Mapper.multiple_models", "0", "--Mapper.num_threads", threads_});
-      summary->registered = fs::exists(sparse_ / "cameras.bin") ? static_cast<int>(ReadColmapModel(sparse_).images.size()) : 0;
-      outcome = "colmap mapper registered " + std::to_string(summary->registered) + "/" + std::to_string(summary->images) + " photos";
-    } catch (const Error& e) {
-      if (o_.mapper == "colmap") Fail(e.what());
-      outcome = "colmap mapper failed";
+    const bool several = starts.size() > 1;
+    std::vector<ModelStatistics> runs(starts.size());
+    std::vector<fs::path> outputs;
+    json records = json::array();
+    bool failed = false;
+    for (size_t k = 0; k < starts.size(); ++k) {
+      outputs.push_back(several ? staged_.path() / "mapper_runs" / std::to_string(k) : sparse_.parent_path());
+      fs::create_directories(outputs.back());
+      json record = {{"start_focal_px", starts[k]}};
+      try {
+        if (several) SetDatabaseFocal(db_, starts[k]);
+        Run("mapper",
+            {"--database_path", db_, "--image_path", staged_images_.string(), "--output_path", outputs.back().string(),
+             "--Mapper.init_min_num_inliers", std::to_string(o_.init_min_num_inliers), "--Mapper.init_min_tri_angle",
+             Number(o_.init_min_tri_angle_deg), "--Mapper.abs_pose_min_num_inliers", "15", "--Mapper.min_num_matches", "15",
+             "--Mapper.ba_refine_focal_length", refine, "--Mapper.ba_refine_extra_params", refine, "--Mapper.ba_refine_principal_point",
+             "0", "--Mapper.multiple_models", "0", "--Mapper.num_threads", threads_},
+            several ? "mapper_" + std::to_string(k) : "mapper",
+            several ? " from focal " + Number(starts[k]) + " px (" + std::to_string(k + 1) + "/" + std::to_string(starts.size()) + ")" : "");
+        if (fs::exists(outputs.back() / "0" / "cameras.bin")) {
+          const ColmapModel model = ReadColmapModel(outputs.back() / "0");
+          runs[k] = SummarizeModel(model);
+          if (!model.cameras.empty()) record["focal_px"] = CameraFromColmap(model.cameras.begin()->second).fx;
+        }
+      } catch (const Error& e) {
+        if (o_.mapper == "colmap" && !several) Fail(e.what());
+        failed = true;
+      }
+      record.update({{"registered", runs[k].registered}, {"points", runs[k].points},
+                     {"mean_reprojection_error_px", runs[k].mean_reprojection_error_px}});
+      records.push_back(record);
     }
-    if (summary->registered < summary->images && o_.mapper == "colmap")
+    const int chosen = ChooseMapperRun(runs, summary->images);
+    if (several) {
+      SetDatabaseFocal(db_, prior_px);
+      const std::string kept = "mapper_" + std::to_string(std::max(chosen, 0));
+      std::error_code missing;  // no log where a run failed before COLMAP started
+      fs::copy_file(colmap_layout::Log(staged_.path(), kept), colmap_layout::Log(staged_.path(), "mapper"), fs::copy_options::overwrite_existing,
+                    missing);
+      steps_["mapper"] = steps_[kept];
+      if (chosen >= 0) {
+        records[chosen]["chosen"] = true;
+        fs::rename(outputs[chosen] / "0", sparse_);
+        summary->mapper_runs = "the lowest reprojection error of " + std::to_string(starts.size()) + " mapper runs from " +
+                               Number(starts.front()) + "-" + Number(starts.back()) + " px";
+      }
+      steps_["mapper_runs"] = records;
+    }
+    for (const ModelStatistics& run : runs) summary->registered = std::max(summary->registered, run.registered);
+    if (chosen >= 0) summary->registered = runs[chosen].registered;
+    const std::string outcome = failed && summary->registered == 0 ? "colmap mapper failed"
+                                                                    : "colmap mapper registered " + std::to_string(summary->registered) + "/" +
+                                                                          std::to_string(summary->images) + " photos";
+    if (chosen < 0 && o_.mapper == "colmap")
       Fail(outcome + "; see " + colmap_layout::Log(staged_.path(), "mapper").string() + " (--mapper auto tries the few-view solver)");
     return outcome;
   }
@@ -221,6 +266,19 @@ class ColmapRun {
 
 }  // namespace
 
+int ChooseMapperRun(const std::vector<ModelStatistics>& runs, int images) {
+  int fullest = 0;
+  for (const ModelStatistics& run : runs)
+    if (run.registered >= images) fullest = std::max(fullest, run.points);
+  int chosen = -1;
+  for (size_t k = 0; k < runs.size(); ++k) {
+    const ModelStatistics& run = runs[k];
+    if (run.registered < images || run.points == 0 || 2 * run.points < fullest) continue;
+    if (chosen < 0 || run.mean_reprojection_error_px < runs[chosen].mean_reprojection_error_px) chosen = static_cast<int>(k);
+  }
+  return chosen;
+}
+
 ModelStatistics SummarizeModel(const ColmapModel& model) {
   ModelStatistics s;
   s.registered = static_cast<int>(model.images.size());
@@ -254,23 +312,31 @@ SfmSummary RunSfm(const SfmOptions& options) {
   summary.focal_px = summary.prior_focal_px = prior.focal_px;
   summary.focal_source = prior.source;
   // A guessed focal is off by tens of percent on phone photos, and the poses with it; bundle
-  // adjustment then refines it (and the distortion): on the example's photos without their EXIF it
-  // ends 2-6 % from the LLFF release's focal, on fern's raw triples 4-23 % (docs/benchmarks.md,
-  // the measurement log).
+  // adjustment then refines it (and the distortion), and COLMAP's mapper runs from each of
+  // kFocalStarts: a single run from the guess ends far off on some validation triples where one of
+  // the other starts does not (docs/benchmarks.md, the measurement log).
   const bool refine = o.refine_focal || prior.guessed;
-  if (prior.guessed && !o.refine_focal)
-    std::fprintf(stderr, "sfm: notice: bundle adjustment refines the guessed focal (--focal-px F fixes it instead)\n");
+  if (prior.guessed)
+    std::fprintf(stderr, "sfm: notice: bundle adjustment refines the guessed focal, from %zu starts (%s-%s x the longer side; --focal-px F fixes it instead)\n",
+                 std::size(kFocalStarts), Number(kFocalStarts[0]).c_str(), Number(kFocalStarts[std::size(kFocalStarts) - 1]).c_str());
 
   ColmapRun colmap(ws, o, refine, inputs, staged_images.path(), start.timer);
   colmap.Features(ColmapCameraParams(o.camera_model, summary.focal_px, used_size));
-  const std::string colmap_outcome = colmap.Mapper(&summary);
+  std::vector<double> starts = {summary.focal_px};
+  if (prior.guessed) {
+    starts.clear();
+    for (double ratio : kFocalStarts) starts.push_back(ratio * std::max(used_size.width, used_size.height));
+  }
+  const std::string colmap_outcome = colmap.Mapper(starts, summary.prior_focal_px, &summary);
   summary.mapper = "colmap";
   if (summary.registered < summary.images) colmap.FewViewSolver(colmap_outcome, &summary);
   const ColmapModel model = ReadColmapModel(colmap.sparse());
   const ModelStatistics statistics = SummarizeModel(model);
   if (refine && !model.cameras.empty()) {
     summary.focal_px = CameraFromColmap(model.cameras.begin()->second).fx;
-    summary.focal_source = "refined by bundle adjustment from " + Number(summary.prior_focal_px) + " px (" + prior.source + ")";
+    summary.focal_source = summary.mapper == "colmap" && !summary.mapper_runs.empty()
+                               ? "refined by bundle adjustment, " + summary.mapper_runs + " (" + prior.source + ")"
+                               : "refined by bundle adjustment from " + Number(summary.prior_focal_px) + " px (" + prior.source + ")";
   }
   summary.registered = statistics.registered;
   summary.points = statistics.points;
@@ -284,7 +350,8 @@ SfmSummary RunSfm(const SfmOptions& options) {
   StageRecord record = DoneRecord(ws, colmap.Params(), inputs, {ws.ImagesDir(), ws.SparseDir()}, start.timer);
   record.versions["colmap"] = ColmapVersion();
   record.message = "focal " + Number(summary.focal_px) + " px, " + summary.focal_source + "; registered " +
-                   std::to_string(summary.registered) + "/" + std::to_string(summary.images) + " by the " + summary.mapper +
+                   std::to_string(summary.registered) + "/" + std::to_string(summary.images) + " by " +
+                   (summary.mapper == "colmap" ? "COLMAP's mapper" : "the " + summary.mapper) +
                    (colmap_outcome.empty() || summary.mapper == "colmap" ? "" : " (" + colmap_outcome + ")") + "; steps " +
                    colmap.steps().dump();
   ws.WriteStage(StageName::kSfm, record);

@@ -59,6 +59,7 @@ struct SfmSummary {
   double prior_focal_px = 0;  // the prior the features and the mapper started from
   std::string focal_source;   // how the focal was obtained, in words
   std::string mapper;  // which one produced the model: "colmap" or "few-view solver"
+  std::string mapper_runs;  // where COLMAP ran from several focals: which run was kept, in words
 };
 
 // A COLMAP model's counts and means, as sfm and prepare report them.
@@ -67,6 +68,15 @@ struct ModelStatistics {
   double mean_reprojection_error_px = 0, mean_track_length = 0;
 };
 ModelStatistics SummarizeModel(const ColmapModel& model);
+
+// Where the focal is a guess, COLMAP's mapper runs once from each of these multiples of the
+// longer side: with 2-3 photos the focal is weakly held, and where a run ends depends on where it
+// started (docs/benchmarks.md, the measurement log).
+inline constexpr double kFocalStarts[] = {0.5, 0.8, 1.2, 2.0};
+// The run kept among mapper runs (-1 when none registered every one of `images` photos): of those
+// that did, and that hold at least half the points of the fullest of them, the lowest mean
+// reprojection error (the earlier run on a tie).
+int ChooseMapperRun(const std::vector<ModelStatistics>& runs, int images);
 
 // Throws sparsenvs::Error for an unknown COLMAP camera model, a negative focal, photos smaller than
 // 64 px or fewer than 100 SIFT features (the options sfm and prepare share).

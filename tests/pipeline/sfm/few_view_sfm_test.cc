@@ -4,9 +4,11 @@
 #include "pipeline/sfm/few_view_sfm.h"
 
 #include <gtest/gtest.h>
+#include <sqlite3.h>
 
 #include <Eigen/Geometry>
 #include <cmath>
+#include <cstring>
 #include <random>
 #include <tuple>
 
@@ -147,6 +149,51 @@ TEST(FewViewSfmTest, AMissingOrForeignDatabaseIsRefusedNamingIt) {
   testing::ExpectError([&] { ReadMatchDatabase(dir / "database.db"); }, "database.db: no COLMAP database here");
   WriteFileAtomic(dir / "text.db", "not an SQLite file, only text\n");
   testing::ExpectError([&] { ReadMatchDatabase(dir / "text.db"); }, "text.db: not a COLMAP database");
+}
+
+// The start focal sfm gives each mapper run: written into the cameras table (fx and fy where the
+// model has both), the principal point and distortion kept, read back through SQLite itself.
+TEST(FewViewSfmTest, TheStartFocalIsWrittenIntoTheCamerasTable) {
+  testing::TempDir dir;
+  const fs::path path = dir / "database.db";
+  auto exec = [&](sqlite3* db, const std::string& sql) { ASSERT_EQ(sqlite3_exec(db, sql.c_str(), nullptr, nullptr, nullptr), SQLITE_OK) << sql; };
+  auto write = [&](int64_t id, int model, const std::vector<double>& params) {
+    sqlite3* db = nullptr;
+    ASSERT_EQ(sqlite3_open(path.c_str(), &db), SQLITE_OK);
+    exec(db, "CREATE TABLE IF NOT EXISTS cameras (camera_id INTEGER PRIMARY KEY, model INTEGER, width INTEGER, height INTEGER, params BLOB, "
+             "prior_focal_length INTEGER)");
+    sqlite3_stmt* s = nullptr;
+    ASSERT_EQ(sqlite3_prepare_v2(db, "INSERT INTO cameras VALUES (?, ?, 640, 480, ?, 1)", -1, &s, nullptr), SQLITE_OK);
+    sqlite3_bind_int64(s, 1, id), sqlite3_bind_int(s, 2, model);
+    sqlite3_bind_blob(s, 3, params.data(), static_cast<int>(params.size() * sizeof(double)), SQLITE_TRANSIENT);
+    EXPECT_EQ(sqlite3_step(s), SQLITE_DONE);
+    sqlite3_finalize(s);
+    sqlite3_close(db);
+  };
+  auto read = [&](int64_t id) {
+    sqlite3* db = nullptr;
+    EXPECT_EQ(sqlite3_open(path.c_str(), &db), SQLITE_OK);
+    sqlite3_stmt* s = nullptr;
+    EXPECT_EQ(sqlite3_prepare_v2(db, ("SELECT params FROM cameras WHERE camera_id = " + std::to_string(id)).c_str(), -1, &s, nullptr), SQLITE_OK);
+    std::vector<double> params;
+    if (sqlite3_step(s) == SQLITE_ROW) {
+      params.resize(sqlite3_column_bytes(s, 0) / sizeof(double));
+      std::memcpy(params.data(), sqlite3_column_blob(s, 0), params.size() * sizeof(double));
+    }
+    sqlite3_finalize(s);
+    sqlite3_close(db);
+    return params;
+  };
+  write(1, 2, {768, 320, 240, 0.03});            // SIMPLE_RADIAL: f cx cy k
+  write(2, 4, {700, 710, 321, 239, 0.1, -0.2, 0.001, 0.002});  // OPENCV: fx fy cx cy k1 k2 p1 p2
+  SetDatabaseFocal(path, 512.5);
+  EXPECT_EQ(read(1), (std::vector<double>{512.5, 320, 240, 0.03}));
+  EXPECT_EQ(read(2), (std::vector<double>{512.5, 512.5, 321, 239, 0.1, -0.2, 0.001, 0.002}));
+
+  write(3, 5, {700, 700, 320, 240, 0, 0, 0, 0});  // OPENCV_FISHEYE: later stages do not read it
+  testing::ExpectError([&] { SetDatabaseFocal(path, 400); }, "database.db: camera model 5 is not one sfm starts a focal for");
+  EXPECT_EQ(read(1)[0], 512.5) << "nothing written when a camera is refused";
+  testing::ExpectError([&] { SetDatabaseFocal(dir / "none.db", 400); }, "none.db: no COLMAP database here");
 }
 
 }  // namespace

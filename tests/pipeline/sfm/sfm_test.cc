@@ -17,7 +17,9 @@
 #include "io/scene.h"
 #include "io/transforms_json.h"
 #include "io/workspace.h"
+#include "pipeline/sfm/few_view_sfm.h"
 #include "pipeline/sfm/pose_error.h"
+#include "pipeline/sfm/sfm.h"
 #include "tests/test_support.h"
 
 namespace sparsenvs {
@@ -181,7 +183,18 @@ TEST(SfmTest, PhotosWithoutExifGetTheirFocalRefined) {
   auto r = RunCli({"sfm", "--images", (dir / "photos").string(), "--workspace", (dir / "ws").string()});
   ASSERT_EQ(r.status, 0) << r.err;
   EXPECT_NE(r.err.find("no usable EXIF focal"), std::string::npos) << r.err;
-  EXPECT_NE(r.out.find("refined by bundle adjustment from 1209.6 px"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("refined by bundle adjustment, the lowest reprojection error of 4 mapper runs from 504-2016 px"), std::string::npos)
+      << r.out;
+  // Each run is in the record, one of them kept, and the database starts from the guess again.
+  const std::string message = nlohmann::json::parse(ReadFile(dir / "ws/manifest.json"))["stages"]["sfm"]["message"];
+  ASSERT_NE(message.find("; steps "), std::string::npos) << message;
+  const nlohmann::json runs = nlohmann::json::parse(message.substr(message.find("; steps ") + 8))["mapper_runs"];
+  ASSERT_EQ(runs.size(), 4u) << message;
+  int kept = 0;
+  for (const auto& run : runs) kept += run.value("chosen", false);
+  EXPECT_EQ(kept, 1) << message;
+  EXPECT_EQ(ReadMatchDatabase(dir / "ws/colmap/database.db").cameras.begin()->second.params[0], 1209.6);
+  for (int k = 0; k < 4; ++k) EXPECT_TRUE(fs::exists(dir / ("ws/colmap/logs/mapper_" + std::to_string(k) + ".log"))) << k;
   ASSERT_EQ(RunCli({"normalize", "--workspace", (dir / "ws").string()}).status, 0);
   for (const PoseError& e : ComparePoses(ReadSceneJson(dir / "ws/scene/cameras.json"), LoadLlffScene(example, 1))) {
     std::printf("without EXIF %s: rotation error %.3f deg, centre error %.2f %%, focal error %.2f %%\n", e.name.c_str(), e.rotation_deg,
@@ -189,6 +202,23 @@ TEST(SfmTest, PhotosWithoutExifGetTheirFocalRefined) {
     EXPECT_LT(e.focal_percent, 10.0) << e.name;
     EXPECT_LT(e.rotation_deg, 3.0) << e.name;
   }
+}
+
+// Which of several mapper runs sfm keeps: only runs that placed every photo count, a run with under
+// half the points of the fullest is not trusted for its low error, and the lowest error wins.
+TEST(SfmTest, TheMapperRunKeptIsTheLowestErrorOfTheFullRuns) {
+  auto run = [](int registered, int points, double error) {
+    ModelStatistics s;
+    s.registered = registered, s.points = points, s.mean_reprojection_error_px = error;
+    return s;
+  };
+  EXPECT_EQ(ChooseMapperRun({run(3, 500, 0.40), run(3, 520, 0.30), run(3, 510, 0.35)}, 3), 1);
+  EXPECT_EQ(ChooseMapperRun({run(3, 500, 0.40), run(2, 900, 0.10)}, 3), 0) << "a run that left a photo out";
+  EXPECT_EQ(ChooseMapperRun({run(3, 1000, 0.40), run(3, 499, 0.20), run(3, 500, 0.30)}, 3), 2) << "499 is under half of 1000";
+  EXPECT_EQ(ChooseMapperRun({run(3, 600, 0.30), run(3, 600, 0.30)}, 3), 0) << "a tie keeps the earlier";
+  EXPECT_EQ(ChooseMapperRun({run(2, 600, 0.30), run(0, 0, 0)}, 3), -1);
+  EXPECT_EQ(ChooseMapperRun({run(3, 0, 0)}, 3), -1) << "a model without points";
+  EXPECT_EQ(ChooseMapperRun({}, 3), -1);
 }
 
 TEST(SfmTest, ProceduralSceneGivesItsKnownCamerasWithEitherMapper) {
