@@ -78,7 +78,8 @@ void AddSfmGroup(po::options_description& d, SfmOptions* o) {
   AddColmapPhotos(d, &o->camera_model, &o->focal_px, &o->max_image_size, &o->max_num_features);
   Flags(d)
       .Switch("refine-focal", &o->refine_focal,
-          "let bundle adjustment refine focal and distortion (always, when the focal is only a guess: no EXIF focal, no --focal-px)")
+          "let bundle adjustment refine focal and distortion (always, when the focal is only a guess: no EXIF focal, no --focal-px; then, with 3 photos or "
+          "more, the mapper runs from 0.5, 0.8, 1.2 and 2 x the longer side and keeps the run with the lowest reprojection error)")
       .Value("init-min-tri-angle", &o->init_min_tri_angle_deg, "degrees")
       .Value("init-min-num-inliers", &o->init_min_num_inliers, "initial pair inliers")
       .Value("mapper", &o->mapper, "auto (COLMAP's mapper, then the few-view solver if it places fewer than all photos), colmap or own");

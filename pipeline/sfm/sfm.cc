@@ -316,14 +316,19 @@ SfmSummary RunSfm(const SfmOptions& options) {
   // kFocalStarts: a single run from the guess ends far off on some validation triples where one of
   // the other starts does not (docs/benchmarks.md, the measurement log).
   const bool refine = o.refine_focal || prior.guessed;
-  if (prior.guessed)
+  // Two photos hold the focal hardly at all: several runs differ by noise, and the lowest error
+  // chose worse than the one run from the guess on the validation pairs.
+  const bool several_starts = prior.guessed && summary.images >= 3;
+  if (several_starts)
     std::fprintf(stderr, "sfm: notice: bundle adjustment refines the guessed focal, from %zu starts (%s-%s x the longer side; --focal-px F fixes it instead)\n",
                  std::size(kFocalStarts), Number(kFocalStarts[0]).c_str(), Number(kFocalStarts[std::size(kFocalStarts) - 1]).c_str());
+  else if (prior.guessed)
+    std::fprintf(stderr, "sfm: notice: bundle adjustment refines the guessed focal, which two photos fix poorly (--focal-px F fixes it instead)\n");
 
   ColmapRun colmap(ws, o, refine, inputs, staged_images.path(), start.timer);
   colmap.Features(ColmapCameraParams(o.camera_model, summary.focal_px, used_size));
   std::vector<double> starts = {summary.focal_px};
-  if (prior.guessed) {
+  if (several_starts) {
     starts.clear();
     for (double ratio : kFocalStarts) starts.push_back(ratio * std::max(used_size.width, used_size.height));
   }
