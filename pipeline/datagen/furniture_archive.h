@@ -50,10 +50,16 @@ class ZipReader {
     if (stat.size > (1ull << 30)) throw Error(Msg() << path_.string() << ": " << name << " is larger than 1 GiB");
     zip_file_t* file = zip_fopen_index(zip_, static_cast<zip_uint64_t>(index), 0);
     if (!file) throw Error(Msg() << path_.string() << ": cannot open " << name);
-    std::string bytes(stat.size, '\0');
-    const zip_int64_t got = zip_fread(file, bytes.data(), stat.size);
+    // Grown as the bytes arrive, not sized by the header: a header claiming a gigabyte in a
+    // kilobyte's archive cost a gigabyte of zeroes and seconds before the read came up short.
+    std::string bytes;
+    char chunk[1 << 16];
+    zip_int64_t got;
+    while ((got = zip_fread(file, chunk, sizeof chunk)) > 0 && bytes.size() + static_cast<zip_uint64_t>(got) <= stat.size)
+      bytes.append(chunk, static_cast<size_t>(got));
     zip_fclose(file);
-    if (got < 0 || static_cast<zip_uint64_t>(got) != stat.size) throw Error(Msg() << path_.string() << ": " << name << " is truncated");
+    if (got != 0 || bytes.size() != stat.size)
+      throw Error(Msg() << path_.string() << ": " << name << " holds other than the " << stat.size << " bytes its header gives");
     return bytes;
   }
 

@@ -7,7 +7,10 @@
 #include <gtest/gtest.h>
 #include <zip.h>
 
+#include <sys/resource.h>
+
 #include <cmath>
+#include <cstring>
 #include <fstream>
 #include <set>
 #include <opencv2/imgcodecs.hpp>
@@ -164,6 +167,38 @@ TEST(Furniture, ReadsCataloguesAndLoadsModels) {
   const std::vector<FurnitureModel> bad = ReadFurnitureCatalogues(dir / "Bad.sh3f");
   ASSERT_EQ(bad.size(), 1u);
   testing::ExpectError([&] { LoadFurnitureModel(bad[0]); }, "bad/tri.mtl: 'map_Kd' before any newmtl");
+}
+
+// An archive entry whose header claims far more than the archive holds (a kilobyte file saying
+// 900 MB; found by the furniture_archive fuzzer as a timeout) is refused without the reader taking
+// the claimed size in memory first. Peak memory is read from the kernel, so this fails on the old
+// reader, which zero-filled the claimed size before reading.
+TEST(Furniture, AnEntryLongerInItsHeaderThanInTheArchiveIsRefusedWithoutAllocatingIt) {
+  TempDir dir;
+  const fs::path archive = dir / "Claims.sh3f";
+  WriteZip(archive, {{"PluginFurnitureCatalog.properties", "id#1=A#b\nname#1=B\ncreator#1=C\nmodel#1=/b/b.obj\n"}});
+  {  // stored, not deflated, so that the sizes in the headers are the only length there is
+    int error = 0;
+    zip_t* zip = zip_open(archive.c_str(), 0, &error);
+    ASSERT_NE(zip, nullptr);
+    ASSERT_EQ(zip_set_file_compression(zip, 0, ZIP_CM_STORE, 0), 0);
+    ASSERT_EQ(zip_close(zip), 0);
+  }
+  std::string bytes = ReadFile(archive);
+  const uint32_t claimed = 900u << 20;
+  auto patch = [&](const char* signature, size_t offset) {
+    const size_t at = bytes.find(std::string(signature, 4));
+    ASSERT_NE(at, std::string::npos);
+    std::memcpy(&bytes[at + offset], &claimed, 4);  // little-endian, as zip is
+  };
+  patch("PK\x03\x04", 22);  // the local header's uncompressed size
+  patch("PK\x01\x02", 24);  // the central directory's
+  WriteFileAtomic(archive, bytes);
+  rusage before{}, after{};
+  getrusage(RUSAGE_SELF, &before);
+  testing::ExpectError([&] { ReadFurnitureCatalogues(archive); }, "Claims.sh3f");
+  getrusage(RUSAGE_SELF, &after);
+  EXPECT_LT(after.ru_maxrss - before.ru_maxrss, 200 * 1024) << "KB of peak memory taken for a claimed 900 MB";
 }
 
 TEST(Furniture, ObjectScenesAreDeterministicResumableAndReadable) {
