@@ -216,6 +216,19 @@ class ColmapRun {
         fs::rename(outputs[chosen] / "0", sparse_);
         summary->mapper_runs = "the lowest reprojection error of " + std::to_string(starts.size()) + " mapper runs from " +
                                Number(starts.front()) + "-" + Number(starts.back()) + " px";
+        // Runs that placed every photo and ended far apart: these photos leave the focal open (a
+        // sideways capture with parallel views hardly fixes it), which the user should hear.
+        double low = 0, high = 0;
+        for (size_t k = 0; k < runs.size(); ++k) {
+          if (runs[k].registered < summary->images || !records[k].contains("focal_px")) continue;
+          const double f = records[k]["focal_px"];
+          low = low == 0 ? f : std::min(low, f), high = std::max(high, f);
+        }
+        if (high > 1.2 * low)
+          std::fprintf(stderr,
+                       "sfm: notice: these photos fix the focal poorly: mapper runs that placed every photo ended at %.0f-%.0f px "
+                       "(kept: %.0f px); if the focal is known, give --focal-px\n",
+                       low, high, records[chosen]["focal_px"].get<double>());
       }
       steps_["mapper_runs"] = records;
     }
