@@ -24,6 +24,10 @@ struct SceneView {
   Camera source_camera;
   Rigid3 cam_from_world;
   double near = 0, far = 0;
+  // A fisheye lens (OpenCV's model, k1..k4) that source_image was taken through; `camera` is then
+  // the pinhole with the same focal and centre that import undistorts the image to. Set only where
+  // the reader was asked to (LoadTransformsScene with FisheyeLens::kUndistort).
+  std::optional<std::array<double, 4>> fisheye;
 };
 
 struct Scene {

@@ -1,6 +1,7 @@
 #include "io/transforms_json.h"
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <cstdio>
 #include <nlohmann/json.hpp>
@@ -65,26 +66,46 @@ std::string FilePath(const json& frame, const std::string& where) {
   return path;
 }
 
-// The lens the file describes must be the pinhole with radial and tangential distortion that the
-// workspace models (COLMAP's OPENCV, or less); a fisheye or panorama would be undistorted with the
-// wrong formula, and distortion terms beyond k1, k2, p1, p2 would be dropped: both refused.
-void CheckLens(const json& frame, const json& file, const std::string& where) {
-  for (const json* j : {&frame, &file}) {
+// The lens the file describes: the pinhole with radial and tangential distortion that the workspace
+// models (COLMAP's OPENCV, or less), or, where the caller undistorts it, OpenCV's fisheye model
+// (nerfstudio's OPENCV_FISHEYE; instant-ngp's is_fisheye, which its COLMAP converter writes for
+// COLMAP's fisheye models, all of them this model with k1..k4). Anything else would be undistorted
+// with the wrong formula, and terms beyond a model's would be dropped: refused. Returns whether the
+// lens is a fisheye.
+bool CheckLens(const json& frame, const json& file, const std::string& where, FisheyeLens fisheye) {
+  bool is_fisheye = false;
+  for (const json* j : {&file, &frame}) {  // the frame's own keys last: they override the file's
     if (!j->is_object()) continue;
     if (j->contains("camera_model")) {
       const json& model = j->at("camera_model");
       if (!model.is_string()) throw Error(Msg() << where << ": field 'camera_model' is not a string");
       const std::string name = model.get<std::string>();
-      if (name != "OPENCV" && name != "PINHOLE" && name != "SIMPLE_PINHOLE" && name != "SIMPLE_RADIAL" && name != "RADIAL")
+      is_fisheye = name == "OPENCV_FISHEYE";
+      if (!is_fisheye && name != "OPENCV" && name != "PINHOLE" && name != "SIMPLE_PINHOLE" && name != "SIMPLE_RADIAL" && name != "RADIAL")
         throw Error(Msg() << where << ": camera_model '" << name
-                          << "' is not read (a pinhole with k1 k2 p1 p2 is: OPENCV, PINHOLE); undistort the images to a pinhole first");
+                          << "' is not read (a pinhole with k1 k2 p1 p2 is: OPENCV, PINHOLE; and OPENCV_FISHEYE on import); undistort the images to a pinhole first");
     }
-    if (j->contains("is_fisheye") && j->at("is_fisheye") != false)
-      throw Error(Msg() << where << ": a fisheye camera (is_fisheye) is not read; undistort the images to a pinhole first");
-    for (const char* key : {"k3", "k4", "k5", "k6"})
-      if (NumberOr(*j, key, 0, where) != 0)
-        throw Error(Msg() << where << ": field '" << key << "' is not zero: distortion beyond k1, k2, p1, p2 is not modelled; undistort the images first");
+    if (j->contains("is_fisheye")) {
+      const json& flag = j->at("is_fisheye");
+      if (!flag.is_boolean()) throw Error(Msg() << where << ": field 'is_fisheye' is not true or false");
+      if (flag.get<bool>()) is_fisheye = true;
+    }
   }
+  if (is_fisheye && fisheye == FisheyeLens::kRefuse)
+    throw Error(Msg() << where << ": a fisheye camera is not read here (import-transforms undistorts one); undistort the images to a pinhole first");
+  for (const json* j : {&frame, &file}) {
+    if (!j->is_object()) continue;
+    for (const char* key : {"k3", "k4", "k5", "k6"}) {
+      if (is_fisheye && (key[1] == '3' || key[1] == '4')) continue;
+      if (NumberOr(*j, key, 0, where) != 0)
+        throw Error(Msg() << where << ": field '" << key << "' is not zero: distortion beyond k1, k2, p1, p2 (k1..k4 for a fisheye) is not modelled; undistort the images first");
+    }
+    if (is_fisheye)
+      for (const char* key : {"p1", "p2"})
+        if (NumberOr(*j, key, 0, where) != 0)
+          throw Error(Msg() << where << ": field '" << key << "' is not zero: a fisheye lens has no tangential terms in OpenCV's model");
+  }
+  return is_fisheye;
 }
 
 // NeRF-synthetic file paths omit the extension ("./train/r_0").
@@ -142,7 +163,7 @@ Scene LoadBlenderScene(const fs::path& dir, int resolution, ImageCheck check) {
   return scene;
 }
 
-Scene LoadTransformsScene(const fs::path& file, ImageCheck check, MissingImages missing) {
+Scene LoadTransformsScene(const fs::path& file, ImageCheck check, MissingImages missing, FisheyeLens fisheye) {
   const json j = ReadJsonFile(file);
   const std::string origin = file.string();
   const json& frames = Frames(j, origin);
@@ -153,7 +174,7 @@ Scene LoadTransformsScene(const fs::path& file, ImageCheck check, MissingImages 
   for (size_t i = 0; i < frames.size(); ++i) {
     const json& frame = frames[i];
     const std::string where = origin + ": frames[" + std::to_string(i) + "]";
-    CheckLens(frame, j, where);
+    const bool is_fisheye = CheckLens(frame, j, where, fisheye);
     SceneView view;
     try {
       view.source_image = ResolveImage(base, FilePath(frame, where), where);
@@ -181,7 +202,13 @@ Scene LoadTransformsScene(const fs::path& file, ImageCheck check, MissingImages 
     c.fy = get("fl_y", angle_y > 0 ? 0.5 * c.height / std::tan(0.5 * angle_y) : fx);
     c.cx = get("cx", 0.5 * c.width);
     c.cy = get("cy", 0.5 * c.height);
-    c.distortion = {get("k1", 0), get("k2", 0), get("p1", 0), get("p2", 0)};
+    if (is_fisheye) {
+      // The image becomes the pinhole of the same focal and centre (a PNG: written, not copied).
+      view.fisheye = std::array<double, 4>{get("k1", 0), get("k2", 0), get("k3", 0), get("k4", 0)};
+      view.name = view.source_image.stem().string() + ".png";
+    } else {
+      c.distortion = {get("k1", 0), get("k2", 0), get("p1", 0), get("p2", 0)};
+    }
     if (c.width < 1 || c.height < 1) throw Error(Msg() << where << ": image size w=" << c.width << " h=" << c.height << " is not positive");
     // A shrunk copy of the images keeps the aspect ratio within a pixel; anything else is a mismatch.
     if (std::abs(static_cast<double>(size.width) / size.height - static_cast<double>(c.width) / c.height) > 2.0 / size.height)
@@ -258,7 +285,7 @@ std::vector<CameraFrame> TransformsFrames(const json& j, const std::string& orig
     const json& frame = frames[i];
     const std::string where = origin + ": frames[" + std::to_string(i) + "]";
     if (!frame.is_object()) throw Error(Msg() << where << ": is not an object");
-    CheckLens(frame, j, where);
+    CheckLens(frame, j, where, FisheyeLens::kRefuse);  // a fisheye render is not made
     auto get = [&](const char* key, double fallback) { return NumberOr(frame, key, NumberOr(j, key, fallback, origin), where); };
     CameraFrame f;
     f.name = FrameName(i);

@@ -19,14 +19,19 @@ Scene LoadBlenderScene(const std::filesystem::path& dir, int resolution, ImageCh
 // What LoadTransformsScene does with a frame whose image is not in the folder: skip it with a notice
 // giving the count (as instant-ngp trains on the frames it finds), or refuse the file.
 enum class MissingImages { kSkip, kRefuse };
+// What LoadTransformsScene does with a fisheye frame (camera_model OPENCV_FISHEYE, or instant-ngp's
+// is_fisheye; k1..k4 of OpenCV's fisheye model): refuse it, or read it as SceneView::fisheye for
+// the caller to undistort its image (import-transforms does).
+enum class FisheyeLens { kRefuse, kUndistort };
 // Reads an instant-ngp transforms.json: intrinsics from fl_x/fl_y (or camera_angle_x/_y), cx, cy,
 // w, h, k1, k2, p1, p2 at the top level, each overridable per frame; file paths written with '\'
 // as well as '/'. A frame whose image is smaller than w x h (a shrunk copy) gets its camera scaled to
-// the actual size. A camera_model other than a pinhole with those four terms (OPENCV_FISHEYE,
-// EQUIRECTANGULAR, is_fisheye) and non-zero k3..k6 are refused. Bounds come from
-// SetBoundsFromCameraGeometry: the format has none. Every 8th frame (in file-name order) is a test view.
+// the actual size. A camera_model other than a pinhole with those four terms (EQUIRECTANGULAR, and a
+// fisheye unless `fisheye` says to undistort it) and non-zero k3..k6 on a pinhole are refused.
+// Bounds come from SetBoundsFromCameraGeometry: the format has none. Every 8th frame (in file-name
+// order) is a test view.
 Scene LoadTransformsScene(const std::filesystem::path& file, ImageCheck check = ImageCheck::kDecode,
-                          MissingImages missing = MissingImages::kSkip);
+                          MissingImages missing = MissingImages::kSkip, FisheyeLens fisheye = FisheyeLens::kRefuse);
 
 // instant-ngp / nerfstudio transforms.json for `scene`, with per-frame intrinsics, file paths given
 // as image_prefix + view name (relative to the JSON's folder).

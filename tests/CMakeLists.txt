@@ -106,6 +106,7 @@ sparsenvs_tests(sfm_tests RUNS_BINARY LIBS sparsenvs_sfm TESTS
   pipeline/sfm/normalize_test.cc unit,fast
   pipeline/sfm/pose_error_test.cc unit,fast
   pipeline/sfm/few_view_sfm_test.cc unit,fast
+  pipeline/sfm/import_test.cc unit,fast
   pipeline/sfm/video_frames_test.cc unit,fast
   pipeline/sfm/prepare_test.cc colmap
   pipeline/sfm/import_export_data_test.cc data

@@ -63,8 +63,9 @@ int ImportBlenderCommand(const std::vector<std::string>& args) {
 }
 
 constexpr char kImportTransformsSummary[] =
-    "Import an instant-ngp transforms.json. The format has no depth bounds: they are derived from the camera "
-    "geometry unless --near/--far are given.";
+    "Import an instant-ngp / nerfstudio transforms.json. The format has no depth bounds: they are derived from the camera "
+    "geometry unless --near/--far are given. Fisheye photos (camera_model OPENCV_FISHEYE, or is_fisheye; OpenCV's fisheye "
+    "model, k1..k4) are undistorted to pinhole PNGs of the same focal and centre, cutting what lies beyond that view.";
 int ImportTransformsCommand(const std::vector<std::string>& args) {
   return RunCommand<ImportTransformsOptions>(
       "import-transforms", kImportTransformsSummary, args,

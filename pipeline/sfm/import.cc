@@ -1,6 +1,10 @@
 #include "pipeline/sfm/import.h"
 
+#include <algorithm>
+#include <cstdio>
 #include <nlohmann/json.hpp>
+#include <opencv2/calib3d.hpp>
+#include <opencv2/imgproc.hpp>
 
 #include "io/atomic_file.h"
 #include "io/check.h"
@@ -29,6 +33,18 @@ json IdentityNormalization(const std::string& why) {
           {"scale", 1.0}, {"note", why}};
 }
 
+// The photo taken through OpenCV's fisheye model with k1..k4, resampled (bilinear) to the pinhole
+// `camera`: each pinhole pixel looks up where its ray meets the fisheye image. What falls outside the
+// photo is black.
+cv::Mat UndistortFisheye(const cv::Mat& rgb, const Camera& camera, const std::array<double, 4>& k) {
+  const cv::Matx33d K(camera.fx, 0, camera.cx, 0, camera.fy, camera.cy, 0, 0, 1);
+  cv::Mat map_x, map_y, out;
+  cv::fisheye::initUndistortRectifyMap(K, cv::Vec4d(k[0], k[1], k[2], k[3]), cv::Matx33d::eye(), K, cv::Size(camera.width, camera.height),
+                                       CV_32FC1, map_x, map_y);
+  cv::remap(rgb, out, map_x, map_y, cv::INTER_LINEAR, cv::BORDER_CONSTANT, cv::Scalar::all(0));
+  return out;
+}
+
 // Writes images/ and scene/ for an imported scene. Everything is staged in sibling folders first
 // and swapped in by renames, so a failure leaves the workspace as it was.
 void WriteImportedScene(const Workspace& ws, const Scene& scene, ImageCopy copy, const std::string& stage,
@@ -36,7 +52,13 @@ void WriteImportedScene(const Workspace& ws, const Scene& scene, ImageCopy copy,
   fs::create_directories(ws.root());
   StagedDirectory images(ws.ImagesDir()), scene_dir(ws.SceneDir());
   for (const SceneView& view : scene.views) {
-    if (copy == ImageCopy::kBytes) {
+    if (view.fisheye) {
+      const cv::Mat rgb = LoadImageRgb(view.source_image);
+      if (rgb.cols != view.camera.width || rgb.rows != view.camera.height)
+        throw Error(Msg() << view.source_image.string() << ": image is " << rgb.cols << "x" << rgb.rows << ", its camera " << view.camera.width
+                          << "x" << view.camera.height);
+      SaveImageRgb(images / view.name, UndistortFisheye(rgb, view.camera, *view.fisheye));
+    } else if (copy == ImageCopy::kBytes) {
       WriteFileAtomic(images / view.name, ReadFile(view.source_image));
     } else {
       const cv::Mat rgb = LoadImageRgb(view.source_image);
@@ -113,7 +135,14 @@ Scene ImportBlender(const ImportBlenderOptions& options) {
 Scene ImportTransforms(const ImportTransformsOptions& options) {
   const StageStart start(options.workspace);
   const Workspace& ws = start.ws;
-  Scene scene = LoadTransformsScene(options.file, ImageCheck::kDecode, options.require_images ? MissingImages::kRefuse : MissingImages::kSkip);
+  Scene scene = LoadTransformsScene(options.file, ImageCheck::kDecode, options.require_images ? MissingImages::kRefuse : MissingImages::kSkip,
+                                    FisheyeLens::kUndistort);
+  const auto fisheye = std::count_if(scene.views.begin(), scene.views.end(), [](const SceneView& v) { return v.fisheye.has_value(); });
+  if (fisheye > 0)
+    std::fprintf(stderr,
+                 "import-transforms: notice: %td fisheye photos (OpenCV's model, k1..k4) undistorted to pinhole images of the same focal "
+                 "and centre, as PNG; what lies beyond their field of view is cut\n",
+                 fisheye);
   if (options.near > 0)
     for (SceneView& v : scene.views) v.near = options.near, v.far = options.far;
   WriteImportedScene(ws, scene, ImageCopy::kBytes, StageName::kImport,

@@ -270,17 +270,38 @@ TEST(TransformsTest, ReadsInstantNgpIntrinsicsAndScalesShrunkImages) {
   ::testing::internal::GetCapturedStderr();
   ExpectError([&] { LoadTransformsScene(dir / "transforms.json", ImageCheck::kDecode, MissingImages::kRefuse); }, "not found");
   j["frames"][3]["file_path"] = "images/1003.jpg";
-  // Lenses the workspace does not model are refused, not read as a pinhole.
+  // Lenses the workspace does not model are refused, not read as a pinhole; a fisheye only where
+  // the caller undistorts it (import-transforms).
   for (const auto& [key, value, message] : std::vector<std::tuple<std::string, json, std::string>>{
-           {"camera_model", "OPENCV_FISHEYE", "camera_model 'OPENCV_FISHEYE' is not read"},
+           {"camera_model", "OPENCV_FISHEYE", "a fisheye camera is not read here"},
            {"camera_model", "EQUIRECTANGULAR", "camera_model 'EQUIRECTANGULAR' is not read"},
-           {"is_fisheye", true, "fisheye"},
+           {"is_fisheye", true, "a fisheye camera is not read here"},
+           {"is_fisheye", "yes", "'is_fisheye' is not true or false"},
            {"k3", 0.01, "'k3' is not zero"},
            {"k4", -0.2, "'k4' is not zero"}}) {
     json lens = j;
     lens[key] = value;
     testing::WriteBytes(dir / "transforms.json", lens.dump());
     ExpectError([&] { LoadTransformsScene(dir / "transforms.json"); }, message);
+  }
+  // Read for undistortion: k1..k4 are the fisheye's, the camera a pinhole without distortion, and
+  // the image is named as the PNG that import writes. Both spellings of the lens mean the same.
+  for (const auto& [key, value] : std::vector<std::pair<std::string, json>>{{"camera_model", "OPENCV_FISHEYE"}, {"is_fisheye", true}}) {
+    json lens = j;
+    lens[key] = value;
+    lens["k1"] = 0.1, lens["k2"] = -0.02, lens["k3"] = 0.003, lens["k4"] = -0.0004;
+    testing::WriteBytes(dir / "transforms.json", lens.dump());
+    const Scene fisheye = LoadTransformsScene(dir / "transforms.json", ImageCheck::kDecode, MissingImages::kRefuse, FisheyeLens::kUndistort);
+    ASSERT_EQ(fisheye.views.size(), 10u) << key;
+    const SceneView& v = fisheye.views[0];
+    ASSERT_TRUE(v.fisheye.has_value()) << key;
+    EXPECT_EQ(*v.fisheye, (std::array<double, 4>{0.1, -0.02, 0.003, -0.0004})) << key;
+    EXPECT_EQ(v.camera.distortion, (std::array<double, 4>{0, 0, 0, 0})) << key;
+    EXPECT_EQ(v.name, "1000.png") << key;
+    lens["p1"] = 0.001;  // OpenCV's fisheye has no tangential terms: not dropped, refused
+    testing::WriteBytes(dir / "transforms.json", lens.dump());
+    ExpectError([&] { LoadTransformsScene(dir / "transforms.json", ImageCheck::kDecode, MissingImages::kRefuse, FisheyeLens::kUndistort); },
+                "'p1' is not zero: a fisheye lens has no tangential terms");
   }
   json pinhole = j;
   pinhole["camera_model"] = "OPENCV";

@@ -170,7 +170,7 @@ TEST(RenderCamerasTest, BadCameraFilesAreRefusedNamingTheFieldWithNothingWritten
       {R"({"render_width": 32, "render_height": 24, "camera_path": [{"camera_to_world": )" + flat + R"(, "fov": 50, "aspect": -1}]})",
        "'aspect' -1 is not positive"},
       {R"({"w": 32, "h": 24, "fl_x": 30, "camera_model": "OPENCV_FISHEYE", "frames": [{"transform_matrix": )" + pose + "}]}",
-       "camera_model 'OPENCV_FISHEYE' is not read"},
+       "a fisheye camera is not read here"},
       {R"({"w": 32, "h": 24, "fl_x": 30, "frames": [{"k3": 0.02, "transform_matrix": )" + pose + "}]}", "'k3' is not zero"},
       {R"({"render_width": 32, "render_height": 24, "camera_path": []})", "'camera_path'"},
       {R"({"render_width": 32, "camera_path": [{"camera_to_world": )" + flat + R"(, "fov": 50}]})", "render_height"},
