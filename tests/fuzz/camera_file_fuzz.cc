@@ -8,4 +8,6 @@ SPARSENVS_FUZZ_TARGET(camera_file) {
   const auto path = fuzz::WriteInput("transforms.json", data, size);
   fuzz::Parse([&] { ReadCameraFile(path); });
   fuzz::Parse([&] { LoadTransformsScene(path, ImageCheck::kHeader); });
+  // as import-transforms reads it: fisheye frames read for undistortion
+  fuzz::Parse([&] { LoadTransformsScene(path, ImageCheck::kHeader, MissingImages::kSkip, FisheyeLens::kUndistort); });
 }
