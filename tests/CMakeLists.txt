@@ -167,7 +167,7 @@ set_tests_properties(prepare_test PROPERTIES COST 50)
 set_tests_properties(cli_test network_test PROPERTIES COST 40)
 
 # The fuzz harnesses (tests/fuzz) replayed over their committed corpus.
-sparsenvs_tests(fuzz_tests LIBS sparsenvs_datagen sparsenvs_stages TESTS
+sparsenvs_tests(fuzz_tests LIBS sparsenvs_datagen sparsenvs_stages PkgConfig::LIBZIP TESTS
   fuzz/corpus_replay_test.cc unit,fast)
 file(GLOB fuzz_harnesses ${CMAKE_CURRENT_SOURCE_DIR}/fuzz/*_fuzz.cc)
 target_sources(fuzz_tests PRIVATE fuzz/fuzz_target.cc ${fuzz_harnesses})
