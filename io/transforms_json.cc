@@ -95,11 +95,10 @@ bool CheckLens(const json& frame, const json& file, const std::string& where, Fi
     throw Error(Msg() << where << ": a fisheye camera is not read here (import-transforms undistorts one); undistort the images to a pinhole first");
   for (const json* j : {&frame, &file}) {
     if (!j->is_object()) continue;
-    for (const char* key : {"k3", "k4", "k5", "k6"}) {
-      if (is_fisheye && (key[1] == '3' || key[1] == '4')) continue;
+    const std::vector<const char*> beyond = is_fisheye ? std::vector<const char*>{"k5", "k6"} : std::vector<const char*>{"k3", "k4", "k5", "k6"};
+    for (const char* key : beyond)
       if (NumberOr(*j, key, 0, where) != 0)
         throw Error(Msg() << where << ": field '" << key << "' is not zero: distortion beyond k1, k2, p1, p2 (k1..k4 for a fisheye) is not modelled; undistort the images first");
-    }
     if (is_fisheye)
       for (const char* key : {"p1", "p2"})
         if (NumberOr(*j, key, 0, where) != 0)

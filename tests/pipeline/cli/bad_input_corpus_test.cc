@@ -447,7 +447,10 @@ TEST(BadInputCorpusTest, JsonFiles) {
   edited("every file_path missing", [](json& j) {
     for (json& frame : j["frames"]) frame["file_path"] = "images/nope.png";
   });
-  edited("a fisheye camera_model", [](json& j) { j["camera_model"] = "OPENCV_FISHEYE"; });
+  edited("a fisheye camera_model (undistorted on import)", [](json& j) { j["camera_model"] = "OPENCV_FISHEYE", j["k1"] = 0.05; }, Expect::kAccepted);
+  edited("a fisheye with a tangential term", [](json& j) { j["camera_model"] = "OPENCV_FISHEYE", j["p1"] = 0.001; });
+  edited("is_fisheye not a boolean", [](json& j) { j["is_fisheye"] = "yes"; });
+  edited("a panorama camera_model", [](json& j) { j["camera_model"] = "EQUIRECTANGULAR"; });
   edited("k3 not zero", [](json& j) { j["k3"] = 0.05; });
   edited("file_path to a folder", [](json& j) { j["frames"][1]["file_path"] = "images"; });
   edited("two frames of one image", [](json& j) { j["frames"][1]["file_path"] = j["frames"][0]["file_path"]; });
