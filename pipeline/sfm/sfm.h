@@ -70,8 +70,8 @@ struct ModelStatistics {
 ModelStatistics SummarizeModel(const ColmapModel& model);
 
 // Where the focal is a guess and there are 3 photos or more, COLMAP's mapper runs once from each of
-// these multiples of the longer side: with 2-3 photos the focal is weakly held, and where a run ends depends on where it
-// started (docs/benchmarks.md, the measurement log).
+// these multiples of the longer side: a few photos hold the focal weakly, and where a run ends
+// depends on where it started (docs/benchmarks.md, the measurement log).
 inline constexpr double kFocalStarts[] = {0.5, 0.8, 1.2, 2.0};
 // The run kept among mapper runs (-1 when none registered every one of `images` photos): of those
 // that did, and that hold at least half the points of the fullest of them, the lowest mean
