@@ -33,7 +33,7 @@ cd "$root"
 # The network, training, stage and CLI tests run in the first pass only: with them sanitized too,
 # and the binary, a clean-clone CI took over 20 minutes (docs/testing.md has the figures).
 sanitized=(camera_test npy_test colmap_model_test image_io_test scene_formats_test workspace_test gif_test depth_io_test
-           photos_test metrics_test plot_test stage_test pose_error_test normalize_test few_view_sfm_test synth_test mesh_test
+           photos_test metrics_test plot_test stage_test pose_error_test normalize_test few_view_sfm_test import_test synth_test mesh_test
            furniture_test checkpoint_test tensor_bridge_test training_data_test render_image_test corpus_replay_test)
 binaries=(io_tests common_tests sfm_tests datagen_tests render_tests fuzz_tests)
 asan=${SPARSENVS_ASAN_BUILD_DIR:-build-asan}
