@@ -53,11 +53,8 @@ void WriteImportedScene(const Workspace& ws, const Scene& scene, ImageCopy copy,
   StagedDirectory images(ws.ImagesDir()), scene_dir(ws.SceneDir());
   for (const SceneView& view : scene.views) {
     if (view.fisheye) {
-      const cv::Mat rgb = LoadImageRgb(view.source_image);
-      if (rgb.cols != view.camera.width || rgb.rows != view.camera.height)
-        throw Error(Msg() << view.source_image.string() << ": image is " << rgb.cols << "x" << rgb.rows << ", its camera " << view.camera.width
-                          << "x" << view.camera.height);
-      SaveImageRgb(images / view.name, UndistortFisheye(rgb, view.camera, *view.fisheye));
+      // The reader scaled the camera to this image's upright size, so the maps fit it.
+      SaveImageRgb(images / view.name, UndistortFisheye(LoadImageRgb(view.source_image), view.camera, *view.fisheye));
     } else if (copy == ImageCopy::kBytes) {
       WriteFileAtomic(images / view.name, ReadFile(view.source_image));
     } else {
